@@ -88,7 +88,9 @@ _PACKERS = {
     canopen.objectdictionary.datatypes.UNSIGNED32: struct.Struct("<I"),
 }
 
-_DYNAMIC = (0x6041, 0x6061, 0x6064, 0x606C, 0x2028, 0x6078, 0x2027, 0x1001, 0x1003)
+# index -> the Epos2Emulator method computing the object on every read (filled after the
+# class); 0x1003, the error history, is read by subindex in _on_read
+_READERS = {}
 
 
 @dataclass
@@ -174,6 +176,8 @@ class Epos2Emulator:
         self._od_cache = {}
         self._exp_dt = None
         self._exp_gain = 0.0
+        self._shaft_seen = None
+        self._shaft_advance = None
         self.runaway_mA = None  # fault injection: current driven whatever the setpoint
         self.network.add_node(self.node)
         # our own gated NMT and SDO handling replaces the library's subscriptions
@@ -232,6 +236,7 @@ class Epos2Emulator:
         self._od_cache.clear()
         self.state = cia402.SWITCH_ON_DISABLED
         self.controlword = 0
+        self._cw_result = None  # the state the last controlword led to
         self.setpoint_mA = 0
         self.mode = int(self.node.object_dictionary[0x6060].default)
         self.fault_code = 0
@@ -249,7 +254,7 @@ class Epos2Emulator:
         self._next_hb_s = None
         self._consumer_last_s = None
         self._pending_rpdo = {}
-        self._sync_count = {}
+        self._sync_count = [0, 0, 0, 0]  # SYNCs since each TPDO was last sent
         self._last_event_tpdo = {}
         self._set_torque()
 
@@ -283,10 +288,32 @@ class Epos2Emulator:
     # -- frames in -------------------------------------------------------------------
     def notify(self, can_id, data, t_s):
         """Feed one frame received at ``t_s`` (virtual time advances to it first)."""
-        self.advance(t_s)
+        if self.now_s < t_s - 1e-12:
+            self.advance(t_s)
+        elif self._od_cache.get(-10) != []:
+            self._event_tpdos()  # what advance(t_s) does when no time passes (if any are event-driven)
         if self.silent:
             return
         self.frames_in += 1
+        if self.nmt_state == OPERATIONAL:
+            # the frames of every control cycle (SYNC, RPDOs) skip the general dispatch
+            routes = self._od_cache.get(-30)
+            if routes is None:
+                routes = self._cyclic_routes()
+            n = routes.get(can_id) if type(can_id) is int else None
+            if n is not None:
+                try:
+                    if len(data) > 8:
+                        self.ignored_frames += 1
+                    elif n < 0:
+                        if len(data) <= 1:
+                            self._on_sync()
+                    else:
+                        self._on_rpdo(n, bytes(data))
+                except Exception:  # never take the emulator down; counted for the tests
+                    self.internal_errors += 1
+                    log.exception("emulator failed on frame 0x%X %s", can_id, bytes(data).hex())
+                return
         try:
             if can_id == 0 or can_id == 0x600 + self.node_id:
                 self._od_cache.clear()
@@ -337,7 +364,20 @@ class Epos2Emulator:
             server._subindex = data[3]
         server.on_request(can_id, data, t_s)
 
-    def _rpdo_number(self, can_id):
+    def _cyclic_routes(self):
+        """COB-ID -> RPDO number, or -1 for SYNC, of the frames ``notify`` takes the short
+        way in OPERATIONAL; the same outcome as the general dispatch, cached with the OD."""
+        routes = {}
+        for cob, n in self._rpdo_number(-1, all_numbers=True).items():
+            routes[cob] = n
+        routes[self._od(0x1005, 0) & 0x7FF] = -1  # SYNC is tested before the RPDOs
+        for cob in list(routes):  # NMT, SDO and heartbeats keep the general dispatch
+            if cob == 0 or cob == 0x600 + self.node_id or 0x701 <= cob <= 0x77F:
+                del routes[cob]
+        self._od_cache[-30] = routes
+        return routes
+
+    def _rpdo_number(self, can_id, all_numbers=False):
         numbers = self._od_cache.get(-12)
         if numbers is None:  # COB-ID -> RPDO number of the enabled RPDOs, until the OD changes
             numbers = {}
@@ -346,7 +386,7 @@ class Epos2Emulator:
                 if not cob & 0x80000000:
                     numbers[cob & 0x7FF] = n
             self._od_cache[-12] = numbers
-        return numbers.get(can_id)
+        return numbers if all_numbers else numbers.get(can_id)
 
     def _on_heartbeat(self, can_id, data):
         value = self._od(0x1016, 1)
@@ -357,20 +397,21 @@ class Epos2Emulator:
             self.ignored_frames += 1
 
     def _on_rpdo(self, n, data):
-        key = -20 - n  # the RPDO's mapping, cached until the OD changes
-        entries = self._od_cache.get(key)
-        if entries is None:
-            entries = self._od_cache[key] = self._mapping(0x1600 + n)
-        total = sum(bits for _, _, bits in entries) // 8
+        key = -20 - n  # the RPDO's layout, cached until the OD changes
+        layout = self._od_cache.get(key)
+        if layout is None:
+            entries = self._mapping(0x1600 + n)
+            slices, offset = [], 0
+            for index, sub, bits in entries:
+                slices.append((index, sub, offset, offset + bits // 8))
+                offset += bits // 8
+            layout = (tuple(slices), sum(bits for _, _, bits in entries) // 8, self._od(0x1400 + n, 2))
+            self._od_cache[key] = layout
+        slices, total, trans = layout
         if len(data) < total:
             self.ignored_frames += 1  # EPOS2 drops a short RPDO
             return
-        values = []
-        offset = 0
-        for index, sub, bits in entries:
-            values.append((index, sub, data[offset : offset + bits // 8]))
-            offset += bits // 8
-        trans = self._od(0x1400 + n, 2)
+        values = [(index, sub, data[start:end]) for index, sub, start, end in slices]
         if trans <= 240:
             self._pending_rpdo[n] = values  # applied at the next SYNC
         else:
@@ -390,8 +431,10 @@ class Epos2Emulator:
                     self.ignored_frames += 1
 
     def _on_sync(self):
-        for n in sorted(self._pending_rpdo):
-            self._apply_rpdo(self._pending_rpdo.pop(n))
+        pending = self._pending_rpdo
+        if pending:
+            for n in sorted(pending):
+                self._apply_rpdo(pending.pop(n))
         synced = self._od_cache.get(-11)
         if synced is None:  # the enabled synchronous TPDOs (n, COB-ID, type), until the OD changes
             synced = []
@@ -401,35 +444,41 @@ class Epos2Emulator:
                 if not cob & 0x80000000 and (trans == 0 or 1 <= trans <= 240):
                     synced.append((n, cob & 0x7FF, trans))
             self._od_cache[-11] = synced
+        counts = self._sync_count
         for n, cob_id, trans in synced:
-            count = self._sync_count.get(n, 0) + 1
+            count = counts[n] + 1
             if trans == 0 or count >= trans:
                 count = 0
                 self._emit(cob_id, self._tpdo_data(n))
-            self._sync_count[n] = count
+            counts[n] = count
 
     def _tpdo_data(self, n):
         key = -1 - n  # the TPDO's layout lives in the OD cache under a negative key
         layout = self._od_cache.get(key)
         if layout is None:
             entries = []
+            readers = []
             whole = "<"
             for index, sub, bits in self._mapping(0x1A00 + n):
                 obj = self.node._find_object(index, sub)
                 packer = _PACKERS.get(obj.data_type)
                 entries.append((index, sub, bits // 8, obj, packer))
-                if whole is not None and packer is not None and packer.size == bits // 8 and index in _DYNAMIC:
+                reader = _READERS.get(index)
+                if whole is not None and packer is not None and packer.size == bits // 8 and reader is not None:
                     whole += packer.format[1:]
+                    readers.append(reader.__get__(self))
                 else:
-                    whole = None  # not all plain dynamic integers: go entry by entry
-            layout = (entries, struct.Struct(whole) if whole else None)
+                    whole = None  # not all plain computed integers: go entry by entry
+            layout = (entries, struct.Struct(whole) if whole else None, tuple(readers))
             self._od_cache[key] = layout
-        entries, whole = layout
-        on_read = self._on_read
+        entries, whole, readers = layout
         if whole is not None:
-            # every entry a dynamic integer: one pack of the values _on_read gives
-            return whole.pack(*[on_read(index, sub, obj) for index, sub, _, obj, _ in entries])
+            # every entry a computed integer: one pack of what their readers give
+            if len(readers) == 2:  # Robbit's TPDOs
+                return whole.pack(readers[0](), readers[1]())
+            return whole.pack(*[read() for read in readers])
         out = bytearray()
+        on_read = self._on_read
         for index, sub, nbytes, obj, packer in entries:
             # the same bytes LocalNode.get_data would return, without its per-call lookups
             value = on_read(index, sub, obj)
@@ -469,6 +518,14 @@ class Epos2Emulator:
 
     # -- CiA 402 ---------------------------------------------------------------------
     def _apply_controlword(self, cw):
+        # RPDO1 brings the same word every millisecond: the transitions are idempotent
+        # (a word applied in the state it led to changes nothing), so skip the repeat
+        if cw == self.controlword and self.state == self._cw_result:
+            return
+        self._controlword_transition(cw)
+        self._cw_result = self.state
+
+    def _controlword_transition(self, cw):
         prev = self.controlword
         self.controlword = cw
         s = self.state
@@ -542,29 +599,37 @@ class Epos2Emulator:
         return value
 
     def _on_read(self, index, subindex, od):
-        if index not in _DYNAMIC:
-            return None
-        if index == 0x6041:
-            return self.statusword
-        if index == 0x6061:
-            return self.mode
-        if index == 0x6064:
-            return _i32(self._raw_counts() - self._counts_offset)
-        if index == 0x606C:
-            return _i32(self._vel_rpm)
-        if index == 0x2028:
-            return _i32(round(sum(self._vel_hist) / len(self._vel_hist)))
-        if index == 0x6078:
-            return max(-32768, min(32767, int(round(self._current_mA))))
-        if index == 0x2027:
-            return max(-32768, min(32767, int(round(sum(self._cur_hist) / len(self._cur_hist)))))
-        if index == 0x1001:
-            return self.error_register
         if index == 0x1003:
             if subindex == 0:
                 return len(self.error_history)
             return self.error_history[subindex - 1] if subindex <= len(self.error_history) else 0
-        return None
+        reader = _READERS.get(index)
+        return None if reader is None else reader(self)
+
+    # the objects the drive computes on every read (the TPDO contents among them)
+    def _read_statusword(self):
+        return STATUSWORD[self.state]
+
+    def _read_mode(self):
+        return self.mode
+
+    def _read_position(self):
+        return _i32(self._raw_counts() - self._counts_offset)
+
+    def _read_velocity(self):
+        return _i32(self._vel_rpm)
+
+    def _read_velocity_avg(self):
+        return _i32(round(sum(self._vel_hist) / len(self._vel_hist)))
+
+    def _read_current(self):
+        return max(-32768, min(32767, int(round(self._current_mA))))
+
+    def _read_current_avg(self):
+        return max(-32768, min(32767, int(round(sum(self._cur_hist) / len(self._cur_hist)))))
+
+    def _read_error_register(self):
+        return self.error_register
 
     def _on_write(self, index, subindex, od, data):
         value = od.decode_raw(data)
@@ -654,38 +719,48 @@ class Epos2Emulator:
     # -- time ------------------------------------------------------------------------
     def advance(self, t_s):
         """Run the drive model up to virtual time ``t_s`` (earlier times are ignored)."""
-        cfg = self.cfg
+        substep_s = self.cfg.substep_s
+        step = self._step_model
         while self.now_s < t_s - 1e-12:
-            dt = min(cfg.substep_s, t_s - self.now_s)
+            now = self.now_s
+            dt = min(substep_s, t_s - now)
             # end a substep on the velocity sample instant, as the drive samples on its
             # own clock: an irregular real-time step must not stretch the window
-            to_sample = self._next_vel_s - self.now_s
+            to_sample = self._next_vel_s - now
             if 1e-9 < to_sample < dt:
                 dt = to_sample
-            self.now_s += dt
-            self._step_model(dt)
+            self.now_s = now + dt
+            step(dt)
         self._event_tpdos()
 
     def _step_model(self, dt):
         cfg = self.cfg
-        shaft_advance = getattr(self.shaft, "advance", None)
+        shaft = self.shaft
+        if shaft is not self._shaft_seen:  # the shaft may be swapped; look its advance up once
+            self._shaft_seen = shaft
+            self._shaft_advance = getattr(shaft, "advance", None)
+        shaft_advance = self._shaft_advance
         if self.silent:
             if shaft_advance is not None:
                 shaft_advance(dt)
             return
         if self._boot_at_s is not None and self.now_s >= self._boot_at_s:
             self._boot()
-        enabled = self.state in (cia402.OPERATION_ENABLED, cia402.QUICK_STOP_ACTIVE)
-        if enabled:
-            target = self.setpoint_mA if (self.state == cia402.OPERATION_ENABLED and self.mode == -3) else 0
-            if self.runaway_mA is not None and self.state == cia402.OPERATION_ENABLED:
+        state = self.state
+        cache = self._od_cache
+        if state == cia402.OPERATION_ENABLED or state == cia402.QUICK_STOP_ACTIVE:
+            target = self.setpoint_mA if (state == cia402.OPERATION_ENABLED and self.mode == -3) else 0
+            if self.runaway_mA is not None and state == cia402.OPERATION_ENABLED:
                 target = self.runaway_mA  # fault injection: the drive ignores its setpoint
             target = max(-cfg.peak_current_mA, min(cfg.peak_current_mA, target))
             if dt != self._exp_dt:  # the substep rarely changes: reuse the loop's decay
                 self._exp_dt = dt
                 self._exp_gain = 1.0 - math.exp(-dt / cfg.current_tau_s)
             self._current_mA += (target - self._current_mA) * self._exp_gain
-            if abs(self._current_mA) > self._od(0x6410, 2):
+            limit = cache.get(0x641002)  # 0x6410:02, the output current limit
+            if limit is None:
+                limit = self._od(0x6410, 2)
+            if abs(self._current_mA) > limit:
                 self._oc_time_s += dt
                 if self._oc_time_s > cfg.overcurrent_time_s:
                     self.raise_fault(EMCY_OVERCURRENT)
@@ -694,13 +769,16 @@ class Epos2Emulator:
         else:
             self._current_mA = 0.0
             self._oc_time_s = 0.0
-        self._set_torque()
+        torque = cfg.kt_Nm_per_A * self._current_mA / 1000.0  # as _set_torque
+        shaft.motor_torque_Nm = torque
+        shaft.flywheel_torque_Nm = cfg.gear * torque
         if shaft_advance is not None:
             shaft_advance(dt)
-        if self._fra_until_s is not None and self.now_s >= self._fra_until_s:
+        now = self.now_s
+        if self._fra_until_s is not None and now >= self._fra_until_s:
             self._fra_until_s = None
             self.state = cia402.FAULT
-        if self.now_s >= self._next_vel_s - 1e-12:
+        if now >= self._next_vel_s - 1e-12:
             self._next_vel_s += cfg.velocity_sample_s
             counts = self._raw_counts()
             cpr = 4 * cfg.encoder_lines
@@ -708,13 +786,16 @@ class Epos2Emulator:
             self._prev_counts = counts
             self._vel_hist.append(self._vel_rpm)
             self._cur_hist.append(self._current_mA)
-        if self._next_hb_s is not None and self.now_s >= self._next_hb_s - 1e-12:
+        if self._next_hb_s is not None and now >= self._next_hb_s - 1e-12:
             self._emit(0x700 + self.node_id, bytes([self.nmt_state]))
             period = self._hb_period_s()
             self._next_hb_s = self._next_hb_s + period if period else None
         if self._consumer_last_s is not None:
-            time_ms = self._od(0x1016, 1) & 0xFFFF
-            if time_ms and self.now_s - self._consumer_last_s > time_ms / 1000.0:
+            consumer = cache.get(0x101601)  # 0x1016:01, node << 16 | time in ms
+            if consumer is None:
+                consumer = self._od(0x1016, 1)
+            time_ms = consumer & 0xFFFF
+            if time_ms and now - self._consumer_last_s > time_ms / 1000.0:
                 self._consumer_last_s = None
                 self.raise_fault(EMCY_HEARTBEAT)
 
@@ -740,6 +821,18 @@ class Epos2Emulator:
         out = self._outbox
         self._outbox = []
         return out
+
+
+_READERS.update({
+    0x6041: Epos2Emulator._read_statusword,
+    0x6061: Epos2Emulator._read_mode,
+    0x6064: Epos2Emulator._read_position,
+    0x606C: Epos2Emulator._read_velocity,
+    0x2028: Epos2Emulator._read_velocity_avg,
+    0x6078: Epos2Emulator._read_current,
+    0x2027: Epos2Emulator._read_current_avg,
+    0x1001: Epos2Emulator._read_error_register,
+})
 
 
 class BusTransport:

@@ -30,7 +30,10 @@ class CanBusPort:
         if not 0 <= n <= 8 or not 0 <= can_id <= 0x7FF:
             return ERR_ARG
         # a fresh bytearray: the firmware reuses its buffer, python-can keeps this one as is
-        msg = can.Message(arbitration_id=can_id, data=bytearray(data[:n]), is_extended_id=False)
+        # (a slice of the firmware's bytearray already is one)
+        chunk = data[:n]
+        msg = can.Message(arbitration_id=can_id, data=chunk if type(chunk) is bytearray else bytearray(chunk),
+                          is_extended_id=False)
         try:
             self.bus.send(msg, timeout=0)
         except can.CanOperationError as exc:
