@@ -32,6 +32,7 @@ from firmware.states import FAULT, fault_name, state_name
 from hil.can_tap import CanTap
 from hil.faults import make_fault
 from hil.lockstep_bus import lockstep_pair
+from hil.log_writer import make_log_writer
 from hil.recording import RunRecorder, new_run_folder, write_json_atomic
 from hil.scenario import Scenario, make_shape
 from hil.summary import summarize
@@ -40,6 +41,7 @@ from host.ports.serial_port import RecordingBytePort
 from sim_plant.brake_emulator import BrakeEmulator, EmulatorBytePort, ServoParams
 from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
 from sim_plant.physics import Plant, RobotParams
+from sim_plant.physics.kernel import S_PHI as _S_PHI, S_PHIR as _S_PHIR
 
 
 class StartUpError(RuntimeError):
@@ -53,6 +55,7 @@ class PlantShaft:
 
     def __init__(self, plant):
         self.plant = plant
+        self._s = plant._s
         self.motor_torque_Nm = 0.0
         self.flywheel_torque_Nm = 0.0
         self.frozen_angle_rad = None
@@ -62,7 +65,8 @@ class PlantShaft:
     def rel_angle_rad(self):
         if self.frozen_angle_rad is not None:
             return self.frozen_angle_rad
-        return self.plant.rel_angle_rad + self.angle_offset_rad
+        s = self._s  # Plant.rel_angle_rad, read straight from its state (every tick)
+        return float(s[_S_PHIR] - s[_S_PHI]) + self.angle_offset_rad
 
     @property
     def rel_speed_rad_s(self):
@@ -93,13 +97,20 @@ def controller_config(sc):
 class LockstepRig:
     """Everything of one lock-step run, wired; ``run()`` executes the scenario."""
 
-    def __init__(self, sc, folder, session=None):
+    def __init__(self, sc, folder, session=None, log_writer="process"):
         sc.validate()
         self.sc = sc
         self.folder = folder
-        # first: a failure while wiring is recorded too. Flushed every 100 ticks with the
-        # CAN log (virtual time: a killed simulation loses at most its last 100 ms)
-        self.rec = RunRecorder(folder, line_buffered=False)
+        # first: a failure while wiring is recorded too. The per-tick logs (ticks, plant,
+        # CAN) are handed to the log writer every 100 ticks (virtual time: a killed
+        # simulation loses at most its last 100 ms); by default a second process
+        # formats and writes them, off this loop's core
+        self.log_writer = make_log_writer(log_writer)
+        try:
+            self.rec = RunRecorder(folder, writer=self.log_writer)
+        except BaseException:
+            self.log_writer.close()
+            raise
         self.tap = None
         self._brake_log = None
         self.ctl_bus = self.emu_bus = None
@@ -133,7 +144,7 @@ class LockstepRig:
             self.emu_bus = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
         else:
             self.ctl_bus, self.emu_bus = lockstep_pair("robbit-hil")
-        self.tap = CanTap(os.path.join(folder, "can.log"))
+        self.tap = CanTap(os.path.join(folder, "can.log"), writer=self.log_writer)
         self.drive_emu = Epos2Emulator(
             shaft=self.shaft,
             config=EmulatorConfig(gear=self.cfg.gear_ratio, kt_Nm_per_A=self.cfg.torque_constant_Nm_per_A,
@@ -219,18 +230,21 @@ class LockstepRig:
             for can_id, data in frames:
                 emu.notify(can_id, data, t_s)
         else:
+            tap_frame, notify = tap.frame, emu.notify
             msg = recv(0)
             while msg is not None:
-                tap.frame(t_s, msg.arbitration_id, msg.data, True)
-                emu.notify(msg.arbitration_id, msg.data, t_s)  # it takes its own copy
+                can_id, data = msg.arbitration_id, msg.data
+                tap_frame(t_s, can_id, data, True)
+                notify(can_id, data, t_s)  # it takes its own copy
                 msg = recv(0)
         self._send_drive_frames()
-        self.brake_emu.advance(self.clock.now)
-        block = self.brake_emu.block_inserted
+        brake_emu = self.brake_emu
+        brake_emu.advance(self.clock.now)
+        block = brake_emu.block_inserted
         if block != self._block:  # the plant only needs the changes
             self._block = block
             self.plant.set_block(block)
-        self.drive_emu.advance(t_s + self.period_us * 1e-6)
+        emu.advance(t_s + self.period_us * 1e-6)
         self._send_drive_frames()
 
     def _send_drive_frames(self):
@@ -242,9 +256,10 @@ class LockstepRig:
             for t_s, can_id, data in out:
                 routed.extend((t_s, cid, dat) for cid, dat in self._route(False, can_id, data))
             out = routed
+        tap_frame, send, message = self.tap.frame, self.emu_bus.send, can.Message
         for t_s, can_id, data in out:
-            self.tap.frame(t_s, can_id, data, False)
-            self.emu_bus.send(can.Message(arbitration_id=can_id, data=bytearray(data), is_extended_id=False))
+            tap_frame(t_s, can_id, data, False)
+            send(message(arbitration_id=can_id, data=bytearray(data), is_extended_id=False))
 
     # -- phases ---------------------------------------------------------------------
     def start_up(self, timeout_s=15.0):
@@ -351,6 +366,9 @@ class LockstepRig:
         self.recovered_at_us = None
         hops_at_recovery = None
         last_state = None
+        loop_tick, rec_tick, pump, advance_time = self.loop.tick, self.rec.tick, self._pump_devices, self.time.advance
+        period_us = self.period_us
+        details = self.plant.engagement_details  # appended to in place by the plant
         wall_hop0 = time.perf_counter()
         for k in range(n_ticks + 1):
             t_rel_us = self.time.us - self.t0_us
@@ -372,8 +390,8 @@ class LockstepRig:
                         f.active = False
                         f.stop(self)
                         self.rec.event(t_rel_us * 1e-6, "clear", fault=f.name)
-            out = self.loop.tick()
-            self.rec.tick(t_rel_us * 1e-6, out)
+            out = loop_tick()
+            rec_tick(t_rel_us * 1e-6, out)
             if out.state != last_state:
                 if out.state == FAULT:
                     fault = {"t_s": round(t_rel_us * 1e-6, 6), "fault": fault_name(out.fault),
@@ -384,11 +402,12 @@ class LockstepRig:
                     if first_fault is None and injected_us is not None:
                         first_fault = (t_rel_us, fault["fault"])
                 last_state = out.state
-            self._record_plant(t_rel_us)
+            if t_rel_us >= self._next_plant_us or len(details) > self._eng_seen:
+                self._record_plant(t_rel_us)
             if k == n_ticks:
                 break
-            self._pump_devices()
-            self.time.advance(self.period_us)
+            pump()
+            advance_time(period_us)
             if injected_us is not None and safe_us is None and first_fault is not None and self.safe_now():
                 safe_us = self.time.us - self.t0_us
             if (sc.recover and stopped and first_fault is not None and self.recovered_at_us is None
@@ -397,8 +416,8 @@ class LockstepRig:
                 hops_at_recovery = self.controller.hops
                 self.recover()
             if k % 100 == 0:
-                self.tap.flush()  # a killed run keeps all but its last 100 ms
-                self.rec.flush()
+                self.log_writer.flush()  # ticks, plant and CAN: a killed run keeps all but its last 100 ms
+                self.rec.hops.flush()
             if progress is not None and k % 1000 == 0:
                 progress(t_rel_us * 1e-6, sc.duration_s, self.plant.x, self.controller.hops)
         wall = time.perf_counter() - wall_hop0
@@ -430,14 +449,18 @@ class LockstepRig:
         return summary, timing
 
     def close(self):
-        """Close every file and bus that was opened (also after a failed wiring)."""
-        self.rec.close()
-        for f in (self.tap, self._brake_log):
-            if f is not None:
-                f.close()
-        for bus in (self.ctl_bus, self.emu_bus):
-            if bus is not None:
-                bus.shutdown()
+        """Close every file and bus that was opened (also after a failed wiring); the
+        log writer last, once it has everything."""
+        try:
+            self.rec.close()
+            for f in (self.tap, self._brake_log):
+                if f is not None:
+                    f.close()
+            for bus in (self.ctl_bus, self.emu_bus):
+                if bus is not None:
+                    bus.shutdown()
+        finally:
+            self.log_writer.close()
 
 
 def _progress_line(t_s, total_s, x_m, hops):
@@ -445,9 +468,10 @@ def _progress_line(t_s, total_s, x_m, hops):
     sys.stderr.flush()
 
 
-def run_lockstep(sc, out_root="runs", folder=None, progress=True, plots=True):
+def run_lockstep(sc, out_root="runs", folder=None, progress=True, plots=True, log_writer="process"):
     """Run ``sc`` in lock-step; returns (folder, summary). Everything recorded so far
-    stays readable in ``folder`` if the run fails; the failure is re-raised."""
+    stays readable in ``folder`` if the run fails; the failure is re-raised.
+    ``log_writer``: "process" (the logs are formatted in a second process) or "inline"."""
     sc = sc.validate() if isinstance(sc, Scenario) else sc
     if folder is None:
         folder = new_run_folder(out_root, sc.label())
@@ -458,7 +482,7 @@ def run_lockstep(sc, out_root="runs", folder=None, progress=True, plots=True):
         from host.micropython_runtime import MicroPythonSession
 
         session = MicroPythonSession()
-    rig = LockstepRig(sc, folder, session=session)
+    rig = LockstepRig(sc, folder, session=session, log_writer=log_writer)
     summary = None
     try:
         summary, timing = rig.run(progress=_progress_line if progress else None)

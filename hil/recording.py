@@ -45,6 +45,35 @@ class CsvTable:
             self._f.close()
 
 
+class SinkTable:
+    """A CsvTable whose rows a ``hil.log_writer`` writer formats and writes at its
+    flush (``row_format`` as for CsvTable; without one, str() of each value)."""
+
+    def __init__(self, writer, path, columns, row_format=None):
+        self.path = path
+        self.columns = tuple(columns)
+        self.row_format = row_format
+        self.writer = writer
+        self.sink = writer.sink(path, "rows" if row_format else "csv", row_format,
+                                header=",".join(self.columns) + "\n")
+        self._append = self.sink.records.append
+
+    @property
+    def rows(self):
+        return self.sink.count + len(self.sink.records)
+
+    def append(self, values):
+        if len(values) != len(self.columns):
+            raise ValueError("%s: %d values for %d columns" % (self.path, len(values), len(self.columns)))
+        self._append(tuple(values))
+
+    def flush(self):
+        self.writer.flush()
+
+    def close(self):
+        self.writer.flush()  # the writer's owner closes it
+
+
 def write_json_atomic(path, data):
     """Write ``data`` as JSON to ``path`` so that readers see the old or the new file."""
     tmp = path + ".tmp"
@@ -77,19 +106,41 @@ HOP_COLUMNS = ("hop", "t_s", "impulse_Nms", "impulse_limit_Nms", "rel_speed_befo
 
 class RunRecorder:
     """The tables of one run: controller ticks, events and, with a plant, its state and
-    hops (``with_plant=False`` on the real robot, whose plant is not observed)."""
+    hops (``with_plant=False`` on the real robot, whose plant is not observed).
 
-    def __init__(self, folder, with_plant=True, line_buffered=True):
+    ``writer``: a ``hil.log_writer`` writer for the per-tick tables (ticks, plant),
+    e.g. one in a second process; without it they are written here (``line_buffered``:
+    row by row). Hops and events, a few rows per run, are always written here at once.
+    """
+
+    def __init__(self, folder, with_plant=True, line_buffered=True, writer=None):
         self.folder = folder
-        self.ticks = CsvTable(os.path.join(folder, "ticks.csv"), TICK_COLUMNS, "%r,%d,%d,%d,%d,%d,%d,%d,%d\n",
-                              line_buffered=line_buffered)
-        self.plant = (CsvTable(os.path.join(folder, "plant.csv"), PLANT_COLUMNS, line_buffered=line_buffered)
-                      if with_plant else None)
+        tick_format = "%r,%d,%d,%d,%d,%d,%d,%d,%d\n"
+        ticks_path, plant_path = os.path.join(folder, "ticks.csv"), os.path.join(folder, "plant.csv")
+        if writer is None:
+            self.ticks = CsvTable(ticks_path, TICK_COLUMNS, tick_format, line_buffered=line_buffered)
+            self.plant = (CsvTable(plant_path, PLANT_COLUMNS, line_buffered=line_buffered)
+                          if with_plant else None)
+            self.tick = self._tick_to_file
+        else:
+            self.ticks = SinkTable(writer, ticks_path, TICK_COLUMNS, tick_format)
+            self.plant = SinkTable(writer, plant_path, PLANT_COLUMNS) if with_plant else None
+            self._tick_append = self.ticks._append
+            self.tick = self._tick_to_writer
         self.hops = CsvTable(os.path.join(folder, "hops.csv"), HOP_COLUMNS) if with_plant else None
         self._events = open(os.path.join(folder, "events.jsonl"), "w", buffering=1, encoding="utf-8")
 
-    def tick(self, t_s, rec):
-        self.ticks.append((t_s, rec.state, rec.velocity_rpm, rec.statusword, rec.torque_uNm,
+    # tick(t_s, rec): one row of ``ticks`` from a controller TickRecord, once per
+    # control tick; set per instance to one of these two
+    def _tick_to_file(self, t_s, rec):
+        # once per control tick: the row format of ``ticks`` without append()'s checks
+        table = self.ticks
+        table._f.write(table.row_format % (t_s, rec.state, rec.velocity_rpm, rec.statusword, rec.torque_uNm,
+                                           rec.current_mA, rec.brake, rec.impulse_uNms, rec.fault))
+        table.rows += 1
+
+    def _tick_to_writer(self, t_s, rec):
+        self._tick_append((t_s, rec.state, rec.velocity_rpm, rec.statusword, rec.torque_uNm,
                            rec.current_mA, rec.brake, rec.impulse_uNms, rec.fault))
 
     def flush(self):

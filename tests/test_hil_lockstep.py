@@ -448,3 +448,48 @@ def test_python_can_virtual_interface_gives_the_same_run(default_run, tmp_path):
     folder, _ = run(tmp_path, "virtual", duration_s=DURATION_S, can_interface="virtual")
     for name in ("ticks.csv", "can.log", "plant.csv"):
         assert _bytes(default_run[0], name) == _bytes(folder, name), name
+
+
+def test_a_killed_run_keeps_its_logs_up_to_the_last_flush(tmp_path):
+    """SIGKILL (no cleanup at all): the log writer process still writes what the harness
+    had handed it, every 100 ticks, and every line of it parses."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = str(tmp_path / "runs")
+    env = dict(os.environ, PYTHONPATH=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    p = subprocess.Popen([sys.executable, "-m", "host.cli", "hil", "--duration", "60", "--no-plots", "--out", out],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    try:
+        deadline = time.monotonic() + 60
+        ticks = None
+        while time.monotonic() < deadline:  # wait for ~1 s of virtual time on disk
+            folders = os.listdir(out) if os.path.isdir(out) else []
+            if folders:
+                ticks = os.path.join(out, folders[0], "ticks.csv")
+                if os.path.exists(ticks) and os.path.getsize(ticks) > 40000:
+                    break
+            time.sleep(0.02)
+        else:
+            pytest.fail("the run did not start writing ticks.csv")
+    finally:
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+    folder = os.path.dirname(ticks)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:  # the orphaned writer drains its pipe, then closes
+        rows = read_csv(os.path.join(folder, "ticks.csv"))
+        time.sleep(0.2)
+        if len(read_csv(os.path.join(folder, "ticks.csv"))) == len(rows):
+            break
+    assert len(rows) >= 500 and len(rows) % 100 == 1  # whole flushes: ticks 0..100k
+    for k, r in enumerate(rows):
+        assert len(r) == len(TICK_COLUMNS) and None not in r.values()
+        assert round(float(r["t_s"]) * 1e6) == k * PERIOD_US
+    msgs = list(can.LogReader(os.path.join(folder, "can.log")))  # every line replays
+    assert msgs[-1].timestamp * 1e6 >= start_offset_us(folder) + (len(rows) - 2) * PERIOD_US
+    plant = read_csv(os.path.join(folder, "plant.csv"))
+    assert plant and all(None not in r.values() for r in plant)
+    assert not os.path.exists(os.path.join(folder, "summary.json"))
