@@ -18,8 +18,8 @@ from firmware.measurement import Measurement
 from firmware.states import BRAKE, CHARGE, FAULT, FLIGHT, IDLE, STOP
 from firmware.ticks import ticks_diff
 
-MAX_RISE_RPM = 12
-RARE = st.integers(0, 5)  # largest per-tick speed rise the stand-in produces while charging
+MAX_RISE_RPM = 12  # largest per-tick speed rise the stand-in produces while charging
+RARE = st.integers(0, 5)
 
 
 class ControllerMachine(RuleBasedStateMachine):
@@ -47,6 +47,8 @@ class ControllerMachine(RuleBasedStateMachine):
         self.meas = Measurement()
         self.meas.set_drive(self.clock.now, 0, 0, 0x0237)
         self.speed = 0  # charging-direction speed of the stand-in, rpm
+        self.published_speed = 0  # the speed in the last sample given to the controller
+        self.last_jump = 0  # its rise over the sample before: several ticks' rises if some were not fresh
         self.latched = False
         self.last_brake_us = None
         self.prev_brake = 0
@@ -57,6 +59,8 @@ class ControllerMachine(RuleBasedStateMachine):
     # --- the world ---------------------------------------------------------------------
     def _publish(self):
         self.meas.set_drive(self.clock.now, self.speed * self.cfg.motor_direction, 0, self.meas.statusword)
+        self.last_jump = self.speed - self.published_speed
+        self.published_speed = self.speed
 
     @rule(dt=st.integers(500, 1500), rise=st.integers(0, MAX_RISE_RPM), fresh=st.booleans(),
           collapse=st.booleans())
@@ -198,13 +202,16 @@ class ControllerMachine(RuleBasedStateMachine):
     def _check_brake_impulse(self, out):
         cfg = self.cfg
         per_rpm = cfg.impulse_uNms(1 << 10) / float(1 << 10)
+        # the sample that crossed the limit rose over the one before by one tick's rise,
+        # or by several when samples in between were not fresh (the same value seen again)
+        jump = max(self.last_jump, 0)
         if cfg.brake_latency_us == 0:
             assert out.impulse_uNms >= cfg.impulse_limit_uNms
-            # one tick's rise plus one rpm of quantization, plus rounding of the estimate
-            assert out.impulse_uNms - cfg.impulse_limit_uNms <= per_rpm * (MAX_RISE_RPM + 1) + 1
+            # that rise plus one rpm of quantization, plus rounding of the estimate
+            assert out.impulse_uNms - cfg.impulse_limit_uNms <= per_rpm * (jump + 1) + 1
         else:
             # compensation triggers early, never after the uncompensated trigger point
-            assert out.impulse_uNms <= cfg.impulse_limit_uNms + per_rpm * (MAX_RISE_RPM + 1) + 1
+            assert out.impulse_uNms <= cfg.impulse_limit_uNms + per_rpm * (jump + 1) + 1
 
     @invariant()
     def fault_latched(self):
