@@ -1,8 +1,9 @@
 """Benchmark of the hardware-in-the-loop harness (hil/).
 
 (1) lock-step, whole protocol stack at 1 kHz: realtime factor (simulated s / wall s of
-    the hopping phase) of the default 6 s scenario, median of N runs, against the 20x
-    target; baselines measured in the same process: python-can's own ``virtual``
+    the hopping phase) of the default 6 s scenario, median of N interleaved rounds,
+    against the 20x target; baselines measured in the same process: the logs formatted
+    inline instead of in the log writer process, python-can's own ``virtual``
     interface instead of the in-process lock-step pair, and the bare plant alone
     (Plant.advance per 1 ms, a bang-bang brake, no devices);
 (2) real time at 1 kHz (controller in its own process on slcan + pty): control period
@@ -42,18 +43,39 @@ def _timing(folder):
         return json.load(f)
 
 
-def lockstep_factor(root, duration_s, repeat, **kw):
-    """Median realtime factor over ``repeat`` runs, with the wall times and one summary."""
-    factors, totals, summary, folder = [], [], None, None
+def lockstep_run_factor(folder, duration_s, log_writer="process", **kw):
+    """Realtime factor of one run (simulated s / wall s of the hopping phase)."""
+    _, summary = run_lockstep(Scenario(duration_s=duration_s, **kw), folder=folder, progress=False, plots=False,
+                              log_writer=log_writer)
+    t = _timing(folder)
+    return duration_s / t["wall_s"], t["total_wall_s"], summary
+
+
+VARIANTS = (  # name, run_lockstep keywords
+    ("lock-step pair (whole stack)", {}),
+    ("  same, logs written inline", {"log_writer": "inline"}),
+    ("python-can virtual (whole stack)", {"can_interface": "virtual"}),
+)
+
+
+def lockstep_factors(root, duration_s, repeat):
+    """Every variant once per round, ``repeat`` rounds (interleaved, so that a change
+    of the machine's speed during the benchmark hits all variants alike)."""
+    out = {name: {"factors": [], "totals": []} for name, _ in VARIANTS}
+    folder = None
     for i in range(repeat):
-        folder = os.path.join(root, "ls_%s_%d" % (kw.get("can_interface", "lockstep"), i))
-        _, summary = run_lockstep(Scenario(duration_s=duration_s, **kw), folder=folder, progress=False,
-                                  plots=False)
-        t = _timing(folder)
-        factors.append(duration_s / t["wall_s"])
-        totals.append(t["total_wall_s"])
-    return {"factor_median": statistics.median(factors), "factors": factors,
-            "total_wall_s_median": statistics.median(totals), "hops": summary["hops"]}, folder
+        for j, (name, kw) in enumerate(VARIANTS):
+            f = os.path.join(root, "ls%d_%d" % (j, i))
+            factor, total, summary = lockstep_run_factor(f, duration_s, **kw)
+            out[name]["factors"].append(factor)
+            out[name]["totals"].append(total)
+            out[name]["hops"] = summary["hops"]
+            if j == 0:
+                folder = f
+    for r in out.values():
+        r["factor_median"] = statistics.median(r["factors"])
+        r["total_wall_s_median"] = statistics.median(r.pop("totals"))
+    return out, folder
 
 
 def bare_plant_factor(duration_s, repeat):
@@ -151,21 +173,24 @@ def main(argv=None):
            "load_average": os.getloadavg()}
     with tempfile.TemporaryDirectory(prefix="bench_hil_") as root:
         run_lockstep(Scenario(duration_s=0.2), folder=os.path.join(root, "warm"), progress=False, plots=False)
-        ls, ls_folder = lockstep_factor(root, args.duration, args.repeat)
-        vi, _ = lockstep_factor(root, args.duration, args.repeat, can_interface="virtual")
+        variants, ls_folder = lockstep_factors(root, args.duration, args.repeat)
+        ls = variants[VARIANTS[0][0]]
+        inline = variants[VARIANTS[1][0]]
+        vi = variants[VARIANTS[2][0]]
         bare = bare_plant_factor(args.duration, args.repeat)
-        res["lockstep"] = {"lockstep_pair": ls, "python_can_virtual": vi, "bare_plant": bare,
-                           "target_factor": TARGET_FACTOR,
+        res["lockstep"] = {"lockstep_pair": ls, "lockstep_pair_inline_logs": inline, "python_can_virtual": vi,
+                           "bare_plant": bare, "target_factor": TARGET_FACTOR,
+                           "ratio_lockstep_to_inline_logs": ls["factor_median"] / inline["factor_median"],
                            "ratio_lockstep_to_virtual": ls["factor_median"] / vi["factor_median"],
                            "ratio_lockstep_to_bare_plant": ls["factor_median"] / bare["factor_median"]}
-        print("\n(1) lock-step, %g s default scenario, median of %d" % (args.duration, args.repeat))
-        print("  %-34s %10s %12s" % ("", "factor", "vs target"))
-        for name, r in (("lock-step pair (whole stack)", ls), ("python-can virtual (whole stack)", vi),
-                        ("bare plant (no devices)", bare)):
-            print("  %-34s %9.1fx %11.2f" % (name, r["factor_median"], r["factor_median"] / TARGET_FACTOR))
-        print("  lock-step / virtual = %.2f, lock-step / bare plant = %.3f; start-up + run wall %.2f s"
-              % (res["lockstep"]["ratio_lockstep_to_virtual"], res["lockstep"]["ratio_lockstep_to_bare_plant"],
-                 ls["total_wall_s_median"]))
+        print("\n(1) lock-step, %g s default scenario, %d interleaved rounds" % (args.duration, args.repeat))
+        print("  %-34s %10s %8s %8s %10s" % ("", "median", "min", "max", "vs target"))
+        for name, r in list(variants.items()) + [("bare plant (no devices)", bare)]:
+            print("  %-34s %9.1fx %7.1fx %7.1fx %10.2f" % (name, r["factor_median"], min(r["factors"]),
+                                                         max(r["factors"]), r["factor_median"] / TARGET_FACTOR))
+        print("  lock-step / inline logs = %.2f, / virtual = %.2f, / bare plant = %.3f; start-up + run wall %.2f s"
+              % (res["lockstep"]["ratio_lockstep_to_inline_logs"], res["lockstep"]["ratio_lockstep_to_virtual"],
+                 res["lockstep"]["ratio_lockstep_to_bare_plant"], ls["total_wall_s_median"]))
 
         if not args.no_realtime:
             # a real-time run on a shared host can fault (overrun, start-up races): keep

@@ -237,7 +237,9 @@ class LockstepRig:
                 tap_frame(t_s, can_id, data, True)
                 notify(can_id, data, t_s)  # it takes its own copy
                 msg = recv(0)
-        self._send_drive_frames()
+        # the drive's answers (TPDOs at t_s) go out with what it sends while it runs
+        # to the next tick (heartbeats), in order and stamped with their own times: the
+        # controller reads nothing before the next tick either way
         brake_emu = self.brake_emu
         brake_emu.advance(self.clock.now)
         block = brake_emu.block_inserted

@@ -752,7 +752,11 @@ class Epos2Emulator:
             target = self.setpoint_mA if (state == cia402.OPERATION_ENABLED and self.mode == -3) else 0
             if self.runaway_mA is not None and state == cia402.OPERATION_ENABLED:
                 target = self.runaway_mA  # fault injection: the drive ignores its setpoint
-            target = max(-cfg.peak_current_mA, min(cfg.peak_current_mA, target))
+            peak = cfg.peak_current_mA
+            if target > peak:
+                target = peak
+            elif target < -peak:
+                target = -peak
             if dt != self._exp_dt:  # the substep rarely changes: reuse the loop's decay
                 self._exp_dt = dt
                 self._exp_gain = 1.0 - math.exp(-dt / cfg.current_tau_s)
