@@ -60,12 +60,11 @@ def _create(path, header):
         f.write(header)
 
 
-class InlineLogWriter:
-    """Formats and writes in the calling process (no second process)."""
+class _LogWriter:
+    """What both writers share: the sinks, created and checked here."""
 
     def __init__(self):
         self.sinks = []
-        self._files = []
         self.closed = False
 
     def sink(self, path, kind, arg=None, header=""):
@@ -75,8 +74,19 @@ class InlineLogWriter:
         _create(path, header)
         s = Sink(len(self.sinks), path, kind, arg)
         self.sinks.append(s)
-        self._files.append(open(path, "a", encoding="utf-8", newline="\n"))
+        self._open(s)
         return s
+
+
+class InlineLogWriter(_LogWriter):
+    """Formats and writes in the calling process (no second process)."""
+
+    def __init__(self):
+        super().__init__()
+        self._files = []
+
+    def _open(self, s):
+        self._files.append(open(s.path, "a", encoding="utf-8", newline="\n"))
 
     def flush(self):
         if self.closed:
@@ -101,24 +111,16 @@ class InlineLogWriter:
                 f.close()
 
 
-class ProcessLogWriter:
+class ProcessLogWriter(_LogWriter):
     """Formats and writes in a second process fed through a pipe."""
 
     def __init__(self):
-        self.sinks = []
-        self.closed = False
+        super().__init__()
         self._proc = subprocess.Popen([sys.executable, os.path.abspath(__file__)], stdin=subprocess.PIPE,
                                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, close_fds=True)
 
-    def sink(self, path, kind, arg=None, header=""):
-        """A new sink writing ``path`` (created now, with ``header``)."""
-        if kind not in KINDS:
-            raise ValueError("unknown log sink kind %r (one of %s)" % (kind, ", ".join(KINDS)))
-        _create(path, header)
-        s = Sink(len(self.sinks), path, kind, arg)
-        self.sinks.append(s)
-        self._send(("open", s.sid, path, kind, arg))
-        return s
+    def _open(self, s):
+        self._send(("open", s.sid, s.path, s.kind, s.arg))
 
     def flush(self):
         if self.closed:
