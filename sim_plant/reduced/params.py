@@ -3,20 +3,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_plant.physics.params import RobotParams
+
+_TABLE_I = RobotParams()  # the one place Table I's numbers are written
+
 
 @dataclass(frozen=True)
 class Params:
     """Planar model parameters; m = m_S + m_R moves with the body.
 
     m_S_kg, m_R_kg: body and flywheel mass; I_S_kgm2: body MoI about the CoM;
-    I_R_kgm2: flywheel MoI about its axle; g_m_per_s2: gravity.
+    I_R_kgm2: flywheel MoI about its axle; g_m_per_s2: gravity. The defaults are
+    Table I as ``sim_plant.physics.params.RobotParams`` holds it.
     """
 
-    m_S_kg: float = 0.974
-    m_R_kg: float = 0.431
-    I_S_kgm2: float = 3e-3
-    I_R_kgm2: float = 1.5e-3
-    g_m_per_s2: float = 9.81
+    m_S_kg: float = _TABLE_I.m_S_kg
+    m_R_kg: float = _TABLE_I.m_R_kg
+    I_S_kgm2: float = _TABLE_I.I_S_kgm2
+    I_R_kgm2: float = _TABLE_I.I_R_kgm2
+    g_m_per_s2: float = _TABLE_I.g_m_s2
 
     @property
     def m_kg(self):
