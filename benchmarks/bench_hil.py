@@ -2,7 +2,8 @@
 
 (1) lock-step, whole protocol stack at 1 kHz: realtime factor (simulated s / wall s of
     the hopping phase) of the default 6 s scenario, median of N interleaved rounds,
-    against the 20x target; baselines measured in the same process: the logs formatted
+    against the 20x target; baselines measured in the same rounds: everything
+    interpreted (``ROBBIT_ACCEL=0``, in a process of its own), the logs formatted
     inline instead of in the log writer process, python-can's own ``virtual``
     interface instead of the in-process lock-step pair, and the bare plant alone
     (Plant.advance per 1 ms, a bang-bang brake, no devices);
@@ -22,6 +23,7 @@ import json
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -29,6 +31,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import hil.realtime as hil_realtime  # noqa: E402
+from sim_plant import accel  # noqa: E402
 from hil.lockstep import run_lockstep  # noqa: E402
 from hil.realtime import brake_delays  # noqa: E402
 from hil.scenario import Scenario  # noqa: E402
@@ -43,16 +46,36 @@ def _timing(folder):
         return json.load(f)
 
 
-def lockstep_run_factor(folder, duration_s, log_writer="process", **kw):
-    """Realtime factor of one run (simulated s / wall s of the hopping phase)."""
-    _, summary = run_lockstep(Scenario(duration_s=duration_s, **kw), folder=folder, progress=False, plots=False,
-                              log_writer=log_writer)
+_INTERPRETED = """
+import json, sys
+sys.path.insert(0, %r)
+from hil.lockstep import run_lockstep
+from hil.scenario import Scenario
+from sim_plant import accel
+_, summary = run_lockstep(Scenario(duration_s=%r), folder=%r, progress=False, plots=False)
+assert set(accel.loaded().values()) == {"source"}, accel.loaded()
+print(json.dumps(summary["hops"]))
+"""
+
+
+def lockstep_run_factor(folder, duration_s, log_writer="process", interpreted=False, **kw):
+    """Realtime factor of one run (simulated s / wall s of the hopping phase).
+    ``interpreted``: in a process of its own with the compiled modules off."""
+    if interpreted:
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        out = subprocess.run([sys.executable, "-c", _INTERPRETED % (root, duration_s, folder)], check=True,
+                             capture_output=True, text=True, env=dict(os.environ, ROBBIT_ACCEL="0")).stdout
+        summary = {"hops": json.loads(out.splitlines()[-1])}
+    else:
+        _, summary = run_lockstep(Scenario(duration_s=duration_s, **kw), folder=folder, progress=False,
+                                  plots=False, log_writer=log_writer)
     t = _timing(folder)
     return duration_s / t["wall_s"], t["total_wall_s"], summary
 
 
-VARIANTS = (  # name, run_lockstep keywords
+VARIANTS = (  # name, lockstep_run_factor keywords
     ("lock-step pair (whole stack)", {}),
+    ("  same, interpreted (ROBBIT_ACCEL=0)", {"interpreted": True}),
     ("  same, logs written inline", {"log_writer": "inline"}),
     ("python-can virtual (whole stack)", {"can_interface": "virtual"}),
 )
@@ -174,12 +197,12 @@ def main(argv=None):
     with tempfile.TemporaryDirectory(prefix="bench_hil_") as root:
         run_lockstep(Scenario(duration_s=0.2), folder=os.path.join(root, "warm"), progress=False, plots=False)
         variants, ls_folder = lockstep_factors(root, args.duration, args.repeat)
-        ls = variants[VARIANTS[0][0]]
-        inline = variants[VARIANTS[1][0]]
-        vi = variants[VARIANTS[2][0]]
+        ls, interp, inline, vi = (variants[name] for name, _ in VARIANTS)
         bare = bare_plant_factor(args.duration, args.repeat)
-        res["lockstep"] = {"lockstep_pair": ls, "lockstep_pair_inline_logs": inline, "python_can_virtual": vi,
-                           "bare_plant": bare, "target_factor": TARGET_FACTOR,
+        res["lockstep"] = {"lockstep_pair": ls, "lockstep_pair_interpreted": interp,
+                           "lockstep_pair_inline_logs": inline, "python_can_virtual": vi,
+                           "bare_plant": bare, "target_factor": TARGET_FACTOR, "compiled_modules": accel.loaded(),
+                           "ratio_lockstep_to_interpreted": ls["factor_median"] / interp["factor_median"],
                            "ratio_lockstep_to_inline_logs": ls["factor_median"] / inline["factor_median"],
                            "ratio_lockstep_to_virtual": ls["factor_median"] / vi["factor_median"],
                            "ratio_lockstep_to_bare_plant": ls["factor_median"] / bare["factor_median"]}
@@ -188,9 +211,13 @@ def main(argv=None):
         for name, r in list(variants.items()) + [("bare plant (no devices)", bare)]:
             print("  %-34s %9.1fx %7.1fx %7.1fx %10.2f" % (name, r["factor_median"], min(r["factors"]),
                                                          max(r["factors"]), r["factor_median"] / TARGET_FACTOR))
-        print("  lock-step / inline logs = %.2f, / virtual = %.2f, / bare plant = %.3f; start-up + run wall %.2f s"
-              % (res["lockstep"]["ratio_lockstep_to_inline_logs"], res["lockstep"]["ratio_lockstep_to_virtual"],
-                 res["lockstep"]["ratio_lockstep_to_bare_plant"], ls["total_wall_s_median"]))
+        r = res["lockstep"]
+        print("  lock-step / interpreted = %.2f, / inline logs = %.2f, / virtual = %.2f, / bare plant = %.3f;"
+              " start-up + run wall %.2f s" % (r["ratio_lockstep_to_interpreted"], r["ratio_lockstep_to_inline_logs"],
+                                              r["ratio_lockstep_to_virtual"], r["ratio_lockstep_to_bare_plant"],
+                                              ls["total_wall_s_median"]))
+        compiled = sorted(n for n, st in r["compiled_modules"].items() if st == "compiled")
+        print("  compiled modules (sim_plant/accel.py): %s" % (", ".join(compiled) or "none: run robbit accel build"))
 
         if not args.no_realtime:
             # a real-time run on a shared host can fault (overrun, start-up races): keep

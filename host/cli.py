@@ -13,6 +13,7 @@ COMMAND_MODULES = (
     "host.commands.epos2",
     "host.commands.deploy",
     "host.commands.sweep",
+    "host.commands.accel",
 )
 
 

@@ -1,0 +1,32 @@
+"""`robbit accel build|status`: the compiled copies of the simulation's per-tick modules
+(``sim_plant.accel``). ``scripts/setup`` runs ``build``."""
+
+import sys
+
+
+def add_parsers(subparsers):
+    """Register `accel` on an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "accel", help="compile the simulation's per-tick modules (Cython), or show which load compiled",
+        description="build: compile the emulator and harness modules whose source has no compiled copy yet "
+                    "(about 40 s for all); status: which modules an import loads compiled, which from source. "
+                    "The firmware is never compiled. ROBBIT_ACCEL=0 runs everything interpreted.")
+    p.add_argument("action", choices=("build", "status"), nargs="?", default="status")
+    p.set_defaults(func=_run)
+
+
+def _run(args):
+    from sim_plant import accel
+
+    if args.action == "build":
+        try:
+            built = accel.build(log=lambda m: print(m, file=sys.stderr))
+        except accel.AccelBuildError as exc:
+            print("robbit accel: %s" % exc, file=sys.stderr)
+            return 1
+        print("accel: %d compiled now, %d up to date, in %s"
+              % (len(built), len(accel.ACCELERATED) - len(built), accel.cache_dir()))
+        return 0
+    for name, state in accel.status().items():
+        print("%-28s %s" % (name, state))
+    return 0
