@@ -11,8 +11,9 @@ current source, and from the source otherwise. An edited module is therefore nev
 shadowed by a stale build; it runs interpreted until the next ``build()``.
 
 The firmware is never compiled: the controller under test runs as the source the board
-runs. ``ROBBIT_ACCEL=0`` turns the hook off (everything interpreted); the recordings are
-the same byte for byte either way (``tests/test_accel.py``).
+runs. ``ROBBIT_ACCEL=0`` turns the hook off (everything interpreted, e.g. to step through
+the emulators in a debugger); the recordings are the same byte for byte either way
+(``tests/test_accel.py``).
 
     .venv/bin/robbit accel build     # compile what is missing or stale (scripts/setup does)
     .venv/bin/robbit accel status    # which modules an import loads compiled
@@ -126,7 +127,10 @@ def build(names=None, log=None, root=ROOT):
     except ImportError as exc:
         raise AccelBuildError("compiling needs Cython and setuptools (pip install -e '.[accel]'): %s" % exc)
     names = sorted(ACCELERATED if names is None else names)
-    os.makedirs(cache_dir(), exist_ok=True)
+    try:
+        os.makedirs(cache_dir(), exist_ok=True)
+    except OSError as exc:
+        raise AccelBuildError("cannot create %s: %s (set ROBBIT_ACCEL_DIR)" % (cache_dir(), exc)) from None
     built = []
     for name in names:
         src = source_path(name, root)
