@@ -58,7 +58,7 @@ print(json.dumps(summary["hops"]))
 """
 
 
-def lockstep_run_factor(folder, duration_s, log_writer="process", interpreted=False, **kw):
+def lockstep_run_factor(folder, duration_s, log_writer="auto", interpreted=False, **kw):
     """Realtime factor of one run (simulated s / wall s of the hopping phase).
     ``interpreted``: in a process of its own with the compiled modules off."""
     if interpreted:
@@ -186,6 +186,9 @@ def main(argv=None):
                     help="latency compensation values [ms]; ControllerConfig allows 0..50")
     ap.add_argument("--no-realtime", action="store_true")
     ap.add_argument("--rt-attempts", type=int, default=3, help="real-time runs tried until one has no fault")
+    ap.add_argument("--busy-core", action="store_true",
+                    help="section (1) with a busy-looping process pinned to the second CPU and the benchmark to "
+                         "the first: what a neighbour's load on this 2-core machine costs")
     ap.add_argument("--out", default=RESULTS)
     args = ap.parse_args(argv)
     cmd = ".venv/bin/python benchmarks/bench_hil.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -196,7 +199,15 @@ def main(argv=None):
            "load_average": os.getloadavg()}
     with tempfile.TemporaryDirectory(prefix="bench_hil_") as root:
         run_lockstep(Scenario(duration_s=0.2), folder=os.path.join(root, "warm"), progress=False, plots=False)
-        variants, ls_folder = lockstep_factors(root, args.duration, args.repeat)
+        spinner = _busy_core() if args.busy_core else None
+        try:
+            variants, ls_folder = lockstep_factors(root, args.duration, args.repeat)
+        finally:
+            if spinner is not None:
+                spinner.kill()
+                spinner.wait()
+                os.sched_setaffinity(0, spinner.affinity_before)
+        res["busy_core"] = bool(args.busy_core)
         ls, interp, inline, vi = (variants[name] for name, _ in VARIANTS)
         bare = bare_plant_factor(args.duration, args.repeat)
         res["lockstep"] = {"lockstep_pair": ls, "lockstep_pair_interpreted": interp,
@@ -206,7 +217,8 @@ def main(argv=None):
                            "ratio_lockstep_to_inline_logs": ls["factor_median"] / inline["factor_median"],
                            "ratio_lockstep_to_virtual": ls["factor_median"] / vi["factor_median"],
                            "ratio_lockstep_to_bare_plant": ls["factor_median"] / bare["factor_median"]}
-        print("\n(1) lock-step, %g s default scenario, %d interleaved rounds" % (args.duration, args.repeat))
+        print("\n(1) lock-step, %g s default scenario, %d interleaved rounds%s"
+              % (args.duration, args.repeat, ", the other CPU kept busy" if args.busy_core else ""))
         print("  %-34s %10s %8s %8s %10s" % ("", "median", "min", "max", "vs target"))
         for name, r in list(variants.items()) + [("bare plant (no devices)", bare)]:
             print("  %-34s %9.1fx %7.1fx %7.1fx %10.2f" % (name, r["factor_median"], min(r["factors"]),
@@ -269,6 +281,18 @@ def main(argv=None):
         f.write("\n")
     print("\nwrote %s" % args.out)
     return 0
+
+
+def _busy_core():
+    """A process looping on CPU 1 while this one (and what it starts) runs on CPU 0."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        raise SystemExit("--busy-core needs two CPUs, this process may use %s" % cpus)
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    os.sched_setaffinity(spinner.pid, {cpus[1]})
+    spinner.affinity_before = set(cpus)
+    os.sched_setaffinity(0, {cpus[0]})
+    return spinner
 
 
 def _f(v):

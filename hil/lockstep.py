@@ -97,13 +97,13 @@ def controller_config(sc):
 class LockstepRig:
     """Everything of one lock-step run, wired; ``run()`` executes the scenario."""
 
-    def __init__(self, sc, folder, session=None, log_writer="process"):
+    def __init__(self, sc, folder, session=None, log_writer="auto"):
         sc.validate()
         self.sc = sc
         self.folder = folder
         # first: a failure while wiring is recorded too. The per-tick logs (ticks, plant,
         # CAN) are handed to the log writer every 100 ticks (virtual time: a killed
-        # simulation loses at most its last 100 ms); by default a second process
+        # simulation loses at most its last 100 ms); with two CPUs a second process
         # formats and writes them, off this loop's core
         self.log_writer = make_log_writer(log_writer)
         try:
@@ -470,10 +470,11 @@ def _progress_line(t_s, total_s, x_m, hops):
     sys.stderr.flush()
 
 
-def run_lockstep(sc, out_root="runs", folder=None, progress=True, plots=True, log_writer="process"):
+def run_lockstep(sc, out_root="runs", folder=None, progress=True, plots=True, log_writer="auto"):
     """Run ``sc`` in lock-step; returns (folder, summary). Everything recorded so far
     stays readable in ``folder`` if the run fails; the failure is re-raised.
-    ``log_writer``: "process" (the logs are formatted in a second process) or "inline"."""
+    ``log_writer``: "process" (the logs are formatted in a second process), "inline",
+    or "auto" (a second process where two CPUs are usable)."""
     sc = sc.validate() if isinstance(sc, Scenario) else sc
     if folder is None:
         folder = new_run_folder(out_root, sc.label())

@@ -167,13 +167,25 @@ class ProcessLogWriter(_LogWriter):
             raise LogWriterError("log writer gone (exit %s): %s" % (code, err.strip()[-2000:] or exc)) from exc
 
 
-def make_log_writer(mode="process"):
-    """``"process"`` (a second process) or ``"inline"`` (this one)."""
+def usable_cpus():
+    """CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def make_log_writer(mode="auto"):
+    """``"process"`` (a second process), ``"inline"`` (this one) or ``"auto"``: a second
+    process where this one may use two CPUs or more (on one, it would only take turns
+    with the simulation)."""
+    if mode == "auto":
+        mode = "process" if usable_cpus() >= 2 else "inline"
     if mode == "process":
         return ProcessLogWriter()
     if mode == "inline":
         return InlineLogWriter()
-    raise ValueError("log writer mode must be 'process' or 'inline', got %r" % (mode,))
+    raise ValueError("log writer mode must be 'auto', 'process' or 'inline', got %r" % (mode,))
 
 
 def _serve(inp):

@@ -68,8 +68,19 @@ def test_a_bad_sink_is_refused_at_once_and_the_writer_still_closes(tmp_path):
     s.records.append((1,))
     w.close()
     assert _read(str(tmp_path), "ok.csv") == "a\n1\n"
-    with pytest.raises(ValueError, match="'process' or 'inline'"):
+    with pytest.raises(ValueError, match="'auto', 'process' or 'inline'"):
         make_log_writer("thread")
+
+
+def test_auto_writes_inline_on_one_cpu(monkeypatch):
+    import hil.log_writer as lw
+
+    monkeypatch.setattr(lw, "usable_cpus", lambda: 1)
+    assert isinstance(make_log_writer("auto"), InlineLogWriter)
+    monkeypatch.setattr(lw, "usable_cpus", lambda: 2)
+    w = make_log_writer("auto")
+    assert isinstance(w, ProcessLogWriter)
+    w.close()
 
 
 def test_a_writer_that_dies_is_a_clear_error(tmp_path):
