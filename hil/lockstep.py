@@ -33,7 +33,7 @@ from hil.can_tap import CanTap
 from hil.faults import make_fault
 from hil.lockstep_bus import lockstep_pair
 from hil.log_writer import make_log_writer
-from hil.recording import RunRecorder, new_run_folder, write_json_atomic
+from hil.recording import RunRecorder, close_all, new_run_folder, write_json_atomic
 from hil.scenario import Scenario, make_shape
 from hil.summary import summarize
 from host.ports.can_port import CanBusPort
@@ -451,18 +451,12 @@ class LockstepRig:
         return summary, timing
 
     def close(self):
-        """Close every file and bus that was opened (also after a failed wiring); the
-        log writer last, once it has everything."""
-        try:
-            self.rec.close()
-            for f in (self.tap, self._brake_log):
-                if f is not None:
-                    f.close()
-            for bus in (self.ctl_bus, self.emu_bus):
-                if bus is not None:
-                    bus.shutdown()
-        finally:
-            self.log_writer.close()
+        """Close every file and bus that was opened (also after a failed wiring), each
+        even if another fails; the log writer last, once it has everything."""
+        close_all([self.rec.close]
+                  + [f.close for f in (self.tap, self._brake_log) if f is not None]
+                  + [bus.shutdown for bus in (self.ctl_bus, self.emu_bus) if bus is not None]
+                  + [self.log_writer.close])
 
 
 def _progress_line(t_s, total_s, x_m, hops):

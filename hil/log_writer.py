@@ -21,6 +21,7 @@ the next ``flush()`` raises ``LogWriterError`` with what it printed.
 
 import os
 import pickle
+import signal
 import subprocess
 import sys
 
@@ -71,6 +72,7 @@ class _LogWriter:
         """A new sink writing ``path`` (created now, with ``header``)."""
         if kind not in KINDS:
             raise ValueError("unknown log sink kind %r (one of %s)" % (kind, ", ".join(KINDS)))
+        path = os.path.abspath(path)  # the writer process must open this file whatever our cwd later
         _create(path, header)
         s = Sink(len(self.sinks), path, kind, arg)
         self.sinks.append(s)
@@ -141,30 +143,44 @@ class ProcessLogWriter(_LogWriter):
             self._send(("close",))
         finally:
             self.closed = True
-            try:
-                self._proc.stdin.close()
-            except OSError:
-                pass
-            err = self._proc.stderr.read().decode("utf-8", "replace")
-            self._proc.stderr.close()
-            code = self._proc.wait()
+            code, err = self._reap()
         if code != 0:
             raise LogWriterError("log writer exited with %d: %s" % (code, err.strip()[-2000:]))
 
+    def _reap(self):
+        """Close the pipes, wait for the writer; (exit code, what it printed)."""
+        proc = self._proc
+        try:
+            proc.stdin.close()
+        except OSError:
+            pass  # a broken pipe with data still buffered
+        err = ""
+        if not proc.stderr.closed:
+            err = proc.stderr.read().decode("utf-8", "replace")
+            proc.stderr.close()
+        return proc.wait(), err
+
     def _send(self, msg):
+        # a Ctrl-C in the middle of a pickle would leave the writer a torn message and
+        # lose the rest of the run's logs: SIGINT waits until the message is whole
+        masked = _mask_sigint()
         try:
             pickle.dump(msg, self._proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
             self._proc.stdin.flush()
         except (BrokenPipeError, OSError) as exc:
             self.closed = True
-            code = self._proc.wait()
-            err = self._proc.stderr.read().decode("utf-8", "replace")
-            for pipe in (self._proc.stdin, self._proc.stderr):
-                try:
-                    pipe.close()
-                except OSError:
-                    pass
+            code, err = self._reap()
             raise LogWriterError("log writer gone (exit %s): %s" % (code, err.strip()[-2000:] or exc)) from exc
+        finally:
+            if masked:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def _mask_sigint():
+    """Block SIGINT in this thread if it is not blocked already; True if it was blocked now."""
+    if not hasattr(signal, "pthread_sigmask"):
+        return False
+    return signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
 
 
 def usable_cpus():
@@ -190,8 +206,6 @@ def make_log_writer(mode="auto"):
 
 def _serve(inp):
     """The writer process: read messages until "close" or the end of the pipe."""
-    import signal
-
     # a Ctrl-C in the terminal reaches the whole process group: the harness handles
     # it and closes the pipe, and this process must not die before writing all it got
     signal.signal(signal.SIGINT, signal.SIG_IGN)

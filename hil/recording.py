@@ -153,8 +153,20 @@ class RunRecorder:
         self._events.write(json.dumps(fields, sort_keys=True) + "\n")
 
     def close(self):
-        for table in (self.ticks, self.plant, self.hops):
-            if table is not None:
-                table.close()
-        if not self._events.closed:
-            self._events.close()
+        """Close every table and the events file; each is closed even if another fails,
+        and the first failure is raised afterwards."""
+        close_all([table.close for table in (self.ticks, self.plant, self.hops) if table is not None]
+                  + [self._events.close])
+
+
+def close_all(closers):
+    """Call every closer; re-raise the first exception once all have run."""
+    first = None
+    for close in closers:
+        try:
+            close()
+        except BaseException as exc:  # re-raised below, once the rest are closed
+            if first is None:
+                first = exc
+    if first is not None:
+        raise first

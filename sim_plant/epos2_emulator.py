@@ -518,12 +518,15 @@ class Epos2Emulator:
 
     # -- CiA 402 ---------------------------------------------------------------------
     def _apply_controlword(self, cw):
-        # RPDO1 brings the same word every millisecond: the transitions are idempotent
-        # (a word applied in the state it led to changes nothing), so skip the repeat
+        # RPDO1 brings the same word every millisecond. A word that changed nothing when
+        # it was last applied, in the state it left, changes nothing again: skip it. (A
+        # word that did change the state is applied again in full: in FAULT only bit 7
+        # counts, so 0x86 resets the fault and only its repeat shuts down.)
         if cw == self.controlword and self.state == self._cw_result:
             return
+        before = self.state
         self._controlword_transition(cw)
-        self._cw_result = self.state
+        self._cw_result = self.state if self.state == before else None
 
     def _controlword_transition(self, cw):
         prev = self.controlword

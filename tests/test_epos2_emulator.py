@@ -142,3 +142,28 @@ def test_sync_tpdo_carries_the_sample_of_that_instant():
         out += [d for _, i, d in emu.take_frames() if i == 0x181]
     assert len(out) == 2  # transmission type 2: every second SYNC
     assert all(d[:2] == b"\x37\x01" and int.from_bytes(d[2:4], "little", signed=True) == -400 for d in out)
+
+
+def test_a_repeated_controlword_after_a_fault_reset_is_applied_again():
+    """RPDO1 repeats the controlword every cycle. In FAULT only bit 7 counts, so 0x86
+    resets the fault (-> switch-on disabled) and its repeat shuts down (-> ready to
+    switch on); skipping a repeat is right only after a word that changed nothing."""
+    emu = Epos2Emulator()
+    emu.notify(0, b"\x01\x01", 0.001)  # default RPDO1 [6040], type 255: applies at once
+    states = []
+    t = 0.002
+    for cw in (0x06, 0x07, 0x0F, 0x0F, None, 0x86, 0x86, 0x86, 0x8F, 0x8F, 0x0F):
+        t += 0.001
+        if cw is None:
+            emu.inject_fault(0x2310)
+            emu.advance(t + 0.01)
+            t += 0.01
+            states.append(emu.state)
+            continue
+        emu.notify(0x201, cw.to_bytes(2, "little"), t)
+        states.append(emu.state)
+    S = cia402
+    assert states == [S.READY_TO_SWITCH_ON, S.SWITCHED_ON, S.OPERATION_ENABLED, S.OPERATION_ENABLED, S.FAULT,
+                      S.SWITCH_ON_DISABLED, S.READY_TO_SWITCH_ON, S.READY_TO_SWITCH_ON, S.OPERATION_ENABLED,
+                      S.OPERATION_ENABLED, S.OPERATION_ENABLED]
+    assert emu.internal_errors == 0

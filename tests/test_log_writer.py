@@ -83,6 +83,44 @@ def test_auto_writes_inline_on_one_cpu(monkeypatch):
     w.close()
 
 
+def test_closing_after_the_writer_died_is_a_clear_error(tmp_path):
+    w = ProcessLogWriter()
+    s = w.sink(str(tmp_path / "a.csv"), "csv")
+    s.records.append((1, 2))
+    w._proc.kill()
+    w._proc.wait()
+    with pytest.raises(LogWriterError, match="log writer gone"):
+        w.close()
+
+
+def test_a_rig_whose_writer_died_still_closes_every_file_and_bus(tmp_path):
+    from hil.lockstep import LockstepRig
+    from hil.scenario import Scenario
+
+    rig = LockstepRig(Scenario(duration_s=0.5), str(tmp_path), log_writer="process")
+    rig.rec.ticks.append((0.0,) + (0,) * 8)
+    rig.log_writer._proc.kill()
+    rig.log_writer._proc.wait()
+    shut = []
+    for bus in (rig.ctl_bus, rig.emu_bus):
+        real = bus.shutdown
+        bus.shutdown = (lambda real=real, bus=bus: (shut.append(bus), real()))
+    with pytest.raises(LogWriterError):
+        rig.close()
+    assert rig.rec._events.closed and rig.rec.hops._f.closed and rig._brake_log.closed
+    assert len(shut) == 2
+
+
+def test_sink_paths_do_not_depend_on_the_working_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    w = ProcessLogWriter()
+    s = w.sink("rel.csv", "csv", header="a\n")
+    monkeypatch.chdir("/")
+    s.records.append((7,))
+    w.close()
+    assert _read(str(tmp_path), "rel.csv") == "a\n7\n"
+
+
 def test_a_writer_that_dies_is_a_clear_error(tmp_path):
     w = ProcessLogWriter()
     s = w.sink(str(tmp_path / "a.csv"), "csv")
