@@ -65,12 +65,22 @@ def brake_delays(ticks_csv, t0_abs_s, engagements_abs_s):
     return delays
 
 
+def _controller_started(events_path):
+    """True once the controller's events.jsonl has its ``start`` line (its run began)."""
+    try:
+        with open(events_path, encoding="utf-8") as f:
+            return any('"kind": "start"' in line for line in f)
+    except OSError:
+        return False
+
+
 def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True, step_s=1e-3,
                      kill_controller_at_s=None, after_kill_s=0.5, kill_signal=signal.SIGKILL):
     """Run ``sc`` in real time; returns (folder, summary).
 
     ``kill_controller_at_s``: send ``kill_signal`` to the controller process that long
-    after it started (the hopping phase starts about 0.3 s later) and keep the plant
+    into its run (after its pre-flight, from the ``start`` line of its events: how long
+    start-up and pre-flight take varies with the machine's load) and keep the plant
     running for ``after_kill_s``; returns (folder, report) with the time until the
     drive was safe. SIGKILL: the drive must end the torque by itself (its heartbeat
     consumer); SIGTERM / SIGINT: the controller makes it safe on its way out.
@@ -113,15 +123,26 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
     next_step = t0
     killed_at = None
     kill_report = None
+    run_started_at = None  # when the controller's events said "start" (s since launch)
+    next_start_check = 0.0
+    ctl_events = os.path.join(ctl_folder, "events.jsonl")
     try:
         while proc.poll() is None or (killed_at is not None and time.monotonic() - t0 < killed_at + after_kill_s):
-            if kill_controller_at_s is not None and killed_at is None and time.monotonic() - t0 >= kill_controller_at_s:
-                proc.send_signal(kill_signal)
-                killed_at = time.monotonic() - t0
-                kill_report = {"signal": signal.Signals(kill_signal).name, "killed_at_s": round(killed_at, 4),
-                               "drive_safe_after_ms": None, "current_at_kill_mA": round(drive_emu._current_mA, 1),
-                               "drive_enabled_at_kill": drive_emu.state == cia402.OPERATION_ENABLED}
-                rec.event(killed_at, "controller_killed")
+            if kill_controller_at_s is not None and killed_at is None:
+                elapsed = time.monotonic() - t0
+                if run_started_at is None and elapsed >= next_start_check:
+                    next_start_check = elapsed + 0.01  # a file read every 10 ms, not every step
+                    if _controller_started(ctl_events):
+                        run_started_at = elapsed
+                if run_started_at is not None and elapsed >= run_started_at + kill_controller_at_s:
+                    proc.send_signal(kill_signal)
+                    killed_at = time.monotonic() - t0
+                    kill_report = {"signal": signal.Signals(kill_signal).name, "killed_at_s": round(killed_at, 4),
+                                   "run_started_at_s": round(run_started_at, 4),
+                                   "drive_safe_after_ms": None,
+                                   "current_at_kill_mA": round(drive_emu._current_mA, 1),
+                                   "drive_enabled_at_kill": drive_emu.state == cia402.OPERATION_ENABLED}
+                    rec.event(killed_at, "controller_killed")
             next_step += step_s
             delay = next_step - time.monotonic()
             if delay > 0:
@@ -162,6 +183,9 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
         rec.close()
         adapter.close()
         brake.close()
+    if kill_controller_at_s is not None and killed_at is None:
+        raise RuntimeError("the controller process ended (exit %s) before it had run %.2f s: nothing was killed; "
+                           "see %s" % (proc.returncode, kill_controller_at_s, os.path.join(folder, "controller.log")))
     if killed_at is not None:
         with brake.lock:
             kill_report["brake_block_inserted_at_end"] = bool(brake.emu.block_inserted)

@@ -29,7 +29,7 @@ HEARTBEAT_BOUND_MS = 50 + 2 * 10 + 5  # consumer timeout + two producer periods 
 def _stopped_run(tmp_path, sig):
     for attempt in range(3):
         folder, report = run_realtime_hil(Scenario(duration_s=3.0, seed=attempt), out_root=str(tmp_path),
-                                          plots=False, kill_controller_at_s=1.6, kill_signal=sig)
+                                          plots=False, kill_controller_at_s=1.0, kill_signal=sig)
         if report["drive_enabled_at_kill"]:
             return folder, report
     pytest.skip("controller faulted before the signal in 3 real-time attempts: machine too loaded (%r)" % report)
