@@ -324,12 +324,18 @@ class BrakeEmulator:
     # -- reset and faults ----------------------------------------------------------
 
     def reset(self):
-        """DTR toggle / power-up: everything lost, READY after ``boot_delay_us``."""
+        """DTR toggle / power-up: everything lost, READY after ``boot_delay_us``.
+
+        What the board had sent but the host had not read dies with it too: a port
+        opened just as an earlier boot finished must see one READY, this boot's, and
+        not that earlier one followed by a second that looks like a spurious reset."""
         self.resets += 1
         self._reset_t = self.t_us
         self._ready_t = self.t_us + self.boot_delay_us
         self.booting = True
         self._in.clear()
+        self._out.clear()
+        self.core.out.clear()
         self._run_to(self.t_us)
 
     @property

@@ -346,3 +346,42 @@ def test_client_sets_only_the_brake_fields_of_the_real_measurement():
         rig.client.poll(now, meas)
     assert meas.brake_engaged == 1 and meas.brake_fault == 0
     assert {k: v for k, v in vars(meas).items() if not k.startswith("brake_")} == before
+
+
+def _types(data):
+    p = P.FrameParser()
+    out = []
+    for b in data:
+        p.push(b)
+        while p.next_frame():
+            out.append(p.msg_type)
+    return out
+
+
+@pytest.mark.parametrize("reset_after_us", [-1, 0, 1, 5000])
+def test_a_reset_drops_what_the_board_had_not_delivered(reset_after_us):
+    """The port opened (DTR reset) just as the power-up boot finished: the host must see
+    one READY, the new boot's, not the old one and then a second that looks like a
+    spurious board reset (a real-time pre-flight failed that way)."""
+    emu = BrakeEmulator(boot_delay_us=200000, start_us=0)
+    emu.advance(200000 + reset_after_us)  # the power-up READY is out, or just about to be
+    emu.reset()
+    emu.advance(200000 + reset_after_us + 250000)
+    assert _types(emu.drain()) == [P.T_READY]
+    assert emu.resets == 2
+
+
+def test_a_client_that_opens_as_the_first_boot_ends_sees_no_reset_fault():
+    """The same race end to end: the client begins (port open, board reset) at the very
+    instant the power-up boot ends; it gets READY once and no fault."""
+    rig = Rig(boot_delay_us=200000)
+    rig.clock.advance_us(200000)
+    rig.emu.advance(rig.now)  # the power-up READY is waiting, unread
+    rig.emu.reset()
+    rig.client.begin(rig.now)
+    meas = Meas()
+    for _ in range(400):
+        rig.clock.advance_us(TICK_US)
+        rig.emu.advance(rig.now)
+        rig.client.poll(rig.now, meas)
+    assert rig.client.ready and meas.brake_fault == codes.FAULT_NONE
