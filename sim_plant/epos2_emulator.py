@@ -176,8 +176,6 @@ class Epos2Emulator:
         self._od_cache = {}
         self._exp_dt = None
         self._exp_gain = 0.0
-        self._shaft_seen = None
-        self._shaft_advance = None
         self.runaway_mA = None  # fault injection: current driven whatever the setpoint
         self.network.add_node(self.node)
         # our own gated NMT and SDO handling replaces the library's subscriptions
@@ -288,10 +286,7 @@ class Epos2Emulator:
     # -- frames in -------------------------------------------------------------------
     def notify(self, can_id, data, t_s):
         """Feed one frame received at ``t_s`` (virtual time advances to it first)."""
-        if self.now_s < t_s - 1e-12:
-            self.advance(t_s)
-        elif self._od_cache.get(-10) != []:
-            self._event_tpdos()  # what advance(t_s) does when no time passes (if any are event-driven)
+        self.advance(t_s)
         if self.silent:
             return
         self.frames_in += 1
@@ -367,9 +362,7 @@ class Epos2Emulator:
     def _cyclic_routes(self):
         """COB-ID -> RPDO number, or -1 for SYNC, of the frames ``notify`` takes the short
         way in OPERATIONAL; the same outcome as the general dispatch, cached with the OD."""
-        routes = {}
-        for cob, n in self._rpdo_number(-1, all_numbers=True).items():
-            routes[cob] = n
+        routes = dict(self._rpdo_numbers())
         routes[self._od(0x1005, 0) & 0x7FF] = -1  # SYNC is tested before the RPDOs
         for cob in list(routes):  # NMT, SDO and heartbeats keep the general dispatch
             if cob == 0 or cob == 0x600 + self.node_id or 0x701 <= cob <= 0x77F:
@@ -377,7 +370,10 @@ class Epos2Emulator:
         self._od_cache[-30] = routes
         return routes
 
-    def _rpdo_number(self, can_id, all_numbers=False):
+    def _rpdo_number(self, can_id):
+        return self._rpdo_numbers().get(can_id)
+
+    def _rpdo_numbers(self):
         numbers = self._od_cache.get(-12)
         if numbers is None:  # COB-ID -> RPDO number of the enabled RPDOs, until the OD changes
             numbers = {}
@@ -386,7 +382,7 @@ class Epos2Emulator:
                 if not cob & 0x80000000:
                     numbers[cob & 0x7FF] = n
             self._od_cache[-12] = numbers
-        return numbers if all_numbers else numbers.get(can_id)
+        return numbers
 
     def _on_heartbeat(self, can_id, data):
         value = self._od(0x1016, 1)
@@ -431,10 +427,8 @@ class Epos2Emulator:
                     self.ignored_frames += 1
 
     def _on_sync(self):
-        pending = self._pending_rpdo
-        if pending:
-            for n in sorted(pending):
-                self._apply_rpdo(pending.pop(n))
+        for n in sorted(self._pending_rpdo):
+            self._apply_rpdo(self._pending_rpdo.pop(n))
         synced = self._od_cache.get(-11)
         if synced is None:  # the enabled synchronous TPDOs (n, COB-ID, type), until the OD changes
             synced = []
@@ -474,8 +468,6 @@ class Epos2Emulator:
         entries, whole, readers = layout
         if whole is not None:
             # every entry a computed integer: one pack of what their readers give
-            if len(readers) == 2:  # Robbit's TPDOs
-                return whole.pack(readers[0](), readers[1]())
             return whole.pack(*[read() for read in readers])
         out = bytearray()
         on_read = self._on_read
@@ -609,10 +601,8 @@ class Epos2Emulator:
         reader = _READERS.get(index)
         return None if reader is None else reader(self)
 
-    # the objects the drive computes on every read (the TPDO contents among them)
-    def _read_statusword(self):
-        return STATUSWORD[self.state]
-
+    # the objects the drive computes on every read (the TPDO contents among them;
+    # the statusword is the ``statusword`` property)
     def _read_mode(self):
         return self.mode
 
@@ -738,11 +728,7 @@ class Epos2Emulator:
 
     def _step_model(self, dt):
         cfg = self.cfg
-        shaft = self.shaft
-        if shaft is not self._shaft_seen:  # the shaft may be swapped; look its advance up once
-            self._shaft_seen = shaft
-            self._shaft_advance = getattr(shaft, "advance", None)
-        shaft_advance = self._shaft_advance
+        shaft_advance = getattr(self.shaft, "advance", None)
         if self.silent:
             if shaft_advance is not None:
                 shaft_advance(dt)
@@ -750,7 +736,6 @@ class Epos2Emulator:
         if self._boot_at_s is not None and self.now_s >= self._boot_at_s:
             self._boot()
         state = self.state
-        cache = self._od_cache
         if state == cia402.OPERATION_ENABLED or state == cia402.QUICK_STOP_ACTIVE:
             target = self.setpoint_mA if (state == cia402.OPERATION_ENABLED and self.mode == -3) else 0
             if self.runaway_mA is not None and state == cia402.OPERATION_ENABLED:
@@ -764,10 +749,7 @@ class Epos2Emulator:
                 self._exp_dt = dt
                 self._exp_gain = 1.0 - math.exp(-dt / cfg.current_tau_s)
             self._current_mA += (target - self._current_mA) * self._exp_gain
-            limit = cache.get(0x641002)  # 0x6410:02, the output current limit
-            if limit is None:
-                limit = self._od(0x6410, 2)
-            if abs(self._current_mA) > limit:
+            if abs(self._current_mA) > self._od(0x6410, 2):
                 self._oc_time_s += dt
                 if self._oc_time_s > cfg.overcurrent_time_s:
                     self.raise_fault(EMCY_OVERCURRENT)
@@ -776,9 +758,7 @@ class Epos2Emulator:
         else:
             self._current_mA = 0.0
             self._oc_time_s = 0.0
-        torque = cfg.kt_Nm_per_A * self._current_mA / 1000.0  # as _set_torque
-        shaft.motor_torque_Nm = torque
-        shaft.flywheel_torque_Nm = cfg.gear * torque
+        self._set_torque()
         if shaft_advance is not None:
             shaft_advance(dt)
         now = self.now_s
@@ -798,10 +778,7 @@ class Epos2Emulator:
             period = self._hb_period_s()
             self._next_hb_s = self._next_hb_s + period if period else None
         if self._consumer_last_s is not None:
-            consumer = cache.get(0x101601)  # 0x1016:01, node << 16 | time in ms
-            if consumer is None:
-                consumer = self._od(0x1016, 1)
-            time_ms = consumer & 0xFFFF
+            time_ms = self._od(0x1016, 1) & 0xFFFF
             if time_ms and now - self._consumer_last_s > time_ms / 1000.0:
                 self._consumer_last_s = None
                 self.raise_fault(EMCY_HEARTBEAT)
@@ -831,7 +808,7 @@ class Epos2Emulator:
 
 
 _READERS.update({
-    0x6041: Epos2Emulator._read_statusword,
+    0x6041: Epos2Emulator.statusword.fget,
     0x6061: Epos2Emulator._read_mode,
     0x6064: Epos2Emulator._read_position,
     0x606C: Epos2Emulator._read_velocity,
