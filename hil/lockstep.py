@@ -41,7 +41,6 @@ from host.ports.serial_port import RecordingBytePort
 from sim_plant.brake_emulator import BrakeEmulator, EmulatorBytePort, ServoParams
 from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
 from sim_plant.physics import Plant, RobotParams
-from sim_plant.physics.kernel import S_PHI as _S_PHI, S_PHIR as _S_PHIR
 
 
 class StartUpError(RuntimeError):
@@ -55,7 +54,6 @@ class PlantShaft:
 
     def __init__(self, plant):
         self.plant = plant
-        self._s = plant._s
         self.motor_torque_Nm = 0.0
         self.flywheel_torque_Nm = 0.0
         self.frozen_angle_rad = None
@@ -65,8 +63,7 @@ class PlantShaft:
     def rel_angle_rad(self):
         if self.frozen_angle_rad is not None:
             return self.frozen_angle_rad
-        s = self._s  # Plant.rel_angle_rad, read straight from its state (every tick)
-        return float(s[_S_PHIR] - s[_S_PHI]) + self.angle_offset_rad
+        return self.plant.rel_angle_rad + self.angle_offset_rad
 
     @property
     def rel_speed_rad_s(self):
@@ -370,7 +367,6 @@ class LockstepRig:
         last_state = None
         loop_tick, rec_tick, pump, advance_time = self.loop.tick, self.rec.tick, self._pump_devices, self.time.advance
         period_us = self.period_us
-        details = self.plant.engagement_details  # appended to in place by the plant
         wall_hop0 = time.perf_counter()
         for k in range(n_ticks + 1):
             t_rel_us = self.time.us - self.t0_us
@@ -404,8 +400,7 @@ class LockstepRig:
                     if first_fault is None and injected_us is not None:
                         first_fault = (t_rel_us, fault["fault"])
                 last_state = out.state
-            if t_rel_us >= self._next_plant_us or len(details) > self._eng_seen:
-                self._record_plant(t_rel_us)
+            self._record_plant(t_rel_us)
             if k == n_ticks:
                 break
             pump()

@@ -303,12 +303,10 @@ class BrakeEmulator:
         if self.hung:
             self.core.out.clear()
             return
-        core = self.core
         if not self.booting:
-            core.update((self.t_us - self._reset_t) & _U32)  # _board_us, once per control tick
-        if core.out:
-            self._out += core.out
-            core.out.clear()
+            self.core.update(self._board_us(self.t_us))
+        self._out += self.core.out
+        self.core.out.clear()
 
     def feed(self, data):
         """Bytes from the host, arriving now (at the last ``advance`` time)."""
@@ -366,8 +364,7 @@ class BrakeEmulator:
         """True while the block is in the gap (the plant stops the pins then)."""
         if self.booting:
             return False
-        core = self.core
-        return core.inserted(core.position_mdeg((self.t_us - self._reset_t) & _U32))
+        return self.core.inserted(self.core.position_mdeg(self._board_us(self.t_us)))
 
 
 class EmulatorBytePort:

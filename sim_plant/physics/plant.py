@@ -22,9 +22,6 @@ Engagement = namedtuple(
     "Engagement",
     "t_s impulse_Nms rel_speed_before_rad_s ideal_impulse_Nms brake_impulse_Nms")
 
-_S_T = K.S_T
-_kernel_advance = K.advance
-
 STATE_KEYS = ("x", "y", "phi", "phi_R", "dx", "dy", "dphi", "dphi_R")
 _STATE_IDX = (K.S_X, K.S_Y, K.S_PHI, K.S_PHIR, K.S_DX, K.S_DY, K.S_DPHI, K.S_DPHIR)
 
@@ -107,23 +104,17 @@ class Plant:
         Whole substeps of dt_s; a remainder is carried to the next call, so
         the plant time never drifts from the sum of the durations.
         """
-        try:  # once per control tick: the checks of _is_finite, inlined
-            ok = math.isfinite(duration_s) and 0.0 <= duration_s <= MAX_ADVANCE_S
-        except TypeError:
-            ok = False
-        if not ok:
+        if not _is_finite(duration_s) or not 0.0 <= duration_s <= MAX_ADVANCE_S:
             raise PlantInputError("duration_s must be within [0, %g] s, got %r"
                                   % (MAX_ADVANCE_S, duration_s))
         if not _is_finite(motor_torque_Nm):
             raise PlantInputError("motor_torque_Nm must be finite, got %r" % (motor_torque_Nm,))
         s = self._s
         self._t_goal_s += duration_s
-        n = int((self._t_goal_s - s.item(_S_T)) / self.dt_s + 1e-6)  # item(): a float, not a numpy scalar
+        n = int((self._t_goal_s - s[K.S_T]) / self.dt_s + 1e-6)
         if n <= 0:
             return
-        ne = _kernel_advance(s, self._p, self._tab, float(motor_torque_Nm), n, self._eng)
-        if ne == 0:
-            return
+        ne = K.advance(s, self._p, self._tab, float(motor_torque_Nm), n, self._eng)
         if ne < 0:
             raise PlantDivergedError("plant state became non-finite near t=%.6f s" % s[K.S_T])
         for k in range(min(ne, self._eng.shape[0])):
