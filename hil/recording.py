@@ -121,26 +121,14 @@ class RunRecorder:
             self.ticks = CsvTable(ticks_path, TICK_COLUMNS, tick_format, line_buffered=line_buffered)
             self.plant = (CsvTable(plant_path, PLANT_COLUMNS, line_buffered=line_buffered)
                           if with_plant else None)
-            self.tick = self._tick_to_file
         else:
             self.ticks = SinkTable(writer, ticks_path, TICK_COLUMNS, tick_format)
             self.plant = SinkTable(writer, plant_path, PLANT_COLUMNS) if with_plant else None
-            self._tick_append = self.ticks._append
-            self.tick = self._tick_to_writer
         self.hops = CsvTable(os.path.join(folder, "hops.csv"), HOP_COLUMNS) if with_plant else None
         self._events = open(os.path.join(folder, "events.jsonl"), "w", buffering=1, encoding="utf-8")
 
-    # tick(t_s, rec): one row of ``ticks`` from a controller TickRecord, once per
-    # control tick; set per instance to one of these two
-    def _tick_to_file(self, t_s, rec):
-        # once per control tick: the row format of ``ticks`` without append()'s checks
-        table = self.ticks
-        table._f.write(table.row_format % (t_s, rec.state, rec.velocity_rpm, rec.statusword, rec.torque_uNm,
-                                           rec.current_mA, rec.brake, rec.impulse_uNms, rec.fault))
-        table.rows += 1
-
-    def _tick_to_writer(self, t_s, rec):
-        self._tick_append((t_s, rec.state, rec.velocity_rpm, rec.statusword, rec.torque_uNm,
+    def tick(self, t_s, rec):
+        self.ticks.append((t_s, rec.state, rec.velocity_rpm, rec.statusword, rec.torque_uNm,
                            rec.current_mA, rec.brake, rec.impulse_uNms, rec.fault))
 
     def flush(self):
