@@ -196,15 +196,21 @@ def test_can_log_replays_and_carries_the_cycle_frames(default_run):
     assert all(m.is_rx for m in msgs if m.arbitration_id in (0x181, 0x701))
 
 
+def _frames_by_run_time(folder, cob, layout):
+    """{us since the run start: fields} of the frames with COB-ID ``cob`` in can.log,
+    each exactly the size of struct ``layout``."""
+    t0_us = start_offset_us(folder)
+    out = {}
+    for m in can.LogReader(os.path.join(folder, "can.log")):
+        if m.arbitration_id == cob:
+            assert m.dlc == struct.calcsize(layout)
+            out[round(m.timestamp * 1e6) - t0_us] = struct.unpack(layout, bytes(m.data))
+    return out
+
+
 def test_tpdo1_velocities_reach_ticks_csv_one_tick_later(default_run):
     folder, _ = default_run
-    t0_us = start_offset_us(folder)
-    tpdo = {}
-    for m in can.LogReader(os.path.join(folder, "can.log")):
-        if m.arbitration_id == 0x181:
-            assert m.dlc == 6
-            sw, rpm = struct.unpack("<Hi", bytes(m.data))
-            tpdo[round(m.timestamp * 1e6) - t0_us] = (sw, rpm)
+    tpdo = _frames_by_run_time(folder, 0x181, "<Hi")
     rows = read_csv(os.path.join(folder, "ticks.csv"))
     nonzero = 0
     for r in rows:
@@ -218,12 +224,7 @@ def test_tpdo1_velocities_reach_ticks_csv_one_tick_later(default_run):
 
 def test_rpdo1_carries_the_commanded_current(default_run):
     folder, _ = default_run
-    t0_us = start_offset_us(folder)
-    rpdo = {}
-    for m in can.LogReader(os.path.join(folder, "can.log")):
-        if m.arbitration_id == 0x201:
-            cw, current = struct.unpack("<Hh", bytes(m.data))
-            rpdo[round(m.timestamp * 1e6) - t0_us] = (cw, current)
+    rpdo = _frames_by_run_time(folder, 0x201, "<Hh")
     rows = read_csv(os.path.join(folder, "ticks.csv"))
     for r in rows[:-1]:  # the last tick's frames are followed by the safe state, not logged
         cw, current = rpdo[round(float(r["t_s"]) * 1e6)]
