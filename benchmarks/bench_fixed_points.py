@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from sim_plant.analysis import baseline, fixed_points, stability
-from sim_plant.reduced.return_map import OK
+from analysis import baseline, fixed_points, stability
+from analysis.reduced.return_map import OK
 
 
 def main(argv=None):

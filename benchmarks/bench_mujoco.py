@@ -108,7 +108,7 @@ def model_check(T_Nm=0.16, t_s=1.0, dt_s=2e-4):
 
 
 def bench_sweep(n_robots, duration_s, dt_s):
-    from sim_plant.sweep import SweepOptions, box_controls, run_sweep
+    from analysis.sweep import SweepOptions, box_controls, run_sweep
     g = int(round(np.sqrt(n_robots)))
     c = box_controls(g)
     T, dz = c["T_Nm"][:n_robots], c["dzeta_lim_Nms"][:n_robots]

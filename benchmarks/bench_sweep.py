@@ -16,8 +16,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from sim_plant.sweep import SweepOptions, box_controls, run_sweep  # noqa: E402
-from sim_plant.sweep.runner import DEFAULT_CHUNK, DEFAULT_THREADS, DEFAULT_WORKERS  # noqa: E402
+from analysis.sweep import SweepOptions, box_controls, run_sweep  # noqa: E402
+from analysis.sweep.runner import DEFAULT_CHUNK, DEFAULT_THREADS, DEFAULT_WORKERS  # noqa: E402
 
 LAYOUTS = (  # (workers, numba threads per worker, chunk size); workers 0 = in-process
     (0, 2, None), (1, 2, DEFAULT_CHUNK), (2, 1, DEFAULT_CHUNK), (2, 1, "half"), (1, 2, "half"),
@@ -67,7 +67,7 @@ def main(argv=None):
             rows.append(best)
     fp = None
     if a.fixed_points:
-        from sim_plant.sweep.controls import fixed_point_controls
+        from analysis.sweep.controls import fixed_point_controls
         t0 = time.perf_counter()
         ctl = fixed_point_controls(30)
         t_fp = time.perf_counter() - t0

@@ -9,7 +9,7 @@ import can
 
 from hil.faults import FAULTS, make_fault
 from hil.lockstep import run_lockstep
-from hil.recording import write_json_atomic
+from host.recording import write_json_atomic
 from hil.scenario import Scenario
 
 COLUMNS = ("fault", "expect", "detected", "detection_ms", "safe_ms", "bound_ms", "recovered", "recording", "verdict")

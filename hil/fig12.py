@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from hil.recording import write_json_atomic
+from host.recording import write_json_atomic
 
 T_RANGE_NM = (0.1, 0.3)
 DZETA_RANGE_NMS = (0.04, 0.07)
@@ -54,38 +54,12 @@ def hil_grid(out_dir, n=4, duration_s=6.0, workers=2, progress=True):
 
 
 def plot_fig12(results, out_dir, epsilon_fit=None):
-    """Write fig12_hil_speed_vs_impulse.png; returns its path."""
-    import matplotlib
+    """Write fig12_hil_speed_vs_impulse.png for a grid of runs; returns its path."""
+    from hil.plots import plot_speed_vs_impulse
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from sim_plant.analysis.cube import cube_impulse_per_distance_Ns
-
-    u = np.array([r["mean_speed_m_per_s"] for r in results], dtype=float)
-    y = np.array([r["impulse_per_distance_Ns"] if r["impulse_per_distance_Ns"] is not None else np.nan
-                  for r in results], dtype=float)
-    T = np.array([r["torque_Nm"] for r in results])
-    good = np.isfinite(y) & (u > 0) & (y > 0)
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
-    sc = ax.scatter(y[good], u[good], c=T[good], cmap="viridis", edgecolors="k", s=40)
-    fig.colorbar(sc, ax=ax, label="torque T [Nm]")
-    top = max(1.0, float(u[good].max()) * 1.3) if good.any() else 1.0
-    us = np.linspace(0.03, top, 200)
-    ax.plot(cube_impulse_per_distance_Ns(us, 0.0), us, "b--", label="cube, eps = 0 (eq. 21)")
-    if epsilon_fit is not None and np.isfinite(epsilon_fit):
-        ax.plot(cube_impulse_per_distance_Ns(us, epsilon_fit), us, "r-",
-                label="fit to the best stable simulated points (eps = %.2f)" % epsilon_fit)
-    ax.set_xscale("log")
-    ax.set_xlabel("impulse per travelled distance [Ns]")
-    ax.set_ylabel("converged speed [m/s]")
-    ax.set_title("HIL robot, %d controls, T in [0.1, 0.3] Nm, dzeta_lim in [0.04, 0.07] Nms" % len(results))
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = os.path.join(out_dir, "fig12_hil_speed_vs_impulse.png")
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return plot_speed_vs_impulse(
+        results, os.path.join(out_dir, "fig12_hil_speed_vs_impulse.png"), epsilon_fit,
+        "HIL robot, %d controls, T in [0.1, 0.3] Nm, dzeta_lim in [0.04, 0.07] Nms" % len(results))
 
 
 def load_epsilon_fit(sweep_dir):

@@ -11,6 +11,10 @@ Per control tick at virtual time t:
      shaft (the physics runs in its own substeps of plant_dt_s inside).
 Nothing runs on a thread and nothing reads the wall clock except the progress line, so
 the same scenario and seed give the same recording byte for byte.
+
+Long module: the rig's wiring, start-up, fault-injection hooks and tick loop share the
+rig's state, and the tick loop is one compiled module (sim_plant.accel) with no
+cross-module calls in the hot path.
 """
 
 import os
@@ -33,7 +37,7 @@ from hil.can_tap import CanTap
 from hil.faults import make_fault
 from hil.lockstep_bus import lockstep_pair
 from hil.log_writer import make_log_writer
-from hil.recording import RunRecorder, close_all, new_run_folder, write_json_atomic
+from host.recording import RunRecorder, close_all, new_run_folder, write_json_atomic
 from hil.scenario import Scenario, make_shape
 from hil.summary import summarize
 from host.ports.can_port import CanBusPort

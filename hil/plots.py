@@ -84,23 +84,49 @@ def plot_run(folder, cycles_to_fold=10):
     axes[1].set_ylabel("impulse [Nms]")
     paths.append(_save(fig, folder, "flywheel.png"))
 
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    from sim_plant.analysis.cube import PAPER_EPSILON, cube_impulse_per_distance_Ns
+    run = {"mean_speed_m_per_s": summary.get("mean_speed_m_per_s") or 0.0,
+           "impulse_per_distance_Ns": summary.get("impulse_per_distance_Ns"),
+           "torque_Nm": summary.get("torque_Nm")}
+    paths.append(plot_speed_vs_impulse([run], os.path.join(folder, "speed_vs_impulse.png"), None,
+                                       "This run beside the cube of eq. 21 (Fig. 12 analogue)"))
+    return paths
 
-    speed = summary.get("mean_speed_m_per_s") or 0.0
-    ipd = summary.get("impulse_per_distance_Ns")
-    u = np.linspace(0.05, max(1.0, abs(speed) * 1.5), 200)
-    ax.plot(cube_impulse_per_distance_Ns(u, 0.0), u, "b--", label="cube, eps = 0 (eq. 21)")
-    ax.plot(cube_impulse_per_distance_Ns(u, PAPER_EPSILON), u, "b:", label="cube, eps = %.2f (paper)" % PAPER_EPSILON)
-    if ipd is not None and speed > 0:
-        ax.plot([ipd], [speed], "ro", ms=8, label="this run")
+
+def plot_speed_vs_impulse(results, path, epsilon_fit=None, title=""):
+    """The Fig. 12 analogue, for one run or a grid of runs: converged speed [m/s] against
+    impulse per travelled distance [Ns], coloured by torque, beside the cube of eq. 21
+    (eps = 0, the paper's 0.87, and the fitted eps when given). Writes ``path``; returns it."""
+    plt = _plt()
+
+    from analysis.cube import PAPER_EPSILON, cube_impulse_per_distance_Ns
+
+    u = np.array([r["mean_speed_m_per_s"] for r in results], dtype=float)
+    y = np.array([r["impulse_per_distance_Ns"] if r.get("impulse_per_distance_Ns") is not None else np.nan
+                  for r in results], dtype=float)
+    T = np.array([r.get("torque_Nm") or np.nan for r in results], dtype=float)
+    good = np.isfinite(y) & (u > 0) & (y > 0)
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    if len(results) > 1:
+        sc = ax.scatter(y[good], u[good], c=T[good], cmap="viridis", edgecolors="k", s=40, label="HIL runs")
+        fig.colorbar(sc, ax=ax, label="torque T [Nm]")
+    else:
+        ax.plot(y[good], u[good], "ro", ms=8, label="this run")
+    top = max(1.0, float(u[good].max()) * 1.3) if good.any() else 1.0
+    us = np.linspace(0.03, top, 200)
+    ax.plot(cube_impulse_per_distance_Ns(us, 0.0), us, "b--", label="cube, eps = 0 (eq. 21)")
+    ax.plot(cube_impulse_per_distance_Ns(us, PAPER_EPSILON), us, "b:", label="cube, eps = %.2f (paper)" % PAPER_EPSILON)
+    if epsilon_fit is not None and np.isfinite(epsilon_fit):
+        ax.plot(cube_impulse_per_distance_Ns(us, epsilon_fit), us, "r-",
+                label="fit to the best stable simulated points (eps = %.2f)" % epsilon_fit)
     ax.set_xscale("log")
     ax.set_xlabel("impulse per travelled distance [Ns]")
-    ax.set_ylabel("speed [m/s]")
-    ax.set_title("Speed against impulse per distance (Fig. 12 analogue)")
-    ax.legend()
-    paths.append(_save(fig, folder, "speed_vs_impulse.png"))
-    return paths
+    ax.set_ylabel("converged speed [m/s]")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def _save(fig, folder, name):

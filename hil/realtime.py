@@ -18,10 +18,10 @@ import time
 
 from firmware.epos2 import cia402
 from hil.lockstep import PlantShaft, controller_config
-from hil.recording import RunRecorder, new_run_folder, write_json_atomic
+from host.recording import RunRecorder, new_run_folder, write_json_atomic
 from hil.scenario import make_shape
 from hil.summary import summarize
-from host.ports.slcan_adapter import SlcanAdapter
+from sim_plant.slcan_adapter import SlcanAdapter
 from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator, ServoParams
 from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
 from sim_plant.physics import Plant, RobotParams
@@ -111,7 +111,7 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
         "run": {"duration_s": sc.duration_s, "display_hz": 0.0, "overrun_ms": 20.0},
     })
     rec = RunRecorder(folder)
-    cmd = [sys.executable, "-m", "host.cli", "run", "--config", lab_path, "--yes", "--folder", ctl_folder,
+    cmd = [sys.executable, "-m", "robbit.cli", "run", "--config", lab_path, "--yes", "--folder", ctl_folder,
            "--no-display"]
     log = open(os.path.join(folder, "controller.log"), "w")
     t0 = time.monotonic()

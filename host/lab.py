@@ -21,7 +21,7 @@ from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
 from firmware.states import FAULT, fault_name, state_name
 from firmware.ticks import ticks_diff
-from hil.recording import RunRecorder, write_json_atomic
+from host.recording import RunRecorder, write_json_atomic
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort, SerialBytePort
 from host.realtime import run_realtime

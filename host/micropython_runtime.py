@@ -10,6 +10,9 @@ CPython side:
   called over pipes with a short text line per call;
 - ``ControllerRelay``: ``step(now_us, meas) -> record`` like ``HopController``, but the
   controller runs inside MicroPython (measurement and record fields cross as integers).
+
+Long module: the Node process, its in-memory file system and the relays that run firmware
+in it are one session object and its two users.
 """
 
 import json

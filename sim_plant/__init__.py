@@ -1,4 +1,5 @@
-"""The simulated robot: physics, reduced model, analysis, sweeps, device emulators."""
+"""The simulated robot and its devices: physics, the EPOS2 emulator, the brake board, the
+emulated USB-CAN adapter, and the compiled copies of the per-tick modules."""
 
 from sim_plant.accel import install_finder
 

@@ -34,7 +34,7 @@ ACCELERATED = {
     "hil.lockstep",
     "hil.lockstep_bus",
     "hil.can_tap",
-    "hil.recording",
+    "host.recording",
     "sim_plant.physics.plant",
 }
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

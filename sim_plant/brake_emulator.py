@@ -17,6 +17,9 @@ pulse (period ``pulse_period_us``); the horn then moves at ``us_per_deg`` (0.19 
 per 60 degrees unloaded -> 3167 us/deg) in a straight line. The block is in the gap
 once the horn is ``engage_travel_deg`` or more from the released angle towards the
 engaged angle. Positions are in millidegrees (mdeg).
+
+Long module: the board's protocol state machine, its output queue, the servo model and
+the pty and in-process ports of one device.
 """
 
 import os

@@ -11,7 +11,7 @@ a first-order current loop, encoder quantisation and EPOS2-like velocity averagi
 No threads: frames go in with ``notify(can_id, data, t_s)`` (time advances first),
 ``advance(t_s)`` moves virtual time, ``take_frames()`` returns what the drive sent as
 ``(t_s, can_id, bytes)``. ``pump(emu, transport, now_s)`` couples it to a transport
-(``BusTransport`` for a python-can bus, ``host.ports.slcan_adapter.SlcanAdapter`` for a
+(``BusTransport`` for a python-can bus, ``sim_plant.slcan_adapter.SlcanAdapter`` for a
 pty); ``RealTimeRunner`` pumps it from a thread with wall-clock time.
 
 The shaft: any object with ``rel_angle_rad`` and ``rel_speed_rad_s`` (flywheel relative
@@ -19,6 +19,9 @@ to the body); the emulator writes ``motor_torque_Nm`` (motor side) and
 ``flywheel_torque_Nm`` (= gear x motor torque). If the object has ``advance(dt_s)``
 the emulator integrates it in its substeps (``FreeShaft``); otherwise the harness owns
 the physics and the emulator only samples it.
+
+Long module: the object dictionary, CiA 402 state machine, PDO engine and motor model of
+one drive, in one file until it becomes the package the floor plan asks for.
 """
 
 from __future__ import annotations

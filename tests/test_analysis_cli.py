@@ -1,4 +1,4 @@
-"""CLI subcommands of host/commands/analysis.py."""
+"""The analysis commands: simulate, fixed-points, stability, figures (robbit/commands/)."""
 import argparse
 import json
 import os
@@ -6,11 +6,11 @@ import os
 import numpy as np
 import pytest
 
-from host.commands import analysis
+from robbit.cli import build_parser, main as cli_main
 
 
 def _run(argv, capsys):
-    rc = analysis.main(argv)
+    rc = cli_main(argv)
     out = capsys.readouterr()
     return rc, out.out, out.err
 
@@ -32,7 +32,7 @@ def test_simulate_json_fields(capsys):
 ])
 def test_out_of_range_arguments_are_rejected(argv, capsys):
     with pytest.raises(SystemExit) as e:
-        analysis.main(argv)
+        cli_main(argv)
     assert e.value.code == 2
     assert "error" in capsys.readouterr().err
 
@@ -69,9 +69,15 @@ def test_stability_without_input_is_a_clear_error(tmp_path, capsys):
     assert rc == 2 and "fixed_points.npz" in err
 
 
-def test_add_parsers_registers_subcommands():
-    ap = argparse.ArgumentParser()
-    analysis.add_parsers(ap.add_subparsers(dest="command"))
+def test_each_analysis_command_has_its_own_module():
+    import importlib
+
+    for name in ("simulate", "fixed_points", "stability", "figures"):
+        mod = importlib.import_module("robbit.commands." + name)
+        sub = argparse.ArgumentParser().add_subparsers(dest="command")
+        mod.add_parsers(sub)
+        assert list(sub.choices) == [name.replace("_", "-")]
+    ap = build_parser()
     for cmd in (["simulate"], ["fixed-points", "--out", "x"], ["stability", "--in", "x"], ["figures", "--out", "x"]):
         args = ap.parse_args(cmd)
         assert callable(args.func)

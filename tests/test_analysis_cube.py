@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from sim_plant.analysis.cube import (
+from analysis.cube import (
     cube_diagonal_m, cube_impulse_per_distance_Ns, cube_takeoff_velocity, fit_epsilon,
 )
 

@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from sim_plant.analysis import fixed_points, stability
-from sim_plant.analysis.baseline import fmincon_like, scipy_return_map
-from sim_plant.reduced.params import TABLE_I
-from sim_plant.reduced.return_map import ENERGY_BELOW_POSTURE, OK, return_map
-from sim_plant.reduced.shapes import OffsetDisc
-from sim_plant.reduced.stance import potential_J
+from analysis import fixed_points, stability
+from analysis.baseline import fmincon_like, scipy_return_map
+from analysis.reduced.params import TABLE_I
+from analysis.reduced.return_map import ENERGY_BELOW_POSTURE, OK, return_map
+from analysis.reduced.shapes import OffsetDisc
+from analysis.reduced.stance import potential_J
 
 
 @pytest.fixture(scope="module")

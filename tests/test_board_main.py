@@ -2,7 +2,10 @@
 under CPython with ``run(...)`` and lock-step emulators, and under a real MicroPython
 (host.micropython_runtime) driven one wait at a time through firmware.board.relay, with
 the same command sequence. Also the board adapters and the configuration file.
-Missing Node skips the MicroPython tests locally but fails them under CI=true."""
+Missing Node skips the MicroPython tests locally but fails them under CI=true.
+
+Long module: one test module for the board entry point, its ports and its relays.
+"""
 
 import json
 import os

@@ -9,7 +9,7 @@ import can
 import pytest
 
 from firmware.epos2 import cia402
-from host.ports.slcan_adapter import SlcanAdapter
+from sim_plant.slcan_adapter import SlcanAdapter
 from sim_plant.epos2_emulator import EmulatorConfig
 from tests.test_epos2_rig import started_rig
 
@@ -95,7 +95,7 @@ def test_client_commissions_and_runs_over_slcan(slcan_rig):
 def test_remote_node_over_slcan_with_the_emulator_in_real_time():
     import canopen
 
-    from host.commands import epos2 as cmd
+    from robbit.commands import epos2 as cmd
     from sim_plant.epos2_emulator import EDS_PATH, Epos2Emulator, RealTimeRunner
 
     emu = Epos2Emulator()

@@ -17,7 +17,7 @@ import pytest
 
 from host import deploy as D
 from host import micropython_runtime as mp
-from host.commands import deploy as cmd
+from robbit.commands import deploy as cmd
 
 FIRMWARE = D.FIRMWARE_DIR
 

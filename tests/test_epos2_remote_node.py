@@ -11,7 +11,7 @@ import pytest
 from canopen.sdo import SdoAbortedError
 
 from firmware.epos2 import cia402
-from host.commands import epos2 as cmd
+from robbit.commands import epos2 as cmd
 from sim_plant.epos2_emulator import (
     EDS_PATH,
     OPERATIONAL,

@@ -27,7 +27,7 @@ class Rig:
             self.emu_bus = can.Bus(interface="virtual", channel=channel)
             self.transport = BusTransport(self.emu_bus)
         else:
-            from host.ports.slcan_adapter import SlcanAdapter
+            from sim_plant.slcan_adapter import SlcanAdapter
 
             self.transport = SlcanAdapter()
             self.client_bus = can.Bus(interface="slcan", channel=self.transport.path, bitrate=1000000, sleep_after_open=0)

@@ -1,4 +1,4 @@
-"""``robbit hil`` (host/commands/hil.py): JSON output, and bad arguments refused with
+"""``robbit hil`` (robbit/commands/hil.py): JSON output, and bad arguments refused with
 exit status 2, a message naming the option with its unit or range, and no run folder."""
 
 import json
@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from host.cli import main
+from robbit.cli import main
 
 
 def run_cli(argv, capsys):

@@ -4,6 +4,8 @@ physics in the loop stays plausible.
 
 One default 3 s run (the paper's experiment, with plots) is shared by the module; the
 other runs are 1-3 s without plots, so the file takes a few seconds of wall time.
+
+Long module: the lock-step run's tests share one default run (module fixture).
 """
 
 import csv
@@ -18,7 +20,7 @@ import pytest
 
 from firmware.brake import protocol as bp
 from hil.lockstep import LockstepRig, run_lockstep
-from hil.recording import HOP_COLUMNS, PLANT_COLUMNS, TICK_COLUMNS
+from host.recording import HOP_COLUMNS, PLANT_COLUMNS, TICK_COLUMNS
 from hil.scenario import Scenario
 
 DURATION_S = 3.0
@@ -461,7 +463,7 @@ def test_a_killed_run_keeps_its_logs_up_to_the_last_flush(tmp_path):
 
     out = str(tmp_path / "runs")
     env = dict(os.environ, PYTHONPATH=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    p = subprocess.Popen([sys.executable, "-m", "host.cli", "hil", "--duration", "60", "--no-plots", "--out", out],
+    p = subprocess.Popen([sys.executable, "-m", "robbit.cli", "hil", "--duration", "60", "--no-plots", "--out", out],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     try:
         deadline = time.monotonic() + 60

@@ -8,7 +8,7 @@ import can
 import pytest
 
 from hil.realtime import write_lab_toml
-from host.cli import main
+from robbit.cli import main
 from host.lab_config import LabConfig, load_lab_config
 from firmware.config import ConfigError
 from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator
@@ -111,7 +111,7 @@ def test_status_line_shows_state_flywheel_impulse_and_model_speed(capsys):
 
     from firmware.config import ControllerConfig
     from firmware.controller import TickRecord
-    from host.commands.run import StatusLine, model_speed_estimate
+    from robbit.commands.run import StatusLine, model_speed_estimate
 
     cfg = ControllerConfig()
     est = model_speed_estimate(cfg, duration_s=4.0)

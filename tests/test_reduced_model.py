@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from sim_plant.reduced.flight import flight_time_s, gap_m
-from sim_plant.reduced.params import TABLE_I, Params
-from sim_plant.reduced.shapes import Ellipse, OffsetDisc, contact
-from sim_plant.reduced.stance import (
+from analysis.reduced.flight import flight_time_s, gap_m
+from analysis.reduced.params import TABLE_I, Params
+from analysis.reduced.shapes import Ellipse, OffsetDisc, contact
+from analysis.reduced.stance import (
     brake, impulse_from_relative_speed_Nms, normal_force, rate_for_energy, stance_terms, takeoff_ok,
     touchdown_rate,
 )

@@ -4,12 +4,12 @@ import math
 import numpy as np
 import pytest
 
-from sim_plant.analysis.baseline import scipy_return_map
-from sim_plant.reduced.params import TABLE_I
-from sim_plant.reduced.return_map import OK, return_map
-from sim_plant.reduced.shapes import OffsetDisc, contact
-from sim_plant.reduced.simulate import NSTAT, RESUME_PAUSE, run, simulate
-from sim_plant.reduced.stance import kinetic_J, potential_J
+from analysis.baseline import scipy_return_map
+from analysis.reduced.params import TABLE_I
+from analysis.reduced.return_map import OK, return_map
+from analysis.reduced.shapes import OffsetDisc, contact
+from analysis.reduced.simulate import NSTAT, RESUME_PAUSE, run, simulate
+from analysis.reduced.stance import kinetic_J, potential_J
 
 P = TABLE_I.as_array()
 SH = OffsetDisc().vector
@@ -119,7 +119,7 @@ def test_full_model_absent_is_a_clear_error(monkeypatch):
 
 
 def test_general_shape_return_map_sensitivities():
-    from sim_plant.reduced.shapes import Ellipse
+    from analysis.reduced.shapes import Ellipse
     ell = Ellipse(0.2, 0.15, 0.0, -0.05)
     p = np.array([-0.3, -3.0, 0.25, 0.05])
     r = return_map(*p, shape=ell)

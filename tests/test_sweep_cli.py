@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from host.commands import sweep as cmd
-from sim_plant.sweep import read_csv
+from robbit.commands import sweep as cmd
+from analysis.sweep import read_csv
 
 
 def run_cli(argv):
@@ -55,13 +55,13 @@ def test_cli_fixed_points_smoke(tmp_path, capsys):
 
 
 def test_cli_fixed_points_unavailable_is_a_clear_error(tmp_path, monkeypatch, capsys):
-    import sim_plant.analysis
-    monkeypatch.setitem(sys.modules, "sim_plant.analysis.fixed_points", None)
-    monkeypatch.delattr(sim_plant.analysis, "fixed_points", raising=False)
+    import analysis
+    monkeypatch.setitem(sys.modules, "analysis.fixed_points", None)
+    monkeypatch.delattr(analysis, "fixed_points", raising=False)
     rc = run_cli(["--grid", "2", "--duration", "0.2", "--out", str(tmp_path / "x"), "--no-progress"])
     assert rc == 2
     err = capsys.readouterr().err
-    assert "fixed-point controls need sim_plant.analysis.fixed_points" in err and "--controls box" in err
+    assert "fixed-point controls need analysis.fixed_points" in err and "--controls box" in err
 
 
 def test_cli_mismatched_out_folder_is_a_clear_error(tmp_path, capsys):

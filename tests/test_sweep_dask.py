@@ -4,7 +4,7 @@ import pytest
 
 distributed = pytest.importorskip("dask.distributed", reason="dask[distributed] is a declared dependency")
 
-from sim_plant.sweep import OUT_KEYS, SweepError, SweepOptions, box_controls, run_sweep  # noqa: E402
+from analysis.sweep import OUT_KEYS, SweepError, SweepOptions, box_controls, run_sweep  # noqa: E402
 
 
 def test_dask_equals_local(tmp_path):

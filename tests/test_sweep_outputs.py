@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from sim_plant.physics import Ellipse, simulate_batch
-from sim_plant.sweep import OUT_KEYS, SweepOptions, read_csv, read_npz, run_sweep
-from sim_plant.analysis import cube
-from sim_plant.sweep import figures
-from sim_plant.sweep.performance import agreement, run_performance
-from sim_plant.sweep.store import atomic_write_bytes, write_csv
-from sim_plant.sweep.trajectory import fig3_shapes, simulate_trajectory
+from analysis.sweep import OUT_KEYS, SweepOptions, read_csv, read_npz, run_sweep
+from analysis import cube
+from analysis.figures import fig7 as figures
+from analysis.sweep.performance import agreement, run_performance
+from analysis.sweep.store import atomic_write_bytes, write_csv
+from analysis.sweep.trajectory import fig3_shapes, simulate_trajectory
 
 
 def test_csv_and_npz_hold_every_control(tmp_path):
@@ -58,7 +58,7 @@ def test_atomic_write_leaves_old_file_on_failure(tmp_path):
 def test_trajectory_controller_matches_simulate_batch(spec, resume):
     o = SweepOptions(duration_s=1.0, resume=resume, shape=spec)
     tr = simulate_trajectory(0.38, 0.052, o, decimate=7)
-    from sim_plant.sweep.runner import build_model
+    from analysis.sweep.options import build_model
     params, shape = build_model(o)
     ref = simulate_batch([0.38], [0.052], duration_s=1.0, resume=resume, shape=shape)
     assert tr["x_final_m"] == pytest.approx(ref["x_final_m"][0], abs=1e-9)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sim_plant.physics import Ellipse, simulate_batch
-from sim_plant.sweep import (OUT_KEYS, SweepError, SweepMismatchError, SweepOptions, SweepStoreError,
+from analysis.sweep import (OUT_KEYS, SweepError, SweepMismatchError, SweepOptions, SweepStoreError,
                              box_controls, chunk_bounds, read_npz, run_sweep)
 
 OPTS = SweepOptions(duration_s=1.0, resume="touchdown")

@@ -15,6 +15,9 @@ Two parts with different rules:
 Any fault (EMCY, statusword FAULT, heartbeat or TPDO silence, boot-up while running,
 lost link) is latched in ``fault`` and ``meas.drive_fault``; from then on ``write``
 sends the safe frames only, until ``start_up`` commissions the drive again.
+
+Long module: one CANopen client whose commissioning sequence and cyclic path share the
+node's state; on a board every extra module costs RAM for its own globals.
 """
 
 from firmware.compat import const

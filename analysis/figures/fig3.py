@@ -1,0 +1,20 @@
+"""Fig. 3: CoM paths of three feet under one control."""
+
+from analysis.figures.common import pyplot
+
+
+def fig3(paths, path, T_Nm, dzeta_lim_Nms):
+    """CoM paths [(label, trajectory dict)] on one plot."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    for (label, tr), col in zip(paths, ("tab:blue", "tab:green", "tab:red", "k")):
+        ax.plot(tr["x_m"], tr["y_m"], color=col, lw=1.0, label=label)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("CoM height y [m]")
+    ax.set_title("Fig. 3: CoM paths, T = %g Nm, dzeta_lim = %g Nms" % (T_Nm, dzeta_lim_Nms))
+    ax.legend(fontsize=7)
+    ax.set_aspect("auto")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

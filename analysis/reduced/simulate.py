@@ -1,0 +1,366 @@
+"""Time-domain simulation of the reduced (no-slip) model from rest.
+
+Hybrid integration with fixed-step RK4 in stance and the exact ballistic solution
+in flight; events (brake at the impulse limit, lift-off when lambda_N < 0,
+touchdown, torque resume) are located by bisection on the step length. The
+flywheel is a free rotor: it keeps its speed after the brake until the torque
+resumes, either at touchdown (the paper's model) or a fixed pause after the
+brake (the robot's controller, 100 ms). While the torque is on in flight the
+body receives -T as well.
+
+Simplification (documented): a brake whose impulse would push the contact point
+into the ground (eq. 6 fails) is followed by the no-slip ground impulse of eq. 5
+on the body alone; the flywheel keeps the post-brake rate.
+"""
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from analysis.reduced.params import TABLE_I
+from analysis.reduced.shapes import OffsetDisc, contact
+from analysis.reduced.stance import brake, normal_force, stance_terms, touchdown_rate
+
+RESUME_TOUCHDOWN = 0
+RESUME_PAUSE = 1
+_MAX_BRAKES = 20000
+NSTAT = 8  # status, x_mid, x_end, impulse 2nd half, brakes 2nd half, hops total, first brake time in 2nd half, last
+
+
+@njit(cache=True)
+def interleave(n):
+    """Index order that spreads neighbouring (similar-cost) items over prange's static chunks."""
+    out = np.empty(n, dtype=np.int64)
+    half = (n + 1) // 2
+    for q in range(n):
+        out[q] = 2 * q if q < half else 2 * (q - half) + 1
+    return out
+
+
+@njit(cache=True)
+def _stance_rhs(sh, P, T, phi, w):
+    sx, sy, rho, drho = contact(sh, phi)
+    acc = stance_terms(sh, P, phi, w, T)[0]
+    return sy * w, w, acc  # dx, dphi, dw
+
+
+@njit(cache=True)
+def _advance(sh, P, mode, T, s, h, o):
+    """Advance state s = [x, y, phi, vx, vy, w, wR] by h [s] into o (mode 0 stance, 1 flight)."""
+    I = P[1]
+    IR = P[2]
+    g = P[3]
+    if mode == 0:
+        x, ph, w = s[0], s[2], s[5]
+        a1, b1, c1 = _stance_rhs(sh, P, T, ph, w)
+        a2, b2, c2 = _stance_rhs(sh, P, T, ph + 0.5 * h * b1, w + 0.5 * h * c1)
+        a3, b3, c3 = _stance_rhs(sh, P, T, ph + 0.5 * h * b2, w + 0.5 * h * c2)
+        a4, b4, c4 = _stance_rhs(sh, P, T, ph + h * b3, w + h * c3)
+        o[0] = x + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        o[2] = ph + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        o[5] = w + h / 6.0 * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
+        sx, sy, rho, drho = contact(sh, o[2])
+        o[1] = -sy
+        o[3] = sy * o[5]
+        o[4] = -sx * o[5]
+    else:
+        o[0] = s[0] + s[3] * h
+        o[1] = s[1] + s[4] * h - 0.5 * g * h * h
+        o[2] = s[2] + s[5] * h - 0.5 * T / I * h * h
+        o[3] = s[3]
+        o[4] = s[4] - g * h
+        o[5] = s[5] - T / I * h
+    o[6] = s[6] + T / IR * h
+
+
+@njit(cache=True)
+def _events(sh, P, mode, T, o, k, dz_lim, brake_armed):
+    """Bit mask of events at state o: 1 brake, 2 lift-off, 4 touchdown."""
+    ev = 0
+    if brake_armed and k * (o[6] - o[5]) >= dz_lim:
+        ev |= 1
+    if mode == 0:
+        if normal_force(sh, P, o[2], o[5], T) < 0.0:
+            ev |= 2
+    else:
+        if o[1] + contact(sh, o[2])[1] <= 0.0:
+            ev |= 4
+    return ev
+
+
+@njit(cache=True)
+def run(sh, P, T_set, dz_lim, duration, dt, resume, pause, decim, traj, brakes, stats, s0, mode0):
+    """Simulate from rest (or from s0 if s0[0] is finite); fills traj rows
+    [t, x, y, phi, mode, torque_on] and brakes rows [t, dzeta, phi-, dphi-, took_off].
+
+    s0 = [x, y, phi, vx, vy, w, wR] with mode0 (0 stance, 1 flight) starts a run just
+    after a brake (torque off until it resumes).
+
+    Returns the number of trajectory rows written. stats (NSTAT) gets status
+    (0 ok, 1 too many events), x at mid-run and end [m], impulse [Nms] and brakes
+    in the second half, hops (take-offs by the brake), first/last brake time of
+    the second half [s].
+    """
+    I = P[1]
+    IR = P[2]
+    k = I * IR / (I + IR)
+    s = np.zeros(7)
+    o = np.zeros(7)
+    sx, sy, rho, drho = contact(sh, 0.0)
+    s[1] = -sy
+    mode = 0
+    torque_on = True
+    t_resume = math.inf
+    if math.isfinite(s0[0]):
+        for i in range(7):
+            s[i] = s0[i]
+        mode = mode0
+        torque_on = False
+        t_resume = pause if resume == RESUME_PAUSE else math.inf
+    t = 0.0
+    t_mid = 0.5 * duration
+    x_mid = math.nan
+    imp2 = 0.0
+    nb2 = 0
+    hops = 0
+    nbr = 0
+    tb_first = math.nan
+    tb_last = math.nan
+    nrow = 0
+    step = 0
+    n_events = 0
+    status = 0
+    max_events = 200 * int(duration / dt + 1)
+    while t < duration:
+        if not torque_on and t_resume - t < dt:
+            h = max(t_resume - t, 0.0)
+        else:
+            h = min(dt, duration - t)
+        if math.isnan(x_mid) and t + h >= t_mid:
+            h = max(t_mid - t, 0.0)
+        Tn = T_set if torque_on else 0.0
+        _advance(sh, P, mode, Tn, s, h, o)
+        ev = _events(sh, P, mode, Tn, o, k, dz_lim, torque_on or mode == 1)
+        if ev != 0 and h > 0.0:
+            lo = 0.0
+            hi = h
+            for _ in range(48):
+                mid = 0.5 * (lo + hi)
+                _advance(sh, P, mode, Tn, s, mid, o)
+                if _events(sh, P, mode, Tn, o, k, dz_lim, torque_on or mode == 1) != 0:
+                    hi = mid
+                else:
+                    lo = mid
+            h = hi
+            _advance(sh, P, mode, Tn, s, h, o)
+            ev = _events(sh, P, mode, Tn, o, k, dz_lim, torque_on or mode == 1)
+        for i in range(7):
+            s[i] = o[i]
+        t += h
+        if math.isnan(x_mid) and t >= t_mid:
+            x_mid = s[0]
+        if ev != 0:
+            n_events += 1
+            if n_events > max_events:
+                status = 1
+                break
+        if ev & 4:
+            s[5] = touchdown_rate(sh, P, s[2], s[3], s[4], s[5])
+            sx, sy, rho, drho = contact(sh, s[2])
+            s[1] = -sy
+            s[3] = sy * s[5]
+            s[4] = -sx * s[5]
+            mode = 0
+            if resume == RESUME_TOUCHDOWN and not torque_on:
+                torque_on = True
+        elif ev & 1:
+            w_old = s[5]
+            w_new, dzeta = brake(P, w_old, s[6])
+            s[5] = w_new
+            s[6] = w_new
+            if nbr < brakes.shape[0]:
+                brakes[nbr, 0] = t
+                brakes[nbr, 1] = dzeta
+                brakes[nbr, 2] = s[2]
+                brakes[nbr, 3] = w_old
+                brakes[nbr, 4] = 0.0
+                nbr += 1
+            if t >= t_mid:
+                imp2 += dzeta
+                nb2 += 1
+                if math.isnan(tb_first):
+                    tb_first = t
+                tb_last = t
+            torque_on = False
+            t_resume = t + pause if resume == RESUME_PAUSE else math.inf
+            if mode == 0:
+                sx, sy, rho, drho = contact(sh, s[2])
+                if sx * (w_new - w_old) > 0.0:
+                    mode = 1
+                    hops += 1
+                    if nbr <= brakes.shape[0]:
+                        brakes[nbr - 1, 4] = 1.0
+                else:
+                    s[5] = touchdown_rate(sh, P, s[2], s[3], s[4], s[5])
+                    s[3] = sy * s[5]
+                    s[4] = -sx * s[5]
+                    if resume == RESUME_TOUCHDOWN:
+                        torque_on = True
+        elif ev & 2:
+            mode = 1
+        if not torque_on and t >= t_resume:
+            torque_on = True
+        if decim > 0 and step % decim == 0 and nrow < traj.shape[0]:
+            traj[nrow, 0] = t
+            traj[nrow, 1] = s[0]
+            traj[nrow, 2] = s[1]
+            traj[nrow, 3] = s[2]
+            traj[nrow, 4] = mode
+            traj[nrow, 5] = 1.0 if torque_on else 0.0
+            nrow += 1
+        step += 1
+    stats[0] = status
+    stats[1] = x_mid
+    stats[2] = s[0]
+    stats[3] = imp2
+    stats[4] = nb2
+    stats[5] = hops
+    stats[6] = tb_first
+    stats[7] = tb_last
+    return nrow if decim > 0 else nbr
+
+
+@njit(cache=True, parallel=True)
+def run_batch(sh, P, T, dz, duration, dt, resume, pause):
+    """Many runs in parallel; returns stats (N x NSTAT)."""
+    n = T.shape[0]
+    out = np.zeros((n, NSTAT))
+    order = interleave(n)
+    for q in prange(n):
+        i = order[q]
+        traj = np.zeros((1, 6))
+        brakes = np.zeros((1, 5))
+        st = np.zeros(NSTAT)
+        s0 = np.full(7, math.nan)
+        run(sh, P, T[i], dz[i], duration, dt, resume, pause, 0, traj, brakes, st, s0, 0)
+        for j in range(NSTAT):
+            out[i, j] = st[j]
+    return out
+
+
+def _metrics(st, duration_s):
+    half = 0.5 * duration_s
+    dx = st[2] - st[1]
+    nb2 = int(st[4])
+    return {
+        "status": "ok" if st[0] == 0 else "too many events (chattering contact)",
+        "mean_speed_m_per_s": dx / half,
+        "impulse_per_distance_Ns": st[3] / abs(dx) if abs(dx) > 1e-9 else math.inf,
+        "hops": int(st[5]),
+        "gait_period_s": (st[7] - st[6]) / (nb2 - 1) if nb2 >= 2 else math.nan,
+        "distance_second_half_m": dx,
+        "brakes_second_half": nb2,
+    }
+
+
+def _check(T_Nm, dz_Nms, duration_s, dt_s, resume, pause_s):
+    for name, v in (("torque_Nm", T_Nm), ("impulse_limit_Nms", dz_Nms), ("duration_s", duration_s),
+                    ("dt_s", dt_s), ("pause_s", pause_s)):
+        if not np.all(np.isfinite(v)):
+            raise ValueError("%s must be finite, got %r" % (name, v))
+    if np.any(np.asarray(T_Nm) <= 0.0) or np.any(np.asarray(T_Nm) > 10.0):
+        raise ValueError("torque_Nm must be in (0, 10] Nm, got %r" % (T_Nm,))
+    if np.any(np.asarray(dz_Nms) <= 0.0) or np.any(np.asarray(dz_Nms) > 1.0):
+        raise ValueError("impulse_limit_Nms must be in (0, 1] Nms, got %r" % (dz_Nms,))
+    if not (0.0 < duration_s <= 3600.0):
+        raise ValueError("duration_s must be in (0, 3600] s, got %r" % (duration_s,))
+    if not (0.0 < dt_s <= 1e-2):
+        raise ValueError("dt_s must be in (0, 0.01] s, got %r" % (dt_s,))
+    if resume not in ("touchdown", "pause"):
+        raise ValueError("resume must be 'touchdown' or 'pause', got %r" % (resume,))
+    if pause_s < 0.0:
+        raise ValueError("pause_s must be >= 0 s, got %r" % (pause_s,))
+
+
+def simulate_reduced(torque_Nm, impulse_limit_Nms, duration_s=20.0, resume="touchdown", pause_s=0.1,
+                     dt_s=2e-4, shape=None, params=None, trajectory=False, decimate=5):
+    """One run from rest; metrics over the second half of the run.
+
+    Returns mean_speed_m_per_s, impulse_per_distance_Ns (transferred impulse / distance),
+    hops, gait_period_s (mean brake-to-brake time), and with trajectory=True arrays
+    t_s, x_m, y_m, phi_rad, mode (0 stance, 1 flight), torque_on, brake_t_s, brake_dzeta_Nms.
+    """
+    _check(torque_Nm, impulse_limit_Nms, duration_s, dt_s, resume, pause_s)
+    sh = (shape or OffsetDisc()).vector
+    P = (params or TABLE_I).as_array()
+    n_steps = int(duration_s / dt_s) + 1
+    rows = n_steps // decimate + 2 if trajectory else 1
+    traj = np.zeros((rows, 6))
+    brakes = np.zeros((_MAX_BRAKES if trajectory else 1, 5))
+    st = np.zeros(NSTAT)
+    n = run(sh, P, float(torque_Nm), float(impulse_limit_Nms), float(duration_s), float(dt_s),
+            RESUME_PAUSE if resume == "pause" else RESUME_TOUCHDOWN, float(pause_s),
+            decimate if trajectory else 0, traj, brakes, st, np.full(7, np.nan), 0)
+    out = _metrics(st, duration_s)
+    out.update(model="reduced", torque_Nm=float(torque_Nm), impulse_limit_Nms=float(impulse_limit_Nms),
+               duration_s=float(duration_s), resume=resume)
+    if trajectory:
+        nb = int(np.count_nonzero(brakes[:, 0] > 0.0))
+        out.update(t_s=traj[:n, 0], x_m=traj[:n, 1], y_m=traj[:n, 2], phi_rad=traj[:n, 3],
+                   mode=traj[:n, 4].astype(np.int8), torque_on=traj[:n, 5].astype(np.int8),
+                   brake_t_s=brakes[:nb, 0], brake_dzeta_Nms=brakes[:nb, 1],
+                   brake_took_off=brakes[:nb, 4].astype(bool))
+    return out
+
+
+def simulate_reduced_batch(torque_Nm, impulse_limit_Nms, duration_s=20.0, resume="touchdown", pause_s=0.1,
+                           dt_s=2e-4, shape=None, params=None):
+    """Parallel runs from rest; returns a dict of arrays (same metric names as simulate_reduced)."""
+    T = np.ascontiguousarray(torque_Nm, dtype=float).ravel()
+    dz = np.ascontiguousarray(impulse_limit_Nms, dtype=float).ravel()
+    if T.shape != dz.shape:
+        raise ValueError("torque and impulse-limit arrays differ in length: %d vs %d" % (T.size, dz.size))
+    if T.size:
+        _check(T, dz, duration_s, dt_s, resume, pause_s)
+    sh = (shape or OffsetDisc()).vector
+    P = (params or TABLE_I).as_array()
+    st = run_batch(sh, P, T, dz, float(duration_s), float(dt_s),
+                   RESUME_PAUSE if resume == "pause" else RESUME_TOUCHDOWN, float(pause_s))
+    rows = [_metrics(r, duration_s) for r in st]
+    keys = ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_period_s")
+    res = {k: np.array([r[k] for r in rows], dtype=float) for k in keys}
+    res["status_ok"] = st[:, 0] == 0
+    return res
+
+
+def simulate(model="reduced", torque_Nm=0.16, impulse_limit_Nms=0.059, duration_s=20.0,
+             resume="touchdown", pause_s=0.1, dt_s=2e-4, trajectory=False, **kw):
+    """Run one simulation from rest with model 'reduced' or 'full' (sim_plant.physics)."""
+    if model == "reduced":
+        return simulate_reduced(torque_Nm, impulse_limit_Nms, duration_s, resume, pause_s, dt_s,
+                                trajectory=trajectory, **kw)
+    if model == "full":
+        return _simulate_full(torque_Nm, impulse_limit_Nms, duration_s, resume, pause_s, dt_s)
+    raise ValueError("model must be 'reduced' or 'full', got %r" % (model,))
+
+
+def _simulate_full(T, dz, duration_s, resume, pause_s, dt_s):
+    _check(T, dz, duration_s, dt_s, resume, pause_s)
+    try:
+        from sim_plant.physics import simulate_batch
+    except ImportError as exc:
+        raise RuntimeError("the full frictional model (sim_plant.physics.simulate_batch) is not "
+                           "available: %s" % exc) from exc
+    res = simulate_batch(np.array([float(T)]), np.array([float(dz)]), duration_s=float(duration_s),
+                         dt_s=float(dt_s), pause_s=float(pause_s), resume=resume)
+    out = {"model": "full", "torque_Nm": float(T), "impulse_limit_Nms": float(dz),
+           "duration_s": float(duration_s), "resume": resume}
+    for k, v in dict(res).items():
+        a = np.asarray(v).ravel()
+        out[k] = a[0].item() if a.size == 1 else a
+    # the physics package names the speed mean_speed_m_s; expose the common name too
+    if "mean_speed_m_s" in out and "mean_speed_m_per_s" not in out:
+        out["mean_speed_m_per_s"] = out["mean_speed_m_s"]
+    if "hops" in out and isinstance(out["hops"], float) and math.isfinite(out["hops"]):
+        out["hops"] = int(out["hops"])
+    return out

@@ -1,0 +1,110 @@
+"""Stance dynamics under the rolling constraint, brake and touchdown impacts.
+
+Parameter vector P = [m, I_S, I_R, g] (see params.Params.as_array). The torque
+T [Nm] accelerates the flywheel; the body gets the reaction -T, so with the
+paper's signs (eq. 15, +T in the numerator) positive T rolls the body forward
+(phi decreasing, x increasing).
+"""
+import math
+
+from numba import njit
+
+from analysis.reduced.shapes import contact
+
+
+@njit(cache=True)
+def stance_terms(sh, P, phi, dphi, T):
+    """Angular acceleration [rad/s^2] in stance and its partials.
+
+    Returns (ddphi, d ddphi/d phi, d ddphi/d dphi, d ddphi/d T). From the
+    Lagrangian of the constrained body: J(phi) ddphi + J'/2 dphi^2 - m g sigma_x = -T
+    with J = I_S + m |sigma|^2 (eq. 15 for the disc).
+    """
+    m = P[0]
+    I = P[1]
+    g = P[3]
+    sx, sy, rho, drho = contact(sh, phi)
+    dsx = -sy - rho
+    ddsx = -sx - drho
+    J = I + m * (sx * sx + sy * sy)
+    dJ = 2.0 * m * (sx * dsx + sy * sx)
+    ddJ = 2.0 * m * (dsx * dsx + sx * ddsx + sx * sx + sy * dsx)
+    num = T + 0.5 * dJ * dphi * dphi - m * g * sx
+    acc = -num / J
+    a_phi = -(0.5 * ddJ * dphi * dphi - m * g * dsx) / J + num * dJ / (J * J)
+    a_dphi = -dJ * dphi / J
+    a_T = -1.0 / J
+    return acc, a_phi, a_dphi, a_T
+
+
+@njit(cache=True)
+def normal_force(sh, P, phi, dphi, T):
+    """Ground normal force [N] while rolling (lambda_N of eq. 3); < 0 means lift-off."""
+    m = P[0]
+    g = P[3]
+    sx, sy, rho, drho = contact(sh, phi)
+    dsx = -sy - rho
+    acc = stance_terms(sh, P, phi, dphi, T)[0]
+    # y = -sigma_y(phi)  =>  ddy = -dsx dphi^2 - sx ddphi
+    return m * (g - dsx * dphi * dphi - sx * acc)
+
+
+@njit(cache=True)
+def touchdown_rate(sh, P, phi, vx, vy, dphi):
+    """Post-impact body rate [rad/s] of the no-slip inelastic touchdown (eq. 5).
+
+    Eq. 5 with M = diag(m, m, I_S) conserves the angular momentum about the contact
+    point, I_S dphi - m (sigma_x vy - sigma_y vx) = J dphi+; the CoM velocity after
+    is (sigma_y, -sigma_x) dphi+.
+    """
+    m = P[0]
+    I = P[1]
+    sx, sy, rho, drho = contact(sh, phi)
+    J = I + m * (sx * sx + sy * sy)
+    return (I * dphi + m * (sy * vx - sx * vy)) / J
+
+
+@njit(cache=True)
+def brake(P, dphi, w_fly):
+    """Brake momentum exchange (eqs. 8-9): returns (common rate [rad/s], impulse [Nms])."""
+    I = P[1]
+    IR = P[2]
+    w_post = (I * dphi + IR * w_fly) / (I + IR)
+    return w_post, I * (w_post - dphi)
+
+
+def impulse_from_relative_speed_Nms(params, w_rel_rad_s):
+    """Impulse [Nms] that a brake transfers at relative flywheel speed w_rel [rad/s] (eqs. 8-9)."""
+    return params.k_Nms_per_rad_s * w_rel_rad_s
+
+
+@njit(cache=True)
+def takeoff_ok(sh, phi, dzeta):
+    """Eq. 6 for a rolling body: the brake impulse lifts the contact point iff sigma_x dzeta > 0."""
+    sx = contact(sh, phi)[0]
+    return sx * dzeta > 0.0
+
+
+@njit(cache=True)
+def potential_J(sh, P, phi):
+    """Potential energy [J] in stance relative to the posture phi = 0."""
+    return P[0] * P[3] * (contact(sh, 0.0)[1] - contact(sh, phi)[1])
+
+
+@njit(cache=True)
+def kinetic_J(sh, P, phi, dphi):
+    """Body kinetic energy [J] while rolling, J(phi) dphi^2 / 2."""
+    sx, sy, rho, drho = contact(sh, phi)
+    J = P[1] + P[0] * (sx * sx + sy * sy)
+    return 0.5 * J * dphi * dphi
+
+
+@njit(cache=True)
+def rate_for_energy(sh, P, phi, E_J):
+    """Forward (negative) rolling rate [rad/s] with take-off energy E_J, or NaN below the posture's need."""
+    Ek = E_J - potential_J(sh, P, phi)
+    if not (Ek > 0.0):
+        return math.nan
+    sx, sy, rho, drho = contact(sh, phi)
+    J = P[1] + P[0] * (sx * sx + sy * sy)
+    return -math.sqrt(2.0 * Ek / J)

@@ -1,0 +1,143 @@
+"""Sweep engine: controls (T, dzeta_lim) split into chunks, each chunk one
+simulate_batch call, run in-process, on a local process pool or on a Dask
+cluster (backends.py) (the same chunk function everywhere), stored as it finishes so an
+interrupted sweep resumes where it stopped.
+
+Every robot of a chunk is independent (simulate_batch has no cross-robot
+reduction), so results do not depend on chunking, backend or thread count:
+they are bit-identical to one direct simulate_batch call.
+"""
+import hashlib
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from .backends import DEFAULT_THREADS, DEFAULT_WORKERS, _backend_name, make_backend
+from .chunk import run_chunk
+from .options import OUT_KEYS, SweepError, SweepOptions
+from .store import ChunkStore, write_csv, write_npz
+
+DEFAULT_CHUNK = 64
+
+__all__ = ["DEFAULT_CHUNK", "DEFAULT_THREADS", "DEFAULT_WORKERS", "OUT_KEYS", "SweepError", "SweepOptions",
+           "chunk_bounds", "make_backend", "run_chunk", "run_sweep", "write_outputs"]
+
+
+def check_controls(T_Nm, dzeta_lim_Nms):
+    T = np.ascontiguousarray(T_Nm, dtype=float).ravel()
+    dz = np.ascontiguousarray(dzeta_lim_Nms, dtype=float).ravel()
+    if T.shape != dz.shape:
+        raise SweepError("T_Nm and dzeta_lim_Nms differ in length (%d != %d)" % (T.size, dz.size))
+    if T.size == 0:
+        raise SweepError("no controls to sweep")
+    if not (np.all(np.isfinite(T)) and np.all(np.isfinite(dz))):
+        raise SweepError("controls must be finite (drop controls without a fixed point first)")
+    if np.any(dz <= 0.0):
+        raise SweepError("dzeta_lim_Nms must be > 0 Nms")
+    return T, dz
+
+
+def chunk_bounds(n, chunk_size):
+    """[(start, stop)] covering range(n) in chunks of chunk_size."""
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+        raise SweepError("chunk_size must be an int >= 1, got %r" % (chunk_size,))
+    return [(a, min(a + int(chunk_size), n)) for a in range(0, n, int(chunk_size))]
+
+
+def fingerprint(T, dz, opts, chunk_size):
+    """Hash of everything that decides the chunk results (hex, 16 chars)."""
+    h = hashlib.sha256()
+    h.update(T.tobytes())
+    h.update(dz.tobytes())
+    h.update(json.dumps(opts.as_dict(), sort_keys=True).encode())
+    h.update(str(int(chunk_size)).encode())
+    return h.hexdigest()[:16]
+
+
+def run_sweep(T_Nm, dzeta_lim_Nms, options=None, out_dir=None, chunk_size=DEFAULT_CHUNK,
+              workers=None, threads=None, scheduler=None, progress=True, on_chunk=None,
+              extra=None, overwrite=False, meta=None):
+    """Run all controls; returns a dict of arrays (T_Nm, dzeta_lim_Nms, extra columns,
+    OUT_KEYS) and "info" (dict: chunks, ran_chunks, reused_chunks, wall_s, ...).
+
+    out_dir: if given, each finished chunk is stored there at once and chunks
+    already stored by an earlier (interrupted) run of the same sweep are reused;
+    the merged sweep.npz and sweep.csv are written at the end.
+    on_chunk(index, n_done, n_total): called after each chunk is stored; an
+    exception raised there stops the sweep (pending chunks are cancelled).
+    extra: dict of per-control arrays carried into the outputs (e.g. max_abs_eig).
+    """
+    T, dz = check_controls(T_Nm, dzeta_lim_Nms)
+    opts = options if options is not None else SweepOptions()
+    if not isinstance(opts, SweepOptions):
+        raise SweepError("options must be a SweepOptions")
+    extra = {k: np.asarray(v, dtype=float).ravel() for k, v in (extra or {}).items()}
+    for k, v in extra.items():
+        if v.size != T.size:
+            raise SweepError("extra column %r has %d values for %d controls" % (k, v.size, T.size))
+    bounds = chunk_bounds(T.size, chunk_size)
+    fp = fingerprint(T, dz, opts, chunk_size)
+    store = None
+    done = set()
+    if out_dir is not None:
+        os.makedirs(out_dir, exist_ok=True)
+        store = ChunkStore(out_dir, fp, {"n_controls": int(T.size), "chunk_size": int(chunk_size),
+                                         "n_chunks": len(bounds), "options": opts.as_dict()},
+                           overwrite=overwrite)
+        done = store.done() & set(range(len(bounds)))
+    parts = {i: store.load(i) for i in sorted(done)}
+    todo = [i for i in range(len(bounds)) if i not in done]
+    od = opts.as_dict()
+    bar = _bar(T.size, progress, sum(bounds[i][1] - bounds[i][0] for i in done))
+    t0 = time.perf_counter()
+    backend = make_backend(workers, threads, scheduler) if todo else None
+    try:
+        if backend is not None:
+            jobs = [(i, T[a:b], dz[a:b], od) for i, (a, b) in ((i, bounds[i]) for i in todo)]
+            for idx, res in backend.run(jobs):
+                if store is not None:
+                    store.save(idx, res)
+                parts[idx] = res
+                if bar is not None:
+                    bar.update(bounds[idx][1] - bounds[idx][0])
+                if on_chunk is not None:
+                    on_chunk(idx, len(parts), len(bounds))
+    finally:
+        if backend is not None:
+            backend.close()
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    out = {"T_Nm": T, "dzeta_lim_Nms": dz}
+    out.update(extra)
+    for k in OUT_KEYS:
+        out[k] = np.concatenate([parts[i][k] for i in range(len(bounds))])
+    info = {"n_controls": int(T.size), "chunks": len(bounds), "chunk_size": int(chunk_size),
+            "ran_chunks": sorted(todo), "reused_chunks": sorted(done), "wall_s": wall,
+            "chunk_compute_s": float(sum(float(parts[i]["wall_s"]) for i in todo)),
+            "robot_steps": int(T.size) * int(round(opts.duration_s / opts.dt_s)),
+            "fingerprint": fp, "options": od, "backend": _backend_name(workers, threads, scheduler)}
+    if meta:
+        info.update(meta)
+    if out_dir is not None:
+        write_outputs(out_dir, out, info)
+    out["info"] = info
+    return out
+
+
+def write_outputs(out_dir, arrays, info):
+    """sweep.npz (all arrays + meta) and sweep.csv (one row per control)."""
+    arrays = {k: v for k, v in arrays.items() if k != "info"}
+    write_npz(os.path.join(out_dir, "sweep.npz"), arrays, info)
+    write_csv(os.path.join(out_dir, "sweep.csv"), arrays)
+
+
+def _bar(total, progress, initial):
+    if not progress:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, initial=initial, unit="ctrl", file=sys.stderr, desc="sweep",
+                dynamic_ncols=True)

@@ -1,0 +1,1 @@
+"""The ``robbit`` command line: one module per command under ``robbit.commands``."""

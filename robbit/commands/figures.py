@@ -1,0 +1,55 @@
+"""`robbit figures`: regenerate the paper's figures and the HIL's Fig. 12 analogue."""
+
+import os
+import sys
+
+from robbit.commands.args import fail, grid_int, grid_or_zero, positive_float
+
+
+def add_parsers(subparsers):
+    p = subparsers.add_parser(
+        "figures", help="regenerate Figs. 3, 4a/4b, 5a, 7 (reduced and full model) and a Fig. 12 analogue from HIL runs",
+        description="Fig. 4a/4b and 5a from the fixed-point grid; Fig. 7 from rest in the reduced model "
+                    "(fig7_reduced_*) and in the full frictional model (sweep/fig7_*, with Fig. 3 in "
+                    "sweep/fig3_shapes.png); Fig. 12 analogue from lock-step HIL runs over T in [0.1, 0.3] Nm "
+                    "and dzeta_lim in [0.04, 0.07] Nms (fig12_hil_*).")
+    p.add_argument("--out", required=True, help="output folder for PNG and npz files")
+    p.add_argument("--grid", type=grid_int, default=150, help="points per axis when computing")
+    p.add_argument("--in", dest="in_dir", default=None, help="reuse fixed_points.npz from this folder")
+    p.add_argument("--sub", type=grid_int, default=30, help="subgrid per axis simulated from rest")
+    p.add_argument("--duration", type=positive_float("duration [s]", 3600.0), default=20.0,
+                   help="run length of the from-rest simulations [s]")
+    p.add_argument("--sweep-grid", type=grid_or_zero, default=30,
+                   help="fixed-point grid per axis for the full-model Fig. 7 sweep (0: skip) (30)")
+    p.add_argument("--fig12-grid", type=grid_or_zero, default=4,
+                   help="HIL controls per axis for the Fig. 12 analogue, 6 s each (0: skip) (4)")
+    p.set_defaults(func=cmd_figures)
+
+
+def cmd_figures(args):
+    from analysis import figures, fixed_points
+    res = None
+    if args.in_dir:
+        path = os.path.join(args.in_dir, "fixed_points.npz")
+        if not os.path.isfile(path):
+            return fail("no fixed_points.npz in %s" % args.in_dir)
+        res = fixed_points.load_npz(path)
+    paths = figures.make_all(args.out, grid=args.grid, n_sub=args.sub, duration_s=args.duration, res=res)
+    eps_fit = None
+    if args.sweep_grid:
+        from analysis.sweep.performance import run_performance
+
+        sweep_dir = os.path.join(args.out, "sweep")
+        summary = run_performance(sweep_dir, controls="fixed-points", grid=args.sweep_grid, duration_s=args.duration,
+                                  fixed_points_npz=None)
+        eps_fit = summary.get("epsilon_fit")
+        paths += [os.path.join(sweep_dir, n) for n in ("fig7_speed_vs_impulse.png", "fig3_shapes.png")
+                  if os.path.exists(os.path.join(sweep_dir, n))]
+    if args.fig12_grid:
+        from hil.fig12 import hil_grid, plot_fig12
+
+        results = hil_grid(args.out, n=args.fig12_grid)
+        paths.append(plot_fig12(results, args.out, eps_fit))
+    for p in paths:
+        sys.stdout.write(p + "\n")
+    return 0

@@ -1,0 +1,72 @@
+"""`robbit fixed-points`: the fixed-point controls beta* on the angle-energy grid (Fig. 4)."""
+
+import json
+import os
+import sys
+
+from robbit.commands.args import fail, grid_int, number
+
+
+def add_parsers(subparsers):
+    p = subparsers.add_parser("fixed-points", help="fixed-point controls beta* on the angle-energy grid (Fig. 4)")
+    p.add_argument("--grid", type=grid_int, default=150, help="points per axis")
+    p.add_argument("--out", required=True, help="output folder (writes fixed_points.npz)")
+    p.add_argument("--phi-range", type=number, nargs=2, metavar=("MIN", "MAX"), default=None,
+                   help="take-off angle range [rad], inside (-pi, 0)")
+    p.add_argument("--energy-range", type=number, nargs=2, metavar=("MIN", "MAX"), default=None,
+                   help="take-off energy range [J]")
+    p.add_argument("--with-stability", action="store_true", help="also classify unstable points")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_fixed_points)
+
+
+def _summary(res):
+    from analysis import fixed_points, stability
+    import numpy as np
+    ok = res["reason"] == 0
+    s = {"grid": list(res["reason"].shape), "fixed_points": int(ok.sum()),
+         "reasons": fixed_points.reason_counts(res),
+         "stable": int(np.sum(res["max_abs_eig"][ok] < 1.0)), "unstable": int(np.sum(res["max_abs_eig"][ok] >= 1.0)),
+         "max_residual": float(np.nanmax(res["residual"])) if ok.any() else None,
+         "elapsed_s": float(res["elapsed_s"])}
+    if "unstable_class" in res:
+        s["unstable_converge_to"] = stability.class_counts(res["unstable_class"])
+    return s
+
+
+def _print_summary(s, as_json):
+    if as_json:
+        sys.stdout.write(json.dumps(s, sort_keys=True) + "\n")
+        return
+    for k, v in s.items():
+        sys.stdout.write("%-22s %s\n" % (k, v))
+
+
+def cmd_fixed_points(args):
+    from analysis import fixed_points, stability
+    kw = {}
+    if args.phi_range:
+        kw["phi_range_rad"] = tuple(args.phi_range)
+    if args.energy_range:
+        kw["energy_range_J"] = tuple(args.energy_range)
+    sys.stderr.write("fixed points: %d x %d grid ...\n" % (args.grid, args.grid))
+    try:
+        res = fixed_points.fixed_point_grid(args.grid, args.grid, **kw)
+    except ValueError as exc:
+        return fail(str(exc))
+    if args.with_stability:
+        sys.stderr.write("stability: classifying unstable points ...\n")
+        res["unstable_class"] = stability.classify_unstable(res)
+    os.makedirs(args.out, exist_ok=True)
+    return save_and_report(res, os.path.join(args.out, "fixed_points.npz"), args.json)
+
+
+def save_and_report(res, path, as_json):
+    """Write the grid to ``path`` and print its summary; the command's exit status."""
+    from analysis import fixed_points
+
+    fixed_points.save_npz(res, path)
+    s = _summary(res)
+    s["written"] = path
+    _print_summary(s, as_json)
+    return 0

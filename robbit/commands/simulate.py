@@ -1,0 +1,39 @@
+"""`robbit simulate`: one simulation from rest in the reduced or the full model."""
+
+import json
+import sys
+
+from robbit.commands.args import fail, jsonable, positive_float
+
+
+def add_parsers(subparsers):
+    p = subparsers.add_parser("simulate", help="simulate the hopper from rest (reduced or full model)")
+    p.add_argument("--model", choices=("reduced", "full"), default="reduced")
+    p.add_argument("--torque", type=positive_float("torque [Nm]", 10.0), default=0.16, help="torque T [Nm]")
+    p.add_argument("--impulse-limit", type=positive_float("impulse limit [Nms]", 1.0), default=0.059,
+                   help="impulse limit dzeta_lim [Nms]")
+    p.add_argument("--duration", type=positive_float("duration [s]", 3600.0), default=20.0, help="run length [s]")
+    p.add_argument("--resume", choices=("touchdown", "pause"), default="touchdown",
+                   help="torque resumes at touchdown (paper) or a pause after the brake (robot)")
+    p.add_argument("--pause", type=positive_float("pause [s]", 10.0), default=0.1, help="pause after the brake [s]")
+    p.add_argument("--dt", type=positive_float("dt [s]", 0.01), default=2e-4, help="integration step [s]")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=cmd_simulate)
+
+
+def cmd_simulate(args):
+    from analysis.reduced.simulate import simulate
+    try:
+        r = simulate(model=args.model, torque_Nm=args.torque, impulse_limit_Nms=args.impulse_limit,
+                     duration_s=args.duration, resume=args.resume, pause_s=args.pause, dt_s=args.dt)
+    except (ValueError, RuntimeError) as exc:
+        return fail(str(exc))
+    if args.json:
+        sys.stdout.write(json.dumps(jsonable(r), sort_keys=True) + "\n")
+    else:
+        sys.stdout.write("model %s, T = %.4g Nm, dzeta_lim = %.4g Nms, %g s, torque resumes at %s\n"
+                         % (r["model"], r["torque_Nm"], r["impulse_limit_Nms"], r["duration_s"], r["resume"]))
+        for key in ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_period_s"):
+            if key in r:
+                sys.stdout.write("  %-26s %s\n" % (key, r[key]))
+    return 0

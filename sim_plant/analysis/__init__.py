@@ -1,1 +1,0 @@
-"""Section III analysis of the reduced model: fixed points, stability, cube, figures."""
