@@ -203,7 +203,8 @@ def test_session_errors_are_named_and_recoverable(session):
 
 
 def test_session_timeout_and_death(runtime):
-    s = MicroPythonSession(timeout_s=0.5)
+    s = MicroPythonSession(timeout_s=60.0)  # Node's start-up on a loaded machine is not what is tested
+    s.timeout_s = 0.5
     with pytest.raises(MicroPythonTimeout):
         s.exec("while True:\n    pass\n")
     with pytest.raises(MicroPythonError, match="not running"):
