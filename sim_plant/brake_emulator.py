@@ -28,12 +28,22 @@ import threading
 import time
 
 from firmware.brake import protocol as P
-from firmware.brake.codes import NAK_BAD_LENGTH, NAK_BAD_VALUE, NAK_BUSY, NAK_UNKNOWN_TYPE
+from firmware.brake.codes import NAK_BAD_LENGTH, NAK_BAD_VALUE, NAK_BUSY, NAK_STALE, NAK_UNKNOWN_TYPE
 from firmware.ports import ERR_LINK
 from firmware.ticks import ticks_diff
 
 FW_VERSION = 1
 _U32 = 0xFFFFFFFF
+
+
+def seq_is_newer(seq, ref):
+    """True when ``seq`` is 1..SEQ_WINDOW ahead of ``ref`` in the cyclic space 1..255
+    (or nothing was accepted yet, ``ref`` < 0); 0 is READY's and never new."""
+    if seq == 0:
+        return False
+    if ref < 0:
+        return True
+    return 1 <= (seq - ref) % 255 <= P.SEQ_WINDOW
 
 
 def _u32_diff(a, b):
@@ -79,6 +89,7 @@ class BoardCore:
         self.out = bytearray()
         self.parser = P.FrameParser()
         self.stalled = False
+        self.stale_frames = 0  # frames rejected by the sequence window
         self.drop_commands = False  # fault injection: ENGAGE/RELEASE ignored
         self.servo_writes = []  # (board_us, angle_deg) as given to Servo.write
         self._init_state(0)
@@ -101,7 +112,9 @@ class BoardCore:
         self.t0 = now
         self.target = self.p0
         self.commanded = 0
-        self.last_seq = -1
+        self.last_seq = -1  # last applied command, for retries (-1: none)
+        self.cmd_ref = -1  # the command window: last applied command (-1: none)
+        self.ping_seq = -1  # the PING window: last answered PING (-1: none)
         self.last_type = 0
         self.t_act = 0
         self.t_ip = 0
@@ -124,14 +137,17 @@ class BoardCore:
         elapsed = (now - self.t_ref) & _U32
         if elapsed < (1 << 31):
             self.t_ref = (self.t_ref + (elapsed // self.period_us) * self.period_us) & _U32
-        if self.host_timeout_us and self.commanded and _u32_diff(now, self.last_rx) > self.host_timeout_us:
-            # the host fell silent (crashed, unplugged): release the flywheel on our own
-            self.commanded = 0
-            self.host_lost = True
-            self.last_seq, self.last_type = -1, 0
-            self.ack_due = self.ip_due = self.ack_sent = self.ip_sent = False
-            self.servo_writes.append((now, self.released_deg))
-            self._start_move(self.released_deg, now)
+        if self.host_timeout_us and _u32_diff(now, self.last_rx) > self.host_timeout_us:
+            if self.commanded:
+                # the host fell silent (crashed, unplugged): release the flywheel on our own
+                self.commanded = 0
+                self.host_lost = True
+                self.last_seq, self.last_type = -1, 0
+                self.ack_due = self.ip_due = self.ack_sent = self.ip_sent = False
+                self.servo_writes.append((now, self.released_deg))
+                self._start_move(self.released_deg, now)
+            # a host that comes back (or a new one) may count from anywhere
+            self.cmd_ref = self.ping_seq = -1
         if self.ack_due and _u32_diff(now, self.t_act) >= 0:
             self.ack_due = False
             self.ack_sent = True
@@ -186,7 +202,6 @@ class BoardCore:
     def _handle(self, now):
         pr = self.parser
         t, seq, n = pr.msg_type, pr.seq, pr.length
-        self.last_rx = now
         if t not in (P.T_ENGAGE, P.T_RELEASE, P.T_PING, P.T_CONFIG):
             self._nak(seq, NAK_UNKNOWN_TYPE, t)
             return
@@ -194,6 +209,11 @@ class BoardCore:
             self._nak(seq, NAK_BAD_LENGTH, t)
             return
         if t == P.T_PING:
+            if not seq_is_newer(seq, self.ping_seq):
+                self.stale_frames += 1  # replayed or delayed: no answer
+                return
+            self.ping_seq = seq
+            self.last_rx = now
             pl = bytearray(P.LEN_HEARTBEAT)
             P.put_u32(pl, 0, now)
             P.put_u16(pl, 4, min(pr.errors, 0xFFFF))
@@ -212,11 +232,24 @@ class BoardCore:
             return
         if seq == self.last_seq and t == self.last_type:
             # a retry of what we already have: repeat the answers, do not re-actuate
+            self.last_rx = now
             if self.ack_sent:
                 self._emit_time(P.T_ACK, seq, t, self.t_act)
             if self.ip_sent:
                 self._emit_time(P.T_IN_PLACE, seq, t, self.t_ip)
             return
+        if not seq_is_newer(seq, self.cmd_ref):
+            # replayed, delayed or forged: refused. Releasing is the safe direction, so a
+            # stale RELEASE still releases (without moving the window or answering ACK)
+            self.stale_frames += 1
+            self._nak(seq, NAK_STALE, t)
+            if t == P.T_RELEASE and self.commanded:
+                self.commanded = 0
+                self.ack_due = self.ip_due = False
+                self.servo_writes.append((now, self.released_deg))
+                self._start_move(self.released_deg, now)
+            return
+        self.last_rx = now
         pos_now = self.position_mdeg(now)
         if t == P.T_CONFIG:
             rel, eng, trav = pr.payload[0], pr.payload[1], pr.payload[2]
@@ -232,6 +265,7 @@ class BoardCore:
             self.commanded = 1 if t == P.T_ENGAGE else 0
             angle = self.engaged_deg if self.commanded else self.released_deg
         self.last_seq, self.last_type = seq, t
+        self.cmd_ref = seq
         self.ack_sent = self.ip_sent = False
         self.host_lost = False
         self.servo_writes.append((now, angle))

@@ -90,8 +90,10 @@ class Meas:
 
 
 class InstantBoard:
-    # allocation-free byte port: answers ENGAGE/RELEASE with ACK + IN_PLACE, PING with HEARTBEAT
+    # allocation-free byte port: answers ENGAGE/RELEASE with ACK + IN_PLACE, PING with
+    # HEARTBEAT carrying the commanded state (the client checks it)
     def __init__(self):
+        self.state = 0
         self.q = bytearray(512)
         self.n = 0
         self.pl = bytearray(8)
@@ -110,11 +112,13 @@ class InstantBoard:
         seq = buf[3]
         if t == P.T_PING:
             i = 0
-            while i < 7:
+            while i < 6:
                 self.pl[i] = 0
                 i += 1
+            self.pl[6] = self.state
             self._reply(P.T_HEARTBEAT, seq, 7)
         else:
+            self.state = P.STATE_ENGAGED if t == P.T_ENGAGE else 0
             self.pl[0] = t
             self.pl[1] = seq
             self._reply(P.T_ACK, seq, 5)

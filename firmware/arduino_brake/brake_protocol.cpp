@@ -51,6 +51,14 @@ uint32_t get_u32(const uint8_t* p) {
   return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
 }
 
+int seq_is_newer(uint8_t seq, int16_t ref) {
+  if (seq == 0) return 0;  // 0 is READY's, never a host's
+  if (ref < 0) return 1;
+  // distance forward from ref in the cyclic space 1..255
+  int fwd = ((int)seq - (int)ref + 255) % 255;
+  return fwd >= 1 && fwd <= SEQ_WINDOW;
+}
+
 // ---- FrameParser ----------------------------------------------------------------
 
 void FrameParser::push(uint8_t byte) {
@@ -104,9 +112,9 @@ void BrakeBoard::begin(uint32_t now) {
   p0_ = target_ = (int32_t)cfg_.released_deg * 1000;
   t0_ = now;
   commanded_ = 0;
-  last_seq_ = -1;
+  last_seq_ = cmd_ref_ = ping_seq_ = -1;
   last_type_ = 0;
-  ack_due_ = ip_due_ = ack_sent_ = ip_sent_ = false;
+  ack_due_ = ip_due_ = ack_sent_ = ip_sent_ = nak_due_ = false;
   last_rx_ = now;
   host_lost_ = false;
   parser_ = FrameParser();
@@ -115,7 +123,7 @@ void BrakeBoard::begin(uint32_t now) {
   pl[0] = PROTOCOL_VERSION;
   pl[1] = cfg_.fw_version;
   put_u32(pl + 2, now);
-  emit(T_READY, 0, pl, 6);
+  emit(T_READY, 0, pl, 6, true);
 }
 
 void BrakeBoard::receive_byte(uint8_t byte, uint32_t now) {
@@ -126,25 +134,36 @@ void BrakeBoard::receive_byte(uint8_t byte, uint32_t now) {
 void BrakeBoard::update(uint32_t now) {
   uint32_t elapsed = now - t_ref_;
   if (elapsed < 0x80000000UL) t_ref_ += (elapsed / cfg_.pulse_period_us) * cfg_.pulse_period_us;
-  if (cfg_.host_timeout_us && commanded_ && diff_u32(now, last_rx_) > (int32_t)cfg_.host_timeout_us) {
-    // the host fell silent (crashed, unplugged): release the flywheel on our own
-    commanded_ = 0;
-    host_lost_ = true;
-    last_seq_ = -1;
-    last_type_ = 0;
-    ack_due_ = ip_due_ = ack_sent_ = ip_sent_ = false;
-    if (servo_) servo_(cfg_.released_deg, ctx_);
-    start_move(cfg_.released_deg, now);
+  if (cfg_.host_timeout_us && diff_u32(now, last_rx_) > (int32_t)cfg_.host_timeout_us) {
+    if (commanded_) {
+      // the host fell silent (crashed, unplugged): release the flywheel on our own
+      commanded_ = 0;
+      host_lost_ = true;
+      last_seq_ = -1;
+      last_type_ = 0;
+      ack_due_ = ip_due_ = ack_sent_ = ip_sent_ = false;
+      if (servo_) servo_(cfg_.released_deg, ctx_);
+      start_move(cfg_.released_deg, now);
+    }
+    // a host that comes back (or a new one) may count from anywhere
+    cmd_ref_ = ping_seq_ = -1;
   }
-  if (ack_due_ && diff_u32(now, t_act_) >= 0) {
+  flush_due(now);
+}
+
+void BrakeBoard::flush_due(uint32_t now) {
+  if (nak_due_) {
+    uint8_t pl[2] = {nak_reason_, nak_type_};
+    if (emit(T_NAK, nak_seq_, pl, 2, true)) nak_due_ = false;
+  }
+  if (ack_due_ && diff_u32(now, t_act_) >= 0 && emit_time(T_ACK, (uint8_t)last_seq_, last_type_, t_act_, true)) {
     ack_due_ = false;
     ack_sent_ = true;
-    emit_time(T_ACK, (uint8_t)last_seq_, last_type_, t_act_);
   }
-  if (ip_due_ && ack_sent_ && diff_u32(now, t_ip_) >= 0) {
+  if (ip_due_ && ack_sent_ && diff_u32(now, t_ip_) >= 0 &&
+      emit_time(T_IN_PLACE, (uint8_t)last_seq_, last_type_, t_ip_, true)) {
     ip_due_ = false;
     ip_sent_ = true;
-    emit_time(T_IN_PLACE, (uint8_t)last_seq_, last_type_, t_ip_);
   }
 }
 
@@ -170,21 +189,33 @@ bool BrakeBoard::inserted(int32_t pos) const {
   return (pos - (int32_t)cfg_.released_deg * 1000) * sgn >= (int32_t)cfg_.engage_travel_deg * 1000;
 }
 
-void BrakeBoard::emit(uint8_t type, uint8_t seq, const uint8_t* payload, uint8_t n) {
-  if (out_n_ + OVERHEAD + n > OUT_CAP) { ++output_overflows; return; }
+bool BrakeBoard::emit(uint8_t type, uint8_t seq, const uint8_t* payload, uint8_t n, bool critical) {
+  size_t limit = critical ? OUT_CAP : OUT_CAP - RESERVE;
+  if (out_n_ + OVERHEAD + n > limit) {
+    if (!critical) ++output_overflows;
+    return false;
+  }
   out_n_ += (size_t)encode_frame(out_ + out_n_, OUT_CAP - out_n_, type, seq, payload, n);
+  return true;
 }
 
-void BrakeBoard::emit_time(uint8_t type, uint8_t seq, uint8_t cmd, uint32_t t) {
+bool BrakeBoard::emit_time(uint8_t type, uint8_t seq, uint8_t cmd, uint32_t t, bool critical) {
   uint8_t pl[5];
   pl[0] = cmd;
   put_u32(pl + 1, t);
-  emit(type, seq, pl, 5);
+  return emit(type, seq, pl, 5, critical);
 }
 
 void BrakeBoard::nak(uint8_t seq, uint8_t reason, uint8_t type) {
   uint8_t pl[2] = {reason, type};
-  emit(T_NAK, seq, pl, 2);
+  // the refusal of a command is a fault report: it waits for room (the newest one);
+  // refusals of frames that were no command, or stale ones, may be dropped
+  bool critical = (type == T_ENGAGE || type == T_RELEASE || type == T_CONFIG) && reason != NAK_STALE;
+  if (emit(T_NAK, seq, pl, 2, critical) || !critical) return;
+  nak_due_ = true;
+  nak_seq_ = seq;
+  nak_reason_ = reason;
+  nak_type_ = type;
 }
 
 uint32_t BrakeBoard::start_move(uint8_t angle, uint32_t now) {
@@ -199,10 +230,12 @@ uint32_t BrakeBoard::start_move(uint8_t angle, uint32_t now) {
 
 void BrakeBoard::handle(uint32_t now) {
   const uint8_t t = parser_.type, seq = parser_.seq, n = parser_.length;
-  last_rx_ = now;
   if (t != T_ENGAGE && t != T_RELEASE && t != T_PING && t != T_CONFIG) { nak(seq, NAK_UNKNOWN_TYPE, t); return; }
   if ((int)n != expected_length(t)) { nak(seq, NAK_BAD_LENGTH, t); return; }
   if (t == T_PING) {
+    if (!seq_is_newer(seq, ping_seq_)) { ++stale_frames; return; }  // replayed or delayed: no answer
+    ping_seq_ = seq;
+    last_rx_ = now;
     uint8_t pl[7];
     put_u32(pl, now);
     uint32_t e = parser_.errors();
@@ -215,15 +248,31 @@ void BrakeBoard::handle(uint32_t now) {
     if (pos != target_) state |= STATE_MOVING;
     if (host_lost_) state |= STATE_HOST_LOST;
     pl[6] = state;
-    emit(T_HEARTBEAT, seq, pl, 7);
+    emit(T_HEARTBEAT, seq, pl, 7, false);
     return;
   }
   if ((int16_t)seq == last_seq_ && t == last_type_) {
     // a retry of what we already have: repeat the answers, do not re-actuate
-    if (ack_sent_) emit_time(T_ACK, seq, t, t_act_);
-    if (ip_sent_) emit_time(T_IN_PLACE, seq, t, t_ip_);
+    last_rx_ = now;
+    if (ack_sent_) ack_due_ = true;
+    if (ip_sent_) ip_due_ = true;
+    flush_due(now);
     return;
   }
+  if (!seq_is_newer(seq, cmd_ref_)) {
+    // replayed, delayed or forged: refused. Releasing is the safe direction, so a
+    // stale RELEASE still releases (without moving the window or answering ACK)
+    ++stale_frames;
+    nak(seq, NAK_STALE, t);
+    if (t == T_RELEASE && commanded_) {
+      commanded_ = 0;
+      ack_due_ = ip_due_ = false;
+      if (servo_) servo_(cfg_.released_deg, ctx_);
+      start_move(cfg_.released_deg, now);
+    }
+    return;
+  }
+  last_rx_ = now;
   int32_t pos_now = position_mdeg(now);
   uint8_t angle;
   if (t == T_CONFIG) {
@@ -239,7 +288,7 @@ void BrakeBoard::handle(uint32_t now) {
     commanded_ = t == T_ENGAGE ? 1 : 0;
     angle = commanded_ ? cfg_.engaged_deg : cfg_.released_deg;
   }
-  last_seq_ = seq;
+  last_seq_ = cmd_ref_ = seq;
   last_type_ = t;
   ack_sent_ = ip_sent_ = false;
   host_lost_ = false;

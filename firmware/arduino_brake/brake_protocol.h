@@ -23,7 +23,15 @@ enum MsgType : uint8_t {
   T_READY = 0x81, T_ACK = 0x82, T_IN_PLACE = 0x83, T_HEARTBEAT = 0x84, T_NAK = 0x85
 };
 
-enum NakReason : uint8_t { NAK_UNKNOWN_TYPE = 1, NAK_BAD_LENGTH = 2, NAK_BAD_VALUE = 3, NAK_BUSY = 4 };
+enum NakReason : uint8_t { NAK_UNKNOWN_TYPE = 1, NAK_BAD_LENGTH = 2, NAK_BAD_VALUE = 3, NAK_BUSY = 4, NAK_STALE = 5 };
+
+// Sequence window: commands (ENGAGE/RELEASE/CONFIG) and PINGs count 1..255 in two
+// separate spaces. A SEQ 1..SEQ_WINDOW ahead of the last accepted one of its space is
+// new; the same SEQ and type as the last command is a retry; anything else is stale
+// (replayed, delayed, forged) and rejected. A stale RELEASE still releases.
+const uint8_t SEQ_WINDOW = 127;
+// 1: seq is ahead of ref within the window (or ref < 0: nothing accepted yet); 0: not
+int seq_is_newer(uint8_t seq, int16_t ref);
 
 enum StateBits : uint8_t { STATE_ENGAGED = 0x01, STATE_INSERTED = 0x02, STATE_MOVING = 0x04, STATE_HOST_LOST = 0x08 };
 
@@ -89,12 +97,14 @@ class BrakeBoard {
   bool inserted(int32_t pos_mdeg) const;
   uint8_t commanded() const { return commanded_; }
   const FrameParser& parser() const { return parser_; }
-  uint32_t output_overflows = 0;
+  uint32_t output_overflows = 0;  // HEARTBEAT / repeated answers dropped for lack of room
+  uint32_t stale_frames = 0;      // frames rejected by the sequence window
 
  private:
   void handle(uint32_t now_us);
-  void emit(uint8_t type, uint8_t seq, const uint8_t* payload, uint8_t n);
-  void emit_time(uint8_t type, uint8_t seq, uint8_t cmd, uint32_t t);
+  bool emit(uint8_t type, uint8_t seq, const uint8_t* payload, uint8_t n, bool critical);
+  bool emit_time(uint8_t type, uint8_t seq, uint8_t cmd, uint32_t t, bool critical);
+  void flush_due(uint32_t now_us);
   void nak(uint8_t seq, uint8_t reason, uint8_t type);
   uint32_t start_move(uint8_t angle, uint32_t now_us);
 
@@ -105,12 +115,21 @@ class BrakeBoard {
   uint32_t t_ref_ = 0, t0_ = 0, t_act_ = 0, t_ip_ = 0;
   int32_t p0_ = 0, target_ = 0;
   uint8_t commanded_ = 0;
-  int16_t last_seq_ = -1;
+  int16_t last_seq_ = -1;   // last applied command, for retries (-1: none)
+  int16_t cmd_ref_ = -1;    // the command window: last applied command (-1: none)
+  int16_t ping_seq_ = -1;   // the PING window: last answered PING (-1: none)
   uint8_t last_type_ = 0;
+  // a NAK of a command waits here when the buffer is full (only the newest is kept)
+  bool nak_due_ = false;
+  uint8_t nak_seq_ = 0, nak_reason_ = 0, nak_type_ = 0;
   bool ack_due_ = false, ip_due_ = false, ack_sent_ = false, ip_sent_ = false;
   uint32_t last_rx_ = 0;
   bool host_lost_ = false;
+  // ACK, IN_PLACE and a command's NAK are never lost: they wait (as flags) until the
+  // buffer has room; HEARTBEATs and repeated answers use at most OUT_CAP - RESERVE so
+  // that one of each critical frame always fits behind them
   static const size_t OUT_CAP = 128;
+  static const size_t RESERVE = 2 * (OVERHEAD + 5) + OVERHEAD + 2;
   uint8_t out_[OUT_CAP];
   size_t out_n_ = 0;
 };

@@ -14,7 +14,13 @@ Timing rules (all via ``ticks_diff``, all in BrakeConfig):
 - a PING goes out every ``heartbeat_period_us``; no valid frame from the board for
   ``heartbeat_timeout_us`` is FAULT_HEARTBEAT;
 - before READY (or a heartbeat reply) nothing is commanded; no sign of the board
-  within ``ready_timeout_us`` of ``begin`` is FAULT_NOT_READY.
+  within ``ready_timeout_us`` of ``begin`` is FAULT_NOT_READY;
+- every HEARTBEAT that answers a PING sent while no command was in flight carries the
+  board's commanded state: one that differs from what the board acknowledged is
+  FAULT_DESYNC (a replayed or forged ENGAGE, a release the host never asked for);
+- replies are taken only inside the sequence window: ACK / IN_PLACE / NAK of the
+  command in flight, HEARTBEATs of the last PING_WINDOW pings; the rest is counted in
+  ``seq_errors`` and refreshes nothing.
 The first fault is kept (sticky) until ``clear_fault``; commands are still sent
 best-effort while faulted so that the safe state can release the brake.
 """
@@ -26,6 +32,7 @@ from firmware.ports import ERR_LINK
 from firmware.ticks import ticks_diff
 
 RX_CHUNK = const(64)  # bytes read per poll: > 5 ms of 115200 baud
+PING_WINDOW = const(8)  # heartbeats of this many latest pings count (> timeout / period)
 
 
 class BrakeConfig:
@@ -90,7 +97,10 @@ class BrakeClient:
         self.parser = P.FrameParser()
         self._rx = bytearray(RX_CHUNK)
         self._tx = bytearray(P.MAX_FRAME)
-        self._seq = 0
+        self._seq = 0  # commands' sequence space
+        self._ping_seq = 0  # pings' own space (0: none sent yet)
+        self._ping_expect = -1  # board state bit0 the last ping must report (-1: no check)
+        self._safe_sent = False  # safe() has started a RELEASE since the last command
         self._started = False
         self._begin_us = 0
         self._last_rx_us = 0
@@ -135,12 +145,20 @@ class BrakeClient:
         if want == self._want:
             return
         self._want = want
+        self._safe_sent = False
         if self.ready:
             self._start_command(now_us)
 
     def safe(self, now_us):
-        """The brake's safe state: released (sent at once when that is a change)."""
-        self.command(now_us, 0)
+        """The brake's safe state: released. Always commands it, whatever the client
+        believes: a new RELEASE goes out on the first call after a command or a state
+        mismatch; later calls (every tick in FAULT) let that one's retries run."""
+        self._want = 0
+        if self._safe_sent and self._cmd_type == P.T_RELEASE:
+            return
+        self._safe_sent = True
+        if self.ready:
+            self._start_command(now_us)
 
     def poll(self, now_us, meas):
         """Read pending bytes, handle replies and timers, update ``meas`` in place."""
@@ -184,11 +202,23 @@ class BrakeClient:
             self.fault = code
 
     def _next_seq(self):
-        # 0 is reserved for READY. PINGs share the counter; the board de-duplicates on
-        # (seq, type) against its last command only, and commands alternate in type,
-        # so a wrapped counter never makes a new command look like a retry.
+        # 0 is reserved for READY. Commands count in their own space, one step per new
+        # command, so each is always just ahead of the board's window; a retry keeps it
         self._seq = self._seq + 1 if self._seq < 255 else 1
         return self._seq
+
+    def _ping(self, now_us):
+        self._last_ping_us = now_us
+        self._ping_seq = self._ping_seq + 1 if self._ping_seq < 255 else 1
+        # what this ping's heartbeat must report: the acknowledged state once no command
+        # is in flight (frames arrive in order, so a later command cannot overtake it)
+        if self._cmd_type == 0:
+            self._ping_expect = 0
+        elif self._cmd_acked:
+            self._ping_expect = 1 if self._cmd_type == P.T_ENGAGE else 0
+        else:
+            self._ping_expect = -1
+        self._write(P.T_PING, self._ping_seq)
 
     def _write(self, msg_type, seq):
         n = P.encode_into(self._tx, msg_type, seq, None, 0)
@@ -224,6 +254,7 @@ class BrakeClient:
         if parser.length != P.expected_length(t):
             self.bad_replies += 1
             return
+        last_rx = self._last_rx_us
         self._last_rx_us = now_us
         pl = parser.payload
         if t == P.T_READY:
@@ -237,13 +268,25 @@ class BrakeClient:
             else:
                 self._on_ready_sign(now_us)
         elif t == P.T_HEARTBEAT:
+            if self._ping_seq == 0 or P.seq_ahead(self._ping_seq, parser.seq) >= PING_WINDOW:
+                self.seq_errors += 1  # answers no ping of ours: replayed or foreign
+                self._last_rx_us = last_rx
+                return
             self.board_rx_errors = P.get_u16(pl, 4)
             self.board_state = pl[6]
             if not self.ready:
                 self._on_ready_sign(now_us)
+            elif parser.seq == self._ping_seq and self._ping_expect >= 0:
+                if (pl[6] & P.STATE_ENGAGED) != self._ping_expect:
+                    # the board holds another state than it acknowledged: fault, and
+                    # let the next safe() command the release again
+                    self._set_fault(codes.FAULT_DESYNC)
+                    self._safe_sent = False
+                self._ping_expect = -1
         elif t == P.T_ACK or t == P.T_IN_PLACE:
             if parser.seq != self._cmd_seq or pl[0] != self._cmd_type or self._cmd_type == 0:
                 self.seq_errors += 1  # stale (superseded) or foreign reply
+                self._last_rx_us = last_rx
                 return
             if not self._cmd_acked:
                 self._cmd_acked = True
@@ -271,12 +314,10 @@ class BrakeClient:
                 not self._pinged or ticks_diff(now_us, self._last_ping_us) >= cfg.heartbeat_period_us
             ):
                 self._pinged = True
-                self._last_ping_us = now_us
-                self._write(P.T_PING, self._next_seq())
+                self._ping(now_us)
             return
         if ticks_diff(now_us, self._last_ping_us) >= cfg.heartbeat_period_us:
-            self._last_ping_us = now_us
-            self._write(P.T_PING, self._next_seq())
+            self._ping(now_us)
         if ticks_diff(now_us, self._last_rx_us) >= cfg.heartbeat_timeout_us:
             self._set_fault(codes.FAULT_HEARTBEAT)
         if self._cmd_type == 0 or self.in_place:

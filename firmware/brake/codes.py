@@ -14,6 +14,7 @@ FAULT_LINK = const(4)  # byte port reported ERR_LINK (device vanished, port clos
 FAULT_NOT_READY = const(5)  # no READY / heartbeat reply within the start-up timeout
 FAULT_NAK = const(6)  # the board refused our command
 FAULT_BOARD_RESET = const(7)  # unexpected READY: the board rebooted, state lost
+FAULT_DESYNC = const(8)  # the board's heartbeat state differs from what it acknowledged
 
 FAULT_NAMES = (
     "none",
@@ -24,6 +25,7 @@ FAULT_NAMES = (
     "brake board not ready",
     "brake command refused",
     "brake board reset",
+    "brake state mismatch",
 )
 
 # NAK reasons (board -> host)
@@ -31,8 +33,9 @@ NAK_UNKNOWN_TYPE = const(1)
 NAK_BAD_LENGTH = const(2)
 NAK_BAD_VALUE = const(3)
 NAK_BUSY = const(4)
+NAK_STALE = const(5)  # outside the sequence window: replayed, delayed or forged
 
-NAK_NAMES = ("none", "unknown type", "bad length", "bad value", "busy")
+NAK_NAMES = ("none", "unknown type", "bad length", "bad value", "busy", "stale sequence")
 
 
 def fault_name(code):

@@ -53,7 +53,17 @@ STATE_INSERTED = const(0x02)  # block in the gap (servo model)
 STATE_MOVING = const(0x04)  # servo travelling
 STATE_HOST_LOST = const(0x08)  # the board released on its own: the host fell silent
 
+# Sequence numbers 1..255 (0 is READY's), in two spaces: commands (ENGAGE, RELEASE,
+# CONFIG) and PINGs. A SEQ 1..SEQ_WINDOW ahead of the last accepted one of its space is
+# new, anything else stale (replayed, delayed, forged) and rejected; see the README.
+SEQ_WINDOW = const(127)
+
 _MASK30 = const(0x3FFFFFFF)
+
+
+def seq_ahead(seq, ref):
+    """How far (0..254) ``seq`` is ahead of ``ref`` in the cyclic space 1..255."""
+    return (seq - ref + 255) % 255
 
 
 def expected_length(msg_type):

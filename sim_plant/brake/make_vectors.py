@@ -90,6 +90,14 @@ boards.append(scenario("supersede_and_reverse", cfg, 0, [
 boards.append(scenario("host_silence_releases", cfg, 0, [
     (10000, E(P.T_ENGAGE, 1)), (300000, b""), (505000, b""), (520000, b""), (700000, E(P.T_PING, 2)),
     (720000, E(P.T_ENGAGE, 1)), (900000, b"")]))
+# the sequence windows (issue 16): a replayed or delayed ENGAGE is refused, a replayed
+# PING unanswered, a stale RELEASE still releases, a window reset after host silence
+boards.append(scenario("stale_and_replayed_rejected", cfg, 0, [
+    (5000, E(P.T_PING, 1)), (30000, E(P.T_ENGAGE, 2)), (200000, b""), (230000, E(P.T_RELEASE, 3)),
+    (260000, E(P.T_ENGAGE, 2)), (270000, E(P.T_PING, 1)), (280000, E(P.T_PING, 2)),
+    (290000, E(P.T_ENGAGE, 3)), (300000, E(P.T_ENGAGE, 130)), (420000, E(P.T_ENGAGE, 131)),
+    (440000, E(P.T_RELEASE, 100)), (460000, E(P.T_PING, 3)), (470000, E(P.T_RELEASE, 0)),
+    (1200000, b""), (1210000, E(P.T_ENGAGE, 1)), (1400000, E(P.T_PING, 200))]))
 boards.append(scenario("board_time_wraps", cfg, 0xFFFF0000, [
     (0xFFFFF000, E(P.T_ENGAGE, 1)), (0x00030000, b""), (0x00040000, E(P.T_PING, 2))]))
 

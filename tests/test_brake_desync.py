@@ -1,0 +1,118 @@
+"""Issue 16, defect 1 (brake desync, safety): a replayed, delayed or forged frame on the
+brake link must never leave the board engaged while the client believes it released.
+
+The board twin (BoardCore) and the C++ core (the shared vector "stale_and_replayed_rejected",
+run by tests/test_brake_cpp.py) reject frames outside the sequence window; the client
+checks every heartbeat's state against what the board acknowledged and its ``safe()``
+always commands the release.
+"""
+
+from firmware.brake import codes
+from firmware.brake import protocol as P
+from sim_plant.brake_emulator import BoardCore
+from tests.test_brake_client import Rig
+
+
+def frames(data, msg_type=None):
+    p = P.FrameParser()
+    out = []
+    for b in data:
+        p.push(b)
+        while p.next_frame():
+            if msg_type is None or p.msg_type == msg_type:
+                out.append((p.msg_type, p.seq, bytes(p.payload[:p.length])))
+    return out
+
+
+def last_seq(rig, msg_type):
+    return frames(rig.port.tx, msg_type)[-1][1]
+
+
+def engage_then_release(rig):
+    rig.client.command(rig.now, True)
+    rig.until(lambda: rig.client.in_place)
+    rig.client.command(rig.now, False)
+    rig.until(lambda: rig.client.in_place)
+    assert not rig.emu.core.commanded
+
+
+def test_replayed_engage_is_refused_by_the_board_and_the_client_stays_right():
+    rig = Rig().ready()
+    engage_then_release(rig)
+    replay = [f for f in frames(rig.port.tx, P.T_ENGAGE)][0]
+    rig.emu.feed(P.encode(P.T_ENGAGE, replay[1]))  # the old ENGAGE arrives again
+    rig.tick(300)
+    assert not rig.emu.core.commanded and not rig.emu.block_inserted
+    assert rig.emu.core.stale_frames == 1
+    assert rig.meas.brake_fault == 0 and rig.meas.brake_engaged == 0
+
+
+def test_forged_engage_is_caught_by_the_next_heartbeat_and_safe_releases():
+    """A frame ahead of the window cannot be told from a real one (a CRC is no
+    signature): the board engages, and the client must notice it from the heartbeat."""
+    rig = Rig(heartbeat_period_us=100000).ready()
+    engage_then_release(rig)
+    rig.emu.feed(P.encode(P.T_ENGAGE, (last_seq(rig, P.T_RELEASE) + 5) % 255 or 1))
+    waited = rig.until(lambda: rig.meas.brake_fault != 0, limit_us=250000)
+    assert rig.meas.brake_fault == codes.FAULT_DESYNC
+    assert rig.client.fault_name() == "brake state mismatch"
+    assert waited <= 100000 + 2000  # the next heartbeat
+    assert rig.emu.core.commanded  # the board really is engaged
+    sent = len(frames(rig.port.tx, P.T_RELEASE))
+    rig.client.safe(rig.now)
+    rig.tick(5)
+    assert len(frames(rig.port.tx, P.T_RELEASE)) == sent + 1
+    rig.until(lambda: not rig.emu.core.commanded and not rig.emu.block_inserted, limit_us=400000)
+
+
+def test_safe_commands_release_even_when_the_client_believes_released():
+    rig = Rig().ready()
+    engage_then_release(rig)
+    sent = len(frames(rig.port.tx, P.T_RELEASE))
+    rig.client.safe(rig.now)
+    rig.tick()
+    assert len(frames(rig.port.tx, P.T_RELEASE)) == sent + 1
+    for _ in range(50):  # every tick in FAULT: the one release runs, no flood
+        rig.client.safe(rig.now)
+        rig.tick()
+    assert len(frames(rig.port.tx, P.T_RELEASE)) == sent + 1
+    assert rig.client.in_place and rig.meas.brake_fault == 0
+
+
+def test_board_releasing_behind_the_clients_back_is_a_fault():
+    rig = Rig().ready()
+    rig.client.command(rig.now, True)
+    rig.until(lambda: rig.client.in_place)
+    rig.emu.feed(P.encode(P.T_RELEASE, (last_seq(rig, P.T_ENGAGE) + 3) % 255 or 1))
+    rig.until(lambda: rig.meas.brake_fault != 0, limit_us=250000)
+    assert rig.meas.brake_fault == codes.FAULT_DESYNC
+
+
+def test_replayed_heartbeat_does_not_keep_a_dead_board_alive():
+    rig = Rig(heartbeat_period_us=50000, heartbeat_timeout_us=200000).ready()
+    rig.tick(120)
+    rig.emu.hung = True
+    stale = P.encode(P.T_HEARTBEAT, (last_seq(rig, P.T_PING) + 100) % 255 or 1, bytes(7))
+    for _ in range(30):  # an echo of old heartbeats every 10 ms
+        rig.emu.inject_garbage(stale)
+        rig.tick(10)
+        if rig.meas.brake_fault:
+            break
+    assert rig.meas.brake_fault == codes.FAULT_HEARTBEAT
+    assert rig.client.seq_errors >= 1
+
+
+def test_delayed_engage_after_a_newer_release_is_refused_by_the_twin():
+    core = BoardCore()
+    core.begin(0)
+    core.receive(P.encode(P.T_ENGAGE, 7), 10000)
+    core.update(200000)
+    core.receive(P.encode(P.T_RELEASE, 8), 210000)
+    core.out.clear()
+    core.receive(P.encode(P.T_ENGAGE, 7), 220000)  # the first one, late
+    assert core.commanded == 0
+    assert frames(core.out) == [(P.T_NAK, 7, bytes([codes.NAK_STALE, P.T_ENGAGE]))]
+    # a replayed PING gets no answer, the next one does
+    core.receive(P.encode(P.T_PING, 4), 230000)
+    core.receive(P.encode(P.T_PING, 4), 231000)
+    assert len(frames(core.out, P.T_HEARTBEAT)) == 1
