@@ -2,15 +2,20 @@
 // Frames from the host (ENGAGE / RELEASE / PING / CONFIG) drive a hobby servo that
 // moves the aluminium block into the flywheel gap; ACK, IN_PLACE and HEARTBEAT go
 // back. The protocol and the servo timing model live in brake_protocol.cpp (plain
-// C++, unit-tested on the host); this file is only the glue to Serial and Servo.
-#include <Servo.h>
+// C++, unit-tested on the host); this file is only the glue to Serial and Timer1.
+//
+// The servo pulse is Timer1's hardware PWM on OC1A (pin 9 of an Uno): no Servo
+// library (Debian's Arduino packages carry none) and no interrupt jitter on the pulse.
+// Fast PWM mode 14, TOP = ICR1, prescaler 8: one timer tick is 0.5 us at 16 MHz, the
+// period 20 ms. OCR1A is double-buffered in this mode: a new width goes out with the
+// next period's pulse, which is what the board model's ACK time assumes.
+#include <Arduino.h>
+#include <avr/io.h>
+#include <util/atomic.h>
 
 #include "brake_protocol.h"
 
 // ---- configuration (edit for your build) ---------------------------------------
-#ifndef BRAKE_SERVO_PIN
-#define BRAKE_SERVO_PIN 9           // any pin; the Servo library uses Timer1 on an Uno
-#endif
 #define BRAKE_BAUD 115200
 #define BRAKE_PULSE_MIN_US 750      // Parallax standard servo: 750..2250 us for 0..180 deg
 #define BRAKE_PULSE_MAX_US 2250
@@ -18,12 +23,34 @@
 #define BRAKE_ENGAGED_DEG 150       // horn angle with the block fully across the gap
 #define BRAKE_ENGAGE_TRAVEL_DEG 40  // from released until the block blocks the pins
 #define BRAKE_US_PER_DEG 3167       // servo speed: 0.19 s / 60 deg unloaded
-#define BRAKE_PULSE_PERIOD_US 20000 // Servo library refresh interval
-#define BRAKE_FW_VERSION 1
+#define BRAKE_PULSE_PERIOD_US 20000UL  // servo frame (UL: an int is 16 bits here)
+#define BRAKE_FW_VERSION 2          // 2: Timer1 pulse, sequence windows
 
-static Servo servo;
+#if F_CPU != 16000000L
+#error "the Timer1 settings below assume a 16 MHz Uno"
+#endif
+#define TICKS_PER_US 2U  // 16 MHz / prescaler 8
 
-static void write_servo(uint8_t angle_deg, void*) { servo.write(angle_deg); }
+static void write_servo(uint8_t angle_deg, void*) {
+  if (angle_deg > 180) angle_deg = 180;
+  uint16_t us = BRAKE_PULSE_MIN_US + (uint16_t)(((uint32_t)(BRAKE_PULSE_MAX_US - BRAKE_PULSE_MIN_US) * angle_deg) / 180);
+  // the high time is OCR1A + 1 ticks; a 16-bit register write goes through TEMP
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { OCR1A = (uint16_t)(us * TICKS_PER_US - 1); }
+}
+
+static void start_pulse_timer(uint8_t first_deg) {
+  // init() left Timer1 in 8-bit phase-correct PWM for analogWrite: stop it, and write
+  // the first width in normal mode, where OCR1A is not buffered, so that the very
+  // first pulse already has it
+  TCCR1B = 0;
+  TCCR1A = 0;
+  write_servo(first_deg, 0);
+  ICR1 = (uint16_t)(BRAKE_PULSE_PERIOD_US * TICKS_PER_US - 1);
+  TCNT1 = 0;
+  DDRB |= _BV(DDB1);  // OC1A = PB1 = Arduino pin 9
+  TCCR1A = _BV(COM1A1) | _BV(WGM11);  // non-inverting on OC1A, fast PWM (WGM 14)
+  TCCR1B = _BV(WGM13) | _BV(WGM12) | _BV(CS11);  // prescaler 8: the timer runs from here
+}
 
 static brake::BoardConfig make_config() {
   brake::BoardConfig c;
@@ -40,12 +67,8 @@ static brake::BrakeBoard board(make_config(), write_servo, 0);
 
 void setup() {
   Serial.begin(BRAKE_BAUD);
-  // before attach so that the very first pulse is already "released"; write(angle)
-  // would map with the library's default range here, so give the width in us
-  servo.writeMicroseconds(BRAKE_PULSE_MIN_US +
-                          (long)(BRAKE_PULSE_MAX_US - BRAKE_PULSE_MIN_US) * BRAKE_RELEASED_DEG / 180);
-  servo.attach(BRAKE_SERVO_PIN, BRAKE_PULSE_MIN_US, BRAKE_PULSE_MAX_US);
-  // the Servo refresh cycle starts at attach: that is the pulse phase reference
+  start_pulse_timer(BRAKE_RELEASED_DEG);
+  // a period starts when the timer starts: that is the pulse phase reference
   board.begin(micros());
 }
 

@@ -1,0 +1,301 @@
+"""The brake board as its real AVR image, simulated by simavr, in lock-step.
+
+``AvrBoard`` has the lock-step face of ``sim_plant.brake_emulator.BrakeEmulator``
+(``advance``, ``feed``, ``drain``, ``reset``, ``block_inserted``, the fault switches) so
+that the harness can put either board in the loop, but nothing of the Python board's
+logic runs: the bytes go to the firmware's UART0 inside ``build/avr_board_runner``
+(runner.c) at their simulated arrival times, what the firmware writes to UDR0 comes
+back with its cycle, and the pulse widths it writes to Timer1 drive ``ServoModel``.
+
+Time: host microseconds (ticks, as the harness's clock) map to AVR cycles at 16 per us
+from the moment the bootloader hands over (``boot_delay_us`` after a reset; bytes sent
+during boot are lost, as on an Uno). A byte written to UDR0 at cycle c reaches the host
+one byte time later.
+"""
+
+import os
+import pathlib
+import select
+import subprocess
+
+from firmware.brake import protocol as P
+from firmware.ticks import ticks_diff
+from sim_plant.avr_board.servo import ServoModel
+from sim_plant.brake_emulator import ServoParams
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+RUNNER = ROOT / "build" / "avr_board_runner"
+IMAGE = ROOT / "build" / "arduino_brake" / "arduino_brake.elf"
+F_CPU = 16000000
+CYCLES_PER_US = F_CPU // 1000000
+EM_AVR = 83
+AVR5 = 5  # e_flags architecture of the ATmega328P family
+REPLY_TIMEOUT_S = 30.0  # one R command; the runner is far faster unless it hangs
+
+
+class AvrBoardError(RuntimeError):
+    """The simulated board cannot run: no runner, a bad image, a crashed simulation."""
+
+
+def missing_runner():
+    """Why the runner cannot be used here (a sentence), or None."""
+    if not RUNNER.exists():
+        return ("%s is not built (scripts/setup builds it: it needs Debian's simavr libsimavr-dev "
+                "libsimavrparts1 libelf-dev)" % RUNNER)
+    return None
+
+
+def check_image(path):
+    """Refuse anything but an AVR ELF for the ATmega328P family, with the reason."""
+    path = pathlib.Path(path)
+    try:
+        head = path.read_bytes()[:52]
+    except OSError as e:
+        raise AvrBoardError("cannot read the firmware image %s: %s (build it: robbit brake build)"
+                            % (path, e.strerror)) from None
+    if len(head) < 52 or head[:4] != b"\x7fELF":
+        raise AvrBoardError("%s is not an ELF image" % path)
+    machine = int.from_bytes(head[18:20], "little")
+    if machine != EM_AVR:
+        raise AvrBoardError("%s is built for ELF machine %d, not an AVR (%d)" % (path, machine, EM_AVR))
+    arch = int.from_bytes(head[36:40], "little") & 0x7F
+    if arch != AVR5:
+        raise AvrBoardError("%s is built for AVR architecture avr%d; the board is an ATmega328P (avr5): "
+                            "build with -mmcu=atmega328p" % (path, arch))
+    return path
+
+
+class _Runner:
+    """One simavr process from reset; speaks the line protocol of runner.c."""
+
+    def __init__(self, runner, image):
+        try:
+            self.proc = subprocess.Popen([str(runner), str(image)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                         stderr=subprocess.PIPE, bufsize=0)
+        except OSError as e:
+            raise AvrBoardError("cannot start %s: %s" % (runner, e.strerror)) from None
+        self._buf = b""
+        while True:
+            line = self._line()
+            if line.startswith(b"READY "):
+                self.cycles_per_byte = int(line.split()[1])
+                break  # simavr prints a "Loaded ..." line of its own before
+        self.cycle = 0
+
+    def _line(self):
+        while b"\n" not in self._buf:
+            r, _, _ = select.select([self.proc.stdout], [], [], REPLY_TIMEOUT_S)
+            chunk = os.read(self.proc.stdout.fileno(), 65536) if r else b""
+            if not chunk:
+                self._failed("no answer" if not r else "it ended")
+            self._buf += chunk
+        line, self._buf = self._buf.split(b"\n", 1)
+        if line.startswith(b"E "):
+            self._failed(line[2:].decode("ascii", "replace"))
+        return line
+
+    def _failed(self, what):
+        self.close()
+        err = self.proc.stderr.read().decode("utf-8", "replace").strip() if self.proc.stderr else ""
+        raise AvrBoardError("the simulated brake board failed (%s)%s" % (what, ": " + err if err else ""))
+
+    def send(self, cycle, data):
+        self._write(b"I %d %s\n" % (cycle, data.hex().encode()))
+
+    def _write(self, b):
+        try:
+            self.proc.stdin.write(b)
+        except (BrokenPipeError, ValueError):
+            self._failed("its input closed")
+
+    def run(self, cycle):
+        """Run to ``cycle``; returns (uart bytes [(cycle, byte)], pwm [(cycle, ocr, start)])."""
+        self._write(b"R %d\n" % cycle)
+        uart, pwm = [], []
+        while True:
+            line = self._line()
+            k = line[:1]
+            if k == b"D":
+                self.cycle = int(line[2:])
+                return uart, pwm
+            f = line.split()
+            if k == b"O":
+                uart.append((int(f[1]), int(f[2], 16)))
+            elif k == b"P":
+                pwm.append((int(f[1]), int(f[2]), int(f[3])))
+
+    def close(self):
+        if self.proc.poll() is None:
+            try:
+                self.proc.stdin.write(b"Q\n")
+                self.proc.stdin.close()
+            except (BrokenPipeError, ValueError, OSError):
+                pass
+            try:
+                self.proc.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        for f in (self.proc.stdout, self.proc.stderr):
+            if f is not None:
+                f.close()
+
+
+class AvrBoard:
+    """The Uno with the real brake image, driven in host microseconds (lock-step API).
+
+    Fault switches as on ``BrakeEmulator``: ``never_ack`` (ENGAGE / RELEASE frames from
+    the host are lost before the board; pings pass), ``stall_servo()`` (the horn stops;
+    the firmware cannot know and still reports IN_PLACE), ``inject_garbage(data)``,
+    ``hung`` (nothing reaches the host), ``vanish()`` (the port reports ERR_LINK).
+    """
+
+    def __init__(self, image=IMAGE, servo=None, boot_delay_us=1000000, start_us=0, runner=RUNNER):
+        if not isinstance(boot_delay_us, int) or boot_delay_us < 0:
+            raise ValueError("boot_delay_us must be an int >= 0, got %r" % (boot_delay_us,))
+        if not pathlib.Path(runner).exists():
+            raise AvrBoardError(missing_runner() or "no runner at %s" % runner)
+        self.image = check_image(image)
+        self.runner_path = runner
+        self.servo = servo or ServoParams()
+        self.boot_delay_us = boot_delay_us
+        self._ticks = start_us
+        self.t_us = 0  # unwrapped host time since construction
+        self._out = bytearray()  # delivered to the host, not yet drained
+        self._flight = []  # (host delivery us, byte) on the wire towards the host
+        self._filter = P.FrameParser()
+        self.vanished = False
+        self.hung = False
+        self.never_ack = False
+        self.resets = 0
+        self.bytes_lost_in_boot = 0
+        self.cycles_run = 0  # simulated cycles over all boots
+        self.uart_log = []  # (cycle, byte) of this boot, for measurements
+        self.rx_log = []  # (cycle, bytes) given to the board's UART in this boot
+        self._proc = None
+        self.reset()
+
+    # -- time ------------------------------------------------------------------------
+
+    def _cycle(self, t_us):
+        return (t_us - self._run_t) * CYCLES_PER_US
+
+    def advance(self, now_us):
+        """Run the board up to host time ``now_us`` (ticks; never backwards)."""
+        d = ticks_diff(now_us, self._ticks)
+        if d < 0:
+            raise ValueError("AvrBoard: time went backwards by %d us" % -d)
+        self._ticks = now_us
+        self.t_us += d
+        if self.booting and self.t_us >= self._run_t:
+            self._boot()
+        if self._proc is not None and not self.booting:
+            target = self._cycle(self.t_us)
+            if target > self._proc.cycle:
+                uart, pwm = self._proc.run(target)
+                self.cycles_run += self._proc.cycle - self._cycle_at_run
+                self._cycle_at_run = self._proc.cycle
+                self.uart_log.extend(uart)
+                cpb = self._proc.cycles_per_byte
+                for c, b in uart:
+                    self._flight.append((self._run_t + -(-(c + cpb) // CYCLES_PER_US), b))
+                for c, ocr, start in pwm:
+                    self.model.pulse(start if start >= 0 else 0, ocr + 1)
+        if self._flight:
+            k = 0
+            while k < len(self._flight) and self._flight[k][0] <= self.t_us:
+                k += 1
+            if k:
+                if not self.hung:
+                    self._out += bytes(b for _, b in self._flight[:k])
+                del self._flight[:k]
+
+    def _boot(self):
+        self.booting = False
+        self._proc = _Runner(self.runner_path, self.image)
+        self._cycle_at_run = 0
+
+    def feed(self, data):
+        """Bytes from the host, arriving now (at the last ``advance`` time)."""
+        if self.vanished or not data:
+            return
+        if self.booting or self._proc is None:
+            self.bytes_lost_in_boot += len(data)
+            return
+        data = bytes(data)
+        if self.never_ack:
+            data = self._drop_commands(data)
+        if data:
+            c = self._cycle(self.t_us)
+            self.rx_log.append((c, data))
+            self._proc.send(c, data)
+
+    def _drop_commands(self, data):
+        # whole frames only: the filter sees the host's stream frame by frame
+        kept = bytearray()
+        p = self._filter
+        for b in data:
+            p.push(b)
+            while p.next_frame():
+                if p.msg_type not in (P.T_ENGAGE, P.T_RELEASE):
+                    kept += P.encode(p.msg_type, p.seq, bytes(p.payload[:p.length]))
+        return bytes(kept)
+
+    def drain(self):
+        out = bytes(self._out)
+        self._out.clear()
+        return out
+
+    # -- reset and faults ------------------------------------------------------------
+
+    def reset(self):
+        """DTR toggle / power-up: the AVR restarts from its reset vector after the boot
+        delay; what it had not delivered is lost."""
+        self.resets += 1
+        if self._proc is not None:
+            self._proc.close()
+            self._proc = None
+        self._run_t = self.t_us + self.boot_delay_us
+        self.booting = True
+        self._out.clear()
+        self._flight = []
+        self._filter = P.FrameParser()
+        self.uart_log = []
+        self.rx_log = []
+        self.model = ServoModel(self.servo, CYCLES_PER_US)
+        if self.boot_delay_us == 0:
+            self._boot()
+
+    def stall_servo(self):
+        self.model.stall(self._cycle(self.t_us))
+
+    def unstall_servo(self):
+        self.model.unstall(self._cycle(self.t_us))
+
+    def inject_garbage(self, data):
+        self._out += bytes(data)
+
+    def vanish(self):
+        self.vanished = True
+
+    def close(self):
+        if self._proc is not None:
+            self._proc.close()
+            self._proc = None
+
+    # -- what the plant sees ---------------------------------------------------------
+
+    @property
+    def servo_angle_deg(self):
+        return self.model.position_mdeg(self._cycle(self.t_us)) / 1000.0
+
+    @property
+    def block_inserted(self):
+        if self.booting:
+            return False
+        return self.model.inserted(self._cycle(self.t_us))
+
+    @property
+    def release_commanded(self):
+        """True while the latest pulse width asks for the released angle."""
+        return self.model.target == self.servo.released_deg * 1000
