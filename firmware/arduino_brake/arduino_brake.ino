@@ -15,14 +15,22 @@
 
 #include "brake_protocol.h"
 
-// ---- configuration (edit for your build) ---------------------------------------
+// ---- configuration (edit for your build; the geometry can also be given with -D) ----
 #define BRAKE_BAUD 115200
 #define BRAKE_PULSE_MIN_US 750      // Parallax standard servo: 750..2250 us for 0..180 deg
 #define BRAKE_PULSE_MAX_US 2250
+#ifndef BRAKE_RELEASED_DEG
 #define BRAKE_RELEASED_DEG 90       // horn angle with the block out of the gap
+#endif
+#ifndef BRAKE_ENGAGED_DEG
 #define BRAKE_ENGAGED_DEG 150       // horn angle with the block fully across the gap
+#endif
+#ifndef BRAKE_ENGAGE_TRAVEL_DEG
 #define BRAKE_ENGAGE_TRAVEL_DEG 40  // from released until the block blocks the pins
+#endif
+#ifndef BRAKE_US_PER_DEG
 #define BRAKE_US_PER_DEG 3167       // servo speed: 0.19 s / 60 deg unloaded
+#endif
 #define BRAKE_PULSE_PERIOD_US 20000UL  // servo frame (UL: an int is 16 bits here)
 #define BRAKE_FW_VERSION 2          // 2: Timer1 pulse, sequence windows
 

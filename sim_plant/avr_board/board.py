@@ -17,6 +17,7 @@ import os
 import pathlib
 import select
 import subprocess
+import tempfile
 
 from firmware.brake import protocol as P
 from firmware.ticks import ticks_diff
@@ -69,12 +70,16 @@ class _Runner:
     """One simavr process from reset; speaks the line protocol of runner.c."""
 
     def __init__(self, runner, image):
+        # simavr's own messages go to stderr: a file, so that they can never block it
+        self._err = tempfile.TemporaryFile()
         try:
             self.proc = subprocess.Popen([str(runner), str(image)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                         stderr=subprocess.PIPE, bufsize=0)
+                                         stderr=self._err, bufsize=0)
         except OSError as e:
+            self._err.close()
             raise AvrBoardError("cannot start %s: %s" % (runner, e.strerror)) from None
         self._buf = b""
+        self._err_text = ""
         while True:
             line = self._line()
             if line.startswith(b"READY "):
@@ -96,7 +101,7 @@ class _Runner:
 
     def _failed(self, what):
         self.close()
-        err = self.proc.stderr.read().decode("utf-8", "replace").strip() if self.proc.stderr else ""
+        err = self._err_text
         raise AvrBoardError("the simulated brake board failed (%s)%s" % (what, ": " + err if err else ""))
 
     def send(self, cycle, data):
@@ -136,9 +141,13 @@ class _Runner:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-        for f in (self.proc.stdout, self.proc.stderr):
-            if f is not None:
-                f.close()
+        if not self.proc.stdout.closed:
+            self.proc.stdout.close()
+        if not self._err.closed:
+            self._err.seek(0)
+            lines = self._err.read().decode("utf-8", "replace").strip().splitlines()
+            self._err_text = " / ".join(ln for ln in lines if ln.startswith("avr_board_runner:"))
+            self._err.close()
 
 
 class AvrBoard:

@@ -39,6 +39,7 @@
 #include <simavr/sim_elf.h>
 #include <simavr/sim_io.h>
 #include <simavr/sim_irq.h>
+#include <simavr/sim_regbit.h>
 
 #define QCAP 8192
 
@@ -80,7 +81,9 @@ static void on_uart_out(struct avr_irq_t* irq, uint32_t value, void* param) {
 static void on_ocr1a(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq; (void)param;
   long long start = -1;
-  if (timer1 && timer1->tov_cycles) {
+  /* a width written while the timer is stopped goes out when it starts: -1 */
+  int running = timer1 && avr_regbit_get_array(avr, timer1->cs, ARRAY_SIZE(timer1->cs)) != 0;
+  if (running && timer1->tov_cycles) {
     /* OCR1A is double-buffered in fast PWM: it takes effect at the next BOTTOM */
     uint64_t k = (avr->cycle - timer1->tov_base) / timer1->tov_cycles + 1;
     start = (long long)(timer1->tov_base + k * timer1->tov_cycles);
