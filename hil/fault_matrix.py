@@ -54,15 +54,18 @@ def judge(row, fault, hops, baseline_hops):
     return "pass"
 
 
-def run_matrix(out_root, names=None, duration_s=3.5, seed=0, progress=None):
-    """Run the matrix; returns the rows (dicts with COLUMNS and more)."""
+def run_matrix(out_root, names=None, duration_s=3.5, seed=0, progress=None, brake_board="python"):
+    """Run the matrix; returns the rows (dicts with COLUMNS and more). ``brake_board``:
+    the Python twin or the sketch's AVR image (hil.scenario.BRAKE_BOARDS)."""
     names = sorted(FAULTS) if names is None else list(names)
-    _, base = run_lockstep(Scenario(duration_s=duration_s, seed=seed), out_root=out_root, progress=False,
+    _, base = run_lockstep(Scenario(duration_s=duration_s, seed=seed, brake_board=brake_board), out_root=out_root,
+                           progress=False,
                            plots=False)
     rows = []
     for name in names:
         fault = make_fault(name)
-        folder, summary = run_lockstep(Scenario(duration_s=duration_s, seed=seed, faults=(name,)),
+        folder, summary = run_lockstep(Scenario(duration_s=duration_s, seed=seed, faults=(name,),
+                                                brake_board=brake_board),
                                        out_root=out_root, progress=False, plots=False)
         report = dict(summary["fault_injection"][0])
         ok, detail = check_recording(folder)

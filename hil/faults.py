@@ -276,7 +276,7 @@ class ServoStall(Fault):
         rig.brake_emu.stall_servo()
 
     def stop(self, rig):
-        rig.brake_emu.core.stalled = False
+        rig.brake_emu.unstall_servo()
 
 
 class EncoderStuck(Fault):

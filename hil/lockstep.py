@@ -51,6 +51,26 @@ class StartUpError(RuntimeError):
     """The devices could not be brought up (commissioning failed, brake never ready)."""
 
 
+def make_brake_board(sc, start_us):
+    """The brake board of ``sc``: the Python twin, or the sketch's real image in simavr,
+    built (once per servo travel) with the scenario's geometry."""
+    servo = ServoParams(engage_travel_deg=sc.servo_travel_deg)
+    if sc.brake_board == "python":
+        return BrakeEmulator(servo=servo, boot_delay_us=sc.brake_boot_ms * 1000, start_us=start_us)
+    from host import brake_build
+    from sim_plant.avr_board import AvrBoard, AvrBoardError, missing_runner
+
+    why = brake_build.missing_toolchain() or missing_runner()
+    if why:
+        raise StartUpError("--brake-board avr: %s" % why)
+    try:
+        image = brake_build.build(out_dir=brake_build.BUILD_DIR.parent / ("arduino_brake_travel%d" % servo.engage_travel_deg),
+                                  defines=("BRAKE_ENGAGE_TRAVEL_DEG=%d" % servo.engage_travel_deg,))
+        return AvrBoard(image=image.elf, servo=servo, boot_delay_us=sc.brake_boot_ms * 1000, start_us=start_us)
+    except (brake_build.BrakeBuildError, AvrBoardError) as e:
+        raise StartUpError("--brake-board avr: %s" % e) from None
+
+
 class PlantShaft:
     """The drive emulator's view of the flywheel: it samples the relative angle and
     speed and steps the plant with the torque its current loop produces. Encoder faults
@@ -161,8 +181,7 @@ class LockstepRig:
             master_heartbeat_timeout_ms=50))
 
         # brake: the Arduino emulator behind an in-process byte port, traffic recorded
-        self.brake_emu = BrakeEmulator(servo=ServoParams(engage_travel_deg=sc.servo_travel_deg),
-                                       boot_delay_us=sc.brake_boot_ms * 1000, start_us=self.clock.now)
+        self.brake_emu = make_brake_board(sc, self.clock.now)
         self._brake_log = open(os.path.join(folder, "brake_link.log"), "w", buffering=1, encoding="utf-8")
         self.brake_port = RecordingBytePort(EmulatorBytePort(self.brake_emu), clock=self.clock,
                                             max_records=0, stream=self._brake_log)
@@ -316,7 +335,7 @@ class LockstepRig:
         emu = self.drive_emu
         drive_safe = emu.silent or (emu.state != cia402.OPERATION_ENABLED and abs(emu._current_mA) < 1.0)
         b = self.brake_emu
-        brake_safe = b.vanished or b.core.target == b.core.released_deg * 1000
+        brake_safe = b.vanished or b.release_commanded
         return drive_safe and brake_safe
 
     def _start_controller(self):
@@ -439,6 +458,7 @@ class LockstepRig:
                for e in self.plant.engagement_details if e.t_s >= self.t0_us * 1e-6]
         summary = summarize(self.samples_t, self.samples_x, eng, sc.impulse_limit_Nms, self.faults, extra={
             "torque_Nm": sc.torque_Nm, "shape": sc.shape, "runtime": sc.runtime, "clock": sc.clock,
+            "brake_board": sc.brake_board,
             "seed": sc.seed, "brake_commands": self.controller.hops,
             "brake_latency_compensation_ms": sc.brake_latency_ms,
             "can_frames": self.tap.frames,
@@ -453,7 +473,7 @@ class LockstepRig:
         """Close every file and bus that was opened (also after a failed wiring), each
         even if another fails; the log writer last, once it has everything."""
         close_all([self.rec.close]
-                  + [f.close for f in (self.tap, self._brake_log) if f is not None]
+                  + [f.close for f in (self.tap, self._brake_log, getattr(self, "brake_emu", None)) if f is not None]
                   + [bus.shutdown for bus in (self.ctl_bus, self.emu_bus) if bus is not None]
                   + [self.log_writer.close])
 

@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 
 RUNTIMES = ("cpython", "micropython")
 CLOCKS = ("lockstep", "realtime")
+BRAKE_BOARDS = ("python", "avr")  # the Python twin, or the real AVR image in simavr
 
 
 class ScenarioError(ValueError):
@@ -29,6 +30,7 @@ class Scenario:
     brake_boot_ms: int = 200  # Arduino reset-to-READY after the port opens
     drive_substep_s: float = 1e-3  # EPOS2 model substep (current loop, encoder sampling)
     plant_dt_s: float = 2e-4
+    brake_board: str = "python"  # python (the twin) | avr (the sketch's image, simavr)
     can_interface: str = "lockstep"  # lockstep (in-process pair) | virtual (python-can's)
     faults: tuple = ()  # fault injections: names from hil.faults
     fault_at_s: float = 1.5  # when the faults start, into the hopping phase
@@ -40,6 +42,10 @@ class Scenario:
             raise ScenarioError("runtime must be one of %s, got %r" % (", ".join(RUNTIMES), self.runtime))
         if self.clock not in CLOCKS:
             raise ScenarioError("clock must be one of %s, got %r" % (", ".join(CLOCKS), self.clock))
+        if self.brake_board not in BRAKE_BOARDS:
+            raise ScenarioError("brake_board must be one of %s, got %r" % (", ".join(BRAKE_BOARDS), self.brake_board))
+        if self.brake_board == "avr" and self.clock != "lockstep":
+            raise ScenarioError("brake_board avr runs in lock-step only; with --clock realtime use the python board")
         if self.can_interface not in ("lockstep", "virtual"):
             raise ScenarioError("can_interface must be lockstep or virtual, got %r" % (self.can_interface,))
         _in("duration_s", self.duration_s, 0.01, 600.0, "s")

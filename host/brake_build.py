@@ -20,6 +20,7 @@ import subprocess
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SKETCH_DIR = ROOT / "firmware" / "arduino_brake"
 BUILD_DIR = ROOT / "build" / "arduino_brake"
+CORE_DIR = ROOT / "build" / "arduino_core"  # the core's objects, shared by every variant
 ARDUINO_AVR = pathlib.Path(os.environ.get("ROBBIT_ARDUINO_AVR", "/usr/share/arduino/hardware/arduino/avr"))
 
 MCU = "atmega328p"
@@ -86,7 +87,7 @@ def _stale(obj, src, extra=()):
     return any(p.stat().st_mtime > t for p in (src, *extra))
 
 
-def build(sketch_dir=SKETCH_DIR, out_dir=BUILD_DIR, defines=()):
+def build(sketch_dir=SKETCH_DIR, out_dir=BUILD_DIR, defines=(), core_dir=CORE_DIR):
     """Compile core and sketch into ``out_dir``; returns a BuildResult.
 
     ``defines``: extra ``NAME=VALUE`` strings for our sources (tests use them to build
@@ -103,8 +104,9 @@ def build(sketch_dir=SKETCH_DIR, out_dir=BUILD_DIR, defines=()):
         raise BrakeBuildError("no sketch %s (the .ino must be named after its folder, as for the IDE)" % ino)
     core_src = ARDUINO_AVR / "cores" / "arduino"
     inc = ["-I", str(core_src), "-I", str(ARDUINO_AVR / "variants" / "standard")]
-    core_dir = out_dir / "core"
+    core_dir = pathlib.Path(core_dir)
     core_dir.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(parents=True, exist_ok=True)
     objs = []
     for src in sorted(core_src.iterdir()):
         if src.name in CORE_SKIP or src.suffix not in (".c", ".cpp", ".S"):

@@ -17,6 +17,7 @@ COMMAND_MODULES = (
     "robbit.commands.deploy",
     "robbit.commands.sweep",
     "robbit.commands.accel",
+    "robbit.commands.brake",
 )
 
 

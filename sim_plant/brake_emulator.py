@@ -384,17 +384,28 @@ class BrakeEmulator:
     def stall_servo(self):
         self.core.stall(self._board_us(self.t_us))
 
+    def unstall_servo(self):
+        self.core.stalled = False
+
     def inject_garbage(self, data):
         self._out += bytes(data)
 
     def vanish(self):
         self.vanished = True
 
+    def close(self):
+        """Nothing to release (the AVR board closes its simulator here)."""
+
     # -- what the plant sees ---------------------------------------------------------
 
     @property
     def servo_angle_deg(self):
         return self.core.position_mdeg(self._board_us(self.t_us)) / 1000.0
+
+    @property
+    def release_commanded(self):
+        """True while the servo's target is the released angle."""
+        return self.core.target == self.core.released_deg * 1000
 
     @property
     def block_inserted(self):

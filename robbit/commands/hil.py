@@ -23,6 +23,9 @@ def add_parsers(sub):
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: virtual time, deterministic; realtime: wall clock, controller in its own "
                         "process on slcan and pty ports (lockstep)")
+    p.add_argument("--brake-board", choices=("python", "avr"), default="python",
+                   help="the brake board in the loop: python (the twin) or avr (the sketch's real image run by "
+                        "simavr; lock-step only) (python)")
     p.add_argument("--latency-ms", type=float, default=0.0, metavar="MS",
                    help="controller's brake latency compensation [ms] (0 = off)")
     p.add_argument("--seed", type=int, default=0, help="seed: where the brake pins start (0)")
@@ -38,7 +41,7 @@ def add_parsers(sub):
 # the scenario and controller fields behind the options, to name the option in errors
 _FLAGS = {"duration_s": "--duration", "torque_Nm": "--torque", "impulse_limit_Nms": "--impulse-limit",
           "brake_latency_ms": "--latency-ms", "seed": "--seed", "shape": "--shape", "runtime": "--runtime",
-          "clock": "--clock", "unknown fault": "--fault"}
+          "clock": "--clock", "unknown fault": "--fault", "brake_board": "--brake-board"}
 
 
 def _with_flag(message):
@@ -53,7 +56,8 @@ def _scenario(args):
 
     return Scenario(torque_Nm=args.torque, impulse_limit_Nms=args.impulse_limit, duration_s=args.duration,
                     shape=args.shape, runtime=args.runtime, clock=args.clock, seed=args.seed,
-                    brake_latency_ms=args.latency_ms, faults=tuple(args.fault)).validate()
+                    brake_latency_ms=args.latency_ms, faults=tuple(args.fault),
+                    brake_board=args.brake_board).validate()
 
 
 def print_summary(folder, summary, timing=None):
@@ -98,7 +102,15 @@ def run(args):
         from hil.realtime import run_realtime_hil as runner
     else:
         from hil.lockstep import run_lockstep as runner
-    folder, summary = runner(sc, out_root=args.out, plots=not args.no_plots)
+    from hil.lockstep import StartUpError
+    from sim_plant.avr_board import AvrBoardError
+
+    try:
+        folder, summary = runner(sc, out_root=args.out, plots=not args.no_plots)
+    except (StartUpError, AvrBoardError) as e:
+        # the run folder keeps what was recorded, with the reason in events.jsonl
+        print("robbit hil: %s" % e, file=sys.stderr)
+        return 1
     if args.json:
         print(json.dumps({"folder": folder, "summary": summary}, indent=2, sort_keys=True))
     else:

@@ -181,6 +181,7 @@ class AvrBoard:
         self.cycles_run = 0  # simulated cycles over all boots
         self.uart_log = []  # (cycle, byte) of this boot, for measurements
         self.rx_log = []  # (cycle, bytes) given to the board's UART in this boot
+        self.cycles_per_byte = 0  # one 8N1 byte on the line, from the runner
         self._proc = None
         self.reset()
 
@@ -209,6 +210,7 @@ class AvrBoard:
                 for c, b in uart:
                     self._flight.append((self._run_t + -(-(c + cpb) // CYCLES_PER_US), b))
                 for c, ocr, start in pwm:
+                    self.ocr_writes.append(c)
                     self.model.pulse(start if start >= 0 else 0, ocr + 1)
         if self._flight:
             k = 0
@@ -222,6 +224,7 @@ class AvrBoard:
     def _boot(self):
         self.booting = False
         self._proc = _Runner(self.runner_path, self.image)
+        self.cycles_per_byte = self._proc.cycles_per_byte
         self._cycle_at_run = 0
 
     def feed(self, data):
@@ -271,6 +274,7 @@ class AvrBoard:
         self._filter = P.FrameParser()
         self.uart_log = []
         self.rx_log = []
+        self.ocr_writes = []  # cycles of the firmware's OCR1A writes in this boot
         self.model = ServoModel(self.servo, CYCLES_PER_US)
         if self.boot_delay_us == 0:
             self._boot()
