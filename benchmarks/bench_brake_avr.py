@@ -94,8 +94,10 @@ def loop_times(board):
                 starts = [w for w in writes if w <= ack]
                 if starts:
                     res["pulse_to_ack"].append(ack - starts[-1])
-    for t, s, c in reqs:
-        if t in (P.T_ENGAGE, P.T_RELEASE):
+    seen = set()
+    for t, s, c in reqs:  # first arrival of each command only: a retry actuates nothing
+        if t in (P.T_ENGAGE, P.T_RELEASE) and (t, s) not in seen:
+            seen.add((t, s))
             w = next((wc for wc in board.ocr_writes if wc >= c), None)
             if w is not None:
                 res["command_to_ocr1a_write"].append(w - c)

@@ -382,3 +382,37 @@ def test_avr_board_in_real_time_is_refused_with_the_reason():
 
     with pytest.raises(ScenarioError, match="lock-step only"):
         Scenario(brake_board="avr", clock="realtime").validate()
+
+
+def test_client_over_a_pty_against_the_image_in_real_time(image):
+    """runner.c --pty: the image paced to the wall clock behind a pseudo-terminal, opened
+    by pyserial exactly as the Uno's USB serial port (generous bounds: a loaded host)."""
+    import time
+
+    from firmware.clock import MonotonicClock
+    from host.ports.serial_port import connect_brake
+    from sim_plant.avr_board import PtyAvrBoard
+
+    with PtyAvrBoard(image=image.elf) as board:
+        port, client = connect_brake(board.path)
+        try:
+            assert client.ready and client.board_version == 2
+            clock = MonotonicClock()
+
+            class M:
+                brake_engaged = brake_fault = 0
+
+            m = M()
+            for engage in (True, False):
+                client.command(clock.ticks_us(), engage)
+                t0 = time.monotonic()
+                while not client.in_place and time.monotonic() - t0 < 3.0:
+                    client.poll(clock.ticks_us(), m)
+                    time.sleep(0.001)
+                assert client.in_place and m.brake_fault == 0 and m.brake_engaged == int(engage)
+            deadline = time.monotonic() + 2.0
+            while len(board.pulses) < 3 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert [w for _, w in board.pulses][:3] == [2999, 3999, 2999]  # OCR1A: 1500, 2000, 1500 us
+        finally:
+            port.close()

@@ -64,42 +64,10 @@ def test_cpp_test_detects_a_wrong_vector(test_exe, tmp_path):
     assert "encode engage" in r.stderr and "board engage_release" in r.stderr
 
 
-ARDUINO_STUB = """
-#pragma once
-#include <stdint.h>
-#include <stddef.h>
-unsigned long micros();
-struct HardwareSerial {
-  void begin(unsigned long);
-  int available();
-  int read();
-  int availableForWrite();
-  size_t write(const uint8_t*, size_t);
-};
-extern HardwareSerial Serial;
-"""
-
-SERVO_STUB = """
-#pragma once
-#include <stdint.h>
-struct Servo {
-  uint8_t attach(int pin, int min_us, int max_us);
-  void write(int angle);
-  void writeMicroseconds(int us);
-};
-"""
-
-
-def test_sketch_compiles_against_arduino_api_stubs(tmp_path):
-    """Syntax and type check of arduino_brake.ino with minimal Arduino/Servo headers."""
-    (tmp_path / "Arduino.h").write_text(ARDUINO_STUB)
-    (tmp_path / "Servo.h").write_text(SERVO_STUB)
-    sketch = tmp_path / "sketch.cpp"
-    sketch.write_text('#include "Arduino.h"\n' + (SRC / "arduino_brake.ino").read_text())
-    r = subprocess.run([gxx(), "-std=gnu++11", "-Wall", "-Wextra", "-Werror", "-fsyntax-only", "-DARDUINO=10819",
-                        "-I", str(tmp_path), "-I", str(SRC), str(sketch)], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0, r.stderr
-    # the host test is hidden from the Arduino build, which compiles every .cpp in the folder
+def test_host_test_is_hidden_from_the_arduino_build():
+    """The Arduino build compiles every .cpp in the sketch folder: the host test must
+    compile to nothing there. (The sketch itself needs the AVR registers: it is built
+    for real, with the Arduino core, by tests/test_brake_avr.py.)"""
     r = subprocess.run([gxx(), "-std=gnu++11", "-fsyntax-only", "-DARDUINO=10819", "-I", str(SRC),
                         str(SRC / "test_brake_protocol.cpp")], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr

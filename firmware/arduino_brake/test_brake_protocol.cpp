@@ -209,6 +209,41 @@ static void test_boards(const Json& doc) {
   }
 }
 
+// ---- a burst that fills the output buffer: ACK / IN_PLACE / a command's NAK survive ---
+static void test_burst() {
+  BoardConfig cfg;
+  BrakeBoard board(cfg);
+  board.begin(0);
+  uint8_t f[MAX_FRAME], out[256];
+  size_t got = 0;
+  uint32_t t = 1000;
+  auto send = [&](uint8_t type, uint8_t seq, const uint8_t* pl, uint8_t n) {
+    int len = encode_frame(f, sizeof f, type, seq, pl, n);
+    for (int i = 0; i < len; ++i) board.receive_byte(f[i], t);
+  };
+  send(T_ENGAGE, 1, 0, 0);
+  for (int i = 1; i <= 40; ++i) send(T_PING, (uint8_t)i, 0, 0);  // nobody reads: the buffer fills
+  uint8_t cfgpl[3] = {90, 150, 40};
+  send(T_CONFIG, 2, cfgpl, 3);  // refused (busy): its NAK must wait, not vanish
+  int acks = 0, ips = 0, naks = 0;
+  FrameParser p;
+  for (t = 1000; t < 400000; t += 1000) {
+    board.update(t);
+    size_t n = board.read_output(out, 16);  // a slow line: 16 bytes per ms
+    got += n;
+    for (size_t i = 0; i < n; ++i) {
+      p.push(out[i]);
+      while (p.next_frame()) {
+        acks += p.type == T_ACK && p.seq == 1;
+        ips += p.type == T_IN_PLACE && p.seq == 1;
+        naks += p.type == T_NAK && p.seq == 2 && p.payload[0] == NAK_BUSY;
+      }
+    }
+  }
+  CHECK(acks == 1 && ips == 1 && naks == 1, "burst: ACK %d IN_PLACE %d NAK %d (want 1 each)", acks, ips, naks);
+  CHECK(board.output_overflows > 0, "burst: the buffer never filled (%u overflows)", (unsigned)board.output_overflows);
+}
+
 // ---- fuzz: random bytes never crash, frames in garbage are still found -------------
 static uint32_t rng = 12345;
 static uint32_t next_rand() { rng = rng * 1103515245u + 12345u; return rng >> 8; }
@@ -265,6 +300,7 @@ int main(int argc, char** argv) {
   test_frames(doc);
   test_streams(doc);
   test_boards(doc);
+  test_burst();
   fuzz(argc > 2 ? atol(argv[2]) : 50000);
   printf("%d checks, %d failures\n", checks, failures);
   return failures ? 1 : 0;

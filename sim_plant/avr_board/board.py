@@ -312,3 +312,50 @@ class AvrBoard:
     def release_commanded(self):
         """True while the latest pulse width asks for the released angle."""
         return self.model.target == self.servo.released_deg * 1000
+
+
+class PtyAvrBoard:
+    """The image in real time behind a pseudo-terminal (runner.c --pty): ``path`` opens
+    like /dev/ttyACM0 (115200 8N1; no reset on open: the first READY waits in the pty).
+    ``pulses`` collects (cycle, OCR1A) of the servo writes as the runner reports them."""
+
+    def __init__(self, image=IMAGE, runner=RUNNER):
+        import threading
+
+        if not pathlib.Path(runner).exists():
+            raise AvrBoardError(missing_runner() or "no runner at %s" % runner)
+        check_image(image)
+        self.proc = subprocess.Popen([str(runner), str(image), "--pty"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        self.path = None
+        for line in self.proc.stdout:
+            if line.startswith("PTY "):
+                self.path = line.split()[1]
+                break
+        if self.path is None:
+            self.close()
+            raise AvrBoardError("the simavr runner gave no pty (exit %s)" % self.proc.poll())
+        self.pulses = []
+        self._thread = threading.Thread(target=self._read, name="avr-pty-pwm", daemon=True)
+        self._thread.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            f = line.split()
+            if f and f[0] == "P":
+                self.pulses.append((int(f[1]), int(f[2])))
+
+    def close(self):
+        if self.proc.poll() is None:
+            try:
+                self.proc.stdin.close()  # EOF ends the runner
+                self.proc.wait(timeout=2.0)
+            except (OSError, subprocess.TimeoutExpired):
+                self.proc.kill()
+                self.proc.wait()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
