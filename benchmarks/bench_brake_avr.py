@@ -94,13 +94,17 @@ def loop_times(board):
                 starts = [w for w in writes if w <= ack]
                 if starts:
                     res["pulse_to_ack"].append(ack - starts[-1])
-    seen = set()
-    for t, s, c in reqs:  # first arrival of each command only: a retry actuates nothing
+    # first arrival of each command only (a retry actuates nothing), and only those that
+    # change the width: simavr reports an OCR1A write when its value changes
+    cmds, seen = [], set()
+    for t, s, c in reqs:
         if t in (P.T_ENGAGE, P.T_RELEASE) and (t, s) not in seen:
             seen.add((t, s))
-            w = next((wc for wc in board.ocr_writes if wc >= c), None)
-            if w is not None:
-                res["command_to_ocr1a_write"].append(w - c)
+            cmds.append(c)
+    for c, nxt in zip(cmds, cmds[1:] + [None]):
+        w = next((wc for wc in board.ocr_writes if wc >= c), None)
+        if w is not None and (nxt is None or w < nxt):
+            res["command_to_ocr1a_write"].append(w - c)
     return {k: {"n": len(v), "median": statistics.median(v) if v else None, "max": max(v) if v else None}
             for k, v in res.items()}
 

@@ -222,12 +222,15 @@ static void test_burst() {
     for (int i = 0; i < len; ++i) board.receive_byte(f[i], t);
   };
   send(T_ENGAGE, 1, 0, 0);
-  for (int i = 1; i <= 40; ++i) send(T_PING, (uint8_t)i, 0, 0);  // nobody reads: the buffer fills
   uint8_t cfgpl[3] = {90, 150, 40};
-  send(T_CONFIG, 2, cfgpl, 3);  // refused (busy): its NAK must wait, not vanish
   int acks = 0, ips = 0, naks = 0;
+  uint8_t ping = 0;
   FrameParser p;
   for (t = 1000; t < 400000; t += 1000) {
+    // pings arrive faster than their heartbeats can leave: the buffer stays full
+    if (t < 300000)
+      for (int k = 0; k < 3; ++k) { ping = ping == 255 ? 1 : ping + 1; send(T_PING, ping, 0, 0); }
+    if (t == 50000) send(T_CONFIG, 2, cfgpl, 3);  // refused (busy): its NAK must wait, not vanish
     board.update(t);
     size_t n = board.read_output(out, 16);  // a slow line: 16 bytes per ms
     got += n;
