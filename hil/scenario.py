@@ -45,7 +45,8 @@ class Scenario:
         if self.brake_board not in BRAKE_BOARDS:
             raise ScenarioError("brake_board must be one of %s, got %r" % (", ".join(BRAKE_BOARDS), self.brake_board))
         if self.brake_board == "avr" and self.clock != "lockstep":
-            raise ScenarioError("brake_board avr runs in lock-step only; with --clock realtime use the python board")
+            raise ScenarioError("brake_board 'avr' runs in lock-step only: use --clock lockstep, or the python "
+                                "board in real time")
         if self.can_interface not in ("lockstep", "virtual"):
             raise ScenarioError("can_interface must be lockstep or virtual, got %r" % (self.can_interface,))
         _in("duration_s", self.duration_s, 0.01, 600.0, "s")

@@ -416,3 +416,24 @@ def test_client_over_a_pty_against_the_image_in_real_time(image):
             assert [w for _, w in board.pulses][:3] == [2999, 3999, 2999]  # OCR1A: 1500, 2000, 1500 us
         finally:
             port.close()
+
+
+def test_a_simulation_that_dies_mid_run_is_a_clear_error_and_the_recording_closes(tmp_path, monkeypatch):
+    need_avr()
+    from hil.lockstep import run_lockstep
+    from hil.scenario import Scenario
+
+    real = AvrBoard.advance
+
+    def advance(self, now_us):  # the simulator process dies 0.8 s after the board booted
+        if self._proc is not None and self.t_us > self._run_t + 800000:
+            self._proc.proc.kill()
+        return real(self, now_us)
+
+    monkeypatch.setattr(AvrBoard, "advance", advance)
+    with pytest.raises(AvrBoardError, match="the simulated brake board failed"):
+        run_lockstep(Scenario(brake_board="avr", duration_s=2.0), folder=str(tmp_path / "run"), progress=False,
+                     plots=False)
+    events = [json.loads(ln) for ln in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
+    assert events[-1]["kind"] == "aborted" and "AvrBoardError" in events[-1]["error"]
+    assert len((tmp_path / "run" / "ticks.csv").read_text().splitlines()) > 100  # the ticks so far are kept
