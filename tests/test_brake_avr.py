@@ -394,9 +394,14 @@ def test_client_over_a_pty_against_the_image_in_real_time(image):
     from sim_plant.avr_board import PtyAvrBoard
 
     with PtyAvrBoard(image=image.elf) as board:
-        port, client = connect_brake(board.path)
+        # the board's timing is the simulator's: on a loaded host it runs slower than the
+        # wall clock, so the deadlines here are wide; the lock-step tests check timing
+        port, client = connect_brake(board.path, BrakeConfig(ack_timeout_us=500000, engage_deadline_us=2000000,
+                                                             release_deadline_us=2000000,
+                                                             heartbeat_timeout_us=2000000))
         try:
-            assert client.ready and client.board_version == 2
+            assert client.ready and client.board_version == 2  # READY after the reset the open caused
+            assert board.resets == 1
             clock = MonotonicClock()
 
             class M:
@@ -413,7 +418,7 @@ def test_client_over_a_pty_against_the_image_in_real_time(image):
             deadline = time.monotonic() + 2.0
             while len(board.pulses) < 3 and time.monotonic() < deadline:
                 time.sleep(0.01)
-            assert [w for _, w in board.pulses][:3] == [2999, 3999, 2999]  # OCR1A: 1500, 2000, 1500 us
+            assert [w for _, w in board.pulses][-3:] == [2999, 3999, 2999]  # OCR1A: 1500, 2000, 1500 us
         finally:
             port.close()
 

@@ -179,9 +179,15 @@ int32_t BrakeBoard::position_mdeg(uint32_t now) const {
   int32_t dt = diff_u32(now, t0_);
   if (dt <= 0) return p0_;
   int32_t dist = target_ >= p0_ ? target_ - p0_ : p0_ - target_;
-  int64_t moved = (int64_t)dt * 1000 / (int64_t)cfg_.us_per_deg;
-  if (moved > dist) moved = dist;
-  return target_ >= p0_ ? p0_ + (int32_t)moved : p0_ - (int32_t)moved;
+  // min(dt * 1000 / us_per_deg, dist) with a 32-bit division where it fits: a 64-bit
+  // one costs the AVR thousands of cycles per call
+  uint64_t full = (uint64_t)(uint32_t)dist * cfg_.us_per_deg;
+  uint64_t num = (uint64_t)(uint32_t)dt * 1000u;
+  int32_t moved;
+  if (num >= full) moved = dist;
+  else if (full <= 0xFFFFFFFFu) moved = (int32_t)((uint32_t)num / cfg_.us_per_deg);
+  else moved = (int32_t)(num / cfg_.us_per_deg);
+  return target_ >= p0_ ? p0_ + moved : p0_ - moved;
 }
 
 bool BrakeBoard::inserted(int32_t pos) const {
@@ -304,7 +310,8 @@ void BrakeBoard::handle(uint32_t now) {
     int32_t dist;
     if (t == T_ENGAGE) dist = into < 0 ? -into : 0;
     else dist = into >= 0 ? into + 1 : 0;
-    t_ip_ = t_act + (uint32_t)(((int64_t)dist * cfg_.us_per_deg + 999) / 1000);
+    uint64_t travel = (uint64_t)(uint32_t)dist * cfg_.us_per_deg + 999;  // ceil(dist * us_per_deg / 1000)
+    t_ip_ = t_act + (travel <= 0xFFFFFFFFu ? (uint32_t)travel / 1000u : (uint32_t)(travel / 1000u));
   }
 }
 

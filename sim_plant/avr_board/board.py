@@ -316,16 +316,18 @@ class AvrBoard:
 
 class PtyAvrBoard:
     """The image in real time behind a pseudo-terminal (runner.c --pty): ``path`` opens
-    like /dev/ttyACM0 (115200 8N1; no reset on open: the first READY waits in the pty).
-    ``pulses`` collects (cycle, OCR1A) of the servo writes as the runner reports them."""
+    like /dev/ttyACM0 (115200 8N1); each open resets the board, which sends READY after
+    ``boot_ms`` in its bootloader. ``pulses`` collects (cycle, OCR1A) of the servo writes
+    as the runner reports them, ``resets`` counts the opens it saw."""
 
-    def __init__(self, image=IMAGE, runner=RUNNER):
+    def __init__(self, image=IMAGE, runner=RUNNER, boot_ms=200):
         import threading
 
         if not pathlib.Path(runner).exists():
             raise AvrBoardError(missing_runner() or "no runner at %s" % runner)
         check_image(image)
-        self.proc = subprocess.Popen([str(runner), str(image), "--pty"], stdin=subprocess.PIPE,
+        self.proc = subprocess.Popen([str(runner), str(image), "--pty", "--boot-ms", str(int(boot_ms))],
+                                     stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         self.path = None
         for line in self.proc.stdout:
@@ -336,6 +338,7 @@ class PtyAvrBoard:
             self.close()
             raise AvrBoardError("the simavr runner gave no pty (exit %s)" % self.proc.poll())
         self.pulses = []
+        self.resets = 0
         self._thread = threading.Thread(target=self._read, name="avr-pty-pwm", daemon=True)
         self._thread.start()
 
@@ -344,6 +347,8 @@ class PtyAvrBoard:
             f = line.split()
             if f and f[0] == "P":
                 self.pulses.append((int(f[1]), int(f[2])))
+            elif f and f[0] == "RESET":
+                self.resets += 1
 
     def close(self):
         if self.proc.poll() is None:

@@ -15,9 +15,11 @@
  *                                                  timer was not running yet)
  *                       D <cycle>                  done
  *   Q                 quit
- * pty (--pty): a pseudo-terminal stands in for the Uno's USB serial port; the AVR runs
- *   paced to the wall clock; the slave's path is the first stdout line ("PTY <path>"),
- *   then P lines as above as the servo is written. Ends at EOF on stdin.
+ * pty (--pty [--boot-ms MS]): a pseudo-terminal stands in for the Uno's USB serial
+ *   port; the AVR runs paced to the wall clock; each open of the port resets it (DTR),
+ *   with MS (200) in the bootloader first; the slave's path is the first stdout line
+ *   ("PTY <path>"), then "RESET <cycle>" at each open and P lines as above as the servo
+ *   is written. Ends at EOF on stdin.
  *
  * Errors go to stderr with exit status 2 (bad arguments, unreadable ELF, unknown MCU)
  * or 3 (the simulated firmware crashed or stopped); "E <cycle> <what>" on stdout too.
@@ -129,26 +131,68 @@ static uint64_t wall_ns(void) {
   return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
 }
 
-static void serve_pty(void) {
+static void uart_raw(void) {
+  uint32_t flags = 0;
+  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+  flags &= ~(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);
+  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+}
+
+/* Opening the port resets an Uno (DTR): the AVR restarts from its reset vector after
+ * boot_ms in the bootloader, which swallows what the host sends meanwhile. */
+static void serve_pty(unsigned boot_ms) {
   pty_master = posix_openpt(O_RDWR | O_NOCTTY);
   if (pty_master < 0 || grantpt(pty_master) || unlockpt(pty_master)) die(2, "no pty: %s", strerror(errno));
+  /* open and close the slave once: from then on a read on the master fails with EIO
+   * while no one has the slave open, which is how a host's open is seen */
+  int slave = open(ptsname(pty_master), O_RDWR | O_NOCTTY);
+  if (slave >= 0) close(slave);
   fcntl(pty_master, F_SETFL, O_NONBLOCK);
   fprintf(out, "PTY %s\n", ptsname(pty_master));
   fflush(out);
-  uint64_t t0 = wall_ns(), c0 = avr->cycle;
+  uint64_t t0 = wall_ns(), c0 = avr->cycle, boot_until = 0;
+  int host_open = 0, booting = 0, hup = 0;
   const uint64_t chunk = avr->frequency / 10000;  /* 100 us of simulated time */
   for (;;) {
     uint8_t buf[256];
     ssize_t n = read(pty_master, buf, sizeof buf);
+    /* closed only after 2 ms of EIO: a port being opened and configured flickers */
+    hup = (n < 0 && errno == EIO) ? hup + 1 : 0;
+    int is_open = host_open ? hup < 20 : hup == 0;
+    if (is_open && !host_open) {
+      avr_reset(avr);
+      uart_raw();
+      q_n = 0;
+      q_last = 0;
+      booting = 1;
+      boot_until = wall_ns() + (uint64_t)boot_ms * 1000000ull;
+      fprintf(out, "RESET %llu\n", (unsigned long long)avr->cycle);
+      fflush(out);
+    }
+    host_open = is_open;
+    struct pollfd pf = {0, POLLIN, 0};
+    if (poll(&pf, 1, 0) > 0) {
+      char line[64];
+      if (!fgets(line, sizeof line, stdin)) return;  /* our owner closed stdin: done */
+    }
+    if (booting) {
+      if (wall_ns() < boot_until) {
+        struct timespec ts = {0, 100000};
+        nanosleep(&ts, 0);
+        continue;
+      }
+      booting = 0;
+      t0 = wall_ns();
+      c0 = avr->cycle;
+    }
     if (n > 0) {
       char hex[2 * sizeof buf + 1];
       for (ssize_t i = 0; i < n; ++i) sprintf(hex + 2 * i, "%02x", buf[i]);
       queue_bytes(avr->cycle, hex);
     }
-    struct pollfd pf = {0, POLLIN, 0};
-    if (poll(&pf, 1, 0) > 0) {
-      char line[64];
-      if (!fgets(line, sizeof line, stdin)) return;  /* our owner closed stdin: done */
+    if (!is_open) {  /* nobody listening: keep time, the board runs on */
+      struct timespec ts = {0, 100000};
+      nanosleep(&ts, 0);
     }
     run_until(avr->cycle + chunk);
     /* pace to the wall clock: never run ahead of it */
@@ -166,12 +210,14 @@ int main(int argc, char** argv) {
   const char* mcu = "atmega328p";
   uint32_t freq = 16000000, baud = 115200;
   int pty = 0;
+  unsigned boot_ms = 200;
   out = stdout;
   for (int i = 1; i < argc; ++i) {
     if (!strcmp(argv[i], "--mcu") && i + 1 < argc) mcu = argv[++i];
     else if (!strcmp(argv[i], "--freq") && i + 1 < argc) freq = (uint32_t)strtoul(argv[++i], 0, 10);
     else if (!strcmp(argv[i], "--baud") && i + 1 < argc) baud = (uint32_t)strtoul(argv[++i], 0, 10);
     else if (!strcmp(argv[i], "--pty")) pty = 1;
+    else if (!strcmp(argv[i], "--boot-ms") && i + 1 < argc) boot_ms = (unsigned)strtoul(argv[++i], 0, 10);
     else if (argv[i][0] == '-') die(2, "unknown option %s (usage: avr_board_runner ELF [--mcu M] [--freq HZ] [--baud B] [--pty])", argv[i]);
     else elf = argv[i];
   }
@@ -192,10 +238,7 @@ int main(int argc, char** argv) {
   avr->sleep = no_sleep;  /* lock-step: simulated sleep must not sleep for real */
   setvbuf(stdout, 0, _IOFBF, 1 << 16);
 
-  uint32_t flags = 0;
-  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
-  flags &= ~(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);
-  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+  uart_raw();
   uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_uart_out, 0);
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_TIMER_GETIRQ('1'), TIMER_IRQ_OUT_PWM0), on_ocr1a, 0);
@@ -205,7 +248,7 @@ int main(int argc, char** argv) {
   cycles_per_byte = ((uint64_t)freq * 10 + baud / 2) / baud;  /* 8N1: 10 bits */
 
   if (pty) {
-    serve_pty();
+    serve_pty(boot_ms);
     return 0;
   }
   fprintf(out, "READY %llu %u\n", (unsigned long long)cycles_per_byte, freq);
