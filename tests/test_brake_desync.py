@@ -116,3 +116,75 @@ def test_delayed_engage_after_a_newer_release_is_refused_by_the_twin():
     core.receive(P.encode(P.T_PING, 4), 230000)
     core.receive(P.encode(P.T_PING, 4), 231000)
     assert len(frames(core.out, P.T_HEARTBEAT)) == 1
+
+
+class FaultyChannel:
+    """Host -> board bytes through a channel that replays old frames, delays frames past
+    newer ones and drops some (seeded): the audit's channel faults."""
+
+    def __init__(self, rig, rng):
+        self.rig, self.rng = rig, rng
+        self.port = rig.port.port  # the EmulatorBytePort under the TapPort
+        self.history = []
+        self.delayed = []  # (release at us, frame)
+        self.parser = P.FrameParser()
+
+    def write(self, buf, n):
+        for b in bytes(buf[:n]):
+            self.parser.push(b)
+            while self.parser.next_frame():
+                p = self.parser
+                frame = P.encode(p.msg_type, p.seq, bytes(p.payload[:p.length]))
+                self.history.append(frame)
+                r = self.rng.random()
+                if r < 0.05:
+                    continue  # lost
+                if r < 0.15:
+                    self.delayed.append((self.rig.now + self.rng.randrange(5000, 300000), frame))
+                    continue
+                self.port.write(frame, len(frame))
+        return n
+
+    def readinto(self, buf):
+        return self.port.readinto(buf)
+
+    def tick(self):
+        now = self.rig.now
+        due = [f for t, f in self.delayed if t <= now]
+        self.delayed = [(t, f) for t, f in self.delayed if t > now]
+        for f in due:
+            self.port.write(f, len(f))
+        if self.history and self.rng.random() < 0.01:  # an old frame, replayed
+            f = self.rng.choice(self.history)
+            self.port.write(f, len(f))
+
+
+def test_random_channel_faults_never_leave_the_board_engaged_behind_a_quiet_client():
+    """200 seeded runs: commands toggle for 1.5 s through a lossy, delaying, replaying
+    channel, then the brake is released. Whenever the client ends up reporting released,
+    in place and no fault, the board must be released too (before the fix: not so)."""
+    import random
+
+    silent = []
+    for seed in range(200):
+        rng = random.Random(seed)
+        rig = Rig(boot_delay_us=0).ready()
+        chan = FaultyChannel(rig, rng)
+        rig.client.port = chan
+        want = False
+        for k in range(1500):
+            if k % 150 == 0:
+                want = not want
+                rig.client.command(rig.now, want)
+            chan.tick()
+            rig.tick()
+        rig.client.command(rig.now, False)
+        for _ in range(1000):
+            if rig.meas.brake_fault:
+                rig.client.safe(rig.now)  # what the loop does in FAULT
+            chan.tick()
+            rig.tick()
+        quiet = rig.client.in_place and rig.meas.brake_fault == 0 and rig.meas.brake_engaged == 0
+        if quiet and rig.emu.core.commanded:
+            silent.append(seed)
+    assert silent == []
