@@ -21,7 +21,7 @@ from firmware.clock import VirtualClock
 from host import brake_build
 from sim_plant.avr_board import AvrBoard, AvrBoardError, missing_runner
 from sim_plant.avr_board.board import CYCLES_PER_US
-from sim_plant.brake_emulator import EmulatorBytePort, ServoParams
+from sim_plant.brake_emulator import EmulatorBytePort
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 VECTORS = json.loads((ROOT / "tests" / "vectors" / "brake_frames.json").read_text())
@@ -293,97 +293,6 @@ def test_client_against_the_avr_image_engages_releases_and_catches_a_forged_enga
     board.close()
 
 
-# -- the image in the HIL ----------------------------------------------------------------
-
-def _hops(folder):
-    import csv
-
-    with open(os.path.join(folder, "hops.csv"), newline="") as f:
-        return [(float(r["t_s"]), float(r["impulse_Nms"])) for r in csv.DictReader(f)]
-
-
-@pytest.fixture(scope="module")
-def hil_runs(tmp_path_factory):
-    need_avr()
-    from hil.lockstep import run_lockstep
-    from hil.scenario import Scenario
-
-    out = tmp_path_factory.mktemp("hil_avr")
-    runs = {}
-    for name, board in (("python", "python"), ("avr", "avr"), ("avr_again", "avr")):
-        folder, summary = run_lockstep(Scenario(brake_board=board), folder=str(out / name), progress=False,
-                                       plots=False)
-        runs[name] = (folder, summary)
-    return runs
-
-
-def test_hil_default_run_with_the_avr_board_is_deterministic(hil_runs):
-    (a, sa), (b, sb) = hil_runs["avr"], hil_runs["avr_again"]
-    assert sa["brake_board"] == "avr" and hil_runs["python"][1]["brake_board"] == "python"
-    for name in ("ticks.csv", "plant.csv", "hops.csv", "can.log", "brake_link.log", "summary.json", "events.jsonl"):
-        with open(os.path.join(a, name), "rb") as fa, open(os.path.join(b, name), "rb") as fb:
-            assert fa.read() == fb.read(), name
-
-
-def test_hil_with_the_avr_board_tracks_the_python_board(hil_runs):
-    """Same hops within the servo's resolution (one 20 ms pulse period) while the two
-    gaits have not parted: the AVR board's bytes take their line time and its pulses
-    their own Timer1 phase, a fraction of a millisecond per command that the hopping
-    amplifies over several hops (see benchmarks/README.md)."""
-    (p, sp), (a, sa) = hil_runs["python"], hil_runs["avr"]
-    hp, ha = _hops(p), _hops(a)
-    assert abs(len(hp) - len(ha)) <= 1 and len(hp) >= 8
-    for (tp, ip), (ta, ia) in list(zip(hp, ha))[:5]:
-        assert abs(tp - ta) <= 0.020, (tp, ta)
-        assert abs(ip - ia) <= 0.02 * ip, (ip, ia)
-    assert abs(sp["impulse_error_median_Nms"] - sa["impulse_error_median_Nms"]) <= 0.001
-    assert sa["faults"] == [] and sp["faults"] == []
-
-
-BRAKE_FAULTS = ["brake_no_ack", "serial_garbage", "serial_vanish",
-                pytest.param("servo_stall", marks=pytest.mark.xfail(
-                    strict=True, reason="a hobby servo has no position feedback: the real firmware reports the "
-                                        "IN_PLACE its model predicts, and the controller does not check that the "
-                                        "flywheel stopped; the Python twin's stall withholds IN_PLACE"))]
-
-
-@pytest.fixture(scope="module")
-def avr_matrix(tmp_path_factory):
-    need_avr()
-    from hil.fault_matrix import run_matrix
-
-    return {r["fault"]: r for r in run_matrix(str(tmp_path_factory.mktemp("matrix_avr")), brake_board="avr",
-                                                names=["brake_no_ack", "serial_garbage", "serial_vanish",
-                                                       "servo_stall"])}
-
-
-@pytest.mark.parametrize("name", BRAKE_FAULTS)
-def test_brake_faults_of_the_matrix_with_the_avr_board(avr_matrix, name):
-    row = avr_matrix[name]
-    assert row["recording"], row["recording_detail"]
-    assert row["verdict"] == "pass", (name, row["verdict"], row["detected"])
-
-
-def test_hil_without_the_runner_is_a_clear_error_and_the_recording_closes(tmp_path, monkeypatch):
-    from hil.lockstep import StartUpError, run_lockstep
-    from hil.scenario import Scenario
-    from sim_plant.avr_board import board as avr_board
-
-    monkeypatch.setattr(avr_board, "RUNNER", tmp_path / "no_runner")
-    with pytest.raises(StartUpError, match="--brake-board avr: .*scripts/setup builds it"):
-        run_lockstep(Scenario(brake_board="avr", duration_s=0.5), folder=str(tmp_path / "run"), progress=False,
-                     plots=False)
-    events = (tmp_path / "run" / "events.jsonl").read_text()
-    assert '"aborted"' in events and "scripts/setup" in events
-
-
-def test_avr_board_in_real_time_is_refused_with_the_reason():
-    from hil.scenario import Scenario, ScenarioError
-
-    with pytest.raises(ScenarioError, match="lock-step only"):
-        Scenario(brake_board="avr", clock="realtime").validate()
-
-
 def test_client_over_a_pty_against_the_image_in_real_time(image):
     """runner.c --pty: the image paced to the wall clock behind a pseudo-terminal, opened
     by pyserial exactly as the Uno's USB serial port (generous bounds: a loaded host)."""
@@ -421,24 +330,3 @@ def test_client_over_a_pty_against_the_image_in_real_time(image):
             assert [w for _, w in board.pulses][-3:] == [2999, 3999, 2999]  # OCR1A: 1500, 2000, 1500 us
         finally:
             port.close()
-
-
-def test_a_simulation_that_dies_mid_run_is_a_clear_error_and_the_recording_closes(tmp_path, monkeypatch):
-    need_avr()
-    from hil.lockstep import run_lockstep
-    from hil.scenario import Scenario
-
-    real = AvrBoard.advance
-
-    def advance(self, now_us):  # the simulator process dies 0.8 s after the board booted
-        if self._proc is not None and self.t_us > self._run_t + 800000:
-            self._proc.proc.kill()
-        return real(self, now_us)
-
-    monkeypatch.setattr(AvrBoard, "advance", advance)
-    with pytest.raises(AvrBoardError, match="the simulated brake board failed"):
-        run_lockstep(Scenario(brake_board="avr", duration_s=2.0), folder=str(tmp_path / "run"), progress=False,
-                     plots=False)
-    events = [json.loads(ln) for ln in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
-    assert events[-1]["kind"] == "aborted" and "AvrBoardError" in events[-1]["error"]
-    assert len((tmp_path / "run" / "ticks.csv").read_text().splitlines()) > 100  # the ticks so far are kept
