@@ -70,8 +70,9 @@ def _flash(args):
         return 2
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
-        last = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
-        print("robbit brake flash: avrdude failed (exit %d): %s" % (r.returncode, last[-1] if last else "no output"),
+        # avrdude ends with "avrdude done.  Thank you."; the reason is the line before
+        lines = [ln.strip() for ln in r.stderr.splitlines() if ln.strip() and "Thank you" not in ln]
+        print("robbit brake flash: avrdude failed (exit %d): %s" % (r.returncode, lines[-1] if lines else "no output"),
               file=sys.stderr)
         return 1
     print("flashed %s to %s" % (hexfile, args.port))

@@ -1,0 +1,52 @@
+"""`robbit brake build|flash` as a user runs it: one line and a non-zero status for each
+mistake, the avrdude command on --dry-run, the size report after a build."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from host import brake_build
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def robbit(*args):
+    return subprocess.run([sys.executable, "-m", "robbit", "brake", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=300)
+
+
+def test_flash_dry_run_prints_the_avrdude_command(tmp_path):
+    hexfile = tmp_path / "b.hex"
+    hexfile.write_text(":00000001FF\n")
+    r = robbit("flash", "--port", "/dev/ttyACM9", "--hex", str(hexfile), "--dry-run")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == ("avrdude -p atmega328p -c arduino -P /dev/ttyACM9 -b 115200 -D -U flash:w:%s:i"
+                                % hexfile)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("flash", "--port", "/dev/ttyACM9", "--hex", "/nonexistent/b.hex"), "no image /nonexistent/b.hex"),
+    (("flash", "--port", "/dev/robbit-no-such-port", "--hex", __file__), "no port /dev/robbit-no-such-port"),
+    ((), "say what to do"),
+])
+def test_mistakes_are_one_line_and_non_zero(args, needle):
+    if args and "no-such-port" in args[2] and subprocess.run(["which", "avrdude"], capture_output=True).returncode:
+        pytest.skip("avrdude not installed: the port is checked after it")
+    r = robbit(*args)
+    assert r.returncode == 2
+    assert needle in r.stderr and "Traceback" not in r.stderr
+    assert len([ln for ln in r.stderr.splitlines() if ln.startswith("robbit brake")]) == 1
+
+
+def test_build_reports_flash_and_ram_against_the_uno():
+    why = brake_build.missing_toolchain()
+    if why:
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(why)
+        pytest.skip(why)
+    r = robbit("build")
+    assert r.returncode == 0, r.stderr
+    assert "flash" in r.stdout and "of 32768" in r.stdout and "of 2048" in r.stdout
+    assert "arduino_brake.hex" in r.stdout
