@@ -156,8 +156,8 @@ def micropython_run(session, plant, config=CONFIG, ticks=MAX_TICKS, name="_bs"):
             args += [cid, len(d)] + list(d) + [0] * (8 - len(d))
         args += [len(rx_bytes)] + list(rx_bytes)
         v = session.call_ints(name + "_step", args)
-        alive, deadline, alloc, phase, nf = v[:5]
-        k = 5
+        alive, deadline, alloc, _cost_us, phase, nf = v[:6]
+        k = 6
         frames = []
         for _ in range(nf):
             frames.append((v[k], bytes(v[k + 2:k + 2 + v[k + 1]])))
@@ -165,6 +165,7 @@ def micropython_run(session, plant, config=CONFIG, ticks=MAX_TICKS, name="_bs"):
         nb = v[k]
         data = bytes(v[k + 1:k + 1 + nb])
         k += 1 + nb
+        k += 1 + 9 * v[k]  # the tick records (the harness's, not needed here)
         allocs.append((phase, alloc))
         if not alive:
             plant.settle(frames, data)

@@ -171,7 +171,9 @@ def test_unavailable_when_package_missing(monkeypatch, runtime):
 
 # --- MicroPythonSession ----------------------------------------------------------------------
 def test_session_exec_call_and_state(session):
-    assert session.version.startswith("1.27")
+    from host.micropython_version import release_text
+
+    assert session.version.startswith(release_text() + ".")
     assert session.exec("import sys\nprint(sys.implementation.name)\nacc = [0]\n") == "micropython\n"
     session.exec("def add(a, b):\n    acc[0] += a + b\n    return '%d %d' % (acc[0], a - b)\n")
     assert session.call_ints("add", [5, -7]) == [-2, 12]

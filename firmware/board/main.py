@@ -114,11 +114,13 @@ def _make_safe(clock, drive, brake, out):
             kbd_intr(3)
 
 
-def steps(can_port, byte_port, clock, config=None, ticks=None, stop=None, outcome=None):
+def steps(can_port, byte_port, clock, config=None, ticks=None, stop=None, outcome=None, recorder=None):
     """The run as a generator of tick deadlines (see the module docstring).
 
     ``config``: a ``board_config.BoardConfig`` (None: defaults); ``stop()``: true to
-    stop; ``outcome``: the ``Outcome`` to fill (read it after the generator ends).
+    stop; ``outcome``: the ``Outcome`` to fill (read it after the generator ends);
+    ``recorder``: given each control tick's record (``append(rec)``, allocation-free,
+    e.g. ``firmware.tick_log.TickLog``).
     """
     cfg = config if config is not None else board_config.build(None)
     out = outcome if outcome is not None else Outcome()
@@ -166,7 +168,7 @@ def steps(can_port, byte_port, clock, config=None, ticks=None, stop=None, outcom
             yield deadline
         # -- control loop -----------------------------------------------------------
         out.phase = PHASE_CONTROL
-        loop = ControlLoop(clock, ctl, drive, brake, meas)
+        loop = ControlLoop(clock, ctl, drive, brake, meas, recorder)
         deadline = loop.last_us
         n = 0
         while ticks is None or n < ticks:

@@ -13,7 +13,9 @@ returns what the board sent as a line of integers (format in ``step``).
 from firmware.board import board_config
 from firmware.board.main import Outcome, steps
 from firmware.clock import VirtualClock
-from firmware.ports import ERR_ARG, ERR_FULL, OK
+from firmware.ports import ERR_ARG, ERR_FULL, ERR_LINK, OK
+from firmware.tick_log import TickLog
+from firmware.ticks import ticks_diff, ticks_us
 
 try:
     from gc import mem_alloc
@@ -23,7 +25,8 @@ except ImportError:  # CPython: allocation is not measured
 
 class RelayCanPort:
     """CAN port whose bus is a harness: ``push`` delivers a frame, ``take(i)`` reads
-    the i-th frame sent since ``clear_tx``; ``tx_n`` counts them."""
+    the i-th frame sent since ``clear_tx``; ``tx_n`` counts them. ``bus_off`` True:
+    sends fail with ERR_LINK (the adapter is bus-off)."""
 
     def __init__(self, capacity=64):
         self.capacity = capacity
@@ -33,10 +36,13 @@ class RelayCanPort:
         self._tx = [[0, 0, bytearray(8)] for _ in range(capacity)]
         self.tx_n = 0
         self.rx_dropped = 0
+        self.bus_off = False
 
     def send(self, can_id, data, n):
         if n < 0 or n > 8 or can_id < 0 or can_id > 0x7FF:
             return ERR_ARG
+        if self.bus_off:
+            return ERR_LINK
         if self.tx_n >= self.capacity:
             return ERR_FULL
         f = self._tx[self.tx_n]
@@ -153,22 +159,27 @@ class BoardSession:
         self.stop_flag = False
         self.outcome = Outcome()
         self.alive = True
-        cfg = board_config.build(config)
-        self._gen = steps(self.can, self.uart, self.clock, cfg, ticks, self._stop, self.outcome)
+        self.ticks = TickLog(8)
+        self.cfg = board_config.build(config)
+        self._gen = steps(self.can, self.uart, self.clock, self.cfg, ticks, self._stop, self.outcome, self.ticks)
 
     def _stop(self):
         return self.stop_flag
 
     def step(self, v):
-        """One exchange. ``v`` (ints): now_us, stop (0/1), interrupt (0 none, 1
-        KeyboardInterrupt, 2 close), n_frames, then per frame can_id, dlc, 8 data
-        bytes, then n_bytes and the bytes. Returns "alive deadline alloc_bytes phase
-        n_frames [can_id dlc d0..d7]... n_bytes [b]..." and, once ended,
+        """One exchange. ``v`` (ints): now_us, flags (bit 0: stop, bit 1: the CAN
+        adapter is bus-off), interrupt (0 none, 1 KeyboardInterrupt, 2 close),
+        n_frames, then per frame can_id, dlc, 8 data bytes, then n_bytes and the bytes.
+        Returns "alive deadline alloc_bytes cost_us phase n_frames [can_id dlc
+        d0..d7]... n_bytes [b]... n_ticks [9 record fields]..." and, once ended,
         " reason phase ticks hops state fault detail brake_fault safed".
         ``alloc_bytes`` is the heap allocated by the run itself during this step
-        (MicroPython; -1 where it cannot be measured)."""
+        (MicroPython; -1 where it cannot be measured); ``cost_us`` the time the run
+        took in this step (the runtime's microsecond ticks); the records are the
+        control ticks run in this step (``firmware.tick_log`` fields)."""
         self.clock.now = v[0]
-        self.stop_flag = v[1] != 0
+        self.stop_flag = (v[1] & 1) != 0
+        self.can.bus_off = (v[1] & 2) != 0
         k = 4
         for _ in range(v[3]):
             self.can.push(v[k], v[k + 2:k + 2 + v[k + 1]])
@@ -177,8 +188,10 @@ class BoardSession:
         self.uart.push(v[k + 1:k + 1 + nb])
         self.can.clear_tx()
         self.uart.clear_tx()
+        self.ticks.clear()
         deadline = v[0]
         a = mem_alloc() if mem_alloc is not None else 0
+        t0 = ticks_us()
         if self.alive:
             try:
                 if v[2] == 1:
@@ -190,8 +203,10 @@ class BoardSession:
                     deadline = next(self._gen)
             except StopIteration:
                 self.alive = False
+        cost = ticks_diff(ticks_us(), t0)
         alloc = (mem_alloc() - a) if mem_alloc is not None else -1
-        parts = ["%d %d %d %d %d" % (1 if self.alive else 0, deadline, alloc, self.outcome.phase, self.can.tx_n)]
+        parts = ["%d %d %d %d %d %d" % (1 if self.alive else 0, deadline, alloc, cost, self.outcome.phase,
+                                        self.can.tx_n)]
         for i in range(self.can.tx_n):
             f = self.can.take(i)
             d = f[2]
@@ -199,6 +214,10 @@ class BoardSession:
         parts.append("%d" % self.uart.tx_n)
         for i in range(self.uart.tx_n):
             parts.append("%d" % self.uart.tx[i])
+        parts.append("%d" % self.ticks.n)
+        for i in range(self.ticks.n):
+            r = self.ticks.row(i)
+            parts.append("%d %d %d %d %d %d %d %d %d" % (r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]))
         if not self.alive:
             o = self.outcome
             parts.append("%d %d %d %d %d %d %d %d %d" % (o.reason, o.phase, o.ticks, o.hops, o.state, o.fault,
