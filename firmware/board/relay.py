@@ -15,7 +15,7 @@ from firmware.board.main import Outcome, steps
 from firmware.clock import VirtualClock
 from firmware.ports import ERR_ARG, ERR_FULL, ERR_LINK, OK
 from firmware.tick_log import TickLog
-from firmware.ticks import ticks_diff, ticks_us
+from firmware.ticks import ticks_us
 
 try:
     from gc import mem_alloc
@@ -149,10 +149,13 @@ class RelayBytePort:
 class BoardSession:
     """``steps`` driven one wait at a time by a harness in another runtime.
 
-    ``config``: a dict in the board file format; ``start_us``: the first clock value.
+    ``config``: a dict in the board file format; ``start_us``: the first clock value;
+    ``cost_clock()``: microseconds (int) to time each step with (default the runtime's
+    ``ticks_us``, whose resolution is 1 ms under the WebAssembly port).
     """
 
-    def __init__(self, config, start_us=0, ticks=None, can_capacity=64, byte_capacity=512):
+    def __init__(self, config, start_us=0, ticks=None, can_capacity=64, byte_capacity=512, cost_clock=None):
+        self.cost_clock = cost_clock if cost_clock is not None else ticks_us
         self.clock = VirtualClock(start_us)
         self.can = RelayCanPort(can_capacity)
         self.uart = RelayBytePort(byte_capacity)
@@ -190,8 +193,8 @@ class BoardSession:
         self.uart.clear_tx()
         self.ticks.clear()
         deadline = v[0]
+        t0 = self.cost_clock()  # outside the allocation window: a cost clock may allocate
         a = mem_alloc() if mem_alloc is not None else 0
-        t0 = ticks_us()
         if self.alive:
             try:
                 if v[2] == 1:
@@ -203,8 +206,8 @@ class BoardSession:
                     deadline = next(self._gen)
             except StopIteration:
                 self.alive = False
-        cost = ticks_diff(ticks_us(), t0)
         alloc = (mem_alloc() - a) if mem_alloc is not None else -1
+        cost = self.cost_clock() - t0
         parts = ["%d %d %d %d %d %d" % (1 if self.alive else 0, deadline, alloc, cost, self.outcome.phase,
                                         self.can.tx_n)]
         for i in range(self.can.tx_n):
