@@ -97,6 +97,10 @@ class BoardHarness:
             self.board.close()
         self.board = None
 
+    def runtime_label(self):
+        """'micropython', or 'board' for the board firmware on CPython."""
+        return "micropython" if self.session is not None else "board"
+
     def alive(self):
         return self.board is not None and (self.last is None or self.last.alive)
 
@@ -119,7 +123,7 @@ class BoardHarness:
                 send(message(arbitration_id=can_id, data=bytearray(payload), is_extended_id=False))
         if r.data:
             rig.brake_port.write(r.data, len(r.data))
-        if r.ticks:
+        if r.ticks and r.alive:  # a control tick (the run's ending, safe state included, is not one)
             self.cost_us.append(r.cost_us)
             self.alloc_bytes.append(r.alloc_bytes)
         self.last = r
@@ -179,7 +183,7 @@ class BoardHarness:
         self._start_up_with_faults(n_ticks + 1)
         rig.t0_us = rig.time.us
         rig._eng_seen = len(rig.plant.engagement_details)
-        rig.rec.event(0.0, "start", state=state_name(0), runtime=sc.runtime)
+        rig.rec.event(0.0, "start", state=state_name(0), runtime=self.runtime_label())
         at_us = int(round(sc.fault_at_s * 1e6))
         running = [f for f in rig.faults_in if f.expect != "startup"]
         injected_us = safe_us = first_fault = None
@@ -271,8 +275,8 @@ class BoardHarness:
         eng = [(e.t_s - rig.t0_us * 1e-6, e.ideal_impulse_Nms, e.rel_speed_before_rad_s)
                for e in rig.plant.engagement_details if e.t_s >= rig.t0_us * 1e-6]
         summary = summarize(rig.samples_t, rig.samples_x, eng, sc.impulse_limit_Nms, rig.faults, extra={
-            "torque_Nm": sc.torque_Nm, "shape": sc.shape, "runtime": sc.runtime, "clock": sc.clock,
-            "seed": sc.seed, "brake_commands": total_hops,
+            "torque_Nm": sc.torque_Nm, "shape": sc.shape, "clock": sc.clock,
+            "seed": sc.seed, "brake_commands": total_hops, "runtime": self.runtime_label(),
             "brake_latency_compensation_ms": sc.brake_latency_ms,
             "can_frames": rig.tap.frames, "firmware": "board", "boots": self.boots,
         })
@@ -326,7 +330,6 @@ def run_board_lockstep(sc, runtime, out_root="runs", folder=None, progress=False
         summary, timing = harness.run(progress=_progress_line if progress else None)
         if progress:
             sys.stderr.write("\n")
-        summary["runtime"] = runtime if runtime == "micropython" else "board"
         write_json_atomic(os.path.join(folder, "summary.json"), summary)
         write_json_atomic(os.path.join(folder, "timing.json"), timing)
     except BaseException as exc:

@@ -156,6 +156,9 @@ def steps(can_port, byte_port, clock, config=None, ticks=None, stop=None, outcom
                 return
             r = drive.start_up_step(now, meas)
             if r == epos2.DONE:
+                # only what the drive sends once commissioned counts: a fault statusword
+                # read before commissioning's fault reset must not fault the first tick
+                meas.reset()
                 break
             if r == epos2.FAILED:
                 out.reason = END_START_FAILED
