@@ -290,10 +290,11 @@ class BoardHarness:
         return summary, timing
 
 
-def run_board_lockstep(sc, runtime, out_root="runs", folder=None, progress=False, plots=False, log_writer="auto",
-                       harness_out=None):
+def run_board_lockstep(sc, runtime=None, out_root="runs", folder=None, progress=False, plots=False,
+                       log_writer="auto", harness_out=None):
     """Run scenario ``sc`` with the board firmware on ``runtime`` ('cpython' or
-    'micropython'); returns (folder, summary). The folder is written like
+    'micropython'; None: from ``sc.runtime``, 'board' or 'micropython'); returns
+    (folder, summary). The folder is written like
     ``hil.lockstep.run_lockstep``'s (summary.json, timing.json, the logs).
     ``harness_out``: a list that gets the BoardHarness (for its per-tick figures)."""
     import dataclasses
@@ -301,21 +302,23 @@ def run_board_lockstep(sc, runtime, out_root="runs", folder=None, progress=False
     import sys
 
     from hil.lockstep import LockstepRig, _progress_line
-    from hil.recording import new_run_folder, write_json_atomic
+    from host.recording import new_run_folder, write_json_atomic
 
+    if runtime is None:
+        runtime = {"board": "cpython", "micropython": "micropython"}.get(sc.runtime, sc.runtime)
     if runtime not in ("cpython", "micropython"):
         raise ValueError("board runtime must be cpython or micropython, got %r" % (runtime,))
     sc = sc.validate()
-    wiring = dataclasses.replace(sc, runtime="cpython")  # the rig's own clients stay idle
+    wiring = dataclasses.replace(sc, runtime="cpython").validate()  # the rig's own clients stay idle
+    session = None
+    if runtime == "micropython":  # first: a missing interpreter leaves no empty run folder
+        from host.micropython_runtime import MicroPythonSession
+
+        session = MicroPythonSession(timeout_s=30.0)
     if folder is None:
         folder = new_run_folder(out_root, sc.label())
     else:
         os.makedirs(folder, exist_ok=True)
-    session = None
-    if runtime == "micropython":
-        from host.micropython_runtime import MicroPythonSession
-
-        session = MicroPythonSession(timeout_s=30.0)
     try:
         rig = LockstepRig(wiring, folder, log_writer=log_writer)
     except BaseException:

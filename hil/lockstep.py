@@ -188,12 +188,9 @@ class LockstepRig:
         self.brake = BrakeClient(self.brake_port, BrakeConfig())
 
         self.meas = Measurement()
-        if sc.runtime == "micropython":
-            from host.micropython_runtime import ControllerRelay
-
-            self.controller = ControllerRelay(session, **self.cfg_kwargs)
-        else:
-            self.controller = HopController(self.cfg)
+        # the lab-PC firmware on CPython; the board's firmware (runtimes board and
+        # micropython) runs in hil.board_run, which wires the devices with this rig
+        self.controller = HopController(self.cfg)
         self.loop = None
         self.faults = []
         self._plant_every_us = max(1, int(round(1e6 / sc.plant_rate_hz)))
@@ -489,15 +486,14 @@ def run_lockstep(sc, out_root="runs", folder=None, progress=True, plots=True, lo
     ``log_writer``: "process" (the logs are formatted in a second process), "inline",
     or "auto" (a second process where two CPUs are usable)."""
     sc = sc.validate() if isinstance(sc, Scenario) else sc
+    if sc.runtime != "cpython":
+        raise ValueError("runtime %s is the board's firmware: run it with hil.board_run.run_board_lockstep"
+                         % sc.runtime)
     if folder is None:
         folder = new_run_folder(out_root, sc.label())
     else:
         os.makedirs(folder, exist_ok=True)
     session = None
-    if sc.runtime == "micropython":
-        from host.micropython_runtime import MicroPythonSession
-
-        session = MicroPythonSession()
     rig = LockstepRig(sc, folder, session=session, log_writer=log_writer)
     summary = None
     try:

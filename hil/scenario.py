@@ -3,7 +3,10 @@
 import math
 from dataclasses import dataclass, field
 
-RUNTIMES = ("cpython", "micropython")
+# cpython: the lab-PC firmware (clients driven by hil/lockstep.py); board: the board's
+# whole firmware (firmware/board/main.py) on CPython; micropython: the same inside
+# MicroPython (hil/board_run.py). board and micropython give identical logs.
+RUNTIMES = ("cpython", "board", "micropython")
 CLOCKS = ("lockstep", "realtime")
 BRAKE_BOARDS = ("python", "avr")  # the Python twin, or the real AVR image in simavr
 
@@ -47,6 +50,9 @@ class Scenario:
         if self.brake_board == "avr" and self.clock != "lockstep":
             raise ScenarioError("brake_board 'avr' runs in lock-step only: use --clock lockstep, or the python "
                                 "board in real time")
+        if self.clock == "realtime" and self.runtime != "cpython":
+            raise ScenarioError("runtime %s runs in lock-step only; use --clock lockstep (the real-time run "
+                                "is the lab PC's firmware on CPython)" % self.runtime)
         if self.can_interface not in ("lockstep", "virtual"):
             raise ScenarioError("can_interface must be lockstep or virtual, got %r" % (self.can_interface,))
         _in("duration_s", self.duration_s, 0.01, 600.0, "s")

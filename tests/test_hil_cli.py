@@ -49,7 +49,7 @@ def test_plain_output_is_a_table(tmp_path, capsys):
 BAD = [
     (["--duration", "-1"], ["duration", "s", "[0.01, 600.0]"]),
     (["--duration", "nan"], ["duration", "s"]),
-    (["--runtime", "pypy"], ["--runtime", "cpython", "micropython"]),
+    (["--runtime", "pypy"], ["--runtime", "cpython", "board", "micropython"]),
     (["--clock", "wall"], ["--clock", "lockstep", "realtime"]),
     (["--torque", "0.5"], ["torque", "Nm", "limit"]),
     (["--torque", "1.5"], ["torque", "Nm", "[0.0, 1.0]"]),

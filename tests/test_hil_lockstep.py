@@ -293,23 +293,31 @@ def _micropython_or_skip():
         pytest.skip(str(e))
 
 
-def test_micropython_runtime_gives_the_same_ticks_and_can_log(default_run, tmp_path, monkeypatch):
+def test_micropython_runtime_runs_the_board_firmware_with_the_board_runtimes_logs(tmp_path, monkeypatch):
+    # --runtime micropython is the board's whole firmware inside MicroPython (one relay
+    # step per wait), logging what --runtime board logs on CPython (more: test_hil_board)
     _micropython_or_skip()
-    import host.micropython_runtime as mpr
+    import host.board_relay as br
 
     steps = []
-    real_step = mpr.ControllerRelay.step
+    real_step = br.MicroPythonBoard.step
 
-    def counting_step(self, now_us, meas):
-        steps.append(now_us)
-        return real_step(self, now_us, meas)
+    def counting_step(self, *a, **kw):
+        steps.append(a[0])
+        return real_step(self, *a, **kw)
 
-    monkeypatch.setattr(mpr.ControllerRelay, "step", counting_step)
-    folder, summary = run(tmp_path, "mp", duration_s=DURATION_S, runtime="micropython")
-    assert len(steps) == int(round(DURATION_S * 1e6 / PERIOD_US)) + 1  # it really ran in MicroPython
-    assert summary["runtime"] == "micropython"
+    monkeypatch.setattr(br.MicroPythonBoard, "step", counting_step)
+    from hil.board_run import run_board_lockstep
+
+    with pytest.raises(ValueError, match="board_run"):
+        run(tmp_path, "refused", duration_s=0.5, runtime="micropython")
+    board, s_board = run_board_lockstep(Scenario(duration_s=0.5, runtime="board"), folder=str(tmp_path / "b"))
+    assert steps == []
+    folder, summary = run_board_lockstep(Scenario(duration_s=0.5, runtime="micropython"), folder=str(tmp_path / "m"))
+    assert len(steps) > 500  # start-up and 501 control ticks, each a step inside MicroPython
+    assert summary["runtime"] == "micropython" and s_board["runtime"] == "board"
     for name in ("ticks.csv", "can.log", "brake_link.log", "plant.csv"):
-        assert _bytes(default_run[0], name) == _bytes(folder, name), name
+        assert _bytes(board, name) == _bytes(folder, name), name
 
 
 # -- crash safety -----------------------------------------------------------------------

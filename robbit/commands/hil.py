@@ -18,8 +18,10 @@ def add_parsers(sub):
                    help="impulse limit dzeta_lim [Nms] (0.059)")
     p.add_argument("--duration", type=float, default=6.0, metavar="S", help="hopping time from rest [s] (6)")
     p.add_argument("--shape", default="disc", help="foot: disc, disc:R,A or ellipse:SEMI_X,SEMI_Y[,OX,OY] in m (disc)")
-    p.add_argument("--runtime", choices=("cpython", "micropython"), default="cpython",
-                   help="where the controller runs (cpython)")
+    p.add_argument("--runtime", choices=("cpython", "board", "micropython"), default="cpython",
+                   help="cpython: the lab PC's firmware; board: the board's whole firmware (brake, EPOS2 "
+                        "commissioning, control loop) on CPython; micropython: the same inside MicroPython "
+                        "1.29, frames and bytes relayed at their virtual times, logs identical to board's (cpython)")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: virtual time, deterministic; realtime: wall clock, controller in its own "
                         "process on slcan and pty ports (lockstep)")
@@ -100,13 +102,23 @@ def run(args):
         return 2
     if sc.clock == "realtime":
         from hil.realtime import run_realtime_hil as runner
+    elif sc.runtime != "cpython":  # the board's whole firmware, on CPython or in MicroPython
+        from hil.board_run import run_board_lockstep as runner
     else:
         from hil.lockstep import run_lockstep as runner
+    from hil.board_run import BoardStartUpError
     from hil.lockstep import StartUpError
+    from host.micropython_runtime import MicroPythonUnavailable
     from sim_plant.avr_board import AvrBoardError
 
     try:
         folder, summary = runner(sc, out_root=args.out, plots=not args.no_plots)
+    except MicroPythonUnavailable as e:
+        print("robbit hil: --runtime micropython needs the pinned MicroPython: %s" % e, file=sys.stderr)
+        return 1
+    except BoardStartUpError as e:
+        print("robbit hil: %s (the run folder keeps the logs)" % e, file=sys.stderr)
+        return 1
     except (StartUpError, AvrBoardError) as e:
         # the run folder keeps what was recorded, with the reason in events.jsonl
         print("robbit hil: %s" % e, file=sys.stderr)
