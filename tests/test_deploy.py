@@ -308,6 +308,8 @@ FAKE_PERIPHERALS = {
                 print("CAN init", self.bus, mode, baudrate)
             def setfilter(self, bank, mode, fifo, params):
                 pass
+            def rxcallback(self, fifo, fun):
+                print("CAN rxcallback", fifo)
             def any(self, fifo):
                 return 0
             def state(self):
@@ -376,7 +378,8 @@ def test_deployed_image_boots_in_micropython(fake_mpremote, tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
     lines = r.stdout.splitlines()
-    assert "CAN init 1 1 1000000" in lines
+    assert "CAN init 1 1 1000000" in lines  # no machine.CAN on this fake board: pyb.CAN
+    assert "CAN rxcallback 0" in lines  # the receive-overflow counter is wired
     assert "UART 3 115200" in lines  # the board section of the deployed robbit.json
     outcome = [l for l in lines if l.startswith("robbit: ")]
     assert len(outcome) == 1 and "start-up failed" in outcome[0] and "brake board not ready" in outcome[0]

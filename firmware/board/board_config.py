@@ -6,7 +6,8 @@
      "drive": {"node_id": 1, "heartbeat_ms": 10, ...},
      "brake": {"ack_timeout_us": 40000, ...},
      "board": {"can_bus": 1, "can_bitrate": 1000000, "uart_id": 2,
-               "uart_baudrate": 115200, "stop_pin": "X1", "stop_active": 0}}
+               "uart_baudrate": 115200, "stop_pin": "X1", "stop_active": 0,
+               "can_driver": "auto"}}
 
 Every section and key is optional; missing ones take the defaults. ``controller`` is
 validated by ``firmware.config.ControllerConfig``; the drive's gear, torque constant and
@@ -37,7 +38,8 @@ BRAKE_KEYS = (
 )
 # board key, default, allowed types (int, or str for a pin name), meaning
 BOARD_FIELDS = (
-    ("can_bus", 1, "i", "pyb.CAN bus number"),
+    ("can_bus", 1, "i", "CAN bus number (machine.CAN or pyb.CAN id)"),
+    ("can_driver", "auto", "d", "auto (machine.CAN if the board has it, else pyb.CAN), machine or pyb"),
     ("can_bitrate", 1000000, "i", "CAN bit rate, bit/s"),
     ("uart_id", 2, "i", "machine.UART id of the brake link"),
     ("uart_baudrate", 115200, "i", "brake link baud rate, bit/s"),
@@ -116,6 +118,9 @@ def _board(section):
         value = section.get(key, default)
         if kind == "i":
             _int_value("board." + key, value)
+        elif kind == "d":
+            if value not in ("auto", "machine", "pyb"):
+                raise ConfigError("board.%s must be auto, machine or pyb, got %r" % (key, value))
         elif value is not None and (isinstance(value, bool) or not isinstance(value, (int, str))):
             raise ConfigError("board.%s (%s) must be a pin name, a pin number or null, got %r" % (key, meaning, value))
         out[key] = value

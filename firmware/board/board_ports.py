@@ -1,6 +1,7 @@
 """Adapters from a MicroPython board's peripherals to the firmware port interfaces
-(``firmware.ports``): ``pyb.CAN`` (STM32) as a CAN port, ``machine.UART`` as a byte
-port, and a ``machine.Pin`` as the operator stop.
+(``firmware.ports``): ``pyb.CAN`` (STM32) as a CAN port (``machine.CAN``, MicroPython
+>= 1.28, is in ``firmware.board.machine_can``; ``open_can`` picks what the board has),
+``machine.UART`` as a byte port, and a ``machine.Pin`` as the operator stop.
 
 All per-tick methods are allocation-free: frames are copied through preallocated
 bytearrays and memoryviews of every length 0..8 made at construction (slicing a
@@ -13,7 +14,8 @@ from firmware.ports import ERR_ARG, ERR_FULL, ERR_LINK, OK
 
 _TX_MAILBOXES = const(3)  # bxCAN: three transmit mailboxes
 _INFO_TX_PENDING = const(5)  # CAN.info(list)[5]: pending transmit messages
-_BUS_OFF = const(4)  # pyb.CAN.BUS_OFF
+_BUS_OFF = const(4)  # pyb.CAN.BUS_OFF (the object's own constant is used when it has one)
+_ERROR_PASSIVE = const(3)  # pyb.CAN.ERROR_PASSIVE
 _MAX_RX_SKIP = const(16)  # unusable frames (RTR, extended) skipped per recv_into
 
 
@@ -23,12 +25,20 @@ class PybCanPort:
     ``fifo``: the receive FIFO the catch-all filter feeds. ``legacy_recv``: True for
     MicroPython < 1.20, whose ``recv(fifo, list)`` fills [id, rtr, fmi, data]; newer
     releases fill [id, extended, rtr, fmi, data]. Counters: ``rx_skipped`` (RTR or
-    extended frames dropped), ``tx_full`` (sends refused: all mailboxes busy).
+    extended frames dropped), ``tx_full`` (sends refused: all mailboxes busy),
+    ``passive_sends`` (sent while ERROR_PASSIVE: still allowed), ``rx_full`` and
+    ``rx_overruns`` (the FIFO full / a frame lost to it: ``on_rx_event``, the
+    ``rxcallback`` that ``open_pyb_can`` installs). BUS_OFF: sends are ERR_LINK.
     """
 
     def __init__(self, can, fifo=0, legacy_recv=False):
         self.can = can
         self.fifo = fifo
+        self._bus_off = getattr(can, "BUS_OFF", _BUS_OFF)
+        self._passive = getattr(can, "ERROR_PASSIVE", _ERROR_PASSIVE)
+        self.passive_sends = 0
+        self.rx_full = 0
+        self.rx_overruns = 0
         self._rx_buf = bytearray(8)
         self._rx_mv = memoryview(self._rx_buf)
         if legacy_recv:
@@ -52,8 +62,11 @@ class PybCanPort:
         if n < 0 or n > 8 or can_id < 0 or can_id > 0x7FF:
             return ERR_ARG
         can = self.can
-        if can.state() == _BUS_OFF:
+        st = can.state()
+        if st == self._bus_off:
             return ERR_LINK
+        if st == self._passive:
+            self.passive_sends += 1
         if can.info(self._info)[_INFO_TX_PENDING] >= _TX_MAILBOXES:
             self.tx_full += 1
             return ERR_FULL
@@ -66,6 +79,13 @@ class PybCanPort:
             self.tx_full += 1
             return ERR_FULL
         return OK
+
+    def on_rx_event(self, bus, reason):
+        """pyb.CAN rxcallback: reason 1 the FIFO is full, 2 a frame was lost to it."""
+        if reason == 1:
+            self.rx_full += 1
+        elif reason == 2:
+            self.rx_overruns += 1
 
     def recv_into(self, msg):
         can = self.can
@@ -149,15 +169,73 @@ class StopPin:
         return self.pin.value() == self.active
 
 
-def open_pyb_can(bus=1, bitrate=1000000, fifo=0):
+def open_pyb_can(bus=1, bitrate=1000000, fifo=0, pyb_module=None):
     """``pyb.CAN`` in NORMAL mode at ``bitrate`` bit/s with a catch-all filter on
-    ``fifo``, as a CAN port. Only on boards with ``pyb.CAN`` (STM32)."""
-    import pyb
+    ``fifo``, as a CAN port. Only on boards with ``pyb.CAN`` (STM32). ``pyb_module``:
+    the module to use (default: ``import pyb``)."""
+    pyb = pyb_module
+    if pyb is None:
+        import pyb
 
     can = pyb.CAN(bus)
     can.init(pyb.CAN.NORMAL, baudrate=bitrate, auto_restart=False)
     can.setfilter(0, pyb.CAN.MASK16, fifo, (0, 0, 0, 0))
-    return PybCanPort(can, fifo)
+    port = PybCanPort(can, fifo)
+    can.rxcallback(fifo, port.on_rx_event)
+    return port
+
+
+CAN_DRIVERS = ("auto", "machine", "pyb")
+
+
+def can_driver_of(machine_module=None, pyb_module=None):
+    """'machine' when the board has ``machine.CAN``, else 'pyb' when it has
+    ``pyb.CAN``, else None. The modules may be given (tests); default: import them."""
+    if machine_module is None:
+        try:
+            import machine as machine_module
+        except ImportError:
+            machine_module = None
+    if machine_module is not None and hasattr(machine_module, "CAN"):
+        return "machine"
+    if pyb_module is None:
+        try:
+            import pyb as pyb_module
+        except ImportError:
+            pyb_module = None
+    if pyb_module is not None and hasattr(pyb_module, "CAN"):
+        return "pyb"
+    return None
+
+
+def open_can(bus=1, bitrate=1000000, driver="auto", machine_module=None, pyb_module=None):
+    """The board's CAN port: ``machine.CAN`` (the driver of MicroPython >= 1.28) when
+    the board has it, else ``pyb.CAN``; ``driver`` 'machine' or 'pyb' forces one.
+    OSError naming what is missing when the board has neither (or not the forced one)."""
+    if driver not in CAN_DRIVERS:
+        raise ValueError("CAN driver must be one of %s, got %r" % (", ".join(CAN_DRIVERS), driver))
+    have = can_driver_of(machine_module, pyb_module)
+    if driver == "auto":
+        driver = have
+        if driver is None:
+            raise OSError("this board has neither machine.CAN (MicroPython >= 1.28 on stm32, alif, "
+                          "mimxrt) nor pyb.CAN")
+    if driver == "machine":
+        if machine_module is None:
+            import machine as machine_module
+        if not hasattr(machine_module, "CAN"):
+            raise OSError("board.can_driver is machine but this board has no machine.CAN")
+        from firmware.board.machine_can import open_machine_can
+
+        return open_machine_can(bus, bitrate, machine_module.CAN)
+    if pyb_module is None:
+        try:
+            import pyb as pyb_module
+        except ImportError:
+            raise OSError("board.can_driver is pyb but this board has no pyb module")
+    if not hasattr(pyb_module, "CAN"):
+        raise OSError("board.can_driver is pyb but this board has no pyb.CAN")
+    return open_pyb_can(bus, bitrate, pyb_module=pyb_module)
 
 
 def open_uart(uart_id=2, baudrate=115200):

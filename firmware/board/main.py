@@ -245,7 +245,8 @@ def run(can_port, byte_port, clock, ticks=None, config=None, stop=None, wait=Non
 
 
 def main(config_path=board_config.CONFIG_PATH):
-    """Board boot: read the configuration, open pyb.CAN, the UART and the stop pin,
+    """Board boot: read the configuration, open the CAN port (machine.CAN, else
+    pyb.CAN: ``board.can_driver``), the UART and the stop pin,
     run until stopped, print the outcome. Returns the Outcome (None when the
     configuration is refused or a port cannot be opened: nothing was sent then)."""
     from firmware.board import board_ports
@@ -258,12 +259,12 @@ def main(config_path=board_config.CONFIG_PATH):
         print("robbit: configuration %s refused: %s" % (config_path, e))
         return None
     try:
-        can_port = board_ports.open_pyb_can(cfg.can_bus, cfg.can_bitrate)
+        can_port = board_ports.open_can(cfg.can_bus, cfg.can_bitrate, cfg.can_driver)
         byte_port = board_ports.open_uart(cfg.uart_id, cfg.uart_baudrate)
         stop = None
         if cfg.stop_pin is not None:
             stop = board_ports.open_stop_pin(cfg.stop_pin, cfg.stop_active)
-    except Exception as e:  # noqa: BLE001 - e.g. no pyb.CAN on this board, bad pin name
+    except Exception as e:  # noqa: BLE001 - e.g. no CAN driver on this board, bad pin name
         print("robbit: cannot open the board's ports: %s: %s" % (type(e).__name__, e))
         return None
     out = run(can_port, byte_port, MonotonicClock(), config=cfg, stop=stop)
