@@ -64,9 +64,11 @@ class BoardHarness:
 
     ``session``: a MicroPythonSession for ``runtime == 'micropython'``, else None."""
 
-    def __init__(self, rig, session=None):
+    def __init__(self, rig, session=None, trace_heap=False):
         self.rig = rig
         self.session = session
+        self.trace_heap = trace_heap
+        self.heap = []  # MicroPython heap figures of each boot (trace_heap)
         self.config = board_config(rig)
         self.board = None
         self.boots = 0
@@ -83,7 +85,7 @@ class BoardHarness:
         self.shutdown()
         rig = self.rig
         if self.session is not None:
-            self.board = MicroPythonBoard(self.session, self.config, rig.clock.now, ticks)
+            self.board = MicroPythonBoard(self.session, self.config, rig.clock.now, ticks, trace_heap=self.trace_heap)
         else:
             self.board = LocalBoard(self.config, rig.clock.now, ticks)
         self.boots += 1
@@ -94,6 +96,8 @@ class BoardHarness:
         if self.board is not None and self.last is not None and self.last.alive:
             self._step(INTERRUPT_CLOSE)
         if isinstance(self.board, MicroPythonBoard):
+            if self.trace_heap:
+                self.heap.append(self.board.heap())
             self.board.close()
         self.board = None
 
@@ -260,6 +264,7 @@ class BoardHarness:
         if self.alive():  # a rebooted board runs on until the harness ends it
             r = self._step(INTERRUPT_CLOSE)
             total_hops += r.outcome["hops"]
+        self.shutdown()
         final_state = self.last.ticks[-1][1] if self.last is not None and self.last.ticks else last_state
         for f in running:
             row = {"fault": f.name, "expect": f.expect, "injected_s": None if injected_us is None
@@ -291,7 +296,7 @@ class BoardHarness:
 
 
 def run_board_lockstep(sc, runtime=None, out_root="runs", folder=None, progress=False, plots=False,
-                       log_writer="auto", harness_out=None):
+                       log_writer="auto", harness_out=None, trace_heap=False):
     """Run scenario ``sc`` with the board firmware on ``runtime`` ('cpython' or
     'micropython'; None: from ``sc.runtime``, 'board' or 'micropython'); returns
     (folder, summary). The folder is written like
@@ -326,7 +331,7 @@ def run_board_lockstep(sc, runtime=None, out_root="runs", folder=None, progress=
             session.close()
         raise
     rig.sc = sc
-    harness = BoardHarness(rig, session)
+    harness = BoardHarness(rig, session, trace_heap=trace_heap)
     if harness_out is not None:
         harness_out.append(harness)
     try:

@@ -103,8 +103,31 @@ try:
 except ImportError:
     _cost_us = None
 %(name)s = _BS(_json.loads(%(config)r), %(start)d, %(ticks)s, cost_clock=_cost_us)
-def %(name)s_step(*v):
-    return %(name)s.step(v)
+%(name)s_heap = [0, 0, 0, 0]  # live heap after a collection: last, max; peak live + step alloc; steps
+if %(trace)s:
+    import gc as _gc
+    def %(name)s_step(*v):
+        _gc.collect()  # live heap only: the garbage of earlier steps is not the firmware's
+        h = %(name)s_heap
+        live = _gc.mem_alloc()
+        r = %(name)s.step(v)
+        a = %(name)s.last_alloc
+        h[0] = live
+        if live > h[1]:
+            h[1] = live
+        if a > 0 and live + a > h[2]:
+            h[2] = live + a
+        if live > h[2]:
+            h[2] = live
+        h[3] += 1
+        return r
+else:
+    def %(name)s_step(*v):
+        return %(name)s.step(v)
+def %(name)s_heapinfo(line):
+    import gc
+    h = %(name)s_heap
+    return '%%d %%d %%d %%d %%d' %% (h[0], h[1], h[2], h[3], gc.mem_free() + gc.mem_alloc())
 def %(name)s_derived(line):
     c = %(name)s.cfg.controller
     return ' '.join(['%%d' %% getattr(c, n) for n in line.split()])
@@ -117,7 +140,7 @@ class MicroPythonBoard:
     runtime = "micropython"
     _count = 0
 
-    def __init__(self, session, config, start_us=0, ticks=None):
+    def __init__(self, session, config, start_us=0, ticks=None, trace_heap=False):
         from firmware.board import board_config
 
         text = board_config_text(config)
@@ -126,7 +149,8 @@ class MicroPythonBoard:
         self.name = "_board%d" % MicroPythonBoard._count
         self.session = session
         session.exec(_BOARD_CODE % {"name": self.name, "config": text, "start": start_us,
-                                    "ticks": "None" if ticks is None else "%d" % ticks})
+                                    "ticks": "None" if ticks is None else "%d" % ticks,
+                                    "trace": "True" if trace_heap else "False"})
         theirs = [int(x) for x in session.call(self.name + "_derived", " ".join(DERIVED_FIELDS)).split()]
         ours = [getattr(self.cfg.controller, n) for n in DERIVED_FIELDS]
         if theirs != ours:
@@ -144,6 +168,14 @@ class MicroPythonBoard:
             raise MicroPythonError("unexpected reply to a board step: %r" % reply)
         return parse_reply([int(x) for x in reply[2:].split()])
 
+    def heap(self):
+        """With ``trace_heap``: {'live_bytes' (after a collection, last step),
+        'live_max_bytes', 'peak_bytes' (live + what one step allocated, max), 'steps',
+        'heap_bytes' (the interpreter's heap)}. The live heap holds the interpreter's
+        modules, the firmware's objects and the relay's buffers."""
+        v = [int(x) for x in self.session.call(self.name + "_heapinfo", "").split()]
+        return dict(zip(("live_bytes", "live_max_bytes", "peak_bytes", "steps", "heap_bytes"), v))
+
     def close(self):
         """Forget the board's objects in the interpreter (the session stays up)."""
-        self.session.exec("del %s, %s_step, %s_derived\n" % (self.name, self.name, self.name))
+        self.session.exec("del %s, %s_step, %s_derived, %s_heap, %s_heapinfo\n" % ((self.name,) * 5))

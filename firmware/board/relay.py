@@ -163,6 +163,7 @@ class BoardSession:
         self.outcome = Outcome()
         self.alive = True
         self.ticks = TickLog(8)
+        self.last_alloc = 0
         self.cfg = board_config.build(config)
         self._gen = steps(self.can, self.uart, self.clock, self.cfg, ticks, self._stop, self.outcome, self.ticks)
 
@@ -208,6 +209,7 @@ class BoardSession:
                 self.alive = False
         alloc = (mem_alloc() - a) if mem_alloc is not None else -1
         cost = self.cost_clock() - t0
+        self.last_alloc = alloc
         parts = ["%d %d %d %d %d %d" % (1 if self.alive else 0, deadline, alloc, cost, self.outcome.phase,
                                         self.can.tx_n)]
         for i in range(self.can.tx_n):

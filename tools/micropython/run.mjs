@@ -9,7 +9,7 @@
 // Options:
 //   --heapsize N[k|m]   MicroPython heap (default 1m)
 //   --root DIR          repository root (default: two levels above this file)
-//   --mount SRC=DEST    copy every .py under SRC (relative to --root) into the
+//   --mount SRC=DEST    copy every .py and .mpy under SRC (relative to --root) into the
 //                       interpreter's in-memory FS at DEST; repeatable. Default:
 //                       firmware=/firmware. "/" is put first on sys.path, so packages
 //                       import by their repository names (firmware.ticks ...).
@@ -79,7 +79,7 @@ function parseArgs(argv) {
   return opt;
 }
 
-// Copy the .py files of a host tree into MEMFS (the package has no NODEFS).
+// Copy the .py and .mpy files of a host tree into MEMFS (the package has no NODEFS).
 function copyTree(FS, srcDir, destDir) {
   FS.mkdirTree(destDir);
   for (const ent of fs.readdirSync(srcDir, { withFileTypes: true })) {
@@ -87,7 +87,7 @@ function copyTree(FS, srcDir, destDir) {
     const src = path.join(srcDir, ent.name);
     const dest = destDir + "/" + ent.name;
     if (ent.isDirectory()) copyTree(FS, src, dest);
-    else if (ent.isFile() && ent.name.endsWith(".py")) FS.writeFile(dest, fs.readFileSync(src));
+    else if (ent.isFile() && (ent.name.endsWith(".py") || ent.name.endsWith(".mpy"))) FS.writeFile(dest, fs.readFileSync(src));
   }
 }
 
