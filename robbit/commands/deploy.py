@@ -4,6 +4,7 @@ firmware with mpy-cross and copy it to a MicroPython board with mpremote."""
 import sys
 import tempfile
 
+from host import board_probe as B
 from host import deploy as D
 
 
@@ -11,7 +12,8 @@ def add_parsers(sub):
     p = sub.add_parser("deploy", help="compile firmware/ with mpy-cross and copy it to a MicroPython board")
     p.add_argument("--port", help="the board's serial port (e.g. /dev/ttyACM0; mpremote's connect argument)")
     p.add_argument("--dry-run", action="store_true",
-                   help="compile and list what would be written (source, board path, size); touch no board")
+                   help="compile and list what would be written (source, board path, size) and the board "
+                        "firmware and memory it needs; touch no board")
     p.add_argument("--config", metavar="FILE", help="board configuration (JSON), validated, written as robbit.json beside main.py")
     p.add_argument("--no-compile", action="store_true", help="copy the .py sources instead of .mpy")
     p.add_argument("--reset", choices=D.RESETS, default="soft",
@@ -32,7 +34,7 @@ def cmd_deploy(args, out=None, err=None):
             return _run(args, args.staging, out)
         with tempfile.TemporaryDirectory(prefix="robbit-deploy-") as staging:
             return _run(args, staging, out)
-    except D.DeployError as e:
+    except (D.DeployError, B.BoardCheckError) as e:
         err.write("robbit deploy: %s\n" % e)
         return 1
 
@@ -45,9 +47,16 @@ def _run(args, staging, out):
     if compile_:
         out.write("compiled with %s\n" % D.mpy_cross_version(mpy_cross))
     out.write(D.format_plan(entries) + "\n")
+    out.write("\n".join(B.requirements(entries)) + "\n")
     if args.dry_run:
         out.write("dry run: nothing written to a board\n")
         return 0
+    # the board is asked first: a missing board, another MicroPython or too little
+    # memory is refused before anything is written
+    info = B.check_board(B.probe_board(args.port, mpremote), entries, compiled=compile_)
+    out.write("board on %s: MicroPython %d.%d.%d (.mpy %s), %s, heap %d bytes, file system %s\n" % (
+        args.port, info.version[0], info.version[1], info.version[2], B.V.mpy_abi_text(info.mpy), info.machine,
+        info.heap_total, "%d bytes free" % info.fs_free if info.fs_free >= 0 else "free space unknown"))
     D.deploy(args.port, entries, mpremote=mpremote, reset=args.reset, echo=lambda argv: out.write("$ %s\n" % " ".join(
         a if "\n" not in a else "'<%d lines of code>'" % a.count("\n") for a in argv)))
     out.write("deployed %d files to %s\n" % (len(entries), args.port))

@@ -1,0 +1,135 @@
+"""What a MicroPython board runs and has room for, asked before ``robbit deploy``
+writes anything.
+
+``PROBE_CODE`` runs on the board through ``mpremote connect PORT exec`` and prints one
+line: ``ROBBIT-PROBE name major minor patch mpy heap_total heap_free fs_free
+fs_block firmware_bytes machine`` (``sys.implementation``, ``gc`` after a collection,
+``os.statvfs`` of the working directory, the bytes of the firmware tree and main.py /
+robbit.json a deploy replaces). ``check_board`` refuses, with the fix in the message:
+another MicroPython release or .mpy format (the board firmware to install is named),
+a heap smaller than the firmware needs, a file system without room for the files.
+
+The heap the firmware needs: its .mpy image imported and started took 89,440 bytes
+in MicroPython 1.29 (``benchmarks/bench_board_micropython.py``: 71,792 import + 17,600
+run objects, the relay seam's ports included); ``MIN_HEAP_BYTES`` adds a margin for
+the control loop's own objects and fragmentation.
+"""
+
+import subprocess
+from collections import namedtuple
+
+from host import micropython_version as V
+
+MIN_HEAP_BYTES = 96 * 1024
+PROBE_TAG = "ROBBIT-PROBE"
+PROBE_CODE = (
+    "import sys, gc, os\n"
+    "gc.collect()\n"
+    "def _size(p):\n"
+    " try:\n"
+    "  m = os.stat(p)\n"
+    " except OSError:\n"
+    "  return 0\n"
+    " if m[0] & 0x4000:\n"
+    "  return sum([_size(p + '/' + n) for n in os.listdir(p)])\n"
+    " return m[6]\n"
+    "try:\n"
+    " _s = os.statvfs('.')\n"
+    " _free, _blk = _s[0] * _s[4], _s[0]\n"
+    "except Exception:\n"
+    " _free, _blk = -1, 0\n"
+    "_v = sys.implementation.version\n"
+    "print('" + PROBE_TAG + "', sys.implementation.name, _v[0], _v[1], _v[2],"
+    " getattr(sys.implementation, '_mpy', 0), gc.mem_free() + gc.mem_alloc(), gc.mem_free(), _free, _blk,"
+    " _size('firmware') + _size('main.py') + _size('robbit.json'),"
+    " getattr(sys.implementation, '_machine', sys.platform).replace(' ', '_'))\n"
+)
+
+BoardInfo = namedtuple("BoardInfo", "name version mpy heap_total heap_free fs_free fs_block firmware_bytes machine")
+BoardInfo.__doc__ = """What the probe found: ``name`` ('micropython'), ``version``
+(major, minor, patch), ``mpy`` (sys.implementation._mpy, 0 if absent), heap and file
+system bytes (``fs_free`` -1 when unknown), the bytes a deploy replaces, ``machine``."""
+
+
+class BoardCheckError(RuntimeError):
+    """The board cannot take this firmware; the message says what to do."""
+
+
+def parse_probe(text):
+    """BoardInfo from the probe's output; None when there is no probe line."""
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) >= 12 and parts[0] == PROBE_TAG:
+            try:
+                n = [int(v) for v in parts[2:11]]
+            except ValueError:
+                return None
+            return BoardInfo(parts[1], tuple(n[0:3]), n[3], n[4], n[5], n[6], n[7], n[8], " ".join(parts[11:]))
+    return None
+
+
+def probe_board(port, mpremote, runner=subprocess.run, timeout_s=60.0):
+    """Run the probe on the board at ``port``; BoardCheckError when no board answers."""
+    argv = [mpremote, "connect", port, "exec", PROBE_CODE]
+    try:
+        r = runner(argv, capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise BoardCheckError("no answer from a board on %s within %.0f s (is a MicroPython board plugged in "
+                              "and not busy? `mpremote devs` lists the ports)" % (port, timeout_s)) from None
+    except OSError as e:
+        raise BoardCheckError("cannot run %s: %s" % (mpremote, e)) from None
+    text = (r.stdout or "") + (r.stderr or "")
+    if r.returncode != 0:
+        raise BoardCheckError("no MicroPython board on %s: %s (check the cable and the port; `mpremote devs` "
+                              "lists the boards)" % (port, text.strip().splitlines()[-1] if text.strip() else
+                                                     "mpremote exit status %d" % r.returncode))
+    info = parse_probe(text)
+    if info is None:
+        raise BoardCheckError("the device on %s did not answer the probe like a MicroPython board: %r"
+                              % (port, text.strip()[:200]))
+    return info
+
+
+def needed_bytes(entries, block):
+    """File system bytes the entries take: each file and folder rounded up to blocks."""
+    if block <= 0:
+        return sum(e.size for e in entries)
+    dirs = set()
+    for e in entries:
+        parts = e.target.split("/")[:-1]
+        for k in range(1, len(parts) + 1):
+            dirs.add("/".join(parts[:k]))
+    files = sum(-(-e.size // block) * block for e in entries)
+    return files + len(dirs) * block
+
+
+def requirements(entries):
+    """Lines naming what a board needs for these entries (the dry run prints them)."""
+    total = sum(e.size for e in entries)
+    return ["board firmware needed: MicroPython %s.x (sys.implementation), .mpy %s; %s"
+            % (V.release_text(), V.mpy_abi_text(), V.board_firmware_hint()),
+            "board memory needed: heap >= %d bytes (%d KiB), file system >= %d bytes free for %d files"
+            % (MIN_HEAP_BYTES, MIN_HEAP_BYTES // 1024, total, len(entries))]
+
+
+def check_board(info, entries, compiled=True):
+    """BoardCheckError naming the fix when the board cannot take ``entries``."""
+    if info.name != "micropython":
+        raise BoardCheckError("the board runs %s, not MicroPython; %s" % (info.name, V.board_firmware_hint()))
+    board_mpy = V.mpy_abi_text(info.mpy) if info.mpy else "unknown"
+    if not V.same_release(info.version) or (compiled and info.mpy & 0x3FF != V.MPY_VERSION | (V.MPY_SUB_VERSION << 8)):
+        raise BoardCheckError("the board runs MicroPython %d.%d.%d (.mpy %s); this firmware is built for MicroPython "
+                              "%s (.mpy %s): %s" % (info.version + (board_mpy, V.release_text(), V.mpy_abi_text(),
+                                                                    V.board_firmware_hint())))
+    if info.heap_total < MIN_HEAP_BYTES:
+        raise BoardCheckError("the board has a %d-byte heap; the firmware needs at least %d bytes (%d KiB): use a "
+                              "board with more RAM (a pyboard v1.1 has 192 KB)" % (
+                                  info.heap_total, MIN_HEAP_BYTES, MIN_HEAP_BYTES // 1024))
+    if info.fs_free >= 0:
+        need = needed_bytes(entries, info.fs_block)
+        have = info.fs_free + info.firmware_bytes  # the old firmware tree is removed first
+        if need > have:
+            raise BoardCheckError("the board's file system has %d bytes free (%d more once the old firmware is "
+                                  "removed); the firmware needs %d: free space on the board (mpremote fs rm) or "
+                                  "use an SD card" % (info.fs_free, info.firmware_bytes, need))
+    return info
