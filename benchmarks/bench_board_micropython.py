@@ -145,6 +145,8 @@ def main(argv=None):
         "lockstep_factor_runs": factors,
         "micropython_vs_board_cpython": statistics.median(factors["micropython"]) / statistics.median(factors["board_cpython"]),
         "micropython_vs_lab_cpython": statistics.median(factors["micropython"]) / statistics.median(factors["lab_cpython"]),
+        # paired within each round (the machine's load changes between rounds)
+        "micropython_vs_board_cpython_rounds": [m / b for m, b in zip(factors["micropython"], factors["board_cpython"])],
         "tick_cost_us": {"median": pct(cost, 50), "p99": pct(cost, 99), "max": max(cost), "ticks": len(cost),
                          "clock_read_us": overhead,
                          "median_corrected": pct(cost, 50) - overhead, "p99_corrected": pct(cost, 99) - overhead},
@@ -167,8 +169,11 @@ def main(argv=None):
                                                                                   release_text()))
     print("  lock-step factor, median [x real time]: MicroPython %.2f  board on CPython %.2f  lab PC on CPython %.2f"
           % (f["micropython"], f["board_cpython"], f["lab_cpython"]))
-    print("  MicroPython / board CPython %.3f   MicroPython / lab CPython %.3f"
-          % (res["micropython_vs_board_cpython"], res["micropython_vs_lab_cpython"]))
+    print("  MicroPython / board CPython %.3f (rounds: %s)   MicroPython / lab CPython %.3f"
+          % (res["micropython_vs_board_cpython"], " ".join("%.3f" % x for x in res["micropython_vs_board_cpython_rounds"]),
+             res["micropython_vs_lab_cpython"]))
+    print("  lock-step factor per round: %s" % "; ".join("%s %s" % (k, " ".join("%.2f" % x for x in v))
+                                                         for k, v in factors.items()))
     t = res["tick_cost_us"]
     print("  per-tick cost in MicroPython [us]: median %d  p99 %d  max %d over %d ticks (clock read %d us: "
           "corrected median %d, p99 %d)" % (t["median"], t["p99"], t["max"], t["ticks"], t["clock_read_us"],
