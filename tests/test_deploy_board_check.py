@@ -1,0 +1,106 @@
+"""``robbit deploy`` asks the board before it writes anything (host/board_probe.py): a
+missing board, another MicroPython release or .mpy format, too small a heap or a full
+file system is one clear line and nothing is written; the dry run names the board
+firmware and memory needed; the probe runs in the pinned MicroPython. Uses the fake
+mpremote of tests/test_deploy.py (its seam); tests/test_deploy_mpremote.py runs the real
+one."""
+
+import os
+
+import pytest
+
+from host import board_probe as B
+from host import deploy as D
+from host import micropython_runtime as mp
+from tests.test_deploy import FIRMWARE, board_files, calls, fake_mpremote, plan_rows, run_cli  # noqa: F401
+
+
+def _refused(fake_mpremote, tmp_path, monkeypatch, env, words):
+    board, log = fake_mpremote
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    before = board_files(board)
+    status, out, err = run_cli(["deploy", "--port", "/dev/ttyACM7", "--staging", str(tmp_path / "s")])
+    assert status == 1, out + err
+    assert err.startswith("robbit deploy: ") and err.count("\n") == 1, err  # one line, no traceback
+    for w in words:
+        assert w in err, err
+    assert len(calls(log)) == 1 and calls(log)[0][3] == B.PROBE_CODE  # only the probe ran
+    assert board_files(board) == before  # nothing written, nothing removed
+    return err
+
+
+def test_missing_board_is_refused_before_writing(fake_mpremote, tmp_path, monkeypatch):
+    _refused(fake_mpremote, tmp_path, monkeypatch, {"FAKE_MPREMOTE_NO_BOARD": "1"},
+             ["no MicroPython board on /dev/ttyACM7", "failed to access /dev/ttyACM7", "mpremote devs"])
+
+
+def test_another_micropython_is_refused_and_the_firmware_to_install_named(fake_mpremote, tmp_path, monkeypatch):
+    probe = "ROBBIT-PROBE micropython 1 22 2 518 102400 90000 2000000 512 0 pyboard"  # _mpy 0x206
+    _refused(fake_mpremote, tmp_path, monkeypatch, {"FAKE_BOARD_PROBE": probe},
+             ["MicroPython 1.22.2 (.mpy v6.2)", "built for MicroPython 1.29 (.mpy v6.3)", "PYBV11", "v1.29.x"])
+
+
+def test_same_release_with_another_mpy_format_is_refused(fake_mpremote, tmp_path, monkeypatch):
+    probe = "ROBBIT-PROBE micropython 1 29 0 518 102400 90000 2000000 512 0 custom"
+    _refused(fake_mpremote, tmp_path, monkeypatch, {"FAKE_BOARD_PROBE": probe}, [".mpy v6.2", ".mpy v6.3"])
+
+
+def test_not_micropython_is_refused(fake_mpremote, tmp_path, monkeypatch):
+    probe = "ROBBIT-PROBE circuitpython 9 0 0 0 102400 90000 2000000 512 0 feather"
+    _refused(fake_mpremote, tmp_path, monkeypatch, {"FAKE_BOARD_PROBE": probe}, ["circuitpython, not MicroPython"])
+
+
+def test_too_little_heap_is_refused(fake_mpremote, tmp_path, monkeypatch):
+    probe = "ROBBIT-PROBE micropython 1 29 0 774 65536 60000 2000000 512 0 small"
+    _refused(fake_mpremote, tmp_path, monkeypatch, {"FAKE_BOARD_PROBE": probe},
+             ["65536-byte heap", "at least %d bytes" % B.MIN_HEAP_BYTES])
+
+
+def test_too_little_flash_is_refused(fake_mpremote, tmp_path, monkeypatch):
+    probe = "ROBBIT-PROBE micropython 1 29 0 774 102400 90000 20000 512 1000 full"
+    err = _refused(fake_mpremote, tmp_path, monkeypatch, {"FAKE_BOARD_PROBE": probe},
+                   ["20000 bytes free (1000 more once the old firmware is removed)", "mpremote fs rm"])
+    need = int(err.split("the firmware needs ")[1].split(":")[0])
+    assert need > 21000
+
+
+def test_arch_bits_of_the_board_mpy_value_do_not_matter(fake_mpremote, tmp_path, monkeypatch):
+    board, log = fake_mpremote
+    monkeypatch.setenv("FAKE_BOARD_PROBE", "ROBBIT-PROBE micropython 1 29 1 %d 102400 90000 2000000 512 0 pyb"
+                       % (774 | (6 << 10)))  # _mpy of an armv7emsp build: native arch in bits 10+
+    assert run_cli(["deploy", "--port", "p", "--staging", str(tmp_path / "s")])[0] == 0
+
+
+def test_dry_run_names_the_board_firmware_and_memory_needed(tmp_path):
+    status, out, err = run_cli(["deploy", "--dry-run", "--staging", str(tmp_path / "s")])
+    assert status == 0, err
+    assert "board firmware needed: MicroPython 1.29.x (sys.implementation), .mpy v6.3" in out
+    assert "PYBV11" in out and "heap >= %d bytes" % B.MIN_HEAP_BYTES in out
+    total = sum(r[2] for r in plan_rows(out))
+    assert "file system >= %d bytes free" % total in out
+
+
+def test_the_probe_runs_in_the_pinned_micropython_and_parses():
+    if not mp.available():
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail("MicroPython under Node is required under CI: " + mp.INSTALL_HINT)
+        pytest.skip(mp.INSTALL_HINT)
+    r = mp.run_script(B.PROBE_CODE, check=True)
+    info = B.parse_probe(r.stdout)
+    assert info is not None, r.stdout
+    assert info.name == "micropython" and info.version[:2] == (1, 29) and info.mpy & 0x3FF == 0x306
+    assert info.heap_total >= info.heap_free > 0
+    # the interpreter's "/" holds the mounted firmware/ tree: the probe sums it as a deploy would replace it
+    mounted = sum(p.stat().st_size for p in FIRMWARE.rglob("*") if p.suffix in (".py", ".mpy")
+                  and "__pycache__" not in p.parts)
+    assert info.firmware_bytes == mounted
+    assert B.check_board(info, []) is info
+
+
+def test_needed_bytes_rounds_files_and_folders_to_blocks():
+    E = D.Entry
+    entries = [E("a", "firmware/x.mpy", 10, "mpy", None), E("b", "firmware/board/y.mpy", 600, "mpy", None),
+               E("c", "main.py", 1, "entry", None)]
+    assert B.needed_bytes(entries, 512) == 512 + 1024 + 512 + 2 * 512
+    assert B.needed_bytes(entries, 0) == 611
