@@ -160,3 +160,28 @@ def test_after_a_drive_fault_the_rebooted_board_commissions_and_hops_again(tmp_p
 def test_bad_runtime_is_refused(tmp_path):
     with pytest.raises(ValueError, match="cpython or micropython"):
         run_board_lockstep(Scenario(duration_s=0.1), "pypy", folder=str(tmp_path / "x"))
+
+
+def test_the_command_line_runs_the_board_firmware_in_micropython(tmp_path, capsys):
+    need_micropython()
+    from robbit.cli import main
+
+    rc = main(["hil", "--runtime", "micropython", "--duration", "0.3", "--out", str(tmp_path), "--json",
+               "--no-plots"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    doc = json.loads(out)
+    assert doc["summary"]["runtime"] == "micropython" and doc["summary"]["firmware"] == "board"
+    rows = list(csv.DictReader(open(os.path.join(doc["folder"], "ticks.csv"), newline="")))
+    assert len(rows) == 301
+
+
+def test_the_command_line_without_node_is_one_line(tmp_path, capsys, monkeypatch):
+    from robbit.cli import main
+
+    monkeypatch.setenv("ROBBIT_NODE", str(tmp_path / "no-node"))
+    rc = main(["hil", "--runtime", "micropython", "--duration", "0.3", "--out", str(tmp_path / "runs"), "--no-plots"])
+    out, err = capsys.readouterr()
+    assert rc == 1 and err.count("\n") == 1 and "needs the pinned MicroPython" in err and "npm ci" in err
+    assert not (tmp_path / "runs").exists()  # no empty run folder left behind
+

@@ -51,6 +51,7 @@ BAD = [
     (["--duration", "nan"], ["duration", "s"]),
     (["--runtime", "pypy"], ["--runtime", "cpython", "board", "micropython"]),
     (["--clock", "wall"], ["--clock", "lockstep", "realtime"]),
+    (["--runtime", "micropython", "--clock", "realtime"], ["--runtime", "lock-step only", "--clock lockstep"]),
     (["--torque", "0.5"], ["torque", "Nm", "limit"]),
     (["--torque", "1.5"], ["torque", "Nm", "[0.0, 1.0]"]),
     (["--torque", "-0.1"], ["torque", "Nm"]),
