@@ -281,6 +281,7 @@ class BoardHarness:
                for e in rig.plant.engagement_details if e.t_s >= rig.t0_us * 1e-6]
         summary = summarize(rig.samples_t, rig.samples_x, eng, sc.impulse_limit_Nms, rig.faults, extra={
             "torque_Nm": sc.torque_Nm, "shape": sc.shape, "clock": sc.clock,
+            "brake_board": getattr(sc, "brake_board", "python"),
             "seed": sc.seed, "brake_commands": total_hops, "runtime": self.runtime_label(),
             "brake_latency_compensation_ms": sc.brake_latency_ms,
             "can_frames": rig.tap.frames, "firmware": "board", "boots": self.boots,
