@@ -185,3 +185,14 @@ def test_the_command_line_without_node_is_one_line(tmp_path, capsys, monkeypatch
     assert rc == 1 and err.count("\n") == 1 and "needs the pinned MicroPython" in err and "npm ci" in err
     assert not (tmp_path / "runs").exists()  # no empty run folder left behind
 
+
+def test_with_the_brake_boards_real_avr_image_too(tmp_path):
+    # the brake board's firmware image under simavr (--brake-board avr) instead of its
+    # Python twin: the board firmware still gives the same bytes in both runtimes
+    from tests.test_brake_avr import need_avr
+
+    need_avr()
+    runs = _pair(tmp_path, "avr", brake_board="avr", duration_s=0.8)
+    assert_identical(runs)
+    assert runs["micropython"][1]["brake_board"] == "avr"
+
