@@ -29,7 +29,12 @@ import sysconfig
 import tempfile
 
 ACCELERATED = {
-    "sim_plant.epos2_emulator",
+    "sim_plant.epos2_emulator.dictionary",
+    "sim_plant.epos2_emulator.drive",
+    "sim_plant.epos2_emulator.motor",
+    "sim_plant.epos2_emulator.pdo_engine",
+    "sim_plant.epos2_emulator.state_machine",
+    "sim_plant.epos2_emulator.transport",
     "sim_plant.brake_emulator",
     "hil.lockstep",
     "hil.lockstep_bus",

@@ -1,0 +1,56 @@
+"""Emulated Maxon EPOS2 on CANopen, in lock-step with virtual time.
+
+A canopen ``LocalNode`` built from ``firmware/epos2/epos2.eds`` serves SDO; around it
+this module adds what the library does not do and the real drive does: NMT states
+(SDO silent in STOPPED, PDOs only in OPERATIONAL), boot-up and heartbeat production,
+heartbeat consumption (0x1016), the refusals of the real drive (abort codes), the
+CiA 402 state machine with EPOS2 statusword values, RPDO application, TPDOs on SYNC
+(transmission type 1..240) or on change (254/255), EMCY and FAULT, Current Mode with
+a first-order current loop, encoder quantisation and EPOS2-like velocity averaging.
+
+No threads: frames go in with ``notify(can_id, data, t_s)`` (time advances first),
+``advance(t_s)`` moves virtual time, ``take_frames()`` returns what the drive sent as
+``(t_s, can_id, bytes)``. ``pump(emu, transport, now_s)`` couples it to a transport
+(``BusTransport`` for a python-can bus, ``sim_plant.slcan_adapter.SlcanAdapter`` for a
+pty); ``RealTimeRunner`` pumps it from a thread with wall-clock time.
+
+The shaft: any object with ``rel_angle_rad`` and ``rel_speed_rad_s`` (flywheel relative
+to the body); the emulator writes ``motor_torque_Nm`` (motor side) and
+``flywheel_torque_Nm`` (= gear x motor torque). If the object has ``advance(dt_s)``
+the emulator integrates it in its substeps (``FreeShaft``); otherwise the harness owns
+the physics and the emulator only samples it.
+
+The package, one job per module: ``dictionary`` (objects, factory values, the drive's
+refusals), ``state_machine`` (CiA 402), ``pdo_engine`` (RPDO/TPDO/SYNC), ``motor``
+(current loop, encoder, shaft), ``drive`` (power, NMT, dispatch), ``transport`` (bus
+transport, ``pump``, ``RealTimeRunner``).
+"""
+
+from sim_plant.epos2_emulator.dictionary import (  # noqa: F401
+    ABORT_DEVICE_STATE,
+    ABORT_NMT_STATE,
+    ABORT_NO_OBJECT,
+    ABORT_NOT_MAPPABLE,
+    ABORT_PDO_LENGTH,
+    ABORT_READ_ONLY,
+    ABORT_STORE,
+    ABORT_VALUE_RANGE,
+    ABORT_VALUE_TOO_HIGH,
+    ABORT_VALUE_TOO_LOW,
+    EDS_PATH,
+    EMCY_CAN_ERROR,
+    EMCY_HEARTBEAT,
+    EMCY_OVERCURRENT,
+    INITIALISING,
+    OPERATIONAL,
+    PRE_OPERATIONAL,
+    RESTORE_SIGNATURE,
+    STATUSWORD,
+    STOPPED,
+    STORE_SIGNATURE,
+    SUPPORTED_MODES,
+    EmulatorConfig,
+)
+from sim_plant.epos2_emulator.drive import Epos2Emulator  # noqa: F401
+from sim_plant.epos2_emulator.motor import FreeShaft  # noqa: F401
+from sim_plant.epos2_emulator.transport import BusTransport, RealTimeRunner, pump  # noqa: F401

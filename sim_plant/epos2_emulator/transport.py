@@ -1,0 +1,74 @@
+"""Couplings of an emulated EPOS2 to the world: a python-can bus transport, the
+lock-step ``pump`` and the wall-clock ``RealTimeRunner``."""
+
+import threading
+import time
+
+
+class BusTransport:
+    """The emulator's side of a python-can bus (any interface, e.g. ``virtual``)."""
+
+    def __init__(self, bus):
+        self.bus = bus
+
+    def recv_frames(self):
+        out = []
+        while True:
+            msg = self.bus.recv(timeout=0)
+            if msg is None:
+                return out
+            if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+                continue
+            out.append((msg.arbitration_id, bytes(msg.data)))
+
+    def send_frame(self, can_id, data):
+        import can
+
+        self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+
+
+def pump(emu, transport, now_s):
+    """One lock-step exchange: frames in at ``now_s``, advance, frames out."""
+    for can_id, data in transport.recv_frames():
+        emu.notify(can_id, data, now_s)
+    emu.advance(now_s)
+    for _, can_id, data in emu.take_frames():
+        transport.send_frame(can_id, data)
+
+
+class RealTimeRunner:
+    """Pumps an emulator from a thread with wall-clock time (for canopen's blocking
+    SDO client, the CLI, or real-time HIL). ``with RealTimeRunner(emu, t): ...``"""
+
+    def __init__(self, emu, transport, period_s=2e-4):
+        self.emu = emu
+        self.transport = transport
+        self.period_s = period_s
+        self.error = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="epos2-emulator", daemon=True)
+        self._t0 = time.monotonic() - emu.now_s
+
+    def _run(self):
+        try:
+            while not self._stop.is_set():
+                pump(self.emu, self.transport, time.monotonic() - self._t0)
+                time.sleep(self.period_s)
+        except Exception as exc:  # surfaced by stop()
+            self.error = exc
+
+    def start(self):
+        self._thread.start()
+        return self
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join(5)
+        if self.error is not None:
+            raise self.error
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
