@@ -55,17 +55,21 @@ def test_stopped_answers_no_sdo_and_pdos_need_operational():
     emu.notify(0x080, b"", 0.002)  # SYNC in pre-operational: no TPDO
     assert emu.take_frames() == []
     emu.notify(0, b"\x02\x00", 0.003)  # stop all nodes
+    emu.deliver()
     assert emu.nmt_state == STOPPED
     assert _sdo_read(emu, 0x6041, 0, 0.004) is None
     emu.notify(0, b"\x01\x01", 0.005)
     emu.notify(0x080, b"", 0.006)  # default TPDO1 is event-driven (255), not on SYNC
     emu.advance(0.007)
     out = [(i, d) for _, i, d in emu.take_frames()]
-    assert out == [(0x181, b"\x40\x01")]  # sent once on entering operational
+    # the factory TPDO1-4 ([6041], [6041 6061], [6041 6064], [6041 606C]) are valid and
+    # event-driven: each is sent once on entering operational
+    assert [i for i, _ in out] == [0x181, 0x281, 0x381, 0x481] and out[0] == (0x181, b"\x40\x01")
+    assert all(d[:2] == b"\x40\x01" for _, d in out) and [len(d) for _, d in out] == [2, 3, 6, 6]
     emu.notify(0x201, b"\x06\x00", 0.008)  # default RPDO1 [6040], type 255: applies at once
     emu.advance(0.009)
     assert emu.state == cia402.READY_TO_SWITCH_ON
-    assert [(i, d) for _, i, d in emu.take_frames()] == [(0x181, b"\x21\x01")]
+    assert [(i, d) for _, i, d in emu.take_frames() if i == 0x181] == [(0x181, b"\x21\x01")]
 
 
 def test_cia402_transitions_use_epos2_statuswords():
@@ -161,6 +165,7 @@ def test_a_repeated_controlword_after_a_fault_reset_is_applied_again():
             states.append(emu.state)
             continue
         emu.notify(0x201, cw.to_bytes(2, "little"), t)
+        emu.deliver()
         states.append(emu.state)
     S = cia402
     assert states == [S.READY_TO_SWITCH_ON, S.SWITCHED_ON, S.OPERATION_ENABLED, S.OPERATION_ENABLED, S.FAULT,

@@ -34,7 +34,7 @@ def test_commissioning_clears_powerup_fault_and_enables_current_mode(rig):
     assert emu._mapping(0x1600) == [(0x6040, 0, 16), (0x2030, 0, 16)]
     assert emu._mapping(0x1A00) == [(0x6041, 0, 16), (0x606C, 0, 32)]
     assert emu._mapping(0x1A01) == [(0x6064, 0, 32), (0x6078, 0, 16)]
-    assert emu._od(0x1800, 2) == 1 and emu._od(0x1400, 2) == 1
+    assert emu._od(0x1800, 2) == 1 and emu._od(0x1801, 2) == 1 and emu._od(0x1400, 2) == 255
 
 
 def test_current_setpoint_spins_the_shaft_and_tpdo_reports_it(rig):
@@ -158,7 +158,8 @@ def test_commissioning_restarts_after_a_fault(rig):
 
 
 def test_refused_configuration_fails_with_the_named_abort():
-    r = Rig(client_config=Epos2Config(continuous_current_mA=4000, output_current_mA=9000))
+    # 0x6410:02 above the EPOS2 70/10's 25000 mA limit (its dictionary)
+    r = Rig(client_config=Epos2Config(continuous_current_mA=4000, output_current_mA=26000))
     try:
         assert r.commission() == FAILED
         assert r.client.error == ERR_SDO

@@ -92,8 +92,15 @@ def test_drive_refuses_what_the_real_one_refuses(node):
     assert _abort(lambda: node.sdo.upload(0x5FFF, 0)) == 0x06020000  # no object
     assert _abort(lambda: node.sdo.upload(0x6410, 9)) == 0x06090011  # no sub-index
     assert _abort(lambda: setattr(node.sdo[0x6060], "raw", 5)) == 0x06090030  # no such mode
-    assert _abort(lambda: setattr(node.sdo[0x6410][1], "raw", 60000)) == 0x06090031
-    assert _abort(lambda: setattr(node.sdo[0x6410][1], "raw", 0)) == 0x06090032
+    # the EPOS2 70/10's own limits: 0x6410:01 <= 10000 mA, 0x6410:02 <= 25000 mA, 0x6410:05 in 1..5400
+    assert _abort(lambda: setattr(node.sdo[0x6410][1], "raw", 10001)) == 0x06090031
+    assert _abort(lambda: setattr(node.sdo[0x6410][2], "raw", 25001)) == 0x06090031
+    assert _abort(lambda: setattr(node.sdo[0x6410][5], "raw", 0)) == 0x06090032
+    assert _abort(lambda: setattr(node.sdo[0x6410][5], "raw", 5401)) == 0x06090031
+    assert _abort(lambda: node.sdo.upload(0x1009, 0)) == 0x06020000  # no hardware version object
+    assert _abort(lambda: node.sdo.upload(0x100A, 0)) == 0x06020000  # nor software version
+    for index, sub in ((0x1016, 5), (0x1003, 9), (0x1010, 3), (0x1011, 9)):
+        assert _abort(lambda: node.sdo.upload(index, sub)) == 0x06090011, (index, sub)
     assert _abort(lambda: setattr(node.sdo[0x1010][1], "raw", 1234)) == 0x08000020  # wrong signature
     cmd.clear_faults(node)
     node.nmt.state = "OPERATIONAL"
@@ -140,8 +147,9 @@ def test_cli_commands_against_the_emulator(drive, capsys):
     assert "SWITCH_ON_DISABLED" in capsys.readouterr().out
     assert _cli(channel, "write-motor", "--continuous-mA", "2000", "--output-mA", "4000") == 0
     assert emu._od(0x6410, 2) == 4000
-    assert _cli(channel, "write-motor", "--output-mA", "9000") == 1  # > 2 x continuous
-    assert "VALUE_TOO_HIGH" in capsys.readouterr().err
+    assert _cli(channel, "write-motor", "--output-mA", "26000") == 1  # the 70/10 allows 25000 mA
+    err = capsys.readouterr().err
+    assert "VALUE_TOO_HIGH" in err and "0x6410:02" in err and "26000" in err
     assert _cli(channel, "write-motor") == 2
     assert _cli(channel, "configure-pdo", "--velocity", "averaged") == 0
     assert emu._mapping(0x1A00) == [(0x6041, 0, 16), (0x2028, 0, 32)]

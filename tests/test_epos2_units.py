@@ -108,9 +108,14 @@ def test_tpdo_decoding_matches_struct(sw, vel, pos, cur):
 
 def test_mapping_script_disables_maps_and_reenables_each_pdo():
     steps = pdo.mapping_script(3, pdo.VELOCITY_AVERAGED)
-    assert steps[0] == (0x1400, 1, 0x80000203, 4) and steps[-1] == (0x1801, 1, 0x283, 4)
+    assert steps[0] == (0x1400, 1, 0x80000203, 4) and (0x1801, 1, 0x40000283, 4) in steps
     assert (0x1A00, 2, 0x20280020, 4) in steps
     assert (0x1600, 0, 2, 1) in steps and (0x1800, 2, 1, 1) in steps
+    # RPDO1 asynchronous (a SYNC that wins arbitration cannot delay it), TPDO2 synchronous
+    assert (0x1400, 2, 255, 1) in steps and (0x1801, 2, 1, 1) in steps
+    # the factory drive's other PDOs end disabled (TPDO3/4 would send on every change)
+    for comm, cob in ((0x1401, 0x303), (0x1402, 0x403), (0x1403, 0x503), (0x1802, 0x40000383), (0x1803, 0x40000483)):
+        assert steps.index((comm, 1, 0x80000000 | cob, 4)) > steps.index((0x1801, 1, 0x40000283, 4))
 
 
 @pytest.mark.parametrize(

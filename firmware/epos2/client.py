@@ -5,7 +5,8 @@ Two parts with different rules:
 * Commissioning (``start_up`` then ``start_up_step`` until it is not BUSY, or the
   blocking ``commission`` helper): NMT reset, identity check, SDO configuration and
   PDO mapping, fault reset and the CiA 402 sequence to Operation Enabled in Current
-  Mode (-3), NMT start. Outside the control tick; allocates freely.
+  Mode (-3), NMT start, and then the drive's own TPDO1 must say Operation Enabled
+  (an SDO answer alone is never trusted). Outside the control tick; allocates freely.
 * The control tick: ``read(now_us, meas)`` drains the port and decodes TPDO1/TPDO2,
   EMCY, heartbeat and boot-up into ``meas``; ``write(now_us, current_mA)`` sends RPDO1
   (controlword + 0x2030) and then SYNC; ``safe(now_us)`` sends zero current with the
@@ -56,6 +57,7 @@ _READ_EXPECT = const(3)
 _ENABLE = const(4)
 _FINISH = const(5)
 _READ_AT_LEAST = const(6)
+_CONFIRM = const(7)
 
 _INT16_MAX = const(32767)
 _MAX_FRAMES = const(32)  # frames drained per read(): bounds the tick's work
@@ -98,6 +100,7 @@ class Epos2Config:
         vendor_id=0x000000FB,
         disable_controlword=cia402.CW_DISABLE_VOLTAGE,
         required_output_current_mA=0,
+        abort_connection_option=1,
     ):
         if not 1 <= node_id <= 127:
             raise ValueError("node_id must be 1..127, got %d" % node_id)
@@ -107,6 +110,8 @@ class Epos2Config:
             raise ValueError("gear and kt_Nm_per_A must be positive")
         if velocity_index not in (pdo.VELOCITY_ACTUAL, pdo.VELOCITY_AVERAGED):
             raise ValueError("velocity_index must be 0x606C or 0x2028")
+        if abort_connection_option not in (1, 2, 3):
+            raise ValueError("abort_connection_option (0x6007) must be 1 fault, 2 disable voltage or 3 quick stop")
         self.node_id = node_id
         self.gear = gear
         self.kt_Nm_per_A = kt_Nm_per_A
@@ -130,6 +135,10 @@ class Epos2Config:
         # commissioning fails when the drive's output current limit (0x6410:02) is below
         # this (0: not checked), so that a configured torque is never silently clipped
         self.required_output_current_mA = required_output_current_mA
+        # 0x6007, what the drive does when it loses our heartbeat (CiA 402): 1 fault
+        # (current off, EMCY 0x8130 in the error history, a fault reset needed), 2
+        # disable voltage, 3 quick stop; "no action" is never written
+        self.abort_connection_option = abort_connection_option
 
 
 class Epos2Client:
@@ -174,6 +183,9 @@ class Epos2Client:
         self.unknown_frames = 0
         self.send_errors = 0
         self.tpdo_count = 0
+        self._tpdo_sw = 0  # statusword of the last TPDO1 (start-up confirms from it)
+        self._confirm_count = 0
+        self._confirm_sync_us = 0
         self._script = []
         self._step = 0
         self._step_started = False
@@ -299,6 +311,7 @@ class Epos2Client:
                 return
             meas.stamp_us = now_us
             meas.valid = 1
+            self._tpdo_sw = meas.statusword
             self.tpdo_count += 1
             self._last_tpdo_us = now_us
             if self.phase == RUNNING:
@@ -363,12 +376,14 @@ class Epos2Client:
         s.append((_WRITE, 0x2030, 0, 0, 2))
         s.append((_WRITE, 0x1017, 0, c.heartbeat_ms, 2))
         if c.master_heartbeat_ms > 0:
+            s.append((_WRITE, 0x6007, 0, c.abort_connection_option, 2))
             s.append((_WRITE, 0x1016, 1, (c.master_node_id << 16) | c.master_heartbeat_timeout_ms, 4))
         for index, sub, value, size in pdo.mapping_script(nid, c.velocity_index):
             s.append((_WRITE, index, sub, value, size))
         s.append((_READ_EXPECT, 0x6061, 0, 0xFF, cia402.MODE_CURRENT & 0xFF))
         s.append((_ENABLE,))
         s.append((_NMT, nmt.CMD_START))
+        s.append((_CONFIRM,))
         s.append((_FINISH,))
         self._script = s
         self._step = 0
@@ -464,6 +479,8 @@ class Epos2Client:
             return self._next()
         if kind == _ENABLE:
             return self._enable_step(now_us, first)
+        if kind == _CONFIRM:
+            return self._confirm_step(now_us, first)
         # _FINISH
         self.phase = RUNNING
         self._running_us = now_us
@@ -520,6 +537,34 @@ class Epos2Client:
             return self._sdo_start(now_us, False, 0x6040, 0, cw, 2)
         self._enable_reading = True
         return self._sdo_start(now_us, True, 0x6041, 0, 0, 0)
+
+    def _confirm_step(self, now_us, first):
+        # The SDO answers said Operation Enabled; only a TPDO1 the drive sends after
+        # that, in reply to our SYNC, counts. Meanwhile RPDO1 keeps the enable word
+        # with zero current, as the tick will.
+        if first:
+            self._confirm_count = self.tpdo_count
+            self._confirm_sync_us = now_us
+        elif self.tpdo_count != self._confirm_count:
+            state = cia402.state_of(self._tpdo_sw)
+            if state == cia402.OPERATION_ENABLED:
+                return self._next()
+            if state == cia402.FAULT or state == cia402.FAULT_REACTION_ACTIVE:
+                return self._fail(ERR_ENABLE_TIMEOUT, "TPDO1 says %s (statusword 0x%04X, last EMCY %s)"
+                                  % (cia402.state_name(state), self._tpdo_sw, emcy.fault_name(self.last_emcy)))
+        if ticks_diff(now_us, self._step_t0_us) > self.config.enable_timeout_us:
+            if self.tpdo_count == self._confirm_count:
+                return self._fail(ERR_ENABLE_TIMEOUT, "no TPDO1 from node %d after the NMT start" % self.node_id)
+            return self._fail(ERR_ENABLE_TIMEOUT, "the SDO answer said Operation Enabled but TPDO1 says %s "
+                              "(statusword 0x%04X)" % (cia402.state_name(cia402.state_of(self._tpdo_sw)),
+                                                       self._tpdo_sw))
+        if first or ticks_diff(now_us, self._confirm_sync_us) >= 1000:  # one SYNC per ms at most
+            self._confirm_sync_us = now_us
+            pdo.encode_rpdo1(self._rpdo, cia402.CW_ENABLE_OPERATION, 0)
+            st = self._send_cycle(now_us)
+            if st < 0:
+                return self._fail(ERR_SEND, "RPDO1/SYNC not sent (port status %d)" % st)
+        return BUSY
 
     def reset_fault(self):
         """Forget a latched fault; the drive stays safe until ``start_up`` again."""

@@ -1,13 +1,17 @@
 """The PDO layout Robbit uses, its SDO mapping script, and allocation-free codecs.
 
-RPDO1 [0x6040 controlword u16, 0x2030 current setpoint i16 mA]   4 bytes
-TPDO1 [0x6041 statusword u16, 0x606C (or 0x2028) velocity i32 rpm] 6 bytes
-TPDO2 [0x6064 position i32 counts, 0x6078 current actual i16 mA]  6 bytes
-All synchronous: the RPDO applies at the next SYNC and each SYNC makes the drive send
-a fresh TPDO1 (transmission type 1); TPDO2 follows every second SYNC (type 2): the
-position is not used in the tick and the current check needs no more than 500 Hz, and
-it keeps the bus at three frames per millisecond. (0x6041+0x606C+0x6064 would be 10
-bytes, more than one CAN frame, hence the split.)
+RPDO1 [0x6040 controlword u16, 0x2030 current setpoint i16 mA]   4 bytes, type 255
+TPDO1 [0x6041 statusword u16, 0x606C (or 0x2028) velocity i32 rpm] 6 bytes, type 1
+TPDO2 [0x6064 position i32 counts, 0x6078 current actual i16 mA]  6 bytes, type 1
+RPDO1 is asynchronous (255): the drive applies it when it arrives. On the bus the SYNC
+(COB-ID 0x080) wins arbitration over an RPDO1 (0x200 + node) queued just before it, so a
+synchronous RPDO1 would be applied one SYNC late; asynchronous, every setpoint applies
+within the period it was sent in, whichever frame goes first. Both TPDOs answer every
+SYNC (type 1, the synchronous type REFERENCE.md documents for the EPOS2; type 2 is not
+confirmed for it): four frames per millisecond, about 35 % of a 1 Mbit/s bus.
+(0x6041+0x606C+0x6064 would be 10 bytes, more than one CAN frame, hence the split.)
+The factory drive also has RPDO2-4 and TPDO2-4 valid (TPDO3/4 asynchronous: they would
+send on every position/velocity change); the script disables the ones we do not use.
 """
 
 from firmware.compat import const
@@ -18,8 +22,11 @@ RPDO1_LEN = const(4)
 TPDO1_LEN = const(6)
 TPDO2_LEN = const(6)
 TRANSMISSION_SYNC = const(1)
-TPDO2_TRANSMISSION = const(2)  # every second SYNC
+TRANSMISSION_ASYNC = const(255)
+RPDO1_TRANSMISSION = const(255)  # applied on arrival (see the module docstring)
+TPDO2_TRANSMISSION = const(1)
 _COB_INVALID = const(0x80000000)
+_COB_NO_RTR = const(0x40000000)  # TPDO COB-ID bit 30, as the EPOS2 sets it
 
 
 def _entry(index, subindex, bits):
@@ -30,7 +37,8 @@ def mapping_script(node_id, velocity_index=VELOCITY_ACTUAL):
     """SDO writes (index, subindex, value, size) that install the layout above.
 
     Each PDO is disabled (COB-ID bit 31), remapped (count 0, entries, count), given
-    transmission type 1 and re-enabled, as CiA 301 requires. Commissioning only.
+    its transmission type and re-enabled, as CiA 301 requires; RPDO2-4 and TPDO3-4
+    are left disabled. Commissioning only.
     """
     steps = []
 
@@ -43,10 +51,15 @@ def mapping_script(node_id, velocity_index=VELOCITY_ACTUAL):
         steps.append((comm, 2, transmission, 1))
         steps.append((comm, 1, cob_id, 4))
 
-    pdo(0x1400, 0x1600, 0x200 + node_id, (_entry(0x6040, 0, 16), _entry(0x2030, 0, 16)), TRANSMISSION_SYNC)
-    pdo(0x1800, 0x1A00, 0x180 + node_id, (_entry(0x6041, 0, 16), _entry(velocity_index, 0, 32)),
+    pdo(0x1400, 0x1600, 0x200 + node_id, (_entry(0x6040, 0, 16), _entry(0x2030, 0, 16)), RPDO1_TRANSMISSION)
+    pdo(0x1800, 0x1A00, _COB_NO_RTR | (0x180 + node_id), (_entry(0x6041, 0, 16), _entry(velocity_index, 0, 32)),
         TRANSMISSION_SYNC)
-    pdo(0x1801, 0x1A01, 0x280 + node_id, (_entry(0x6064, 0, 32), _entry(0x6078, 0, 16)), TPDO2_TRANSMISSION)
+    pdo(0x1801, 0x1A01, _COB_NO_RTR | (0x280 + node_id), (_entry(0x6064, 0, 32), _entry(0x6078, 0, 16)),
+        TPDO2_TRANSMISSION)
+    for comm, base in ((0x1401, 0x300), (0x1402, 0x400), (0x1403, 0x500)):
+        steps.append((comm, 1, _COB_INVALID | (base + node_id), 4))
+    for comm, base in ((0x1802, 0x380), (0x1803, 0x480)):
+        steps.append((comm, 1, _COB_INVALID | _COB_NO_RTR | (base + node_id), 4))
     return steps
 
 

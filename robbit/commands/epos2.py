@@ -1,11 +1,20 @@
 """``robbit epos2 scan|info|faults|clear-faults|write-motor|configure-pdo|store``:
 commissioning a Maxon EPOS2 with the canopen library's RemoteNode and our EDS.
 
+Works on a factory drive and on one set up with EPOS Studio: ``info`` reads only
+objects the EPOS2 has (versions from 0x2003, not 0x1009/0x100A) and shows an object a
+drive lacks as absent. The bus comes from ``--config LAB.toml`` ([can] interface,
+channel, bitrate, node_id) or the options, which win over the file; options may come
+before or after the action. A refused write names the object, the value and the
+drive's abort code, and what was written before it.
+
 The functions below the parsers take a connected ``canopen.RemoteNode`` and can be
-used from scripts and tests; each ``_cmd_*`` opens the bus from the arguments
-(``--interface``/``--channel``/``--bitrate``, any python-can interface).
+used from scripts and tests.
 """
 
+import argparse
+import math
+import os
 import sys
 import time
 
@@ -16,46 +25,94 @@ from firmware.epos2 import cia402, pdo
 from firmware.epos2.emcy import fault_name
 from firmware.epos2.sdo import abort_name
 
+BITRATES = (10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000, 1000000)
+DEFAULTS = {"interface": "socketcan", "channel": "can0", "bitrate": 1000000, "node_id": 1, "eds": None,
+            "sdo_timeout": 0.5}
+# write-motor: option -> (index, sub, what, unit, lo, hi); hi is the object's type range,
+# the drive itself refuses what is beyond its own limits (named abort)
+MOTOR_FIELDS = (
+    ("motor_type", 0x6402, 0, "motor type (1 DC, 10 EC sinus, 11 EC block)", "", 0, 0xFFFF),
+    ("continuous_mA", 0x6410, 1, "continuous current limit", "mA", 0, 0xFFFF),
+    ("output_mA", 0x6410, 2, "output current limit", "mA", 0, 0xFFFF),
+    ("pole_pairs", 0x6410, 3, "pole pairs", "", 0, 0xFF),
+    ("max_rpm", 0x6410, 4, "maximal speed", "rpm", 0, 0xFFFFFFFF),
+    ("thermal_ds", 0x6410, 5, "winding thermal time constant", "0.1 s", 0, 0xFFFF),
+    ("encoder_pulses", 0x2210, 1, "encoder pulses per turn", "", 0, 0xFFFF),
+    ("sensor_type", 0x2210, 2, "position sensor type (1 encoder with index, 2 without, 3 hall)", "", 0, 0xFFFF),
+)
+
+
+class DriveError(RuntimeError):
+    """A refused or unanswered request, with the object and value named."""
 
 
 def _eds_path():
-    import os
-
     import firmware.epos2
 
     return os.path.join(os.path.dirname(firmware.epos2.__file__), "epos2.eds")
 
 
+def _bounded(name, lo, hi, kind=float):
+    def conv(text):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError("%s must be a number, got %r" % (name, text))
+        if (kind is float and not math.isfinite(v)) or not lo <= v <= hi:
+            raise argparse.ArgumentTypeError("%s must be in [%s, %s], got %r" % (name, lo, hi, text))
+        return v
+    return conv
+
+
+def _bitrate(text):
+    v = _bounded("--bitrate", 10000, 1000000, int)(text)
+    if v not in BITRATES:
+        raise argparse.ArgumentTypeError("--bitrate %d bit/s is not a CAN bitrate; use one of %s"
+                                         % (v, ", ".join(map(str, BITRATES))))
+    return v
+
+
+def _common():
+    c = argparse.ArgumentParser(add_help=False)
+    S = argparse.SUPPRESS  # absent unless given: a later action's parser must not overwrite it
+    c.add_argument("--config", default=S, metavar="LAB.toml", help="lab configuration: [can] interface, channel, "
+                   "bitrate, node_id (the options below win)")
+    c.add_argument("--interface", default=S, help="python-can interface (socketcan, pcan, kvaser, slcan, virtual, ...)")
+    c.add_argument("--channel", default=S, help="python-can channel (can0, PCAN_USBBUS1, /dev/ttyACM0, ...)")
+    c.add_argument("--bitrate", type=_bitrate, default=S, metavar="BIT/S", help="bit/s (default 1000000)")
+    c.add_argument("--node-id", type=_bounded("--node-id", 1, 127, int), default=S, help="EPOS2 node id 1..127 (default 1)")
+    c.add_argument("--eds", default=S, help="EDS file (default firmware/epos2/epos2.eds)")
+    c.add_argument("--sdo-timeout", type=_bounded("--sdo-timeout", 0.001, 10.0), default=S, metavar="S",
+                   help="SDO response timeout in s (default 0.5)")
+    return c
+
+
 def add_parsers(sub):
-    p = sub.add_parser("epos2", help="Maxon EPOS2 over CANopen: scan, inspect, configure, store")
-    p.add_argument("--interface", default="socketcan", help="python-can interface (socketcan, pcan, kvaser, slcan, virtual, ...)")
-    p.add_argument("--channel", default="can0", help="python-can channel (can0, PCAN_USBBUS1, /dev/ttyACM0, ...)")
-    p.add_argument("--bitrate", type=int, default=1000000, help="bit/s (default 1000000)")
-    p.add_argument("--node-id", type=int, default=1, help="EPOS2 node id (default 1)")
-    p.add_argument("--eds", default=None, help="EDS file (default firmware/epos2/epos2.eds)")
-    p.add_argument("--sdo-timeout", type=float, default=0.5, metavar="S", help="SDO response timeout in s")
+    common = _common()
+    p = sub.add_parser("epos2", parents=[common], help="Maxon EPOS2 over CANopen: scan, inspect, configure, store")
     es = p.add_subparsers(dest="epos2_action", metavar="ACTION")
-    s = es.add_parser("scan", help="list the node ids that answer on the bus")
-    s.add_argument("--wait", type=float, default=0.5, metavar="S", help="time to collect answers (s)")
+    s = es.add_parser("scan", parents=[common], help="list the node ids that answer on the bus")
+    s.add_argument("--wait", type=_bounded("--wait", 0.01, 60.0), default=0.5, metavar="S",
+                   help="time to collect answers in s (0.01..60)")
     s.set_defaults(func=_cmd_scan)
-    es.add_parser("info", help="identity, versions, NMT-independent state and motor data").set_defaults(func=_cmd_info)
-    es.add_parser("faults", help="error register and error history (0x1001, 0x1003)").set_defaults(func=_cmd_faults)
-    es.add_parser("clear-faults", help="fault reset (rising edge of 0x6040 bit 7) and clear 0x1003").set_defaults(
-        func=_cmd_clear_faults
-    )
-    w = es.add_parser("write-motor", help="motor data 0x6410")
-    w.add_argument("--continuous-mA", type=int, help="0x6410:1 continuous current limit (mA)")
-    w.add_argument("--output-mA", type=int, help="0x6410:2 output current limit (mA)")
-    w.add_argument("--pole-pairs", type=int, help="0x6410:3 pole pairs (EC 60 flat: 7)")
-    w.add_argument("--max-rpm", type=int, help="0x6410:4 maximal motor speed (rpm)")
-    w.add_argument("--thermal-ds", type=int, help="0x6410:5 winding thermal time constant (0.1 s)")
+    es.add_parser("info", parents=[common], help="identity, versions (0x2003), state, motor and sensor data").set_defaults(
+        func=_cmd_info)
+    es.add_parser("faults", parents=[common], help="error register and error history (0x1001, 0x1003)").set_defaults(
+        func=_cmd_faults)
+    es.add_parser("clear-faults", parents=[common], help="fault reset (rising edge of 0x6040 bit 7) and clear 0x1003"
+                  ).set_defaults(func=_cmd_clear_faults)
+    w = es.add_parser("write-motor", parents=[common], help="motor data 0x6402, 0x6410 and sensor 0x2210")
+    for key, index, subi, what, unit, lo, hi in MOTOR_FIELDS:
+        opt = "--" + key.replace("_", "-").replace("-ma", "-mA")
+        w.add_argument(opt, dest=key, type=_bounded(opt, lo, hi, int),
+                       help="0x%04X:%02X %s%s" % (index, subi, what, (" (%s)" % unit) if unit else ""))
     w.set_defaults(func=_cmd_write_motor)
-    c = es.add_parser("configure-pdo", help="RPDO1 [6040,2030], TPDO1 [6041,606C|2028], TPDO2 [6064,6078], sync")
+    c = es.add_parser("configure-pdo", parents=[common],
+                      help="RPDO1 [6040,2030] type 255, TPDO1 [6041,606C|2028] and TPDO2 [6064,6078] type 1, others off")
     c.add_argument("--velocity", choices=("actual", "averaged"), default="actual", help="0x606C or 0x2028 in TPDO1")
     c.set_defaults(func=_cmd_configure_pdo)
-    es.add_parser("store", help="save all parameters to the drive's flash (0x1010:1 = 'save')").set_defaults(
-        func=_cmd_store
-    )
+    es.add_parser("store", parents=[common], help="save all parameters to the drive's flash (0x1010:1 = 'save')"
+                  ).set_defaults(func=_cmd_store)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
@@ -68,33 +125,48 @@ def scan(network, wait_s=0.5):
     return sorted(network.scanner.nodes)
 
 
+def _read(node, index, sub=None, optional=False):
+    try:
+        var = node.sdo[index] if sub is None else node.sdo[index][sub]
+        return var.raw
+    except SdoAbortedError as e:
+        if optional and e.code in (0x06020000, 0x06090011):
+            return None
+        raise DriveError("reading 0x%04X:%02X: SDO abort %s (0x%08X)" % (index, sub or 0, abort_name(e.code), e.code))
+
+
+INFO = (
+    ("device_type", 0x1000, None), ("name", 0x1008, None),
+    ("vendor_id", 0x1018, 1), ("product_code", 0x1018, 2), ("revision", 0x1018, 3), ("serial", 0x1018, 4),
+    ("software_version", 0x2003, 1), ("hardware_version", 0x2003, 2),
+    ("application_number", 0x2003, 3), ("application_version", 0x2003, 4),
+    ("heartbeat_ms", 0x1017, None), ("heartbeat_consumer_1", 0x1016, 1), ("heartbeat_consumer_2", 0x1016, 2),
+    ("abort_connection", 0x6007, None),
+    ("motor_type", 0x6402, None), ("continuous_mA", 0x6410, 1), ("output_mA", 0x6410, 2), ("pole_pairs", 0x6410, 3),
+    ("max_rpm", 0x6410, 4), ("thermal_ds", 0x6410, 5), ("encoder_pulses", 0x2210, 1), ("sensor_type", 0x2210, 2),
+)
+HEX32 = ("device_type", "vendor_id", "product_code", "revision", "heartbeat_consumer_1", "heartbeat_consumer_2")
+HEX16 = ("software_version", "hardware_version", "statusword")
+
+
 def read_info(node):
-    """Identity, versions, statusword/state, mode display and motor data."""
-    info = {
-        "device_type": node.sdo[0x1000].raw,
-        "name": node.sdo[0x1008].raw,
-        "hardware_version": node.sdo[0x1009].raw,
-        "software_version": node.sdo[0x100A].raw,
-        "vendor_id": node.sdo[0x1018][1].raw,
-        "product_code": node.sdo[0x1018][2].raw,
-        "revision": node.sdo[0x1018][3].raw,
-        "serial": node.sdo[0x1018][4].raw,
-        "heartbeat_ms": node.sdo[0x1017].raw,
-    }
-    sw = node.sdo[0x6041].raw
+    """Identity, versions (0x2003), heartbeat, statusword/state, mode display, motor and
+    sensor data; None for an object this drive does not have."""
+    info = {}
+    for key, index, sub in INFO:
+        info[key] = _read(node, index, sub, optional=key not in ("device_type", "vendor_id"))
+    sw = _read(node, 0x6041)
     info["statusword"] = sw
     info["state"] = cia402.state_name(cia402.state_of(sw))
-    info["mode_display"] = node.sdo[0x6061].raw
-    for sub, key in ((1, "continuous_mA"), (2, "output_mA"), (3, "pole_pairs"), (4, "max_rpm"), (5, "thermal_ds")):
-        info[key] = node.sdo[0x6410][sub].raw
+    info["mode_display"] = _read(node, 0x6061)
     return info
 
 
 def read_faults(node):
     """(error register, [newest first EMCY codes from 0x1003])."""
-    register = node.sdo[0x1001].raw
-    count = node.sdo[0x1003][0].raw
-    codes = [node.sdo[0x1003][i].raw for i in range(1, min(count, 5) + 1)]
+    register = _read(node, 0x1001)
+    count = _read(node, 0x1003, 0)
+    codes = [_read(node, 0x1003, i) for i in range(1, min(count, 5) + 1)]
     return register, codes
 
 
@@ -107,37 +179,42 @@ def clear_faults(node):
     return node.sdo[0x6041].raw
 
 
-def write_motor(node, continuous_mA=None, output_mA=None, pole_pairs=None, max_rpm=None, thermal_ds=None):
-    """Write the given 0x6410 entries (None = leave); continuous first, since the
-    drive checks the output limit against it."""
-    for sub, value in ((1, continuous_mA), (2, output_mA), (3, pole_pairs), (4, max_rpm), (5, thermal_ds)):
-        if value is not None:
-            node.sdo[0x6410][sub].raw = value
+def write_motor(node, **values):
+    """Write the given motor/sensor entries (keys of MOTOR_FIELDS; None = leave), in
+    table order. A refusal raises DriveError naming the object, the value, the abort
+    and what was written before it; the drive is disabled first (0x6040 = 0)."""
+    node.sdo[0x6040].raw = cia402.CW_DISABLE_VOLTAGE  # the drive refuses motor data with the stage enabled
+    done = []
+    for key, index, sub, what, unit, lo, hi in MOTOR_FIELDS:
+        value = values.get(key)
+        if value is None:
+            continue
+        try:
+            node.sdo[index][sub].raw = value
+        except SdoAbortedError as e:
+            raise DriveError("0x%04X:%02X (%s) = %d refused: %s (0x%08X); written before it: %s"
+                             % (index, sub, what, value, abort_name(e.code), e.code,
+                                ", ".join(done) if done else "nothing")) from None
+        done.append("0x%04X:%02X = %d" % (index, sub, value))
+    return done
 
 
 def configure_pdo(node, velocity_index=pdo.VELOCITY_ACTUAL):
-    """Install the firmware's PDO layout (firmware/epos2/pdo.py) with canopen's PDO API.
-
-    The node is put in PRE-OPERATIONAL first: the EPOS2 refuses PDO changes when
-    operational (0x0F00FFC0).
-    """
+    """Install the firmware's PDO layout (``firmware.epos2.pdo.mapping_script``, the
+    same SDO writes the client makes at start-up), then read it back with canopen's
+    PDO API. The node is put in PRE-OPERATIONAL first: the EPOS2 refuses PDO changes
+    when operational (0x0F00FFC0)."""
     node.nmt.state = "PRE-OPERATIONAL"
     time.sleep(0.01)
+    for index, sub, value, size in pdo.mapping_script(node.id, velocity_index):
+        try:
+            node.sdo.download(index, sub, value.to_bytes(size, "little"))
+        except SdoAbortedError as e:
+            raise DriveError("0x%04X:%02X = 0x%X refused: %s (0x%08X); the PDOs are left as they are now "
+                             "(run configure-pdo again)" % (index, sub, value, abort_name(e.code), e.code)) from None
     node.rpdo.read()
     node.tpdo.read()
-    layout = (
-        (node.rpdo[1], (0x6040, 0x2030), pdo.TRANSMISSION_SYNC),
-        (node.tpdo[1], (0x6041, velocity_index), pdo.TRANSMISSION_SYNC),
-        (node.tpdo[2], (0x6064, 0x6078), pdo.TPDO2_TRANSMISSION),
-    )
-    for m, objects, transmission in layout:
-        m.clear()
-        for index in objects:
-            m.add_variable(index)
-        m.trans_type = transmission
-        m.enabled = True
-    node.rpdo.save()
-    node.tpdo.save()
+    return node.rpdo, node.tpdo
 
 
 def enable_current_mode(node, timeout_s=1.0):
@@ -166,28 +243,59 @@ def store(node):
 
 
 # -- command wrappers ----------------------------------------------------------------
-def _open(args):
+def settings(args):
+    """Bus settings: defaults < lab file [can] (``--config``) < options given."""
+    out = dict(DEFAULTS)
+    path = getattr(args, "config", None)
+    if path is not None:
+        from firmware.config import ConfigError
+        from host.lab_config import load_lab_config
+
+        try:
+            lab = load_lab_config(path)
+        except ConfigError as e:
+            raise DriveError("--config: %s" % e) from None
+        except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
+            raise DriveError("--config %s cannot be read: %s" % (path, e)) from None
+        out.update({k: lab.can[k] for k in ("interface", "channel", "bitrate", "node_id")})
+    for key in DEFAULTS:
+        if hasattr(args, key):
+            out[key] = getattr(args, key)
+    return out
+
+
+def _open(s):
     network = canopen.Network()
     network.NOTIFIER_CYCLE = 0.05  # disconnect waits for one notifier cycle
-    network.connect(interface=args.interface, channel=args.channel, bitrate=args.bitrate)
-    node = network.add_node(args.node_id, args.eds or _eds_path())
-    node.sdo.RESPONSE_TIMEOUT = args.sdo_timeout
+    network.connect(interface=s["interface"], channel=s["channel"], bitrate=s["bitrate"])
+    node = network.add_node(s["node_id"], s["eds"] or _eds_path())
+    node.sdo.RESPONSE_TIMEOUT = s["sdo_timeout"]
     return network, node
 
 
 def _run(args, action):
     try:
-        network, node = _open(args)
+        s = settings(args)
+    except DriveError as e:
+        print("robbit epos2: %s" % e, file=sys.stderr)
+        return 2
+    try:
+        network, node = _open(s)
     except Exception as exc:  # python-can raises many types for a missing interface
-        print("robbit epos2: cannot open %s %s: %s" % (args.interface, args.channel, exc), file=sys.stderr)
+        print("robbit epos2: cannot open %s %s: %s (check --interface/--channel or [can] in --config)"
+              % (s["interface"], s["channel"], exc), file=sys.stderr)
         return 2
     try:
         return action(network, node) or 0
+    except DriveError as exc:
+        print("robbit epos2: %s" % exc, file=sys.stderr)
+        return 1
     except SdoAbortedError as exc:
         print("robbit epos2: SDO abort %s (0x%08X)" % (abort_name(exc.code), exc.code), file=sys.stderr)
         return 1
     except (SdoCommunicationError, TimeoutError) as exc:
-        print("robbit epos2: no answer from node %d: %s" % (args.node_id, exc), file=sys.stderr)
+        print("robbit epos2: no answer from node %d: %s (is the drive powered, the node id and bitrate right?)"
+              % (s["node_id"], exc), file=sys.stderr)
         return 1
     finally:
         network.disconnect()
@@ -205,7 +313,15 @@ def _cmd_scan(args):
 def _cmd_info(args):
     def action(network, node):
         for key, value in read_info(node).items():
-            print("%-18s %s" % (key, ("0x%08X" % value) if key in ("device_type", "vendor_id", "product_code") else value))
+            if value is None:
+                text = "absent on this drive"
+            elif key in HEX32:
+                text = "0x%08X" % value
+            elif key in HEX16:
+                text = "0x%04X" % value
+            else:
+                text = str(value)
+            print("%-20s %s" % (key, text))
 
     return _run(args, action)
 
@@ -232,14 +348,16 @@ def _cmd_clear_faults(args):
 
 
 def _cmd_write_motor(args):
-    values = (args.continuous_mA, args.output_mA, args.pole_pairs, args.max_rpm, args.thermal_ds)
-    if all(v is None for v in values):
-        print("robbit epos2 write-motor: give at least one of --continuous-mA --output-mA --pole-pairs --max-rpm --thermal-ds", file=sys.stderr)
+    values = {key: getattr(args, key) for key, *_ in MOTOR_FIELDS}
+    if all(v is None for v in values.values()):
+        print("robbit epos2 write-motor: give at least one of %s"
+              % " ".join("--" + k.replace("_", "-").replace("-ma", "-mA") for k, *_ in MOTOR_FIELDS), file=sys.stderr)
         return 2
 
     def action(network, node):
-        write_motor(node, *values)
-        print("0x6410 written")
+        for line in write_motor(node, **values):
+            print("written %s" % line)
+        print("not stored yet: 'robbit epos2 store' keeps it over a power cycle")
 
     return _run(args, action)
 
@@ -249,7 +367,8 @@ def _cmd_configure_pdo(args):
 
     def action(network, node):
         configure_pdo(node, index)
-        print("RPDO1 [6040 2030], TPDO1 [6041 %04X], TPDO2 [6064 6078], transmission type 1" % index)
+        print("RPDO1 [6040 2030] type 255, TPDO1 [6041 %04X] type 1, TPDO2 [6064 6078] type 1; "
+              "RPDO2-4, TPDO3-4 disabled" % index)
 
     return _run(args, action)
 

@@ -1,9 +1,12 @@
 """The emulated EPOS2's object dictionary: constants, drive model parameters, and the
 dictionary hooks (cached reads, computed objects, the drive's refusals on write).
 
-A canopen ``LocalNode`` built from ``firmware/epos2/epos2.eds`` serves SDO; the mixin
-below adds the values the drive computes on every read and the abort codes the real
-drive answers with.
+A canopen ``LocalNode`` serves SDO from the EPOS2 70/10's factory dictionary
+(``factory.py``, from the drive's reference, not from our client's EDS): an object or
+sub-index the drive lacks aborts 0x06020000 / 0x06090011 (canopen's own lookup), a
+value outside the drive's limits 0x06090031 / 0x06090032, an unsupported option
+0x06090030. The mixin below adds the values the drive computes on every read and the
+drive's other refusals.
 """
 
 import os
@@ -43,6 +46,7 @@ ABORT_READ_ONLY = 0x06010002
 ABORT_NOT_MAPPABLE = 0x06040041
 ABORT_PDO_LENGTH = 0x06040042
 ABORT_NO_OBJECT = 0x06020000
+ABORT_NO_SUBINDEX = 0x06090011
 ABORT_VALUE_RANGE = 0x06090030
 ABORT_VALUE_TOO_HIGH = 0x06090031
 ABORT_VALUE_TOO_LOW = 0x06090032
@@ -77,10 +81,15 @@ class EmulatorConfig:
     gear: float = 2.4  # flywheel -> motor
     kt_Nm_per_A: float = 0.0534
     current_tau_s: float = 0.3e-3  # first-order current loop time constant
-    peak_current_mA: int = 20000  # what the power stage can push (unconfirmed)
-    max_continuous_mA: int = 10000  # highest 0x6410 sub1 accepted (unconfirmed)
+    peak_current_mA: int = 25000  # what the power stage can push: 0x6410:02's upper limit
     overcurrent_time_s: float = 2e-3  # |I| above 0x6410 sub2 for longer -> FAULT 0x2310
-    encoder_lines: int = 500  # counts = 4 x lines per motor revolution (unconfirmed)
+    # the encoder on the motor: counts = 4 x lines per revolution. The drive scales its
+    # velocity with the pulse number it was told (0x2210:01); they differ on a drive
+    # not set up for this motor
+    encoder_lines: int = 500
+    # "studio": the lab set the drive up with EPOS Studio and stored it (factory.STUDIO_SETUP,
+    # 0x2210:01 = encoder_lines); "factory": as maxon ships it
+    setup: str = "studio"
     velocity_sample_s: float = 1e-3  # 0x606C: encoder difference per this period
     velocity_average_n: int = 16  # 0x2028 / 0x2027 moving-average length (unconfirmed)
     substep_s: float = 1e-4
@@ -88,6 +97,9 @@ class EmulatorConfig:
     fault_reaction_s: float = 0.5e-3  # FAULT REACTION ACTIVE before FAULT
     powerup_fault: int = 0  # EMCY code raised at boot (EPOS's spurious CAN error), 0 = none
 
+    def __post_init__(self):
+        if self.setup not in ("studio", "factory"):
+            raise ValueError("EmulatorConfig.setup must be 'studio' or 'factory', got %r" % (self.setup,))
 
 
 def _i32(v):
@@ -150,6 +162,11 @@ class DictionaryMixin:
 
     def _on_write(self, index, subindex, od, data):
         value = od.decode_raw(data)
+        # the drive's own limits (factory dictionary), before any other rule
+        if od.min is not None and value < od.min:
+            raise SdoAbortedError(ABORT_VALUE_TOO_LOW)
+        if od.max is not None and value > od.max:
+            raise SdoAbortedError(ABORT_VALUE_TOO_HIGH)
         if 0x1400 <= index <= 0x1403 or 0x1800 <= index <= 0x1803 or 0x1600 <= index <= 0x1603 or 0x1A00 <= index <= 0x1A03:
             self._check_pdo_write(index, subindex, value)
         elif index == 0x6040:
@@ -160,8 +177,9 @@ class DictionaryMixin:
             self.mode = value
         elif index == 0x2030:
             self.setpoint_mA = value
-        elif index == 0x6410:
-            self._check_motor_data(subindex, value)
+        elif index in (0x6410, 0x6402, 0x2210):
+            if self.state == cia402.OPERATION_ENABLED:
+                raise SdoAbortedError(ABORT_DEVICE_STATE)  # motor/sensor data with the stage enabled
         elif index == 0x1010:
             if value != STORE_SIGNATURE:
                 raise SdoAbortedError(ABORT_STORE)
@@ -169,7 +187,11 @@ class DictionaryMixin:
         elif index == 0x1011:
             if value != RESTORE_SIGNATURE:
                 raise SdoAbortedError(ABORT_STORE)
-            self._stored = {}
+            if subindex == 5:  # default PDO COB-IDs only
+                for i in list(range(0x1400, 0x1404)) + list(range(0x1800, 0x1804)):
+                    self._stored.get(i, {}).pop(1, None)
+            else:
+                self._stored = {}
         elif index == 0x1003:
             if value != 0:
                 raise SdoAbortedError(ABORT_VALUE_RANGE)
@@ -177,7 +199,7 @@ class DictionaryMixin:
         elif index == 0x1017:
             self._next_hb_s = self.now_s + value / 1000.0 if value else None
         elif index == 0x1016:
-            self._consumer_last_s = None  # monitoring starts at the first heartbeat
+            self._consumers = {}  # monitoring starts at each producer's first heartbeat
 
     def _check_pdo_write(self, index, sub, value):
         if self.nmt_state == OPERATIONAL:
@@ -214,21 +236,3 @@ class DictionaryMixin:
                 total += bits
             if total > 64:
                 raise SdoAbortedError(ABORT_PDO_LENGTH)
-
-    def _check_motor_data(self, sub, value):
-        if self.state == cia402.OPERATION_ENABLED:
-            raise SdoAbortedError(ABORT_DEVICE_STATE)  # motor data with the stage enabled
-        if sub == 1:
-            if value < 1:
-                raise SdoAbortedError(ABORT_VALUE_TOO_LOW)
-            if value > self.cfg.max_continuous_mA:
-                raise SdoAbortedError(ABORT_VALUE_TOO_HIGH)
-        elif sub == 2:
-            if value < self._od(0x6410, 1):
-                raise SdoAbortedError(ABORT_VALUE_TOO_LOW)
-            if value > self.cfg.peak_current_mA or value > 2 * self._od(0x6410, 1):
-                raise SdoAbortedError(ABORT_VALUE_TOO_HIGH)
-        elif sub in (3, 4) and value < 1:
-            raise SdoAbortedError(ABORT_VALUE_TOO_LOW)
-        elif sub == 4 and value > 25000:
-            raise SdoAbortedError(ABORT_VALUE_TOO_HIGH)

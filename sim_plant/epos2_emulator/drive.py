@@ -9,9 +9,9 @@ import canopen
 
 from firmware.epos2 import cia402
 
+from sim_plant.epos2_emulator import factory
 from sim_plant.epos2_emulator.dictionary import (
     _READERS,
-    EDS_PATH,
     INITIALISING,
     OPERATIONAL,
     PRE_OPERATIONAL,
@@ -48,18 +48,20 @@ class _LockstepNetwork(canopen.Network):
         return _NoTask()  # heartbeat is produced by Epos2Emulator.advance
 
 
-
 class Epos2Emulator(DictionaryMixin, StateMachineMixin, PdoMixin, MotorMixin):
     """One emulated EPOS2 (see module docstring)."""
 
-    def __init__(self, shaft=None, config=None, eds_path=EDS_PATH, start_s=0.0, power_on=True):
+    def __init__(self, shaft=None, config=None, eds_path=None, start_s=0.0, power_on=True):
+        """``eds_path`` None: the EPOS2 70/10's factory dictionary (factory.py); an EDS
+        path serves that file instead (a test of another drive's dictionary)."""
         self.cfg = config or EmulatorConfig()
         self.shaft = shaft if shaft is not None else FreeShaft(gear=self.cfg.gear)
         self.node_id = self.cfg.node_id
         self.now_s = float(start_s)
         self._outbox = []
         self.network = _LockstepNetwork(self)
-        self.node = canopen.LocalNode(self.node_id, canopen.import_od(eds_path, self.node_id))
+        od = factory.build_dictionary(self.node_id) if eds_path is None else canopen.import_od(eds_path, self.node_id)
+        self.node = canopen.LocalNode(self.node_id, od)
         self._od_cache = {}
         self._exp_dt = None
         self._exp_gain = 0.0
@@ -71,6 +73,10 @@ class Epos2Emulator(DictionaryMixin, StateMachineMixin, PdoMixin, MotorMixin):
         self.node.add_read_callback(self._on_read)
         self.node.add_write_callback(self._on_write)
         self._stored = {}  # parameters saved with 0x1010 (survive reset/power cycle)
+        if self.cfg.setup == "studio":
+            self._stored = self._studio_setup()
+        self._bus = []  # frames of the current bus instant, delivered in arbitration order
+        self._bus_t = None
         self.silent = True  # powered off: sends nothing, hears nothing
         self.nmt_state = INITIALISING
         self.frames_in = 0
@@ -81,6 +87,16 @@ class Epos2Emulator(DictionaryMixin, StateMachineMixin, PdoMixin, MotorMixin):
         self._reset_drive()
         if power_on:
             self.power_on(start_s)
+
+    def _studio_setup(self):
+        """The stored parameters of a drive the lab set up with EPOS Studio."""
+        values = dict(factory.STUDIO_SETUP)
+        values[(0x2210, 1)] = self.cfg.encoder_lines
+        stored = {}
+        for (index, sub), value in values.items():
+            obj = self.node._find_object(index, sub)
+            stored.setdefault(index, {})[sub] = obj.encode_raw(value)
+        return stored
 
     # -- power, NMT ------------------------------------------------------------------
     def power_on(self, t_s=None):
@@ -137,7 +153,7 @@ class Epos2Emulator(DictionaryMixin, StateMachineMixin, PdoMixin, MotorMixin):
         self._vel_hist = deque([0] * self.cfg.velocity_average_n, maxlen=self.cfg.velocity_average_n)
         self._cur_hist = deque([0] * self.cfg.velocity_average_n, maxlen=self.cfg.velocity_average_n)
         self._next_hb_s = None
-        self._consumer_last_s = None
+        self._consumers = {}  # producer node -> when its last heartbeat came
         self._pending_rpdo = {}
         self._sync_count = [0, 0, 0, 0]  # SYNCs since each TPDO was last sent
         self._last_event_tpdo = {}
@@ -172,8 +188,37 @@ class Epos2Emulator(DictionaryMixin, StateMachineMixin, PdoMixin, MotorMixin):
 
     # -- frames in -------------------------------------------------------------------
     def notify(self, can_id, data, t_s):
-        """Feed one frame received at ``t_s`` (virtual time advances to it first)."""
-        self.advance(t_s)
+        """Feed one frame sent on the bus at ``t_s`` (virtual time advances to it first).
+
+        Frames sent at the same instant compete for the bus: the drive receives them
+        lowest COB-ID first (CAN arbitration), once time moves on (``advance``) or its
+        answers are collected (``take_frames``). A SYNC (0x080) therefore overtakes an
+        RPDO (0x200 + node) queued just before it, as on a real bus."""
+        if self._bus and t_s > self._bus_t + 1e-12:
+            self._settle_bus()
+        if t_s > self.now_s:
+            self.advance(t_s)
+        if type(can_id) is not int or not 0 <= can_id <= 0x7FF:
+            self._receive(can_id, data, t_s)  # counted as ignored there
+            return
+        self._bus.append((can_id, len(self._bus), bytes(data)))
+        self._bus_t = self.now_s
+
+    def deliver(self):
+        """Deliver the frames of the pending bus instant now (tests that look at the
+        drive's state right after ``notify``)."""
+        if self._bus:
+            self._settle_bus()
+
+    def _settle_bus(self):
+        """Deliver the frames of the pending bus instant in arbitration order."""
+        frames = self._bus
+        self._bus = []
+        frames.sort()
+        for can_id, _, data in frames:
+            self._receive(can_id, data, self._bus_t)
+
+    def _receive(self, can_id, data, t_s):
         if self.silent:
             return
         self.frames_in += 1
@@ -247,12 +292,25 @@ class Epos2Emulator(DictionaryMixin, StateMachineMixin, PdoMixin, MotorMixin):
         server.on_request(can_id, data, t_s)
 
     def _on_heartbeat(self, can_id, data):
-        value = self._od(0x1016, 1)
-        node, time_ms = (value >> 16) & 0x7F, value & 0xFFFF
-        if node and time_ms and can_id == 0x700 + node and len(data) >= 1:
-            self._consumer_last_s = self.now_s
-        else:
-            self.ignored_frames += 1
+        for node, _ in self._consumer_entries():
+            if can_id == 0x700 + node and len(data) >= 1:
+                self._consumers[node] = self.now_s
+                return
+        self.ignored_frames += 1
+
+    def _consumer_entries(self):
+        """(producer node, timeout in ms) of the active 0x1016 entries, until the OD changes."""
+        entries = self._od_cache.get(-40)
+        if entries is None:
+            entries = []
+            for sub in (1, 2):
+                value = self._od(0x1016, sub)
+                node, time_ms = (value >> 16) & 0x7F, value & 0xFFFF
+                if node and time_ms:
+                    entries.append((node, time_ms))
+            entries = tuple(entries)
+            self._od_cache[-40] = entries
+        return entries
 
     # -- frames out ------------------------------------------------------------------
     def _emit(self, can_id, data):
@@ -261,6 +319,8 @@ class Epos2Emulator(DictionaryMixin, StateMachineMixin, PdoMixin, MotorMixin):
 
     def take_frames(self):
         """Frames sent since the last call, as ``(t_s, can_id, data)``."""
+        if self._bus:
+            self._settle_bus()
         out = self._outbox
         self._outbox = []
         return out

@@ -1,12 +1,16 @@
 """Motor and shaft model of the emulated EPOS2: the first-order current loop,
 overcurrent and heartbeat-consumer supervision per substep, encoder quantisation and
-velocity averaging, heartbeat production; ``FreeShaft`` for tests without physics."""
+velocity averaging, heartbeat production; ``FreeShaft`` for tests without physics.
+
+The encoder has ``cfg.encoder_lines`` (the motor's); position 0x6064 counts its edges,
+velocity 0x606C is scaled with the pulse number the drive was given (0x2210:01), so a
+drive set up for another encoder reports a wrongly scaled speed, as the real one does."""
 
 import math
 
 from firmware.epos2 import cia402
 
-from sim_plant.epos2_emulator.dictionary import EMCY_HEARTBEAT, EMCY_OVERCURRENT
+from sim_plant.epos2_emulator.dictionary import EMCY_OVERCURRENT
 
 
 class FreeShaft:
@@ -37,7 +41,10 @@ class MotorMixin:
 
     # -- time ------------------------------------------------------------------------
     def advance(self, t_s):
-        """Run the drive model up to virtual time ``t_s`` (earlier times are ignored)."""
+        """Run the drive model up to virtual time ``t_s`` (earlier times are ignored);
+        the frames of the bus instant before it are delivered first."""
+        if self._bus:
+            self._settle_bus()
         substep_s = self.cfg.substep_s
         step = self._step_model
         while self.now_s < t_s - 1e-12:
@@ -94,7 +101,7 @@ class MotorMixin:
         if now >= self._next_vel_s - 1e-12:
             self._next_vel_s += cfg.velocity_sample_s
             counts = self._raw_counts()
-            cpr = 4 * cfg.encoder_lines
+            cpr = 4 * self._od(0x2210, 1)  # the drive scales with the pulse number it was given
             self._vel_rpm = int(round((counts - self._prev_counts) * 60.0 / (cpr * cfg.velocity_sample_s)))
             self._prev_counts = counts
             self._vel_hist.append(self._vel_rpm)
@@ -103,11 +110,14 @@ class MotorMixin:
             self._emit(0x700 + self.node_id, bytes([self.nmt_state]))
             period = self._hb_period_s()
             self._next_hb_s = self._next_hb_s + period if period else None
-        if self._consumer_last_s is not None:
-            time_ms = self._od(0x1016, 1) & 0xFFFF
-            if time_ms and now - self._consumer_last_s > time_ms / 1000.0:
-                self._consumer_last_s = None
-                self.raise_fault(EMCY_HEARTBEAT)
+        consumers = self._consumers
+        if consumers:
+            for node, time_ms in self._consumer_entries():
+                last = consumers.get(node)
+                if last is not None and now - last > time_ms / 1000.0:
+                    consumers.clear()  # one loss, one reaction; watching restarts at the next heartbeat
+                    self.connection_lost()
+                    break
 
     def _hb_period_s(self):
         return self._od(0x1017, 0) / 1000.0

@@ -1,9 +1,11 @@
 """CiA 402 state machine of the emulated EPOS2: controlword transitions, statusword,
-fault entry with EMCY and error history."""
+fault entry with EMCY and error history, and the reaction to a lost heartbeat that
+0x6007 (abort connection option code, CiA 402) selects: 0 no action, 1 fault,
+2 disable voltage, 3 quick stop; each reported with EMCY 0x8130 (REFERENCE.md)."""
 
 from firmware.epos2 import cia402
 
-from sim_plant.epos2_emulator.dictionary import OPERATIONAL, PRE_OPERATIONAL, STATUSWORD
+from sim_plant.epos2_emulator.dictionary import EMCY_HEARTBEAT, OPERATIONAL, PRE_OPERATIONAL, STATUSWORD
 
 
 class StateMachineMixin:
@@ -73,3 +75,26 @@ class StateMachineMixin:
             self.node.emcy.send(code, self.error_register)
 
     inject_fault = raise_fault
+
+    def connection_lost(self):
+        """A consumed heartbeat timed out (0x1016): EMCY 0x8130 and the 0x6007 reaction."""
+        option = self._od(0x6007, 0)
+        if option == 1:
+            self.raise_fault(EMCY_HEARTBEAT)
+            return
+        # not a device fault: the error is reported (EMCY, register bit 4, history) and
+        # the state machine does what the option says
+        self.error_register |= 0x10
+        self.error_history = ([EMCY_HEARTBEAT] + self.error_history)[:5]
+        if self.nmt_state in (PRE_OPERATIONAL, OPERATIONAL):
+            self.emcy_sent.append(EMCY_HEARTBEAT)
+            self.node.emcy.send(EMCY_HEARTBEAT, self.error_register)
+        s = self.state
+        if option == 2 and s in (cia402.READY_TO_SWITCH_ON, cia402.SWITCHED_ON, cia402.OPERATION_ENABLED,
+                                 cia402.QUICK_STOP_ACTIVE):
+            self.state = cia402.SWITCH_ON_DISABLED
+            self._current_mA = 0.0  # power stage off at once
+            self._set_torque()
+        elif option == 3 and s == cia402.OPERATION_ENABLED:
+            self.state = cia402.QUICK_STOP_ACTIVE  # current ramps to zero (motor model)
+        self._cw_result = None
