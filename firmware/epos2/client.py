@@ -74,7 +74,10 @@ class Epos2Config:
     from the first ``write`` after commissioning (0 = off).
     ``master_heartbeat_ms`` > 0 makes the client produce its own heartbeat (node
     ``master_node_id``) and configures the drive to consume it (0x1016) with
-    ``master_heartbeat_timeout_ms``.
+    ``master_heartbeat_timeout_ms`` and to react by ``abort_connection_option`` (0x6007);
+    0 leaves a drive that outlives a dead controller at its last current. The lab
+    configuration (host/lab_config.py) turns it on by default; ``robbit run`` refuses
+    to arm without it unless told otherwise.
     """
 
     def __init__(

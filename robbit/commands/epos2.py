@@ -190,7 +190,8 @@ def write_motor(node, **values):
         if value is None:
             continue
         try:
-            node.sdo[index][sub].raw = value
+            var = node.sdo[index] if sub == 0 and index == 0x6402 else node.sdo[index][sub]
+            var.raw = value
         except SdoAbortedError as e:
             raise DriveError("0x%04X:%02X (%s) = %d refused: %s (0x%08X); written before it: %s"
                              % (index, sub, what, value, abort_name(e.code), e.code,

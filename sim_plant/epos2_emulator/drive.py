@@ -196,13 +196,13 @@ class Epos2Emulator(DictionaryMixin, StateMachineMixin, PdoMixin, MotorMixin):
         RPDO (0x200 + node) queued just before it, as on a real bus."""
         if self._bus and t_s > self._bus_t + 1e-12:
             self._settle_bus()
-        if t_s > self.now_s:
+        if t_s > self.now_s + 1e-12:
             self.advance(t_s)
         if type(can_id) is not int or not 0 <= can_id <= 0x7FF:
             self._receive(can_id, data, t_s)  # counted as ignored there
             return
         self._bus.append((can_id, len(self._bus), bytes(data)))
-        self._bus_t = self.now_s
+        self._bus_t = max(t_s, self.now_s)
 
     def deliver(self):
         """Deliver the frames of the pending bus instant now (tests that look at the

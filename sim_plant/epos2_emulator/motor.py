@@ -42,8 +42,8 @@ class MotorMixin:
     # -- time ------------------------------------------------------------------------
     def advance(self, t_s):
         """Run the drive model up to virtual time ``t_s`` (earlier times are ignored);
-        the frames of the bus instant before it are delivered first."""
-        if self._bus:
+        the frames of an earlier bus instant are delivered first."""
+        if self._bus and t_s > self._bus_t + 1e-12:
             self._settle_bus()
         substep_s = self.cfg.substep_s
         step = self._step_model
