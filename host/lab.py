@@ -2,12 +2,15 @@
 pyserial, with the controller running in real time on this PC.
 
 ``LabSession(lab_config, folder)``: ``open()`` the ports, ``preflight()`` before any
-torque (drive identity, NMT state, mode and heartbeat by commissioning; the brake's
-READY and a test engage/release), then ``run()`` (explicitly armed by the caller) and
-``close()``. Every way out of ``run`` ends in the safe state with the recording flushed.
+torque (drive-side supervision configured; the drive's motor and sensor setup against
+the lab file, every mismatch named; drive identity, NMT state, mode and heartbeat by
+commissioning; the brake's READY and a test engage/release), then ``run()`` (explicitly
+armed by the caller) and ``close()``. Every way out of ``run`` ends in the safe state
+with the recording flushed.
 """
 
 import os
+import sys
 import threading
 import time
 
@@ -16,6 +19,7 @@ import can
 from firmware.brake.client import BrakeClient, BrakeConfig, wait_ready
 from firmware.clock import MonotonicClock
 from firmware.controller import HopController
+from firmware.epos2 import sdo
 from firmware.epos2.client import DONE, Epos2Client, Epos2Config, commission
 from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
@@ -36,10 +40,63 @@ class PreflightError(RuntimeError):
         super().__init__("; ".join("%s: %s" % (r[0], r[2]) for r in failed))
 
 
-class LabSession:
-    """Ports, clients and loop of one lab run (see module docstring)."""
+# (lab [drive] field, index, sub, what) the pre-flight compares with the drive
+SETUP_FIELDS = (
+    ("motor_type", 0x6402, 0, "motor type"),
+    ("pole_pairs", 0x6410, 3, "pole pairs"),
+    ("encoder_pulses", 0x2210, 1, "encoder pulses"),
+    ("sensor_type", 0x2210, 2, "position sensor type"),
+    ("continuous_current_mA", 0x6410, 1, "continuous current limit (mA)"),
+    ("output_current_mA", 0x6410, 2, "output current limit (mA)"),
+)
 
-    def __init__(self, lab, folder, clock=None):
+
+def read_drive_setup(client, clock, meas, poll=None):
+    """Blocking SDO reads of the motor and sensor setup (before commissioning; never in
+    the loop): {field: value}, or raises RuntimeError naming the object that failed."""
+    out = {}
+    for field, index, sub, _ in SETUP_FIELDS:
+        st = sdo.BUSY if client.sdo.upload(clock.ticks_us(), index, sub) == 0 else sdo.SEND_FAILED
+        while st == sdo.BUSY:
+            now = clock.ticks_us()
+            client.read(now, meas)  # the SDO answer arrives through the client's port
+            st = client.sdo.poll(now)
+            if st == sdo.BUSY and poll is not None:
+                poll(now)
+        if st != sdo.DONE:
+            raise RuntimeError("reading 0x%04X:%02X: %s" % (index, sub, client.sdo.describe()))
+        out[field] = client.sdo.value
+    return out
+
+
+def setup_mismatches(values, drive_cfg):
+    """Every (field, drive value, expected) where the drive is not set up as the lab file
+    says. A current of 0 in the lab file means "leave the drive's"; a non-zero one is
+    written at commissioning, so the drive's value only has to admit it."""
+    out = []
+    for field, index, sub, what in SETUP_FIELDS:
+        expected = drive_cfg[field]
+        got = values[field]
+        if field.endswith("_mA"):
+            if expected == 0:
+                continue
+            if field == "output_current_mA" and expected > 25000 or field == "continuous_current_mA" and expected > 10000:
+                out.append((field, got, expected))
+            continue
+        if got != expected:
+            out.append((field, got, expected))
+    return out
+
+
+class LabSession:
+    """Ports, clients and loop of one lab run (see module docstring).
+
+    ``allow_unsupervised``: arm even when the drive is not told to watch this PC
+    (drive.master_heartbeat_ms = 0): a dead PC then leaves the drive at its last
+    current. Only by explicit request; logged loudly (events.jsonl, stderr)."""
+
+    def __init__(self, lab, folder, clock=None, allow_unsupervised=False):
+        self.allow_unsupervised = allow_unsupervised
         self.lab = lab
         self.folder = folder
         self.clock = clock or MonotonicClock()
@@ -71,6 +128,7 @@ class LabSession:
             output_current_mA=d["output_current_mA"], continuous_current_mA=d["continuous_current_mA"],
             master_heartbeat_ms=d["master_heartbeat_ms"],
             master_heartbeat_timeout_ms=d["master_heartbeat_timeout_ms"],
+            abort_connection_option=d["abort_connection_option"],
             required_output_current_mA=abs(cfg.current_mA)))
         b = self.lab.brake
         self._brake_log = open(os.path.join(self.folder, "brake_link.log"), "w", buffering=1, encoding="utf-8")
@@ -94,6 +152,22 @@ class LabSession:
         then on the drive link is serviced in every wait, so that the drive's heartbeat
         consumer never sees the controller fall silent."""
         report = []
+        d = self.lab.drive
+        supervised = d["master_heartbeat_ms"] > 0
+        if supervised:
+            report.append(("drive-side supervision", True, "the drive consumes this PC's heartbeat every %d ms, "
+                           "timeout %d ms, reaction 0x6007 = %d" % (d["master_heartbeat_ms"],
+                                                                     d["master_heartbeat_timeout_ms"],
+                                                                     d["abort_connection_option"])))
+        elif self.allow_unsupervised:
+            warning = ("WARNING: drive-side supervision OFF by explicit override (drive.master_heartbeat_ms = 0): "
+                       "if this PC dies the drive keeps its last current")
+            sys.stderr.write(warning + "\n")
+            self.rec.event(0.0, "unsupervised_override", warning=warning)
+            report.append(("drive-side supervision", True, "OVERRIDDEN: " + warning))
+        else:
+            report.append(("drive-side supervision", False, "drive.master_heartbeat_ms = 0: the drive would not notice "
+                           "a dead PC; set it > 0 (default 10) or pass --allow-unsupervised-drive"))
         ready = wait_ready(self.brake, self.clock, self.meas, idle=self._sleep)
         report.append(("brake READY", ready, self.brake.fault_name()))
 
@@ -101,10 +175,25 @@ class LabSession:
             self.brake.poll(now, self.meas)
             self._sleep()
 
-        r = commission(self.drive, self.clock, self.meas, poll=poll_brake)
+        try:
+            values = read_drive_setup(self.drive, self.clock, self.meas, poll=poll_brake)
+        except RuntimeError as e:
+            values = None
+            report.append(("drive motor and sensor setup", False, str(e)))
+        if values is not None:
+            bad = setup_mismatches(values, d)
+            detail = "; ".join("%s: drive %d, expected %d" % m for m in bad) if bad else ", ".join(
+                "%s %d" % (f, values[f]) for f, *_ in SETUP_FIELDS)
+            if bad:
+                detail += " (set the drive up with EPOS Studio or `robbit epos2 write-motor`, or fix [drive])"
+            report.append(("drive motor and sensor setup", not bad, detail))
+        if not all(x[1] for x in report):
+            r = None  # nothing is enabled on a drive that fails the checks above
+        else:
+            r = commission(self.drive, self.clock, self.meas, poll=poll_brake)
         report.append(("drive commissioning (identity, NMT, current mode -3, output current limit, PDOs, "
-                       "heartbeat)",
-                       r == DONE, self.drive.error_text()))
+                       "heartbeat, enabled state confirmed by TPDO1)",
+                       r == DONE, self.drive.error_text() if r is not None else "not attempted"))
         if r == DONE:
             self.meas.reset()  # only a TPDO sent after commissioning counts
             ok = self._wait(lambda: self.meas.valid, 0.5, drive=True)

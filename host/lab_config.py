@@ -20,8 +20,11 @@ Example::
     impulse_limit_Nms = 0.059
 
     [drive]
-    heartbeat_ms = 10
-    tpdo_timeout_us = 20000
+    heartbeat_ms = 10           # the drive's heartbeat, which the PC watches
+    master_heartbeat_ms = 10    # the PC's heartbeat, which the drive watches (0x1016)
+    motor_type = 10             # what pre-flight expects the drive set up for
+    pole_pairs = 7
+    encoder_pulses = 500
 
     [run]
     duration_s = 6.0
@@ -48,14 +51,26 @@ SCHEMA = {
         "baudrate": ("int", "baud", 1200, 2000000, 115200),
         "ready_timeout_s": ("float", "s", 0.1, 30.0, 4.0),
     },
+    # Supervision is on by default both ways: the PC watches the drive's heartbeat
+    # (0x1017) and TPDOs, the drive watches the PC's (0x1016) and reacts by 0x6007
+    # (1 fault, 2 disable voltage, 3 quick stop). Ranges are the EPOS2 70/10's own
+    # (sim_plant/epos2_emulator/factory.py): 0x6410:01 <= 10000 mA, 0x6410:02 <=
+    # 25000 mA, 0x2210:01 16..7500 pulses; 0 for a current means "leave the drive's".
+    # motor_type, pole_pairs, encoder_pulses, sensor_type: what pre-flight expects the
+    # drive to be set up for (EPOS Studio or `robbit epos2 write-motor`).
     "drive": {
-        "heartbeat_ms": ("int", "ms", 0, 1000, 10),
-        "heartbeat_timeout_us": ("int", "us", 0, 10000000, 35000),
+        "heartbeat_ms": ("int", "ms", 1, 1000, 10),
+        "heartbeat_timeout_us": ("int", "us", 1000, 10000000, 35000),
         "tpdo_timeout_us": ("int", "us", 0, 10000000, 20000),
-        "output_current_mA": ("int", "mA", 0, 30000, 0),
-        "continuous_current_mA": ("int", "mA", 0, 30000, 0),
-        "master_heartbeat_ms": ("int", "ms", 0, 1000, 0),
-        "master_heartbeat_timeout_ms": ("int", "ms", 1, 10000, 100),
+        "output_current_mA": ("int", "mA", 0, 25000, 0),
+        "continuous_current_mA": ("int", "mA", 0, 10000, 0),
+        "master_heartbeat_ms": ("int", "ms", 0, 1000, 10),
+        "master_heartbeat_timeout_ms": ("int", "ms", 1, 65535, 50),
+        "abort_connection_option": ("int", "", 1, 3, 1),
+        "motor_type": ("int", "", 1, 11, 10),
+        "pole_pairs": ("int", "", 1, 255, 7),
+        "encoder_pulses": ("int", "", 16, 7500, 500),
+        "sensor_type": ("int", "", 1, 3, 1),
     },
     "run": {
         "duration_s": ("float", "s", 0.01, 3600.0, 6.0),
@@ -91,6 +106,7 @@ class LabConfig:
         if self.can["bitrate"] not in BITRATES:
             raise ConfigError("can.bitrate = %d bit/s is not a CAN bitrate; use one of %s"
                               % (self.can["bitrate"], ", ".join(str(b) for b in BITRATES)))
+        _check_drive(self.drive)
         control = data.get("control", {})
         if not isinstance(control, dict):
             raise ConfigError("[control] must be a table")
@@ -104,6 +120,21 @@ class LabConfig:
         out = {s: dict(getattr(self, s)) for s in SCHEMA}
         out["control"] = dict(self.control_fields)
         return out
+
+
+def _check_drive(d):
+    """Cross-field rules of [drive]: a timeout must exceed its period."""
+    if d["heartbeat_timeout_us"] <= d["heartbeat_ms"] * 1000:
+        raise ConfigError("drive.heartbeat_timeout_us = %d us must exceed drive.heartbeat_ms = %d ms (one period); "
+                          "use at least %d us" % (d["heartbeat_timeout_us"], d["heartbeat_ms"],
+                                                  2 * d["heartbeat_ms"] * 1000 + 1))
+    if d["master_heartbeat_ms"] and d["master_heartbeat_timeout_ms"] <= d["master_heartbeat_ms"]:
+        raise ConfigError("drive.master_heartbeat_timeout_ms = %d ms must exceed drive.master_heartbeat_ms = %d ms; "
+                          "use at least %d ms" % (d["master_heartbeat_timeout_ms"], d["master_heartbeat_ms"],
+                                                  2 * d["master_heartbeat_ms"] + 1))
+    if d["output_current_mA"] and d["continuous_current_mA"] > d["output_current_mA"]:
+        raise ConfigError("drive.continuous_current_mA = %d mA is above drive.output_current_mA = %d mA"
+                          % (d["continuous_current_mA"], d["output_current_mA"]))
 
 
 def _check(path, value, spec):

@@ -20,6 +20,8 @@ def add_parsers(sub):
     p.add_argument("--yes", action="store_true", help="arm without asking (scripts, HIL)")
     p.add_argument("--skip-brake-test", action="store_true", help="pre-flight without the engage/release test")
     p.add_argument("--no-display", action="store_true", help="no live status line")
+    p.add_argument("--allow-unsupervised-drive", action="store_true",
+                   help="arm although drive.master_heartbeat_ms = 0 (the drive would not notice a dead PC; logged)")
     p.set_defaults(func=run)
 
 
@@ -87,7 +89,7 @@ def run(args):
     # before any device is opened: once the drive is commissioned its link must never pause
     speed_estimate = None if args.no_display else model_speed_estimate(lab.control)
     folder = args.folder or new_run_folder(lab.run["record"], "lab")
-    session = LabSession(lab, folder)
+    session = LabSession(lab, folder, allow_unsupervised=args.allow_unsupervised_drive)
     try:
         try:
             session.open()

@@ -1,0 +1,117 @@
+"""The lab configuration's [drive] section and the pre-flight's drive checks, with the
+defaults a user gets: supervision on both ways, ranges that are the EPOS2 70/10's, the
+drive's motor and sensor setup compared field by field, and `robbit run` refusing to
+arm a drive that would not notice a dead PC (unless explicitly, loudly overridden)."""
+
+import itertools
+import json
+import os
+import time
+
+import can
+import pytest
+
+from firmware.config import ConfigError
+from firmware.epos2 import cia402
+from host.lab_config import LabConfig
+from robbit.cli import main
+from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator
+from sim_plant.epos2_emulator import EMCY_HEARTBEAT, BusTransport, EmulatorConfig, Epos2Emulator, FreeShaft, RealTimeRunner
+from tests.test_lab_run import _config
+
+_ids = itertools.count()
+
+
+def _drive(setup):
+    channel = "lab-drive-%d-%d" % (os.getpid(), next(_ids))
+    bus = can.Bus(interface="virtual", channel=channel)
+    emu = Epos2Emulator(shaft=FreeShaft(), config=EmulatorConfig(setup=setup))
+    runner = RealTimeRunner(emu, BusTransport(bus)).start()
+    return channel, emu, runner, bus
+
+
+@pytest.fixture(params=["studio"])
+def drive(request):
+    channel, emu, runner, bus = _drive(request.param)
+    yield channel, emu
+    runner.stop()
+    bus.shutdown()
+
+
+@pytest.fixture
+def factory_drive():
+    channel, emu, runner, bus = _drive("factory")
+    yield channel, emu
+    runner.stop()
+    bus.shutdown()
+
+
+def test_the_default_lab_file_supervises_both_ways():
+    d = LabConfig({}).drive
+    assert d["master_heartbeat_ms"] > 0 and d["master_heartbeat_timeout_ms"] > d["master_heartbeat_ms"]
+    assert d["heartbeat_ms"] > 0 and d["heartbeat_timeout_us"] > 1000 * d["heartbeat_ms"]
+    assert d["abort_connection_option"] in (1, 2, 3)
+
+
+@pytest.mark.parametrize("bad, words", [
+    ({"output_current_mA": 25001}, ["drive.output_current_mA", "[0, 25000]"]),  # 0x6410:02's limit
+    ({"continuous_current_mA": 10001}, ["drive.continuous_current_mA", "[0, 10000]"]),  # 0x6410:01's
+    ({"encoder_pulses": 7501}, ["drive.encoder_pulses", "[16, 7500]"]),  # 0x2210:01's
+    ({"heartbeat_ms": 10, "heartbeat_timeout_us": 10000}, ["drive.heartbeat_timeout_us", "must exceed"]),
+    ({"master_heartbeat_ms": 20, "master_heartbeat_timeout_ms": 20}, ["drive.master_heartbeat_timeout_ms",
+                                                                     "must exceed"]),
+    ({"abort_connection_option": 0}, ["drive.abort_connection_option", "[1, 3]"]),
+    ({"continuous_current_mA": 5000, "output_current_mA": 4000}, ["continuous_current_mA", "above"]),
+])
+def test_drive_ranges_follow_the_drives_limits(bad, words):
+    with pytest.raises(ConfigError) as e:
+        LabConfig({"drive": bad})
+    for w in words:
+        assert w in str(e.value)
+
+
+def test_default_lab_file_makes_the_drive_watch_the_pc(tmp_path, capsys, monkeypatch, drive):
+    channel, emu = drive
+    with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
+        cfg = _config(tmp_path, channel, brake.path)  # no [drive] section: the defaults
+        monkeypatch.setattr("builtins.input", lambda prompt: "no")
+        assert main(["run", "--config", cfg, "--folder", str(tmp_path / "rec")]) == 5
+        err = capsys.readouterr().err
+        assert "[ok] drive-side supervision" in err and "[ok] drive motor and sensor setup" in err
+        assert emu._od(0x1016, 1) == (0x7F << 16) | 50 and emu._od(0x6007, 0) == 1
+    # the PC has gone quiet: the drive notices by itself and ends in FAULT with EMCY 0x8130
+    deadline = time.monotonic() + 2.0
+    while EMCY_HEARTBEAT not in emu.emcy_sent and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert EMCY_HEARTBEAT in emu.emcy_sent and emu.state in (cia402.FAULT, cia402.FAULT_REACTION_ACTIVE)
+
+
+def test_preflight_names_every_setup_mismatch_of_a_factory_drive(tmp_path, capsys, factory_drive):
+    channel, emu = factory_drive
+    with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
+        cfg = _config(tmp_path, channel, brake.path, drive={"encoder_pulses": 1024, "output_current_mA": 8000})
+        assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "rec")]) == 4
+    err = capsys.readouterr().err
+    assert "[FAILED] drive motor and sensor setup" in err
+    assert "pole_pairs: drive 1, expected 7" in err  # factory 0x6410:03 = 1, the EC 60 flat has 7
+    assert "encoder_pulses: drive 500, expected 1024" in err
+    assert "motor_type" not in err.split("drive motor and sensor setup")[1].split("\n")[0]
+    assert "drive commissioning" in err and "not attempted" in err
+    assert emu.state != cia402.OPERATION_ENABLED and emu.setpoint_mA == 0  # nothing was enabled
+
+
+def test_run_refuses_to_arm_an_unsupervised_drive_unless_overridden_loudly(tmp_path, capsys, monkeypatch, drive):
+    channel, emu = drive
+    with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
+        cfg = _config(tmp_path, channel, brake.path, drive={"master_heartbeat_ms": 0})
+        assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "a")]) == 4
+        err = capsys.readouterr().err
+        assert "[FAILED] drive-side supervision" in err and "--allow-unsupervised-drive" in err
+        assert emu.setpoint_mA == 0 and emu.state != cia402.OPERATION_ENABLED
+        monkeypatch.setattr("builtins.input", lambda prompt: "no")
+        assert main(["run", "--config", cfg, "--allow-unsupervised-drive", "--folder", str(tmp_path / "b")]) == 5
+        err = capsys.readouterr().err
+        assert "WARNING: drive-side supervision OFF by explicit override" in err
+    with open(tmp_path / "b" / "events.jsonl") as f:
+        events = [json.loads(line) for line in f]
+    assert any(e.get("event") == "unsupervised_override" or "unsupervised_override" in json.dumps(e) for e in events)
