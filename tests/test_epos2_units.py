@@ -165,7 +165,15 @@ def test_emcy_decode_and_names():
     assert emcy.decode(bytearray([0x10]), 1) == -1
     assert emcy.fault_name(0x2310) == "OVERCURRENT"
     assert emcy.fault_name(0x8130) == "HEARTBEAT_ERROR"
-    assert emcy.fault_name(0xFF03) == "MAXON_SENSOR_0xFF03"
+    assert emcy.fault_name(0xFF03) == "ENCODER_RESOLUTION_ERROR"
+    # the EPOS2's own codes (firmware specification's error list), by name
+    for code, name in ((0x5113, "SUPPLY_5V_LOW"), (0x6320, "SOFTWARE_PARAMETER_ERROR"), (0x7320, "POSITION_SENSOR_ERROR"),
+                       (0x8110, "CAN_OVERRUN_OBJECTS_LOST"), (0x8120, "CAN_PASSIVE"), (0x81FD, "CAN_BUS_OFF"),
+                       (0x8210, "CAN_PDO_LENGTH_ERROR"), (0x8611, "FOLLOWING_ERROR"), (0xFF0B, "SYSTEM_OVERLOADED")):
+        assert emcy.fault_name(code) == name
+    # 0x8100 is CiA 301's class, not an EPOS2 code: shown as an unnamed communication code
+    assert emcy.fault_name(0x8100) == "COMMUNICATION_0x8100" and not hasattr(emcy, "CAN_ERROR")
+    assert emcy.fault_name(0xFF7E) == "MAXON_0xFF7E"
     assert emcy.fault_name(emcy.DRIVE_SILENT) == "DRIVE_SILENT"
 
 

@@ -6,19 +6,41 @@ from 0x10000 are raised by the client itself (link supervision).
 
 from firmware.compat import const
 
-# EMCY error codes (REFERENCE.md).
+# EMCY error codes of the EPOS2 (maxon's EPOS2 firmware specification, error code
+# list; the EPOS family's table as quoted by public drivers, e.g. libEPOS's
+# epos_error_table, and REFERENCE.md). 0x8100 is CiA 301's generic "communication"
+# class, which the EPOS2 does not send: its CAN errors are the 0x81xx codes below.
 NO_ERROR = const(0x0000)
 GENERIC = const(0x1000)
 OVERCURRENT = const(0x2310)
 OVERVOLTAGE = const(0x3210)
 UNDERVOLTAGE = const(0x3220)
 OVERTEMPERATURE = const(0x4210)
-CAN_ERROR = const(0x8100)
-CAN_OVERRUN = const(0x8110)
+SUPPLY_5V_LOW = const(0x5113)
+SUPPLY_OUTPUT_STAGE_LOW = const(0x5114)
+INTERNAL_SOFTWARE = const(0x6100)
+SOFTWARE_PARAMETER = const(0x6320)
+POSITION_SENSOR = const(0x7320)
+CAN_OVERRUN_LOST = const(0x8110)
+CAN_OVERRUN = const(0x8111)
 CAN_PASSIVE = const(0x8120)
-HEARTBEAT_ERROR = const(0x8130)
+HEARTBEAT_ERROR = const(0x8130)  # heartbeat / life guard: what a lost master heartbeat raises
+CAN_COB_ID_COLLISION = const(0x8150)
 CAN_BUS_OFF = const(0x81FD)
+CAN_RX_QUEUE_OVERRUN = const(0x81FE)
+CAN_TX_QUEUE_OVERRUN = const(0x81FF)
+CAN_PDO_LENGTH = const(0x8210)
 FOLLOWING_ERROR = const(0x8611)
+HALL_SENSOR = const(0xFF01)
+INDEX_PROCESSING = const(0xFF02)
+ENCODER_RESOLUTION = const(0xFF03)
+HALL_SENSOR_NOT_FOUND = const(0xFF04)
+NEGATIVE_LIMIT_SWITCH = const(0xFF06)
+POSITIVE_LIMIT_SWITCH = const(0xFF07)
+HALL_ANGLE_DETECTION = const(0xFF08)
+SOFTWARE_POSITION_LIMIT = const(0xFF09)
+POSITION_SENSOR_BREACH = const(0xFF0A)
+SYSTEM_OVERLOADED = const(0xFF0B)
 
 # Client-side faults.
 DRIVE_SILENT = const(0x10001)  # heartbeat (or TPDO) missing for longer than the bound
@@ -35,12 +57,31 @@ _TABLE = (
     (OVERVOLTAGE, "OVERVOLTAGE"),
     (UNDERVOLTAGE, "UNDERVOLTAGE"),
     (OVERTEMPERATURE, "OVERTEMPERATURE"),
-    (CAN_ERROR, "CAN_ERROR"),
+    (SUPPLY_5V_LOW, "SUPPLY_5V_LOW"),
+    (SUPPLY_OUTPUT_STAGE_LOW, "SUPPLY_OUTPUT_STAGE_LOW"),
+    (INTERNAL_SOFTWARE, "INTERNAL_SOFTWARE_ERROR"),
+    (SOFTWARE_PARAMETER, "SOFTWARE_PARAMETER_ERROR"),
+    (POSITION_SENSOR, "POSITION_SENSOR_ERROR"),
+    (CAN_OVERRUN_LOST, "CAN_OVERRUN_OBJECTS_LOST"),
     (CAN_OVERRUN, "CAN_OVERRUN"),
     (CAN_PASSIVE, "CAN_PASSIVE"),
     (HEARTBEAT_ERROR, "HEARTBEAT_ERROR"),
+    (CAN_COB_ID_COLLISION, "CAN_COB_ID_COLLISION"),
     (CAN_BUS_OFF, "CAN_BUS_OFF"),
+    (CAN_RX_QUEUE_OVERRUN, "CAN_RX_QUEUE_OVERRUN"),
+    (CAN_TX_QUEUE_OVERRUN, "CAN_TX_QUEUE_OVERRUN"),
+    (CAN_PDO_LENGTH, "CAN_PDO_LENGTH_ERROR"),
     (FOLLOWING_ERROR, "FOLLOWING_ERROR"),
+    (HALL_SENSOR, "HALL_SENSOR_ERROR"),
+    (INDEX_PROCESSING, "INDEX_PROCESSING_ERROR"),
+    (ENCODER_RESOLUTION, "ENCODER_RESOLUTION_ERROR"),
+    (HALL_SENSOR_NOT_FOUND, "HALL_SENSOR_NOT_FOUND"),
+    (NEGATIVE_LIMIT_SWITCH, "NEGATIVE_LIMIT_SWITCH"),
+    (POSITIVE_LIMIT_SWITCH, "POSITIVE_LIMIT_SWITCH"),
+    (HALL_ANGLE_DETECTION, "HALL_ANGLE_DETECTION_ERROR"),
+    (SOFTWARE_POSITION_LIMIT, "SOFTWARE_POSITION_LIMIT"),
+    (POSITION_SENSOR_BREACH, "POSITION_SENSOR_BREACH"),
+    (SYSTEM_OVERLOADED, "SYSTEM_OVERLOADED"),
     (DRIVE_SILENT, "DRIVE_SILENT"),
     (DRIVE_REBOOTED, "DRIVE_REBOOTED"),
     (DRIVE_FAULT_STATE, "DRIVE_FAULT_STATE"),
@@ -65,8 +106,8 @@ def fault_name(code):
     for value, name in _TABLE:
         if value == code:
             return name
-    if 0xFF01 <= code <= 0xFF0B:
-        return "MAXON_SENSOR_0x%04X" % code
+    if 0xFF00 <= code <= 0xFFFF:
+        return "MAXON_0x%04X" % code
     if 0x8000 <= code <= 0x8FFF:
         return "COMMUNICATION_0x%04X" % code
     return "FAULT_0x%X" % code
