@@ -1,0 +1,290 @@
+"""Commissioning of an EPOS2 (``StartUpMixin`` of ``Epos2Client``): the SDO script from
+NMT reset to Operation Enabled in Current Mode, confirmed by the drive's own TPDO1,
+and the blocking ``commission`` helper. Outside the control tick; allocates freely.
+Also the result, phase and error codes the client shares with it."""
+
+from firmware.compat import const
+from firmware.ticks import ticks_diff
+from firmware.epos2 import nmt, sdo, pdo, cia402, emcy
+
+# start_up_step results
+DONE = const(0)
+BUSY = const(1)
+FAILED = const(-1)
+
+# phases
+OFF = const(0)
+STARTING = const(1)
+RUNNING = const(2)
+FAULTED = const(3)
+START_FAILED = const(4)
+
+# commissioning errors (``client.error``)
+ERR_NONE = const(0)
+ERR_SDO = const(1)  # an SDO transfer aborted, timed out or was malformed: see error_text()
+ERR_BOOTUP_TIMEOUT = const(2)
+ERR_UNEXPECTED_VALUE = const(3)  # identity or mode display not what we configured
+ERR_ENABLE_TIMEOUT = const(4)  # the drive did not reach Operation Enabled in time
+ERR_SEND = const(5)  # the port refused a frame
+ERR_TIMEOUT = const(6)  # the whole start-up took longer than start_up_timeout_us
+
+_ERR_NAMES = ("NONE", "SDO", "BOOTUP_TIMEOUT", "UNEXPECTED_VALUE", "ENABLE_TIMEOUT", "SEND", "TIMEOUT")
+
+# script step kinds
+_NMT = const(0)
+_WAIT_BOOTUP = const(1)
+_WRITE = const(2)
+_READ_EXPECT = const(3)
+_ENABLE = const(4)
+_FINISH = const(5)
+_READ_AT_LEAST = const(6)
+_CONFIRM = const(7)
+
+
+class StartUpMixin:
+    """Commissioning part of ``Epos2Client`` (see module docstring)."""
+
+    def start_up(self, now_us):
+        """Begin commissioning (clears a latched fault); then call ``start_up_step``."""
+        c = self.config
+        nid = self.node_id
+        s = []
+        if c.reset_node:
+            s.append((_NMT, nmt.CMD_RESET_NODE))
+            s.append((_WAIT_BOOTUP,))
+        else:
+            s.append((_NMT, nmt.CMD_PRE_OPERATIONAL))
+        s.append((_READ_EXPECT, 0x1000, 0, 0xFFFF, 0x0192))  # CiA 402 device profile
+        if c.vendor_id is not None:
+            s.append((_READ_EXPECT, 0x1018, 1, 0xFFFFFFFF, c.vendor_id))
+        s.append((_WRITE, 0x6040, 0, cia402.CW_DISABLE_VOLTAGE, 2))
+        s.append((_WRITE, 0x6060, 0, cia402.MODE_CURRENT, 1))
+        if c.continuous_current_mA:
+            s.append((_WRITE, 0x6410, 1, c.continuous_current_mA, 2))
+        if c.output_current_mA:
+            s.append((_WRITE, 0x6410, 2, c.output_current_mA, 2))
+        if c.required_output_current_mA:
+            # the drive's own output limit must allow the current the controller commands
+            s.append((_READ_AT_LEAST, 0x6410, 2, c.required_output_current_mA))
+        s.append((_WRITE, 0x2030, 0, 0, 2))
+        s.append((_WRITE, 0x1017, 0, c.heartbeat_ms, 2))
+        if c.master_heartbeat_ms > 0:
+            s.append((_WRITE, 0x6007, 0, c.abort_connection_option, 2))
+            s.append((_WRITE, 0x1016, 1, (c.master_node_id << 16) | c.master_heartbeat_timeout_ms, 4))
+        for index, sub, value, size in pdo.mapping_script(nid, c.velocity_index):
+            s.append((_WRITE, index, sub, value, size))
+        s.append((_READ_EXPECT, 0x6061, 0, 0xFF, cia402.MODE_CURRENT & 0xFF))
+        s.append((_ENABLE,))
+        s.append((_NMT, nmt.CMD_START))
+        s.append((_CONFIRM,))
+        s.append((_FINISH,))
+        self._script = s
+        self._step = 0
+        self._step_started = False
+        self._start_t0_us = now_us
+        self.phase = STARTING
+        self.fault = 0
+        self.last_emcy = 0
+        self.error = ERR_NONE
+        self._error_detail = ""
+        self.heartbeat.disarm()
+        return BUSY
+
+    def start_up_step(self, now_us, meas):
+        """Advance commissioning; returns BUSY, DONE or FAILED (see ``error_text``)."""
+        if self.phase == RUNNING:
+            return DONE
+        if self.phase != STARTING:
+            return FAILED
+        self.read(now_us, meas)
+        if ticks_diff(now_us, self._start_t0_us) > self.config.start_up_timeout_us:
+            return self._fail(ERR_TIMEOUT, "start-up took longer than %d us" % self.config.start_up_timeout_us)
+        # several steps may complete in one call (e.g. NMT then the first SDO request)
+        for _ in range(4):
+            r = self._run_step(now_us)
+            if r != DONE:
+                return r
+            if self.phase == RUNNING:
+                return DONE
+        return BUSY
+
+    def _fail(self, err, detail):
+        self.error = err
+        self._error_detail = detail
+        self.phase = START_FAILED
+        return FAILED
+
+    def _next(self):
+        self._step += 1
+        self._step_started = False
+        return DONE
+
+    def _run_step(self, now_us):
+        step = self._script[self._step]
+        kind = step[0]
+        first = not self._step_started
+        if first:
+            self._step_started = True
+            self._step_t0_us = now_us
+        if kind == _NMT:
+            st = nmt.send_command(self.port, self._nmt, step[1], self.node_id)
+            if st < 0:
+                return self._fail(ERR_SEND, "NMT 0x%02X not sent (port status %d)" % (step[1], st))
+            if step[1] == nmt.CMD_RESET_NODE:
+                self._bootups_before = self.heartbeat.bootups
+            return self._next()
+        if kind == _WAIT_BOOTUP:
+            if self.heartbeat.bootups > self._bootups_before:
+                return self._next()
+            if ticks_diff(now_us, self._step_t0_us) > self.config.bootup_timeout_us:
+                return self._fail(ERR_BOOTUP_TIMEOUT, "no boot-up from node %d" % self.node_id)
+            return BUSY
+        if kind == _WRITE:
+            if first:
+                return self._sdo_start(now_us, False, step[1], step[2], step[3], step[4])
+            r = self._sdo_result(now_us)
+            return self._next() if r == DONE else r
+        if kind == _READ_AT_LEAST:
+            if first:
+                return self._sdo_start(now_us, True, step[1], step[2], 0, 0)
+            r = self._sdo_result(now_us)
+            if r != DONE:
+                return r
+            if self.sdo.value < step[3]:
+                return self._fail(
+                    ERR_UNEXPECTED_VALUE,
+                    "0x%04X:%02X is %d, below the %d the controller needs"
+                    % (step[1], step[2], self.sdo.value, step[3]),
+                )
+            return self._next()
+        if kind == _READ_EXPECT:
+            if first:
+                return self._sdo_start(now_us, True, step[1], step[2], 0, 0)
+            r = self._sdo_result(now_us)
+            if r != DONE:
+                return r
+            if (self.sdo.value & step[3]) != step[4]:
+                return self._fail(
+                    ERR_UNEXPECTED_VALUE,
+                    "0x%04X:%02X is 0x%X, expected 0x%X under mask 0x%X"
+                    % (step[1], step[2], self.sdo.value, step[4], step[3]),
+                )
+            return self._next()
+        if kind == _ENABLE:
+            return self._enable_step(now_us, first)
+        if kind == _CONFIRM:
+            return self._confirm_step(now_us, first)
+        # _FINISH
+        self.phase = RUNNING
+        self._running_us = now_us
+        self._op_seen = 0
+        self.fault = 0
+        self.controlword = cia402.CW_ENABLE_OPERATION
+        self._tpdo_armed = False
+        self._last_master_hb_us = now_us
+        if self.config.heartbeat_ms > 0 and self.config.heartbeat_timeout_us > 0:
+            self.heartbeat.arm(now_us)
+        return DONE
+
+    def _sdo_start(self, now_us, upload, index, sub, value, size):
+        if upload:
+            st = self.sdo.upload(now_us, index, sub)
+        else:
+            st = self.sdo.download(now_us, index, sub, value, size)
+        if st < 0:
+            return self._fail(ERR_SEND, "SDO request 0x%04X:%02X not sent (port status %d)" % (index, sub, st))
+        return BUSY
+
+    def _sdo_result(self, now_us):
+        st = self.sdo.poll(now_us)
+        if st == sdo.BUSY:
+            return BUSY
+        if st == sdo.DONE:
+            return DONE
+        return self._fail(ERR_SDO, self.sdo.describe())
+
+    def _enable_step(self, now_us, first):
+        # Alternate: read the statusword, then write the controlword that moves the
+        # drive one step on (fault reset included) until Operation Enabled.
+        if first:
+            self._enable_reading = True
+            self._enable_last_cw = cia402.CW_DISABLE_VOLTAGE
+            return self._sdo_start(now_us, True, 0x6041, 0, 0, 0)
+        r = self._sdo_result(now_us)
+        if r != DONE:
+            return r
+        if self._enable_reading:
+            state = cia402.state_of(self.sdo.value)
+            if state == cia402.OPERATION_ENABLED:
+                self.controlword = cia402.CW_ENABLE_OPERATION
+                return self._next()
+            if ticks_diff(now_us, self._step_t0_us) > self.config.enable_timeout_us:
+                return self._fail(
+                    ERR_ENABLE_TIMEOUT,
+                    "drive stuck in %s (statusword 0x%04X, last EMCY %s)"
+                    % (cia402.state_name(state), self.sdo.value, emcy.fault_name(self.last_emcy)),
+                )
+            cw = cia402.next_controlword(state, self._enable_last_cw)
+            self._enable_last_cw = cw
+            self._enable_reading = False
+            return self._sdo_start(now_us, False, 0x6040, 0, cw, 2)
+        self._enable_reading = True
+        return self._sdo_start(now_us, True, 0x6041, 0, 0, 0)
+
+    def _confirm_step(self, now_us, first):
+        # The SDO answers said Operation Enabled; only a TPDO1 the drive sends after
+        # that, in reply to our SYNC, counts. Meanwhile RPDO1 keeps the enable word
+        # with zero current, as the tick will.
+        if first:
+            self._confirm_count = self.tpdo_count
+            self._confirm_sync_us = now_us
+        elif self.tpdo_count != self._confirm_count:
+            state = cia402.state_of(self._tpdo_sw)
+            if state == cia402.OPERATION_ENABLED:
+                return self._next()
+            if state == cia402.FAULT or state == cia402.FAULT_REACTION_ACTIVE:
+                return self._fail(ERR_ENABLE_TIMEOUT, "TPDO1 says %s (statusword 0x%04X, last EMCY %s)"
+                                  % (cia402.state_name(state), self._tpdo_sw, emcy.fault_name(self.last_emcy)))
+        if ticks_diff(now_us, self._step_t0_us) > self.config.enable_timeout_us:
+            if self.tpdo_count == self._confirm_count:
+                return self._fail(ERR_ENABLE_TIMEOUT, "no TPDO1 from node %d after the NMT start" % self.node_id)
+            return self._fail(ERR_ENABLE_TIMEOUT, "the SDO answer said Operation Enabled but TPDO1 says %s "
+                              "(statusword 0x%04X)" % (cia402.state_name(cia402.state_of(self._tpdo_sw)),
+                                                       self._tpdo_sw))
+        if first or ticks_diff(now_us, self._confirm_sync_us) >= 1000:  # one SYNC per ms at most
+            self._confirm_sync_us = now_us
+            pdo.encode_rpdo1(self._rpdo, cia402.CW_ENABLE_OPERATION, 0)
+            st = self._send_cycle(now_us)
+            if st < 0:
+                return self._fail(ERR_SEND, "RPDO1/SYNC not sent (port status %d)" % st)
+        return BUSY
+
+    def reset_fault(self):
+        """Forget a latched fault; the drive stays safe until ``start_up`` again."""
+        self.fault = 0
+        if self.phase == FAULTED:
+            self.phase = OFF
+
+    def error_text(self):
+        """Why commissioning failed (or the latched fault), for logs and the CLI."""
+        if self.phase == FAULTED or (self.fault and self.phase != START_FAILED):
+            return "fault %s (0x%X)" % (emcy.fault_name(self.fault), self.fault)
+        if self.error == ERR_NONE:
+            return "ok"
+        return "%s: %s" % (_ERR_NAMES[self.error], self._error_detail)
+
+
+def commission(client, clock, meas, poll=None):
+    """Blocking start-up for commissioning scripts and tests (never in the loop).
+
+    ``clock.ticks_us()`` gives time; ``poll(now_us)`` is called between steps (sleep,
+    pump an emulator, ...). Returns DONE or FAILED.
+    """
+    client.start_up(clock.ticks_us())
+    while True:
+        now = clock.ticks_us()
+        r = client.start_up_step(now, meas)
+        if r != BUSY:
+            return r
+        if poll is not None:
+            poll(now)
