@@ -105,7 +105,9 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
     write_lab_toml(lab_path, {
         "can": {"interface": "slcan", "channel": adapter.path, "bitrate": 1000000, "node_id": 1},
         "brake": {"port": brake.path, "baudrate": 115200},
-        "drive": {"master_heartbeat_ms": 10, "master_heartbeat_timeout_ms": 50},
+        # the emulated drive was set up (EPOS Studio) for its own encoder: pre-flight checks it
+        "drive": {"master_heartbeat_ms": 10, "master_heartbeat_timeout_ms": 50,
+                  "encoder_pulses": drive_emu.cfg.encoder_lines},
         "control": kw,
         # this shared machine is no real-time host: a 20 ms stall is an overrun here
         "run": {"duration_s": sc.duration_s, "display_hz": 0.0, "overrun_ms": 20.0},

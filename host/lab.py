@@ -55,14 +55,20 @@ def read_drive_setup(client, clock, meas, poll=None):
     """Blocking SDO reads of the motor and sensor setup (before commissioning; never in
     the loop): {field: value}, or raises RuntimeError naming the object that failed."""
     out = {}
+    t0 = clock.ticks_us()
     for field, index, sub, _ in SETUP_FIELDS:
-        st = sdo.BUSY if client.sdo.upload(clock.ticks_us(), index, sub) == 0 else sdo.SEND_FAILED
-        while st == sdo.BUSY:
-            now = clock.ticks_us()
-            client.read(now, meas)  # the SDO answer arrives through the client's port
-            st = client.sdo.poll(now)
-            if st == sdo.BUSY and poll is not None:
-                poll(now)
+        while True:
+            st = sdo.BUSY if client.sdo.upload(clock.ticks_us(), index, sub) == 0 else sdo.SEND_FAILED
+            while st == sdo.BUSY:
+                now = clock.ticks_us()
+                client.read(now, meas)  # the SDO answer arrives through the client's port
+                st = client.sdo.poll(now)
+                if st == sdo.BUSY and poll is not None:
+                    poll(now)
+            # a drive still booting (or an adapter still opening) does not answer yet:
+            # ask again within the boot-up bound; an abort is an answer and final
+            if st != sdo.TIMEOUT or ticks_diff(clock.ticks_us(), t0) > client.config.bootup_timeout_us:
+                break
         if st != sdo.DONE:
             raise RuntimeError("reading 0x%04X:%02X: %s" % (index, sub, client.sdo.describe()))
         out[field] = client.sdo.value
