@@ -289,3 +289,16 @@ def test_velocity_is_scaled_with_the_pulse_number_the_drive_was_given(setup, sca
     emu.advance(0.05)
     true_rpm = 20.0 * 2.4 * 60 / (2 * 3.141592653589793)
     assert emu._read_velocity() == pytest.approx(true_rpm * scale, rel=0.01)
+
+
+def test_a_refused_start_up_names_the_object_the_value_and_what_was_written():
+    r = Rig(client_config=Epos2Config(continuous_current_mA=4000, output_current_mA=25001))
+    try:
+        assert r.commission() == FAILED
+        text = r.client.error_text()
+        assert "0x6410:02 = 25001" in text and "VALUE_TOO_HIGH" in text
+        assert "written before it: 0x6040:00 0x6060:00 0x6410:01" in text
+        r.tick(800)  # a client that failed start-up sends only the disable word and 0 mA
+        assert r.emu.state != cia402.OPERATION_ENABLED and r.emu.setpoint_mA == 0
+    finally:
+        r.close()

@@ -103,6 +103,7 @@ class SdoClient:
         self.size = 0
         self.abort_code = 0
         self.port_status = 0
+        self.written = 0
         self._upload = False
         self._started_us = 0
 
@@ -136,6 +137,7 @@ class SdoClient:
             return -3
         self._upload = False
         self.size = size
+        self.written = value  # for describe(): a refusal names the value too
         # expedited, size indicated, n = 4 - size unused bytes
         command = 0x23 | ((4 - size) << 2)
         return self._begin(now_us, command, index, subindex, value & ((1 << (8 * size)) - 1), size)
@@ -199,10 +201,11 @@ class SdoClient:
 
     def describe(self):
         """Readable outcome of the last transfer (commissioning logs)."""
-        s = "SDO %s 0x%04X:%02X %s" % (
+        s = "SDO %s 0x%04X:%02X%s %s" % (
             "upload" if self._upload else "download",
             self.index,
             self.subindex,
+            "" if self._upload else " = %d" % self.written,
             state_name(self.state),
         )
         if self.state == ABORTED or self.state == TIMEOUT:

@@ -109,8 +109,15 @@ class StartUpMixin:
         return BUSY
 
     def _fail(self, err, detail):
+        # what the drive accepted before the failure, so nothing half-written goes
+        # unreported (the drive itself is left disabled: 0x6040 = 0 came first, and
+        # every later write() of a client that is not running sends the disable word)
+        written = []
+        for step in self._script[:self._step]:
+            if step[0] == _WRITE:
+                written.append("0x%04X:%02X" % (step[1], step[2]))
         self.error = err
-        self._error_detail = detail
+        self._error_detail = "%s; written before it: %s" % (detail, " ".join(written) if written else "nothing")
         self.phase = START_FAILED
         return FAILED
 
