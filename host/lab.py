@@ -75,20 +75,21 @@ def read_drive_setup(client, clock, meas, poll=None):
     return out
 
 
-def setup_mismatches(values, drive_cfg):
+def setup_mismatches(values, drive_cfg, command_mA=0):
     """Every (field, drive value, expected) where the drive is not set up as the lab file
-    says. A current of 0 in the lab file means "leave the drive's"; a non-zero one is
-    written at commissioning, so the drive's value only has to admit it."""
+    says. A current of 0 in the lab file means "leave the drive's": then the drive's
+    output limit must admit the controller's command ``command_mA`` (else the torque
+    would be clipped); a non-zero one is written at commissioning."""
     out = []
     for field, index, sub, what in SETUP_FIELDS:
         expected = drive_cfg[field]
         got = values[field]
-        if field.endswith("_mA"):
-            if expected == 0:
-                continue
-            if field == "output_current_mA" and expected > 25000 or field == "continuous_current_mA" and expected > 10000:
-                out.append((field, got, expected))
+        if field == "output_current_mA":
+            if expected == 0 and got < command_mA:
+                out.append((field, got, ">= %d (the controller's current)" % command_mA))
             continue
+        if field == "continuous_current_mA":
+            continue  # written at commissioning when set; the drive's own limits bound it
         if got != expected:
             out.append((field, got, expected))
     return out
@@ -187,8 +188,8 @@ class LabSession:
             values = None
             report.append(("drive motor and sensor setup", False, str(e)))
         if values is not None:
-            bad = setup_mismatches(values, d)
-            detail = "; ".join("%s: drive %d, expected %d" % m for m in bad) if bad else ", ".join(
+            bad = setup_mismatches(values, d, abs(self.lab.control.current_mA))
+            detail = "; ".join("%s: drive %s, expected %s" % m for m in bad) if bad else ", ".join(
                 "%s %d" % (f, values[f]) for f, *_ in SETUP_FIELDS)
             if bad:
                 detail += " (set the drive up with EPOS Studio or `robbit epos2 write-motor`, or fix [drive])"

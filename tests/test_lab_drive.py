@@ -115,3 +115,18 @@ def test_run_refuses_to_arm_an_unsupervised_drive_unless_overridden_loudly(tmp_p
     with open(tmp_path / "b" / "events.jsonl") as f:
         events = [json.loads(line) for line in f]
     assert any(e.get("event") == "unsupervised_override" or "unsupervised_override" in json.dumps(e) for e in events)
+
+
+def test_setup_mismatches_name_field_drive_value_and_expectation():
+    from host.lab import setup_mismatches
+
+    d = LabConfig({}).drive
+    good = {"motor_type": 10, "pole_pairs": 7, "encoder_pulses": 500, "sensor_type": 1,
+            "continuous_current_mA": 4000, "output_current_mA": 8000}
+    assert setup_mismatches(good, d, 1248) == []
+    bad = dict(good, motor_type=1, sensor_type=3, output_current_mA=1000)
+    assert setup_mismatches(bad, d, 1248) == [("motor_type", 1, 10), ("sensor_type", 3, 1),
+                                              ("output_current_mA", 1000, ">= 1248 (the controller's current)")]
+    # a current the lab file sets is written at commissioning: the drive's present value does not matter
+    assert setup_mismatches(bad, dict(d, output_current_mA=3000), 1248) == [("motor_type", 1, 10),
+                                                                            ("sensor_type", 3, 1)]
