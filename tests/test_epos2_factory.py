@@ -164,6 +164,9 @@ def test_cli_names_a_bad_lab_file(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "can.node_id" in err and "\n" == err[-1] and err.count("\n") == 1
     assert _cli("info", "--config", str(tmp_path)) == 2  # a directory
+    assert "cannot be read" in capsys.readouterr().err
+    assert _cli("info", "--eds", str(tmp_path / "none.eds")) == 2
+    assert "--eds" in capsys.readouterr().err
 
 
 def test_client_commissions_a_factory_drive_and_silences_its_spare_pdos():

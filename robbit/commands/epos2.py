@@ -262,6 +262,8 @@ def settings(args):
     for key in DEFAULTS:
         if hasattr(args, key):
             out[key] = getattr(args, key)
+    if out["eds"] is not None and not os.path.isfile(out["eds"]):
+        raise DriveError("--eds %s is not a file (leave it out for firmware/epos2/epos2.eds)" % out["eds"])
     return out
 
 

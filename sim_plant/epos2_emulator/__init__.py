@@ -1,12 +1,15 @@
 """Emulated Maxon EPOS2 on CANopen, in lock-step with virtual time.
 
-A canopen ``LocalNode`` built from ``firmware/epos2/epos2.eds`` serves SDO; around it
-this module adds what the library does not do and the real drive does: NMT states
-(SDO silent in STOPPED, PDOs only in OPERATIONAL), boot-up and heartbeat production,
-heartbeat consumption (0x1016), the refusals of the real drive (abort codes), the
-CiA 402 state machine with EPOS2 statusword values, RPDO application, TPDOs on SYNC
-(transmission type 1..240) or on change (254/255), EMCY and FAULT, Current Mode with
-a first-order current loop, encoder quantisation and EPOS2-like velocity averaging.
+A canopen ``LocalNode`` serves SDO from the EPOS2 70/10's own factory dictionary
+(``factory.py``, from the drive's reference, not our client's EDS), started "factory"
+or "studio" (set up with EPOS Studio). Around it this package adds what the library
+does not do and the real drive does: NMT states (SDO silent in STOPPED, PDOs only in
+OPERATIONAL), boot-up and heartbeat production, heartbeat consumption (0x1016) with
+the 0x6007 reaction, bus arbitration among frames sent at the same instant (lowest
+COB-ID first), the refusals of the real drive (abort codes), the CiA 402 state machine
+with EPOS2 statusword values, RPDO application, TPDOs on SYNC (transmission type
+1..240) or on change (254/255), EMCY and FAULT, Current Mode with a first-order current
+loop, encoder quantisation and EPOS2-like velocity averaging (scaled by 0x2210:01).
 
 No threads: frames go in with ``notify(can_id, data, t_s)`` (time advances first),
 ``advance(t_s)`` moves virtual time, ``take_frames()`` returns what the drive sent as
