@@ -305,3 +305,43 @@ def test_a_refused_start_up_names_the_object_the_value_and_what_was_written():
         assert r.emu.state != cia402.OPERATION_ENABLED and r.emu.setpoint_mA == 0
     finally:
         r.close()
+
+
+def _client_objects():
+    """(index, sub, written) of every object our side reads or writes on the drive."""
+    from firmware.epos2 import pdo as pdo_mod
+    from firmware.epos2 import startup
+    from firmware.epos2.client import Epos2Client
+    from firmware.ports import NullCanPort
+    from host.lab import SETUP_FIELDS
+
+    client = Epos2Client(NullCanPort(), Epos2Config(master_heartbeat_ms=10, continuous_current_mA=1000,
+                                                    output_current_mA=2000, required_output_current_mA=1))
+    client.start_up(0)
+    out = set()
+    for step in client._script:
+        if step[0] in (startup._WRITE, startup._READ_EXPECT, startup._READ_AT_LEAST):
+            out.add((step[1], step[2], step[0] == startup._WRITE))
+    out |= {(0x6041, 0, False), (0x6040, 0, True)}  # the enable sequence
+    out |= {(i, s, True) for i, s, _, _ in pdo_mod.mapping_script(1)}
+    out |= {(i, s, False) for _, i, s, _ in SETUP_FIELDS}
+    out |= {(i, s or 0, False) for _, i, s in cmd.INFO}
+    out |= {(i, s, True) for _, i, s, *_ in cmd.MOTOR_FIELDS}
+    return out
+
+
+def test_every_object_we_use_is_in_the_drives_dictionary_with_our_type():
+    """The defect class of 0x1009/0x100A: our side must use only objects the EPOS2 has,
+    with the type and access the drive gives them (our EDS against the drive's)."""
+    from sim_plant.epos2_emulator import factory
+
+    drive_od = factory.build_dictionary(1)
+    our_od = canopen.import_od(EDS_PATH, 1)
+    for index, sub, written in sorted(_client_objects()):
+        assert index in drive_od, "0x%04X is not an EPOS2 object" % index
+        obj = drive_od[index] if sub == 0 and not hasattr(drive_od[index], "subindices") else drive_od[index][sub]
+        ours = our_od[index] if sub == 0 and not hasattr(our_od[index], "subindices") else our_od[index][sub]
+        assert ours.data_type == obj.data_type, "0x%04X:%02X type" % (index, sub)
+        if written:
+            assert obj.writable, "0x%04X:%02X is not writable on the drive" % (index, sub)
+    assert 0x1009 not in our_od and 0x100A not in our_od
