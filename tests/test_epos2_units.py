@@ -212,6 +212,12 @@ def test_config_rejects_bad_values_by_name():
         Epos2Config(current_limit_mA=40000)
     with pytest.raises(ValueError, match="velocity_index"):
         Epos2Config(velocity_index=0x6064)
+    with pytest.raises(ValueError, match="exceed one heartbeat period"):
+        Epos2Config(heartbeat_ms=10, heartbeat_timeout_us=10000)
+    with pytest.raises(ValueError, match="must exceed master_heartbeat_ms"):
+        Epos2Config(master_heartbeat_ms=20, master_heartbeat_timeout_ms=20)
+    with pytest.raises(ValueError, match="0x6007"):
+        Epos2Config(abort_connection_option=0)
 
 
 def test_port_errors_are_statuses_and_a_lost_link_is_a_fault():

@@ -101,6 +101,12 @@ class Epos2Config:
             raise ValueError("gear and kt_Nm_per_A must be positive")
         if velocity_index not in (pdo.VELOCITY_ACTUAL, pdo.VELOCITY_AVERAGED):
             raise ValueError("velocity_index must be 0x606C or 0x2028")
+        if heartbeat_ms > 0 and 0 < heartbeat_timeout_us <= heartbeat_ms * 1000:
+            raise ValueError("heartbeat_timeout_us (%d) must exceed one heartbeat period (%d ms)"
+                             % (heartbeat_timeout_us, heartbeat_ms))
+        if master_heartbeat_ms > 0 and master_heartbeat_timeout_ms <= master_heartbeat_ms:
+            raise ValueError("master_heartbeat_timeout_ms (%d) must exceed master_heartbeat_ms (%d)"
+                             % (master_heartbeat_timeout_ms, master_heartbeat_ms))
         if abort_connection_option not in (1, 2, 3):
             raise ValueError("abort_connection_option (0x6007) must be 1 fault, 2 disable voltage or 3 quick stop")
         self.node_id = node_id
