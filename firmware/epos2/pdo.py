@@ -8,7 +8,9 @@ RPDO1 is asynchronous (255): the drive applies it when it arrives. On the bus th
 synchronous RPDO1 would be applied one SYNC late; asynchronous, every setpoint applies
 within the period it was sent in, whichever frame goes first. Both TPDOs answer every
 SYNC (type 1, the synchronous type REFERENCE.md documents for the EPOS2; type 2 is not
-confirmed for it): four frames per millisecond, about 35 % of a 1 Mbit/s bus.
+confirmed for it): with the heartbeats 4.2 frames per millisecond, 33 % of a 1 Mbit/s
+bus before bit stuffing (measured in the lock-step HIL's can.log; 28 % with TPDO2 on
+every second SYNC).
 (0x6041+0x606C+0x6064 would be 10 bytes, more than one CAN frame, hence the split.)
 The factory drive also has RPDO2-4 and TPDO2-4 valid (TPDO3/4 asynchronous: they would
 send on every position/velocity change); the script disables the ones we do not use.
