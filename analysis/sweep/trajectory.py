@@ -1,8 +1,8 @@
 """One robot's CoM path under the sweep's ideal controller (for Fig. 3).
 
-The controller is the one of simulate_batch, step for step (torque T while
-charging; ideal brake at the impulse limit; torque back after pause_s or at
-the first touchdown), driven through the stepping Plant so the path is
+The controller is the one of simulate_batch, step for step (flywheel torque T
+while charging; ideal brake at the impulse limit, released the step after the
+lock; torque back after pause_s or at the first touchdown), driven through the stepping Plant so the path is
 recorded; the final x equals simulate_batch's x_final_m.
 """
 import numpy as np
@@ -63,6 +63,8 @@ def simulate_trajectory(T_Nm, dzeta_lim_Nms, options, decimate=10):
                 tau = T
         else:
             count += 1
+            if pl.brake_locked:
+                pl.set_block(False)   # momentum exchange over: brake out (issue 12)
             if in_flight:
                 flew = True
             resume = (not in_flight) if (touchdown and flew) else count >= pause_steps

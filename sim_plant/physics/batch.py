@@ -1,11 +1,16 @@
 """Parallel sweeps of the paper's ideal controller on N independent robots.
 
 Each robot starts at rest in the stable equilibrium and runs the same
-kernel.step as Plant. Controller per robot: torque T while charging; when
-the impulse I_S I_R/(I_S+I_R) * w_rel reaches dzeta_lim the brake engages at
-once (no pin wait) and the torque is zero; the brake is released and the
-torque resumes after pause_s ('pause') or at the first touchdown after a
-flight ('touchdown'; falls back to pause_s when no flight followed).
+kernel.step as Plant. Controller per robot: flywheel torque T while charging;
+when the impulse I_S I_R/(I_S+I_R) * w_rel reaches dzeta_lim the brake engages
+at once (no pin wait) and the torque is zero. The brake is released as soon as
+the momentum exchange is over (the step after the lock: the relative speed has
+collapsed), as the robot's firmware does and as the paper describes (the brake
+is disengaged in flight): a brake held into the touchdown would make the impact
+see I_S + I_R and hand the flywheel a dt-dependent share of it (issue 12).
+The torque resumes separately, after pause_s ('pause') or at the first
+touchdown after a flight ('touchdown'; falls back to pause_s when no flight
+followed).
 """
 import math
 
@@ -56,6 +61,10 @@ def _batch(T, dz_lim, p, tab, s0, nsteps, pause_steps, resume_mode, min_flight_s
                     tau = T[r]
             else:
                 count += 1
+                if s[K.S_LOCKED] != 0.0:
+                    # the lock step is over: the relative speed has collapsed
+                    s[K.S_BLOCK] = 0.0
+                    s[K.S_LOCKED] = 0.0
                 if in_flight:
                     flew = True
                 if resume_mode == 1 and flew:
