@@ -4,6 +4,12 @@ Every field is validated once, here; an out-of-range or wrong-typed value raises
 ``ConfigError`` naming the field, its unit and the allowed range. The control tick
 then works only on the integer device-unit values computed here (``derive``), so that
 CPython and MicroPython take identical decisions.
+
+Torque convention: the lab configuration and the drive speak MOTOR torque (at the
+motor shaft, current = torque / k_t; the paper's experiment T = 0.16 Nm is motor
+torque); the flywheel gets gear_ratio times it (0.384 Nm), which is the torque the
+paper's model and our analysis speak. ``flywheel_torque_Nm`` below is the one
+conversion between the two.
 """
 
 import math
@@ -14,14 +20,15 @@ _SMALL_INT_SAFE = const(1 << 29)  # products in the tick stay below this (MicroP
 
 # name, unit, kind ('f' float, 'i' int), minimum, maximum, default, meaning
 FIELDS = (
-    ("torque_Nm", "Nm", "f", 0.0, 1.0, 0.16, "set torque T at the flywheel while charging"),
+    ("motor_torque_Nm", "Nm", "f", 0.0, 1.0, 0.16,
+     "set torque T at the motor shaft while charging (the flywheel gets gear_ratio x T)"),
     ("impulse_limit_Nms", "Nms", "f", 0.001, 0.2, 0.059, "impulse limit dzeta_lim that triggers the brake"),
     ("gear_ratio", "", "f", 0.1, 100.0, 2.4, "motor turns per flywheel turn"),
     ("inertia_body_kgm2", "kg m^2", "f", 1e-5, 1.0, 3e-3, "I_S, main body about its CoM"),
     ("inertia_flywheel_kgm2", "kg m^2", "f", 1e-5, 1.0, 1.5e-3, "I_R, flywheel about its axis"),
     ("torque_constant_Nm_per_A", "Nm/A", "f", 1e-3, 10.0, 0.0534, "motor torque constant k_t"),
-    ("torque_limit_Nm", "Nm", "f", 0.0, 5.0, 0.4, "largest torque at the flywheel ever commanded"),
-    ("current_limit_mA", "mA", "i", 0, 30000, 4000, "largest motor current ever commanded"),
+    ("motor_torque_limit_Nm", "Nm", "f", 0.0, 2.0, 0.32, "largest motor torque ever commanded"),
+    ("current_limit_mA", "mA", "i", 0, 30000, 6000, "largest motor current ever commanded"),
     ("overspeed_rpm", "rpm", "i", 1, 10000, 3000, "motor speed relative to the body that is a fault"),
     ("speed_bound_rpm", "rpm", "i", 1, 10000, 6000, "motor speed beyond which a reading is not physical"),
     ("flight_pause_ms", "ms", "f", 0.0, 10000.0, 100.0, "torque-free time after each brake command"),
@@ -94,9 +101,21 @@ def check_value(name, value):
     return value
 
 
-def torque_to_current_mA(torque_Nm, gear_ratio, torque_constant_Nm_per_A):
-    """Motor current in mA for a torque at the flywheel: I = T / (gear * k_t)."""
-    return round_half_up(torque_Nm / (gear_ratio * torque_constant_Nm_per_A) * 1000.0)
+def flywheel_torque_Nm(motor_torque_Nm, gear_ratio):
+    """Torque at the flywheel (N m) for a motor torque (N m): the gear multiplies it.
+
+    The one motor -> flywheel conversion of the project (see the module docstring)."""
+    return motor_torque_Nm * gear_ratio
+
+
+def motor_torque_Nm(flywheel_torque_Nm_, gear_ratio):
+    """Motor torque (N m) that puts flywheel_torque_Nm_ (N m) on the flywheel."""
+    return flywheel_torque_Nm_ / gear_ratio
+
+
+def motor_torque_to_current_mA(motor_torque_Nm_, torque_constant_Nm_per_A):
+    """Motor current in mA for a motor torque: I = T_motor / k_t."""
+    return round_half_up(motor_torque_Nm_ / torque_constant_Nm_per_A * 1000.0)
 
 
 def impulse_per_rpm_Nms(inertia_body_kgm2, inertia_flywheel_kgm2, gear_ratio):
@@ -111,7 +130,8 @@ def impulse_per_rpm_Nms(inertia_body_kgm2, inertia_flywheel_kgm2, gear_ratio):
 
 class ControllerConfig:
     """Validated controller configuration. Keyword arguments override the defaults of
-    FIELDS (Table I of the paper, T = 0.16 Nm, dzeta_lim = 0.059 Nms)."""
+    FIELDS (Table I of the paper; the experiment's T = 0.16 Nm motor torque,
+    dzeta_lim = 0.059 Nms)."""
 
     def __init__(self, **values):
         for row in FIELDS:
@@ -124,15 +144,16 @@ class ControllerConfig:
     def _check_together(self):
         if self.motor_direction == 0:
             raise ConfigError("motor_direction must be +1 or -1, got 0")
-        if self.torque_Nm > self.torque_limit_Nm:
+        if self.motor_torque_Nm > self.motor_torque_limit_Nm:
             raise ConfigError(
-                "torque_Nm = %s Nm exceeds torque_limit_Nm = %s Nm" % (self.torque_Nm, self.torque_limit_Nm)
+                "motor_torque_Nm = %s Nm exceeds motor_torque_limit_Nm = %s Nm"
+                % (self.motor_torque_Nm, self.motor_torque_limit_Nm)
             )
-        need_mA = torque_to_current_mA(self.torque_Nm, self.gear_ratio, self.torque_constant_Nm_per_A)
+        need_mA = motor_torque_to_current_mA(self.motor_torque_Nm, self.torque_constant_Nm_per_A)
         if need_mA > self.current_limit_mA:
             raise ConfigError(
-                "torque_Nm = %s Nm needs %d mA, above current_limit_mA = %d mA"
-                % (self.torque_Nm, need_mA, self.current_limit_mA)
+                "motor_torque_Nm = %s Nm needs %d mA, above current_limit_mA = %d mA"
+                % (self.motor_torque_Nm, need_mA, self.current_limit_mA)
             )
         if self.overspeed_rpm >= self.speed_bound_rpm:
             raise ConfigError(
@@ -154,9 +175,10 @@ class ControllerConfig:
 
     def derive(self):
         """Compute the device-unit integers that the control tick uses."""
-        self.torque_uNm = round_half_up(self.torque_Nm * 1e6) * self.motor_direction
+        self.flywheel_torque_Nm = flywheel_torque_Nm(self.motor_torque_Nm, self.gear_ratio)
+        self.motor_torque_uNm = round_half_up(self.motor_torque_Nm * 1e6) * self.motor_direction
         self.current_mA = (
-            torque_to_current_mA(self.torque_Nm, self.gear_ratio, self.torque_constant_Nm_per_A)
+            motor_torque_to_current_mA(self.motor_torque_Nm, self.torque_constant_Nm_per_A)
             * self.motor_direction
         )
         per_rpm_uNms = impulse_per_rpm_Nms(
@@ -174,11 +196,11 @@ class ControllerConfig:
         self.brake_latency_us = round_half_up(self.brake_latency_ms * 1000.0)
         # the largest speed rise the torque can give over the latency (body free, the
         # least inertia): the compensation never predicts more than this
-        accel_rad_s2 = self.torque_Nm * (1.0 / self.inertia_flywheel_kgm2 + 1.0 / self.inertia_body_kgm2)
+        accel_rad_s2 = self.flywheel_torque_Nm * (1.0 / self.inertia_flywheel_kgm2 + 1.0 / self.inertia_body_kgm2)
         self.latency_max_rise_rpm = round_half_up(
             accel_rad_s2 * self.brake_latency_ms * 1e-3 * self.gear_ratio * 60.0 / (2.0 * math.pi))
         self.stall_check_us = round_half_up(self.stall_check_ms * 1000.0)
-        rise_rad_s = self.torque_Nm / self.inertia_flywheel_kgm2 * self.stall_check_ms * 1e-3
+        rise_rad_s = self.flywheel_torque_Nm / self.inertia_flywheel_kgm2 * self.stall_check_ms * 1e-3
         self.stall_min_rise_rpm = round_half_up(
             _STALL_FRACTION * rise_rad_s * self.gear_ratio * 60.0 / (2.0 * math.pi))
 

@@ -43,7 +43,7 @@ class TickRecord:
         self.state = IDLE
         self.velocity_rpm = 0
         self.statusword = 0
-        self.torque_uNm = 0  # at the flywheel, signed
+        self.motor_torque_uNm = 0  # at the motor shaft, signed
         self.current_mA = 0  # motor current setpoint, signed
         self.brake = 0  # 1 while the brake is commanded
         self.impulse_uNms = 0  # impulse that braking now would transfer
@@ -181,15 +181,15 @@ class HopController:
         out.state = state
         out.fault = self.fault_code
         if state == CHARGE:
-            out.torque_uNm = cfg.torque_uNm
+            out.motor_torque_uNm = cfg.motor_torque_uNm
             out.current_mA = cfg.current_mA
             out.brake = 0
         elif state == BRAKE:
-            out.torque_uNm = 0
+            out.motor_torque_uNm = 0
             out.current_mA = 0
             out.brake = 1
         else:
-            out.torque_uNm = 0
+            out.motor_torque_uNm = 0
             out.current_mA = 0
             out.brake = 0
         self._cmd_prev_mA = self._cmd_mA
@@ -269,7 +269,7 @@ class HopController:
 
     def _safe_outputs(self):
         out = self.out
-        out.torque_uNm = 0
+        out.motor_torque_uNm = 0
         out.current_mA = 0
         out.brake = 0
         out.state = self.state

@@ -1,6 +1,7 @@
 """Fig. 12 analogue: the HIL robot over the experiment's control range.
 
-Each control of a grid over T in [0.1, 0.3] Nm and dzeta_lim in [0.04, 0.07] Nms is
+Each control of a grid over the experiment's motor torque T in [0.1, 0.3] Nm (0.24-0.72
+Nm at the flywheel through the 2.4 gear) and dzeta_lim in [0.04, 0.07] Nms is
 one lock-step HIL run of 6 s from rest (the paper's experiments), through the whole
 protocol stack; its converged speed against its impulse per travelled distance is
 plotted beside the cube of eq. 21 and, when a full-model sweep is given, the cube
@@ -17,7 +18,7 @@ import numpy as np
 
 from host.recording import write_json_atomic
 
-T_RANGE_NM = (0.1, 0.3)
+MOTOR_TORQUE_RANGE_NM = (0.1, 0.3)  # Table I, at the motor shaft
 DZETA_RANGE_NMS = (0.04, 0.07)
 
 
@@ -26,9 +27,9 @@ def _one(args):
     from hil.lockstep import run_lockstep
     from hil.scenario import Scenario
 
-    folder, s = run_lockstep(Scenario(torque_Nm=float(T), impulse_limit_Nms=float(D), duration_s=duration_s),
+    folder, s = run_lockstep(Scenario(motor_torque_Nm=float(T), impulse_limit_Nms=float(D), duration_s=duration_s),
                              out_root=out_root, progress=False, plots=False)
-    return {"torque_Nm": float(T), "impulse_limit_Nms": float(D), "folder": folder,
+    return {"motor_torque_Nm": float(T), "impulse_limit_Nms": float(D), "folder": folder,
             "mean_speed_m_per_s": s["mean_speed_m_per_s"], "impulse_per_distance_Ns": s["impulse_per_distance_Ns"],
             "hops": s["hops"], "gait_period_s": s["gait_period_s"], "faults": [f["fault"] for f in s["faults"]]}
 
@@ -39,7 +40,7 @@ def hil_grid(out_dir, n=4, duration_s=6.0, workers=2, progress=True):
         raise ValueError("fig12 grid must be 1..20 controls per axis, got %r" % (n,))
     os.makedirs(out_dir, exist_ok=True)
     runs_dir = os.path.join(out_dir, "hil_runs")
-    jobs = [(T, D, duration_s, runs_dir) for T in np.linspace(*T_RANGE_NM, n) for D in np.linspace(*DZETA_RANGE_NMS, n)]
+    jobs = [(T, D, duration_s, runs_dir) for T in np.linspace(*MOTOR_TORQUE_RANGE_NM, n) for D in np.linspace(*DZETA_RANGE_NMS, n)]
     results = []
     ctx = multiprocessing.get_context("spawn")
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
@@ -59,7 +60,7 @@ def plot_fig12(results, out_dir, epsilon_fit=None):
 
     return plot_speed_vs_impulse(
         results, os.path.join(out_dir, "fig12_hil_speed_vs_impulse.png"), epsilon_fit,
-        "HIL robot, %d controls, T in [0.1, 0.3] Nm, dzeta_lim in [0.04, 0.07] Nms" % len(results))
+        "HIL robot, %d controls, motor torque in [0.1, 0.3] Nm, dzeta_lim in [0.04, 0.07] Nms" % len(results))
 
 
 def load_epsilon_fit(sweep_dir):

@@ -39,7 +39,7 @@ from hil.lockstep_bus import lockstep_pair
 from hil.log_writer import make_log_writer
 from host.recording import RunRecorder, close_all, new_run_folder, write_json_atomic
 from hil.scenario import Scenario, make_shape
-from hil.summary import summarize
+from hil.summary import hop_count, summarize
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort
 from sim_plant.brake_emulator import BrakeEmulator, EmulatorBytePort, ServoParams
@@ -110,7 +110,7 @@ class _Unwrapped:
 
 
 def controller_config(sc):
-    kw = dict(torque_Nm=sc.torque_Nm, impulse_limit_Nms=sc.impulse_limit_Nms, brake_latency_ms=sc.brake_latency_ms)
+    kw = dict(motor_torque_Nm=sc.motor_torque_Nm, impulse_limit_Nms=sc.impulse_limit_Nms, brake_latency_ms=sc.brake_latency_ms)
     kw.update(sc.controller)
     return kw
 
@@ -453,9 +453,11 @@ class LockstepRig:
             self.fault_report.append(row)
         eng = [(e.t_s - self.t0_us * 1e-6, e.ideal_impulse_Nms, e.rel_speed_before_rad_s)
                for e in self.plant.engagement_details if e.t_s >= self.t0_us * 1e-6]
-        summary = summarize(self.samples_t, self.samples_x, eng, sc.impulse_limit_Nms, self.faults, extra={
-            "torque_Nm": sc.torque_Nm, "shape": sc.shape, "runtime": sc.runtime, "clock": sc.clock,
-            "brake_board": sc.brake_board,
+        hops = hop_count([e for e in self.plant.engagement_details if e.t_s >= self.t0_us * 1e-6],
+                         self.plant.flew_since_engagement)
+        summary = summarize(self.samples_t, self.samples_x, eng, sc.impulse_limit_Nms, self.faults, hops=hops, extra={
+            "motor_torque_Nm": sc.motor_torque_Nm, "flywheel_torque_Nm": self.cfg.flywheel_torque_Nm,
+            "shape": sc.shape, "runtime": sc.runtime, "clock": sc.clock, "brake_board": sc.brake_board,
             "seed": sc.seed, "brake_commands": self.controller.hops,
             "brake_latency_compensation_ms": sc.brake_latency_ms,
             "can_frames": self.tap.frames,

@@ -86,7 +86,7 @@ def plot_run(folder, cycles_to_fold=10):
 
     run = {"mean_speed_m_per_s": summary.get("mean_speed_m_per_s") or 0.0,
            "impulse_per_distance_Ns": summary.get("impulse_per_distance_Ns"),
-           "torque_Nm": summary.get("torque_Nm")}
+           "motor_torque_Nm": summary.get("motor_torque_Nm")}
     paths.append(plot_speed_vs_impulse([run], os.path.join(folder, "speed_vs_impulse.png"), None,
                                        "This run beside the cube of eq. 21 (Fig. 12 analogue)"))
     return paths
@@ -94,7 +94,7 @@ def plot_run(folder, cycles_to_fold=10):
 
 def plot_speed_vs_impulse(results, path, epsilon_fit=None, title=""):
     """The Fig. 12 analogue, for one run or a grid of runs: converged speed [m/s] against
-    impulse per travelled distance [Ns], coloured by torque, beside the cube of eq. 21
+    impulse per travelled distance [Ns], coloured by motor torque, beside the cube of eq. 21
     (eps = 0, the paper's 0.87, and the fitted eps when given). Writes ``path``; returns it."""
     plt = _plt()
 
@@ -103,12 +103,12 @@ def plot_speed_vs_impulse(results, path, epsilon_fit=None, title=""):
     u = np.array([r["mean_speed_m_per_s"] for r in results], dtype=float)
     y = np.array([r["impulse_per_distance_Ns"] if r.get("impulse_per_distance_Ns") is not None else np.nan
                   for r in results], dtype=float)
-    T = np.array([r.get("torque_Nm") or np.nan for r in results], dtype=float)
+    T = np.array([r.get("motor_torque_Nm") or np.nan for r in results], dtype=float)
     good = np.isfinite(y) & (u > 0) & (y > 0)
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     if len(results) > 1:
         sc = ax.scatter(y[good], u[good], c=T[good], cmap="viridis", edgecolors="k", s=40, label="HIL runs")
-        fig.colorbar(sc, ax=ax, label="torque T [Nm]")
+        fig.colorbar(sc, ax=ax, label="motor torque T [Nm]")
     else:
         ax.plot(y[good], u[good], "ro", ms=8, label="this run")
     top = max(1.0, float(u[good].max()) * 1.3) if good.any() else 1.0

@@ -20,7 +20,7 @@ from firmware.epos2 import cia402
 from hil.lockstep import PlantShaft, controller_config
 from host.recording import RunRecorder, new_run_folder, write_json_atomic
 from hil.scenario import make_shape
-from hil.summary import summarize
+from hil.summary import hop_count, summarize
 from sim_plant.slcan_adapter import SlcanAdapter
 from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator, ServoParams
 from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
@@ -210,8 +210,9 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
     delays = brake_delays(os.path.join(ctl_folder, "ticks.csv"), ctl_timing["t0_monotonic_s"],
                           [e.t_s + t0 for e in plant.engagement_details])
     delays_ms = sorted(d * 1e3 for d in delays)
-    summary = summarize(ts, samples_x[i0:], eng, sc.impulse_limit_Nms, ctl_timing.get("faults", []), extra={
-        "torque_Nm": sc.torque_Nm, "shape": sc.shape, "runtime": sc.runtime, "clock": "realtime",
+    hops = hop_count([e for e in plant.engagement_details if e.t_s >= start_s], plant.flew_since_engagement)
+    summary = summarize(ts, samples_x[i0:], eng, sc.impulse_limit_Nms, ctl_timing.get("faults", []), hops=hops, extra={
+        "motor_torque_Nm": sc.motor_torque_Nm, "shape": sc.shape, "runtime": sc.runtime, "clock": "realtime",
         "seed": sc.seed, "brake_commands": ctl_timing.get("hops"),
         "brake_latency_compensation_ms": sc.brake_latency_ms,
     })

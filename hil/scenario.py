@@ -17,10 +17,11 @@ class ScenarioError(ValueError):
 
 @dataclass
 class Scenario:
-    """One HIL run. Defaults: the paper's experiment (T = 0.16 Nm, dzeta_lim = 0.059 Nms,
-    6 s from rest) in lock-step with the controller on CPython."""
+    """One HIL run. Defaults: the paper's experiment (T = 0.16 Nm motor torque, 0.384 Nm at
+    the flywheel; dzeta_lim = 0.059 Nms; 6 s from rest) in lock-step with the controller on
+    CPython."""
 
-    torque_Nm: float = 0.16
+    motor_torque_Nm: float = 0.16  # at the motor shaft (firmware/config.py: the convention)
     impulse_limit_Nms: float = 0.059
     duration_s: float = 6.0
     shape: str = "disc"  # disc | ellipse:SEMI_X_M,SEMI_Y_M[,OFFSET_X_M,OFFSET_Y_M]
@@ -73,7 +74,7 @@ class Scenario:
         return self
 
     def label(self):
-        return "T%.3f_D%.4f_%s_%s_s%d" % (self.torque_Nm, self.impulse_limit_Nms, self.shape.split(":")[0],
+        return "Tm%.3f_D%.4f_%s_%s_s%d" % (self.motor_torque_Nm, self.impulse_limit_Nms, self.shape.split(":")[0],
                                          self.runtime, self.seed)
 
 

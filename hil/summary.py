@@ -3,17 +3,27 @@
 import bisect
 import statistics
 
+from sim_plant.physics.metrics import window_dict
 
-def summarize(t_s, x_m, engagements, impulse_limit_Nms, faults=(), extra=None):
+
+def hop_count(engagement_details, flew_since_last):
+    """Hops as sim_plant.physics.metrics defines them: engagements followed by a flight
+    of >= 1 ms (each detail's previous_flew says it of the one before; the plant's
+    flew_since_engagement of the last)."""
+    flags = [bool(e.previous_flew) for e in engagement_details[1:]]
+    if engagement_details:
+        flags.append(bool(flew_since_last))
+    return sum(flags)
+
+
+def summarize(t_s, x_m, engagements, impulse_limit_Nms, faults=(), extra=None, hops=None):
     """Summary of a run from rest.
 
     ``t_s``, ``x_m``: plant time and CoM x samples; ``engagements``: (t_s, impulse_Nms,
-    rel_speed_before_rad_s) per brake engagement measured in the plant. Speed and
-    impulse per distance are taken over the second half of the run (the converged
-    gait), as the paper does for its figures, over whole gait cycles: from the first
-    to the last engagement in that half, the impulses of the cycles in between. A
-    rocking robot's x swings within a cycle, so a window that cuts cycles would measure
-    the swing. With fewer than two engagements there, the plain second half is used.
+    rel_speed_before_rad_s) per brake engagement measured in the plant; ``hops`` from
+    hop_count (None: every engagement counts). Speed, impulse per distance and gait
+    period follow the one definition of sim_plant.physics.metrics (the whole gait
+    cycles of the second half), shared with ``robbit simulate`` and the sweep.
     """
     if len(t_s) < 2:
         raise ValueError("a summary needs at least two plant samples")
@@ -21,29 +31,21 @@ def summarize(t_s, x_m, engagements, impulse_limit_Nms, faults=(), extra=None):
     t_half = t_s[0] + 0.5 * (t_end - t_s[0])
     i_half = next(i for i, t in enumerate(t_s) if t >= t_half)
     late = [e for e in engagements if e[0] >= t_s[i_half]]
-    if len(late) >= 2:
-        x_a = _x_at(t_s, x_m, late[0][0])
-        x_b = _x_at(t_s, x_m, late[-1][0])
-        dist = x_b - x_a
-        span = late[-1][0] - late[0][0]
-        late_impulse = sum(e[1] for e in late[:-1])  # one impulse per whole cycle
-    else:
-        dist = x_m[-1] - x_m[i_half]
-        span = t_end - t_s[i_half]
-        late_impulse = sum(e[1] for e in late)
-    periods = [b[0] - a[0] for a, b in zip(late, late[1:])]
+    w = window_dict([e[0] for e in late], [_x_at(t_s, x_m, e[0]) for e in late], [e[1] for e in late],
+                    t_s[i_half], x_m[i_half], t_end, x_m[-1])
     impulses = [e[1] for e in engagements]
     errors = [imp - impulse_limit_Nms for imp in impulses]
     out = {
         "duration_s": round(t_end - t_s[0], 6),
         "distance_m": round(x_m[-1] - x_m[0], 6),
-        "mean_speed_m_per_s": round(dist / span, 6) if span > 0 else 0.0,
+        "mean_speed_m_per_s": round(w["mean_speed_m_per_s"], 6) if w["mean_speed_m_per_s"] == w["mean_speed_m_per_s"] else 0.0,
         "mean_speed_whole_run_m_per_s": round((x_m[-1] - x_m[0]) / (t_end - t_s[0]), 6),
-        "impulse_per_distance_Ns": round(late_impulse / abs(dist), 6) if abs(dist) > 1e-9 else None,
-        "speed_window_s": [round(late[0][0], 6), round(late[-1][0], 6)] if len(late) >= 2
-        else [round(t_s[i_half], 6), round(t_end, 6)],
-        "hops": len(engagements),
-        "gait_period_s": round(statistics.median(periods), 6) if periods else None,
+        "impulse_per_distance_Ns": round(w["impulse_per_distance_Ns"], 6) if abs(w["distance_m"]) > 1e-9 else None,
+        "speed_window_s": [round(w["window_start_s"], 6), round(w["window_end_s"], 6)],
+        "window_cycles": w["window_cycles"],
+        "hops": len(engagements) if hops is None else int(hops),
+        "brake_engagements": len(engagements),
+        "gait_period_s": round(w["gait_period_s"], 6) if w["window_cycles"] else None,
         "impulse_limit_Nms": impulse_limit_Nms,
         "hop_impulses_Nms": [round(v, 6) for v in impulses],
         "impulse_error_median_Nms": round(statistics.median(errors), 6) if errors else None,

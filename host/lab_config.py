@@ -16,7 +16,7 @@ Example::
     baudrate = 115200
 
     [control]
-    torque_Nm = 0.16
+    motor_torque_Nm = 0.16      # Nm at the motor shaft (the flywheel gets gear_ratio x)
     impulse_limit_Nms = 0.059
 
     [drive]

@@ -310,10 +310,10 @@ class MicroPythonSession:
 # Measurement fields sent each tick, and record fields read back, in wire order.
 MEAS_FIELDS = ("stamp_us", "valid", "velocity_rpm", "position_counts", "statusword", "current_mA",
                "drive_fault", "brake_fault", "brake_engaged")
-RECORD_FIELDS = ("t_us", "state", "velocity_rpm", "statusword", "torque_uNm", "current_mA", "brake",
+RECORD_FIELDS = ("t_us", "state", "velocity_rpm", "statusword", "motor_torque_uNm", "current_mA", "brake",
                  "impulse_uNms", "fault")
 # Derived integers the tick works with: must agree between the runtimes.
-DERIVED_FIELDS = ("torque_uNm", "current_mA", "impulse_num", "impulse_shift", "impulse_limit_uNms",
+DERIVED_FIELDS = ("motor_torque_uNm", "current_mA", "impulse_num", "impulse_shift", "impulse_limit_uNms",
                   "flight_pause_us", "brake_hold_us", "brake_latency_us", "tick_period_us",
                   "stale_after_us", "speed_bound_rpm", "overspeed_rpm", "brake_release_rpm",
                   "rate_window_ticks", "motor_direction")
@@ -334,7 +334,7 @@ def _mk():
         m.drive_fault = drive_fault; m.brake_fault = brake_fault; m.brake_engaged = brake_engaged
         ctl.step(now_us, m)
         return '%%d %%d %%d %%d %%d %%d %%d %%d %%d %%d %%d' %% (out.t_us, out.state, out.velocity_rpm,
-            out.statusword, out.torque_uNm, out.current_mA, out.brake, out.impulse_uNms, out.fault,
+            out.statusword, out.motor_torque_uNm, out.current_mA, out.brake, out.impulse_uNms, out.fault,
             ctl.hops, ctl.fault_detail)
     def event(line):
         v = line.split()
@@ -410,7 +410,7 @@ class ControllerRelay:
         out.state = self.state = int(v[1])
         out.velocity_rpm = int(v[2])
         out.statusword = int(v[3])
-        out.torque_uNm = int(v[4])
+        out.motor_torque_uNm = int(v[4])
         out.current_mA = int(v[5])
         out.brake = int(v[6])
         out.impulse_uNms = int(v[7])

@@ -97,10 +97,10 @@ def new_run_folder(root, label):
     return path
 
 
-TICK_COLUMNS = ("t_s", "state", "velocity_rpm", "statusword", "torque_uNm", "current_mA", "brake",
+TICK_COLUMNS = ("t_s", "state", "velocity_rpm", "statusword", "motor_torque_uNm", "current_mA", "brake",
                 "impulse_uNms", "fault")
 PLANT_COLUMNS = ("t_s", "x_m", "y_m", "phi_rad", "dx_m_per_s", "flywheel_rel_speed_rad_s",
-                 "motor_torque_Nm", "normal_force_N", "tangential_force_N", "phase", "block_inserted")
+                 "flywheel_torque_Nm", "normal_force_N", "tangential_force_N", "phase", "block_inserted")
 HOP_COLUMNS = ("hop", "t_s", "impulse_Nms", "impulse_limit_Nms", "rel_speed_before_rad_s")
 
 
@@ -128,7 +128,7 @@ class RunRecorder:
         self._events = open(os.path.join(folder, "events.jsonl"), "w", buffering=1, encoding="utf-8")
 
     def tick(self, t_s, rec):
-        self.ticks.append((t_s, rec.state, rec.velocity_rpm, rec.statusword, rec.torque_uNm,
+        self.ticks.append((t_s, rec.state, rec.velocity_rpm, rec.statusword, rec.motor_torque_uNm,
                            rec.current_mA, rec.brake, rec.impulse_uNms, rec.fault))
 
     def flush(self):

@@ -80,7 +80,7 @@ def slcan_rig():
 
 def test_client_commissions_and_runs_over_slcan(slcan_rig):
     r = slcan_rig
-    current = r.client.torque_to_current_mA(160000)
+    current = r.client.motor_torque_to_current_mA(66667)  # 0.16 Nm at the flywheel
     r.run(150, current)
     assert r.emu.state == cia402.OPERATION_ENABLED and r.emu.mode == -3
     assert r.meas.drive_fault == 0 and r.meas.valid == 1

@@ -38,7 +38,7 @@ def test_commissioning_clears_powerup_fault_and_enables_current_mode(rig):
 
 
 def test_current_setpoint_spins_the_shaft_and_tpdo_reports_it(rig):
-    current = rig.client.torque_to_current_mA(160000)  # 0.16 Nm at the flywheel
+    current = rig.client.motor_torque_to_current_mA(66667)  # 0.16 Nm at the flywheel = 0.0667 Nm motor torque
     assert current == round(0.16 / (2.4 * 0.0534) * 1000)
     n = 200
     rig.run(n, current)
@@ -65,8 +65,8 @@ def test_setpoint_is_clamped_to_the_configured_limit():
         assert r.emu.setpoint_mA == 1500
         r.run(20, -30000)
         assert r.emu.setpoint_mA == -1500
-        assert r.client.torque_to_current_mA(10 ** 7) == 1500
-        assert r.client.torque_to_current_mA(-(10 ** 7)) == -1500
+        assert r.client.motor_torque_to_current_mA(10 ** 7) == 1500
+        assert r.client.motor_torque_to_current_mA(-(10 ** 7)) == -1500
     finally:
         r.close()
 

@@ -59,7 +59,7 @@ def ticks(n, now):
         now += 1000
         port.pending = 4
         client.read(now, meas)
-        client.write(now, client.torque_to_current_mA(160000))
+        client.write(now, client.motor_torque_to_current_mA(66667))
         k += 1
     return now
 
@@ -72,7 +72,7 @@ b = gc.mem_alloc()
 gc.enable()
 print("ALLOC", b - a)
 print("MEAS", meas.statusword, meas.velocity_rpm, meas.position_counts, meas.current_mA, meas.valid, meas.drive_fault)
-print("CUR", client.torque_to_current_mA(160000), client.torque_to_current_mA(-380000))
+print("CUR", client.motor_torque_to_current_mA(66667), client.motor_torque_to_current_mA(-158333))
 print("COUNT", client.tpdo_count, client.unknown_frames, client.bad_frames, port.sent)
 """
 

@@ -196,13 +196,14 @@ def test_nmt_command_frame():
 
 
 @pytest.mark.parametrize("gear,kt", [(2.4, 0.0534), (1.0, 0.1), (10.0, 0.02)])
-def test_torque_to_current_matches_the_formula(gear, kt):
+def test_motor_torque_to_current_matches_the_formula(gear, kt):
+    # the drive speaks motor torque: I = T_motor / k_t, whatever the gear
     c = Epos2Client(NullCanPort(), Epos2Config(gear=gear, kt_Nm_per_A=kt, current_limit_mA=10000))
     for t_uNm in (0, 1, 1000, 160000, 380000, -160000, 999999):
-        want = t_uNm * 1e-6 / (gear * kt) * 1000
+        want = t_uNm * 1e-6 / kt * 1000
         want = max(-10000, min(10000, want))
-        assert abs(c.torque_to_current_mA(t_uNm) - want) <= 0.5 + 1e-9
-    assert isinstance(c.torque_to_current_mA(160000), int)
+        assert abs(c.motor_torque_to_current_mA(t_uNm) - want) <= 0.5 + 1e-9
+    assert isinstance(c.motor_torque_to_current_mA(160000), int)
 
 
 def test_config_rejects_bad_values_by_name():

@@ -62,13 +62,13 @@ def test_batch_metrics_are_consistent_and_deterministic():
         assert v.shape == (6,), k
     assert np.all(r["finite"] == 1.0) and np.all(r["lcp_fallbacks"] == 0)
     np.testing.assert_array_equal(r["x_final_m"][:3], r["x_final_m"][3:])  # threads agree
-    np.testing.assert_allclose(r["mean_speed_m_s"], r["distance_m"] / 2.0)
+    np.testing.assert_allclose(r["mean_speed_m_per_s"], r["distance_m"] / 2.0)
     np.testing.assert_allclose(r["impulse_per_distance_Ns"],
                                r["impulse_sum_Nms"] / np.abs(r["distance_m"]))
     per = r["impulse_sum_Nms"] / r["engagements"]
     # the ideal brake fires on the first step past the limit: within one step of charge
     assert np.all(per >= dz) and np.all(per <= dz + I_RED * T * (1 / P.I_R_kgm2 + 1 / P.I_S_kgm2) * 2e-4 + 1e-12)
-    assert np.all(r["hops"] >= 1) and np.all(np.abs(r["mean_speed_m_s"]) > 0.01)
+    assert np.all(r["hops"] >= 1) and np.all(np.abs(r["mean_speed_m_per_s"]) > 0.01)
     assert np.all(r["gait_period_s"] > 0.1)
 
 

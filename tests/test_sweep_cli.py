@@ -51,7 +51,7 @@ def test_cli_fixed_points_smoke(tmp_path, capsys):
     rows = read_csv(os.path.join(out, "sweep.csv"))
     assert np.all(np.isfinite(rows["max_abs_eig"]))
     assert s["reduced_vs_full_speed"]["available"] is True
-    assert "reduced_mean_speed_m_s" in rows
+    assert "reduced_mean_speed_m_per_s" in rows
 
 
 def test_cli_fixed_points_unavailable_is_a_clear_error(tmp_path, monkeypatch, capsys):

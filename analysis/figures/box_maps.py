@@ -11,7 +11,7 @@ def box_maps(arrays, n, path):
     T = np.asarray(arrays["T_Nm"]).reshape(n, n)
     D = np.asarray(arrays["dzeta_lim_Nms"]).reshape(n, n)
     fig, axs = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, key, label in ((axs[0], "mean_speed_m_s", "mean speed [m/s]"),
+    for ax, key, label in ((axs[0], "mean_speed_m_per_s", "mean speed [m/s]"),
                            (axs[1], "impulse_per_distance_Ns", "impulse per distance [Ns]")):
         v = np.ma.masked_invalid(np.asarray(arrays[key], dtype=float).reshape(n, n))
         m = ax.pcolormesh(T, D, v, shading="nearest")

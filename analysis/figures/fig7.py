@@ -28,7 +28,7 @@ def fig7(arrays, path, title=None):
     (if the arrays have it), cube eps = 0, 0.87 (paper) and eps fitted to the best
     points. Returns {"path", "epsilon_fit", "n_best", "n_plotted"}."""
     plt = pyplot()
-    u = np.asarray(arrays["mean_speed_m_s"])
+    u = np.asarray(arrays["mean_speed_m_per_s"])
     y = np.asarray(arrays["impulse_per_distance_Ns"])
     eig = arrays.get("max_abs_eig")
     good = usable(u, y)

@@ -38,7 +38,7 @@ def performance(res, n_sub=30, duration_s=20.0, dt_s=5e-4, resume="touchdown"):
 
 def fig7_reduced(perf, out_dir):
     """Fig. 7 from the reduced model's runs from rest; returns (path, eps fitted)."""
-    arrays = {"mean_speed_m_s": perf["mean_speed_m_per_s"], "impulse_per_distance_Ns": perf["impulse_per_distance_Ns"],
+    arrays = {"mean_speed_m_per_s": perf["mean_speed_m_per_s"], "impulse_per_distance_Ns": perf["impulse_per_distance_Ns"],
               "max_abs_eig": perf["max_abs_eig"]}
     r = fig7(arrays, os.path.join(out_dir, "fig7_reduced_speed_vs_impulse.png"),
              title="Reduced model from rest, %g s runs (second half)" % float(perf["duration_s"]))

@@ -20,11 +20,14 @@ from numba import njit, prange
 from analysis.reduced.params import TABLE_I
 from analysis.reduced.shapes import OffsetDisc, contact
 from analysis.reduced.stance import brake, normal_force, stance_terms, touchdown_rate
+from sim_plant.physics import metrics as M
 
 RESUME_TOUCHDOWN = 0
 RESUME_PAUSE = 1
 _MAX_BRAKES = 20000
-NSTAT = 8  # status, x_mid, x_end, impulse 2nd half, brakes 2nd half, hops total, first brake time in 2nd half, last
+_MAX_LATE = 8192  # brakes kept for the second-half window
+# status, then sim_plant.physics.metrics.WINDOW_KEYS (7), then hops, brakes in the 2nd half
+NSTAT = 10
 
 
 @njit(cache=True)
@@ -97,9 +100,9 @@ def run(sh, P, T_set, dz_lim, duration, dt, resume, pause, decim, traj, brakes, 
     after a brake (torque off until it resumes).
 
     Returns the number of trajectory rows written. stats (NSTAT) gets status
-    (0 ok, 1 too many events), x at mid-run and end [m], impulse [Nms] and brakes
-    in the second half, hops (take-offs by the brake), first/last brake time of
-    the second half [s].
+    (0 ok, 1 too many events), the window metrics of sim_plant.physics.metrics
+    (WINDOW_KEYS), hops (brakes followed by a flight of >= MIN_FLIGHT_S) and the
+    brakes of the second half: the one definition shared with the full model and HIL.
     """
     I = P[1]
     IR = P[2]
@@ -124,8 +127,12 @@ def run(sh, P, T_set, dz_lim, duration, dt, resume, pause, decim, traj, brakes, 
     nb2 = 0
     hops = 0
     nbr = 0
-    tb_first = math.nan
-    tb_last = math.nan
+    late_t = np.empty(_MAX_LATE)
+    late_x = np.empty(_MAX_LATE)
+    late_i = np.empty(_MAX_LATE)
+    n_all = 0
+    flew = False
+    t_lift = t if mode == 1 else math.inf
     nrow = 0
     step = 0
     n_events = 0
@@ -164,7 +171,10 @@ def run(sh, P, T_set, dz_lim, duration, dt, resume, pause, decim, traj, brakes, 
             if n_events > max_events:
                 status = 1
                 break
+        if mode == 1 and t - t_lift >= M.MIN_FLIGHT_S - 1e-9:
+            flew = True
         if ev & 4:
+            t_lift = math.inf
             s[5] = touchdown_rate(sh, P, s[2], s[3], s[4], s[5])
             sx, sy, rho, drho = contact(sh, s[2])
             s[1] = -sy
@@ -185,19 +195,26 @@ def run(sh, P, T_set, dz_lim, duration, dt, resume, pause, decim, traj, brakes, 
                 brakes[nbr, 3] = w_old
                 brakes[nbr, 4] = 0.0
                 nbr += 1
+            if n_all > 0 and flew:
+                hops += 1
+            n_all += 1
+            flew = False
             if t >= t_mid:
                 imp2 += dzeta
-                nb2 += 1
-                if math.isnan(tb_first):
-                    tb_first = t
-                tb_last = t
+                if nb2 < _MAX_LATE:
+                    late_t[nb2] = t
+                    late_x[nb2] = s[0]
+                    late_i[nb2] = dzeta
+                    nb2 += 1
+                else:
+                    status = 1
             torque_on = False
             t_resume = t + pause if resume == RESUME_PAUSE else math.inf
             if mode == 0:
                 sx, sy, rho, drho = contact(sh, s[2])
                 if sx * (w_new - w_old) > 0.0:
                     mode = 1
-                    hops += 1
+                    t_lift = t
                     if nbr <= brakes.shape[0]:
                         brakes[nbr - 1, 4] = 1.0
                 else:
@@ -208,6 +225,7 @@ def run(sh, P, T_set, dz_lim, duration, dt, resume, pause, decim, traj, brakes, 
                         torque_on = True
         elif ev & 2:
             mode = 1
+            t_lift = t
         if not torque_on and t >= t_resume:
             torque_on = True
         if decim > 0 and step % decim == 0 and nrow < traj.shape[0]:
@@ -219,14 +237,17 @@ def run(sh, P, T_set, dz_lim, duration, dt, resume, pause, decim, traj, brakes, 
             traj[nrow, 5] = 1.0 if torque_on else 0.0
             nrow += 1
         step += 1
+    if mode == 1 and t - t_lift >= M.MIN_FLIGHT_S - 1e-9:
+        flew = True
+    if n_all > 0 and flew:
+        hops += 1
+    w = np.zeros(M.N_WINDOW)
+    M.window_metrics(late_t, late_x, late_i, nb2, t_mid, x_mid, t, s[0], w)
     stats[0] = status
-    stats[1] = x_mid
-    stats[2] = s[0]
-    stats[3] = imp2
-    stats[4] = nb2
-    stats[5] = hops
-    stats[6] = tb_first
-    stats[7] = tb_last
+    for j in range(M.N_WINDOW):
+        stats[1 + j] = w[j]
+    stats[8] = hops
+    stats[9] = nb2
     return nrow if decim > 0 else nbr
 
 
@@ -249,27 +270,22 @@ def run_batch(sh, P, T, dz, duration, dt, resume, pause):
 
 
 def _metrics(st, duration_s):
-    half = 0.5 * duration_s
-    dx = st[2] - st[1]
-    nb2 = int(st[4])
-    return {
-        "status": "ok" if st[0] == 0 else "too many events (chattering contact)",
-        "mean_speed_m_per_s": dx / half,
-        "impulse_per_distance_Ns": st[3] / abs(dx) if abs(dx) > 1e-9 else math.inf,
-        "hops": int(st[5]),
-        "gait_period_s": (st[7] - st[6]) / (nb2 - 1) if nb2 >= 2 else math.nan,
-        "distance_second_half_m": dx,
-        "brakes_second_half": nb2,
-    }
+    out = {"status": "ok" if st[0] == 0 else "too many events (chattering contact)"}
+    for j, key in enumerate(M.WINDOW_KEYS):
+        out[key] = float(st[1 + j])
+    out["window_cycles"] = int(st[5])
+    out["hops"] = int(st[8])
+    out["brakes_second_half"] = int(st[9])
+    return out
 
 
 def _check(T_Nm, dz_Nms, duration_s, dt_s, resume, pause_s):
-    for name, v in (("torque_Nm", T_Nm), ("impulse_limit_Nms", dz_Nms), ("duration_s", duration_s),
+    for name, v in (("flywheel_torque_Nm", T_Nm), ("impulse_limit_Nms", dz_Nms), ("duration_s", duration_s),
                     ("dt_s", dt_s), ("pause_s", pause_s)):
         if not np.all(np.isfinite(v)):
             raise ValueError("%s must be finite, got %r" % (name, v))
     if np.any(np.asarray(T_Nm) <= 0.0) or np.any(np.asarray(T_Nm) > 10.0):
-        raise ValueError("torque_Nm must be in (0, 10] Nm, got %r" % (T_Nm,))
+        raise ValueError("flywheel_torque_Nm must be in (0, 10] Nm, got %r" % (T_Nm,))
     if np.any(np.asarray(dz_Nms) <= 0.0) or np.any(np.asarray(dz_Nms) > 1.0):
         raise ValueError("impulse_limit_Nms must be in (0, 1] Nms, got %r" % (dz_Nms,))
     if not (0.0 < duration_s <= 3600.0):
@@ -286,8 +302,9 @@ def simulate_reduced(torque_Nm, impulse_limit_Nms, duration_s=20.0, resume="touc
                      dt_s=2e-4, shape=None, params=None, trajectory=False, decimate=5):
     """One run from rest; metrics over the second half of the run.
 
-    Returns mean_speed_m_per_s, impulse_per_distance_Ns (transferred impulse / distance),
-    hops, gait_period_s (mean brake-to-brake time), and with trajectory=True arrays
+    torque_Nm is the flywheel torque [Nm]. Returns the figures of merit of
+    sim_plant.physics.metrics (mean_speed_m_per_s, impulse_per_distance_Ns, hops,
+    gait_period_s, the window), and with trajectory=True arrays
     t_s, x_m, y_m, phi_rad, mode (0 stance, 1 flight), torque_on, brake_t_s, brake_dzeta_Nms.
     """
     _check(torque_Nm, impulse_limit_Nms, duration_s, dt_s, resume, pause_s)
@@ -302,7 +319,7 @@ def simulate_reduced(torque_Nm, impulse_limit_Nms, duration_s=20.0, resume="touc
             RESUME_PAUSE if resume == "pause" else RESUME_TOUCHDOWN, float(pause_s),
             decimate if trajectory else 0, traj, brakes, st, np.full(7, np.nan), 0)
     out = _metrics(st, duration_s)
-    out.update(model="reduced", torque_Nm=float(torque_Nm), impulse_limit_Nms=float(impulse_limit_Nms),
+    out.update(model="reduced", flywheel_torque_Nm=float(torque_Nm), impulse_limit_Nms=float(impulse_limit_Nms),
                duration_s=float(duration_s), resume=resume)
     if trajectory:
         nb = int(np.count_nonzero(brakes[:, 0] > 0.0))
@@ -333,34 +350,33 @@ def simulate_reduced_batch(torque_Nm, impulse_limit_Nms, duration_s=20.0, resume
     return res
 
 
-def simulate(model="reduced", torque_Nm=0.16, impulse_limit_Nms=0.059, duration_s=20.0,
+def simulate(model="reduced", flywheel_torque_Nm=0.384, impulse_limit_Nms=0.059, duration_s=20.0,
              resume="touchdown", pause_s=0.1, dt_s=2e-4, trajectory=False, **kw):
-    """Run one simulation from rest with model 'reduced' or 'full' (sim_plant.physics)."""
+    """Run one simulation from rest with model 'reduced' or 'full' (sim_plant.physics).
+
+    flywheel_torque_Nm: torque at the flywheel (the paper's model; the experiment's
+    0.16 Nm motor torque is 0.384 Nm here). Both models report the metrics of
+    sim_plant.physics.metrics under the same keys.
+    """
     if model == "reduced":
-        return simulate_reduced(torque_Nm, impulse_limit_Nms, duration_s, resume, pause_s, dt_s,
+        return simulate_reduced(flywheel_torque_Nm, impulse_limit_Nms, duration_s, resume, pause_s, dt_s,
                                 trajectory=trajectory, **kw)
     if model == "full":
-        return _simulate_full(torque_Nm, impulse_limit_Nms, duration_s, resume, pause_s, dt_s)
+        return _simulate_full(flywheel_torque_Nm, impulse_limit_Nms, duration_s, resume, pause_s, dt_s, **kw)
     raise ValueError("model must be 'reduced' or 'full', got %r" % (model,))
 
 
-def _simulate_full(T, dz, duration_s, resume, pause_s, dt_s):
+def _simulate_full(T, dz, duration_s, resume, pause_s, dt_s, params=None):
     _check(T, dz, duration_s, dt_s, resume, pause_s)
-    try:
-        from sim_plant.physics import simulate_batch
-    except ImportError as exc:
-        raise RuntimeError("the full frictional model (sim_plant.physics.simulate_batch) is not "
-                           "available: %s" % exc) from exc
+    from sim_plant.physics import simulate_batch
     res = simulate_batch(np.array([float(T)]), np.array([float(dz)]), duration_s=float(duration_s),
-                         dt_s=float(dt_s), pause_s=float(pause_s), resume=resume)
-    out = {"model": "full", "torque_Nm": float(T), "impulse_limit_Nms": float(dz),
+                         dt_s=float(dt_s), pause_s=float(pause_s), resume=resume, params=params)
+    out = {"model": "full", "flywheel_torque_Nm": float(T), "impulse_limit_Nms": float(dz),
            "duration_s": float(duration_s), "resume": resume}
     for k, v in dict(res).items():
-        a = np.asarray(v).ravel()
-        out[k] = a[0].item() if a.size == 1 else a
-    # the physics package names the speed mean_speed_m_s; expose the common name too
-    if "mean_speed_m_s" in out and "mean_speed_m_per_s" not in out:
-        out["mean_speed_m_per_s"] = out["mean_speed_m_s"]
-    if "hops" in out and isinstance(out["hops"], float) and math.isfinite(out["hops"]):
-        out["hops"] = int(out["hops"])
+        out[k] = np.asarray(v).ravel()[0].item()
+    for k in ("hops", "window_cycles", "engagements"):
+        out[k] = int(out[k])
+    out["brakes_second_half"] = out.pop("engagements")
+    out["status"] = "ok" if out["finite"] else "state became non-finite"
     return out

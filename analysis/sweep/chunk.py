@@ -21,8 +21,7 @@ def run_chunk(T_Nm, dzeta_lim_Nms, opts, threads=None):
     params, shape = build_model(opts)
     t0 = time.perf_counter()
     r = simulate_batch(T_Nm, dzeta_lim_Nms, duration_s=opts["duration_s"], dt_s=opts["dt_s"],
-                       pause_s=opts["pause_s"], resume=opts["resume"], params=params, shape=shape,
-                       min_flight_s=opts["min_flight_s"])
+                       pause_s=opts["pause_s"], resume=opts["resume"], params=params, shape=shape)
     r = {k: np.asarray(r[k], dtype=float) for k in OUT_KEYS}
     r["wall_s"] = np.float64(time.perf_counter() - t0)
     return r

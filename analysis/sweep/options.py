@@ -3,7 +3,7 @@ and the sweep's input error. Shared by the runner, every backend and the traject
 import math
 from dataclasses import dataclass, asdict, field
 
-OUT_KEYS = ("mean_speed_m_s", "impulse_per_distance_Ns", "hops", "gait_period_s",
+OUT_KEYS = ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_period_s",
             "engagements", "impulse_sum_Nms", "distance_m", "x_final_m",
             "lcp_fallbacks", "finite")
 SHAPE_KINDS = ("disc", "ellipse")
@@ -18,7 +18,9 @@ class SweepOptions:
     """Run options shared by all controls of a sweep (SI units).
 
     shape: ("disc", R_m, a_m) or ("ellipse", semi_x_m, semi_y_m, offset_x_m,
-    offset_y_m); params: RobotParams overrides as a dict (None = Table I).
+    offset_y_m); params: RobotParams overrides as a dict (None = Table I). The
+    controls' torque is the flywheel torque (the paper's model); hops, speed window and
+    impulse per distance as defined in sim_plant.physics.metrics.
     """
     duration_s: float = 20.0
     dt_s: float = 2e-4
@@ -26,10 +28,9 @@ class SweepOptions:
     resume: str = "touchdown"
     shape: tuple = ("disc", 0.2, 0.1)
     params: dict = field(default=None)
-    min_flight_s: float = 1e-3
 
     def __post_init__(self):
-        for name in ("duration_s", "dt_s", "pause_s", "min_flight_s"):
+        for name in ("duration_s", "dt_s", "pause_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise SweepError("%s must be a finite number >= 0, got %r" % (name, v))

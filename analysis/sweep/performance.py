@@ -44,7 +44,7 @@ def compare_reduced(arrays, options, dt_s=5e-4):
                                options.pause_s, dt_s, shape=OffsetDisc(options.shape[1], options.shape[2]))
     wall = time.perf_counter() - t0
     ur = np.asarray(r["mean_speed_m_per_s"], dtype=float)
-    uf = np.asarray(arrays["mean_speed_m_s"])
+    uf = np.asarray(arrays["mean_speed_m_per_s"])
     agr = agreement(uf, ur, wall, dt_s)
     # the actuator's range (Table I) separately: the high-torque fixed points differ most
     inside = np.asarray(arrays["T_Nm"]) <= 0.3
@@ -100,7 +100,7 @@ def run_performance(out_dir, controls="fixed-points", grid=30, duration_s=20.0, 
                     workers=workers, threads=threads, scheduler=scheduler, progress=progress,
                     extra=ctl["extra"], overwrite=overwrite, meta={"controls": controls, "grid": grid})
     info = res.pop("info")
-    u = res["mean_speed_m_s"]
+    u = res["mean_speed_m_per_s"]
     y = res["impulse_per_distance_Ns"]
     fwd = usable(u, y)
     summary = {
@@ -121,7 +121,7 @@ def run_performance(out_dir, controls="fixed-points", grid=30, duration_s=20.0, 
         ur, agr = compare_reduced(res, opts, reduced_dt_s)
         summary["reduced_vs_full_speed"] = agr
         if ur is not None:
-            res["reduced_mean_speed_m_s"] = ur
+            res["reduced_mean_speed_m_per_s"] = ur
             write_outputs(out_dir, res, info)
     if make_figures:
         f7 = fig7(res, os.path.join(out_dir, "fig7_speed_vs_impulse.png"),

@@ -2,7 +2,7 @@
 
 ::
 
-    {"controller": {"torque_Nm": 0.16, "impulse_limit_Nms": 0.059, ...},
+    {"controller": {"motor_torque_Nm": 0.16, "impulse_limit_Nms": 0.059, ...},
      "drive": {"node_id": 1, "heartbeat_ms": 10, ...},
      "brake": {"ack_timeout_us": 40000, ...},
      "board": {"can_bus": 1, "can_bitrate": 1000000, "uart_id": 2,

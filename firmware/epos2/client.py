@@ -195,24 +195,26 @@ class Epos2Client(StartUpMixin):
 
     # -- torque conversion -------------------------------------------------------
     def _init_torque_scale(self):
-        # I[mA] = T[uNm] / (gear * k_t * 1000) = T * num // den with integers: den is
-        # gear * k_t in uNm/mA scaled by num, a power of ten chosen so that |T| * num
-        # stays below 2**29 (a small int on the board) for torques up to the limit.
-        uNm_per_mA = self.config.gear * self.config.kt_Nm_per_A * 1000.0
+        # I[mA] = T_motor[uNm] / (k_t * 1000) = T * num // den with integers: den is
+        # k_t in uNm/mA scaled by num, a power of ten chosen so that |T| * num stays
+        # below 2**29 (a small int on the board) for torques up to the limit. The drive
+        # speaks motor torque (firmware/config.py: the torque convention).
+        uNm_per_mA = self.config.kt_Nm_per_A * 1000.0
         self._torque_max_uNm = int(self.config.current_limit_mA * uNm_per_mA) + 1
         num = 1
         while self._torque_max_uNm * num * 10 < (1 << 29):
             num *= 10
         if self._torque_max_uNm >= (1 << 29):
-            raise ValueError("current_limit_mA x gear x k_t too large for small-int torque")
+            raise ValueError("current_limit_mA x k_t too large for small-int torque")
         self._num = num
         self._den = int(uNm_per_mA * num + 0.5)
         self._half = self._den // 2
 
-    def torque_to_current_mA(self, torque_uNm):
-        """Motor current for a flywheel torque: I = T / (gear * k_t), rounded half away
-        from zero and clamped to +-current_limit_mA. Small-int arithmetic only."""
-        t = torque_uNm
+    def motor_torque_to_current_mA(self, motor_torque_uNm):
+        """Motor current for a motor torque (uNm at the motor shaft): I = T / k_t,
+        rounded half away from zero and clamped to +-current_limit_mA. Small-int
+        arithmetic only."""
+        t = motor_torque_uNm
         if t > self._torque_max_uNm:
             t = self._torque_max_uNm
         elif t < -self._torque_max_uNm:

@@ -13,7 +13,9 @@ def add_parsers(sub):
                     "python-can bus) and the emulated Arduino brake (serial protocol), which drive the "
                     "rigid-body plant. Writes a run folder with the CAN log, brake link log, tick records, "
                     "plant state, summary.json and PNG plots.")
-    p.add_argument("--torque", type=float, default=0.16, metavar="NM", help="set torque T at the flywheel [Nm] (0.16)")
+    p.add_argument("--motor-torque-Nm", type=float, default=0.16, metavar="NM",
+                   help="set torque T at the motor shaft while charging [Nm] (0.16, the paper's experiment; "
+                        "the flywheel gets 2.4x: 0.384 Nm)")
     p.add_argument("--impulse-limit", type=float, default=0.059, metavar="NMS",
                    help="impulse limit dzeta_lim [Nms] (0.059)")
     p.add_argument("--duration", type=float, default=6.0, metavar="S", help="hopping time from rest [s] (6)")
@@ -41,7 +43,7 @@ def add_parsers(sub):
 
 
 # the scenario and controller fields behind the options, to name the option in errors
-_FLAGS = {"duration_s": "--duration", "torque_Nm": "--torque", "impulse_limit_Nms": "--impulse-limit",
+_FLAGS = {"duration_s": "--duration", "motor_torque_Nm": "--motor-torque-Nm", "impulse_limit_Nms": "--impulse-limit",
           "brake_latency_ms": "--latency-ms", "seed": "--seed", "shape": "--shape", "runtime": "--runtime",
           "clock": "--clock", "unknown fault": "--fault", "brake_board": "--brake-board"}
 
@@ -56,7 +58,7 @@ def _with_flag(message):
 def _scenario(args):
     from hil.scenario import Scenario
 
-    return Scenario(torque_Nm=args.torque, impulse_limit_Nms=args.impulse_limit, duration_s=args.duration,
+    return Scenario(motor_torque_Nm=args.motor_torque_Nm, impulse_limit_Nms=args.impulse_limit, duration_s=args.duration,
                     shape=args.shape, runtime=args.runtime, clock=args.clock, seed=args.seed,
                     brake_latency_ms=args.latency_ms, faults=tuple(args.fault),
                     brake_board=args.brake_board).validate()

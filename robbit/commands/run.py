@@ -32,9 +32,9 @@ def model_speed_estimate(cfg, duration_s=10.0):
 
     from sim_plant.physics import simulate_batch
 
-    r = simulate_batch(np.array([cfg.torque_Nm]), np.array([cfg.impulse_limit_Nms]), duration_s=duration_s,
+    r = simulate_batch(np.array([cfg.flywheel_torque_Nm]), np.array([cfg.impulse_limit_Nms]), duration_s=duration_s,
                        pause_s=cfg.flight_pause_ms * 1e-3, resume="pause")
-    v = float(r["mean_speed_m_s"][0])
+    v = float(r["mean_speed_m_per_s"][0])
     return v if np.isfinite(v) else None
 
 
@@ -108,7 +108,7 @@ def run(args):
         if not args.yes:
             with session.keep_alive():  # the drive's heartbeat consumer must keep hearing us
                 try:
-                    answer = input("Type 'arm' to apply torque T = %.3f Nm: " % lab.control.torque_Nm)
+                    answer = input("Type 'arm' to apply motor torque T = %.3f Nm: " % lab.control.motor_torque_Nm)
                 except EOFError:
                     answer = ""
             if answer.strip().lower() != "arm":

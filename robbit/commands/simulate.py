@@ -9,7 +9,9 @@ from robbit.commands.args import fail, jsonable, positive_float
 def add_parsers(subparsers):
     p = subparsers.add_parser("simulate", help="simulate the hopper from rest (reduced or full model)")
     p.add_argument("--model", choices=("reduced", "full"), default="reduced")
-    p.add_argument("--torque", type=positive_float("torque [Nm]", 10.0), default=0.16, help="torque T [Nm]")
+    p.add_argument("--flywheel-torque-Nm", type=positive_float("flywheel torque [Nm]", 10.0), default=0.384,
+                   metavar="NM", help="torque T at the flywheel while charging [Nm], as in the paper's model "
+                                      "(0.384 = the experiment's 0.16 Nm motor torque x the 2.4 gear)")
     p.add_argument("--impulse-limit", type=positive_float("impulse limit [Nms]", 1.0), default=0.059,
                    help="impulse limit dzeta_lim [Nms]")
     p.add_argument("--duration", type=positive_float("duration [s]", 3600.0), default=20.0, help="run length [s]")
@@ -24,16 +26,16 @@ def add_parsers(subparsers):
 def cmd_simulate(args):
     from analysis.reduced.simulate import simulate
     try:
-        r = simulate(model=args.model, torque_Nm=args.torque, impulse_limit_Nms=args.impulse_limit,
+        r = simulate(model=args.model, flywheel_torque_Nm=args.flywheel_torque_Nm, impulse_limit_Nms=args.impulse_limit,
                      duration_s=args.duration, resume=args.resume, pause_s=args.pause, dt_s=args.dt)
     except (ValueError, RuntimeError) as exc:
         return fail(str(exc))
     if args.json:
         sys.stdout.write(json.dumps(jsonable(r), sort_keys=True) + "\n")
     else:
-        sys.stdout.write("model %s, T = %.4g Nm, dzeta_lim = %.4g Nms, %g s, torque resumes at %s\n"
-                         % (r["model"], r["torque_Nm"], r["impulse_limit_Nms"], r["duration_s"], r["resume"]))
-        for key in ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_period_s"):
+        sys.stdout.write("model %s, flywheel torque T = %.4g Nm, dzeta_lim = %.4g Nms, %g s, torque resumes at %s\n"
+                         % (r["model"], r["flywheel_torque_Nm"], r["impulse_limit_Nms"], r["duration_s"], r["resume"]))
+        for key in ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_period_s", "window_cycles"):
             if key in r:
                 sys.stdout.write("  %-26s %s\n" % (key, r[key]))
     return 0

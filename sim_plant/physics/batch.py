@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import kernel as K
+from . import metrics as M
 from .params import RobotParams
 from .shapes import Disc
 
@@ -27,24 +28,30 @@ _CHARGE = 0
 _PAUSE = 1
 
 
+MAX_LATE_ENGAGEMENTS = 8192  # per robot in the second half: a period above 1.2 ms at 20 s
+
+
 @njit(cache=True, parallel=True)
-def _batch(T, dz_lim, p, tab, s0, nsteps, pause_steps, resume_mode, min_flight_steps, out):
+def _batch(T, dz_lim, p, tab, s0, nsteps, pause_steps, resume_mode, out):
     n = T.shape[0]
     half = nsteps // 2
     h = p[K.P_DT]
     i_red = p[K.P_IS] * p[K.P_IR] / (p[K.P_IS] + p[K.P_IR])
     for r in prange(n):
-        s = s0.copy()
+        s = s0[r].copy()
+        t0 = s[K.S_T]
+        t_eng = np.empty(MAX_LATE_ENGAGEMENTS)
+        x_eng = np.empty(MAX_LATE_ENGAGEMENTS)
+        i_eng = np.empty(MAX_LATE_ENGAGEMENTS)
         mode = _CHARGE
         count = 0
         flew = False
         x_half = s[K.S_X]
         imp = 0.0
-        n_eng = 0
-        t_first = 0.0
-        t_last = 0.0
+        n_late = 0
+        n_all = 0
         hops = 0
-        fsteps = 0
+        overflow = False
         for k in range(nsteps):
             if k == half:
                 x_half = s[K.S_X]
@@ -72,43 +79,50 @@ def _batch(T, dz_lim, p, tab, s0, nsteps, pause_steps, resume_mode, min_flight_s
                 else:
                     resume = count >= pause_steps
                 if resume:
-                    s[K.S_BLOCK] = 0.0
-                    s[K.S_LOCKED] = 0.0
                     mode = _CHARGE
                     tau = T[r]
-            if K.step(s, p, tab, tau) and k >= half:
-                imp += s[K.S_ENG_IDEAL]
-                if n_eng == 0:
-                    t_first = s[K.S_ENG_T]
-                t_last = s[K.S_ENG_T]
-                n_eng += 1
-            if s[K.S_PHASE] == K.PHASE_FLIGHT:
-                fsteps += 1
-            else:
-                if fsteps >= min_flight_steps and k >= half:
+            x_before = s[K.S_X]  # the ideal brake engages at the start of the step
+            if K.step(s, p, tab, tau):
+                if n_all > 0 and s[K.S_ENG_FLEW] != 0.0:
                     hops += 1
-                fsteps = 0
-        dist = s[K.S_X] - x_half
-        t_half = (nsteps - half) * h
-        out[r, 0] = dist / t_half
-        out[r, 1] = imp / abs(dist) if dist != 0.0 else np.inf
+                n_all += 1
+                if k >= half:
+                    imp += s[K.S_ENG_IDEAL]
+                    if n_late < MAX_LATE_ENGAGEMENTS:
+                        t_eng[n_late] = s[K.S_ENG_T]
+                        x_eng[n_late] = x_before
+                        i_eng[n_late] = s[K.S_ENG_IDEAL]
+                        n_late += 1
+                    else:
+                        overflow = True
+        if n_all > 0 and s[K.S_FLEW] != 0.0:
+            hops += 1
+        w = np.zeros(M.N_WINDOW)
+        M.window_metrics(t_eng, x_eng, i_eng, n_late, t0 + half * h, x_half, s[K.S_T], s[K.S_X], w)
+        out[r, 0] = w[0]
+        out[r, 1] = w[1]
         out[r, 2] = hops
-        out[r, 3] = (t_last - t_first) / (n_eng - 1) if n_eng > 1 else np.nan
-        out[r, 4] = n_eng
+        out[r, 3] = w[2]
+        out[r, 4] = n_late
         out[r, 5] = imp
-        out[r, 6] = dist
+        out[r, 6] = w[3]
         out[r, 7] = s[K.S_X]
         out[r, 8] = s[K.S_FALLBACK]
         ok = 1.0
         for i in range(K.S_PHASE):
             if not math.isfinite(s[i]):
                 ok = 0.0
+        if overflow:
+            ok = 0.0
         out[r, 9] = ok
+        out[r, 10] = w[4]
+        out[r, 11] = w[5]
+        out[r, 12] = w[6]
 
 
-_OUT_KEYS = ("mean_speed_m_s", "impulse_per_distance_Ns", "hops", "gait_period_s",
+_OUT_KEYS = ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_period_s",
              "engagements", "impulse_sum_Nms", "distance_m", "x_final_m",
-             "lcp_fallbacks", "finite")
+             "lcp_fallbacks", "finite", "window_cycles", "window_start_s", "window_end_s")
 
 
 def rest_state(shape):
@@ -121,15 +135,18 @@ def rest_state(shape):
 
 
 def simulate_batch(T_Nm, dzeta_lim_Nms, duration_s=20.0, dt_s=2e-4, pause_s=0.1,
-                   resume="pause", params=None, shape=None, min_flight_s=1e-3):
+                   resume="pause", params=None, shape=None, state0=None):
     """Run N robots; returns a dict of float arrays of length N.
 
-    Metrics over the second half of the run: mean_speed_m_s (signed, +x
-    forward), impulse_per_distance_Ns (sum of transferred impulses, ideal
-    I_S I_R/(I_S+I_R) w_rel each, over |distance|), hops (lift-offs with at
-    least min_flight_s of flight), gait_period_s (mean time between brake
-    engagements, NaN with fewer than two), plus engagements, impulse_sum_Nms,
-    distance_m, x_final_m, lcp_fallbacks, finite (1.0 if the state stayed finite).
+    T_Nm is the flywheel torque (N m; the paper's model speaks flywheel torque).
+    Figures of merit as defined in sim_plant.physics.metrics (one definition for every
+    model and the HIL): mean_speed_m_per_s and impulse_per_distance_Ns over the whole
+    gait cycles of the second half (ideal impulses I_S I_R/(I_S+I_R) w_rel), hops
+    (engagements followed by a flight of >= 1 ms, whole run), gait_period_s (mean
+    cycle in the window), window_cycles, window_start_s, window_end_s; plus
+    engagements (in the second half), impulse_sum_Nms (second half), distance_m (of
+    the window), x_final_m, lcp_fallbacks, finite (1.0 if the state stayed finite).
+    state0: None (rest) or a kernel state vector (N_STATE) every robot starts from.
     """
     T = np.ascontiguousarray(T_Nm, dtype=np.float64).ravel()
     dz = np.ascontiguousarray(dzeta_lim_Nms, dtype=np.float64).ravel()
@@ -140,8 +157,7 @@ def simulate_batch(T_Nm, dzeta_lim_Nms, duration_s=20.0, dt_s=2e-4, pause_s=0.1,
         raise ValueError("T_Nm and dzeta_lim_Nms must be finite")
     if np.any(dz <= 0.0):
         raise ValueError("dzeta_lim_Nms must be > 0")
-    for name, v in (("duration_s", duration_s), ("dt_s", dt_s), ("pause_s", pause_s),
-                    ("min_flight_s", min_flight_s)):
+    for name, v in (("duration_s", duration_s), ("dt_s", dt_s), ("pause_s", pause_s)):
         if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
             raise ValueError("%s must be a finite number >= 0, got %r" % (name, v))
     if not 1e-7 <= dt_s <= 1e-2:
@@ -152,8 +168,10 @@ def simulate_batch(T_Nm, dzeta_lim_Nms, duration_s=20.0, dt_s=2e-4, pause_s=0.1,
     shape = shape if shape is not None else Disc(params.R_m, params.a_m)
     p = K.pack_params(params, shape, dt_s)
     nsteps = int(round(duration_s / dt_s))
+    s0 = rest_state(shape) if state0 is None else np.asarray(state0, dtype=np.float64)
+    if s0.shape != (K.N_STATE,):
+        raise ValueError("state0 must be a kernel state vector of %d values" % K.N_STATE)
     out = np.zeros((T.size, len(_OUT_KEYS)))
-    _batch(T, dz, p, shape.table, rest_state(shape), nsteps,
-           int(round(pause_s / dt_s)), RESUME_MODES[resume],
-           max(1, int(round(min_flight_s / dt_s))), out)
+    _batch(T, dz, p, shape.table, np.ascontiguousarray(np.tile(s0, (max(T.size, 1), 1))), nsteps,
+           int(round(pause_s / dt_s)), RESUME_MODES[resume], out)
     return {k: out[:, i].copy() for i, k in enumerate(_OUT_KEYS)}

@@ -55,7 +55,11 @@ S_ENG_W = 20      #   relative speed before (rad/s)
 S_ENG_IDEAL = 21  #   I_S I_R/(I_S+I_R) w_rel before (N m s)
 S_ENG_BRAKE = 22  #   angular impulse of the pin on the flywheel (N m s)
 S_PHASE_MASK = 23  # bit (1 << PHASE_*) for every phase seen in the last advance
-N_STATE = 24
+S_FLIGHT_S = 24   # duration of the current flight (s), 0 in contact
+S_FLEW = 25       # 1.0 once a flight of MIN_FLIGHT_S happened since the last engagement
+S_ENG_FLEW = 26   # last engagement: S_FLEW just before it (the previous hop flew)
+N_STATE = 27
+MIN_FLIGHT_S = 1e-3  # a hop: a flight at least this long (sim_plant.physics.metrics)
 
 PHASE_FLIGHT = 0
 PHASE_ROLL = 1
@@ -75,7 +79,7 @@ P_NPINS = 9
 P_PINPHASE = 10
 N_PARAM = 12
 
-ENG_FIELDS = 5  # t, dzeta_body, w_rel_before, dzeta_ideal, brake_impulse
+ENG_FIELDS = 6  # t, dzeta_body, w_rel_before, dzeta_ideal, brake_impulse, previous_flew
 
 
 @njit(cache=True)
@@ -236,6 +240,15 @@ def step(s, p, tab, tau):
     s[S_FT] = LT / h
     s[S_T] += h
     if engaged:
+        s[S_ENG_FLEW] = s[S_FLEW]
+        s[S_FLEW] = 0.0
+    if mode == MODE_OPEN:
+        s[S_FLIGHT_S] += h
+        if s[S_FLIGHT_S] >= MIN_FLIGHT_S - 1e-9:
+            s[S_FLEW] = 1.0
+    else:
+        s[S_FLIGHT_S] = 0.0
+    if engaged:
         s[S_ENG_T] = t_eng
         s[S_ENG_W] = rel_before
         s[S_ENG_IDEAL] = Is * Ir / (Is + Ir) * rel_before
@@ -262,6 +275,7 @@ def advance(s, p, tab, tau, nsteps, eng):
                 eng[ne, 2] = s[S_ENG_W]
                 eng[ne, 3] = s[S_ENG_IDEAL]
                 eng[ne, 4] = s[S_ENG_BRAKE]
+                eng[ne, 5] = s[S_ENG_FLEW]
             ne += 1
     s[S_PHASE_MASK] = mask
     for i in range(S_PHASE):

@@ -20,7 +20,7 @@ MAX_ADVANCE_S = 600.0   # one call is one uninterruptible kernel run
 
 Engagement = namedtuple(
     "Engagement",
-    "t_s impulse_Nms rel_speed_before_rad_s ideal_impulse_Nms brake_impulse_Nms")
+    "t_s impulse_Nms rel_speed_before_rad_s ideal_impulse_Nms brake_impulse_Nms previous_flew")
 
 STATE_KEYS = ("x", "y", "phi", "phi_R", "dx", "dy", "dphi", "dphi_R")
 _STATE_IDX = (K.S_X, K.S_Y, K.S_PHI, K.S_PHIR, K.S_DX, K.S_DY, K.S_DPHI, K.S_DPHIR)
@@ -118,7 +118,7 @@ class Plant:
         if ne < 0:
             raise PlantDivergedError("plant state became non-finite near t=%.6f s" % s[K.S_T])
         for k in range(min(ne, self._eng.shape[0])):
-            e = Engagement(*(float(v) for v in self._eng[k]))
+            e = Engagement(*(float(v) for v in self._eng[k][:5]), bool(self._eng[k][5]))
             self.engagements.append((e.t_s, e.impulse_Nms, e.rel_speed_before_rad_s))
             self.engagement_details.append(e)
 
@@ -154,6 +154,9 @@ class Plant:
     block_inserted = property(lambda self: bool(self._s[K.S_BLOCK] != 0.0))
     motor_work_J = property(lambda self: float(self._s[K.S_WORK]),
                             doc="Cumulative work of the motor torque on the relative angle (J).")
+    flew_since_engagement = property(
+        lambda self: bool(self._s[K.S_FLEW] != 0.0),
+        doc="A flight of >= MIN_FLIGHT_S happened since the last engagement (metrics: a hop).")
     lcp_fallbacks = property(lambda self: int(self._s[K.S_FALLBACK]),
                              doc="Contact steps where no Coulomb case was consistent (expect 0).")
 
