@@ -16,18 +16,18 @@ def _run(argv, capsys):
 
 
 def test_simulate_json_fields(capsys):
-    rc, out, _ = _run(["simulate", "--model", "reduced", "--torque", "0.3", "--impulse-limit", "0.05",
+    rc, out, _ = _run(["simulate", "--model", "reduced", "--flywheel-torque-Nm", "0.3", "--impulse-limit", "0.05",
                        "--duration", "4", "--resume", "pause", "--json"], capsys)
     assert rc == 0
     d = json.loads(out)
     for key in ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_period_s"):
         assert key in d
-    assert d["torque_Nm"] == 0.3 and d["impulse_limit_Nms"] == 0.05 and d["resume"] == "pause"
+    assert d["flywheel_torque_Nm"] == 0.3 and d["impulse_limit_Nms"] == 0.05 and d["resume"] == "pause"
     assert d["hops"] > 0 and d["mean_speed_m_per_s"] > 0
 
 
 @pytest.mark.parametrize("argv", [
-    ["simulate", "--torque", "-1"], ["simulate", "--impulse-limit", "abc"], ["simulate", "--duration", "0"],
+    ["simulate", "--flywheel-torque-Nm", "-1"], ["simulate", "--impulse-limit", "abc"], ["simulate", "--duration", "0"],
     ["simulate", "--resume", "never"], ["fixed-points", "--grid", "1", "--out", "x"],
 ])
 def test_out_of_range_arguments_are_rejected(argv, capsys):

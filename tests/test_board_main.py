@@ -527,7 +527,7 @@ def test_board_ports_on_micropython():
 
 def test_config_defaults_and_single_source_of_drive_units():
     cfg = board_config.build(None)
-    assert cfg.controller.torque_Nm == 0.16 and cfg.can_bitrate == 1000000 and cfg.stop_pin is None
+    assert cfg.controller.motor_torque_Nm == 0.16 and cfg.can_bitrate == 1000000 and cfg.stop_pin is None
     cfg = board_config.loads(json.dumps({
         "controller": {"gear_ratio": 3.0, "current_limit_mA": 3000},
         "drive": {"node_id": 5, "reset_node": False},
@@ -541,7 +541,7 @@ def test_config_defaults_and_single_source_of_drive_units():
 
 @pytest.mark.parametrize("data, words", [
     ({"controler": {}}, "unknown key config.controler"),
-    ({"controller": {"torque_Nm": 5.0}}, "controller: torque_Nm"),
+    ({"controller": {"motor_torque_Nm": 5.0}}, "controller: motor_torque_Nm"),
     ({"controller": {"torqe_Nm": 0.1}}, "unknown configuration field 'torqe_Nm'"),
     ({"drive": {"gear": 2.4}}, "unknown key drive.gear"),
     ({"drive": {"node_id": 200}}, "drive: node_id must be 1..127"),
@@ -570,7 +570,7 @@ def test_config_file_errors(tmp_path):
 
 def test_config_parses_the_same_under_micropython():
     need_micropython()
-    text = json.dumps({"controller": {"impulse_limit_Nms": 0.05, "torque_Nm": 0.2}, "drive": {"node_id": 3}})
+    text = json.dumps({"controller": {"impulse_limit_Nms": 0.05, "motor_torque_Nm": 0.2}, "drive": {"node_id": 3}})
     script = (
         "from firmware.board import board_config\n"
         "from firmware.config import ConfigError\n"
@@ -614,9 +614,9 @@ def test_main_refuses_a_bad_config_and_a_board_without_pyb(tmp_path, capsys):
     from firmware.board.main import main
 
     bad = tmp_path / "robbit.json"
-    bad.write_text('{"controller": {"torque_Nm": -1}}')
+    bad.write_text('{"controller": {"motor_torque_Nm": -1}}')
     assert main(str(bad)) is None
-    assert "configuration %s refused: controller: torque_Nm" % bad in capsys.readouterr().out
+    assert "configuration %s refused: controller: motor_torque_Nm" % bad in capsys.readouterr().out
     assert main(str(tmp_path / "none.json")) is None  # defaults; CPython has no pyb.CAN
     printed = capsys.readouterr().out
     assert "cannot open the board's ports" in printed and "pyb" in printed

@@ -34,7 +34,7 @@ class ControllerMachine(RuleBasedStateMachine):
     )
     def setup(self, torque, limit, latency_ms, pause_ms, hold_ms, start_us, direction):
         self.cfg = ControllerConfig(
-            torque_Nm=torque,
+            motor_torque_Nm=torque,
             impulse_limit_Nms=limit,
             brake_latency_ms=latency_ms,
             flight_pause_ms=pause_ms,
@@ -67,7 +67,7 @@ class ControllerMachine(RuleBasedStateMachine):
     def tick(self, dt, rise, fresh, collapse):
         self.clock.advance_us(dt)
         out = self.out
-        if out is not None and out.torque_uNm != 0:
+        if out is not None and out.motor_torque_uNm != 0:
             self.speed += rise
         elif out is not None and out.brake and collapse:
             self.speed = 0  # a pin met the block
@@ -81,7 +81,7 @@ class ControllerMachine(RuleBasedStateMachine):
         for _ in range(steps):
             self.clock.advance_us(self.cfg.tick_period_us)
             out = self.out
-            if out is not None and out.torque_uNm != 0:
+            if out is not None and out.motor_torque_uNm != 0:
                 self.speed += MAX_RISE_RPM
             elif out is not None and out.brake:
                 self.speed = 0
@@ -134,7 +134,7 @@ class ControllerMachine(RuleBasedStateMachine):
         self.ctl.stop()
         if not self.latched:
             assert self.ctl.state == STOP
-        assert self.ctl.out.torque_uNm == 0 and self.ctl.out.brake == 0
+        assert self.ctl.out.motor_torque_uNm == 0 and self.ctl.out.brake == 0
 
     @rule()
     def reset(self):
@@ -179,12 +179,12 @@ class ControllerMachine(RuleBasedStateMachine):
             assert out.state != FAULT
         # torque only in CHARGE, equal to the set value there
         if out.state == CHARGE:
-            assert out.torque_uNm == cfg.torque_uNm and out.current_mA == cfg.current_mA
+            assert out.motor_torque_uNm == cfg.motor_torque_uNm and out.current_mA == cfg.current_mA
         else:
-            assert out.torque_uNm == 0 and out.current_mA == 0
-        assert not (out.torque_uNm != 0 and out.brake)
+            assert out.motor_torque_uNm == 0 and out.current_mA == 0
+        assert not (out.motor_torque_uNm != 0 and out.brake)
         assert abs(out.current_mA) <= cfg.current_limit_mA
-        assert abs(out.torque_uNm) <= round(cfg.torque_limit_Nm * 1e6)
+        assert abs(out.motor_torque_uNm) <= round(cfg.motor_torque_limit_Nm * 1e6)
         # one brake per cycle: a brake command starts only from CHARGE, one hop at a time
         if out.brake and not self.prev_brake:
             assert before == CHARGE
@@ -193,7 +193,7 @@ class ControllerMachine(RuleBasedStateMachine):
             self._check_brake_impulse(out)
         else:
             assert self.ctl.hops == self.prev_hops
-        if out.torque_uNm != 0 and self.last_brake_us is not None:
+        if out.motor_torque_uNm != 0 and self.last_brake_us is not None:
             assert ticks_diff(now, self.last_brake_us) >= cfg.flight_pause_us
         self.prev_brake = out.brake
         self.prev_hops = self.ctl.hops

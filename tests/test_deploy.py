@@ -95,7 +95,7 @@ def test_dry_run_without_compiling_lists_sources(tmp_path):
 
 def test_dry_run_validates_and_lists_the_config(tmp_path):
     good = tmp_path / "good.json"
-    good.write_text(json.dumps({"controller": {"torque_Nm": 0.2}, "board": {"stop_pin": "X1"}}))
+    good.write_text(json.dumps({"controller": {"motor_torque_Nm": 0.2}, "board": {"stop_pin": "X1"}}))
     status, out, err = run_cli(["deploy", "--dry-run", "--config", str(good), "--staging", str(tmp_path / "s")])
     assert status == 0, err
     assert ("robbit.json", good.stat().st_size) in [(r[1], r[2]) for r in plan_rows(out)]

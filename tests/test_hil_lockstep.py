@@ -107,12 +107,12 @@ def test_summary_has_every_required_field_with_its_type(default_run):
     assert isinstance(summary["gait_period_s"], float) and 0.1 < summary["gait_period_s"] < 1.5
     assert isinstance(summary["impulse_limit_Nms"], float) and summary["impulse_limit_Nms"] == 0.059
     imps = summary["hop_impulses_Nms"]
-    assert isinstance(imps, list) and len(imps) == summary["hops"]
+    assert isinstance(imps, list) and len(imps) == summary["brake_engagements"]
     assert all(isinstance(v, float) for v in imps)
     assert isinstance(summary["faults"], list)
     # the hops table and the summary tell the same story
     hops = read_csv(os.path.join(folder, "hops.csv"))
-    assert len(hops) == summary["hops"]
+    assert len(hops) == summary["brake_engagements"]
     for row, v in zip(hops, imps):
         assert float(row["impulse_Nms"]) == pytest.approx(v, abs=1e-6)
         assert float(row["impulse_limit_Nms"]) == summary["impulse_limit_Nms"]

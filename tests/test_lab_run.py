@@ -40,7 +40,7 @@ def _config(tmp_path, channel, brake_port, **sections):
 @pytest.mark.parametrize("bad, words", [
     ({"can": {"bitrate": 123456}}, ["can.bitrate", "bit/s"]),
     ({"brake": {"baudrate": "fast"}}, ["brake.baudrate", "baud"]),
-    ({"control": {"torque_Nm": 2.0}}, ["control.torque_Nm", "Nm", "[0.0, 1.0]"]),
+    ({"control": {"motor_torque_Nm": 2.0}}, ["control.motor_torque_Nm", "Nm", "[0.0, 1.0]"]),
     ({"run": {"duration": 3}}, ["unknown field run.duration"]),
     ({"motor": {}}, ["unknown section [motor]"]),
 ])

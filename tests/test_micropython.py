@@ -255,15 +255,15 @@ def test_relay_events_and_bad_config(session):
     m = Measurement()
     m.set_drive(1000, 100, 0, 0x0237)
     out = relay.step(1000, m)
-    assert out is relay.out and out.state == CHARGE and out.torque_uNm == 160000 and out.current_mA == 1248
+    assert out is relay.out and out.state == CHARGE and out.motor_torque_uNm == 160000 and out.current_mA == 2996
     relay.fault(0)
     assert relay.state == FAULT and relay.fault_code == FAULT_EXTERNAL
-    assert relay.step(2000, m).torque_uNm == 0
+    assert relay.step(2000, m).motor_torque_uNm == 0
     assert relay.reset() and relay.state == IDLE
-    with pytest.raises(ConfigError, match="torque_Nm"):
-        ControllerRelay(session, torque_Nm=5.0)
+    with pytest.raises(ConfigError, match="motor_torque_Nm"):
+        ControllerRelay(session, motor_torque_Nm=5.0)
     with pytest.raises(ValueError, match="int or float"):
-        ControllerRelay(session, torque_Nm="0.1")
+        ControllerRelay(session, motor_torque_Nm="0.1")
 
 
 def test_relay_detects_diverging_config(runtime):

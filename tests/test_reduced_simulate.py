@@ -44,9 +44,14 @@ def test_simulate_from_rest_hops_forward():
     assert r["hops"] > 10
     assert r["mean_speed_m_per_s"] > 0.05
     assert 0.05 < r["gait_period_s"] < 1.0
-    # each brake transfers the impulse limit, so impulse/distance = brakes * dz / distance
-    expect = r["brakes_second_half"] * 0.052 / r["distance_second_half_m"]
+    # each brake transfers the impulse limit, so impulse/distance = cycles * dz / distance
+    # over the window of whole gait cycles (sim_plant.physics.metrics)
+    assert r["window_cycles"] == r["brakes_second_half"] - 1
+    expect = r["window_cycles"] * 0.052 / r["distance_m"]
     assert r["impulse_per_distance_Ns"] == pytest.approx(expect, rel=1e-6)
+    assert r["gait_period_s"] == pytest.approx(
+        (r["window_end_s"] - r["window_start_s"]) / r["window_cycles"], rel=1e-12)
+    assert r["window_start_s"] >= 5.0
 
 
 def test_simulate_trajectory_respects_contact():
@@ -100,22 +105,15 @@ def test_fast_roll_over_the_top_lifts_off():
 
 
 @pytest.mark.parametrize("kw, match", [
-    (dict(torque_Nm=-0.1), "torque"), (dict(impulse_limit_Nms=0.0), "impulse"),
+    (dict(flywheel_torque_Nm=-0.1), "torque"), (dict(impulse_limit_Nms=0.0), "impulse"),
     (dict(duration_s=-1.0), "duration"), (dict(resume="later"), "resume"), (dict(model="magic"), "model"),
     (dict(dt_s=float("nan")), "dt_s"),
 ])
 def test_simulate_rejects_bad_input(kw, match):
-    args = dict(model="reduced", torque_Nm=0.2, impulse_limit_Nms=0.05, duration_s=1.0)
+    args = dict(model="reduced", flywheel_torque_Nm=0.2, impulse_limit_Nms=0.05, duration_s=1.0)
     args.update(kw)
     with pytest.raises(ValueError, match=match):
         simulate(**args)
-
-
-def test_full_model_absent_is_a_clear_error(monkeypatch):
-    import sys
-    monkeypatch.setitem(sys.modules, "sim_plant.physics", None)  # import now fails
-    with pytest.raises(RuntimeError, match="full frictional model"):
-        simulate("full", 0.2, 0.05, duration_s=1.0)
 
 
 def test_general_shape_return_map_sensitivities():

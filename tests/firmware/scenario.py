@@ -102,7 +102,7 @@ class Scenario:
             stamp = now if r % 7 else ticks_add(now, -400)  # every few ticks a late sample
             self.meas.set_drive(stamp, d * (self.rpm + (r >> 4) % 7 - 3), d * self.pos, self.status)
         out = self.ctl.step(now, self.meas)
-        self.torque = out.torque_uNm
+        self.torque = out.motor_torque_uNm
         self.brake = out.brake
         self.i = i + 1
         return out
@@ -111,7 +111,7 @@ class Scenario:
 def format_record(i, out, hops):
     """One trace line: tick index, the TickRecord fields in contract order, hops."""
     return "%d %d %d %d %d %d %d %d %d %d %d" % (
-        i, out.t_us, out.state, out.velocity_rpm, out.statusword, out.torque_uNm, out.current_mA,
+        i, out.t_us, out.state, out.velocity_rpm, out.statusword, out.motor_torque_uNm, out.current_mA,
         out.brake, out.impulse_uNms, out.fault, hops)
 
 

@@ -20,7 +20,7 @@ def _run(cfg, ticks, rise_rpm=5, start_us=0):
         m.set_drive(clock.now, rpm * cfg.motor_direction, 0, 0x0237)
         out = ctl.step(clock.now, m)
         trace.append((clock.now, out.state, out.impulse_uNms))
-        if out.torque_uNm:
+        if out.motor_torque_uNm:
             rpm += rise_rpm
         elif out.brake:
             rpm = 0
@@ -60,16 +60,17 @@ def test_latency_compensation_brakes_earlier():
 
 def test_latency_compensation_never_predicts_more_than_the_torque_can_do():
     cfg = ControllerConfig(brake_latency_ms=20.0)
-    # T (1/I_R + 1/I_S) = 160 rad/s^2 at the flywheel: 73 rpm at the motor in 20 ms
-    assert cfg.latency_max_rise_rpm == 73
+    # 0.16 Nm motor torque = 0.384 Nm at the flywheel; T (1/I_R + 1/I_S) = 384 rad/s^2:
+    # 7.68 rad/s = 176 rpm at the motor in 20 ms
+    assert cfg.latency_max_rise_rpm == 176
     _, t0 = _run(ControllerConfig(), 400, rise_rpm=10)
     _, t1 = _run(cfg, 400, rise_rpm=10)
     trig = 0
     while cfg.impulse_uNms(trig) < cfg.impulse_limit_uNms:
         trig += 1
-    # 10 rpm per tick would predict 200 rpm ahead; the cap allows 73
+    # 10 rpm per tick would predict 200 rpm ahead; the cap allows 176
     ceil10 = lambda v: (v + 9) // 10
-    assert _entries(t0, BRAKE)[0] - _entries(t1, BRAKE)[0] == ceil10(trig) - ceil10(trig - 73)
+    assert _entries(t0, BRAKE)[0] - _entries(t1, BRAKE)[0] == ceil10(trig) - ceil10(trig - 176)
 
 
 def test_cycle_survives_clock_wrap():
@@ -90,7 +91,7 @@ def test_stale_measurement_faults_in_the_same_tick():
     assert ctl.step(clock.now, m).state == CHARGE
     clock.advance_us(1)
     out = ctl.step(clock.now, m)
-    assert out.state == FAULT and out.fault == FAULT_STALE and out.torque_uNm == 0
+    assert out.state == FAULT and out.fault == FAULT_STALE and out.motor_torque_uNm == 0
     m.set_drive(clock.now, 0, 0, 0x0237)
     assert ctl.step(clock.now, m).state == FAULT  # latched
     assert ctl.reset() and ctl.state == IDLE
