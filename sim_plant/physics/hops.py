@@ -1,0 +1,52 @@
+"""Hop-by-hop runs of the full model under the sweep's ideal controller (issue 12).
+
+The controller of simulate_batch, step for step, on the stepping Plant, started from any
+state (for instance exactly on a reduced-model fixed point just before its take-off) and
+stopped after a number of brake engagements. Returns the state just before each
+engagement: the Poincare section of the paper's return map (pre-take-off phi, dphi).
+"""
+import numpy as np
+
+from .plant import Plant
+
+
+def pretakeoff_state(params, shape, phi_rad, dphi_rad_s, dzeta_lim_Nms, margin_Nms=1e-12):
+    """Plant state dict rolling without slip at (phi, dphi) with the flywheel charged to
+    dzeta_lim (+ margin): the ideal brake fires at the first step."""
+    sx, sy = (float(v) for v in shape.sigma(float(phi_rad)))
+    w = float(dphi_rad_s)
+    return {"phi": float(phi_rad), "dphi": w, "dx": sy * w, "dy": -sx * w,
+            "dphi_R": w + (dzeta_lim_Nms + margin_Nms) / params.reduced_inertia_kgm2}
+
+
+def run_hops(T_Nm, dzeta_lim_Nms, n_engagements, state, params=None, shape=None, dt_s=2e-4,
+             resume="touchdown", pause_s=0.1, max_s=60.0):
+    """Step the ideal controller (flywheel torque T_Nm) from state until n_engagements
+    brake engagements have happened; returns an (n, 4) array of (t_s, phi_rad,
+    dphi_rad_s, x_m) just before each engagement, and the Plant."""
+    pl = Plant(params, shape, dt_s=dt_s, state=state)
+    i_red = pl.params.reduced_inertia_kgm2
+    pause_steps = int(round(pause_s / dt_s))
+    rows = []
+    charging, count, flew = True, 0, False
+    for _ in range(int(max_s / dt_s)):
+        tau = 0.0
+        in_flight = pl.phase == "flight"
+        if charging:
+            if i_red * pl.rel_speed_rad_s >= dzeta_lim_Nms:
+                rows.append((pl.t_s, pl.phi, pl.dphi, pl.x))
+                if len(rows) > n_engagements:
+                    break
+                pl.engage_now()
+                charging, count, flew = False, 0, False
+            else:
+                tau = T_Nm
+        else:
+            count += 1
+            if pl.brake_locked:
+                pl.set_block(False)   # momentum exchange over: the brake is out in flight
+            flew = flew or in_flight
+            if (not in_flight) if (resume == "touchdown" and flew) else count >= pause_steps:
+                charging, tau = True, T_Nm
+        pl.advance(dt_s, tau)
+    return np.array(rows[:n_engagements + 1]), pl
