@@ -33,7 +33,7 @@ def read_table(path):
     return out
 
 
-def plot_run(folder, cycles_to_fold=10):
+def plot_run(folder, cycles_to_fold=7):
     """Write trajectory.png, gait_cycle.png, flywheel.png and speed_vs_impulse.png into
     ``folder``; returns their paths."""
     plt = _plt()
@@ -55,21 +55,25 @@ def plot_run(folder, cycles_to_fold=10):
     axes[0].set_title("CoM trajectory (grey: brake engagements)")
     paths.append(_save(fig, folder, "trajectory.png"))
 
-    # Fig. 11 analogue: the converged hops folded onto one gait cycle.
+    # Fig. 11 analogue: the converged hops (those of the speed window, the second half's
+    # whole gait cycles) folded onto one gait cycle, black; the full model under the ideal
+    # controller with the same control, red, as in the paper.
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
-    starts = hop_t[-(cycles_to_fold + 1):] if len(hop_t) >= 3 else hop_t
-    for a, b in zip(starts, starts[1:]):
-        m = (t >= a) & (t <= b)
-        if m.sum() < 3:
-            continue
-        pct = 100.0 * (t[m] - a) / (b - a)
-        axes[0].plot(pct, x[m] - x[m][0], "k", lw=0.8)
-        axes[1].plot(pct, y[m], "k", lw=0.8)
-        axes[2].plot(pct, phi[m], "k", lw=0.8)
+    w0, w1 = summary.get("speed_window_s") or (t[0], t[-1])
+    conv = hop_t[(hop_t >= w0 - 1e-9) & (hop_t <= w1 + 1e-9)]
+    conv = conv[-(cycles_to_fold + 1):]
+    n_hil = _fold(axes, t, x, y, phi, conv, "k")
+    n_sim = 0
+    if summary.get("flywheel_torque_Nm"):
+        sim = simulated_cycles(summary["flywheel_torque_Nm"], summary["impulse_limit_Nms"],
+                               summary.get("duration_s") or float(t[-1]))
+        if sim is not None:
+            n_sim = _fold(axes, *sim, "r")
     for ax, label in zip(axes, ("x - x(start) [m]", "y [m]", "phi [rad]")):
         ax.set_ylabel(label)
     axes[-1].set_xlabel("gait cycle [%] (from one brake engagement to the next)")
-    axes[0].set_title("Converged hops over one gait cycle (Fig. 11 analogue)")
+    axes[0].set_title("Fig. 11 analogue: %d converged HIL hops (black), %d simulated (red, full model)"
+                      % (n_hil, n_sim), fontsize=9)
     paths.append(_save(fig, folder, "gait_cycle.png"))
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 6))
@@ -90,6 +94,38 @@ def plot_run(folder, cycles_to_fold=10):
     paths.append(plot_speed_vs_impulse([run], os.path.join(folder, "speed_vs_impulse.png"), None,
                                        "This run beside the cube of eq. 21 (Fig. 12 analogue)"))
     return paths
+
+
+def _fold(axes, t, x, y, phi, starts, colour):
+    """Plot each cycle between consecutive starts over 0-100 %; returns the cycles drawn."""
+    n = 0
+    for a, b in zip(starts, starts[1:]):
+        m = (t >= a) & (t <= b)
+        if m.sum() < 3:
+            continue
+        pct = 100.0 * (t[m] - a) / (b - a)
+        axes[0].plot(pct, x[m] - x[m][0], colour, lw=0.8)
+        axes[1].plot(pct, y[m], colour, lw=0.8)
+        axes[2].plot(pct, phi[m], colour, lw=0.8)
+        n += 1
+    return n
+
+
+def simulated_cycles(flywheel_torque_Nm, impulse_limit_Nms, duration_s, n_cycles=10, pause_s=0.1):
+    """The full model from rest under the ideal controller (torque back 100 ms after the
+    brake, as the robot's), run for at least 20 s (the paper's convergence time): (t, x, y,
+    phi, starts) of its last n_cycles."""
+    duration_s = max(20.0, float(duration_s))
+    from analysis.sweep.options import SweepOptions
+    from analysis.sweep.trajectory import simulate_trajectory
+
+    tr = simulate_trajectory(float(flywheel_torque_Nm), float(impulse_limit_Nms),
+                             SweepOptions(duration_s=float(duration_s), resume="pause", pause_s=pause_s), decimate=5)
+    bt = tr["brake_t_s"]
+    bt = bt[bt >= 0.5 * duration_s][-(n_cycles + 1):]
+    if bt.size < 2:
+        return None
+    return tr["t_s"], tr["x_m"], tr["y_m"], tr["phi_rad"], bt
 
 
 def plot_speed_vs_impulse(results, path, epsilon_fit=None, title=""):
