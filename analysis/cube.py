@@ -1,9 +1,15 @@
-"""Impulse-actuated cube for comparison (paper eqs. 20-21, Fig. 6)."""
+"""Impulse-actuated cube for comparison (paper eqs. 20-21, Fig. 6).
+
+Mass: eq. 21's m is the translating mass m = m_S + m_R = 1.405 kg (the cube carries
+its flywheel, as the disc does), I_S the body's. The paper's section II-C names m_S;
+BODY_ONLY (m = m_S = 0.974 kg) gives the restitution fit that way too."""
 import math
 
 import numpy as np
 
-from analysis.reduced.params import TABLE_I
+from analysis.reduced.params import TABLE_I, Params
+
+BODY_ONLY = Params(m_R_kg=0.0)  # eq. 21 with m = m_S only
 
 PAPER_EPSILON = 0.87  # restitution at which the paper's cube matches the best disc points
 

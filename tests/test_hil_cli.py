@@ -37,6 +37,19 @@ def test_json_output_names_the_folder_and_the_summary(tmp_path, capsys):
     assert not [n for n in os.listdir(folder) if n.endswith(".png")]  # --no-plots honoured
 
 
+def test_defaults_are_the_papers_experiment_and_its_gait_period(tmp_path, capsys):
+    # no control options: T = 0.16 Nm motor torque (0.384 Nm at the flywheel through the
+    # 2.4 gear), dzeta_lim = 0.059 Nms, 6 s; the robot's gait period is "around 0.3 s"
+    rc, out, _ = run_cli(["hil", "--out", str(tmp_path), "--json", "--no-plots"], capsys)
+    assert rc == 0
+    s = json.loads(out)["summary"]
+    assert s["motor_torque_Nm"] == 0.16 and s["flywheel_torque_Nm"] == pytest.approx(0.384)
+    assert s["impulse_limit_Nms"] == 0.059 and s["duration_s"] == pytest.approx(6.0)
+    assert 0.25 <= s["gait_period_s"] <= 0.35, s["gait_period_s"]
+    assert s["window_cycles"] >= 5 and s["faults"] == []
+    assert s["hops"] >= s["window_cycles"]
+
+
 def test_plain_output_is_a_table(tmp_path, capsys):
     rc, out, _ = run_cli(["hil", "--duration", "0.5", "--out", str(tmp_path), "--no-plots"], capsys)
     assert rc == 0

@@ -36,6 +36,9 @@ def fig7(arrays, path, title=None):
     eps = cube.fit_epsilon(u[best], y[best]) if best.any() else float("nan")
     stab = most_stable(u, y, eig)
     eps_stable = cube.fit_epsilon(u[stab], y[stab]) if stab.any() else float("nan")
+    # eq. 21 with the body mass m_S alone (the paper's section II-C names m_S) instead of
+    # the translating mass m_S + m_R the curves use
+    eps_mS = cube.fit_epsilon(u[best], y[best], params=cube.BODY_ONLY) if best.any() else float("nan")
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
     if good.any():
         if eig is not None:
@@ -60,7 +63,8 @@ def fig7(arrays, path, title=None):
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return {"path": path, "epsilon_fit": float(eps), "n_best": int(best.sum()), "n_plotted": int(good.sum()),
-            "epsilon_fit_most_stable": float(eps_stable), "n_most_stable": int(stab.sum())}
+            "epsilon_fit_most_stable": float(eps_stable), "n_most_stable": int(stab.sum()),
+            "epsilon_fit_body_mass_only": float(eps_mS)}
 
 
 def most_stable(speed_m_s, ipd_Ns, max_abs_eig, fraction=BEST_FRACTION):

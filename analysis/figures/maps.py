@@ -17,11 +17,22 @@ def _map(ax, res, values, label, cmap="viridis"):
     return m
 
 
-def fig4(res, out_dir):
-    """Fig. 4a (T* [Nm]) and 4b (dzeta* [Nms]); returns the two paths."""
+def _mark_slip(ax, res, demand, mu=1.0):
+    """Hatch-dots where eq. 5's no-slip touchdown needs more friction than mu."""
+    if demand is None:
+        return
+    bad = np.isfinite(demand) & (demand > mu)
+    ax.plot(res["phi_rad"][bad], res["energy_J"][bad], "x", color="w", ms=2.5, mew=0.6,
+            label="eq. 5 touchdown needs |lambda_T/lambda_N| > %g" % mu)
+
+
+def fig4(res, out_dir, demand=None):
+    """Fig. 4a (T* [Nm], colour clipped at the 95th percentile: a few points near phi = 0
+    need torques of several Nm) and 4b (dzeta* [Nms]); white x: eq. 5 infeasible with
+    mu = 1 (demand from analysis.friction). Returns the two paths. T* is flywheel torque."""
     plt = pyplot()
     paths = []
-    for key, label, name in (("T_Nm", "fixed-point torque T* [Nm]", "fig4a_torque.png"),
+    for key, label, name in (("T_Nm", "fixed-point flywheel torque T* [Nm] (clipped at p95)", "fig4a_torque.png"),
                              ("dzeta_Nms", "fixed-point impulse limit dzeta* [Nms]", "fig4b_impulse.png")):
         fig, ax = plt.subplots(figsize=(6, 4.5))
         vals = res[key]
@@ -31,6 +42,9 @@ def fig4(res, out_dir):
             _map(ax, res, np.minimum(vals, hi), label)
         else:
             _map(ax, res, vals, label)
+        _mark_slip(ax, res, demand)
+        if demand is not None:
+            ax.legend(loc="upper right", fontsize=6)
         ax.set_title("Fig. 4%s: %s (white: no fixed point)" % ("a" if key == "T_Nm" else "b", key))
         fig.tight_layout()
         p = os.path.join(out_dir, name)
@@ -40,17 +54,26 @@ def fig4(res, out_dir):
     return paths
 
 
-def fig5a(res, out_dir, cls=None):
-    """Fig. 5a: max |eigenvalue| of the linearised return map, unstable points dotted."""
+def fig5a(res, out_dir, cls=None, demand=None):
+    """Fig. 5a: max |eigenvalue| of the linearised return map, unstable points dotted and
+    coloured by what they converge to (period k, aperiodic); white x: eq. 5 infeasible."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4.5))
     _map(ax, res, np.minimum(res["max_abs_eig"], 1.0), "max |eigenvalue| (clipped at 1)", cmap="magma")
     un = res["max_abs_eig"] > 1.0
     ax.plot(res["phi_rad"][un], res["energy_J"][un], "k.", ms=1.5, label="unstable (|lambda| > 1)")
     if cls is not None:
-        p2 = cls == 2
-        ax.plot(res["phi_rad"][p2], res["energy_J"][p2], ".", color="tab:cyan", ms=1.5,
-                label="unstable, converges to period 2")
+        for code, colour, name in ((2, "tab:cyan", "period 2"), (4, "tab:green", "period 4"),
+                                   (8, "tab:orange", "period 8"), (-1, "tab:red", "aperiodic")):
+            sel = cls == code
+            if sel.any():
+                ax.plot(res["phi_rad"][sel], res["energy_J"][sel], ".", color=colour, ms=2,
+                        label="unstable -> %s (%d)" % (name, int(sel.sum())))
+        other = (cls > 0) & ~np.isin(cls, (2, 4, 8))
+        if other.any():
+            ax.plot(res["phi_rad"][other], res["energy_J"][other], ".", color="tab:purple", ms=2,
+                    label="unstable -> other period (%d)" % int(other.sum()))
+    _mark_slip(ax, res, demand)
     ax.legend(loc="upper right", fontsize=7)
     ax.set_title("Fig. 5a: stability of the fixed points")
     fig.tight_layout()

@@ -8,7 +8,9 @@ import numpy as np
 
 from analysis import fixed_points, stability
 from analysis.figures.fig7 import fig7
+from analysis.figures.fig5b import fig5b
 from analysis.figures.maps import fig4, fig5a
+from analysis.friction import demand_summary, touchdown_friction_demand
 from analysis.reduced.return_map import OK
 from analysis.reduced.simulate import simulate_reduced_batch
 
@@ -70,8 +72,13 @@ def make_all(out_dir, grid=150, n_sub=30, duration_s=20.0, res=None, quiet=False
     if res is None:
         res = compute(grid, quiet=quiet)
         fixed_points.save_npz(res, os.path.join(out_dir, "fixed_points.npz"))
-    paths = fig4(res, out_dir)
-    paths.append(fig5a(res, out_dir, res.get("unstable_class")))
+    demand = touchdown_friction_demand(res)
+    _say("  friction demand of eq. 5 at touchdown: %s" % demand_summary(demand, res["T_Nm"]), quiet)
+    paths = fig4(res, out_dir, demand)
+    paths.append(fig5a(res, out_dir, res.get("unstable_class"), demand))
+    p5b, chosen = fig5b(res, out_dir)
+    paths.append(p5b)
+    _say("  Fig. 5b types: %s" % chosen, quiet)
     _say("performance: simulating the fixed-point controls of a %d x %d subgrid from rest ..." % (n_sub, n_sub),
          quiet)
     perf = performance(res, n_sub, duration_s)

@@ -131,6 +131,7 @@ def run_performance(out_dir, controls="fixed-points", grid=30, duration_s=20.0, 
         summary["epsilon_fit_points"] = f7["n_best"]
         summary["epsilon_fit_most_stable"] = _f(f7["epsilon_fit_most_stable"])
         summary["epsilon_fit_most_stable_points"] = f7["n_most_stable"]
+        summary["epsilon_fit_body_mass_only"] = _f(f7["epsilon_fit_body_mass_only"])
         summary["files"]["fig7"] = f7["path"]
         if controls == "box":
             summary["files"]["box_maps"] = box_maps(res, grid, os.path.join(out_dir, "box_maps.png"))
