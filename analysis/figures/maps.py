@@ -17,12 +17,12 @@ def _map(ax, res, values, label, cmap="viridis"):
     return m
 
 
-def _mark_slip(ax, res, demand, mu=1.0):
-    """Hatch-dots where eq. 5's no-slip touchdown needs more friction than mu."""
+def _mark_slip(ax, res, demand, mu=1.0, colour="w"):
+    """Crosses where eq. 5's no-slip touchdown needs more friction than mu."""
     if demand is None:
         return
     bad = np.isfinite(demand) & (demand > mu)
-    ax.plot(res["phi_rad"][bad], res["energy_J"][bad], "x", color="w", ms=2.5, mew=0.6,
+    ax.plot(res["phi_rad"][bad], res["energy_J"][bad], "x", color=colour, ms=2.5, mew=0.6,
             label="eq. 5 touchdown needs |lambda_T/lambda_N| > %g" % mu)
 
 
@@ -56,7 +56,7 @@ def fig4(res, out_dir, demand=None):
 
 def fig5a(res, out_dir, cls=None, demand=None):
     """Fig. 5a: max |eigenvalue| of the linearised return map, unstable points dotted and
-    coloured by what they converge to (period k, aperiodic); white x: eq. 5 infeasible."""
+    coloured by what they converge to (period k, aperiodic); blue x: eq. 5 infeasible with mu = 1."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4.5))
     _map(ax, res, np.minimum(res["max_abs_eig"], 1.0), "max |eigenvalue| (clipped at 1)", cmap="magma")
@@ -73,7 +73,7 @@ def fig5a(res, out_dir, cls=None, demand=None):
         if other.any():
             ax.plot(res["phi_rad"][other], res["energy_J"][other], ".", color="tab:purple", ms=2,
                     label="unstable -> other period (%d)" % int(other.sum()))
-    _mark_slip(ax, res, demand)
+    _mark_slip(ax, res, demand, colour="tab:blue")
     ax.legend(loc="upper right", fontsize=7)
     ax.set_title("Fig. 5a: stability of the fixed points")
     fig.tight_layout()
