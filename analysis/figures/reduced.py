@@ -71,9 +71,9 @@ def make_all(out_dir, grid=150, n_sub=30, duration_s=20.0, res=None, quiet=False
     os.makedirs(out_dir, exist_ok=True)
     if res is None:
         res = compute(grid, quiet=quiet)
-        fixed_points.save_npz(res, os.path.join(out_dir, "fixed_points.npz"))
-    demand = touchdown_friction_demand(res)
+    demand = res["touchdown_friction_demand"] = touchdown_friction_demand(res)
     _say("  friction demand of eq. 5 at touchdown: %s" % demand_summary(demand, res["T_Nm"]), quiet)
+    fixed_points.save_npz(res, os.path.join(out_dir, "fixed_points.npz"))
     paths = fig4(res, out_dir, demand)
     paths.append(fig5a(res, out_dir, res.get("unstable_class"), demand))
     p5b, chosen = fig5b(res, out_dir)

@@ -31,6 +31,9 @@ def _summary(res):
          "elapsed_s": float(res["elapsed_s"])}
     if "unstable_class" in res:
         s["unstable_converge_to"] = stability.class_counts(res["unstable_class"])
+    if "touchdown_friction_demand" in res:
+        from analysis.friction import demand_summary
+        s["touchdown_friction_demand"] = demand_summary(res["touchdown_friction_demand"], res["T_Nm"])
     return s
 
 
@@ -57,6 +60,9 @@ def cmd_fixed_points(args):
     if args.with_stability:
         sys.stderr.write("stability: classifying unstable points ...\n")
         res["unstable_class"] = stability.classify_unstable(res)
+    from analysis.friction import touchdown_friction_demand
+    # |lambda_T / lambda_N| eq. 5's no-slip touchdown needs, per fixed point (issue 12)
+    res["touchdown_friction_demand"] = touchdown_friction_demand(res)
     os.makedirs(args.out, exist_ok=True)
     return save_and_report(res, os.path.join(args.out, "fixed_points.npz"), args.json)
 
