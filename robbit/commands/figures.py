@@ -8,10 +8,11 @@ from robbit.commands.args import fail, grid_int, grid_or_zero, positive_float
 
 def add_parsers(subparsers):
     p = subparsers.add_parser(
-        "figures", help="regenerate Figs. 3, 4a/4b, 5a, 7 (reduced and full model) and a Fig. 12 analogue from HIL runs",
+        "figures", help="regenerate Figs. 3, 4a/4b, 5a, 5b, 7 (reduced and full model) and a Fig. 12 analogue from HIL runs",
         description="Fig. 4a/4b and 5a from the fixed-point grid; Fig. 7 from rest in the reduced model "
                     "(fig7_reduced_*) and in the full frictional model (sweep/fig7_*, with Fig. 3 in "
-                    "sweep/fig3_shapes.png); Fig. 12 analogue from lock-step HIL runs over T in [0.1, 0.3] Nm "
+                    "sweep/fig3_shapes.png), Fig. 5b (fig5b_trajectory_types); Fig. 12 analogue from lock-step HIL runs over "
+                    "the experiment's motor torque 0.1-0.3 Nm "
                     "and dzeta_lim in [0.04, 0.07] Nms (fig12_hil_*).")
     p.add_argument("--out", required=True, help="output folder for PNG and npz files")
     p.add_argument("--grid", type=grid_int, default=150, help="points per axis when computing")
