@@ -1,6 +1,7 @@
 """Physics measurements of issue 12: the full model against the paper's reduced model.
 
-Prints and writes bench_physics_vs_reduced.json beside itself:
+Prints and writes bench_physics_vs_reduced.json and full_vs_reduced_differing.csv (the
+controls beyond the targets, classified) beside itself:
   1. full vs reduced terminal speed over the fixed-point controls of the 30 x 30 grid
      (touchdown resume, 20 s from rest, dt 2e-4 s) at mu = 1 and mu = 100, the controls
      that differ classified: slip (eq. 5's touchdown needs more friction than mu) or
@@ -123,6 +124,15 @@ def main():
     path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "bench_physics_vs_reduced.json")
     with open(path, "w") as f:
         json.dump(out, f, indent=1)
+    # the controls beyond the targets, classified: a table kept in the repository
+    csv_path = os.path.join(os.path.dirname(path), "full_vs_reduced_differing.csv")
+    with open(csv_path, "w") as f:
+        keys = ("T_Nm", "dzeta_Nms", "phi_rad", "dphi_rad_s", "max_abs_eig", "friction_demand", "u_full",
+                "u_reduced_from_rest", "u_reduced_from_fixed_point", "class")
+        f.write("mu," + ",".join(keys) + "\n")
+        for mu in ("mu_1", "mu_100"):
+            for r in out["full_vs_reduced"][mu]["controls_beyond_bound"]:
+                f.write(mu[3:] + "," + ",".join(str(r[k]) for k in keys) + "\n")
     brief = {k: v for k, v in out.items() if k != "full_vs_reduced"}
     fr = {k: ({kk: vv for kk, vv in v.items() if kk != "controls_beyond_bound"} if isinstance(v, dict) else v)
           for k, v in out["full_vs_reduced"].items()}
