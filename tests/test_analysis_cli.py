@@ -53,7 +53,7 @@ def test_fixed_points_then_stability_then_figures(tmp_path, capsys):
     assert rc == 0
     pngs = [p for p in out.split() if p.endswith(".png")]
     names = sorted(os.path.basename(p) for p in pngs)
-    assert names == sorted(["fig4a_torque.png", "fig4b_impulse.png", "fig5a_stability.png",
+    assert names == sorted(["fig4a_torque.png", "fig4b_impulse.png", "fig5a_stability.png", "fig5b_trajectory_types.png",
                             "fig7_reduced_speed_vs_impulse.png", "fig7_speed_vs_impulse.png", "fig3_shapes.png",
                             "fig12_hil_speed_vs_impulse.png"]), names
     assert all(os.path.getsize(p) > 1000 for p in pngs)
