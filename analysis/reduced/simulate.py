@@ -298,16 +298,16 @@ def _check(T_Nm, dz_Nms, duration_s, dt_s, resume, pause_s):
         raise ValueError("pause_s must be >= 0 s, got %r" % (pause_s,))
 
 
-def simulate_reduced(torque_Nm, impulse_limit_Nms, duration_s=20.0, resume="touchdown", pause_s=0.1,
+def simulate_reduced(flywheel_torque_Nm, impulse_limit_Nms, duration_s=20.0, resume="touchdown", pause_s=0.1,
                      dt_s=2e-4, shape=None, params=None, trajectory=False, decimate=5):
     """One run from rest; metrics over the second half of the run.
 
-    torque_Nm is the flywheel torque [Nm]. Returns the figures of merit of
+    flywheel_torque_Nm is the flywheel torque [Nm]. Returns the figures of merit of
     sim_plant.physics.metrics (mean_speed_m_per_s, impulse_per_distance_Ns, hops,
     gait_period_s, the window), and with trajectory=True arrays
     t_s, x_m, y_m, phi_rad, mode (0 stance, 1 flight), torque_on, brake_t_s, brake_dzeta_Nms.
     """
-    _check(torque_Nm, impulse_limit_Nms, duration_s, dt_s, resume, pause_s)
+    _check(flywheel_torque_Nm, impulse_limit_Nms, duration_s, dt_s, resume, pause_s)
     sh = (shape or OffsetDisc()).vector
     P = (params or TABLE_I).as_array()
     n_steps = int(duration_s / dt_s) + 1
@@ -315,11 +315,11 @@ def simulate_reduced(torque_Nm, impulse_limit_Nms, duration_s=20.0, resume="touc
     traj = np.zeros((rows, 6))
     brakes = np.zeros((_MAX_BRAKES if trajectory else 1, 5))
     st = np.zeros(NSTAT)
-    n = run(sh, P, float(torque_Nm), float(impulse_limit_Nms), float(duration_s), float(dt_s),
+    n = run(sh, P, float(flywheel_torque_Nm), float(impulse_limit_Nms), float(duration_s), float(dt_s),
             RESUME_PAUSE if resume == "pause" else RESUME_TOUCHDOWN, float(pause_s),
             decimate if trajectory else 0, traj, brakes, st, np.full(7, np.nan), 0)
     out = _metrics(st, duration_s)
-    out.update(model="reduced", flywheel_torque_Nm=float(torque_Nm), impulse_limit_Nms=float(impulse_limit_Nms),
+    out.update(model="reduced", flywheel_torque_Nm=float(flywheel_torque_Nm), impulse_limit_Nms=float(impulse_limit_Nms),
                duration_s=float(duration_s), resume=resume)
     if trajectory:
         nb = int(np.count_nonzero(brakes[:, 0] > 0.0))
@@ -330,10 +330,10 @@ def simulate_reduced(torque_Nm, impulse_limit_Nms, duration_s=20.0, resume="touc
     return out
 
 
-def simulate_reduced_batch(torque_Nm, impulse_limit_Nms, duration_s=20.0, resume="touchdown", pause_s=0.1,
+def simulate_reduced_batch(flywheel_torque_Nm, impulse_limit_Nms, duration_s=20.0, resume="touchdown", pause_s=0.1,
                            dt_s=2e-4, shape=None, params=None):
     """Parallel runs from rest; returns a dict of arrays (same metric names as simulate_reduced)."""
-    T = np.ascontiguousarray(torque_Nm, dtype=float).ravel()
+    T = np.ascontiguousarray(flywheel_torque_Nm, dtype=float).ravel()
     dz = np.ascontiguousarray(impulse_limit_Nms, dtype=float).ravel()
     if T.shape != dz.shape:
         raise ValueError("torque and impulse-limit arrays differ in length: %d vs %d" % (T.size, dz.size))
