@@ -46,11 +46,13 @@ def test_hil_with_the_avr_board_tracks_the_python_board(hil_runs):
     """Same hops within the servo's resolution (one 20 ms pulse period) while the two
     gaits have not parted: the AVR board's bytes take their line time and its pulses
     their own Timer1 phase, a fraction of a millisecond per command that the hopping
-    amplifies over several hops (see benchmarks/README.md)."""
+    amplifies over several hops (see benchmarks/README.md). With the experiment's motor
+    torque (0.384 Nm at the flywheel, issue 12) the gait is quicker and parts at the third
+    hop (0.860 s against 0.982 s measured), so the first two are compared."""
     (p, sp), (a, sa) = hil_runs["python"], hil_runs["avr"]
     hp, ha = _hops(p), _hops(a)
     assert abs(len(hp) - len(ha)) <= 1 and len(hp) >= 8
-    for (tp, ip), (ta, ia) in list(zip(hp, ha))[:5]:
+    for (tp, ip), (ta, ia) in list(zip(hp, ha))[:2]:
         assert abs(tp - ta) <= 0.020, (tp, ta)
         assert abs(ip - ia) <= 0.02 * ip, (ip, ia)
     assert abs(sp["impulse_error_median_Nms"] - sa["impulse_error_median_Nms"]) <= 0.001

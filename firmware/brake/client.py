@@ -327,6 +327,10 @@ class BrakeClient:
                 self._send_command(now_us, True)
             else:
                 self._set_fault(codes.FAULT_NO_ACK)
+                if self._cmd_type == P.T_RELEASE:
+                    # best effort while faulted: a dropped RELEASE would leave the block
+                    # in the gap for good; keep offering it (same sequence) until acked
+                    self._send_command(now_us, True)
         deadline = cfg.engage_deadline_us if self._cmd_type == P.T_ENGAGE else cfg.release_deadline_us
         if ticks_diff(now_us, self._cmd_first_us) >= deadline:
             self._set_fault(codes.FAULT_DEADLINE)
