@@ -7,7 +7,7 @@ first) and empties the log with ``clear()``; a board could keep the last second 
 ticks for a post-mortem in the same way. ``overwritten`` counts rows lost to a full log.
 """
 
-FIELDS = ("t_us", "state", "velocity_rpm", "statusword", "torque_uNm", "current_mA", "brake",
+FIELDS = ("t_us", "state", "velocity_rpm", "statusword", "motor_torque_uNm", "current_mA", "brake",
           "impulse_uNms", "fault")
 
 
@@ -35,7 +35,7 @@ class TickLog:
         r[1] = rec.state
         r[2] = rec.velocity_rpm
         r[3] = rec.statusword
-        r[4] = rec.torque_uNm
+        r[4] = rec.motor_torque_uNm
         r[5] = rec.current_mA
         r[6] = rec.brake
         r[7] = rec.impulse_uNms

@@ -27,7 +27,7 @@ from firmware.brake.codes import fault_name as brake_fault_name
 from firmware.epos2 import cia402
 from firmware.states import FAULT, fault_name, state_name
 from firmware.ticks import ticks_diff
-from hil.summary import summarize
+from hil.summary import hop_count, summarize
 from host.board_relay import FLAG_BUS_OFF, INTERRUPT_CLOSE, LocalBoard, MicroPythonBoard
 
 START_UP_LIMIT_S = 20.0  # virtual time a boot may take before the harness gives up
@@ -41,11 +41,11 @@ class BoardStartUpError(RuntimeError):
 class _Record:
     """A tick record from its nine ints (the fields RunRecorder.tick reads)."""
 
-    __slots__ = ("t_us", "state", "velocity_rpm", "statusword", "torque_uNm", "current_mA", "brake",
+    __slots__ = ("t_us", "state", "velocity_rpm", "statusword", "motor_torque_uNm", "current_mA", "brake",
                  "impulse_uNms", "fault")
 
     def set(self, row):
-        (self.t_us, self.state, self.velocity_rpm, self.statusword, self.torque_uNm, self.current_mA,
+        (self.t_us, self.state, self.velocity_rpm, self.statusword, self.motor_torque_uNm, self.current_mA,
          self.brake, self.impulse_uNms, self.fault) = row
         return self
 
@@ -279,8 +279,11 @@ class BoardHarness:
             rig.fault_report.append(row)
         eng = [(e.t_s - rig.t0_us * 1e-6, e.ideal_impulse_Nms, e.rel_speed_before_rad_s)
                for e in rig.plant.engagement_details if e.t_s >= rig.t0_us * 1e-6]
-        summary = summarize(rig.samples_t, rig.samples_x, eng, sc.impulse_limit_Nms, rig.faults, extra={
-            "torque_Nm": sc.torque_Nm, "shape": sc.shape, "clock": sc.clock,
+        hops = hop_count([e for e in rig.plant.engagement_details if e.t_s >= rig.t0_us * 1e-6],
+                         rig.plant.flew_since_engagement)
+        summary = summarize(rig.samples_t, rig.samples_x, eng, sc.impulse_limit_Nms, rig.faults, hops=hops, extra={
+            "motor_torque_Nm": sc.motor_torque_Nm, "flywheel_torque_Nm": rig.cfg.flywheel_torque_Nm,
+            "shape": sc.shape, "clock": sc.clock,
             "brake_board": getattr(sc, "brake_board", "python"),
             "seed": sc.seed, "brake_commands": total_hops, "runtime": self.runtime_label(),
             "brake_latency_compensation_ms": sc.brake_latency_ms,

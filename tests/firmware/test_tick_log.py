@@ -15,7 +15,7 @@ def _rec(t):
     r.state = 2
     r.velocity_rpm = -t
     r.statusword = 0x237
-    r.torque_uNm = 160000
+    r.motor_torque_uNm = 160000
     r.current_mA = 1234
     r.brake = 1
     r.impulse_uNms = 59000
