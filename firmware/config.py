@@ -36,6 +36,15 @@ FIELDS = (
     ("speed_jump_rpm", "rpm", "i", 1, 10000, 1500, "rise of |speed| between two ticks that is not physical"),
     ("current_margin_mA", "mA", "i", 0, 30000, 400, "measured current beyond the commanded that is a fault (0: off)"),
     ("current_fault_ticks", "ticks", "i", 1, 1000, 10, "consecutive ticks beyond the margin before the fault"),
+    # speed hold (firmware/speed_hold.py): from the brake command to the engagement
+    ("speed_hold", "", "i", 0, 1, 0, "1: hold the trigger speed by current commands until the pin meets the block"),
+    ("hold_gain_mA_per_rpm", "mA/rpm", "f", 0.0, 1000.0, 25.0, "hold: proportional gain on the motor speed error"),
+    ("hold_integral_ms", "ms", "f", 0.0, 10000.0, 10.0, "hold: integral time (0: proportional only)"),
+    ("hold_window_ticks", "ticks", "i", 1, 16, 8, "hold: speed samples averaged (encoder resolution)"),
+    ("encoder_counts_per_rev", "counts", "i", 4, 65536, 2000, "quadrature counts per motor revolution (4 x lines)"),
+    ("brake_pins", "", "i", 1, 12, 3, "pins on the flywheel, equally spaced"),
+    ("pin_coast_ms", "ms", "f", 0.0, 20.0, 2.5, "hold: torque off this long either side of a predicted pin passage"),
+    ("servo_travel_ms", "ms", "f", 0.0, 1000.0, 0.0, "first estimate of ACK to block in the gap (learned every hop; 0: none)"),
 )
 
 # fraction of the rise T / I_R would give that the stall check demands: the body's
@@ -43,6 +52,11 @@ FIELDS = (
 _STALL_FRACTION = 0.25
 
 RATE_WINDOW_MAX = const(16)
+
+# the integers _derive_hold computes (zero while speed_hold is 0)
+HOLD_DERIVED = ("hold_target_rpm", "hold_limit_mA", "hold_kp_num", "hold_kp_shift",
+                "hold_acc_max", "hold_ki_num", "hold_ki_shift", "pin_pitch16", "pin_k_num", "pin_k_shift",
+                "pin_coast_us", "servo_travel_us", "uNm_num", "uNm_shift")
 
 
 class ConfigError(ValueError):
@@ -109,6 +123,19 @@ def impulse_per_rpm_Nms(inertia_body_kgm2, inertia_flywheel_kgm2, gear_ratio):
     return i_eff * 2.0 * math.pi / 60.0 / gear_ratio
 
 
+def fixed_point(factor, max_input):
+    """(num, shift) with num / 2**shift ~ factor and max_input * num a small int."""
+    if factor < 0.0:
+        raise ConfigError("fixed_point: factor must be >= 0, got %r" % (factor,))
+    shift = 0
+    while shift < 24 and (max_input + 1) * factor * (1 << (shift + 1)) < _SMALL_INT_SAFE:
+        shift += 1
+    num = round_half_up(factor * (1 << shift))
+    if (max_input + 1) * num >= _SMALL_INT_SAFE:
+        raise ConfigError("fixed_point: %r x %d does not fit a small int" % (factor, max_input))
+    return num, shift
+
+
 class ControllerConfig:
     """Validated controller configuration. Keyword arguments override the defaults of
     FIELDS (Table I of the paper, T = 0.16 Nm, dzeta_lim = 0.059 Nms)."""
@@ -119,6 +146,7 @@ class ControllerConfig:
         for name in values:
             setattr(self, name, check_value(name, values[name]))
         self._check_together()
+        self._check_hold()
         self.derive()
 
     def _check_together(self):
@@ -152,6 +180,15 @@ class ControllerConfig:
                 % (self.brake_release_rpm, int(trigger_rpm))
             )
 
+    def _check_hold(self):
+        if not self.speed_hold:
+            return
+        # pin times: pitch (1/16 counts) x us*rpm per 1/16 count = gear * 60e6 / pins
+        if self.gear_ratio * 60e6 / self.brake_pins >= _SMALL_INT_SAFE:
+            raise ConfigError("speed_hold: gear_ratio = %s over brake_pins = %d is too large for the pin "
+                              "timing (gear_ratio / brake_pins must be below %.2f)"
+                              % (self.gear_ratio, self.brake_pins, _SMALL_INT_SAFE / 60e6))
+
     def derive(self):
         """Compute the device-unit integers that the control tick uses."""
         self.torque_uNm = round_half_up(self.torque_Nm * 1e6) * self.motor_direction
@@ -181,6 +218,44 @@ class ControllerConfig:
         rise_rad_s = self.torque_Nm / self.inertia_flywheel_kgm2 * self.stall_check_ms * 1e-3
         self.stall_min_rise_rpm = round_half_up(
             _STALL_FRACTION * rise_rad_s * self.gear_ratio * 60.0 / (2.0 * math.pi))
+
+        self._derive_hold()
+
+    def _derive_hold(self):
+        """Integers of the speed hold (firmware/speed_hold.py); zeros while it is off."""
+        w = self.hold_window_ticks
+        if not self.speed_hold:
+            for name in HOLD_DERIVED:
+                setattr(self, name, 0)
+            return
+        per_rpm_uNms = self.impulse_num / float(1 << self.impulse_shift)
+        # the trigger speed in rpm; the hold's estimate is in rpm x w (w + 1) (its
+        # least-squares weights' denominator, firmware/speed_hold.py)
+        den = w * (w + 1)
+        self.hold_target_rpm = round_half_up(self.impulse_limit_uNms / per_rpm_uNms)
+        self.hold_limit_mA = min(self.current_limit_mA, torque_to_current_mA(
+            self.torque_limit_Nm, self.gear_ratio, self.torque_constant_Nm_per_A))
+        # largest |target - estimate| the tick sees: the weights sum to den, their
+        # magnitudes to less than 3 den
+        err_max = 3 * self.speed_bound_rpm * den
+        self.hold_kp_num, self.hold_kp_shift = fixed_point(self.hold_gain_mA_per_rpm / den, err_max)
+        if self.hold_integral_ms > 0.0:
+            ki = self.hold_gain_mA_per_rpm / den * self.tick_period_us / (self.hold_integral_ms * 1000.0)
+            # the integral never asks for more than the limit alone (anti-windup)
+            self.hold_acc_max = round_half_up(self.hold_limit_mA / ki) if ki > 0.0 else 0
+            self.hold_ki_num, self.hold_ki_shift = fixed_point(ki, self.hold_acc_max + err_max)
+        else:
+            self.hold_acc_max = 0
+            self.hold_ki_num, self.hold_ki_shift = 0, 0
+        # pins: the pitch in 1/16 counts, and us*rpm per 1/16 count for the pin times
+        self.pin_pitch16 = round_half_up(self.encoder_counts_per_rev * self.gear_ratio * 16.0 / self.brake_pins)
+        k = 60e6 / (self.encoder_counts_per_rev * 16.0)
+        self.pin_k_num, self.pin_k_shift = fixed_point(k, self.pin_pitch16)
+        self.pin_coast_us = round_half_up(self.pin_coast_ms * 1000.0)
+        self.servo_travel_us = round_half_up(self.servo_travel_ms * 1000.0)
+        # torque at the flywheel per mA of motor current, for the tick record
+        self.uNm_num, self.uNm_shift = fixed_point(self.gear_ratio * self.torque_constant_Nm_per_A * 1000.0,
+                                                   self.hold_limit_mA)
 
     def impulse_uNms(self, rpm):
         """Impulse estimate in uNms for a relative motor speed in rpm (the tick's formula)."""

@@ -7,6 +7,10 @@ brake commanded) -> FLIGHT (torque zero, brake released, until the flight pause 
 the brake command) -> CHARGE ... Any fault latches FAULT (torque zero, brake released)
 until ``reset()``; ``stop()`` is the operator stop.
 
+With ``speed_hold`` (firmware/speed_hold.py) BRAKE holds the trigger speed by current
+commands until the engagement, with the torque off around every pin passage that may
+meet the block, and FLIGHT ends only once the board reports the block out of the gap.
+
 ``step`` allocates nothing and uses only small-int arithmetic so that CPython and
 MicroPython take identical decisions.
 """
@@ -31,6 +35,7 @@ from firmware.states import (
 )
 from firmware.ticks import ticks_diff
 from firmware.compat import const
+from firmware.speed_hold import SpeedHold, block_out
 
 _STATUS_FAULT_BIT = const(0x0008)  # CiA 402 statusword bit 3
 
@@ -75,6 +80,7 @@ class HopController:
         self._cmd_mA = 0  # largest |current| commanded over the last two ticks (current check)
         self._cmd_prev_mA = 0
         self._over_ticks = 0
+        self.hold = SpeedHold(config) if config.speed_hold else None
 
     # --- operator events (between ticks) -----------------------------------------
     def start(self):
@@ -106,6 +112,8 @@ class HopController:
         self.fault_detail = 0
         self.out.fault = FAULT_NONE
         self._prev_valid = 0
+        if self.hold is not None:
+            self.hold.forget()
         return True
 
     def fault(self, code, detail=0):
@@ -143,6 +151,9 @@ class HopController:
             out.impulse_uNms = (rpm * cfg.impulse_num) >> cfg.impulse_shift
         else:
             out.impulse_uNms = 0
+        hold = self.hold
+        if hold is not None and meas.valid and state != FAULT:
+            hold.sample(now_us, meas, rpm, meas.position_counts * cfg.motor_direction)
 
         if state == CHARGE:
             self._remember(now_us, rpm)
@@ -162,14 +173,22 @@ class HopController:
                 self.brake_t_us = now_us
                 self.hops += 1
                 self.brake_impulse_uNms = out.impulse_uNms
+                if hold is not None:
+                    hold.begin(now_us)
         elif state == BRAKE:
             held = ticks_diff(now_us, self.brake_t_us)
-            if held >= cfg.brake_hold_us or (-cfg.brake_release_rpm <= rpm <= cfg.brake_release_rpm):
+            if hold is not None and hold.engaged(rpm):
+                state = FLIGHT
+                hold.collapsed(now_us)
+            elif held >= cfg.brake_hold_us or (-cfg.brake_release_rpm <= rpm <= cfg.brake_release_rpm):
                 state = FLIGHT
         if state == FLIGHT:
             since = ticks_diff(now_us, self.brake_t_us)
-            # since < 0 only when the brake is so old that the tick difference aliased
-            if since >= cfg.flight_pause_us or since < 0:
+            if hold is not None:
+                hold.learn(now_us, meas, rpm, meas.position_counts * cfg.motor_direction)
+            # since < 0 only when the brake is so old that the tick difference aliased;
+            # with the hold, torque only once the block is out of the gap
+            if (since >= cfg.flight_pause_us or since < 0) and (hold is None or block_out(meas)):
                 state = CHARGE
                 self._hist_n = 0
                 self._remember(now_us, rpm)
@@ -185,8 +204,11 @@ class HopController:
             out.current_mA = cfg.current_mA
             out.brake = 0
         elif state == BRAKE:
-            out.torque_uNm = 0
-            out.current_mA = 0
+            cur = 0
+            if hold is not None:
+                cur = hold.current_mA(now_us, meas, rpm) * cfg.motor_direction
+            out.current_mA = cur
+            out.torque_uNm = (cur * cfg.uNm_num) >> cfg.uNm_shift
             out.brake = 1
         else:
             out.torque_uNm = 0

@@ -15,7 +15,8 @@ class Measurement:
     ``statusword``: 0x6041 as last reported;
     ``current_mA``: 0x6078 actual motor current (extra to the contract, from TPDO2);
     ``drive_fault``: 0 or an EMCY / client fault code (firmware.epos2.emcy);
-    ``brake_fault``: 0 or a brake-link fault code; ``brake_engaged``: 0/1 as acknowledged.
+    ``brake_fault``: 0 or a brake-link fault code; ``brake_engaged``: 0/1 as acknowledged;
+    ``brake_in_place``: 1 once the board reported the block where the last command wants it.
     """
 
     def __init__(self):
@@ -32,6 +33,7 @@ class Measurement:
         self.drive_fault = 0
         self.brake_fault = 0
         self.brake_engaged = 0
+        self.brake_in_place = 0
 
     def copy_from(self, other):
         """Overwrite every field with those of ``other`` (no allocation)."""
@@ -44,6 +46,7 @@ class Measurement:
         self.drive_fault = other.drive_fault
         self.brake_fault = other.brake_fault
         self.brake_engaged = other.brake_engaged
+        self.brake_in_place = other.brake_in_place
 
     def set_drive(self, stamp_us, velocity_rpm, position_counts, statusword):
         """Store one drive sample received at tick ``stamp_us`` and mark it valid."""

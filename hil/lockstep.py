@@ -47,6 +47,9 @@ from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
 from sim_plant.physics import Plant, RobotParams
 
 
+ENCODER_LINES = 1024  # the emulated drive's encoder (the controller is told its counts)
+
+
 class StartUpError(RuntimeError):
     """The devices could not be brought up (commissioning failed, brake never ready)."""
 
@@ -54,7 +57,7 @@ class StartUpError(RuntimeError):
 def make_brake_board(sc, start_us):
     """The brake board of ``sc``: the Python twin, or the sketch's real image in simavr,
     built (once per servo travel) with the scenario's geometry."""
-    servo = ServoParams(engage_travel_deg=sc.servo_travel_deg)
+    servo = ServoParams(engage_travel_deg=sc.servo_travel_deg, us_per_deg=sc.servo_us_per_deg)
     if sc.brake_board == "python":
         return BrakeEmulator(servo=servo, boot_delay_us=sc.brake_boot_ms * 1000, start_us=start_us)
     from host import brake_build
@@ -64,8 +67,12 @@ def make_brake_board(sc, start_us):
     if why:
         raise StartUpError("--brake-board avr: %s" % why)
     try:
-        image = brake_build.build(out_dir=brake_build.BUILD_DIR.parent / ("arduino_brake_travel%d" % servo.engage_travel_deg),
-                                  defines=("BRAKE_ENGAGE_TRAVEL_DEG=%d" % servo.engage_travel_deg,))
+        # the servo speed too, where it is not the sketch's default (bench_impulse varies it)
+        speed = "" if servo.us_per_deg == 3167 else "_us%d" % servo.us_per_deg
+        image = brake_build.build(out_dir=brake_build.BUILD_DIR.parent / ("arduino_brake_travel%d%s"
+                                                                          % (servo.engage_travel_deg, speed)),
+                                  defines=("BRAKE_ENGAGE_TRAVEL_DEG=%d" % servo.engage_travel_deg,
+                                           "BRAKE_US_PER_DEG=%d" % servo.us_per_deg))
         return AvrBoard(image=image.elf, servo=servo, boot_delay_us=sc.brake_boot_ms * 1000, start_us=start_us)
     except (brake_build.BrakeBuildError, AvrBoardError) as e:
         raise StartUpError("--brake-board avr: %s" % e) from None
@@ -76,12 +83,18 @@ class PlantShaft:
     speed and steps the plant with the torque its current loop produces. Encoder faults
     are injected here: a frozen reading or an offset."""
 
+    # a flywheel torque above this while a pin rests on the block is "driven against it"
+    DRIVEN_NM = 0.005
+
     def __init__(self, plant):
         self.plant = plant
         self.motor_torque_Nm = 0.0
         self.flywheel_torque_Nm = 0.0
         self.frozen_angle_rad = None
         self.angle_offset_rad = 0.0
+        self.driven_s = 0.0  # the current stretch of torque against the engaged block
+        self.driven_max_s = 0.0
+        self.driven_stretches = 0
 
     @property
     def rel_angle_rad(self):
@@ -94,7 +107,17 @@ class PlantShaft:
         return self.plant.rel_speed_rad_s
 
     def advance(self, dt_s):
-        self.plant.advance(dt_s, self.flywheel_torque_Nm)
+        plant = self.plant
+        locked = plant.brake_locked
+        plant.advance(dt_s, self.flywheel_torque_Nm)
+        if (locked or plant.brake_locked) and abs(self.flywheel_torque_Nm) > self.DRIVEN_NM:
+            if self.driven_s == 0.0:
+                self.driven_stretches += 1
+            self.driven_s += dt_s
+            if self.driven_s > self.driven_max_s:
+                self.driven_max_s = self.driven_s
+        else:
+            self.driven_s = 0.0
 
 
 class _Unwrapped:
@@ -110,7 +133,8 @@ class _Unwrapped:
 
 
 def controller_config(sc):
-    kw = dict(torque_Nm=sc.torque_Nm, impulse_limit_Nms=sc.impulse_limit_Nms, brake_latency_ms=sc.brake_latency_ms)
+    kw = dict(torque_Nm=sc.torque_Nm, impulse_limit_Nms=sc.impulse_limit_Nms, brake_latency_ms=sc.brake_latency_ms,
+              encoder_counts_per_rev=4 * ENCODER_LINES)
     kw.update(sc.controller)
     return kw
 
@@ -169,7 +193,7 @@ class LockstepRig:
         self.drive_emu = Epos2Emulator(
             shaft=self.shaft,
             config=EmulatorConfig(gear=self.cfg.gear_ratio, kt_Nm_per_A=self.cfg.torque_constant_Nm_per_A,
-                                  substep_s=sc.drive_substep_s, encoder_lines=1024),
+                                  substep_s=sc.drive_substep_s, encoder_lines=ENCODER_LINES),
             start_s=0.0,
         )
         # one empty read ends a drain here (slcan needs two: its acknowledgement lines)
@@ -459,6 +483,11 @@ class LockstepRig:
             "seed": sc.seed, "brake_commands": self.controller.hops,
             "brake_latency_compensation_ms": sc.brake_latency_ms,
             "can_frames": self.tap.frames,
+            "speed_hold": int(self.cfg.speed_hold),
+            "servo_us_per_deg": sc.servo_us_per_deg,
+            # torque at the flywheel while a pin rests on the block: longest stretch, count
+            "driven_against_block_max_ms": round(self.shaft.driven_max_s * 1e3, 3),
+            "driven_against_block_stretches": self.shaft.driven_stretches,
         })
         if self.fault_report:
             summary["fault_injection"] = self.fault_report

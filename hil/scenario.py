@@ -30,6 +30,7 @@ class Scenario:
     plant_rate_hz: float = 250.0
     brake_latency_ms: float = 0.0  # controller's latency compensation (0: off)
     servo_travel_deg: int = 12  # servo travel from released until the block is in the gap
+    servo_us_per_deg: int = 3167  # servo speed (0.19 s per 60 deg unloaded)
     brake_boot_ms: int = 200  # Arduino reset-to-READY after the port opens
     drive_substep_s: float = 1e-3  # EPOS2 model substep (current loop, encoder sampling)
     plant_dt_s: float = 2e-4
@@ -60,6 +61,9 @@ class Scenario:
         _in("plant_dt_s", self.plant_dt_s, 1e-6, 1e-3, "s")
         _in("drive_substep_s", self.drive_substep_s, 1e-5, 1e-3, "s")
         _in("servo_travel_deg", self.servo_travel_deg, 1, 60, "deg")
+        _in("servo_us_per_deg", self.servo_us_per_deg, 100, 100000, "us/deg")
+        if not isinstance(self.servo_us_per_deg, int):
+            raise ScenarioError("servo_us_per_deg must be a whole number of us/deg, got %r" % (self.servo_us_per_deg,))
         _in("brake_boot_ms", self.brake_boot_ms, 0, 5000, "ms")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ScenarioError("seed must be an int >= 0, got %r" % (self.seed,))

@@ -309,7 +309,7 @@ class MicroPythonSession:
 
 # Measurement fields sent each tick, and record fields read back, in wire order.
 MEAS_FIELDS = ("stamp_us", "valid", "velocity_rpm", "position_counts", "statusword", "current_mA",
-               "drive_fault", "brake_fault", "brake_engaged")
+               "drive_fault", "brake_fault", "brake_engaged", "brake_in_place")
 RECORD_FIELDS = ("t_us", "state", "velocity_rpm", "statusword", "torque_uNm", "current_mA", "brake",
                  "impulse_uNms", "fault")
 # Derived integers the tick works with: must agree between the runtimes.
@@ -328,10 +328,11 @@ def _mk():
     m = _M()
     out = ctl.out
     def step(now_us, stamp_us, valid, velocity_rpm, position_counts, statusword, current_mA,
-             drive_fault, brake_fault, brake_engaged):
+             drive_fault, brake_fault, brake_engaged, brake_in_place):
         m.stamp_us = stamp_us; m.valid = valid; m.velocity_rpm = velocity_rpm
         m.position_counts = position_counts; m.statusword = statusword; m.current_mA = current_mA
         m.drive_fault = drive_fault; m.brake_fault = brake_fault; m.brake_engaged = brake_engaged
+        m.brake_in_place = brake_in_place
         ctl.step(now_us, m)
         return '%%d %%d %%d %%d %%d %%d %%d %%d %%d %%d %%d' %% (out.t_us, out.state, out.velocity_rpm,
             out.statusword, out.torque_uNm, out.current_mA, out.brake, out.impulse_uNms, out.fault,
@@ -397,10 +398,10 @@ class ControllerRelay:
 
     def step(self, now_us, meas):
         """One tick inside MicroPython; returns the reused TickRecord."""
-        line = "I %s %d %d %d %d %d %d %d %d %d %d\n" % (
+        line = "I %s %d %d %d %d %d %d %d %d %d %d %d\n" % (
             self._step, now_us, meas.stamp_us, meas.valid, meas.velocity_rpm, meas.position_counts,
             meas.statusword, getattr(meas, "current_mA", 0), meas.drive_fault, meas.brake_fault,
-            meas.brake_engaged)
+            meas.brake_engaged, getattr(meas, "brake_in_place", 0))
         reply = self.session._request(line)
         if reply[:2] != "R ":
             raise MicroPythonError("unexpected reply to a relay step: %r" % reply)

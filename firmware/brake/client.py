@@ -178,6 +178,7 @@ class BrakeClient:
                 i += 1
         self._timers(now_us)
         meas.brake_engaged = self.engaged
+        meas.brake_in_place = self.in_place
         meas.brake_fault = self.fault
 
     def clear_fault(self, now_us):
