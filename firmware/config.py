@@ -38,12 +38,16 @@ FIELDS = (
     ("current_fault_ticks", "ticks", "i", 1, 1000, 10, "consecutive ticks beyond the margin before the fault"),
     # speed hold (firmware/speed_hold.py): from the brake command to the engagement
     ("speed_hold", "", "i", 0, 1, 0, "1: hold the trigger speed by current commands until the pin meets the block"),
-    ("hold_gain_mA_per_rpm", "mA/rpm", "f", 0.0, 1000.0, 25.0, "hold: proportional gain on the motor speed error"),
+    ("hold_gain_mA_per_rpm", "mA/rpm", "f", 0.0, 1000.0, 60.0, "hold: proportional gain on the motor speed error"),
     ("hold_integral_ms", "ms", "f", 0.0, 10000.0, 10.0, "hold: integral time (0: proportional only)"),
     ("hold_window_ticks", "ticks", "i", 1, 16, 8, "hold: speed samples averaged (encoder resolution)"),
     ("encoder_counts_per_rev", "counts", "i", 4, 65536, 2000, "quadrature counts per motor revolution (4 x lines)"),
     ("brake_pins", "", "i", 1, 12, 3, "pins on the flywheel, equally spaced"),
+    ("hold_lead_ms", "ms", "f", 0.0, 20.0, 2.0, "hold: brake this much early (the age of the speed sample)"),
     ("pin_coast_ms", "ms", "f", 0.0, 20.0, 2.5, "hold: torque off this long either side of a predicted pin passage"),
+    ("pin_probe_rpm", "rpm", "i", 10, 1000, 100, "pin probe: motor speed at which a pin is pushed onto the block"),
+    ("pin_probe_mA", "mA", "i", 10, 5000, 300, "pin probe: largest |current| while finding the pins"),
+    ("pin_probe_ms", "ms", "f", 100.0, 10000.0, 2500.0, "pin probe: give up after this long"),
     ("servo_travel_ms", "ms", "f", 0.0, 1000.0, 0.0, "first estimate of ACK to block in the gap (learned every hop; 0: none)"),
 )
 
@@ -56,7 +60,7 @@ RATE_WINDOW_MAX = const(16)
 # the integers _derive_hold computes (zero while speed_hold is 0)
 HOLD_DERIVED = ("hold_target_rpm", "hold_limit_mA", "hold_kp_num", "hold_kp_shift",
                 "hold_acc_max", "hold_ki_num", "hold_ki_shift", "pin_pitch16", "pin_k_num", "pin_k_shift",
-                "pin_coast_us", "servo_travel_us", "uNm_num", "uNm_shift")
+                "pin_coast_us", "probe_limit_mA", "probe_us", "hold_lead_us", "hold_lead_max_rise_rpm", "servo_travel_us", "uNm_num", "uNm_shift")
 
 
 class ConfigError(ValueError):
@@ -252,6 +256,12 @@ class ControllerConfig:
         k = 60e6 / (self.encoder_counts_per_rev * 16.0)
         self.pin_k_num, self.pin_k_shift = fixed_point(k, self.pin_pitch16)
         self.pin_coast_us = round_half_up(self.pin_coast_ms * 1000.0)
+        self.hold_lead_us = round_half_up(self.hold_lead_ms * 1000.0)
+        self.probe_limit_mA = min(self.pin_probe_mA, self.hold_limit_mA)
+        self.probe_us = round_half_up(self.pin_probe_ms * 1000.0)
+        accel_rad_s2 = self.torque_Nm * (1.0 / self.inertia_flywheel_kgm2 + 1.0 / self.inertia_body_kgm2)
+        self.hold_lead_max_rise_rpm = round_half_up(
+            accel_rad_s2 * self.hold_lead_ms * 1e-3 * self.gear_ratio * 60.0 / (2.0 * math.pi))
         self.servo_travel_us = round_half_up(self.servo_travel_ms * 1000.0)
         # torque at the flywheel per mA of motor current, for the tick record
         self.uNm_num, self.uNm_shift = fixed_point(self.gear_ratio * self.torque_constant_Nm_per_A * 1000.0,

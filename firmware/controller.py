@@ -81,6 +81,7 @@ class HopController:
         self._cmd_prev_mA = 0
         self._over_ticks = 0
         self.hold = SpeedHold(config) if config.speed_hold else None
+        self.probing = 0  # 1 while the pin probe runs (find_pins)
 
     # --- operator events (between ticks) -----------------------------------------
     def start(self):
@@ -96,11 +97,26 @@ class HopController:
         self._charge_t_us = -1  # stamped at the first CHARGE tick
         return True
 
+    def find_pins(self):
+        """IDLE -> the pin probe (speed hold only): brake in, then the flywheel turned at
+        ``pin_probe_rpm`` within ``pin_probe_mA`` until a pin rests on the block, whose
+        counts then tell where the pins are; brake out, back to IDLE. Before a run, so
+        that the first hop already knows when the pins pass. False (nothing changes)
+        elsewhere or without the hold."""
+        if self.state != IDLE or self.hold is None:
+            return False
+        self.state = BRAKE
+        self.probing = 1
+        self.brake_t_us = -1  # stamped at the first tick
+        self._prev_valid = 0
+        return True
+
     def stop(self):
         """Operator stop: torque zero, brake released, STOP until ``reset()``.
         A latched FAULT stays FAULT so that its cause is not lost."""
         if self.state != FAULT:
             self.state = STOP
+        self.probing = 0
         self._safe_outputs()
 
     def reset(self):
@@ -112,6 +128,7 @@ class HopController:
         self.fault_detail = 0
         self.out.fault = FAULT_NONE
         self._prev_valid = 0
+        self.probing = 0
         if self.hold is not None:
             self.hold.forget()
         return True
@@ -175,6 +192,15 @@ class HopController:
                 self.brake_impulse_uNms = out.impulse_uNms
                 if hold is not None:
                     hold.begin(now_us)
+        elif state == BRAKE and self.probing:
+            if self.brake_t_us == -1:
+                self.brake_t_us = now_us
+                hold.begin(now_us, 1)
+            if hold.engaged(rpm):
+                state = FLIGHT
+                hold.collapsed(now_us)
+            elif ticks_diff(now_us, self.brake_t_us) >= cfg.probe_us:
+                state = FLIGHT  # no pin met the block: the pins stay unknown
         elif state == BRAKE:
             held = ticks_diff(now_us, self.brake_t_us)
             if hold is not None and hold.engaged(rpm):
@@ -182,7 +208,12 @@ class HopController:
                 hold.collapsed(now_us)
             elif held >= cfg.brake_hold_us or (-cfg.brake_release_rpm <= rpm <= cfg.brake_release_rpm):
                 state = FLIGHT
-        if state == FLIGHT:
+        if state == FLIGHT and self.probing:
+            hold.learn(now_us, meas, rpm, meas.position_counts * cfg.motor_direction)
+            if not hold.learning() and block_out(meas):
+                state = IDLE
+                self.probing = 0
+        elif state == FLIGHT:
             since = ticks_diff(now_us, self.brake_t_us)
             if hold is not None:
                 hold.learn(now_us, meas, rpm, meas.position_counts * cfg.motor_direction)
@@ -272,7 +303,13 @@ class HopController:
     def _brake_due(self, now_us, rpm):
         cfg = self.cfg
         predicted = rpm
-        if cfg.brake_latency_us > 0 and self._hist_n >= 2:
+        lat_us = cfg.brake_latency_us
+        cap = cfg.latency_max_rise_rpm
+        if self.hold is not None:
+            # the hold keeps the speed from the command on: lead only by the sample's age
+            lat_us = cfg.hold_lead_us
+            cap = cfg.hold_lead_max_rise_rpm
+        if lat_us > 0 and self._hist_n >= 2:
             # Oldest remembered sample: the rate over the window, not one noisy tick.
             j = self._hist_i - self._hist_n + 1
             if j < 0:
@@ -283,9 +320,9 @@ class HopController:
                 if rise > 0:
                     # a transient (a touchdown, the block leaving) can fake a steep rate:
                     # never predict more than the torque can do in the latency
-                    ahead = rise * cfg.brake_latency_us // dt
-                    if ahead > cfg.latency_max_rise_rpm:
-                        ahead = cfg.latency_max_rise_rpm
+                    ahead = rise * lat_us // dt
+                    if ahead > cap:
+                        ahead = cap
                     predicted = rpm + ahead
         return ((predicted * cfg.impulse_num) >> cfg.impulse_shift) >= cfg.impulse_limit_uNms
 

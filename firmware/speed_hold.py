@@ -56,8 +56,11 @@ class SpeedHold:
         self._lock_n = 0
         self.begin(0)
 
-    def begin(self, now_us):
-        """A brake command at ``now_us``: the hold starts from zero integral."""
+    def begin(self, now_us, probe=0):
+        """A brake command at ``now_us``: the hold starts from zero integral. ``probe``:
+        the pin probe instead of a hop (hold the probe speed once the block is in)."""
+        self.probe = probe
+        self._moving = 0
         self.acc = 0
         self._cmd_t = now_us
         self._ack = 0
@@ -111,12 +114,28 @@ class SpeedHold:
 
     # -- in BRAKE ----------------------------------------------------------------------
     def engaged(self, rpm):
-        """The speed collapse of an engagement (a sample below half the target)."""
+        """The speed collapse of an engagement (a sample below half the target; in the
+        probe, below a quarter of the probe speed once it was reached)."""
+        if self.probe:
+            return self._moving and rpm * 4 < self.cfg.pin_probe_rpm
         return rpm * 2 < self.cfg.hold_target_rpm
 
     def current_mA(self, now_us, meas, rpm):
         """The hold's current (charging direction, mA) for this tick; 0 while coasting."""
         cfg = self.cfg
+        if self.probe:
+            # the probe: nothing until the block is in, then up to the probe speed at the
+            # probe's small current and coast onto the next pin (pushed again only if
+            # the speed decays below 3/4 of it)
+            if not (meas.brake_engaged and meas.brake_in_place):
+                return 0
+            if rpm * 2 >= cfg.pin_probe_rpm:
+                self._moving = 1
+            if self._moving and rpm * 4 >= cfg.pin_probe_rpm * 3:
+                self.coasting = 1  # up to speed: coast onto the pin, no push against it
+                return 0
+            self.coasting = 0
+            return self._pi(cfg.pin_probe_rpm * self.den, cfg.probe_limit_mA)
         if meas.brake_engaged and not self._ack:
             self._ack = 1
             self._ack_t = now_us
@@ -134,7 +153,11 @@ class SpeedHold:
             self.coasting = 1
             return 0
         self.coasting = 0
-        e = self.target - self.estimate()
+        return self._pi(self.target, cfg.hold_limit_mA)
+
+    def _pi(self, target, lim):
+        cfg = self.cfg
+        e = target - self.estimate()
         cur = (e * cfg.hold_kp_num) >> cfg.hold_kp_shift
         if cfg.hold_ki_num:
             acc = self.acc + e
@@ -144,7 +167,6 @@ class SpeedHold:
                 acc = -cfg.hold_acc_max
             self.acc = acc
             cur += (acc * cfg.hold_ki_num) >> cfg.hold_ki_shift
-        lim = cfg.hold_limit_mA
         if cur > lim:
             return lim
         if cur < -lim:
@@ -167,6 +189,9 @@ class SpeedHold:
         self._learn = 1
         self._learn_t = now_us
         self._lock_n = 0
+
+    def learning(self):
+        return self._learn
 
     def learn(self, now_us, meas, rpm, pos):
         """In FLIGHT: three samples at standstill in a row after a collapse mean the

@@ -32,7 +32,7 @@ from firmware.epos2 import cia402
 from firmware.epos2.client import BUSY, DONE, Epos2Client, Epos2Config
 from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
-from firmware.states import FAULT, fault_name, state_name
+from firmware.states import FAULT, IDLE, fault_name, state_name
 from hil.can_tap import CanTap
 from hil.faults import make_fault
 from hil.lockstep_bus import lockstep_pair
@@ -361,8 +361,36 @@ class LockstepRig:
 
     def _start_controller(self):
         self._eng_seen = len(self.plant.engagement_details)
-        self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas)
+        if self.loop is None:
+            self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas)
+        self.loop.begin()
         self.controller.start()
+
+    def find_pins(self, timeout_s=5.0):
+        """The speed hold's pin probe (``HopController.find_pins``) before the run, as
+        the lab's pre-flight does: returns what it did, for the summary."""
+        self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas)
+        t_start = self.time.us
+        if not self.controller.find_pins():
+            return {"ran": False}
+        self.loop.begin()
+        n = 0
+        while self.controller.state != IDLE and n < int(timeout_s * 1e6 / self.period_us):
+            self.loop.tick()
+            if self.controller.state == FAULT:
+                break
+            self._pump_devices()
+            self.time.advance(self.period_us)
+            n += 1
+        hold = getattr(self.controller, "hold", None)  # not visible through the MicroPython relay
+        res = {"ran": True, "pins_known": bool(hold.pin_known) if hold is not None else None,
+               "ms": round((self.time.us - t_start) * 1e-3, 1), "state": state_name(self.controller.state),
+               "driven_against_block_max_ms": round(self.shaft.driven_max_s * 1e3, 3)}
+        self.rec.event(0.0, "pin_probe", **res)
+        # the run's own figures start here
+        self.shaft.driven_s = self.shaft.driven_max_s = 0.0
+        self.shaft.driven_stretches = 0
+        return res
 
     def recover(self):
         """The operator's explicit reset after a transient fault: re-commission the drive,
@@ -396,6 +424,11 @@ class LockstepRig:
         sc = self.sc
         wall0 = time.perf_counter()
         self._start_up_with_faults()
+        probe = None
+        if sc.find_pins and self.cfg.speed_hold:
+            probe = self.find_pins()
+            if self.controller.state == FAULT:
+                raise StartUpError("pin probe ended in FAULT: %s" % fault_name(self.controller.fault_code))
         self.t0_us = self.time.us
         self._start_controller()
         self.rec.event(0.0, "start", state=state_name(self.controller.state))
@@ -491,6 +524,8 @@ class LockstepRig:
         })
         if self.fault_report:
             summary["fault_injection"] = self.fault_report
+        if probe is not None:
+            summary["pin_probe"] = probe
         timing = {"wall_s": round(wall, 3), "realtime_factor": round(sc.duration_s / wall, 2) if wall > 0 else None,
                   "total_wall_s": round(time.perf_counter() - wall0, 3)}
         return summary, timing

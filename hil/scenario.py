@@ -31,6 +31,7 @@ class Scenario:
     brake_latency_ms: float = 0.0  # controller's latency compensation (0: off)
     servo_travel_deg: int = 12  # servo travel from released until the block is in the gap
     servo_us_per_deg: int = 3167  # servo speed (0.19 s per 60 deg unloaded)
+    find_pins: bool = True  # with the speed hold: the pin probe before the run
     brake_boot_ms: int = 200  # Arduino reset-to-READY after the port opens
     drive_substep_s: float = 1e-3  # EPOS2 model substep (current loop, encoder sampling)
     plant_dt_s: float = 2e-4

@@ -345,6 +345,8 @@ def _mk():
             r = ctl.stop()
         elif v[0] == 'reset':
             r = ctl.reset()
+        elif v[0] == 'find_pins':
+            r = ctl.find_pins()
         else:
             r = ctl.fault(int(v[1]), int(v[2]))
         return '%%d %%d %%d %%d %%d' %% (1 if r else 0, ctl.state, ctl.fault_code, ctl.hops, ctl.fault_detail)
@@ -432,6 +434,10 @@ class ControllerRelay:
     def stop(self):
         """Operator stop."""
         self._relay("stop")
+
+    def find_pins(self):
+        """IDLE -> the speed hold's pin probe; False elsewhere."""
+        return self._relay("find_pins")
 
     def reset(self):
         """FAULT or STOP -> IDLE; False elsewhere."""
