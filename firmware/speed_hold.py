@@ -23,6 +23,9 @@ Everything in the tick is small-int arithmetic on preallocated state (MicroPytho
 from firmware.ticks import ticks_diff
 
 WINDOW_MAX = 16
+# probe: pushed with the block in, and the counts unchanged for this many ticks, is a pin
+# on the block (free, the probe current turns the flywheel by a count within ~7 ms)
+_PROBE_STILL_TICKS = 15
 
 
 class SpeedHold:
@@ -61,6 +64,7 @@ class SpeedHold:
         the pin probe instead of a hop (hold the probe speed once the block is in)."""
         self.probe = probe
         self._moving = 0
+        self._stuck = 0
         self.acc = 0
         self._cmd_t = now_us
         self._ack = 0
@@ -117,7 +121,7 @@ class SpeedHold:
         """The speed collapse of an engagement (a sample below half the target; in the
         probe, below a quarter of the probe speed once it was reached)."""
         if self.probe:
-            return self._moving and rpm * 4 < self.cfg.pin_probe_rpm
+            return self._stuck or (self._moving and rpm * 4 < self.cfg.pin_probe_rpm)
         return rpm * 2 < self.cfg.hold_target_rpm
 
     def current_mA(self, now_us, meas, rpm):
@@ -129,8 +133,16 @@ class SpeedHold:
             # the speed decays below 3/4 of it)
             if not (meas.brake_engaged and meas.brake_in_place):
                 return 0
+            if not self._in:
+                self._in = 1
+                self._ack_t = now_us  # here: when the block was reported in
             if rpm * 2 >= cfg.pin_probe_rpm:
                 self._moving = 1
+            still = _PROBE_STILL_TICKS * cfg.tick_period_us
+            if ticks_diff(now_us, self._ack_t) >= still and ticks_diff(now_us, self._pos_t) >= still:
+                # pushed, and the counts have stood still this long: a pin rests on the block
+                self._stuck = 1
+                return 0
             if self._moving and rpm * 4 >= cfg.pin_probe_rpm * 3:
                 self.coasting = 1  # up to speed: coast onto the pin, no push against it
                 return 0
