@@ -91,7 +91,8 @@ class HopController:
         pause after that brake command holds even across a reset."""
         if self.state != IDLE:
             return False
-        self.state = FLIGHT if self.hops else CHARGE
+        # with the hold, through FLIGHT: no torque before the board reports the block out
+        self.state = FLIGHT if (self.hops or self.hold is not None) else CHARGE
         self._hist_n = 0
         self._stall_checked = 1 if self.hops else 0
         self._charge_t_us = -1  # stamped at the first CHARGE tick

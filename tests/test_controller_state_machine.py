@@ -17,6 +17,7 @@ from firmware.controller import HopController
 from firmware.measurement import Measurement
 from firmware.states import BRAKE, CHARGE, FAULT, FLIGHT, IDLE, STOP
 from firmware.ticks import ticks_diff
+from tests.firmware.hold_world import PITCH16, HoldWorld
 
 MAX_RISE_RPM = 12  # largest per-tick speed rise the stand-in produces while charging
 RARE = st.integers(0, 5)
@@ -228,3 +229,138 @@ ControllerMachine.TestCase.settings = settings(
     suppress_health_check=[HealthCheck.too_slow],
 )
 TestControllerStateMachine = ControllerMachine.TestCase
+
+
+class HoldMachine(RuleBasedStateMachine):
+    """The speed hold against a stand-in robot with a brake board and pins
+    (tests/firmware/hold_world.py). Invariants after every tick: the torque is never on
+    while a pin rests on the block for more than one tick (outside the pin probe, which
+    pushes a pin onto the block at its small current on purpose); the current never
+    exceeds the hold's limit (the probe's in the probe); torque in CHARGE is T, in BRAKE
+    the hold's, zero elsewhere; CHARGE only with the block out of the gap; faults as in
+    ControllerMachine."""
+
+    @initialize(
+        torque=st.floats(0.1, 0.3),
+        limit=st.floats(0.04, 0.07),
+        pause_ms=st.sampled_from([20.0, 100.0]),
+        direction=st.sampled_from([1, -1]),
+        start_us=st.integers(0, (1 << 30) - 1),
+        pin_phase16=st.integers(0, PITCH16 - 1),
+        travel_ticks=st.integers(15, 60),
+        seed=st.integers(0, 65535),
+        probe=st.booleans(),
+    )
+    def setup(self, torque, limit, pause_ms, direction, start_us, pin_phase16, travel_ticks, seed, probe):
+        self.cfg = ControllerConfig(torque_Nm=torque, impulse_limit_Nms=limit, flight_pause_ms=pause_ms,
+                                    motor_direction=direction, stall_check_ms=0.0, speed_hold=1,
+                                    encoder_counts_per_rev=4096)
+        self.ctl = HopController(self.cfg)
+        self.clock = VirtualClock(start_us)
+        self.meas = Measurement()
+        self.world = HoldWorld(self.meas, pin_phase16=pin_phase16, travel_ticks=travel_ticks, seed=seed)
+        self.world.publish(self.clock.now, direction)
+        self.cur = 0  # last command, charging direction
+        self.brake = 0
+        self.prev_state = IDLE
+        self.driven = 0
+        self.latched = False
+        self.ctl.find_pins() if probe else self.ctl.start()
+
+    def _expected_fault(self, state_before):
+        m, cfg = self.meas, self.cfg
+        active = state_before in (CHARGE, BRAKE, FLIGHT)
+        rpm = m.velocity_rpm * cfg.motor_direction
+        age = ticks_diff(self.clock.now, m.stamp_us)
+        return (m.drive_fault != 0 or m.brake_fault != 0 or (m.statusword & 0x8) != 0
+                or (active and abs(age) > cfg.stale_after_us) or abs(rpm) > cfg.overspeed_rpm)
+
+    def _tick(self, dt_us, fresh, drift16):
+        w, cfg = self.world, self.cfg
+        w.drift16 = drift16
+        w.step(self.cur, self.brake, dt_us)
+        now = self.clock.advance_us(dt_us)
+        if fresh:
+            sw, df, bf = self.meas.statusword, self.meas.drive_fault, self.meas.brake_fault
+            w.publish(now, cfg.motor_direction, sw)
+            self.meas.drive_fault, self.meas.brake_fault = df, bf
+        else:
+            self.meas.brake_engaged, self.meas.brake_in_place = w.engaged, w.in_place
+        before = self.ctl.state
+        probing = self.ctl.probing
+        expect_fault = self.latched or self._expected_fault(before)
+        out = self.ctl.step(now, self.meas)
+        if expect_fault:
+            assert out.state == FAULT
+            self.latched = True
+        else:
+            assert out.state != FAULT
+        cur = out.current_mA * cfg.motor_direction
+        lim = cfg.probe_limit_mA if (probing or self.ctl.probing) else cfg.hold_limit_mA
+        assert abs(cur) <= lim <= cfg.current_limit_mA
+        if out.state == CHARGE:
+            assert out.current_mA == cfg.current_mA and out.brake == 0
+            if self.prev_state != CHARGE:
+                assert not w.block_in and not w.locked, "torque resumed with the block in the gap"
+        elif out.state != BRAKE:
+            assert out.current_mA == 0 and out.torque_uNm == 0
+        # the pin met the block in the last world step, or rests on it now
+        if w.locked and cur != 0 and not self.ctl.probing and not probing:
+            self.driven += 1
+            assert self.driven <= 1, "torque against the engaged block for more than one tick"
+        else:
+            self.driven = 0
+        self.cur, self.brake = cur, out.brake
+        self.prev_state = out.state
+
+    @rule(n=st.integers(1, 400), drift16=st.integers(-6, 6))
+    def run_ticks(self, n, drift16):
+        for _ in range(n):
+            self._tick(self.cfg.tick_period_us, True, drift16)
+
+    @rule(dt=st.integers(500, 1500), fresh=st.booleans(), drift16=st.integers(-6, 6))
+    def tick(self, dt, fresh, drift16):
+        self._tick(dt, fresh, drift16)
+
+    @rule(code=st.integers(1, 0xFFFF), draw=RARE)
+    def drive_fault(self, code, draw):
+        if draw == 0:
+            self.meas.drive_fault = code
+
+    @rule(gap=st.integers(1, 20000), draw=RARE)
+    def stale(self, gap, draw):
+        if draw == 0 and self.ctl.state in (CHARGE, BRAKE, FLIGHT):
+            self.clock.advance_us(self.cfg.stale_after_us + gap)
+            self._tick(self.cfg.tick_period_us, False, 0)
+
+    @rule(draw=RARE)
+    def stop(self, draw):
+        if draw == 0:
+            self.ctl.stop()
+            assert self.ctl.probing == 0 and self.ctl.out.current_mA == 0
+
+    @rule()
+    def reset_and_start(self):
+        if self.ctl.reset():
+            self.latched = False
+            self.meas.drive_fault = 0
+            self.meas.brake_fault = 0
+            self.meas.statusword = 0x0237
+        self.ctl.start()
+
+    @rule()
+    def find_pins(self):
+        was = self.ctl.state
+        assert self.ctl.find_pins() == (was == IDLE)
+
+    @invariant()
+    def fault_latched(self):
+        if self.latched:
+            assert self.ctl.state == FAULT
+
+
+HoldMachine.TestCase.settings = settings(
+    max_examples=60, stateful_step_count=40, deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+TestHoldStateMachine = HoldMachine.TestCase

@@ -2,7 +2,8 @@
 board (ACK, IN_PLACE, travel) and pins that lock the flywheel when they meet the block.
 
 Integer-only and allocation-free per tick (MicroPython), driven by the controller's
-commands. Pseudo-random parts (ACK delay = the servo pulse phase, speed drift, sample
+commands; the drive's sample read at a tick is the state of the tick before (as the
+TPDO answering the previous SYNC is, in the lock-step rig). Pseudo-random parts (ACK delay = the servo pulse phase, speed drift, sample
 noise) come from a small LCG, or from values the caller sets before each tick (the
 hypothesis state machine does).
 
@@ -46,6 +47,8 @@ class HoldWorld:
         self.driven_locked_max = 0
         self.locks = 0
         self.lock_rpm16 = 0  # speed as the last pin met the block
+        self.s_rpm16 = 0  # the drive's sample: the state at the previous tick
+        self.s_pos16 = self.pos16
 
     def rand(self):
         self.lcg = (self.lcg * 75 + 74) % 65537
@@ -59,6 +62,9 @@ class HoldWorld:
 
     def step(self, current_mA, brake, dt_us):
         """Advance one tick under the commands of the previous controller step."""
+        # the drive samples at the tick, the controller reads it one tick later
+        self.s_rpm16 = self.rpm16
+        self.s_pos16 = self.pos16
         if brake != self.want:
             self.want = brake
             self.cmd_age = 0
@@ -104,6 +110,6 @@ class HoldWorld:
         n = 0
         if self.noise:
             n = (self.rand() % 3) - 1
-        m.set_drive(now_us, direction * ((self.rpm16 >> 4) + n), direction * (self.pos16 >> 4), statusword)
+        m.set_drive(now_us, direction * ((self.s_rpm16 >> 4) + n), direction * (self.s_pos16 >> 4), statusword)
         m.brake_engaged = self.engaged
         m.brake_in_place = self.in_place

@@ -9,6 +9,7 @@ from firmware.config import ControllerConfig
 from firmware.controller import HopController
 from firmware.measurement import Measurement
 from firmware.states import BRAKE, CHARGE, FAULT, FLIGHT, IDLE
+from firmware.speed_hold import _PROBE_STILL_TICKS
 from tests.firmware.hold_world import PITCH16, HoldWorld
 
 
@@ -81,8 +82,10 @@ def test_probe_finds_the_pins():
         assert rig.ctl.hops == 0  # the probe is no hop
         assert rig.world.locks == 1
         assert abs(_phase_error16(rig)) <= 16 * 4, _phase_error16(rig)
+        # the probe may push a pin onto the block, at its small current, until it sees
+        # the collapse or the counts standing still
         assert rig.max_cur <= rig.cfg.probe_limit_mA
-        assert rig.world.driven_locked_max <= 1
+        assert rig.world.driven_locked_max <= _PROBE_STILL_TICKS + 3
 
 
 def _hops(rig, n_ticks):
