@@ -115,6 +115,7 @@ class LabSession:
         self.brake_port = None
         self._brake_log = None
         self.controller = HopController(lab.control)
+        self.servo_travel_us = None  # measured by the pre-flight engage test
         self.loop = None
         self.rec = None
 
@@ -210,11 +211,26 @@ class LabSession:
                 self.brake.command(self.clock.ticks_us(), engage)
                 ok = self._wait(lambda: self.brake.in_place and not self.brake.fault, 1.0, drive=r == DONE)
                 report.append(("brake test %s" % ("engage" if engage else "release"), ok, self.brake.fault_name()))
+                if engage and ok:
+                    report.append(self._servo_latency())
         self.rec.event(0.0, "preflight", report=[list(x) for x in report])
         if not all(x[1] for x in report):
             self.safe()
             raise PreflightError(report)
         return report
+
+    def _servo_latency(self):
+        """The servo's travel, from the board's own times of the engage test (ACK: the
+        pulse that starts the move; IN_PLACE: the block in the gap): the speed hold's
+        first estimate of when the block may be in (it learns it again every hop)."""
+        travel_us = ticks_diff(self.brake.in_place_board_us, self.brake.ack_board_us)
+        ok = 0 < travel_us < 1000000
+        hold = self.controller.hold
+        if ok and hold is not None:
+            hold.travel_us = travel_us
+        self.servo_travel_us = travel_us if ok else None
+        return ("servo travel ACK to IN_PLACE %.1f ms (board clock)" % (travel_us * 1e-3), ok,
+                "given to the speed hold" if hold is not None else "speed hold off")
 
     def _wait(self, cond, timeout_s, drive):
         start = self.clock.ticks_us()

@@ -86,6 +86,8 @@ def test_not_armed_drives_nothing(tmp_path, capsys, monkeypatch, drive):
         assert main(["run", "--config", cfg, "--folder", str(tmp_path / "rec")]) == 5
     err = capsys.readouterr().err
     assert "[ok] drive commissioning" in err and "[ok] brake test engage" in err
+    # the servo model: 40 deg of travel at 3167 us/deg from the pulse that starts it
+    assert "[ok] servo travel ACK to IN_PLACE 126.7 ms (board clock)" in err
     assert "not armed" in err
     assert emu.setpoint_mA == 0
 
@@ -125,3 +127,14 @@ def test_status_line_shows_state_flywheel_impulse_and_model_speed(capsys):
     assert "BRAKE" in text and "impulse/hop 0.0591 Nms" in text and "hops   1" in text
     assert "flywheel   59.0 rad/s" in text  # 1353 rpm at the motor / 2.4
     assert "(model)" in text
+
+
+def test_preflight_gives_the_measured_servo_travel_to_the_speed_hold(tmp_path, capsys, monkeypatch, drive):
+    channel, emu = drive
+    with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
+        cfg = _config(tmp_path, channel, brake.path, control={"speed_hold": 1})
+        monkeypatch.setattr("builtins.input", lambda prompt: "no")
+        assert main(["run", "--config", cfg, "--folder", str(tmp_path / "rec")]) == 5
+    err = capsys.readouterr().err
+    assert "[ok] servo travel ACK to IN_PLACE 126.7 ms (board clock) (given to the speed hold)" in err
+    assert emu.setpoint_mA == 0
