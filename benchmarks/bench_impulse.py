@@ -142,6 +142,36 @@ def print_table(table, models):
     print("full model, exact impulses: mean speed %.3f m/s over %d controls" % (statistics.mean(sp), len(sp)))
 
 
+def gait_table(runs, models):
+    """Per control (means over the servo variants): speed and impulse per distance of
+    today's controller and of the hold, beside the exact-impulse model from rest."""
+    rows = []
+    for (T, D), (v_m, i_m) in sorted(models.items()):
+        row = [T, D]
+        for strat in ("none", "hold"):
+            rs = [r for r in runs if r["strategy"] == strat and r["motor_torque_Nm"] == T
+                  and r["impulse_limit_Nms"] == D]
+            v = [r["mean_speed_m_per_s"] for r in rs]
+            i = [r["impulse_per_distance_Ns"] for r in rs if r["impulse_per_distance_Ns"] is not None]
+            row += [statistics.mean(v) if v else None, statistics.mean(i) if i else None]
+        rows.append(row + [v_m, i_m])
+    return rows
+
+
+def print_gait(rows):
+    print("| motor T [Nm] | dzeta_lim [Nms] | speed none | speed hold | speed model | I/dist none [Ns] "
+          "| I/dist hold [Ns] | I/dist model [Ns] |")
+    print("|" + " ---: |" * 8)
+    f = lambda v, fmt: "-" if v is None else fmt % v  # noqa: E731
+    for T, D, vn, inn, vh, ih, vm, im in rows:
+        print("| %.2f | %.3f | %s | %s | %s | %s | %s | %s |" % (
+            T, D, f(vn, "%.3f"), f(vh, "%.3f"), f(vm, "%.3f"), f(inn, "%.3f"), f(ih, "%.3f"), f(im, "%.3f")))
+    closer_v = sum(1 for r in rows if None not in (r[2], r[4], r[6]) and abs(r[4] - r[6]) < abs(r[2] - r[6]))
+    closer_i = sum(1 for r in rows if None not in (r[3], r[5], r[7]) and abs(r[5] - r[7]) < abs(r[3] - r[7]))
+    print("hold closer to the model than none: speed %d of %d controls, impulse per distance %d of %d"
+          % (closer_v, len(rows), closer_i, len(rows)))
+
+
 def _floats(text):
     try:
         return [float(v) for v in text.split(",") if v.strip()]
@@ -179,10 +209,14 @@ def main(argv=None):
     wall = time.perf_counter() - t0
     table = summarize(runs, models)
     print_table(table, models)
+    gait = gait_table(runs, models)
+    if "none" in strategies and "hold" in strategies:
+        print()
+        print_gait(gait)
     print("%d runs in %.0f s" % (len(runs), wall))
     os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
     with open(RESULTS, "w") as f:
-        json.dump(dict(args=vars(args), table=table, runs=runs,
+        json.dump(dict(args=vars(args), table=table, gait=gait, runs=runs,
                        model={"%g,%g" % k: v for k, v in models.items()}, wall_s=round(wall, 1)), f, indent=1)
     return 0
 

@@ -30,6 +30,8 @@ def add_parsers(sub):
                         "simavr; lock-step only) (python)")
     p.add_argument("--latency-ms", type=float, default=0.0, metavar="MS",
                    help="controller's brake latency compensation [ms] (0 = off)")
+    p.add_argument("--speed-hold", action="store_true",
+                   help="hold the trigger speed until the pin meets the block (firmware/speed_hold.py)")
     p.add_argument("--seed", type=int, default=0, help="seed: where the brake pins start (0)")
     p.add_argument("--out", default="runs", metavar="DIR", help="folder for run folders (runs)")
     p.add_argument("--fault", action="append", default=[], metavar="NAME",
@@ -59,7 +61,8 @@ def _scenario(args):
     return Scenario(torque_Nm=args.torque, impulse_limit_Nms=args.impulse_limit, duration_s=args.duration,
                     shape=args.shape, runtime=args.runtime, clock=args.clock, seed=args.seed,
                     brake_latency_ms=args.latency_ms, faults=tuple(args.fault),
-                    brake_board=args.brake_board).validate()
+                    brake_board=args.brake_board,
+                    controller={"speed_hold": 1} if args.speed_hold else {}).validate()
 
 
 def print_summary(folder, summary, timing=None):
@@ -73,7 +76,14 @@ def print_summary(folder, summary, timing=None):
         ("impulse limit", "%.4f Nms" % summary["impulse_limit_Nms"]),
         ("impulse error median", "-" if summary["impulse_error_median_Nms"] is None
          else "%+.5f Nms" % summary["impulse_error_median_Nms"]),
+        ("impulse error p95 |.|", "-" if summary.get("impulse_error_p95_abs_Nms") is None
+         else "%.5f Nms" % summary["impulse_error_p95_abs_Nms"]),
         ("distance", "%.3f m in %.2f s" % (summary["distance_m"], summary["duration_s"])),
+    ]
+    if "driven_against_block_max_ms" in summary:
+        rows.append(("torque on engaged block", "longest %.1f ms, %d times" % (
+            summary["driven_against_block_max_ms"], summary["driven_against_block_stretches"])))
+    rows += [
         ("faults", ", ".join("%s at %.3f s" % (f["fault"], f["t_s"]) for f in summary["faults"]) or "none"),
     ]
     if timing:
