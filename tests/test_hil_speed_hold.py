@@ -55,3 +55,25 @@ def test_todays_controller_drives_the_engaged_block(tmp_path):
     assert s["speed_hold"] == 0
     assert s["driven_against_block_max_ms"] > 1.0
     assert abs(s["impulse_error_median_Nms"]) > 0.01 * s["impulse_limit_Nms"]
+
+
+def test_hold_and_probe_are_identical_inside_micropython(tmp_path):
+    from host.micropython_runtime import MicroPythonUnavailable, find_runtime
+    from hil.lockstep import run_lockstep
+    import os
+
+    try:
+        find_runtime()
+    except MicroPythonUnavailable as e:
+        if os.environ.get("CI"):
+            pytest.fail("MicroPython is required in CI: %s" % e)
+        pytest.skip(str(e))
+    folders = {}
+    for rt in ("cpython", "micropython"):
+        sc = Scenario(duration_s=1.5, runtime=rt, controller={"speed_hold": 1})
+        folders[rt], s = run_lockstep(sc, folder=str(tmp_path / rt), progress=False, plots=False)
+        assert s["pin_probe"]["ran"] and s["hops"] >= 2
+    for name in ("ticks.csv", "can.log", "brake_link.log", "plant.csv", "hops.csv"):
+        with open(os.path.join(folders["cpython"], name), "rb") as a, \
+                open(os.path.join(folders["micropython"], name), "rb") as b:
+            assert a.read() == b.read(), name
