@@ -77,3 +77,18 @@ def test_hold_and_probe_are_identical_inside_micropython(tmp_path):
         with open(os.path.join(folders["cpython"], name), "rb") as a, \
                 open(os.path.join(folders["micropython"], name), "rb") as b:
             assert a.read() == b.read(), name
+
+
+def test_faults_during_the_hold_reach_the_safe_state(tmp_path, monkeypatch):
+    # the brake and encoder faults of the fault matrix, with the hold on: safe within
+    # each fault's bound and resumed after the reset, as without it
+    import functools
+
+    import hil.fault_matrix as fm
+
+    monkeypatch.setattr(fm, "Scenario", functools.partial(Scenario, controller={"speed_hold": 1}))
+    rows = fm.run_matrix(str(tmp_path), names=("servo_stall", "brake_no_ack", "encoder_stuck"))
+    for r in rows:
+        assert r["verdict"] == "pass", r
+        assert r["detection_ms"] is not None and r["safe_ms"] <= r["bound_ms"], r
+        assert r["recovered"], r
