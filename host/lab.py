@@ -23,7 +23,7 @@ from firmware.epos2 import sdo
 from firmware.epos2.client import DONE, Epos2Client, Epos2Config, commission
 from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
-from firmware.states import FAULT, fault_name, state_name
+from firmware.states import FAULT, IDLE, fault_name, state_name
 from firmware.ticks import ticks_diff
 from host.recording import RunRecorder, write_json_atomic
 from host.ports.can_port import CanBusPort
@@ -284,8 +284,25 @@ class LabSession:
             self.rec.event(0.0, "no_fresh_sample")
         t0 = self.clock.ticks_us()
         t0_monotonic_s = time.monotonic()
-        self.controller.start()
-        self.rec.event(0.0, "start", state=state_name(self.controller.state))
+        # with the speed hold, the pin probe first (armed: it turns the flywheel slowly
+        # onto a pin), then the hops: started between ticks once the probe is back in IDLE
+        probing = [self.controller.find_pins()]
+        if probing[0]:
+            self.rec.event(0.0, "pin_probe")
+        else:
+            self.controller.start()
+            self.rec.event(0.0, "start", state=state_name(self.controller.state))
+        user_tick = tick
+
+        def tick(rec):
+            user_tick(rec)
+            if probing[0] and self.controller.state == IDLE:
+                probing[0] = False
+                t_s = ticks_diff(rec.t_us, t0) * 1e-6
+                hold = self.controller.hold
+                self.controller.start()
+                self.rec.event(t_s, "start", state=state_name(self.controller.state),
+                               pins_known=bool(hold.pin_known), servo_travel_ms=hold.travel_us * 1e-3)
         try:
             stats = run_realtime(self.loop, self.lab.control.tick_period_us, duration_s, on_tick=tick)
         finally:

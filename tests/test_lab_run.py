@@ -138,3 +138,32 @@ def test_preflight_gives_the_measured_servo_travel_to_the_speed_hold(tmp_path, c
     err = capsys.readouterr().err
     assert "[ok] servo travel ACK to IN_PLACE 126.7 ms (board clock) (given to the speed hold)" in err
     assert emu.setpoint_mA == 0
+
+
+def test_armed_run_with_the_hold_probes_for_the_pins_first(tmp_path, capsys, drive):
+    import json
+
+    channel, emu = drive
+    with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
+        # a free flywheel has no pins: the probe gives up after its 200 ms, then the hops
+        cfg = _config(tmp_path, channel, brake.path, run={"duration_s": 1.5, "overrun_ms": 50.0},
+                      control={"stall_check_ms": 0.0, "stale_after_us": 50000, "speed_hold": 1,
+                               "pin_probe_ms": 200.0})
+        assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "rec")]) == 0
+    assert emu.state != 4 and abs(emu._current_mA) < 1.0
+    with open(tmp_path / "rec" / "events.jsonl") as f:
+        events = [json.loads(line) for line in f]
+    kinds = [e["kind"] for e in events]
+    assert "pin_probe" in kinds and kinds.index("pin_probe") < kinds.index("start")
+    start = events[kinds.index("start")]
+    assert start["pins_known"] is False and start["t_s"] >= 0.2
+    assert abs(start["servo_travel_ms"] - 126.68) < 0.01  # from the pre-flight engage test
+    with open(tmp_path / "rec" / "ticks.csv") as f:
+        rows = f.read().splitlines()
+    head = rows[0].split(",")
+    i_state, i_cur = head.index("state"), head.index("current_mA")
+    states = [int(r.split(",")[i_state]) for r in rows[1:]]
+    currents = [int(r.split(",")[i_cur]) for r in rows[1:]]
+    probe = [c for s, c in zip(states, currents) if s == 2][:150]
+    assert probe and max(abs(c) for c in probe) <= 300  # the probe's current limit
+    assert 1 in states[states.index(2):]  # CHARGE after the probe
