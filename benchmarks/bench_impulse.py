@@ -8,7 +8,9 @@ speed, us per degree), the pin phase random (each run's seed puts the pins elsew
 Strategies, every run of the grid for each:
 - ``none``: today's controller, no compensation (torque off from the brake command);
 - ``comp``: today's latency compensation (``brake_latency_ms``, --comp-ms);
-- ``hold``: the speed hold (``speed_hold = 1``, firmware/speed_hold.py).
+- ``hold``: the speed hold (``speed_hold = 1``, firmware/speed_hold.py), pin probe first;
+- ``hold_noprobe`` (only when asked for): the hold without the probe (the first hop
+  does not know where the pins are and coasts once the block is in).
 
 Torque convention: the controller's ``torque_Nm`` is the torque AT THE FLYWHEEL (until
 the rename to motor torque lands); this script takes MOTOR torque and passes
@@ -22,7 +24,7 @@ gait: mean speed and impulse per distance (second half), against the full model 
 rest with exact impulses (the paper's assumption, `analysis.reduced.simulate`, same
 pause law): the mean relative difference per control.
 
-Writes benchmarks/results/impulse.json. Not part of the test suite.
+Writes benchmarks/results/impulse.json (or --out NAME there). Not part of the test suite.
 
     .venv/bin/python benchmarks/bench_impulse.py [--torques 0.1,0.15,0.2,0.25,0.3]
         [--limits 0.04,0.05,0.06,0.07] [--servo 0.7,1.0,1.3] [--seeds 1] [--jobs 2]
@@ -44,8 +46,8 @@ from hil.summary import percentile  # noqa: E402
 
 GEAR = 2.4  # motor turns per flywheel turn (Table I robot, firmware/config.py default)
 SERVO_US_PER_DEG = 3167  # the servo model's speed (sim_plant/brake_emulator.ServoParams)
-RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "impulse.json")
-STRATEGIES = ("none", "comp", "hold")
+RESULTS_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
+STRATEGIES = ("none", "comp", "hold", "hold_noprobe")
 
 
 def flywheel_torque_Nm(motor_torque_Nm):
@@ -59,11 +61,12 @@ def _run(job):
 
     strategy, motor_Nm, limit, servo, seed, comp_ms, duration = job
     ctl = dict(torque_limit_Nm=0.8, current_limit_mA=6000)
-    if strategy == "hold":
+    if strategy in ("hold", "hold_noprobe"):
         ctl["speed_hold"] = 1
     sc = Scenario(torque_Nm=flywheel_torque_Nm(motor_Nm), impulse_limit_Nms=limit, duration_s=duration,
                   seed=seed, brake_latency_ms=comp_ms if strategy == "comp" else 0.0,
-                  servo_us_per_deg=int(round(SERVO_US_PER_DEG * servo)), controller=ctl)
+                  servo_us_per_deg=int(round(SERVO_US_PER_DEG * servo)), controller=ctl,
+                  find_pins=strategy != "hold_noprobe")
     with tempfile.TemporaryDirectory() as d:
         _, s = run_lockstep(sc, folder=d, progress=False, plots=False, log_writer="inline")
     return dict(strategy=strategy, motor_torque_Nm=motor_Nm, impulse_limit_Nms=limit, servo_scale=servo,
@@ -188,7 +191,9 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, default=2, help="worker processes")
     ap.add_argument("--comp-ms", type=float, default=40.0, help="today's compensation: brake_latency_ms [ms]")
     ap.add_argument("--duration", type=float, default=6.0, help="run length [s]")
-    ap.add_argument("--strategies", default=",".join(STRATEGIES), help="subset of none,comp,hold")
+    ap.add_argument("--strategies", default="none,comp,hold",
+                    help="subset of none,comp,hold,hold_noprobe (the hold without the pin probe)")
+    ap.add_argument("--out", default=None, help="results file name in benchmarks/results (impulse.json)")
     args = ap.parse_args(argv)
     strategies = [s for s in args.strategies.split(",") if s]
     for s in strategies:
@@ -214,8 +219,9 @@ def main(argv=None):
         print()
         print_gait(gait)
     print("%d runs in %.0f s" % (len(runs), wall))
-    os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
-    with open(RESULTS, "w") as f:
+    os.makedirs(RESULTS_DIR, exist_ok=True)
+    name = "impulse.json" if args.out is None else args.out
+    with open(os.path.join(RESULTS_DIR, name), "w") as f:
         json.dump(dict(args=vars(args), table=table, gait=gait, runs=runs,
                        model={"%g,%g" % k: v for k, v in models.items()}, wall_s=round(wall, 1)), f, indent=1)
     return 0
