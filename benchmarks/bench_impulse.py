@@ -55,6 +55,17 @@ def flywheel_torque_Nm(motor_torque_Nm):
     return GEAR * motor_torque_Nm
 
 
+def check_torque_convention():
+    """Refuse to run once torque_Nm is no longer the flywheel torque (the rename to motor
+    torque has landed): the conversion above would then count the gear twice."""
+    from firmware.config import FIELDS
+
+    rows = [r for r in FIELDS if r[0] == "torque_Nm"]
+    if not rows or "flywheel" not in rows[0][6]:
+        raise SystemExit("bench_impulse: firmware/config.py torque_Nm is no longer the torque at the flywheel; "
+                         "update flywheel_torque_Nm() to the new convention")
+
+
 def _run(job):
     from hil.lockstep import run_lockstep
     from hil.scenario import Scenario
@@ -195,6 +206,7 @@ def main(argv=None):
                     help="subset of none,comp,hold,hold_noprobe (the hold without the pin probe)")
     ap.add_argument("--out", default=None, help="results file name in benchmarks/results (impulse.json)")
     args = ap.parse_args(argv)
+    check_torque_convention()
     strategies = [s for s in args.strategies.split(",") if s]
     for s in strategies:
         if s not in STRATEGIES:
