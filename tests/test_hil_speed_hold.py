@@ -57,10 +57,13 @@ def test_todays_controller_drives_the_engaged_block(tmp_path):
     assert abs(s["impulse_error_median_Nms"]) > 0.01 * s["impulse_limit_Nms"]
 
 
-def test_hold_and_probe_are_identical_inside_micropython(tmp_path):
-    from host.micropython_runtime import MicroPythonUnavailable, find_runtime
-    from hil.lockstep import run_lockstep
+def test_hold_is_identical_inside_micropython(tmp_path):
+    # the board's whole firmware with the hold, on CPython and inside MicroPython (no
+    # pin probe there: the board starts hopping at once, its first hop coasts onto its pin)
     import os
+
+    from hil.board_run import run_board_lockstep
+    from host.micropython_runtime import MicroPythonUnavailable, find_runtime
 
     try:
         find_runtime()
@@ -70,9 +73,11 @@ def test_hold_and_probe_are_identical_inside_micropython(tmp_path):
         pytest.skip(str(e))
     folders = {}
     for rt in ("cpython", "micropython"):
-        sc = Scenario(duration_s=1.5, runtime=rt, controller={"speed_hold": 1})
-        folders[rt], s = run_lockstep(sc, folder=str(tmp_path / rt), progress=False, plots=False)
-        assert s["pin_probe"]["ran"] and s["hops"] >= 2
+        sc = Scenario(duration_s=1.5, runtime="board", controller={"speed_hold": 1})
+        folders[rt], s = run_board_lockstep(sc, rt, folder=str(tmp_path / rt))
+        assert s["hops"] >= 2 and s["faults"] == []
+        limit = s["impulse_limit_Nms"]
+        assert all(abs(i - limit) <= 0.01 * limit for i in s["hop_impulses_Nms"][1:])
     for name in ("ticks.csv", "can.log", "brake_link.log", "plant.csv", "hops.csv"):
         with open(os.path.join(folders["cpython"], name), "rb") as a, \
                 open(os.path.join(folders["micropython"], name), "rb") as b:
