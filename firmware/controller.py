@@ -7,6 +7,10 @@ brake commanded) -> FLIGHT (torque zero, brake released, until the flight pause 
 the brake command) -> CHARGE ... Any fault latches FAULT (torque zero, brake released)
 until ``reset()``; ``stop()`` is the operator stop.
 
+With ``speed_hold`` (firmware/speed_hold.py) BRAKE holds the trigger speed by current
+commands until the engagement, with the torque off around every pin passage that may
+meet the block, and FLIGHT ends only once the board reports the block out of the gap.
+
 ``step`` allocates nothing and uses only small-int arithmetic so that CPython and
 MicroPython take identical decisions.
 """
@@ -31,6 +35,7 @@ from firmware.states import (
 )
 from firmware.ticks import ticks_diff
 from firmware.compat import const
+from firmware.speed_hold import SpeedHold, block_out
 
 _STATUS_FAULT_BIT = const(0x0008)  # CiA 402 statusword bit 3
 
@@ -75,6 +80,8 @@ class HopController:
         self._cmd_mA = 0  # largest |current| commanded over the last two ticks (current check)
         self._cmd_prev_mA = 0
         self._over_ticks = 0
+        self.hold = SpeedHold(config) if config.speed_hold else None
+        self.probing = 0  # 1 while the pin probe runs (find_pins)
 
     # --- operator events (between ticks) -----------------------------------------
     def start(self):
@@ -84,10 +91,25 @@ class HopController:
         pause after that brake command holds even across a reset."""
         if self.state != IDLE:
             return False
-        self.state = FLIGHT if self.hops else CHARGE
+        # with the hold, through FLIGHT: no torque before the board reports the block out
+        self.state = FLIGHT if (self.hops or self.hold is not None) else CHARGE
         self._hist_n = 0
         self._stall_checked = 1 if self.hops else 0
         self._charge_t_us = -1  # stamped at the first CHARGE tick
+        return True
+
+    def find_pins(self):
+        """IDLE -> the pin probe (speed hold only): brake in, then the flywheel turned at
+        ``pin_probe_rpm`` within ``pin_probe_mA`` until a pin rests on the block, whose
+        counts then tell where the pins are; brake out, back to IDLE. Before a run, so
+        that the first hop already knows when the pins pass. False (nothing changes)
+        elsewhere or without the hold."""
+        if self.state != IDLE or self.hold is None:
+            return False
+        self.state = BRAKE
+        self.probing = 1
+        self.brake_t_us = -1  # stamped at the first tick
+        self._prev_valid = 0
         return True
 
     def stop(self):
@@ -95,6 +117,7 @@ class HopController:
         A latched FAULT stays FAULT so that its cause is not lost."""
         if self.state != FAULT:
             self.state = STOP
+        self.probing = 0
         self._safe_outputs()
 
     def reset(self):
@@ -106,6 +129,9 @@ class HopController:
         self.fault_detail = 0
         self.out.fault = FAULT_NONE
         self._prev_valid = 0
+        self.probing = 0
+        if self.hold is not None:
+            self.hold.forget()
         return True
 
     def fault(self, code, detail=0):
@@ -143,6 +169,9 @@ class HopController:
             out.impulse_uNms = (rpm * cfg.impulse_num) >> cfg.impulse_shift
         else:
             out.impulse_uNms = 0
+        hold = self.hold
+        if hold is not None and meas.valid and state != FAULT:
+            hold.sample(now_us, meas, rpm, meas.position_counts * cfg.motor_direction)
 
         if state == CHARGE:
             self._remember(now_us, rpm)
@@ -162,14 +191,36 @@ class HopController:
                 self.brake_t_us = now_us
                 self.hops += 1
                 self.brake_impulse_uNms = out.impulse_uNms
+                if hold is not None:
+                    hold.begin(now_us)
+        elif state == BRAKE and self.probing:
+            if self.brake_t_us == -1:
+                self.brake_t_us = now_us
+                hold.begin(now_us, 1)
+            if hold.engaged(rpm):
+                state = FLIGHT
+                hold.collapsed(now_us)
+            elif ticks_diff(now_us, self.brake_t_us) >= cfg.probe_us:
+                state = FLIGHT  # no pin met the block: the pins stay unknown
         elif state == BRAKE:
             held = ticks_diff(now_us, self.brake_t_us)
-            if held >= cfg.brake_hold_us or (-cfg.brake_release_rpm <= rpm <= cfg.brake_release_rpm):
+            if hold is not None and hold.engaged(rpm):
                 state = FLIGHT
-        if state == FLIGHT:
+                hold.collapsed(now_us)
+            elif held >= cfg.brake_hold_us or (-cfg.brake_release_rpm <= rpm <= cfg.brake_release_rpm):
+                state = FLIGHT
+        if state == FLIGHT and self.probing:
+            hold.learn(now_us, meas, rpm, meas.position_counts * cfg.motor_direction)
+            if not hold.learning() and block_out(meas):
+                state = IDLE
+                self.probing = 0
+        elif state == FLIGHT:
             since = ticks_diff(now_us, self.brake_t_us)
-            # since < 0 only when the brake is so old that the tick difference aliased
-            if since >= cfg.flight_pause_us or since < 0:
+            if hold is not None:
+                hold.learn(now_us, meas, rpm, meas.position_counts * cfg.motor_direction)
+            # since < 0 only when the brake is so old that the tick difference aliased;
+            # with the hold, torque only once the block is out of the gap
+            if (since >= cfg.flight_pause_us or since < 0) and (hold is None or block_out(meas)):
                 state = CHARGE
                 self._hist_n = 0
                 self._remember(now_us, rpm)
@@ -185,8 +236,11 @@ class HopController:
             out.current_mA = cfg.current_mA
             out.brake = 0
         elif state == BRAKE:
-            out.motor_torque_uNm = 0
-            out.current_mA = 0
+            cur = 0
+            if hold is not None:
+                cur = hold.current_mA(now_us, meas, rpm) * cfg.motor_direction
+            out.current_mA = cur
+            out.motor_torque_uNm = (cur * cfg.uNm_num) >> cfg.uNm_shift
             out.brake = 1
         else:
             out.motor_torque_uNm = 0
@@ -250,7 +304,13 @@ class HopController:
     def _brake_due(self, now_us, rpm):
         cfg = self.cfg
         predicted = rpm
-        if cfg.brake_latency_us > 0 and self._hist_n >= 2:
+        lat_us = cfg.brake_latency_us
+        cap = cfg.latency_max_rise_rpm
+        if self.hold is not None:
+            # the hold keeps the speed from the command on: lead only by the sample's age
+            lat_us = cfg.hold_lead_us
+            cap = cfg.hold_lead_max_rise_rpm
+        if lat_us > 0 and self._hist_n >= 2:
             # Oldest remembered sample: the rate over the window, not one noisy tick.
             j = self._hist_i - self._hist_n + 1
             if j < 0:
@@ -261,9 +321,9 @@ class HopController:
                 if rise > 0:
                     # a transient (a touchdown, the block leaving) can fake a steep rate:
                     # never predict more than the torque can do in the latency
-                    ahead = rise * cfg.brake_latency_us // dt
-                    if ahead > cfg.latency_max_rise_rpm:
-                        ahead = cfg.latency_max_rise_rpm
+                    ahead = rise * lat_us // dt
+                    if ahead > cap:
+                        ahead = cap
                     predicted = rpm + ahead
         return ((predicted * cfg.impulse_num) >> cfg.impulse_shift) >= cfg.impulse_limit_uNms
 

@@ -32,7 +32,7 @@ from firmware.epos2 import cia402
 from firmware.epos2.client import BUSY, DONE, Epos2Client, Epos2Config
 from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
-from firmware.states import FAULT, fault_name, state_name
+from firmware.states import FAULT, IDLE, fault_name, state_name
 from hil.can_tap import CanTap
 from hil.faults import make_fault
 from hil.lockstep_bus import lockstep_pair
@@ -47,6 +47,9 @@ from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
 from sim_plant.physics import Plant, RobotParams
 
 
+ENCODER_LINES = 1024  # the emulated drive's encoder (the controller is told its counts)
+
+
 class StartUpError(RuntimeError):
     """The devices could not be brought up (commissioning failed, brake never ready)."""
 
@@ -54,7 +57,7 @@ class StartUpError(RuntimeError):
 def make_brake_board(sc, start_us):
     """The brake board of ``sc``: the Python twin, or the sketch's real image in simavr,
     built (once per servo travel) with the scenario's geometry."""
-    servo = ServoParams(engage_travel_deg=sc.servo_travel_deg)
+    servo = ServoParams(engage_travel_deg=sc.servo_travel_deg, us_per_deg=sc.servo_us_per_deg)
     if sc.brake_board == "python":
         return BrakeEmulator(servo=servo, boot_delay_us=sc.brake_boot_ms * 1000, start_us=start_us)
     from host import brake_build
@@ -64,8 +67,12 @@ def make_brake_board(sc, start_us):
     if why:
         raise StartUpError("--brake-board avr: %s" % why)
     try:
-        image = brake_build.build(out_dir=brake_build.BUILD_DIR.parent / ("arduino_brake_travel%d" % servo.engage_travel_deg),
-                                  defines=("BRAKE_ENGAGE_TRAVEL_DEG=%d" % servo.engage_travel_deg,))
+        # the servo speed too, where it is not the sketch's default (bench_impulse varies it)
+        speed = "" if servo.us_per_deg == 3167 else "_us%d" % servo.us_per_deg
+        image = brake_build.build(out_dir=brake_build.BUILD_DIR.parent / ("arduino_brake_travel%d%s"
+                                                                          % (servo.engage_travel_deg, speed)),
+                                  defines=("BRAKE_ENGAGE_TRAVEL_DEG=%d" % servo.engage_travel_deg,
+                                           "BRAKE_US_PER_DEG=%d" % servo.us_per_deg))
         return AvrBoard(image=image.elf, servo=servo, boot_delay_us=sc.brake_boot_ms * 1000, start_us=start_us)
     except (brake_build.BrakeBuildError, AvrBoardError) as e:
         raise StartUpError("--brake-board avr: %s" % e) from None
@@ -76,12 +83,18 @@ class PlantShaft:
     speed and steps the plant with the torque its current loop produces. Encoder faults
     are injected here: a frozen reading or an offset."""
 
+    # a flywheel torque above this while a pin rests on the block is "driven against it"
+    DRIVEN_NM = 0.005
+
     def __init__(self, plant):
         self.plant = plant
         self.motor_torque_Nm = 0.0
         self.flywheel_torque_Nm = 0.0
         self.frozen_angle_rad = None
         self.angle_offset_rad = 0.0
+        self.driven_s = 0.0  # the current stretch of torque against the engaged block
+        self.driven_max_s = 0.0
+        self.driven_stretches = 0
 
     @property
     def rel_angle_rad(self):
@@ -94,7 +107,17 @@ class PlantShaft:
         return self.plant.rel_speed_rad_s
 
     def advance(self, dt_s):
-        self.plant.advance(dt_s, self.flywheel_torque_Nm)
+        plant = self.plant
+        locked = plant.brake_locked
+        plant.advance(dt_s, self.flywheel_torque_Nm)
+        if (locked or plant.brake_locked) and abs(self.flywheel_torque_Nm) > self.DRIVEN_NM:
+            if self.driven_s == 0.0:
+                self.driven_stretches += 1
+            self.driven_s += dt_s
+            if self.driven_s > self.driven_max_s:
+                self.driven_max_s = self.driven_s
+        else:
+            self.driven_s = 0.0
 
 
 class _Unwrapped:
@@ -110,7 +133,8 @@ class _Unwrapped:
 
 
 def controller_config(sc):
-    kw = dict(motor_torque_Nm=sc.motor_torque_Nm, impulse_limit_Nms=sc.impulse_limit_Nms, brake_latency_ms=sc.brake_latency_ms)
+    kw = dict(motor_torque_Nm=sc.motor_torque_Nm, impulse_limit_Nms=sc.impulse_limit_Nms, brake_latency_ms=sc.brake_latency_ms,
+              encoder_counts_per_rev=4 * ENCODER_LINES)
     kw.update(sc.controller)
     return kw
 
@@ -169,7 +193,7 @@ class LockstepRig:
         self.drive_emu = Epos2Emulator(
             shaft=self.shaft,
             config=EmulatorConfig(gear=self.cfg.gear_ratio, kt_Nm_per_A=self.cfg.torque_constant_Nm_per_A,
-                                  substep_s=sc.drive_substep_s, encoder_lines=1024),
+                                  substep_s=sc.drive_substep_s, encoder_lines=ENCODER_LINES),
             start_s=0.0,
         )
         # one empty read ends a drain here (slcan needs two: its acknowledgement lines)
@@ -337,8 +361,36 @@ class LockstepRig:
 
     def _start_controller(self):
         self._eng_seen = len(self.plant.engagement_details)
-        self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas)
+        if self.loop is None:
+            self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas)
+        self.loop.begin()
         self.controller.start()
+
+    def find_pins(self, timeout_s=5.0):
+        """The speed hold's pin probe (``HopController.find_pins``) before the run, as
+        the lab's pre-flight does: returns what it did, for the summary."""
+        self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas)
+        t_start = self.time.us
+        if not self.controller.find_pins():
+            return {"ran": False}
+        self.loop.begin()
+        n = 0
+        while self.controller.state != IDLE and n < int(timeout_s * 1e6 / self.period_us):
+            self.loop.tick()
+            if self.controller.state == FAULT:
+                break
+            self._pump_devices()
+            self.time.advance(self.period_us)
+            n += 1
+        hold = getattr(self.controller, "hold", None)  # not visible through the MicroPython relay
+        res = {"ran": True, "pins_known": bool(hold.pin_known) if hold is not None else None,
+               "ms": round((self.time.us - t_start) * 1e-3, 1), "state": state_name(self.controller.state),
+               "driven_against_block_max_ms": round(self.shaft.driven_max_s * 1e3, 3)}
+        self.rec.event(0.0, "pin_probe", **res)
+        # the run's own figures start here
+        self.shaft.driven_s = self.shaft.driven_max_s = 0.0
+        self.shaft.driven_stretches = 0
+        return res
 
     def recover(self):
         """The operator's explicit reset after a transient fault: re-commission the drive,
@@ -372,6 +424,11 @@ class LockstepRig:
         sc = self.sc
         wall0 = time.perf_counter()
         self._start_up_with_faults()
+        probe = None
+        if sc.find_pins and self.cfg.speed_hold:
+            probe = self.find_pins()
+            if self.controller.state == FAULT:
+                raise StartUpError("pin probe ended in FAULT: %s" % fault_name(self.controller.fault_code))
         self.t0_us = self.time.us
         self._start_controller()
         self.rec.event(0.0, "start", state=state_name(self.controller.state))
@@ -461,9 +518,16 @@ class LockstepRig:
             "seed": sc.seed, "brake_commands": self.controller.hops,
             "brake_latency_compensation_ms": sc.brake_latency_ms,
             "can_frames": self.tap.frames,
+            "speed_hold": int(self.cfg.speed_hold),
+            "servo_us_per_deg": sc.servo_us_per_deg,
+            # torque at the flywheel while a pin rests on the block: longest stretch, count
+            "driven_against_block_max_ms": round(self.shaft.driven_max_s * 1e3, 3),
+            "driven_against_block_stretches": self.shaft.driven_stretches,
         })
         if self.fault_report:
             summary["fault_injection"] = self.fault_report
+        if probe is not None:
+            summary["pin_probe"] = probe
         timing = {"wall_s": round(wall, 3), "realtime_factor": round(sc.duration_s / wall, 2) if wall > 0 else None,
                   "total_wall_s": round(time.perf_counter() - wall0, 3)}
         return summary, timing

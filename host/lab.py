@@ -23,7 +23,7 @@ from firmware.epos2 import sdo
 from firmware.epos2.client import DONE, Epos2Client, Epos2Config, commission
 from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
-from firmware.states import FAULT, fault_name, state_name
+from firmware.states import FAULT, IDLE, fault_name, state_name
 from firmware.ticks import ticks_diff
 from host.recording import RunRecorder, write_json_atomic
 from host.ports.can_port import CanBusPort
@@ -115,6 +115,7 @@ class LabSession:
         self.brake_port = None
         self._brake_log = None
         self.controller = HopController(lab.control)
+        self.servo_travel_us = None  # measured by the pre-flight engage test
         self.loop = None
         self.rec = None
 
@@ -210,11 +211,26 @@ class LabSession:
                 self.brake.command(self.clock.ticks_us(), engage)
                 ok = self._wait(lambda: self.brake.in_place and not self.brake.fault, 1.0, drive=r == DONE)
                 report.append(("brake test %s" % ("engage" if engage else "release"), ok, self.brake.fault_name()))
+                if engage and ok:
+                    report.append(self._servo_latency())
         self.rec.event(0.0, "preflight", report=[list(x) for x in report])
         if not all(x[1] for x in report):
             self.safe()
             raise PreflightError(report)
         return report
+
+    def _servo_latency(self):
+        """The servo's travel, from the board's own times of the engage test (ACK: the
+        pulse that starts the move; IN_PLACE: the block in the gap): the speed hold's
+        first estimate of when the block may be in (it learns it again every hop)."""
+        travel_us = ticks_diff(self.brake.in_place_board_us, self.brake.ack_board_us)
+        ok = 0 < travel_us < 1000000
+        hold = self.controller.hold
+        if ok and hold is not None:
+            hold.travel_us = travel_us
+        self.servo_travel_us = travel_us if ok else None
+        return ("servo travel ACK to IN_PLACE %.1f ms (board clock)" % (travel_us * 1e-3), ok,
+                "given to the speed hold" if hold is not None else "speed hold off")
 
     def _wait(self, cond, timeout_s, drive):
         start = self.clock.ticks_us()
@@ -268,8 +284,25 @@ class LabSession:
             self.rec.event(0.0, "no_fresh_sample")
         t0 = self.clock.ticks_us()
         t0_monotonic_s = time.monotonic()
-        self.controller.start()
-        self.rec.event(0.0, "start", state=state_name(self.controller.state))
+        # with the speed hold, the pin probe first (armed: it turns the flywheel slowly
+        # onto a pin), then the hops: started between ticks once the probe is back in IDLE
+        probing = [self.controller.find_pins()]
+        if probing[0]:
+            self.rec.event(0.0, "pin_probe")
+        else:
+            self.controller.start()
+            self.rec.event(0.0, "start", state=state_name(self.controller.state))
+        user_tick = tick
+
+        def tick(rec):
+            user_tick(rec)
+            if probing[0] and self.controller.state == IDLE:
+                probing[0] = False
+                t_s = ticks_diff(rec.t_us, t0) * 1e-6
+                hold = self.controller.hold
+                self.controller.start()
+                self.rec.event(t_s, "start", state=state_name(self.controller.state),
+                               pins_known=bool(hold.pin_known), servo_travel_ms=hold.travel_us * 1e-3)
         try:
             stats = run_realtime(self.loop, self.lab.control.tick_period_us, duration_s, on_tick=tick)
         finally:

@@ -309,7 +309,7 @@ class MicroPythonSession:
 
 # Measurement fields sent each tick, and record fields read back, in wire order.
 MEAS_FIELDS = ("stamp_us", "valid", "velocity_rpm", "position_counts", "statusword", "current_mA",
-               "drive_fault", "brake_fault", "brake_engaged")
+               "drive_fault", "brake_fault", "brake_engaged", "brake_in_place")
 RECORD_FIELDS = ("t_us", "state", "velocity_rpm", "statusword", "motor_torque_uNm", "current_mA", "brake",
                  "impulse_uNms", "fault")
 # Derived integers the tick works with: must agree between the runtimes.
@@ -328,10 +328,11 @@ def _mk():
     m = _M()
     out = ctl.out
     def step(now_us, stamp_us, valid, velocity_rpm, position_counts, statusword, current_mA,
-             drive_fault, brake_fault, brake_engaged):
+             drive_fault, brake_fault, brake_engaged, brake_in_place):
         m.stamp_us = stamp_us; m.valid = valid; m.velocity_rpm = velocity_rpm
         m.position_counts = position_counts; m.statusword = statusword; m.current_mA = current_mA
         m.drive_fault = drive_fault; m.brake_fault = brake_fault; m.brake_engaged = brake_engaged
+        m.brake_in_place = brake_in_place
         ctl.step(now_us, m)
         return '%%d %%d %%d %%d %%d %%d %%d %%d %%d %%d %%d' %% (out.t_us, out.state, out.velocity_rpm,
             out.statusword, out.motor_torque_uNm, out.current_mA, out.brake, out.impulse_uNms, out.fault,
@@ -344,6 +345,8 @@ def _mk():
             r = ctl.stop()
         elif v[0] == 'reset':
             r = ctl.reset()
+        elif v[0] == 'find_pins':
+            r = ctl.find_pins()
         else:
             r = ctl.fault(int(v[1]), int(v[2]))
         return '%%d %%d %%d %%d %%d' %% (1 if r else 0, ctl.state, ctl.fault_code, ctl.hops, ctl.fault_detail)
@@ -397,10 +400,10 @@ class ControllerRelay:
 
     def step(self, now_us, meas):
         """One tick inside MicroPython; returns the reused TickRecord."""
-        line = "I %s %d %d %d %d %d %d %d %d %d %d\n" % (
+        line = "I %s %d %d %d %d %d %d %d %d %d %d %d\n" % (
             self._step, now_us, meas.stamp_us, meas.valid, meas.velocity_rpm, meas.position_counts,
             meas.statusword, getattr(meas, "current_mA", 0), meas.drive_fault, meas.brake_fault,
-            meas.brake_engaged)
+            meas.brake_engaged, getattr(meas, "brake_in_place", 0))
         reply = self.session._request(line)
         if reply[:2] != "R ":
             raise MicroPythonError("unexpected reply to a relay step: %r" % reply)
@@ -431,6 +434,10 @@ class ControllerRelay:
     def stop(self):
         """Operator stop."""
         self._relay("stop")
+
+    def find_pins(self):
+        """IDLE -> the speed hold's pin probe; False elsewhere."""
+        return self._relay("find_pins")
 
     def reset(self):
         """FAULT or STOP -> IDLE; False elsewhere."""
