@@ -26,6 +26,7 @@ from firmware.measurement import Measurement
 from firmware.states import FAULT, fault_name, state_name
 from firmware.ticks import ticks_diff
 from host.recording import RunRecorder, write_json_atomic
+from host.ports.can_open import StampedRecorder, open_bus
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort, SerialBytePort
 from host.realtime import run_realtime
@@ -121,11 +122,8 @@ class LabSession:
     def open(self):
         c = self.lab.can
         os.makedirs(self.folder, exist_ok=True)
-        kwargs = {}
-        if c["interface"] == "slcan":
-            kwargs["sleep_after_open"] = 0
-        self.bus = can.Bus(interface=c["interface"], channel=c["channel"], bitrate=c["bitrate"], **kwargs)
-        self.can_log = can.Logger(os.path.join(self.folder, "can.log"))
+        self.bus = open_bus(dict(c, options=self.lab.can_options))
+        self.can_log = StampedRecorder(can.Logger(os.path.join(self.folder, "can.log")), c["channel"])
         cfg = self.lab.control
         d = self.lab.drive
         self.drive = Epos2Client(CanBusPort(self.bus, recorder=self.can_log), Epos2Config(
@@ -233,6 +231,14 @@ class LabSession:
         brake pings) from a thread while the operator decides whether to arm."""
         return _KeepAlive(self)
 
+    def link_problem(self):
+        """What went wrong on a link since pre-flight (e.g. while waiting to arm), or None."""
+        if self.drive.fault:
+            return "the drive link faulted (%s)" % self.drive.error_text()
+        if self.brake.fault:
+            return "the brake link faulted (%s)" % self.brake.fault_name()
+        return None
+
     def _service(self):
         now = self.clock.ticks_us()
         self.drive.read(now, self.meas)
@@ -269,7 +275,8 @@ class LabSession:
         t0 = self.clock.ticks_us()
         t0_monotonic_s = time.monotonic()
         self.controller.start()
-        self.rec.event(0.0, "start", state=state_name(self.controller.state))
+        self.rec.event(0.0, "start", state=state_name(self.controller.state), t0_ticks_us=t0,
+                       t0_monotonic_s=t0_monotonic_s)
         try:
             stats = run_realtime(self.loop, self.lab.control.tick_period_us, duration_s, on_tick=tick)
         finally:
@@ -278,8 +285,21 @@ class LabSession:
         timing["t0_monotonic_s"] = t0_monotonic_s
         timing["faults"] = faults
         timing["hops"] = self.controller.hops
+        timing["t0_ticks_us"] = t0
         write_json_atomic(os.path.join(self.folder, "timing.json"), timing)
+        write_json_atomic(os.path.join(self.folder, "summary.json"), self._summary(timing, duration_s))
         return timing
+
+    def _summary(self, timing, duration_s):
+        """summary.json of a lab run: what ran and how it ended (the robot's own position
+        is not observed; a measured distance is added by ``robbit report --distance-m``)."""
+        c = self.lab.control
+        return {"kind": "lab", "clock": "realtime", "runtime": "cpython", "torque_Nm": c.torque_Nm,
+                "impulse_limit_Nms": c.impulse_limit_Nms, "duration_s": duration_s,
+                "hops": self.controller.hops, "faults": timing["faults"], "stopped_by": timing.get("stopped_by"),
+                "can": {"interface": self.lab.can["interface"], "channel": self.lab.can["channel"],
+                        "bitrate_bit_per_s": self.lab.can["bitrate"]},
+                "brake_port": self.lab.brake["port"]}
 
     def safe(self):
         """Torque zero, drive disabled, brake released; never raises."""

@@ -10,6 +10,9 @@ Example::
     channel = "PCAN_USBBUS1"
     bitrate = 1000000           # bit/s
     node_id = 1                 # EPOS2 CANopen node id
+    [can.options]               # further keyword arguments for can.Bus, passed as they are
+
+The full, commented example is lab.example.toml at the repository root.
 
     [brake]
     port = "/dev/ttyACM0"       # a device path or any pyserial URL
@@ -88,6 +91,7 @@ class LabConfig:
     def __init__(self, data):
         if not isinstance(data, dict):
             raise ConfigError("lab configuration must be a table of sections, got %r" % type(data).__name__)
+        self.given = {k: dict(v) for k, v in data.items() if isinstance(v, dict)}  # as written, for --check
         known = set(SCHEMA) | {"control"}
         for section in data:
             if section not in known:
@@ -96,6 +100,9 @@ class LabConfig:
             given = data.get(section, {})
             if not isinstance(given, dict):
                 raise ConfigError("[%s] must be a table" % section)
+            if section == "can":
+                given = dict(given)
+                self.can_options = _can_options(given.pop("options", {}))
             for name in given:
                 if name not in fields:
                     raise ConfigError("unknown field %s.%s; known fields: %s" % (section, name, ", ".join(fields)))
@@ -103,6 +110,7 @@ class LabConfig:
             for name, spec in fields.items():
                 values[name] = _check("%s.%s" % (section, name), given.get(name, spec[4]), spec)
             setattr(self, section, values)
+        _check_relations(self)
         if self.can["bitrate"] not in BITRATES:
             raise ConfigError("can.bitrate = %d bit/s is not a CAN bitrate; use one of %s"
                               % (self.can["bitrate"], ", ".join(str(b) for b in BITRATES)))
@@ -118,6 +126,7 @@ class LabConfig:
 
     def as_dict(self):
         out = {s: dict(getattr(self, s)) for s in SCHEMA}
+        out["can"]["options"] = dict(self.can_options)
         out["control"] = dict(self.control_fields)
         return out
 
@@ -164,13 +173,63 @@ def _check(path, value, spec):
     return value
 
 
+def _can_options(options):
+    """``[can.options]``: further can.Bus keyword arguments (names and plain values)."""
+    if not isinstance(options, dict):
+        raise ConfigError("can.options must be a table of python-can keyword arguments, got %r" % (options,))
+    reserved = {"interface", "channel", "bitrate"}
+    for k, v in options.items():
+        if k in reserved:
+            raise ConfigError("can.options.%s: set it as can.%s, not as an option" % (k, k))
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ConfigError("can.options.%s must be finite, got %r" % (k, v))
+        if not isinstance(v, (bool, int, float, str)):
+            raise ConfigError("can.options.%s must be a number, string or true/false, got %r" % (k, v))
+    return dict(options)
+
+
+def _check_relations(cfg):
+    """Checks across fields: the interface is one python-can has; a heartbeat timeout is
+    longer than its period (else every heartbeat arrives late and the supervision trips
+    at once or never means anything)."""
+    from host.ports.can_open import check_interface
+
+    bad = check_interface(cfg.can["interface"])
+    if bad:
+        raise ConfigError(bad)
+    d = cfg.drive
+    if d["heartbeat_ms"] > 0 and 0 < d["heartbeat_timeout_us"] <= d["heartbeat_ms"] * 1000:
+        raise ConfigError("drive.heartbeat_timeout_us = %d us is not longer than the drive's heartbeat period "
+                          "drive.heartbeat_ms = %d ms; make it at least %d us (3 periods)"
+                          % (d["heartbeat_timeout_us"], d["heartbeat_ms"], 3 * d["heartbeat_ms"] * 1000))
+    if d["master_heartbeat_ms"] > 0 and d["master_heartbeat_timeout_ms"] <= d["master_heartbeat_ms"]:
+        raise ConfigError("drive.master_heartbeat_timeout_ms = %d ms is not longer than our heartbeat period "
+                          "drive.master_heartbeat_ms = %d ms; make it at least %d ms (3 periods)"
+                          % (d["master_heartbeat_timeout_ms"], d["master_heartbeat_ms"], 3 * d["master_heartbeat_ms"]))
+
+
 def load_lab_config(path):
-    """Read and validate a TOML lab configuration file."""
+    """Read and validate a TOML lab configuration file; every failure is a ConfigError
+    naming the file and the fix."""
     try:
         with open(path, "rb") as f:
             data = tomllib.load(f)
     except FileNotFoundError:
-        raise ConfigError("lab configuration %s not found" % path) from None
+        raise ConfigError("lab configuration %s not found; check the path (lab.example.toml is a template)"
+                          % path) from None
+    except IsADirectoryError:
+        raise ConfigError("lab configuration %s is a folder; give the .toml file" % path) from None
+    except PermissionError:
+        raise ConfigError("lab configuration %s cannot be read: permission denied" % path) from None
+    except OSError as e:
+        raise ConfigError("lab configuration %s cannot be read: %s" % (path, e.strerror or e)) from None
+    except UnicodeDecodeError as e:
+        raise ConfigError("lab configuration %s is not UTF-8 text (byte at offset %d); save it as UTF-8"
+                          % (path, e.start)) from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError("lab configuration %s is not valid TOML: %s" % (path, e)) from None
+    except RecursionError:
+        raise ConfigError("lab configuration %s is nested too deeply to read" % path) from None
+    except ValueError as e:  # e.g. an integer of thousands of digits (int() refuses it)
+        raise ConfigError("lab configuration %s has a value that cannot be read: %s" % (path, e)) from None
     return LabConfig(data)

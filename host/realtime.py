@@ -25,6 +25,7 @@ class PeriodStats:
     def __init__(self, capacity=1_000_000):
         self.errors_us = []
         self.capacity = capacity
+        self.stopped_by = None  # the signal's name when a stop ended the run early
 
     def add(self, error_us):
         if len(self.errors_us) < self.capacity:
@@ -33,13 +34,13 @@ class PeriodStats:
     def summary(self):
         e = sorted(abs(x) for x in self.errors_us)
         if not e:
-            return {"ticks": 0}
+            return {"ticks": 0, "stopped_by": self.stopped_by}
 
         def pct(q):
             return e[min(len(e) - 1, int(q / 100.0 * (len(e) - 1) + 0.5))]
 
         return {"ticks": len(e) + 1, "period_error_p50_us": pct(50), "period_error_p99_us": pct(99),
-                "period_error_max_us": e[-1]}
+                "period_error_max_us": e[-1], "stopped_by": self.stopped_by}
 
 
 def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=100):
@@ -87,8 +88,8 @@ def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=100):
                 on_tick(rec)
             if time.monotonic_ns() - deadline > 10 * period_ns:
                 deadline = time.monotonic_ns()  # hopelessly late: re-anchor, the loop saw the overrun
-    except (StopRequested, KeyboardInterrupt):
-        pass
+    except (StopRequested, KeyboardInterrupt) as e:
+        stats.stopped_by = str(e) if isinstance(e, StopRequested) else "SIGINT"
     finally:
         loop.safe()
         if gc_was_enabled:

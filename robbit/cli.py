@@ -1,8 +1,30 @@
-"""The ``robbit`` command line: one subcommand per job, each in its own module."""
+"""The ``robbit`` command line: one subcommand per job, each in its own module.
+
+Habits shared by every command live here, not in the command modules: ``--version``,
+defaults shown in every ``--help``, and one top-level handler that turns a known user
+error (a refused value, a missing or unreadable file, a folder that cannot be written)
+into one line naming cause and fix, with exit status 2, instead of a traceback.
+
+Exit statuses (documented in ``robbit --help`` and the README): 0 done; 2 usage or
+configuration refused; 3 a device could not be opened; 4 pre-flight refused the
+start-up; 5 not armed; 6 the run ended in a fault; 130 interrupted (Ctrl-C, SIGTERM).
+"""
 
 import argparse
 import importlib
 import sys
+
+EXIT_OK = 0
+EXIT_USAGE = 2
+EXIT_DEVICE = 3
+EXIT_PREFLIGHT = 4
+EXIT_NOT_ARMED = 5
+EXIT_FAULT = 6
+EXIT_INTERRUPTED = 130
+
+EXIT_CODES_TEXT = ("exit status: 0 done, 2 usage or configuration refused, 3 device not opened, "
+                   "4 pre-flight refused the start-up, 5 not armed, 6 the run ended in a fault, "
+                   "130 interrupted")
 
 # Modules under robbit.commands that define add_parsers(subparsers); each parser sets
 # ``func`` to a callable taking the parsed arguments and returning an exit status.
@@ -13,6 +35,8 @@ COMMAND_MODULES = (
     "robbit.commands.stability",
     "robbit.commands.figures",
     "robbit.commands.run",
+    "robbit.commands.rig",
+    "robbit.commands.report",
     "robbit.commands.epos2",
     "robbit.commands.deploy",
     "robbit.commands.sweep",
@@ -21,15 +45,74 @@ COMMAND_MODULES = (
 )
 
 
+class Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each option's default; keeps help texts that already name it unchanged."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "(default" in text or action.default in (None, False, argparse.SUPPRESS) or not action.option_strings:
+            return text
+        return text + " (default: %(default)s)"
+
+
+class _SubParsers(argparse._SubParsersAction):
+    """Every subcommand (and their subcommands) gets the Formatter."""
+
+    def add_parser(self, name, **kwargs):
+        kwargs.setdefault("formatter_class", Formatter)
+        parser = super().add_parser(name, **kwargs)
+        parser.register("action", "parsers", _SubParsers)
+        return parser
+
+
+def _version():
+    try:
+        from importlib.metadata import version
+
+        return version("robbit")
+    except Exception:  # not installed (run from a checkout): the source's own figure
+        return "0.1.0 (not installed)"
+
+
 def build_parser():
     parser = argparse.ArgumentParser(
-        prog="robbit",
+        prog="robbit", formatter_class=Formatter, epilog=EXIT_CODES_TEXT,
         description="Robbit: hop controller, hardware-in-the-loop harness and locomotion analysis.",
     )
+    parser.register("action", "parsers", _SubParsers)
+    parser.add_argument("--version", action="version", version="robbit %s" % _version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).add_parsers(sub)
     return parser
+
+
+def known_error_line(exc):
+    """The one line for a user error, or None for a bug (which keeps its traceback)."""
+    from firmware.config import ConfigError
+
+    name = getattr(exc, "filename", None)
+    if isinstance(exc, IsADirectoryError):
+        return "%s is a folder where a file is expected; give a file path" % name
+    if isinstance(exc, NotADirectoryError):
+        return "%s: a file is in the way where a folder is expected; choose another --out/folder" % name
+    if isinstance(exc, FileNotFoundError):
+        return "%s not found; check the path" % name
+    if isinstance(exc, PermissionError):
+        return "%s: permission denied; choose a place you can write to (or fix its permissions)" % name
+    if isinstance(exc, FileExistsError):
+        return "%s already exists; choose another name" % name
+    if isinstance(exc, UnicodeDecodeError):
+        return "a file is not valid UTF-8 text (%s); save it as UTF-8" % exc.reason
+    if isinstance(exc, OSError) and exc.errno is not None and name is not None:
+        return "%s: %s" % (name, exc.strerror)
+    if isinstance(exc, ConfigError):
+        return str(exc)
+    if isinstance(exc, RecursionError):
+        return "the input is nested too deeply to read; flatten it"
+    if isinstance(exc, ValueError) and "Exceeds the limit" in str(exc):
+        return "a number in the input has too many digits: %s" % exc
+    return None
 
 
 def main(argv=None):
@@ -37,12 +120,27 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
-        return 2
+        return EXIT_USAGE
+    for option in ("out", "staging"):
+        place = getattr(args, option, None)
+        if isinstance(place, str):
+            from robbit.commands.args import out_place_problem
+
+            problem = out_place_problem(place)
+            if problem:  # before anything is computed: no work lost to a file in the way
+                print("robbit %s: --%s %s" % (args.command, option, problem), file=sys.stderr)
+                return EXIT_USAGE
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("robbit: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except Exception as e:
+        line = known_error_line(e)
+        if line is None:
+            raise
+        print("robbit %s: %s" % (args.command, line), file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":

@@ -53,3 +53,74 @@ def jsonable(d):
 def fail(msg):
     sys.stderr.write("error: %s\n" % msg)
     return 2
+
+
+def bounded_float(name, lo, hi, unit=""):
+    """A converter for a finite number in [lo, hi] (``unit`` for the message): bounds
+    every timeout and wait a user can type."""
+    u = (" " + unit) if unit else ""
+
+    def conv(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError("%s must be a number%s, got %r" % (name, u, text))
+        if not math.isfinite(v) or not lo <= v <= hi:
+            raise argparse.ArgumentTypeError("%s must be in [%s, %s]%s, got %r" % (name, lo, hi, u, text))
+        return v
+    return conv
+
+
+def bounded_int(name, lo, hi, unit=""):
+    """A converter for a whole number in [lo, hi] (refuses thousands of digits at once)."""
+    u = (" " + unit) if unit else ""
+
+    def conv(text):
+        t = text.strip()
+        if len(t) > 20:
+            raise argparse.ArgumentTypeError("%s must be in [%s, %s]%s, got a %d-character number"
+                                             % (name, lo, hi, u, len(t)))
+        try:
+            v = int(t, 0) if t.lower().startswith(("0x", "-0x")) else int(t)
+        except ValueError:
+            raise argparse.ArgumentTypeError("%s must be a whole number%s, got %r" % (name, u, text))
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError("%s must be in [%s, %s]%s, got %d" % (name, lo, hi, u, v))
+        return v
+    return conv
+
+
+def out_place_problem(path):
+    """Why ``path`` cannot be an output folder (None if it can): checked before anything
+    is computed, so that no work is lost to a file in the way or a read-only place."""
+    import os
+
+    if not path:
+        return "is empty; give a folder"
+    if os.path.exists(path):
+        if not os.path.isdir(path):
+            return "%s is a file, not a folder; give a folder (or remove the file)" % path
+        return None if _writable(path) else "%s is not writable; choose a folder you can write to" % path
+    parent = os.path.dirname(os.path.abspath(path))
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        return "%s cannot be made: %s is a file; choose another place" % (path, parent)
+    if not _writable(parent):
+        return "%s cannot be made: %s is not writable; choose a folder you can write to" % (path, parent)
+    return None
+
+
+def _writable(folder):
+    """True if a file can be made in ``folder`` (tried, not guessed from mode bits: root
+    passes every permission check yet cannot write to /proc or a read-only mount)."""
+    import os
+    import tempfile
+
+    try:
+        fd, name = tempfile.mkstemp(prefix=".robbit-probe-", dir=folder)
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(name)
+    return True

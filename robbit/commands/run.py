@@ -12,9 +12,21 @@ import time
 from firmware.config import ConfigError
 
 
+EPILOG = ("Exit status: 0 the run ended as planned; 2 the configuration or an option is refused; 3 a device "
+          "could not be opened; 4 pre-flight refused the start-up; 5 not armed; 6 the run ended in a fault; "
+          "130 interrupted (Ctrl-C, SIGTERM). Rehearse against the emulated robot first: robbit rig.")
+
+
 def add_parsers(sub):
-    p = sub.add_parser("run", help="run the real robot (EPOS2 over CAN, Arduino brake over serial)")
-    p.add_argument("--config", required=True, metavar="LAB.toml", help="lab configuration (see host/lab_config.py)")
+    p = sub.add_parser("run", help="run the real robot (EPOS2 over CAN, Arduino brake over serial)",
+                       description="Run the robot from a lab configuration: validate it, open the CAN adapter "
+                                   "and the brake port, pre-flight checks without torque, then type 'arm' to "
+                                   "start; every way out ends in the safe state. Template: lab.example.toml.",
+                       epilog=EPILOG)
+    p.add_argument("--config", required=True, metavar="LAB.toml",
+                   help="lab configuration (template: lab.example.toml at the repository root)")
+    p.add_argument("--check", action="store_true",
+                   help="validate the configuration, print the resolved settings and exit; touches no device")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="override run.duration_s [s]")
     p.add_argument("--folder", default=None, metavar="DIR", help="recording folder (default: a new one under run.record)")
     p.add_argument("--yes", action="store_true", help="arm without asking (scripts, HIL)")
@@ -23,6 +35,40 @@ def add_parsers(sub):
     p.add_argument("--allow-unsupervised-drive", action="store_true",
                    help="arm although drive.master_heartbeat_ms = 0 (the drive would not notice a dead PC; logged)")
     p.set_defaults(func=run)
+
+
+def print_resolved(lab, path, stream=sys.stdout):
+    """Every setting the run would use, with its unit, marking the defaults."""
+    from firmware.config import FIELDS
+    from host.lab_config import SCHEMA
+
+    stream.write("# %s: valid; resolved settings (defaults marked)\n" % path)
+    given = lab.given
+    for section, fields in SCHEMA.items():
+        stream.write("[%s]\n" % section)
+        for name, spec in fields.items():
+            value = getattr(lab, section)[name]
+            notes = [n for n in (spec[1], "default" if name not in given.get(section, {}) else "") if n]
+            stream.write("%-28s = %-22s # %s\n" % (name, _toml(value), ", ".join(notes)) if notes
+                         else "%-28s = %s\n" % (name, _toml(value)))
+        if section == "can" and lab.can_options:
+            for k, v in lab.can_options.items():
+                stream.write("options.%-20s = %s\n" % (k, _toml(v)))
+    stream.write("[control]\n")
+    for row in FIELDS:
+        name, unit = row[0], row[1]
+        notes = [n for n in (unit, "default" if name not in lab.control_fields else "") if n]
+        stream.write("%-28s = %-22s # %s\n" % (name, _toml(getattr(lab.control, name)), ", ".join(notes)))
+
+
+def _toml(v):
+    import json
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    return repr(v)
 
 
 def model_speed_estimate(cfg, duration_s=10.0):
@@ -73,6 +119,8 @@ class StatusLine:
 
 
 def run(args):
+    from robbit.cli import EXIT_DEVICE, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_NOT_ARMED, EXIT_PREFLIGHT, EXIT_USAGE
+    from robbit.commands.args import out_place_problem
     from host.recording import new_run_folder
     from host.lab import LabSession, PreflightError
     from host.lab_config import load_lab_config
@@ -81,28 +129,42 @@ def run(args):
         lab = load_lab_config(args.config)
     except ConfigError as e:
         print("robbit run: %s" % e, file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     duration = args.duration if args.duration is not None else lab.run["duration_s"]
-    if not 0 < duration <= 3600:
+    if not (math.isfinite(duration) and 0 < duration <= 3600):
         print("robbit run: --duration must be in (0, 3600] s, got %s s" % duration, file=sys.stderr)
-        return 2
+        return EXIT_USAGE
+    if args.check:
+        print_resolved(lab, args.config)
+        print("# next: robbit run --config %s  (pre-flight without torque, then type 'arm')" % args.config)
+        return 0
+    place = args.folder or lab.run["record"]
+    problem = out_place_problem(place)
+    if problem:
+        print("robbit run: %s %s" % ("--folder" if args.folder else "run.record", problem), file=sys.stderr)
+        return EXIT_USAGE
     # before any device is opened: once the drive is commissioned its link must never pause
     speed_estimate = None if args.no_display else model_speed_estimate(lab.control)
     folder = args.folder or new_run_folder(lab.run["record"], "lab")
     session = LabSession(lab, folder, allow_unsupervised=args.allow_unsupervised_drive)
+    status = None
     try:
         try:
             session.open()
         except Exception as e:
             print("robbit run: cannot open the devices: %s" % e, file=sys.stderr)
-            return 3
+            status = EXIT_DEVICE
+            return status
         try:
             report = session.preflight(test_brake=not args.skip_brake_test)
         except PreflightError as e:
             print("robbit run: pre-flight failed:", file=sys.stderr)
             for name, ok, detail in e.report:
                 print("  [%s] %s (%s)" % ("ok" if ok else "FAILED", name, detail), file=sys.stderr)
-            return 4
+            print("next: fix the failed check, then run again; `robbit epos2 ... info` and `faults` inspect "
+                  "the drive; recording: %s" % folder, file=sys.stderr)
+            status = EXIT_PREFLIGHT
+            return status
         for name, ok, detail in report:
             print("  [ok] %s (%s)" % (name, detail), file=sys.stderr)
         if not args.yes:
@@ -113,10 +175,18 @@ def run(args):
                     answer = ""
             if answer.strip().lower() != "arm":
                 print("robbit run: not armed; nothing was driven", file=sys.stderr)
-                return 5
+                status = EXIT_NOT_ARMED
+                return status
+            lost = session.link_problem()
+            if lost:  # e.g. the drive's heartbeat stopped while the operator decided
+                print("robbit run: %s while waiting to arm; nothing was driven; run again (pre-flight "
+                      "commissions the drive afresh); recording: %s" % (lost, folder), file=sys.stderr)
+                status = EXIT_PREFLIGHT
+                return status
         display = None
         if not args.no_display:
             display = StatusLine(lab.control, lab.run["display_hz"], speed_estimate_m_per_s=speed_estimate)
+            print("running %.1f s; Ctrl-C stops safely" % duration, file=sys.stderr)
         wall0 = time.monotonic()
         timing = session.run(duration, on_tick=display)
         if display is not None:
@@ -125,6 +195,33 @@ def run(args):
         print("hops: %d, faults: %s, ran %.2f s; period error p50 %s us, p99 %s us" % (
             timing["hops"], ", ".join(f["fault"] for f in timing["faults"]) or "none", time.monotonic() - wall0,
             timing.get("period_error_p50_us"), timing.get("period_error_p99_us")))
-        return 0
+        print("next: robbit report %s" % folder)
+        if timing.get("stopped_by"):
+            print("robbit run: interrupted (%s); the robot was made safe" % timing["stopped_by"], file=sys.stderr)
+            status = EXIT_INTERRUPTED
+        elif timing["faults"]:
+            status = EXIT_FAULT
+        else:
+            status = 0
+        return status
+    except KeyboardInterrupt:
+        print("robbit run: interrupted; the robot was made safe; recording: %s" % folder, file=sys.stderr)
+        status = EXIT_INTERRUPTED
+        return status
     finally:
         session.close()
+        if status == EXIT_DEVICE and not args.folder:
+            _remove_if_empty(folder)
+
+
+def _remove_if_empty(folder):
+    """A run that never opened its devices leaves no folder of empty files behind."""
+    import os
+    import shutil
+
+    try:
+        files = [os.path.join(d, f) for d, _, fs in os.walk(folder) for f in fs]
+        if all(os.path.getsize(f) == 0 for f in files):
+            shutil.rmtree(folder)
+    except OSError:
+        pass

@@ -1,0 +1,249 @@
+"""The rehearsal rig: the emulated robot as the lab PC sees the real one.
+
+The EPOS2 emulator sits behind an emulated LAWICEL USB-CAN adapter (``SlcanAdapter``
+on a pseudo-terminal), the Arduino brake emulator on another pseudo-terminal, and the
+rigid-body plant is stepped to the wall clock. ``lab_sections()`` gives the lab
+configuration that points ``robbit run`` at them; the controller is whatever opens
+those ports -- normally the very same interactive ``robbit run`` used in the lab.
+
+Faults from ``hil.faults`` are injected ``fault_at_s`` after the controller first
+commands torque (the start of its hopping phase), at the device or bus level, as in
+the lock-step harness; transient ones clear after their duration.
+"""
+
+import random
+import time
+
+from firmware.config import ControllerConfig
+from firmware.epos2 import cia402
+from hil.faults import make_fault
+from hil.lockstep import PlantShaft, controller_config
+from hil.scenario import ScenarioError, make_shape
+from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator, ServoParams
+from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
+from sim_plant.physics import Plant, RobotParams
+from sim_plant.slcan_adapter import SlcanAdapter
+
+# faults that need the lock-step rig's own controller-side objects
+RIG_UNSUPPORTED = {}
+
+
+class _Now:
+    """``rig.time.us`` for the faults: microseconds of rig time."""
+
+    def __init__(self):
+        self.us = 0
+
+
+class _CtlBus:
+    off = False  # bus_off: nothing passes either way
+
+
+class _FaultView:
+    """What a ``hil.faults.Fault`` touches, for the rig (the lock-step rig's names)."""
+
+    def __init__(self, rig):
+        self.drive_emu = rig.drive_emu
+        self.brake_emu = rig.brake.emu
+        self.shaft = rig.shaft
+        self.plant = rig.plant
+        self.cfg = rig.cfg
+        self.period_us = rig.cfg.tick_period_us
+        self.time = _Now()
+        self.ctl_bus = _CtlBus()
+
+
+def toml_text(sections):
+    """Sections of plain values as TOML text."""
+    import json
+
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        return json.dumps(v) if isinstance(v, str) else repr(v)
+
+    return "".join("[%s]\n%s\n" % (name, "".join("%s = %s\n" % (k, value(v)) for k, v in fields.items()))
+                   for name, fields in sections.items())
+
+
+def check_faults(names, fault_at_s, duration_s=None):
+    """ScenarioError for a name the rig cannot inject or a time after the run's end."""
+    for name in names:
+        make_fault_or_error(name)
+        if name in RIG_UNSUPPORTED:
+            raise ScenarioError("fault %s cannot be injected into the rig: %s" % (name, RIG_UNSUPPORTED[name]))
+    if names and duration_s is not None and fault_at_s >= duration_s:
+        raise ScenarioError("fault at %.3f s is not before the run's end (%.3f s): it would never be injected; "
+                            "lower the fault time or lengthen the run" % (fault_at_s, duration_s))
+
+
+def make_fault_or_error(name, seed=0):
+    try:
+        return make_fault(name, seed)
+    except ValueError as e:
+        raise ScenarioError(str(e)) from None
+
+
+class EmulatedRobot:
+    """Plant, drive behind an slcan pty, brake behind a serial pty (see module doc)."""
+
+    def __init__(self, sc, faults=(), fault_at_s=1.5, step_s=1e-3):
+        sc.validate()
+        check_faults(faults, fault_at_s)
+        self.sc = sc
+        self.step_s = step_s
+        rng = random.Random(sc.seed)
+        self.plant = Plant(params=RobotParams(), shape=make_shape(sc.shape), dt_s=sc.plant_dt_s)
+        st = self.plant.state_dict()
+        st["phi_R"] = st["phi"] + rng.uniform(0.0, 6.283185307179586)
+        self.plant.set_state(st)
+        self.shaft = PlantShaft(self.plant)
+        self.control = controller_config(sc)
+        self.cfg = ControllerConfig(**self.control)
+        self.drive_emu = Epos2Emulator(shaft=self.shaft, config=EmulatorConfig(substep_s=sc.drive_substep_s,
+                                                                                 encoder_lines=1024))
+        self.adapter = SlcanAdapter()
+        self.brake = PtyBrakeEmulator(BrakeEmulator(servo=ServoParams(engage_travel_deg=sc.servo_travel_deg),
+                                                    boot_delay_us=sc.brake_boot_ms * 1000))
+        self.view = _FaultView(self)
+        self.faults = [make_fault_or_error(n, sc.seed) for n in faults]
+        self.fault_at_s = fault_at_s
+        for f in self.faults:
+            f.rig = self.view
+            if hasattr(f, "arm"):  # start-up faults lie in wait from the first frame
+                f.arm(self.view)
+        self.torque_at_s = None  # rig time of the controller's first torque command
+        self.injected_at_s = None
+        self.cleared = False
+        self._delayed = []  # (due_s, to_drive, can_id, data)
+        self._t0 = None
+        self._seen_hops = 0
+
+    def lab_sections(self, record="runs", display_hz=5.0):
+        """The lab configuration (sections of lab.toml) that points at this rig."""
+        return {
+            "can": {"interface": "slcan", "channel": self.adapter.path, "bitrate": 1000000, "node_id": 1},
+            "brake": {"port": self.brake.path, "baudrate": 115200},
+            # heartbeat supervision on, both ways, as on the robot; the rig shares a PC that
+            # is no real-time host, where a 35 ms gap in the drive's heartbeat is load, not a
+            # lost drive: the consumer waits 100 ms here (the lab default is 35 ms)
+            "drive": {"heartbeat_ms": 10, "heartbeat_timeout_us": 100000, "master_heartbeat_ms": 10,
+                      "master_heartbeat_timeout_ms": 50},
+            "control": dict(self.control),
+            "run": {"duration_s": self.sc.duration_s, "record": record, "display_hz": display_hz,
+                    # a shared PC is no real-time host: a 20 ms stall is an overrun here
+                    "overrun_ms": 20.0},
+        }
+
+    # -- the bus, with the injected faults ---------------------------------------------
+    def _route(self, now, to_drive, can_id, data):
+        if self.view.ctl_bus.off:
+            return []
+        out = [(0.0, can_id, data)]
+        for f in self.faults:
+            if f.active:
+                out = [(d + d2, c2, b2) for d, c, b in out
+                       for d2, c2, b2 in (f.to_drive(now, c, b) if to_drive else f.to_controller(now, c, b))]
+        ready = []
+        for d, c, b in out:
+            if d <= 0.0:
+                ready.append((c, b))
+            else:
+                self._delayed.append((now + d, to_drive, c, b))
+        return ready
+
+    def _due(self, now, to_drive):
+        due = [(c, b) for t, td, c, b in self._delayed if t <= now and td == to_drive]
+        if due:
+            self._delayed = [x for x in self._delayed if not (x[0] <= now and x[1] == to_drive)]
+        return due
+
+    def _faults(self, now):
+        if not self.faults or self.cleared:
+            return []
+        events = []
+        if self.injected_at_s is None:
+            if self.torque_at_s is None or now < self.torque_at_s + self.fault_at_s:
+                return []
+            self.injected_at_s = now
+            with self.brake.lock:
+                for f in self.faults:
+                    f.active = True
+                    f.start(self.view)
+            events.append(("inject", ", ".join(f.name for f in self.faults)))
+        with self.brake.lock:
+            for f in self.faults:
+                if hasattr(f, "tick"):
+                    f.tick(self.view)
+        if all(f.transient for f in self.faults) and now >= self.injected_at_s + max(f.duration_s for f in self.faults):
+            self.cleared = True
+            with self.brake.lock:
+                for f in self.faults:
+                    f.active = False
+                    f.stop(self.view)
+            events.append(("clear", ", ".join(f.name for f in self.faults)))
+        return events
+
+    def step(self, now):
+        """One plant step at rig time ``now`` [s]; returns a list of (kind, text) events."""
+        self.view.time.us = int(now * 1e6)
+        events = self._faults(now)
+        emu = self.drive_emu
+        frames = self._due(now, True) if self._delayed else []
+        for can_id, data in self.adapter.recv_frames():
+            frames.extend(self._route(now, True, can_id, data) if self.faults else [(can_id, data)])
+        for can_id, data in frames:
+            emu.notify(can_id, data, now)
+        with self.brake.lock:
+            block = self.brake.emu.block_inserted
+        self.plant.set_block(block)
+        emu.advance(now)
+        out = [(c, b) for _, c, b in emu.take_frames()]
+        if self.faults:
+            routed = self._due(now, False) if self._delayed else []
+            for c, b in out:
+                routed.extend(self._route(now, False, c, b))
+            out = routed
+        for c, b in out:
+            self.adapter.send_frame(c, b)
+        if self.torque_at_s is None and emu.state == cia402.OPERATION_ENABLED and emu.setpoint_mA != 0:
+            self.torque_at_s = now
+            events.append(("torque", "the controller commands torque: hopping"))
+        while self._seen_hops < len(self.plant.engagement_details):
+            self._seen_hops += 1
+        return events
+
+    def status(self, now):
+        """One line: rig time, drive state, flywheel speed, hops, distance."""
+        return ("rig t %7.2f s  drive %-18s  current %6.0f mA  flywheel %6.1f rad/s  hops %3d  x %.3f m" % (
+            now, cia402.state_name(self.drive_emu.state),
+            self.drive_emu._current_mA, self.plant.rel_speed_rad_s, self._seen_hops, self.plant.x))
+
+    def serve(self, should_stop, on_event=None, on_status=None, status_every_s=1.0):
+        """Step the plant to the wall clock until ``should_stop()``; returns rig time [s]."""
+        t0 = time.monotonic()
+        next_step = t0
+        next_status = 0.0
+        now = 0.0
+        while not should_stop():
+            next_step += self.step_s
+            delay = next_step - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.1:
+                next_step = time.monotonic()  # far behind (machine busy): do not race to catch up
+            now = time.monotonic() - t0
+            for kind, text in self.step(now):
+                if on_event is not None:
+                    on_event(now, kind, text)
+            if on_status is not None and now >= next_status:
+                next_status = now + status_every_s
+                on_status(now, self.status(now))
+        return now
+
+    def close(self):
+        for closer in (self.adapter.close, self.brake.close):
+            try:
+                closer()
+            except OSError:
+                pass

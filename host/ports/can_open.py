@@ -1,0 +1,122 @@
+"""Opening the lab's USB-CAN adapter from the ``[can]`` section, with one clear line for
+every way it can fail, and the can.log recorder that stamps every frame on one clock.
+
+Adapters the lab uses, and what each needs:
+  pcan       PEAK PCAN-USB: the PCAN-Basic library (libpcanbasic), channel PCAN_USBBUS1
+  socketcan  any adapter with a Linux driver (PEAK, CANable candleLight, Kvaser with
+             the kernel driver): the bitrate is set by the OS, ``ip link set can0 type
+             can bitrate 1000000 && ip link set can0 up``; the configured bitrate is
+             compared with the kernel's and a difference refused
+  kvaser     Kvaser Leaf/USBcan: Kvaser's canlib (linuxcan), channel 0
+  slcan      CANable-style LAWICEL adapters on a serial port, channel /dev/ttyACM0
+  virtual    python-can's in-process bus (tests)
+"""
+
+import json
+import shutil
+import subprocess
+import time
+
+import can
+import can.interfaces
+
+LAB_INTERFACES = ("pcan", "socketcan", "kvaser", "slcan", "virtual")
+
+INSTALL_HINTS = {
+    "pcan": "install PEAK's PCAN-Basic library (Linux: the 'PCAN-Basic API for Linux' from "
+            "peak-system.com, which provides libpcanbasic.so; Windows: PCANBasic.dll from the PCAN driver "
+            "package), or use the kernel driver with interface = \"socketcan\"",
+    "kvaser": "install Kvaser's canlib (Linux: 'Kvaser Linux Drivers and SDK' (linuxcan) from kvaser.com, "
+              "which provides libcanlib.so), or use the kernel driver with interface = \"socketcan\"",
+    "socketcan": "socketcan needs Linux and a configured interface: "
+                 "sudo ip link set CHANNEL type can bitrate BITRATE && sudo ip link set CHANNEL up",
+    "slcan": "check the adapter's serial port (ls /dev/ttyACM* /dev/ttyUSB*) and that you may open it "
+             "(group dialout)",
+}
+
+
+class CanOpenError(RuntimeError):
+    """The adapter could not be opened; the message names the cause and the fix."""
+
+
+def valid_interfaces():
+    """Every interface name python-can accepts (the lab's ones first)."""
+    rest = sorted(set(can.interfaces.VALID_INTERFACES) - set(LAB_INTERFACES))
+    return LAB_INTERFACES + tuple(rest)
+
+
+def check_interface(name):
+    """``name`` if python-can knows it; otherwise a message naming the valid ones."""
+    if name not in can.interfaces.VALID_INTERFACES:
+        return "can.interface = %r is not a python-can interface; valid: %s" % (name, ", ".join(valid_interfaces()))
+    return None
+
+
+def socketcan_bitrate(channel, run=subprocess.run):
+    """The bitrate [bit/s] the kernel has set for ``channel``, or None when it has none
+    (vcan) or ``ip`` is not there; CanOpenError when the interface does not exist."""
+    if shutil.which("ip") is None:
+        return None
+    r = run(["ip", "-details", "-json", "link", "show", channel], capture_output=True, text=True, timeout=5)
+    if r.returncode != 0:
+        raise CanOpenError("CAN interface %s does not exist (%s); %s" % (
+            channel, r.stderr.strip() or "ip link show failed",
+            INSTALL_HINTS["socketcan"].replace("CHANNEL", channel).replace("BITRATE", "1000000")))
+    try:
+        info = json.loads(r.stdout)[0]
+    except (ValueError, IndexError):
+        return None
+    return info.get("linkinfo", {}).get("info_data", {}).get("bittiming", {}).get("bitrate")
+
+
+def open_bus(section, bitrate_of=socketcan_bitrate):
+    """A python-can bus for the ``[can]`` section (interface, channel, bitrate, options)."""
+    interface, channel, bitrate = section["interface"], section["channel"], section["bitrate"]
+    kwargs = dict(section.get("options", {}))
+    if interface == "slcan":
+        kwargs.setdefault("sleep_after_open", 0)
+    if interface == "socketcan":
+        kernel = bitrate_of(channel)
+        if kernel is not None and kernel != bitrate:
+            raise CanOpenError("can.bitrate = %d bit/s but %s runs at %d bit/s; set one to the other "
+                               "(sudo ip link set %s down; sudo ip link set %s type can bitrate %d; "
+                               "sudo ip link set %s up)" % (bitrate, channel, kernel, channel, channel, bitrate,
+                                                           channel))
+    try:
+        return can.Bus(interface=interface, channel=channel, bitrate=bitrate, **kwargs)
+    except (ImportError, can.CanInterfaceNotImplementedError) as e:
+        hint = INSTALL_HINTS.get(interface, "install the driver python-can's %s interface needs" % interface)
+        raise CanOpenError("CAN interface %s is not available here (%s); %s" % (
+            interface, _one_line(e), hint.replace("CHANNEL", channel).replace("BITRATE", str(bitrate)))) from None
+    except (can.CanError, OSError, ValueError, TypeError) as e:
+        hint = INSTALL_HINTS.get(interface, "check can.channel and the adapter's connection")
+        raise CanOpenError("cannot open CAN %s channel %s: %s; %s" % (
+            interface, channel, _one_line(e), hint.replace("CHANNEL", channel).replace("BITRATE", str(bitrate)))) \
+            from None
+
+
+def _one_line(e):
+    text = " ".join(str(e).split()) or type(e).__name__
+    return text[:300]
+
+
+class StampedRecorder(can.Listener):
+    """Forwards frames to a can.log writer with one clock and the real channel name.
+
+    Interfaces stamp received frames on their own clocks (hardware counters, the
+    kernel's wall time); here every frame, sent or received, gets ``time.monotonic()``
+    when this PC handled it -- the clock of the run's ``t0_monotonic_s`` -- and the
+    configured channel instead of python-can's placeholder."""
+
+    def __init__(self, writer, channel, clock=time.monotonic):
+        self.writer = writer
+        self.channel = channel
+        self.clock = clock
+
+    def on_message_received(self, msg):
+        msg.timestamp = self.clock()
+        msg.channel = self.channel
+        self.writer(msg)
+
+    def stop(self):
+        self.writer.stop()

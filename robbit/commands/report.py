@@ -1,0 +1,5 @@
+"""robbit report (being written)."""
+
+
+def add_parsers(sub):
+    pass

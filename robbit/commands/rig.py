@@ -1,0 +1,115 @@
+"""``robbit rig``: the emulated robot as the lab PC sees the real one, for rehearsing
+``robbit run`` (the same interactive command, arm prompt and status line included).
+
+stdout carries only the lab configuration (``robbit rig > rig.toml`` works);
+stderr carries the rig's own status and events.
+"""
+
+import os
+import signal
+import sys
+
+
+def add_parsers(sub):
+    p = sub.add_parser(
+        "rig", help="rehearsal rig: the emulated robot on an slcan pty and a brake pty, for `robbit run`",
+        description="Start the emulated robot (EPOS2 behind an emulated slcan USB-CAN adapter, Arduino brake "
+                    "on a second pseudo-terminal, the plant paced by the wall clock) and print the lab "
+                    "configuration that points at it. Then, in another terminal: robbit run --config FILE. "
+                    "Ctrl-C stops the rig.")
+    p.add_argument("--write-config", metavar="FILE", default=None,
+                   help="also write the lab configuration to FILE (for robbit run --config FILE)")
+    p.add_argument("--record", metavar="DIR", default="runs", help="run.record in the written configuration")
+    p.add_argument("--duration-s", type=_duration, default=6.0, metavar="S",
+                   help="run.duration_s in the written configuration [s]")
+    p.add_argument("--fault", action="append", default=[], metavar="NAME",
+                   help="inject a fault into the rig (repeatable); names: robbit hil --list-faults")
+    p.add_argument("--fault-at-s", type=_fault_at, default=1.5, metavar="S",
+                   help="when the faults start, after the controller first commands torque [s]")
+    p.add_argument("--seed", type=_seed, default=0, help="where the brake pins start")
+    p.add_argument("--shape", default="disc", help="foot: disc, disc:R_M,A_M or ellipse:SEMI_X,SEMI_Y[,OX,OY] in m")
+    p.add_argument("--status-every-s", type=_status_every, default=1.0, metavar="S",
+                   help="rig status line interval [s]")
+    p.add_argument("--stop-after-s", type=_stop_after, default=None, metavar="S",
+                   help="stop the rig by itself after S seconds (scripts); default: run until Ctrl-C")
+    p.set_defaults(func=run)
+
+
+def _conv(name, lo, hi, unit, integer=False):
+    from robbit.commands.args import bounded_float, bounded_int
+
+    return bounded_int(name, lo, hi, unit) if integer else bounded_float(name, lo, hi, unit)
+
+
+_duration = _conv("--duration-s", 0.01, 3600.0, "s")
+_fault_at = _conv("--fault-at-s", 0.0, 3600.0, "s")
+_seed = _conv("--seed", 0, 2 ** 31 - 1, "", integer=True)
+_status_every = _conv("--status-every-s", 0.05, 3600.0, "s")
+_stop_after = _conv("--stop-after-s", 0.1, 7 * 86400.0, "s")
+
+
+def run(args):
+    from hil.rig import EmulatedRobot, check_faults, toml_text
+    from hil.scenario import Scenario, ScenarioError
+    from robbit.commands.args import out_place_problem
+
+    if args.write_config:
+        problem = out_place_problem(os.path.dirname(os.path.abspath(args.write_config)))
+        if problem or os.path.isdir(args.write_config):
+            print("robbit rig: --write-config %s" % (problem or "%s is a folder; give a file name"
+                                                     % args.write_config), file=sys.stderr)
+            return 2
+    try:
+        sc = Scenario(shape=args.shape, seed=args.seed, duration_s=args.duration_s).validate()
+        check_faults(args.fault, args.fault_at_s, args.duration_s)
+        rig = EmulatedRobot(sc, faults=args.fault, fault_at_s=args.fault_at_s)
+    except ScenarioError as e:
+        print("robbit rig: %s" % e, file=sys.stderr)
+        return 2
+    try:
+        text = toml_text(rig.lab_sections(record=args.record))
+        if args.write_config:
+            with open(args.write_config, "w", encoding="utf-8") as f:
+                f.write("# lab configuration of the rehearsal rig (robbit rig); valid while the rig runs\n")
+                f.write(text)
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        err = sys.stderr
+        where = args.write_config or "FILE (save the configuration above)"
+        err.write("rig ready: drive behind slcan %s, brake on %s%s\n" % (
+            rig.adapter.path, rig.brake.path, "; faults %s at %.2f s after the first torque"
+            % (", ".join(args.fault), args.fault_at_s) if args.fault else ""))
+        err.write("next: in another terminal, robbit run --config %s   (Ctrl-C here stops the rig)\n" % where)
+        err.flush()
+        stop = {"now": False}
+
+        def _term(signum, frame):
+            stop["now"] = True
+
+        previous = signal.signal(signal.SIGTERM, _term)
+        limit = args.stop_after_s
+        import time
+
+        started = time.monotonic()
+
+        def should_stop():
+            return stop["now"] or (limit is not None and time.monotonic() - started >= limit)
+
+        def on_event(t, kind, text):
+            err.write("rig t %7.2f s  %s: %s\n" % (t, kind, text))
+            err.flush()
+
+        def on_status(t, line):
+            err.write(line + "\n")
+            err.flush()
+
+        try:
+            t = rig.serve(should_stop, on_event=on_event, on_status=on_status, status_every_s=args.status_every_s)
+            err.write("rig stopped after %.1f s\n" % t)
+        except KeyboardInterrupt:
+            err.write("\nrig stopped (Ctrl-C)\n")
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+        return 0
+    finally:
+        rig.close()
