@@ -66,6 +66,20 @@ def toml_text(sections):
                    for name, fields in sections.items())
 
 
+def ask_realtime_priority(priority=10):
+    """SCHED_FIFO for this process (the plant loop and, started after, the brake
+    thread): the emulated robot keeps its timing however busy the PC is. Returns a
+    short text of what was granted."""
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return "SCHED_FIFO priority %d" % priority
+    except (AttributeError, OSError) as e:
+        return "normal scheduling (SCHED_FIFO refused: %s; grant it with an rtprio limit in " \
+               "/etc/security/limits.conf)" % (getattr(e, "strerror", None) or e)
+
+
 def check_faults(names, fault_at_s, duration_s=None):
     """ScenarioError for a name the rig cannot inject or a time after the run's end."""
     for name in names:
@@ -126,9 +140,9 @@ class EmulatedRobot:
             "brake": {"port": self.brake.path, "baudrate": 115200},
             # heartbeat supervision on, both ways, as on the robot; the rig shares a PC that
             # is no real-time host, where a 35 ms gap in the drive's heartbeat is load, not a
-            # lost drive: the consumer waits 100 ms here (the lab default is 35 ms)
-            "drive": {"heartbeat_ms": 10, "heartbeat_timeout_us": 100000, "master_heartbeat_ms": 10,
-                      "master_heartbeat_timeout_ms": 50},
+            # lost drive: the consumers wait 100 ms here (lab defaults: 35 ms, TPDO 20 ms)
+            "drive": {"heartbeat_ms": 10, "heartbeat_timeout_us": 100000, "tpdo_timeout_us": 100000,
+                      "master_heartbeat_ms": 10, "master_heartbeat_timeout_ms": 50},
             "control": dict(self.control),
             "run": {"duration_s": self.sc.duration_s, "record": record, "display_hz": display_hz,
                     # a shared PC is no real-time host: a 20 ms stall is an overrun here

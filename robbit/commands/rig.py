@@ -32,6 +32,8 @@ def add_parsers(sub):
                    help="rig status line interval [s]")
     p.add_argument("--stop-after-s", type=_stop_after, default=None, metavar="S",
                    help="stop the rig by itself after S seconds (scripts); default: run until Ctrl-C")
+    p.add_argument("--no-rt-priority", dest="rt_priority", action="store_false",
+                   help="do not ask for SCHED_FIFO for the emulated robot's loop")
     p.set_defaults(func=run)
 
 
@@ -49,7 +51,7 @@ _stop_after = _conv("--stop-after-s", 0.1, 7 * 86400.0, "s")
 
 
 def run(args):
-    from hil.rig import EmulatedRobot, check_faults, toml_text
+    from hil.rig import EmulatedRobot, ask_realtime_priority, check_faults, toml_text
     from hil.scenario import Scenario, ScenarioError
     from robbit.commands.args import out_place_problem
 
@@ -62,6 +64,7 @@ def run(args):
     try:
         sc = Scenario(shape=args.shape, seed=args.seed, duration_s=args.duration_s).validate()
         check_faults(args.fault, args.fault_at_s, args.duration_s)
+        scheduling = ask_realtime_priority() if args.rt_priority else "normal scheduling"
         rig = EmulatedRobot(sc, faults=args.fault, fault_at_s=args.fault_at_s)
     except ScenarioError as e:
         print("robbit rig: %s" % e, file=sys.stderr)
@@ -76,8 +79,8 @@ def run(args):
         sys.stdout.flush()
         err = sys.stderr
         where = args.write_config or "FILE (save the configuration above)"
-        err.write("rig ready: drive behind slcan %s, brake on %s%s\n" % (
-            rig.adapter.path, rig.brake.path, "; faults %s at %.2f s after the first torque"
+        err.write("rig ready (%s): drive behind slcan %s, brake on %s%s\n" % (
+            scheduling, rig.adapter.path, rig.brake.path, "; faults %s at %.2f s after the first torque"
             % (", ".join(args.fault), args.fault_at_s) if args.fault else ""))
         err.write("next: in another terminal, robbit run --config %s   (Ctrl-C here stops the rig)\n" % where)
         err.flush()

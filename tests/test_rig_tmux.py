@@ -1,0 +1,124 @@
+"""`robbit rig` + the interactive `robbit run`, used as a person would: in a real
+terminal (tmux), typing at the arm prompt, reading the screen, pressing Ctrl-C.
+
+The run's outcome on this shared, loaded machine may be a clean run or a timing fault
+(stale measurement, overrun); what is checked is that every outcome is told on the
+screen and in the exit status (0 no fault, 6 a fault, 5 not armed, 130 Ctrl-C), that
+the recording folder is named, and that the rig stops on Ctrl-C.
+"""
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class Tmux:
+    def __init__(self, tmp_path):
+        if shutil.which("tmux") is None:
+            pytest.fail("tmux is not installed; scripts/setup installs it (apt-get install tmux)")
+        self.socket = "robbit-test-%d" % os.getpid()
+        self.cwd = str(tmp_path)
+
+    def tmux(self, *args):
+        return subprocess.run(["tmux", "-L", self.socket] + list(args), capture_output=True, text=True,
+                              timeout=20)
+
+    def start(self, name, command):
+        r = self.tmux("new-session", "-d", "-s", name, "-x", "220", "-y", "60", "-c", self.cwd,
+                      "bash --norc --noprofile")
+        assert r.returncode == 0, r.stderr
+        self.keys(name, command, "Enter")
+
+    def keys(self, name, *keys):
+        self.tmux("send-keys", "-t", name, *keys)
+
+    def screen(self, name):
+        return self.tmux("capture-pane", "-p", "-J", "-S", "-200", "-t", name).stdout
+
+    def wait_for(self, name, pattern, timeout_s):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            text = self.screen(name)
+            m = re.search(pattern, text)
+            if m:
+                return m, text
+            time.sleep(0.3)
+        raise AssertionError("%r not on the %s screen within %.0f s:\n%s" % (pattern, name, timeout_s, text))
+
+    def close(self):
+        self.tmux("kill-server")
+
+
+@pytest.fixture
+def term(tmp_path):
+    t = Tmux(tmp_path)
+    yield t
+    t.close()
+
+
+def _robbit(*args):
+    return " ".join([sys.executable, "-m", "robbit"] + list(args))
+
+
+def test_rehearsal_rig_with_the_interactive_run_in_a_terminal(term, tmp_path):
+    cfg = tmp_path / "rig.toml"
+    runs = tmp_path / "runs"
+    term.start("rig", "cd %s && %s" % (ROOT, _robbit("rig", "--write-config", str(cfg), "--duration-s", "1.5",
+                                                        "--record", str(runs))))
+    term.wait_for("rig", r"rig ready", 120)
+    assert cfg.exists()
+    run = _robbit("run", "--config", str(cfg))
+
+    # 1. not armed: nothing driven, exit 5
+    term.start("ctl", "cd %s && %s; echo EXIT=$?" % (ROOT, run))
+    term.wait_for("ctl", r"Type 'arm' to apply torque T = 0\.160 Nm:", 120)
+    term.keys("ctl", "no", "Enter")
+    _, text = term.wait_for("ctl", r"EXIT=(\d+)", 30)
+    assert "not armed; nothing was driven" in text
+    assert "EXIT=5" in text
+
+    # 2. armed: the live status line, then the outcome, the folder and what to do next
+    term.keys("ctl", "clear", "Enter")
+    term.keys("ctl", "%s; echo EXIT=$?" % run, "Enter")
+    term.wait_for("ctl", r"Type 'arm'", 120)
+    term.keys("ctl", "arm", "Enter")
+    m, text = term.wait_for("ctl", r"EXIT=(\d+)", 60)
+    status = int(m.group(1))
+    folder = re.search(r"recording: (\S+)", text)
+    assert folder, text
+    assert re.search(r"t +\d+\.\d\d s +\S+ +flywheel +-?\d+\.\d rad/s", text), "no live status line:\n" + text
+    faults = re.search(r"faults: ([^,]+(?:, [^,]+)*), ran", text).group(1)
+    if faults == "none":
+        assert status == 0, text
+    else:
+        assert status == 6, text  # a run that ended in a fault says so in its exit status
+    assert "next: robbit report %s" % folder.group(1) in text
+    with open(os.path.join(folder.group(1), "summary.json")) as f:
+        summary = json.load(f)
+    assert summary["kind"] == "lab"
+    assert bool(summary["faults"]) == (status == 6)
+
+    # 3. Ctrl-C during the run: made safe, folder named, exit 130
+    term.keys("ctl", "clear", "Enter")
+    term.keys("ctl", "%s --duration 30; echo EXIT=$?" % run, "Enter")
+    term.wait_for("ctl", r"Type 'arm'", 120)
+    term.keys("ctl", "arm", "Enter")
+    term.wait_for("ctl", r"running 30\.0 s", 30)
+    time.sleep(1.0)
+    term.keys("ctl", "C-c")
+    _, text = term.wait_for("ctl", r"EXIT=(\d+)", 30)
+    assert "EXIT=130" in text and "interrupted (SIGINT); the robot was made safe" in text, text
+    assert "recording: " in text
+
+    # the rig stops on Ctrl-C
+    term.keys("rig", "C-c")
+    _, text = term.wait_for("rig", r"rig stopped \(Ctrl-C\)", 20)
+    assert "torque: the controller commands torque" in text
