@@ -374,7 +374,7 @@ class LockstepRig:
         self._start_up_with_faults()
         self.t0_us = self.time.us
         self._start_controller()
-        self.rec.event(0.0, "start", state=state_name(self.controller.state))
+        self.rec.event(0.0, "start", state=state_name(self.controller.state), t0_s=self.t0_us * 1e-6)
         n_ticks = int(round(sc.duration_s * 1e6 / self.period_us))
         at_us = int(round(sc.fault_at_s * 1e6))
         running = [f for f in self.faults_in if f.expect != "startup"]

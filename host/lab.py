@@ -295,6 +295,7 @@ class LabSession:
         is not observed; a measured distance is added by ``robbit report --distance-m``)."""
         c = self.lab.control
         return {"kind": "lab", "clock": "realtime", "runtime": "cpython", "torque_Nm": c.torque_Nm,
+                "gear_ratio": c.gear_ratio,
                 "impulse_limit_Nms": c.impulse_limit_Nms, "duration_s": duration_s,
                 "hops": self.controller.hops, "faults": timing["faults"], "stopped_by": timing.get("stopped_by"),
                 "can": {"interface": self.lab.can["interface"], "channel": self.lab.can["channel"],

@@ -1,5 +1,98 @@
-"""robbit report (being written)."""
+"""``robbit report RUN_DIR``: what happened in a run, from its folder (HIL, rehearsal
+rig or lab): state and fault names, statusword in hex, impulse per hop, the brake link
+decoded frame by frame and a figure, all in one time base (hil.run_report)."""
+
+import json
+import os
+import sys
 
 
 def add_parsers(sub):
-    pass
+    p = sub.add_parser("report", help="look at a run afterwards: states, faults, hops, brake link, figure",
+                       description="Read a run folder written by robbit run, robbit hil or a rehearsal on "
+                                   "robbit rig and print what happened; writes report.txt, report.json, "
+                                   "brake_link.txt and report.png into --out. Times are seconds since the "
+                                   "controller's start.")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="the run folder")
+    p.add_argument("--out", default=None, metavar="DIR", help="folder for the report files (default: RUN_DIR/report)")
+    p.add_argument("--distance-m", type=_distance, default=None, metavar="M",
+                   help="distance the robot travelled, measured with a tape [m]; stored in RUN_DIR/measured.json")
+    p.add_argument("--no-plots", action="store_true", help="skip report.png")
+    p.add_argument("--brake-lines", type=_lines, default=40, metavar="N",
+                   help="brake commands and answers printed (all are in brake_link.txt)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=run)
+
+
+def _conv(name, lo, hi, unit, integer=False):
+    from robbit.commands.args import bounded_float, bounded_int
+
+    return bounded_int(name, lo, hi, unit) if integer else bounded_float(name, lo, hi, unit)
+
+
+_distance = _conv("--distance-m", 0.0, 1000.0, "m")
+_lines = _conv("--brake-lines", 0, 100000, "", integer=True)
+
+
+def run(args):
+    from hil.run_report import ReportError, RunFolder, text_report
+    from robbit.commands.args import out_place_problem
+
+    try:
+        folder = RunFolder(args.run_dir)
+    except ReportError as e:
+        print("robbit report: %s" % e, file=sys.stderr)
+        return 2
+    out = args.out or os.path.join(args.run_dir, "report")
+    problem = out_place_problem(out)
+    if problem:
+        print("robbit report: --out %s" % problem, file=sys.stderr)
+        return 2
+    if args.distance_m is not None:
+        _store_distance(folder, args.distance_m)
+    frames, counters = folder.brake_frames()
+    lines = text_report(folder, frames, counters, max_brake_lines=args.brake_lines)
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "report.txt"), "w", encoding="utf-8") as f:
+        f.write("\n".join(lines) + "\n")
+    with open(os.path.join(out, "brake_link.txt"), "w", encoding="utf-8") as f:
+        f.write("# t_s (since the controller's start)  direction  type  seq  fields\n")
+        for fr in frames:
+            f.write("%.6f %s %s %d %s\n" % (fr["t_s"], fr["dir"], fr["type"], fr["seq"], fr["fields"]))
+    data = _as_json(folder, frames, counters)
+    with open(os.path.join(out, "report.json"), "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=2, sort_keys=True)
+    if not args.no_plots and folder.ticks.get("t_s"):
+        from hil.run_report_plots import plot_report
+
+        plot_report(folder, frames, os.path.join(out, "report.png"),
+                    gear_ratio=folder.summary.get("gear_ratio", 2.4))
+    if args.json:
+        print(json.dumps(data, indent=2, sort_keys=True))
+    else:
+        print("\n".join(lines))
+        print("report files: %s" % out)
+        print("next: open %s; compare runs with robbit figures" % os.path.join(out, "report.png"))
+    return 0
+
+
+def _store_distance(folder, distance_m):
+    from host.recording import write_json_atomic
+
+    write_json_atomic(os.path.join(folder.path, "measured.json"), {"distance_m": distance_m, "source": "tape"})
+    folder.summary["distance_m"] = distance_m
+    folder.summary["distance_source"] = "tape"
+
+
+def _as_json(folder, frames, counters):
+    from hil.run_report import hop_estimates, transitions
+
+    return {
+        "folder": folder.path, "kind": folder.kind, "time_base": "s since the controller's start",
+        "summary": folder.summary, "faults": folder.faults(),
+        "states": [{"t_s": t, "state": st, "statusword": sw, "fault": fl} for t, st, sw, fl in transitions(folder.ticks)],
+        "hop_impulse_estimates_Nms": [e for _, e in hop_estimates(folder.ticks)],
+        "hop_impulses_transferred_Nms": folder.transferred_impulses(),
+        "brake_frames": len(frames), "brake_link_errors": counters,
+        "stopped_by": folder.timing.get("stopped_by"),
+    }

@@ -1,0 +1,280 @@
+"""Reading a run folder afterwards: HIL (lock-step or real-time), rehearsal-rig and lab runs.
+
+One time base for everything shown: **t = seconds since the controller's start** (its
+first control tick, ``t0``; the ``start`` event). The files keep their own clocks and are
+converted here:
+
+  ticks.csv, events.jsonl, hops.csv   already in t (lock-step: hops too)
+  can.log        lab/rig: time.monotonic() s (``t0_monotonic_s`` in timing.json and the
+                 start event); lock-step: virtual seconds (``t0_s`` in the start event)
+  brake_link.log microsecond ticks of the controller's clock (2**30 wrap; lab/rig:
+                 ``t0_ticks_us``; lock-step: virtual us, ``t0_s``)
+
+A real-time HIL folder holds the controller's own folder in ``controller/``; the
+plant's ``hops.csv`` there is in the harness's time, shown by hop number only.
+"""
+
+import csv
+import json
+import os
+
+from firmware.brake import protocol as bp
+from firmware.states import fault_name, state_name
+
+BRAKE_TYPES = {bp.T_ENGAGE: "ENGAGE", bp.T_RELEASE: "RELEASE", bp.T_PING: "PING", bp.T_CONFIG: "CONFIG",
+               bp.T_READY: "READY", bp.T_ACK: "ACK", bp.T_IN_PLACE: "IN_PLACE", bp.T_HEARTBEAT: "HEARTBEAT",
+               bp.T_NAK: "NAK"}
+BRAKE_STATE_BITS = ((bp.STATE_ENGAGED, "engaged"), (bp.STATE_INSERTED, "inserted"), (bp.STATE_MOVING, "moving"),
+                    (bp.STATE_HOST_LOST, "host-lost"))
+
+
+class ReportError(ValueError):
+    """The folder is not a run folder (the message says what is missing)."""
+
+
+def _u32(p, off):
+    return p[off] | (p[off + 1] << 8) | (p[off + 2] << 16) | (p[off + 3] << 24)
+
+
+def brake_fields(msg_type, payload):
+    """The payload of one brake frame in words."""
+    p = payload
+    try:
+        if msg_type == bp.T_CONFIG:
+            return "released %d deg, engaged %d deg, travel %d deg" % (p[0], p[1], p[2])
+        if msg_type == bp.T_READY:
+            return "protocol %d, firmware %d, board %d us" % (p[0], p[1], _u32(p, 2))
+        if msg_type in (bp.T_ACK, bp.T_IN_PLACE):
+            return "of %s, board %d us" % (BRAKE_TYPES.get(p[0], "0x%02X" % p[0]), _u32(p, 1))
+        if msg_type == bp.T_HEARTBEAT:
+            flags = [name for bit, name in BRAKE_STATE_BITS if p[6] & bit] or ["released"]
+            return "board %d us, rx errors %d, state %s" % (_u32(p, 0), p[4] | (p[5] << 8), "+".join(flags))
+        if msg_type == bp.T_NAK:
+            return "reason %d, of %s" % (p[0], BRAKE_TYPES.get(p[1], "0x%02X" % p[1]))
+    except IndexError:
+        pass
+    return bytes(p).hex() if p else ""
+
+
+def decode_brake_log(path, to_t=lambda t_us: t_us * 1e-6):
+    """Frames of a brake_link.log, in order: dicts t_s, dir ('host->board' or
+    'board->host'), type, seq, fields. Returns (frames, counters per direction)."""
+    parsers = {"tx": bp.FrameParser(), "rx": bp.FrameParser()}
+    frames = []
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for line in f:
+            parts = line.split()
+            if len(parts) != 3 or parts[1] not in parsers:
+                continue
+            try:
+                t_us, data = int(parts[0]), bytes.fromhex(parts[2])
+            except ValueError:
+                continue
+            parser = parsers[parts[1]]
+            for b in data:
+                parser.push(b)
+                while parser.next_frame():
+                    payload = bytes(parser.payload[:parser.length])
+                    frames.append({"t_s": round(to_t(t_us), 6),
+                                   "dir": "host->board" if parts[1] == "tx" else "board->host",
+                                   "type": BRAKE_TYPES.get(parser.msg_type, "0x%02X" % parser.msg_type),
+                                   "seq": parser.seq, "fields": brake_fields(parser.msg_type, payload)})
+    counters = {("host->board" if k == "tx" else "board->host"): {"frames": p.frames, "crc_errors": p.crc_errors,
+                                                                  "length_errors": p.length_errors,
+                                                                  "skipped_bytes": p.skipped_bytes}
+                for k, p in parsers.items()}
+    return frames, counters
+
+
+def _json(path):
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
+def read_events(path):
+    out = []
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            for line in f:
+                try:
+                    out.append(json.loads(line))
+                except ValueError:
+                    pass  # a line cut short by a crash
+    except OSError:
+        pass
+    return out
+
+
+def read_ticks(path):
+    """ticks.csv as columns of numbers (a last line cut short by a crash is dropped)."""
+    cols = {}
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if not header:
+            return {}
+        cols = {h: [] for h in header}
+        for row in reader:
+            if len(row) != len(header):
+                continue
+            try:
+                values = [float(v) for v in row]
+            except ValueError:
+                continue
+            for h, v in zip(header, values):
+                cols[h].append(v)
+    return cols
+
+
+def transitions(ticks):
+    """(t_s, state name, statusword hex, fault name) at every change of state or fault."""
+    out = []
+    last = None
+    for i, t in enumerate(ticks.get("t_s", [])):
+        key = (int(ticks["state"][i]), int(ticks["fault"][i]))
+        if key != last:
+            out.append((t, state_name(key[0]), "0x%04X" % int(ticks["statusword"][i]), fault_name(key[1])))
+            last = key
+    return out
+
+
+def hop_estimates(ticks):
+    """(t_s, impulse estimate [Nms]) at each brake command (rising edge of the brake column)."""
+    out = []
+    prev = 0
+    for i, b in enumerate(ticks.get("brake", [])):
+        if b and not prev:
+            out.append((ticks["t_s"][i], ticks["impulse_uNms"][i] * 1e-6))
+        prev = b
+    return out
+
+
+class RunFolder:
+    """A run folder read for the report (see module docstring for the time base)."""
+
+    def __init__(self, path):
+        if not os.path.isdir(path):
+            raise ReportError("%s is not a folder; give a run folder (robbit run / hil print its name)" % path)
+        self.path = path
+        ctl = os.path.join(path, "controller")
+        self.kind = "hil-realtime" if os.path.isdir(ctl) else None
+        self.ctl_path = ctl if self.kind else path
+        if not os.path.exists(os.path.join(self.ctl_path, "ticks.csv")):
+            raise ReportError("%s has no ticks.csv: not a run folder (or the run never started)" % path)
+        self.summary = _json(os.path.join(path, "summary.json")) or {}
+        self.timing = _json(os.path.join(self.ctl_path, "timing.json")) or {}
+        self.events = read_events(os.path.join(self.ctl_path, "events.jsonl"))
+        self.start = next((e for e in self.events if e.get("kind") == "start"), {})
+        if self.kind is None:
+            if self.summary.get("kind") == "lab" or "t0_monotonic_s" in self.start:
+                channel = str(self.summary.get("can", {}).get("channel", ""))
+                # the rig's adapter is a pseudo-terminal; a real one is not
+                self.kind = "rehearsal (rig)" if channel.startswith("/dev/pts/") else "lab"
+            else:
+                self.kind = "hil-%s" % self.summary.get("clock", "lockstep")
+        self.ticks = read_ticks(os.path.join(self.ctl_path, "ticks.csv"))
+
+    # -- the one time base ---------------------------------------------------------
+    def can_t(self, ts):
+        if "t0_monotonic_s" in self.start:
+            return ts - self.start["t0_monotonic_s"]
+        return ts - self.start.get("t0_s", 0.0)
+
+    def brake_t(self, t_us):
+        from firmware.ticks import ticks_diff
+
+        if "t0_ticks_us" in self.start:
+            return ticks_diff(t_us & ((1 << 30) - 1), self.start["t0_ticks_us"]) * 1e-6
+        return t_us * 1e-6 - self.start.get("t0_s", 0.0)
+
+    def brake_frames(self):
+        path = os.path.join(self.ctl_path, "brake_link.log")
+        if not os.path.exists(path):
+            return [], {}
+        return decode_brake_log(path, self.brake_t)
+
+    def can_frames(self):
+        """can.log read with python-can's own reader: (t_s, channel, can_id, data, is_rx)."""
+        path = os.path.join(self.ctl_path, "can.log")
+        if not os.path.exists(path):
+            return []
+        import can
+
+        out = []
+        try:
+            for m in can.LogReader(path):
+                out.append((self.can_t(m.timestamp), m.channel, m.arbitration_id, bytes(m.data), m.is_rx))
+        except (ValueError, IndexError):
+            pass  # a last line cut short by a crash: keep what was read
+        return out
+
+    def transferred_impulses(self):
+        """The plant's impulse per hop [Nms] (HIL only: a lab robot's is not observed)."""
+        path = os.path.join(self.path, "hops.csv")
+        if not os.path.exists(path):
+            return []
+        with open(path, newline="") as f:
+            return [float(r["impulse_Nms"]) for r in csv.DictReader(f) if r.get("impulse_Nms")]
+
+    def faults(self):
+        return self.summary.get("faults") or self.timing.get("faults") or [
+            e for e in self.events if e.get("kind") == "fault"]
+
+
+def text_report(run, brake_frames, counters, max_brake_lines=40):
+    """The report as lines of text (what ``robbit report`` prints)."""
+    s, lines = run.summary, []
+    lines.append("run folder   %s (%s)" % (run.path, run.kind))
+    lines.append("time base    t = s since the controller's start (first tick); every time below is in it")
+    what = ["%s = %s" % (k, s[k]) for k in ("torque_Nm", "impulse_limit_Nms", "duration_s", "shape", "runtime",
+                                            "clock", "seed") if k in s]
+    if what:
+        lines.append("what ran     " + ", ".join(what))
+    hops = s.get("hops", run.timing.get("hops"))
+    lines.append("hops         %s" % ("-" if hops is None else hops))
+    if "distance_m" in s:
+        lines.append("distance     %.3f m%s" % (s["distance_m"], " (measured: %s)" % s["distance_source"]
+                                                 if s.get("distance_source") else " (plant)"))
+    for key, label in (("mean_speed_m_per_s", "mean speed   %.3f m/s"),):
+        if s.get(key) is not None:
+            lines.append(label % s[key])
+    faults = run.faults()
+    lines.append("faults       %s" % (", ".join("%s at %.3f s (%s)" % (f["fault"], f["t_s"], f.get("drive", ""))
+                                               for f in faults) or "none"))
+    if run.timing.get("stopped_by"):
+        lines.append("stopped by   %s" % run.timing["stopped_by"])
+    for k in ("period_error_p50_us", "period_error_p99_us", "period_error_max_us"):
+        if run.timing.get(k) is not None:
+            lines.append("%-12s %.1f us" % (k.replace("period_error_", "period err ").replace("_us", ""),
+                                            run.timing[k]))
+    lines.append("states (t s, state, statusword, fault):")
+    for t, st, sw, fl in transitions(run.ticks)[:60]:
+        lines.append("  %9.4f  %-7s %s  %s" % (t, st, sw, fl))
+    est = hop_estimates(run.ticks)
+    moved = run.transferred_impulses()
+    if est:
+        lines.append("impulse per hop (estimate at the brake command%s) [Nms]:" % (
+            " | transferred, plant" if moved else ""))
+        for i, (t, e) in enumerate(est):
+            lines.append("  hop %3d at %8.3f s  %.5f%s" % (i + 1, t, e, "  | %.5f" % moved[i] if i < len(moved) else ""))
+    frames = run.can_frames()
+    if frames:
+        ids = {}
+        for fr in frames:
+            ids[fr[2]] = ids.get(fr[2], 0) + 1
+        lines.append("can.log: %d frames on %s, t %.3f .. %.3f s; by COB-ID: %s" % (
+            len(frames), ", ".join(sorted({str(fr[1]) for fr in frames})), frames[0][0], frames[-1][0],
+            ", ".join("0x%03X %d" % (k, v) for k, v in sorted(ids.items()))))
+    lines.append("brake link: %d frames decoded; %s" % (len(brake_frames), "; ".join(
+        "%s %d bad CRC, %d bad length, %d stray bytes" % (d, c["crc_errors"], c["length_errors"], c["skipped_bytes"])
+        for d, c in counters.items())))
+    shown = [f for f in brake_frames if f["type"] not in ("PING", "HEARTBEAT")]
+    for f in shown[:max_brake_lines]:
+        lines.append("  %9.4f  %-11s %-9s seq %3d  %s" % (f["t_s"], f["dir"], f["type"], f["seq"], f["fields"]))
+    if len(shown) > max_brake_lines:
+        lines.append("  ... %d more (all frames, pings and heartbeats too: report/brake_link.txt)"
+                     % (len(shown) - max_brake_lines))
+    return lines

@@ -1,0 +1,85 @@
+"""`robbit report`: a run folder read back in one time base, checked against what the
+run itself recorded (ticks, hops, summary) and against python-can's own log reader."""
+
+import json
+import os
+
+import pytest
+
+from hil.run_report import RunFolder, decode_brake_log, transitions
+from robbit.cli import main
+
+
+@pytest.fixture(scope="module")
+def hil_folder(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hil")
+    assert main(["hil", "--duration", "2", "--out", str(out), "--no-plots"]) == 0
+    (folder,) = [os.path.join(out, d) for d in os.listdir(out)]
+    return folder
+
+
+def test_report_names_states_and_decodes_every_brake_command(hil_folder, capsys, tmp_path):
+    out = tmp_path / "rep"
+    assert main(["report", hil_folder, "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "CHARGE  0x0137  none" in text and "BRAKE" in text  # names, statusword in hex
+    with open(os.path.join(hil_folder, "summary.json")) as f:
+        summary = json.load(f)
+    run = RunFolder(hil_folder)
+    frames, counters = run.brake_frames()
+    engages = [f for f in frames if f["type"] == "ENGAGE" and f["dir"] == "host->board"]
+    assert len(engages) == summary["brake_commands"] == summary["hops"] > 0
+    # one time base: each ENGAGE goes out on the tick that entered BRAKE
+    brake_in = [t for t, st, _, _ in transitions(run.ticks) if st == "BRAKE"]
+    assert len(brake_in) == len(engages)
+    for e, t in zip(engages, brake_in):
+        assert abs(e["t_s"] - t) < 1.5e-3
+    assert all(c["crc_errors"] == 0 for c in counters.values())
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["hop_impulses_transferred_Nms"] == pytest.approx(summary["hop_impulses_Nms"], abs=1e-6)
+    assert (out / "report.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len((out / "brake_link.txt").read_text().splitlines()) == len(frames) + 1
+
+
+def test_can_log_is_in_the_same_time_base(hil_folder):
+    run = RunFolder(hil_folder)
+    frames = run.can_frames()  # read by python-can's CanutilsLogReader
+    assert frames
+    # the first RPDO1 with a non-zero current is the controller's first tick: t = 0
+    first = next(f for f in frames if f[2] == 0x201 and int.from_bytes(f[3][2:4], "little", signed=True) != 0)
+    assert abs(first[0]) < 1.5e-3
+
+
+def test_report_of_a_faulted_run_names_the_fault(tmp_path, capsys):
+    out = tmp_path / "hil"
+    assert main(["hil", "--duration", "2", "--out", str(out), "--no-plots", "--fault", "drive_emcy"]) == 0
+    capsys.readouterr()
+    (folder,) = [os.path.join(out, d) for d in os.listdir(out)]
+    assert main(["report", folder, "--no-plots"]) == 0
+    text = capsys.readouterr().out
+    assert "faults       drive fault at " in text
+    assert "FAULT" in text and "drive fault" in text
+
+
+def test_brake_decoder_resynchronises_after_garbage(tmp_path):
+    from firmware.brake import protocol as bp
+
+    log = tmp_path / "brake_link.log"
+    frame = bp.encode(bp.T_ACK, 7, bytes([bp.T_ENGAGE, 0x10, 0x27, 0, 0]))
+    log.write_text("1000 rx 00ff%s\n2000 rx %s\n3000 rx %s\n" % (frame[:3].hex(), frame[3:].hex(), frame.hex()))
+    frames, counters = decode_brake_log(str(log))
+    # garbage skipped; a frame split over two reads counts when its last byte came
+    assert [(f["type"], f["t_s"], f["seq"]) for f in frames] == [("ACK", 0.002, 7), ("ACK", 0.003, 7)]
+    assert frames[0]["fields"] == "of ENGAGE, board 10000 us"
+    assert counters["board->host"]["skipped_bytes"] == 2
+
+
+@pytest.mark.parametrize("make, words", [
+    (lambda p: p, "has no ticks.csv"),
+    (lambda p: (p / "f").write_text("x") and p / "f", "is not a folder"),
+    (lambda p: p / "missing", "is not a folder"),
+])
+def test_report_of_no_run_folder_is_one_line(tmp_path, capsys, make, words):
+    assert main(["report", str(make(tmp_path))]) == 2
+    err = capsys.readouterr().err
+    assert words in err and len(err.strip().splitlines()) == 1
