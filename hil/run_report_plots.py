@@ -33,7 +33,7 @@ def plot_report(run, brake_frames, path, gear_ratio=2.4):
     if limit:
         ax[2].axhline(limit, ls="--", lw=0.8, color="k", label="impulse limit")
     ax[2].set_ylabel("impulse [Nms]")
-    ax[2].legend(loc="upper left", fontsize=8)
+    ax[2].legend(loc="lower right", fontsize=8)
     ax[3].step(t, tk.get("brake", []), where="post", lw=0.8, label="brake commanded")
     for kind, mark, y in (("ACK", "v", 1.1), ("IN_PLACE", "^", 1.2)):
         ts = [f["t_s"] for f in brake_frames if f["type"] == kind]
@@ -41,7 +41,7 @@ def plot_report(run, brake_frames, path, gear_ratio=2.4):
             ax[3].plot(ts, [y] * len(ts), mark, ms=5, label="board %s" % kind)
     ax[3].set_ylabel("brake")
     ax[3].set_ylim(-0.1, 1.35)
-    ax[3].legend(loc="upper left", fontsize=8)
+    ax[3].legend(loc="center right", fontsize=8)
     ax[3].set_xlabel("t [s] since the controller's start")
     fig.suptitle("%s (%s)" % (run.path.rstrip("/").split("/")[-1], run.kind), fontsize=9)
     fig.tight_layout()

@@ -45,7 +45,7 @@ BITRATES = (10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000, 1000000
 SCHEMA = {
     "can": {
         "interface": ("str", "", None, None, "socketcan"),
-        "channel": ("str", "", None, None, "can0"),
+        "channel": ("channel", "", None, None, "can0"),  # text, or a number (kvaser: 0)
         "bitrate": ("int", "bit/s", 10000, 1000000, 1000000),
         "node_id": ("int", "", 1, 127, 1),
     },
@@ -152,6 +152,12 @@ def _check(path, value, spec):
     if kind == "str":
         if not isinstance(value, str) or not value:
             raise ConfigError("%s must be a non-empty string, got %r" % (path, value))
+        return value
+    if kind == "channel":
+        if isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= 255:
+            return value
+        if not isinstance(value, str) or not value:
+            raise ConfigError("%s must be a channel name (text) or number 0..255, got %r" % (path, value))
         return value
     if kind == "bool":
         if not isinstance(value, bool):

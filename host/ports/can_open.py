@@ -84,15 +84,22 @@ def open_bus(section, bitrate_of=socketcan_bitrate):
                                                            channel))
     try:
         return can.Bus(interface=interface, channel=channel, bitrate=bitrate, **kwargs)
-    except (ImportError, can.CanInterfaceNotImplementedError) as e:
+    except Exception as e:  # the hardware boundary: every way it fails becomes one line
+        raise _open_error(e, interface, channel, bitrate) from None
+
+
+def _open_error(e, interface, channel, bitrate):
+    # a missing vendor library shows as ImportError, CanInterfaceNotImplementedError, a
+    # CanError naming the library (pcan) or a NameError inside python-can (kvaser)
+    missing = (isinstance(e, (ImportError, can.CanInterfaceNotImplementedError, NameError))
+               or "library" in str(e).lower())
+    if missing:
         hint = INSTALL_HINTS.get(interface, "install the driver python-can's %s interface needs" % interface)
-        raise CanOpenError("CAN interface %s is not available here (%s); %s" % (
-            interface, _one_line(e), hint.replace("CHANNEL", channel).replace("BITRATE", str(bitrate)))) from None
-    except (can.CanError, OSError, ValueError, TypeError) as e:
-        hint = INSTALL_HINTS.get(interface, "check can.channel and the adapter's connection")
-        raise CanOpenError("cannot open CAN %s channel %s: %s; %s" % (
-            interface, channel, _one_line(e), hint.replace("CHANNEL", channel).replace("BITRATE", str(bitrate)))) \
-            from None
+        return CanOpenError("CAN interface %s is not available here (%s); %s" % (
+            interface, _one_line(e), hint.replace("CHANNEL", str(channel)).replace("BITRATE", str(bitrate))))
+    hint = INSTALL_HINTS.get(interface, "check can.channel and the adapter's connection")
+    return CanOpenError("cannot open CAN %s channel %s: %s; %s" % (
+        interface, channel, _one_line(e), hint.replace("CHANNEL", str(channel)).replace("BITRATE", str(bitrate))))
 
 
 def _one_line(e):
