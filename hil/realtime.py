@@ -195,7 +195,7 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
         kill_report["controller_exit"] = proc.returncode
         write_json_atomic(os.path.join(folder, "kill.json"), kill_report)
         return folder, kill_report
-    if proc.returncode != 0:
+    if proc.returncode not in (0, 6):  # 6: the run ended in a fault; its folder tells which
         with open(os.path.join(folder, "controller.log")) as f:
             tail = f.read()[-2000:]
         raise RuntimeError("controller process exited with %d:\n%s" % (proc.returncode, tail))

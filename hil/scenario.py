@@ -70,6 +70,10 @@ class Scenario:
             if name not in FAULTS:
                 raise ScenarioError("unknown fault %r; known: %s" % (name, ", ".join(sorted(FAULTS))))
         _in("fault_at_s", self.fault_at_s, 0.0, 600.0, "s")
+        if any(FAULTS[n].expect != "startup" for n in self.faults) and self.fault_at_s >= self.duration_s:
+            raise ScenarioError("fault at %s s is not before the run's end (duration_s = %s s): it would never be "
+                                "injected; lengthen the run beyond %s s" % (self.fault_at_s, self.duration_s,
+                                                                          self.fault_at_s))
         return self
 
     def label(self):
@@ -88,23 +92,40 @@ def make_shape(spec):
     """The plant foot for a shape spec: 'disc' (Table I) or 'ellipse:A,B[,OX,OY]' in m."""
     from sim_plant.physics import Disc, Ellipse, ShapeError
 
+    if not isinstance(spec, str):
+        raise ScenarioError("shape must be text such as 'disc' or 'ellipse:A,B', got %r" % (spec,))
     name, _, args = spec.partition(":")
     try:
         if name == "disc":
-            if args:
-                vals = [float(v) for v in args.split(",")]
+            if _ or args:  # "disc:" with nothing after it is a mistake, not the default disc
+                vals = _floats(spec, args)
                 if len(vals) != 2:
                     raise ScenarioError("shape disc takes R_M,A_M, got %r" % spec)
                 return Disc(*vals)
             return Disc(0.2, 0.1)
         if name == "ellipse":
-            vals = [float(v) for v in args.split(",")] if args else []
+            vals = _floats(spec, args)
             if len(vals) not in (2, 4):
                 raise ScenarioError("shape ellipse takes SEMI_X_M,SEMI_Y_M[,OFFSET_X_M,OFFSET_Y_M], got %r" % spec)
             off = tuple(vals[2:4]) if len(vals) == 4 else (0.0, 0.0)
             return Ellipse(vals[0], vals[1], offset_m=off)
+    except ScenarioError:
+        raise
     except ShapeError as e:
         raise ScenarioError("shape %r refused: %s" % (spec, e)) from None
     except ValueError as e:
         raise ScenarioError("shape %r: %s" % (spec, e)) from None
     raise ScenarioError("shape must be 'disc' or 'ellipse:A,B[,OX,OY]', got %r" % spec)
+
+
+def _floats(spec, args):
+    """The comma-separated lengths after the colon, finite numbers in m."""
+    import math
+
+    if not args.strip():
+        raise ScenarioError("shape %r has nothing after the colon; give 'disc' for the paper's disc, or "
+                            "disc:R_M,A_M / ellipse:SEMI_X_M,SEMI_Y_M[,OFFSET_X_M,OFFSET_Y_M]" % spec)
+    vals = [float(v) for v in args.split(",")]  # ValueError: reported by make_shape
+    if not all(math.isfinite(v) for v in vals):
+        raise ScenarioError("shape %r: lengths must be finite numbers in m" % spec)
+    return vals

@@ -101,6 +101,18 @@ def run(args):
         print("robbit hil: %s" % _with_flag(str(e)), file=sys.stderr)
         return 2
     if sc.clock == "realtime":
+        # the real-time harness runs the unchanged `robbit run` (CPython) against the
+        # emulated devices; it has no injection points: the rehearsal rig has
+        if sc.faults:
+            print("robbit hil: --fault is not injected with --clock realtime; use --clock lockstep, or inject "
+                  "it into the rehearsal rig: robbit rig --fault %s (then robbit run --config ...)"
+                  % sc.faults[0], file=sys.stderr)
+            return 2
+        if sc.runtime != "cpython":
+            print("robbit hil: --runtime %s cannot run with --clock realtime: the real-time controller is "
+                  "robbit run on CPython, as on the lab PC; use --clock lockstep for MicroPython" % sc.runtime,
+                  file=sys.stderr)
+            return 2
         from hil.realtime import run_realtime_hil as runner
     elif sc.runtime != "cpython":  # the board's whole firmware, on CPython or in MicroPython
         from hil.board_run import run_board_lockstep as runner
@@ -134,4 +146,7 @@ def run(args):
             with open(tpath) as f:
                 timing = json.load(f)
         print_summary(folder, summary, timing)
-    return 0
+        print("next: robbit report %s" % folder)
+    rows = summary.get("fault_injection") or []
+    recovered = bool(rows) and all(r.get("recovered") for r in rows)
+    return 6 if summary["faults"] and not recovered else 0  # 6: the run ended in a fault
