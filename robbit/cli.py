@@ -12,6 +12,7 @@ start-up; 5 not armed; 6 the run ended in a fault; 130 interrupted (Ctrl-C, SIGT
 
 import argparse
 import importlib
+import re
 import sys
 
 EXIT_OK = 0
@@ -50,7 +51,8 @@ class Formatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action):
         text = action.help or ""
-        if "(default" in text or action.default in (None, False, argparse.SUPPRESS) or not action.option_strings:
+        if (action.default in (None, False, argparse.SUPPRESS, [], ()) or not action.option_strings
+                or "%(default)" in text or re.search(r"\(default:? %s\)" % re.escape(str(action.default)), text)):
             return text
         return text + " (default: %(default)s)"
 
