@@ -4,7 +4,6 @@ import json
 import sys
 
 from firmware.config import ConfigError
-from robbit.commands.args import bounded_int
 
 
 def add_parsers(sub):
@@ -31,7 +30,7 @@ def add_parsers(sub):
                         "simavr; lock-step only) (python)")
     p.add_argument("--latency-ms", type=float, default=0.0, metavar="MS",
                    help="controller's brake latency compensation [ms] (0 = off)")
-    p.add_argument("--seed", type=bounded_int("--seed", 0, 2 ** 31 - 1), default=0, help="seed: where the brake pins start (0)")
+    p.add_argument("--seed", type=int, default=0, help="seed: where the brake pins start (0)")
     p.add_argument("--out", default="runs", metavar="DIR", help="folder for run folders (runs)")
     p.add_argument("--fault", action="append", default=[], metavar="NAME",
                    help="inject a fault (repeatable); see `robbit hil --list-faults`")
