@@ -113,3 +113,18 @@ def test_version_and_defaults_in_every_help(capsys):
                 block = m.group(0)
                 assert re.search(r"default:? %s\b" % re.escape(str(action.default)), " ".join(block.split())), \
                     (name, flag, block)
+
+
+def test_output_files_are_readable_by_the_lab_group(tmp_path):
+    import stat
+
+    from analysis.sweep.store import atomic_write_bytes
+
+    old = os.umask(0o002)  # a lab account's usual umask
+    try:
+        path = tmp_path / "chunk.npz"
+        atomic_write_bytes(str(path), b"data")
+    finally:
+        os.umask(old)
+    mode = stat.S_IMODE(path.stat().st_mode)
+    assert mode & stat.S_IRGRP and mode & stat.S_IROTH, oct(mode)
