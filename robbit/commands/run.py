@@ -155,6 +155,11 @@ def run(args):
             print("robbit run: cannot open the devices: %s" % e, file=sys.stderr)
             status = EXIT_DEVICE
             return status
+        print("pre-flight (no torque): waiting for the brake board's READY on %s (up to %.1f s), then "
+              "commissioning the drive (node %d on %s %s)%s ..." % (
+                  lab.brake["port"], lab.brake["ready_timeout_s"], lab.can["node_id"], lab.can["interface"],
+                  lab.can["channel"], "" if args.skip_brake_test else ", then a brake engage/release test"),
+              file=sys.stderr)
         try:
             report = session.preflight(test_brake=not args.skip_brake_test)
         except PreflightError as e:

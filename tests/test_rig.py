@@ -1,0 +1,73 @@
+"""`robbit rig` as a process, with `robbit run --yes` against it: faults injected into
+the rig reach the controller, which ends safe and says so in its exit status."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _start_rig(tmp_path, *extra):
+    cfg = tmp_path / "rig.toml"
+    log = open(tmp_path / "rig.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "robbit", "rig", "--write-config", str(cfg), "--record",
+                             str(tmp_path / "runs"), "--status-every-s", "0.5"] + list(extra),
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=log, text=True)
+    deadline = time.monotonic() + 120
+    while not cfg.exists() or "rig ready" not in (tmp_path / "rig.log").read_text():
+        assert proc.poll() is None, (tmp_path / "rig.log").read_text()
+        assert time.monotonic() < deadline, "rig did not start"
+        time.sleep(0.2)
+    return proc, cfg
+
+
+def _stop(proc, tmp_path):
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=30)
+    return out, (tmp_path / "rig.log").read_text()
+
+
+def test_rig_prints_the_lab_configuration_it_writes(tmp_path):
+    proc, cfg = _start_rig(tmp_path)
+    out, err = _stop(proc, tmp_path)
+    assert proc.returncode == 0
+    import tomllib
+
+    from host.lab_config import LabConfig
+
+    printed = tomllib.loads(out)
+    assert printed == tomllib.loads(cfg.read_text())
+    lab = LabConfig(printed)  # what robbit run loads
+    assert lab.can["interface"] == "slcan" and lab.can["channel"].startswith("/dev/pts/")
+    assert lab.drive["master_heartbeat_ms"] > 0  # heartbeat supervision on
+    assert "rig stopped (Ctrl-C)" in err
+
+
+@pytest.mark.parametrize("fault, names", [
+    ("drive_emcy", ("drive fault",)),
+    ("drive_runaway", ("motor current beyond command",)),
+])
+def test_a_fault_injected_into_the_rig_ends_the_run_safe_with_exit_6(tmp_path, fault, names):
+    proc, cfg = _start_rig(tmp_path, "--fault", fault, "--fault-at-s", "0.4", "--duration-s", "2")
+    try:
+        r = subprocess.run([sys.executable, "-m", "robbit", "run", "--config", str(cfg), "--yes", "--no-display"],
+                           cwd=ROOT, capture_output=True, text=True, timeout=180)
+    finally:
+        out, err = _stop(proc, tmp_path)
+    assert r.returncode == 6, r.stdout + r.stderr
+    assert "inject: %s" % fault in err
+    folder = r.stdout.split("recording: ")[1].split()[0]
+    with open(os.path.join(folder, "summary.json")) as f:
+        summary = json.load(f)
+    assert summary["faults"][0]["fault"] in names
+    # safe at the end: the last RPDO1 the controller sent is zero current, drive disabled
+    import can
+
+    last = [m for m in can.LogReader(os.path.join(folder, "can.log")) if m.arbitration_id == 0x201][-1]
+    assert bytes(last.data) == b"\x00\x00\x00\x00"
