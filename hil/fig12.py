@@ -45,9 +45,12 @@ def hil_grid(out_dir, n=4, duration_s=6.0, workers=2, progress=True):
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         for i, r in enumerate(pool.map(_one, jobs)):
             results.append(r)
-            if progress:
-                sys.stderr.write("\r  fig12: %d / %d HIL runs" % (i + 1, len(jobs)))
-    if progress:
+            if progress:  # in place on a terminal, plain lines in a pipe
+                tty = sys.stderr.isatty()
+                sys.stderr.write("%s  fig12: %d / %d HIL runs%s" % ("\r" if tty else "", i + 1, len(jobs),
+                                                                   "" if tty else "\n"))
+                sys.stderr.flush()
+    if progress and sys.stderr.isatty():
         sys.stderr.write("\n")
     write_json_atomic(os.path.join(out_dir, "fig12.json"), results)
     return results

@@ -476,7 +476,10 @@ class LockstepRig:
 
 
 def _progress_line(t_s, total_s, x_m, hops):
-    sys.stderr.write("\r  t = %5.2f / %.2f s   x = %+.3f m   hops = %d " % (t_s, total_s, x_m, hops))
+    # a terminal gets one line updated in place; a pipe or a log file plain lines
+    tty = sys.stderr.isatty()
+    sys.stderr.write("%s  t = %5.2f / %.2f s   x = %+.3f m   hops = %d%s" % (
+        "\r" if tty else "", t_s, total_s, x_m, hops, " " if tty else "\n"))
     sys.stderr.flush()
 
 
@@ -498,7 +501,7 @@ def run_lockstep(sc, out_root="runs", folder=None, progress=True, plots=True, lo
     summary = None
     try:
         summary, timing = rig.run(progress=_progress_line if progress else None)
-        if progress:
+        if progress and sys.stderr.isatty():
             sys.stderr.write("\n")
         write_json_atomic(os.path.join(folder, "summary.json"), summary)
         write_json_atomic(os.path.join(folder, "timing.json"), timing)
