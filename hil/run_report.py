@@ -176,6 +176,15 @@ class RunFolder:
             else:
                 self.kind = "hil-%s" % self.summary.get("clock", "lockstep")
         self.ticks = read_ticks(os.path.join(self.ctl_path, "ticks.csv"))
+        measured = _json(os.path.join(path, "measured.json"))
+        if measured:  # a tape or tracking measurement stored by an earlier report
+            self.add_measurement(measured)
+
+    def add_measurement(self, measured):
+        self.summary["distance_m"] = measured["distance_m"]
+        self.summary["distance_source"] = measured["source"]
+        if measured.get("mean_speed_m_per_s") is not None:
+            self.summary["mean_speed_m_per_s"] = measured["mean_speed_m_per_s"]
 
     # -- the one time base ---------------------------------------------------------
     def can_t(self, ts):
@@ -278,3 +287,31 @@ def text_report(run, brake_frames, counters, max_brake_lines=40):
         lines.append("  ... %d more (all frames, pings and heartbeats too: report/brake_link.txt)"
                      % (len(shown) - max_brake_lines))
     return lines
+
+
+def read_tracking(path):
+    """A tracking CSV (header t_s,x_m,y_m,phi_rad; t in s, x, y in m, phi in rad): the
+    distance travelled in x [m] and the mean speed over the second half [m/s], as the
+    simulation reports them. ReportError naming the problem otherwise."""
+    import math
+
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError) as e:
+        raise ReportError("tracking CSV %s cannot be read: %s" % (path, e)) from None
+    need = ("t_s", "x_m", "y_m", "phi_rad")
+    if not rows or any(c not in rows[0] for c in need):
+        raise ReportError("tracking CSV %s needs a header %s and rows" % (path, ",".join(need)))
+    try:
+        t = [float(r["t_s"]) for r in rows]
+        x = [float(r["x_m"]) for r in rows]
+    except (TypeError, ValueError) as e:
+        raise ReportError("tracking CSV %s: %s" % (path, e)) from None
+    if len(t) < 2 or not all(math.isfinite(v) for v in t + x) or any(b <= a for a, b in zip(t, t[1:])):
+        raise ReportError("tracking CSV %s: needs at least two rows, finite values, t_s increasing" % path)
+    mid = t[0] + (t[-1] - t[0]) / 2.0
+    i = next(k for k, v in enumerate(t) if v >= mid)
+    speed = (x[-1] - x[i]) / (t[-1] - t[i]) if t[-1] > t[i] else None
+    return {"distance_m": round(x[-1] - x[0], 6), "mean_speed_m_per_s": None if speed is None else round(speed, 6),
+            "source": "tracking %s" % os.path.basename(path)}

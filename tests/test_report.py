@@ -83,3 +83,22 @@ def test_report_of_no_run_folder_is_one_line(tmp_path, capsys, make, words):
     assert main(["report", str(make(tmp_path))]) == 2
     err = capsys.readouterr().err
     assert words in err and len(err.strip().splitlines()) == 1
+
+
+def test_measured_distance_from_tape_or_tracking_is_kept_with_the_run(hil_folder, tmp_path, capsys):
+    track = tmp_path / "track.csv"
+    track.write_text("t_s,x_m,y_m,phi_rad\n" + "".join("%.1f,%.3f,0.1,0\n" % (t / 10, 0.25 * t / 10)
+                                                     for t in range(0, 41)))
+    assert main(["report", hil_folder, "--tracking-csv", str(track), "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    assert "distance     1.000 m (measured: tracking track.csv)" in out
+    assert "mean speed   0.250 m/s" in out
+    assert json.loads(open(os.path.join(hil_folder, "measured.json")).read())["distance_m"] == 1.0
+    assert main(["report", hil_folder, "--no-plots"]) == 0  # kept for the next look
+    assert "(measured: tracking track.csv)" in capsys.readouterr().out
+    assert main(["report", hil_folder, "--distance-m", "0.8", "--no-plots"]) == 0
+    assert "distance     0.800 m (measured: tape)" in capsys.readouterr().out
+    os.remove(os.path.join(hil_folder, "measured.json"))
+    track.write_text("t_s,x_m\n0,1\n")
+    assert main(["report", hil_folder, "--tracking-csv", str(track)]) == 2
+    assert "needs a header t_s,x_m,y_m,phi_rad" in capsys.readouterr().err

@@ -17,6 +17,9 @@ def add_parsers(sub):
     p.add_argument("--out", default=None, metavar="DIR", help="folder for the report files (default: RUN_DIR/report)")
     p.add_argument("--distance-m", type=_distance, default=None, metavar="M",
                    help="distance the robot travelled, measured with a tape [m]; stored in RUN_DIR/measured.json")
+    p.add_argument("--tracking-csv", default=None, metavar="FILE",
+                   help="tracked pose over time (header t_s,x_m,y_m,phi_rad): distance and mean speed "
+                        "(second half), stored in RUN_DIR/measured.json")
     p.add_argument("--no-plots", action="store_true", help="skip report.png")
     p.add_argument("--brake-lines", type=_lines, default=40, metavar="N",
                    help="brake commands and answers printed (all are in brake_link.txt)")
@@ -48,8 +51,21 @@ def run(args):
     if problem:
         print("robbit report: --out %s" % problem, file=sys.stderr)
         return 2
-    if args.distance_m is not None:
-        _store_distance(folder, args.distance_m)
+    if args.distance_m is not None and args.tracking_csv:
+        print("robbit report: give --distance-m or --tracking-csv, not both", file=sys.stderr)
+        return 2
+    if args.distance_m is not None or args.tracking_csv:
+        from hil.run_report import read_tracking
+        from host.recording import write_json_atomic
+
+        try:
+            measured = (read_tracking(args.tracking_csv) if args.tracking_csv
+                        else {"distance_m": args.distance_m, "source": "tape"})
+        except ReportError as e:
+            print("robbit report: %s" % e, file=sys.stderr)
+            return 2
+        write_json_atomic(os.path.join(folder.path, "measured.json"), measured)
+        folder.add_measurement(measured)
     frames, counters = folder.brake_frames()
     lines = text_report(folder, frames, counters, max_brake_lines=args.brake_lines)
     os.makedirs(out, exist_ok=True)
@@ -74,14 +90,6 @@ def run(args):
         print("report files: %s" % out)
         print("next: open %s; compare runs with robbit figures" % os.path.join(out, "report.png"))
     return 0
-
-
-def _store_distance(folder, distance_m):
-    from host.recording import write_json_atomic
-
-    write_json_atomic(os.path.join(folder.path, "measured.json"), {"distance_m": distance_m, "source": "tape"})
-    folder.summary["distance_m"] = distance_m
-    folder.summary["distance_source"] = "tape"
 
 
 def _as_json(folder, frames, counters):
