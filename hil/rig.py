@@ -132,6 +132,7 @@ class EmulatedRobot:
         self._delayed = []  # (due_s, to_drive, can_id, data)
         self._t0 = None
         self._seen_hops = 0
+        self._adapter_open = False
 
     def lab_sections(self, record="runs", display_hz=5.0):
         """The lab configuration (sections of lab.toml) that points at this rig."""
@@ -220,6 +221,9 @@ class EmulatedRobot:
             out = routed
         for c, b in out:
             self.adapter.send_frame(c, b)
+        if self.adapter.is_open != self._adapter_open:  # the controller opened / closed the CAN adapter
+            self._adapter_open = self.adapter.is_open
+            events.append(("controller", "CAN adapter %s" % ("opened" if self._adapter_open else "closed")))
         if self.torque_at_s is None and emu.state == cia402.OPERATION_ENABLED and emu.setpoint_mA != 0:
             self.torque_at_s = now
             events.append(("torque", "the controller commands torque: hopping"))

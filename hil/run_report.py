@@ -314,4 +314,29 @@ def read_tracking(path):
     i = next(k for k, v in enumerate(t) if v >= mid)
     speed = (x[-1] - x[i]) / (t[-1] - t[i]) if t[-1] > t[i] else None
     return {"distance_m": round(x[-1] - x[0], 6), "mean_speed_m_per_s": None if speed is None else round(speed, 6),
+            "window_s": [t[i], t[-1]], "window_distance_m": round(x[-1] - x[i], 6),
             "source": "tracking %s" % os.path.basename(path)}
+
+
+def experiment_point(run):
+    """The run as a point of the Fig. 12 analogue, from a measured distance: converged
+    speed [m/s] and impulse per travelled distance [Ns], with the controller's impulse
+    estimate per hop (the transferred impulse of a real robot is not observed). With a
+    tracking CSV (its t_s in the report's time base) over its second half, as the
+    simulation reports it; with a tape, over the whole run. None without a measurement."""
+    m = _json(os.path.join(run.path, "measured.json"))
+    if not m:
+        return None
+    est = hop_estimates(run.ticks)
+    if "window_s" in m:
+        t0, t1 = m["window_s"]
+        impulse = sum(e for t, e in est if t0 <= t <= t1)
+        dist, speed = m["window_distance_m"], m["mean_speed_m_per_s"]
+    else:
+        duration = run.ticks["t_s"][-1] if run.ticks.get("t_s") else None
+        impulse, dist = sum(e for _, e in est), m["distance_m"]
+        speed = dist / duration if duration else None
+    if not dist or dist <= 0 or not impulse or speed is None:
+        return None
+    return {"mean_speed_m_per_s": round(speed, 6), "impulse_per_distance_Ns": round(impulse / dist, 6),
+            "torque_Nm": run.summary.get("torque_Nm"), "source": m["source"]}

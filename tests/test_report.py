@@ -102,3 +102,32 @@ def test_measured_distance_from_tape_or_tracking_is_kept_with_the_run(hil_folder
     track.write_text("t_s,x_m\n0,1\n")
     assert main(["report", hil_folder, "--tracking-csv", str(track)]) == 2
     assert "needs a header t_s,x_m,y_m,phi_rad" in capsys.readouterr().err
+
+
+def test_a_measured_run_is_a_point_of_the_fig12_analogue(hil_folder, tmp_path, capsys):
+    # the HIL plant's own trajectory as the "tracking": the point must match the summary
+    import csv
+
+    with open(os.path.join(hil_folder, "plant.csv")) as f:
+        rows = list(csv.DictReader(f))
+    track = tmp_path / "track.csv"
+    with open(track, "w") as f:
+        f.write("t_s,x_m,y_m,phi_rad\n")
+        run = RunFolder(hil_folder)
+        t0 = run.start["t0_s"]
+        for r in rows:
+            t = float(r["t_s"]) - t0
+            if t >= 0:
+                f.write("%s,%s,%s,%s\n" % (t, r["x_m"], r["y_m"], r["phi_rad"]))
+    out = tmp_path / "rep"
+    try:
+        assert main(["report", hil_folder, "--tracking-csv", str(track), "--out", str(out)]) == 0
+    finally:
+        os.remove(os.path.join(hil_folder, "measured.json"))
+    point = json.loads((out / "report.json").read_text())["experiment_point"]
+    with open(os.path.join(hil_folder, "summary.json")) as f:
+        summary = json.load(f)
+    assert point["mean_speed_m_per_s"] == pytest.approx(summary["mean_speed_m_per_s"], rel=0.15)
+    assert point["impulse_per_distance_Ns"] > 0
+    assert (out / "fig12_point.png").read_bytes()[:4] == b"\x89PNG"
+    assert "Fig. 12 point  speed" in capsys.readouterr().out

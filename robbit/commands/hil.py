@@ -121,10 +121,16 @@ def run(args):
     from hil.board_run import BoardStartUpError
     from hil.lockstep import StartUpError
     from host.micropython_runtime import MicroPythonUnavailable
+    from host.recording import new_run_folder
     from sim_plant.avr_board import AvrBoardError
 
+    # the folder first, so that an interrupted run can name it (the board runner makes
+    # its own once its interpreter is there: a missing one leaves no empty folder)
+    folder = None
+    if runner.__name__ != "run_board_lockstep":
+        folder = new_run_folder(args.out, sc.label() + ("_rt" if sc.clock == "realtime" else ""))
     try:
-        folder, summary = runner(sc, out_root=args.out, plots=not args.no_plots)
+        folder, summary = runner(sc, out_root=args.out, folder=folder, plots=not args.no_plots)
     except MicroPythonUnavailable as e:
         print("robbit hil: --runtime micropython needs the pinned MicroPython: %s" % e, file=sys.stderr)
         return 1
@@ -135,6 +141,10 @@ def run(args):
         # the run folder keeps what was recorded, with the reason in events.jsonl
         print("robbit hil: %s" % e, file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("\nrobbit hil: interrupted; what was recorded is in %s" % (folder or "a folder under " + args.out),
+              file=sys.stderr)
+        return 130
     if args.json:
         print(json.dumps({"folder": folder, "summary": summary}, indent=2, sort_keys=True))
     else:

@@ -68,6 +68,11 @@ def run(args):
         folder.add_measurement(measured)
     frames, counters = folder.brake_frames()
     lines = text_report(folder, frames, counters, max_brake_lines=args.brake_lines)
+    data = _as_json(folder, frames, counters)
+    point = data["experiment_point"]
+    if point is not None:
+        lines.append("Fig. 12 point  speed %.3f m/s at %.4f Ns per m (measured: %s)" % (
+            point["mean_speed_m_per_s"], point["impulse_per_distance_Ns"], point["source"]))
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "report.txt"), "w", encoding="utf-8") as f:
         f.write("\n".join(lines) + "\n")
@@ -75,7 +80,6 @@ def run(args):
         f.write("# t_s (since the controller's start)  direction  type  seq  fields\n")
         for fr in frames:
             f.write("%.6f %s %s %d %s\n" % (fr["t_s"], fr["dir"], fr["type"], fr["seq"], fr["fields"]))
-    data = _as_json(folder, frames, counters)
     with open(os.path.join(out, "report.json"), "w", encoding="utf-8") as f:
         json.dump(data, f, indent=2, sort_keys=True)
     if not args.no_plots and folder.ticks.get("t_s"):
@@ -83,6 +87,11 @@ def run(args):
 
         plot_report(folder, frames, os.path.join(out, "report.png"),
                     gear_ratio=folder.summary.get("gear_ratio", 2.4))
+        if point is not None:
+            from hil.plots import plot_speed_vs_impulse
+
+            plot_speed_vs_impulse([point], os.path.join(out, "fig12_point.png"),
+                                  title="this run, measured (%s), beside the cube of eq. 21" % point["source"])
     if args.json:
         print(json.dumps(data, indent=2, sort_keys=True))
     else:
@@ -93,7 +102,7 @@ def run(args):
 
 
 def _as_json(folder, frames, counters):
-    from hil.run_report import hop_estimates, transitions
+    from hil.run_report import experiment_point, hop_estimates, transitions
 
     return {
         "folder": folder.path, "kind": folder.kind, "time_base": "s since the controller's start",
@@ -103,4 +112,5 @@ def _as_json(folder, frames, counters):
         "hop_impulses_transferred_Nms": folder.transferred_impulses(),
         "brake_frames": len(frames), "brake_link_errors": counters,
         "stopped_by": folder.timing.get("stopped_by"),
+        "experiment_point": experiment_point(folder),
     }

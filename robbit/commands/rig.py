@@ -23,7 +23,8 @@ def add_parsers(sub):
     p.add_argument("--duration-s", type=_duration, default=6.0, metavar="S",
                    help="run.duration_s in the written configuration [s]")
     p.add_argument("--fault", action="append", default=[], metavar="NAME",
-                   help="inject a fault into the rig (repeatable); names: robbit hil --list-faults")
+                   help="inject a fault into the rig, in the first run against it (repeatable); names: "
+                        "robbit hil --list-faults")
     p.add_argument("--fault-at-s", type=_fault_at, default=1.5, metavar="S",
                    help="when the faults start, after the controller first commands torque [s]")
     p.add_argument("--seed", type=_seed, default=0, help="where the brake pins start")
