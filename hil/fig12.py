@@ -56,13 +56,14 @@ def hil_grid(out_dir, n=4, duration_s=6.0, workers=2, progress=True):
     return results
 
 
-def plot_fig12(results, out_dir, epsilon_fit=None):
+def plot_fig12(results, out_dir, epsilon_fit=None, experiments=()):
     """Write fig12_hil_speed_vs_impulse.png for a grid of runs; returns its path."""
     from hil.plots import plot_speed_vs_impulse
 
     return plot_speed_vs_impulse(
         results, os.path.join(out_dir, "fig12_hil_speed_vs_impulse.png"), epsilon_fit,
-        "HIL robot, %d controls, T in [0.1, 0.3] Nm, dzeta_lim in [0.04, 0.07] Nms" % len(results))
+        "HIL robot, %d controls, T in [0.1, 0.3] Nm, dzeta_lim in [0.04, 0.07] Nms" % len(results),
+        experiments=experiments)
 
 
 def load_epsilon_fit(sweep_dir):

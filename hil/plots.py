@@ -92,7 +92,7 @@ def plot_run(folder, cycles_to_fold=10):
     return paths
 
 
-def plot_speed_vs_impulse(results, path, epsilon_fit=None, title=""):
+def plot_speed_vs_impulse(results, path, epsilon_fit=None, title="", experiments=()):
     """The Fig. 12 analogue, for one run or a grid of runs: converged speed [m/s] against
     impulse per travelled distance [Ns], coloured by torque, beside the cube of eq. 21
     (eps = 0, the paper's 0.87, and the fitted eps when given). Writes ``path``; returns it."""
@@ -111,6 +111,9 @@ def plot_speed_vs_impulse(results, path, epsilon_fit=None, title=""):
         fig.colorbar(sc, ax=ax, label="torque T [Nm]")
     else:
         ax.plot(y[good], u[good], "ro", ms=8, label="this run")
+    for i, e in enumerate(experiments):  # measured lab runs (hil.run_report.experiment_point)
+        ax.plot(e["impulse_per_distance_Ns"], e["mean_speed_m_per_s"], "r*", ms=14, mec="k",
+                label="experiment (measured)" if i == 0 else None)
     top = max(1.0, float(u[good].max()) * 1.3) if good.any() else 1.0
     us = np.linspace(0.03, top, 200)
     ax.plot(cube_impulse_per_distance_Ns(us, 0.0), us, "b--", label="cube, eps = 0 (eq. 21)")

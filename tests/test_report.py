@@ -131,3 +131,18 @@ def test_a_measured_run_is_a_point_of_the_fig12_analogue(hil_folder, tmp_path, c
     assert point["impulse_per_distance_Ns"] > 0
     assert (out / "fig12_point.png").read_bytes()[:4] == b"\x89PNG"
     assert "Fig. 12 point  speed" in capsys.readouterr().out
+
+
+def test_figures_refuse_an_experiment_without_a_measurement_before_computing(hil_folder, tmp_path, capsys):
+    assert main(["figures", "--out", str(tmp_path / "f"), "--experiment", hil_folder]) == 2
+    assert "has no measured distance; first: robbit report" in capsys.readouterr().err
+    assert not (tmp_path / "f").exists()
+
+
+def test_experiment_points_are_drawn_in_the_fig12_analogue(tmp_path):
+    from hil.plots import plot_speed_vs_impulse
+
+    path = plot_speed_vs_impulse([{"mean_speed_m_per_s": 0.27, "impulse_per_distance_Ns": 0.46, "torque_Nm": 0.16}],
+                                 str(tmp_path / "f.png"), experiments=[{"mean_speed_m_per_s": 0.25,
+                                                                         "impulse_per_distance_Ns": 0.5}])
+    assert open(path, "rb").read(4) == b"\x89PNG"

@@ -23,11 +23,36 @@ def add_parsers(subparsers):
                    help="fixed-point grid per axis for the full-model Fig. 7 sweep (0: skip) (30)")
     p.add_argument("--fig12-grid", type=grid_or_zero, default=4,
                    help="HIL controls per axis for the Fig. 12 analogue, 6 s each (0: skip) (4)")
+    p.add_argument("--experiment", action="append", default=[], metavar="RUN_DIR",
+                   help="a lab run with a measured distance (robbit report --distance-m / --tracking-csv): "
+                        "its point goes into the Fig. 12 analogue beside the HIL runs (repeatable)")
     p.set_defaults(func=cmd_figures)
+
+
+def _experiments(dirs):
+    """The measured points of the lab runs in ``dirs``; an error line for one without."""
+    from hil.run_report import ReportError, RunFolder, experiment_point
+
+    points = []
+    for d in dirs:
+        try:
+            point = experiment_point(RunFolder(d))
+        except ReportError as e:
+            return None, "--experiment: %s" % e
+        if point is None:
+            return None, ("--experiment %s has no measured distance; first: robbit report %s --distance-m M "
+                          "(or --tracking-csv FILE)" % (d, d))
+        points.append(point)
+    return points, None
 
 
 def cmd_figures(args):
     from analysis import figures, fixed_points
+    experiments, problem = _experiments(args.experiment)
+    if problem:  # before hours of computing
+        return fail(problem)
+    if experiments and not args.fig12_grid:
+        return fail("--experiment points go into the Fig. 12 analogue: give --fig12-grid N > 0")
     res = None
     if args.in_dir:
         path = os.path.join(args.in_dir, "fixed_points.npz")
@@ -49,7 +74,7 @@ def cmd_figures(args):
         from hil.fig12 import hil_grid, plot_fig12
 
         results = hil_grid(args.out, n=args.fig12_grid)
-        paths.append(plot_fig12(results, args.out, eps_fit))
+        paths.append(plot_fig12(results, args.out, eps_fit, experiments=experiments))
     for p in paths:
         sys.stdout.write(p + "\n")
     return 0
