@@ -114,3 +114,14 @@ def test_can_log_frames_carry_one_clock_and_the_channel(tmp_path):
     frames = list(can.LogReader(path))
     assert [(m.timestamp, m.channel, m.arbitration_id) for m in frames] == [
         (100.5, "PCAN_USBBUS1", 0x181), (100.75, "PCAN_USBBUS1", 0x201)]
+
+
+def test_check_output_is_itself_a_lab_configuration_with_the_same_settings(capsys, tmp_path):
+    import tomllib
+
+    assert main(["run", "--config", EXAMPLE, "--check"]) == 0
+    resolved = LabConfig(tomllib.loads(capsys.readouterr().out))
+    lab = load_lab_config(EXAMPLE)
+    for section in SCHEMA:
+        assert getattr(resolved, section) == getattr(lab, section)
+    assert all(getattr(resolved.control, r[0]) == getattr(lab.control, r[0]) for r in FIELDS)

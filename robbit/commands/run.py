@@ -37,15 +37,17 @@ def add_parsers(sub):
     p.set_defaults(func=run)
 
 
-def print_resolved(lab, path, stream=sys.stdout):
+def print_resolved(lab, path, stream=None):
     """Every setting the run would use, with its unit, marking the defaults."""
     from firmware.config import FIELDS
     from host.lab_config import SCHEMA
 
+    stream = stream or sys.stdout
+
     stream.write("# %s: valid; resolved settings (defaults marked)\n" % path)
     given = lab.given
     for section, fields in SCHEMA.items():
-        stream.write("[%s]\n" % section)
+        stream.write("\n[%s]\n" % section)
         for name, spec in fields.items():
             value = getattr(lab, section)[name]
             notes = [n for n in (spec[1], "default" if name not in given.get(section, {}) else "") if n]
@@ -54,11 +56,12 @@ def print_resolved(lab, path, stream=sys.stdout):
         if section == "can" and lab.can_options:
             for k, v in lab.can_options.items():
                 stream.write("options.%-20s = %s\n" % (k, _toml(v)))
-    stream.write("[control]\n")
+    stream.write("\n[control]\n")
     for row in FIELDS:
         name, unit = row[0], row[1]
         notes = [n for n in (unit, "default" if name not in lab.control_fields else "") if n]
-        stream.write("%-28s = %-22s # %s\n" % (name, _toml(getattr(lab.control, name)), ", ".join(notes)))
+        stream.write("%-28s = %-22s # %s\n" % (name, _toml(getattr(lab.control, name)), ", ".join(notes)) if notes
+                     else "%-28s = %s\n" % (name, _toml(getattr(lab.control, name))))
 
 
 def _toml(v):
