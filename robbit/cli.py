@@ -51,7 +51,9 @@ class Formatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action):
         text = action.help or ""
-        if (action.default in (None, False, argparse.SUPPRESS, [], ()) or not action.option_strings
+        d = action.default
+        if (d is None or d is argparse.SUPPRESS or d == [] or d == () or action.nargs == 0  # flags: no default
+                or not action.option_strings
                 or "%(default)" in text or re.search(r"\(default:? %s\)" % re.escape(str(action.default)), text)):
             return text
         return text + " (default: %(default)s)"
