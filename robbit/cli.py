@@ -15,17 +15,8 @@ import importlib
 import re
 import sys
 
-EXIT_OK = 0
-EXIT_USAGE = 2
-EXIT_DEVICE = 3
-EXIT_PREFLIGHT = 4
-EXIT_NOT_ARMED = 5
-EXIT_FAULT = 6
-EXIT_INTERRUPTED = 130
-
-EXIT_CODES_TEXT = ("exit status: 0 done, 2 usage or configuration refused, 3 device not opened, "
-                   "4 pre-flight refused the start-up, 5 not armed, 6 the run ended in a fault, "
-                   "130 interrupted")
+from robbit.commands.exits import (EXIT_CODES_TEXT, EXIT_DEVICE, EXIT_FAULT, EXIT_INTERRUPTED,  # noqa: F401
+                                   EXIT_NOT_ARMED, EXIT_OK, EXIT_PREFLIGHT, EXIT_USAGE)
 
 # Modules under robbit.commands that define add_parsers(subparsers); each parser sets
 # ``func`` to a callable taking the parsed arguments and returning an exit status.

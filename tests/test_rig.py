@@ -55,6 +55,17 @@ def test_rig_prints_the_lab_configuration_it_writes(tmp_path):
 ])
 def test_a_fault_injected_into_the_rig_ends_the_run_safe_with_exit_6(tmp_path, fault, names):
     proc, cfg = _start_rig(tmp_path, "--fault", fault, "--fault-at-s", "0.4", "--duration-s", "2")
+    # what is tested is the injected fault: a loaded shared machine must not fault the
+    # controller first on its timing checks (as in test_lab_run)
+    import tomllib
+
+    from hil.rig import toml_text
+
+    sections = tomllib.loads(cfg.read_text())
+    sections["control"].update(stale_after_us=200000)
+    sections["run"].update(overrun_ms=500.0)
+    cfg = tmp_path / "relaxed.toml"
+    cfg.write_text(toml_text(sections))
     try:
         r = subprocess.run([sys.executable, "-m", "robbit", "run", "--config", str(cfg), "--yes", "--no-display"],
                            cwd=ROOT, capture_output=True, text=True, timeout=180)

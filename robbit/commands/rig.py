@@ -85,12 +85,14 @@ def run(args):
             % (", ".join(args.fault), args.fault_at_s) if args.fault else ""))
         err.write("next: in another terminal, robbit run --config %s   (Ctrl-C here stops the rig)\n" % where)
         err.flush()
-        stop = {"now": False}
+        stop = {"now": False, "by": None}
 
-        def _term(signum, frame):
+        def _stop(signum, frame):  # a flag, not an exception: the rig closes its ptys in order
             stop["now"] = True
+            stop["by"] = signum
 
-        previous = signal.signal(signal.SIGTERM, _term)
+        # SIGINT explicitly: a rig started from a script may have inherited it ignored
+        previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
         limit = args.stop_after_s
         import time
 
@@ -109,11 +111,11 @@ def run(args):
 
         try:
             t = rig.serve(should_stop, on_event=on_event, on_status=on_status, status_every_s=args.status_every_s)
-            err.write("rig stopped after %.1f s\n" % t)
-        except KeyboardInterrupt:
-            err.write("\nrig stopped (Ctrl-C)\n")
         finally:
-            signal.signal(signal.SIGTERM, previous)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        how = {signal.SIGINT: " (Ctrl-C)", signal.SIGTERM: " (SIGTERM)"}.get(stop["by"], "")
+        err.write("\nrig stopped%s after %.1f s\n" % (how, t))
         return 0
     finally:
         rig.close()

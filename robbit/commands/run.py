@@ -122,7 +122,8 @@ class StatusLine:
 
 
 def run(args):
-    from robbit.cli import EXIT_DEVICE, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_NOT_ARMED, EXIT_PREFLIGHT, EXIT_USAGE
+    from robbit.commands.exits import (EXIT_DEVICE, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_NOT_ARMED, EXIT_PREFLIGHT,
+                                       EXIT_USAGE)
     from robbit.commands.args import out_place_problem
     from host.recording import new_run_folder
     from host.lab import LabSession, PreflightError
