@@ -39,8 +39,18 @@ class _CtlBus:
     off = False  # bus_off: nothing passes either way
 
 
+class _DriveSide:
+    """The controller's drive client as the faults see it: its node id only (the rig's
+    drive is node 1, as written into the lab configuration)."""
+
+    class config:
+        node_id = 1
+
+
 class _FaultView:
     """What a ``hil.faults.Fault`` touches, for the rig (the lock-step rig's names)."""
+
+    drive = _DriveSide
 
     def __init__(self, rig):
         self.drive_emu = rig.drive_emu

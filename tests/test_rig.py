@@ -82,3 +82,27 @@ def test_a_fault_injected_into_the_rig_ends_the_run_safe_with_exit_6(tmp_path, f
 
     last = [m for m in can.LogReader(os.path.join(folder, "can.log")) if m.arbitration_id == 0x201][-1]
     assert bytes(last.data) == b"\x00\x00\x00\x00"
+
+
+@pytest.mark.parametrize("name", sorted(__import__("hil.faults", fromlist=["FAULTS"]).FAULTS))
+def test_every_fault_can_be_injected_into_the_rig_and_cleared(name):
+    """Each fault's hooks run against the rig's devices (no controller attached: the
+    drive's own frames pass the CAN fault filters)."""
+    from hil.faults import FAULTS
+    from hil.rig import EmulatedRobot
+    from hil.scenario import Scenario
+
+    rig = EmulatedRobot(Scenario(), faults=[name], fault_at_s=0.0)
+    try:
+        rig.torque_at_s = 0.0  # as if the controller had started
+        kinds = []
+        t = 0.0
+        while t < 1.2:
+            kinds += [k for k, _ in rig.step(t)]
+            t += 1e-3
+        f = FAULTS[name]
+        if f.expect != "startup":
+            assert "inject" in kinds
+            assert ("clear" in kinds) == f.transient
+    finally:
+        rig.close()
