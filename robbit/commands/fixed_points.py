@@ -61,12 +61,15 @@ def cmd_fixed_points(args):
     return save_and_report(res, os.path.join(args.out, "fixed_points.npz"), args.json)
 
 
-def save_and_report(res, path, as_json):
-    """Write the grid to ``path`` and print its summary; the command's exit status."""
+def save_and_report(res, path, as_json, next_hint=None):
+    """Write the grid to ``path`` and print its summary (and, on stderr, what to do
+    next); the command's exit status."""
     from analysis import fixed_points
 
     fixed_points.save_npz(res, path)
     s = _summary(res)
     s["written"] = path
     _print_summary(s, as_json)
+    folder = os.path.dirname(path)
+    sys.stderr.write("next: %s\n" % (next_hint or "robbit stability --in %s" % folder))
     return 0

@@ -23,4 +23,5 @@ def cmd_stability(args):
     res = fixed_points.load_npz(path)
     sys.stderr.write("stability: classifying %d unstable points ...\n" % int((res["max_abs_eig"] > 1.0).sum()))
     res["unstable_class"] = stability.classify_unstable(res, n_cycles=args.cycles)
-    return save_and_report(res, path, args.json)
+    return save_and_report(res, path, args.json,
+                           next_hint="robbit figures --in %s --out FIGURES_DIR" % args.in_dir)
