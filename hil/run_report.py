@@ -183,8 +183,6 @@ class RunFolder:
     def add_measurement(self, measured):
         self.summary["distance_m"] = measured["distance_m"]
         self.summary["distance_source"] = measured["source"]
-        if measured.get("mean_speed_m_per_s") is not None:
-            self.summary["mean_speed_m_per_s"] = measured["mean_speed_m_per_s"]
 
     # -- the one time base ---------------------------------------------------------
     def can_t(self, ts):
@@ -289,10 +287,25 @@ def text_report(run, brake_frames, counters, max_brake_lines=40):
     return lines
 
 
+def read_pose_csv(path):
+    """t_s, x_m, y_m, phi_rad columns of a tracking CSV or a plant.csv, as lists."""
+    cols = {"t_s": [], "x_m": [], "y_m": [], "phi_rad": []}
+    with open(path, newline="", encoding="utf-8") as f:
+        for r in csv.DictReader(f):
+            try:
+                vals = [float(r[k]) for k in cols]
+            except (KeyError, TypeError, ValueError):
+                continue
+            for k, v in zip(cols, vals):
+                cols[k].append(v)
+    return cols
+
+
 def read_tracking(path):
-    """A tracking CSV (header t_s,x_m,y_m,phi_rad; t in s, x, y in m, phi in rad): the
-    distance travelled in x [m] and the mean speed over the second half [m/s], as the
-    simulation reports them. ReportError naming the problem otherwise."""
+    """A tracking CSV (header t_s,x_m,y_m,phi_rad; t in s since the controller's start,
+    x, y in m, phi in rad): the distance travelled in x [m] (the converged speed is taken
+    from it with the run's cycles, ``experiment_point``). ReportError naming the problem
+    otherwise."""
     import math
 
     try:
@@ -310,28 +323,37 @@ def read_tracking(path):
         raise ReportError("tracking CSV %s: %s" % (path, e)) from None
     if len(t) < 2 or not all(math.isfinite(v) for v in t + x) or any(b <= a for a, b in zip(t, t[1:])):
         raise ReportError("tracking CSV %s: needs at least two rows, finite values, t_s increasing" % path)
-    mid = t[0] + (t[-1] - t[0]) / 2.0
-    i = next(k for k, v in enumerate(t) if v >= mid)
-    speed = (x[-1] - x[i]) / (t[-1] - t[i]) if t[-1] > t[i] else None
-    return {"distance_m": round(x[-1] - x[0], 6), "mean_speed_m_per_s": None if speed is None else round(speed, 6),
-            "window_s": [t[i], t[-1]], "window_distance_m": round(x[-1] - x[i], 6),
-            "source": "tracking %s" % os.path.basename(path)}
+    return {"distance_m": round(x[-1] - x[0], 6), "source": "tracking %s" % os.path.basename(path)}
 
 
 def experiment_point(run):
     """The run as a point of the Fig. 12 analogue, from a measured distance: converged
     speed [m/s] and impulse per travelled distance [Ns], with the controller's impulse
-    estimate per hop (the transferred impulse of a real robot is not observed). With a
-    tracking CSV (its t_s in the report's time base) over its second half, as the
-    simulation reports it; with a tape, over the whole run. None without a measurement."""
+    estimate per hop (the transferred impulse of a real robot is not observed).
+
+    With a tracking CSV (tracking.csv, t_s in the report's time base) as
+    ``hil.summary.summarize`` takes the simulation's: over the second half, from the
+    first to the last brake command in it (whole cycles: a rocking robot's x swings
+    within one), the impulses of the cycles in between. With a tape, over the whole run.
+    None without a measurement."""
     m = _json(os.path.join(run.path, "measured.json"))
     if not m:
         return None
     est = hop_estimates(run.ticks)
-    if "window_s" in m:
-        t0, t1 = m["window_s"]
-        impulse = sum(e for t, e in est if t0 <= t <= t1)
-        dist, speed = m["window_distance_m"], m["mean_speed_m_per_s"]
+    track_path = os.path.join(run.path, "tracking.csv")
+    if os.path.exists(track_path):
+        pose = read_pose_csv(track_path)
+        t, x = pose["t_s"], pose["x_m"]
+        t_half = t[0] + 0.5 * (t[-1] - t[0])
+        late = [(tc, e) for tc, e in est if t_half <= tc <= t[-1]]
+        if len(late) >= 2:
+            t0, t1 = late[0][0], late[-1][0]
+            impulse = sum(e for _, e in late[:-1])
+        else:
+            t0, t1 = t_half, t[-1]
+            impulse = sum(e for tc, e in est if t0 <= tc < t1)
+        dist = _interp(t, x, t1) - _interp(t, x, t0)
+        speed = dist / (t1 - t0) if t1 > t0 else None
     else:
         duration = run.ticks["t_s"][-1] if run.ticks.get("t_s") else None
         impulse, dist = sum(e for _, e in est), m["distance_m"]
@@ -340,3 +362,16 @@ def experiment_point(run):
         return None
     return {"mean_speed_m_per_s": round(speed, 6), "impulse_per_distance_Ns": round(impulse / dist, 6),
             "torque_Nm": run.summary.get("torque_Nm"), "source": m["source"]}
+
+
+def _interp(ts, xs, t):
+    """x at time t, linear between the samples."""
+    import bisect
+
+    i = bisect.bisect_left(ts, t)
+    if i <= 0:
+        return xs[0]
+    if i >= len(ts):
+        return xs[-1]
+    a, b = ts[i - 1], ts[i]
+    return xs[i - 1] + (xs[i] - xs[i - 1]) * ((t - a) / (b - a) if b > a else 0.0)

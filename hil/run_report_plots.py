@@ -47,3 +47,48 @@ def plot_report(run, brake_frames, path, gear_ratio=2.4):
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def _cycles(t, cols, starts):
+    """Rows of ``cols`` between consecutive ``starts``, as (cycle progress [%], values)."""
+    import numpy as np
+
+    t = np.asarray(t, dtype=float)
+    out = []
+    for a, b in zip(starts, starts[1:]):
+        m = (t >= a) & (t <= b)
+        if m.sum() >= 3:
+            out.append((100.0 * (t[m] - a) / (b - a), [np.asarray(c, dtype=float)[m] for c in cols]))
+    return out
+
+
+def plot_fig11(track, starts, path, sim=None, sim_starts=(), title=""):
+    """The Fig. 11 analogue: CoM x (from each cycle's start), y and phi over one control
+    cycle (brake command to brake command), experiment in black, simulation in red.
+    ``track`` and ``sim``: dicts of t_s, x_m, y_m, phi_rad lists. Returns the cycle count."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    n = 0
+    for series, st, colour, label in ((track, starts, "k", "experiment"), (sim, sim_starts, "r", "simulation")):
+        if not series:
+            continue
+        for i, (pct, (x, y, phi)) in enumerate(_cycles(series["t_s"], (series["x_m"], series["y_m"],
+                                                                       series["phi_rad"]), list(st))):
+            n += colour == "k"
+            kw = {"color": colour, "lw": 0.8, "label": label if i == 0 else None}
+            axes[0].plot(pct, x - x[0], **kw)
+            axes[1].plot(pct, y, **kw)
+            axes[2].plot(pct, phi, **kw)
+    for ax, label in zip(axes, ("x from cycle start [m]", "y [m]", "phi [rad]")):
+        ax.set_ylabel(label)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("cycle progress [%] (brake command to brake command)")
+    axes[0].set_title(title or "Fig. 11 analogue", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return n

@@ -3,6 +3,7 @@ run itself recorded (ticks, hops, summary) and against python-can's own log read
 
 import json
 import os
+import re
 
 import pytest
 
@@ -88,12 +89,13 @@ def test_report_of_no_run_folder_is_one_line(tmp_path, capsys, make, words):
 def test_measured_distance_from_tape_or_tracking_is_kept_with_the_run(hil_folder, tmp_path, capsys):
     track = tmp_path / "track.csv"
     track.write_text("t_s,x_m,y_m,phi_rad\n" + "".join("%.1f,%.3f,0.1,0\n" % (t / 10, 0.25 * t / 10)
-                                                     for t in range(0, 41)))
+                                                     for t in range(0, 21)))  # the run's 2 s
     assert main(["report", hil_folder, "--tracking-csv", str(track), "--no-plots"]) == 0
     out = capsys.readouterr().out
-    assert "distance     1.000 m (measured: tracking track.csv)" in out
-    assert "mean speed   0.250 m/s" in out
-    assert json.loads(open(os.path.join(hil_folder, "measured.json")).read())["distance_m"] == 1.0
+    assert "distance     0.500 m (measured: tracking track.csv)" in out
+    assert "Fig. 12 point  speed 0.250 m/s" in out  # over whole cycles of the second half
+    assert json.loads(open(os.path.join(hil_folder, "measured.json")).read())["distance_m"] == 0.5
+    assert os.path.exists(os.path.join(hil_folder, "tracking.csv"))
     assert main(["report", hil_folder, "--no-plots"]) == 0  # kept for the next look
     assert "(measured: tracking track.csv)" in capsys.readouterr().out
     assert main(["report", hil_folder, "--distance-m", "0.8", "--no-plots"]) == 0
@@ -113,20 +115,22 @@ def test_a_measured_run_is_a_point_of_the_fig12_analogue(hil_folder, tmp_path, c
     track = tmp_path / "track.csv"
     with open(track, "w") as f:
         f.write("t_s,x_m,y_m,phi_rad\n")
-        run = RunFolder(hil_folder)
-        t0 = run.start["t0_s"]
-        for r in rows:
-            t = float(r["t_s"]) - t0
-            if t >= 0:
-                f.write("%s,%s,%s,%s\n" % (t, r["x_m"], r["y_m"], r["phi_rad"]))
+        for r in rows:  # lock-step plant.csv is already in the report's time base
+            f.write("%s,%s,%s,%s\n" % (r["t_s"], r["x_m"], r["y_m"], r["phi_rad"]))
     out = tmp_path / "rep"
     try:
-        assert main(["report", hil_folder, "--tracking-csv", str(track), "--out", str(out)]) == 0
+        assert main(["report", hil_folder, "--tracking-csv", str(track), "--out", str(out),
+                     "--compare-hil", hil_folder]) == 0
     finally:
         os.remove(os.path.join(hil_folder, "measured.json"))
+        os.remove(os.path.join(hil_folder, "tracking.csv"))
+    assert (out / "fig11_cycles.png").read_bytes()[:4] == b"\x89PNG"
+    assert re.search(r"Fig\. 11 +[1-9]\d* tracked cycles", (out / "report.txt").read_text())
     point = json.loads((out / "report.json").read_text())["experiment_point"]
     with open(os.path.join(hil_folder, "summary.json")) as f:
         summary = json.load(f)
+    # the same trajectory; the simulation's window runs from engagement to engagement, the
+    # experiment's from brake command to brake command (the engagement is not observed)
     assert point["mean_speed_m_per_s"] == pytest.approx(summary["mean_speed_m_per_s"], rel=0.15)
     assert point["impulse_per_distance_Ns"] > 0
     assert (out / "fig12_point.png").read_bytes()[:4] == b"\x89PNG"

@@ -20,6 +20,9 @@ def add_parsers(sub):
     p.add_argument("--tracking-csv", default=None, metavar="FILE",
                    help="tracked pose over time (header t_s,x_m,y_m,phi_rad): distance and mean speed "
                         "(second half), stored in RUN_DIR/measured.json")
+    p.add_argument("--compare-hil", default=None, metavar="HIL_DIR",
+                   help="a lock-step robbit hil folder with the same control: its cycles go in red beside the "
+                        "tracked ones in fig11_cycles.png")
     p.add_argument("--no-plots", action="store_true", help="skip report.png")
     p.add_argument("--brake-lines", type=_lines, default=40, metavar="N",
                    help="brake commands and answers printed (all are in brake_link.txt)")
@@ -46,6 +49,16 @@ def run(args):
     except ReportError as e:
         print("robbit report: %s" % e, file=sys.stderr)
         return 2
+    if args.compare_hil:
+        try:
+            RunFolder(args.compare_hil)
+        except ReportError as e:
+            print("robbit report: --compare-hil: %s" % e, file=sys.stderr)
+            return 2
+        if not os.path.exists(os.path.join(args.compare_hil, "plant.csv")):
+            print("robbit report: --compare-hil %s has no plant.csv: give a lock-step robbit hil folder"
+                  % args.compare_hil, file=sys.stderr)
+            return 2
     out = args.out or os.path.join(args.run_dir, "report")
     problem = out_place_problem(out)
     if problem:
@@ -66,6 +79,12 @@ def run(args):
             return 2
         write_json_atomic(os.path.join(folder.path, "measured.json"), measured)
         folder.add_measurement(measured)
+        if args.tracking_csv:  # kept with the run, in the report's time base (t_s since the start)
+            import shutil
+
+            shutil.copyfile(args.tracking_csv, os.path.join(folder.path, "tracking.csv"))
+        elif os.path.exists(os.path.join(folder.path, "tracking.csv")):
+            os.remove(os.path.join(folder.path, "tracking.csv"))  # a tape measurement replaces it
     frames, counters = folder.brake_frames()
     lines = text_report(folder, frames, counters, max_brake_lines=args.brake_lines)
     data = _as_json(folder, frames, counters)
@@ -74,6 +93,17 @@ def run(args):
         lines.append("Fig. 12 point  speed %.3f m/s at %.4f Ns per m (measured: %s)" % (
             point["mean_speed_m_per_s"], point["impulse_per_distance_Ns"], point["source"]))
     os.makedirs(out, exist_ok=True)
+    if not args.no_plots and folder.ticks.get("t_s"):
+        from hil.run_report_plots import plot_report
+
+        plot_report(folder, frames, os.path.join(out, "report.png"),
+                    gear_ratio=folder.summary.get("gear_ratio", 2.4))
+        _fig11(folder, args.compare_hil, out, lines)
+        if point is not None:
+            from hil.plots import plot_speed_vs_impulse
+
+            plot_speed_vs_impulse([point], os.path.join(out, "fig12_point.png"),
+                                  title="this run, measured (%s), beside the cube of eq. 21" % point["source"])
     with open(os.path.join(out, "report.txt"), "w", encoding="utf-8") as f:
         f.write("\n".join(lines) + "\n")
     with open(os.path.join(out, "brake_link.txt"), "w", encoding="utf-8") as f:
@@ -82,16 +112,6 @@ def run(args):
             f.write("%.6f %s %s %d %s\n" % (fr["t_s"], fr["dir"], fr["type"], fr["seq"], fr["fields"]))
     with open(os.path.join(out, "report.json"), "w", encoding="utf-8") as f:
         json.dump(data, f, indent=2, sort_keys=True)
-    if not args.no_plots and folder.ticks.get("t_s"):
-        from hil.run_report_plots import plot_report
-
-        plot_report(folder, frames, os.path.join(out, "report.png"),
-                    gear_ratio=folder.summary.get("gear_ratio", 2.4))
-        if point is not None:
-            from hil.plots import plot_speed_vs_impulse
-
-            plot_speed_vs_impulse([point], os.path.join(out, "fig12_point.png"),
-                                  title="this run, measured (%s), beside the cube of eq. 21" % point["source"])
     if args.json:
         print(json.dumps(data, indent=2, sort_keys=True))
     else:
@@ -99,6 +119,26 @@ def run(args):
         print("report files: %s" % out)
         print("next: open %s; compare runs with robbit figures" % os.path.join(out, "report.png"))
     return 0
+
+
+def _fig11(folder, compare_dir, out, lines):
+    """fig11_cycles.png when the run has a tracking.csv (and a HIL folder to compare)."""
+    from hil.run_report import RunFolder, hop_estimates, read_pose_csv
+    from hil.run_report_plots import plot_fig11
+
+    track_path = os.path.join(folder.path, "tracking.csv")
+    if not os.path.exists(track_path):
+        return
+    sim = sim_starts = None
+    if compare_dir:
+        hil = RunFolder(compare_dir)
+        sim = read_pose_csv(os.path.join(hil.path, "plant.csv"))
+        sim_starts = [t for t, _ in hop_estimates(hil.ticks)]
+    n = plot_fig11(read_pose_csv(track_path), [t for t, _ in hop_estimates(folder.ticks)],
+                   os.path.join(out, "fig11_cycles.png"), sim=sim, sim_starts=sim_starts or (),
+                   title="Fig. 11 analogue: %s" % os.path.basename(os.path.normpath(folder.path)))
+    lines.append("Fig. 11      %d tracked cycles in fig11_cycles.png%s" % (
+        n, " beside %s" % compare_dir if compare_dir else ""))
 
 
 def _as_json(folder, frames, counters):
