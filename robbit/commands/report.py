@@ -129,12 +129,16 @@ def _fig11(folder, compare_dir, out, lines):
     track_path = os.path.join(folder.path, "tracking.csv")
     if not os.path.exists(track_path):
         return
+    def late_cycles(run):  # as Fig. 11: without the transient, the second half's cycles
+        t_end = run.ticks["t_s"][-1] if run.ticks.get("t_s") else 0.0
+        return [t for t, _ in hop_estimates(run.ticks) if t >= 0.5 * t_end]
+
     sim = sim_starts = None
     if compare_dir:
         hil = RunFolder(compare_dir)
         sim = read_pose_csv(os.path.join(hil.path, "plant.csv"))
-        sim_starts = [t for t, _ in hop_estimates(hil.ticks)]
-    n = plot_fig11(read_pose_csv(track_path), [t for t, _ in hop_estimates(folder.ticks)],
+        sim_starts = late_cycles(hil)
+    n = plot_fig11(read_pose_csv(track_path), late_cycles(folder),
                    os.path.join(out, "fig11_cycles.png"), sim=sim, sim_starts=sim_starts or (),
                    title="Fig. 11 analogue: %s" % os.path.basename(os.path.normpath(folder.path)))
     lines.append("Fig. 11      %d tracked cycles in fig11_cycles.png%s" % (
