@@ -51,7 +51,7 @@ def test_stop_signal_makes_the_drive_safe_within_two_periods(tmp_path, sig):
     assert report["drive_safe_after_ms"] is not None
     assert report["drive_safe_after_ms"] <= TWO_PERIODS_MS + LINK_LATENCY_MS, report
     assert report["brake_commanded_released"]
-    assert report["controller_exit"] == 0
+    assert report["controller_exit"] == 130  # interrupted: the documented exit status (robbit/commands/exits.py)
     _ticks_readable(folder)
     with open(os.path.join(folder, "controller", "timing.json")) as f:
         assert json.load(f)["ticks"] > 500  # the recording was flushed and closed
