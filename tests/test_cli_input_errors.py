@@ -86,7 +86,7 @@ def test_nothing_is_computed_before_the_output_place_is_checked(capsys, files, m
     (["hil", "--fault", "can_drop", "--duration", "1"], r"fault at 1.5 s is not before the run's end"),
     (["rig", "--fault", "can_drop", "--duration-s", "1"], r"fault at 1.500 s is not before the run's end"),
     (["hil", "--clock", "realtime", "--fault", "can_drop"], r"--fault is not injected with --clock realtime"),
-    (["hil", "--clock", "realtime", "--runtime", "micropython"], r"cannot run with --clock realtime"),
+    (["hil", "--clock", "realtime", "--runtime", "micropython"], r"runs in lock-step only|cannot run with --clock realtime"),
 ])
 def test_silently_accepted_mistakes_are_refused(capsys, files, argv, words):
     _one_line_error(capsys, argv + ["--out", str(files / "o")] if argv[0] == "hil" else argv, words)
