@@ -153,7 +153,8 @@ class EmulatedRobot:
             # is no real-time host, where a 35 ms gap in the drive's heartbeat is load, not a
             # lost drive: the consumers wait 100 ms here (lab defaults: 35 ms, TPDO 20 ms)
             "drive": {"heartbeat_ms": 10, "heartbeat_timeout_us": 100000, "tpdo_timeout_us": 100000,
-                      "master_heartbeat_ms": 10, "master_heartbeat_timeout_ms": 50},
+                      "master_heartbeat_ms": 10, "master_heartbeat_timeout_ms": 50,
+                      "encoder_pulses": self.drive_emu.cfg.encoder_lines},
             "control": dict(self.control),
             "run": {"duration_s": self.sc.duration_s, "record": record, "display_hz": display_hz,
                     # a shared PC is no real-time host: a 20 ms stall is an overrun here
