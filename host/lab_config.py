@@ -195,23 +195,13 @@ def _can_options(options):
 
 
 def _check_relations(cfg):
-    """Checks across fields: the interface is one python-can has; a heartbeat timeout is
-    longer than its period (else every heartbeat arrives late and the supervision trips
-    at once or never means anything)."""
+    """Checks across fields of [can]: the interface is one python-can has (the [drive]
+    timeouts against their periods: _check_drive)."""
     from host.ports.can_open import check_interface
 
     bad = check_interface(cfg.can["interface"])
     if bad:
         raise ConfigError(bad)
-    d = cfg.drive
-    if d["heartbeat_ms"] > 0 and 0 < d["heartbeat_timeout_us"] <= d["heartbeat_ms"] * 1000:
-        raise ConfigError("drive.heartbeat_timeout_us = %d us is not longer than the drive's heartbeat period "
-                          "drive.heartbeat_ms = %d ms; make it at least %d us (3 periods)"
-                          % (d["heartbeat_timeout_us"], d["heartbeat_ms"], 3 * d["heartbeat_ms"] * 1000))
-    if d["master_heartbeat_ms"] > 0 and d["master_heartbeat_timeout_ms"] <= d["master_heartbeat_ms"]:
-        raise ConfigError("drive.master_heartbeat_timeout_ms = %d ms is not longer than our heartbeat period "
-                          "drive.master_heartbeat_ms = %d ms; make it at least %d ms (3 periods)"
-                          % (d["master_heartbeat_timeout_ms"], d["master_heartbeat_ms"], 3 * d["master_heartbeat_ms"]))
 
 
 def load_lab_config(path):
@@ -224,7 +214,7 @@ def load_lab_config(path):
         raise ConfigError("lab configuration %s not found; check the path (lab.example.toml is a template)"
                           % path) from None
     except IsADirectoryError:
-        raise ConfigError("lab configuration %s is a folder; give the .toml file" % path) from None
+        raise ConfigError("lab configuration %s cannot be read: it is a folder; give the .toml file" % path) from None
     except PermissionError:
         raise ConfigError("lab configuration %s cannot be read: permission denied" % path) from None
     except OSError as e:

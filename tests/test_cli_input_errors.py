@@ -57,7 +57,7 @@ def files(tmp_path):
     (["run", "--config", "{d}/big.toml", "--check"], r"has a value that cannot be read: Exceeds the limit"),
     (["run", "--config", "{d}/utf.toml", "--check"], r"is not UTF-8 text"),
     (["run", "--config", "{d}/deep.toml", "--check"], r"nested too deeply|not valid TOML"),
-    (["run", "--config", "{d}/adir", "--check"], r"adir is a folder; give the .toml file"),
+    (["run", "--config", "{d}/adir", "--check"], r"adir cannot be read: it is a folder; give the .toml file"),
     (["deploy", "--dry-run", "--config", "{d}/inf.json"], r"torque_Nm must be a finite number"),
     (["deploy", "--dry-run", "--config", "{d}/deep.json"], r"nested too deeply"),
     (["deploy", "--dry-run", "--config", "{d}/utf.json"], r"UTF-8|torque_Nm"),

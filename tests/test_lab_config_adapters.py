@@ -67,8 +67,8 @@ def test_check_refuses_a_bad_file_with_one_line(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("drive, words", [
-    ({"heartbeat_ms": 10, "heartbeat_timeout_us": 10000}, "not longer than the drive's heartbeat period"),
-    ({"master_heartbeat_ms": 20, "master_heartbeat_timeout_ms": 20}, "not longer than our heartbeat period"),
+    ({"heartbeat_ms": 10, "heartbeat_timeout_us": 10000}, "heartbeat_timeout_us = 10000 us must exceed"),
+    ({"master_heartbeat_ms": 20, "master_heartbeat_timeout_ms": 20}, "master_heartbeat_timeout_ms = 20 ms must exceed"),
 ])
 def test_heartbeat_timeout_at_or_below_its_period_is_refused(drive, words):
     with pytest.raises(ConfigError, match=words):
