@@ -431,7 +431,7 @@ class LockstepRig:
                 raise StartUpError("pin probe ended in FAULT: %s" % fault_name(self.controller.fault_code))
         self.t0_us = self.time.us
         self._start_controller()
-        self.rec.event(0.0, "start", state=state_name(self.controller.state))
+        self.rec.event(0.0, "start", state=state_name(self.controller.state), t0_s=self.t0_us * 1e-6)
         n_ticks = int(round(sc.duration_s * 1e6 / self.period_us))
         at_us = int(round(sc.fault_at_s * 1e6))
         running = [f for f in self.faults_in if f.expect != "startup"]
@@ -542,7 +542,10 @@ class LockstepRig:
 
 
 def _progress_line(t_s, total_s, x_m, hops):
-    sys.stderr.write("\r  t = %5.2f / %.2f s   x = %+.3f m   hops = %d " % (t_s, total_s, x_m, hops))
+    # a terminal gets one line updated in place; a pipe or a log file plain lines
+    tty = sys.stderr.isatty()
+    sys.stderr.write("%s  t = %5.2f / %.2f s   x = %+.3f m   hops = %d%s" % (
+        "\r" if tty else "", t_s, total_s, x_m, hops, " " if tty else "\n"))
     sys.stderr.flush()
 
 
@@ -564,7 +567,7 @@ def run_lockstep(sc, out_root="runs", folder=None, progress=True, plots=True, lo
     summary = None
     try:
         summary, timing = rig.run(progress=_progress_line if progress else None)
-        if progress:
+        if progress and sys.stderr.isatty():
             sys.stderr.write("\n")
         write_json_atomic(os.path.join(folder, "summary.json"), summary)
         write_json_atomic(os.path.join(folder, "timing.json"), timing)

@@ -113,6 +113,18 @@ def run(args):
         print("robbit hil: %s" % _with_flag(str(e)), file=sys.stderr)
         return 2
     if sc.clock == "realtime":
+        # the real-time harness runs the unchanged `robbit run` (CPython) against the
+        # emulated devices; it has no injection points: the rehearsal rig has
+        if sc.faults:
+            print("robbit hil: --fault is not injected with --clock realtime; use --clock lockstep, or inject "
+                  "it into the rehearsal rig: robbit rig --fault %s (then robbit run --config ...)"
+                  % sc.faults[0], file=sys.stderr)
+            return 2
+        if sc.runtime != "cpython":
+            print("robbit hil: --runtime %s cannot run with --clock realtime: the real-time controller is "
+                  "robbit run on CPython, as on the lab PC; use --clock lockstep for MicroPython" % sc.runtime,
+                  file=sys.stderr)
+            return 2
         from hil.realtime import run_realtime_hil as runner
     elif sc.runtime != "cpython":  # the board's whole firmware, on CPython or in MicroPython
         from hil.board_run import run_board_lockstep as runner
@@ -121,10 +133,16 @@ def run(args):
     from hil.board_run import BoardStartUpError
     from hil.lockstep import StartUpError
     from host.micropython_runtime import MicroPythonUnavailable
+    from host.recording import new_run_folder
     from sim_plant.avr_board import AvrBoardError
 
+    # the folder first, so that an interrupted run can name it (the board runner makes
+    # its own once its interpreter is there: a missing one leaves no empty folder)
+    folder = None
+    if runner.__name__ != "run_board_lockstep":
+        folder = new_run_folder(args.out, sc.label() + ("_rt" if sc.clock == "realtime" else ""))
     try:
-        folder, summary = runner(sc, out_root=args.out, plots=not args.no_plots)
+        folder, summary = runner(sc, out_root=args.out, folder=folder, plots=not args.no_plots)
     except MicroPythonUnavailable as e:
         print("robbit hil: --runtime micropython needs the pinned MicroPython: %s" % e, file=sys.stderr)
         return 1
@@ -135,6 +153,10 @@ def run(args):
         # the run folder keeps what was recorded, with the reason in events.jsonl
         print("robbit hil: %s" % e, file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("\nrobbit hil: interrupted; what was recorded is in %s" % (folder or "a folder under " + args.out),
+              file=sys.stderr)
+        return 130
     if args.json:
         print(json.dumps({"folder": folder, "summary": summary}, indent=2, sort_keys=True))
     else:
@@ -146,4 +168,7 @@ def run(args):
             with open(tpath) as f:
                 timing = json.load(f)
         print_summary(folder, summary, timing)
-    return 0
+        print("next: robbit report %s" % folder)
+    rows = summary.get("fault_injection") or []
+    recovered = bool(rows) and all(r.get("recovered") for r in rows)
+    return 6 if summary["faults"] and not recovered else 0  # 6: the run ended in a fault

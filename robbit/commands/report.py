@@ -1,0 +1,160 @@
+"""``robbit report RUN_DIR``: what happened in a run, from its folder (HIL, rehearsal
+rig or lab): state and fault names, statusword in hex, impulse per hop, the brake link
+decoded frame by frame and a figure, all in one time base (hil.run_report)."""
+
+import json
+import os
+import sys
+
+
+def add_parsers(sub):
+    p = sub.add_parser("report", help="look at a run afterwards: states, faults, hops, brake link, figure",
+                       description="Read a run folder written by robbit run, robbit hil or a rehearsal on "
+                                   "robbit rig and print what happened; writes report.txt, report.json, "
+                                   "brake_link.txt and report.png into --out. Times are seconds since the "
+                                   "controller's start.")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="the run folder")
+    p.add_argument("--out", default=None, metavar="DIR", help="folder for the report files (default: RUN_DIR/report)")
+    p.add_argument("--distance-m", type=_distance, default=None, metavar="M",
+                   help="distance the robot travelled, measured with a tape [m]; stored in RUN_DIR/measured.json")
+    p.add_argument("--tracking-csv", default=None, metavar="FILE",
+                   help="tracked pose over time (header t_s,x_m,y_m,phi_rad): distance and mean speed "
+                        "(second half), stored in RUN_DIR/measured.json")
+    p.add_argument("--compare-hil", default=None, metavar="HIL_DIR",
+                   help="a lock-step robbit hil folder with the same control: its cycles go in red beside the "
+                        "tracked ones in fig11_cycles.png")
+    p.add_argument("--no-plots", action="store_true", help="skip report.png")
+    p.add_argument("--brake-lines", type=_lines, default=40, metavar="N",
+                   help="brake commands and answers printed (all are in brake_link.txt)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=run)
+
+
+def _conv(name, lo, hi, unit, integer=False):
+    from robbit.commands.args import bounded_float, bounded_int
+
+    return bounded_int(name, lo, hi, unit) if integer else bounded_float(name, lo, hi, unit)
+
+
+_distance = _conv("--distance-m", 0.0, 1000.0, "m")
+_lines = _conv("--brake-lines", 0, 100000, "", integer=True)
+
+
+def run(args):
+    from hil.run_report import ReportError, RunFolder, text_report
+    from robbit.commands.args import out_place_problem
+
+    try:
+        folder = RunFolder(args.run_dir)
+    except ReportError as e:
+        print("robbit report: %s" % e, file=sys.stderr)
+        return 2
+    if args.compare_hil:
+        try:
+            RunFolder(args.compare_hil)
+        except ReportError as e:
+            print("robbit report: --compare-hil: %s" % e, file=sys.stderr)
+            return 2
+        if not os.path.exists(os.path.join(args.compare_hil, "plant.csv")):
+            print("robbit report: --compare-hil %s has no plant.csv: give a lock-step robbit hil folder"
+                  % args.compare_hil, file=sys.stderr)
+            return 2
+    out = args.out or os.path.join(args.run_dir, "report")
+    problem = out_place_problem(out)
+    if problem:
+        print("robbit report: --out %s" % problem, file=sys.stderr)
+        return 2
+    if args.distance_m is not None and args.tracking_csv:
+        print("robbit report: give --distance-m or --tracking-csv, not both", file=sys.stderr)
+        return 2
+    if args.distance_m is not None or args.tracking_csv:
+        from hil.run_report import read_tracking
+        from host.recording import write_json_atomic
+
+        try:
+            measured = (read_tracking(args.tracking_csv) if args.tracking_csv
+                        else {"distance_m": args.distance_m, "source": "tape"})
+        except ReportError as e:
+            print("robbit report: %s" % e, file=sys.stderr)
+            return 2
+        write_json_atomic(os.path.join(folder.path, "measured.json"), measured)
+        folder.add_measurement(measured)
+        if args.tracking_csv:  # kept with the run, in the report's time base (t_s since the start)
+            import shutil
+
+            shutil.copyfile(args.tracking_csv, os.path.join(folder.path, "tracking.csv"))
+        elif os.path.exists(os.path.join(folder.path, "tracking.csv")):
+            os.remove(os.path.join(folder.path, "tracking.csv"))  # a tape measurement replaces it
+    frames, counters = folder.brake_frames()
+    lines = text_report(folder, frames, counters, max_brake_lines=args.brake_lines)
+    data = _as_json(folder, frames, counters)
+    point = data["experiment_point"]
+    if point is not None:
+        lines.append("Fig. 12 point  speed %.3f m/s at %.4f Ns per m (measured: %s)" % (
+            point["mean_speed_m_per_s"], point["impulse_per_distance_Ns"], point["source"]))
+    os.makedirs(out, exist_ok=True)
+    if not args.no_plots and folder.ticks.get("t_s"):
+        from hil.run_report_plots import plot_report
+
+        plot_report(folder, frames, os.path.join(out, "report.png"),
+                    gear_ratio=folder.summary.get("gear_ratio", 2.4))
+        _fig11(folder, args.compare_hil, out, lines)
+        if point is not None:
+            from hil.plots import plot_speed_vs_impulse
+
+            plot_speed_vs_impulse([point], os.path.join(out, "fig12_point.png"),
+                                  title="this run, measured (%s), beside the cube of eq. 21" % point["source"])
+    with open(os.path.join(out, "report.txt"), "w", encoding="utf-8") as f:
+        f.write("\n".join(lines) + "\n")
+    with open(os.path.join(out, "brake_link.txt"), "w", encoding="utf-8") as f:
+        f.write("# t_s (since the controller's start)  direction  type  seq  fields\n")
+        for fr in frames:
+            f.write("%.6f %s %s %d %s\n" % (fr["t_s"], fr["dir"], fr["type"], fr["seq"], fr["fields"]))
+    with open(os.path.join(out, "report.json"), "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=2, sort_keys=True)
+    if args.json:
+        print(json.dumps(data, indent=2, sort_keys=True))
+    else:
+        print("\n".join(lines))
+        print("report files: %s" % out)
+        print("next: open %s; compare runs with robbit figures" % os.path.join(out, "report.png"))
+    return 0
+
+
+def _fig11(folder, compare_dir, out, lines):
+    """fig11_cycles.png when the run has a tracking.csv (and a HIL folder to compare)."""
+    from hil.run_report import RunFolder, hop_estimates, read_pose_csv
+    from hil.run_report_plots import plot_fig11
+
+    track_path = os.path.join(folder.path, "tracking.csv")
+    if not os.path.exists(track_path):
+        return
+    def late_cycles(run):  # as Fig. 11: without the transient, the second half's cycles
+        t_end = run.ticks["t_s"][-1] if run.ticks.get("t_s") else 0.0
+        return [t for t, _ in hop_estimates(run.ticks) if t >= 0.5 * t_end]
+
+    sim = sim_starts = None
+    if compare_dir:
+        hil = RunFolder(compare_dir)
+        sim = read_pose_csv(os.path.join(hil.path, "plant.csv"))
+        sim_starts = late_cycles(hil)
+    n = plot_fig11(read_pose_csv(track_path), late_cycles(folder),
+                   os.path.join(out, "fig11_cycles.png"), sim=sim, sim_starts=sim_starts or (),
+                   title="Fig. 11 analogue: %s" % os.path.basename(os.path.normpath(folder.path)))
+    lines.append("Fig. 11      %d tracked cycles in fig11_cycles.png%s" % (
+        n, " beside %s" % compare_dir if compare_dir else ""))
+
+
+def _as_json(folder, frames, counters):
+    from hil.run_report import experiment_point, hop_estimates, transitions
+
+    return {
+        "folder": folder.path, "kind": folder.kind, "time_base": "s since the controller's start",
+        "summary": folder.summary, "faults": folder.faults(),
+        "states": [{"t_s": t, "state": st, "statusword": sw, "fault": fl} for t, st, sw, fl in transitions(folder.ticks)],
+        "hop_impulse_estimates_Nms": [e for _, e in hop_estimates(folder.ticks)],
+        "hop_impulses_transferred_Nms": folder.transferred_impulses(),
+        "brake_frames": len(frames), "brake_link_errors": counters,
+        "stopped_by": folder.timing.get("stopped_by"),
+        "experiment_point": experiment_point(folder),
+    }
