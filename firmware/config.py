@@ -28,7 +28,8 @@ FIELDS = (
     ("inertia_flywheel_kgm2", "kg m^2", "f", 1e-5, 1.0, 1.5e-3, "I_R, flywheel about its axis"),
     ("torque_constant_Nm_per_A", "Nm/A", "f", 1e-3, 10.0, 0.0534, "motor torque constant k_t"),
     ("motor_torque_limit_Nm", "Nm", "f", 0.0, 2.0, 0.32, "largest motor torque ever commanded"),
-    ("current_limit_mA", "mA", "i", 0, 30000, 6000, "largest motor current ever commanded"),
+    # at most the EPOS2 70/10's output current limit (0x6410:02 <= 25000 mA): a higher one the drive rejects
+    ("current_limit_mA", "mA", "i", 0, 25000, 6000, "largest motor current ever commanded"),
     ("overspeed_rpm", "rpm", "i", 1, 10000, 3000, "motor speed relative to the body that is a fault"),
     ("speed_bound_rpm", "rpm", "i", 1, 10000, 6000, "motor speed beyond which a reading is not physical"),
     ("flight_pause_ms", "ms", "f", 0.0, 10000.0, 100.0, "torque-free time after each brake command"),

@@ -130,3 +130,15 @@ def test_setup_mismatches_name_field_drive_value_and_expectation():
     # a current the lab file sets is written at commissioning: the drive's present value does not matter
     assert setup_mismatches(bad, dict(d, output_current_mA=3000), 1248) == [("motor_type", 1, 10),
                                                                             ("sensor_type", 3, 1)]
+
+
+def test_a_current_the_drive_rejects_is_refused_when_the_file_loads(tmp_path):
+    """The EPOS2 70/10 takes at most 25000 mA as its output current limit (0x6410:02)."""
+    from host.lab_config import load_lab_config
+
+    p = tmp_path / "lab.toml"
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    p.write_text(open(os.path.join(root, "lab.example.toml")).read().replace(
+        "current_limit_mA = 6000", "current_limit_mA = 30000"))
+    with pytest.raises(ConfigError, match="current_limit_mA"):
+        load_lab_config(str(p))
