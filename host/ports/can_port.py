@@ -11,12 +11,22 @@ import can
 from firmware.ports import ERR_ARG, ERR_FULL, ERR_LINK, OK
 
 
+_LONGEST_LINE = 1 + 8 + 1 + 2 * 64 + 1
+
+
 class CanBusPort:
     """Firmware CAN port over a python-can bus. Never raises into the loop.
 
     ``recv_into`` skips frames the firmware cannot use (error, remote, extended, FD)
     and allows ``reads_per_poll`` empty reads, because some interfaces (slcan) return an empty
     read for an acknowledgement line that sits between two frames.
+
+    A line the interface cannot parse is dropped and counted in ``rx_bad_lines``, and
+    reading goes on: python-can's slcan (seen in 4.6.1) raises IndexError out of
+    ``recv`` for a short line (``t12``), ValueError for bad hex, and after a non-UTF-8
+    byte keeps the undecodable line in its buffer, so that every later read fails on it
+    (docs/upstream/python-can-slcan.md). A frame whose data is shorter than its DLC is
+    a bad line too.
     """
 
     def __init__(self, bus, recorder=None, reads_per_poll=2):
@@ -24,6 +34,7 @@ class CanBusPort:
         self.recorder = recorder
         self.reads_per_poll = reads_per_poll
         self.rx_skipped = 0
+        self.rx_bad_lines = 0
         self.last_error = None  # the exception behind the last negative status
 
     def send(self, can_id, data, n):
@@ -57,17 +68,30 @@ class CanBusPort:
         while empty < self.reads_per_poll and skipped < 64:
             try:
                 m = self.bus.recv(timeout=0)
-            except (can.CanError, OSError, ValueError) as exc:
+            except Exception as exc:  # never into the loop (a stop is a BaseException)
                 self.last_error = exc
-                return False
+                if not self._drop_bad_line(exc):
+                    return False
+                skipped += 1
+                continue
             if m is None:
                 empty += 1
+                pending = getattr(self.bus, "_buffer", None)
+                if isinstance(pending, bytearray) and len(pending) > _LONGEST_LINE:
+                    # bytes without a line end: no slcan line is this long (``D``, 8 id
+                    # digits, the DLC, 64 data bytes in hex); drop them, or they grow forever
+                    pending.clear()
+                    self.rx_bad_lines += 1
                 continue
             if m.is_error_frame or m.is_remote_frame or m.is_extended_id or m.is_fd:
                 self.rx_skipped += 1
                 skipped += 1
                 continue
             n = len(m.data)
+            if n != m.dlc or n > 8:  # a truncated line parsed into a short frame
+                self.rx_bad_lines += 1
+                skipped += 1
+                continue
             msg[0] = m.arbitration_id
             msg[1] = n
             buf = msg[2]
@@ -79,6 +103,22 @@ class CanBusPort:
                 self.recorder(m)
             return True
         return False
+
+    def _drop_bad_line(self, exc):
+        """True when ``exc`` is a line the interface failed to parse (then dropped and
+        counted); False when it is the link itself (port gone, bus off)."""
+        cause = exc.__cause__ if isinstance(exc, can.CanError) else exc
+        if isinstance(cause, UnicodeDecodeError):
+            # python-can's slcan leaves the undecodable line in its line buffer and fails
+            # on it at every later read: drop that one line (what follows is still
+            # unread in the serial port)
+            pending = getattr(self.bus, "_buffer", None)
+            if isinstance(pending, bytearray):
+                pending.clear()
+        elif not isinstance(cause, (IndexError, ValueError, KeyError)):
+            return False
+        self.rx_bad_lines += 1
+        return True
 
     def close(self):
         """Shut the bus down and stop the recorder (flushes a log file)."""
