@@ -21,10 +21,17 @@ from hil.lockstep import PlantShaft, controller_config
 from host.recording import RunRecorder, new_run_folder, write_json_atomic
 from hil.scenario import make_shape
 from hil.summary import hop_count, summarize
+from host.lab import HARNESS_PID_ENV
+from host.realtime import drop_realtime, request_realtime
 from sim_plant.slcan_adapter import SlcanAdapter
 from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator, ServoParams
 from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
 from sim_plant.physics import Plant, RobotParams
+
+
+# SCHED_FIFO priority of the plant loop and of the controller (host/lab_config.py's
+# default): both below the kernel's interrupt threads
+DEFAULT_RT_PRIORITY = 40
 
 
 def _toml_value(v):
@@ -75,8 +82,14 @@ def _controller_started(events_path):
 
 
 def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True, step_s=1e-3,
-                     kill_controller_at_s=None, after_kill_s=0.5, kill_signal=signal.SIGKILL):
+                     kill_controller_at_s=None, after_kill_s=0.5, kill_signal=signal.SIGKILL,
+                     repeat_signal=0, repeat_every_s=0.0003, rt_priority=DEFAULT_RT_PRIORITY):
     """Run ``sc`` in real time; returns (folder, summary).
+
+    ``rt_priority``: SCHED_FIFO priority asked for this process (the plant loop, the
+    brake emulator's thread) and the controller's (0: neither asks); what each got is in
+    timing.json under ``realtime``. ``repeat_signal``: after the kill signal, send it
+    that many times more, ``repeat_every_s`` apart (a second Ctrl-C during shutdown).
 
     ``kill_controller_at_s``: send ``kill_signal`` to the controller process that long
     into its run (after its pre-flight, from the ``start`` line of its events: how long
@@ -89,6 +102,8 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
     folder = folder or new_run_folder(out_root, sc.label() + "_rt")
     os.makedirs(folder, exist_ok=True)
     ctl_folder = os.path.join(folder, "controller")
+    # before the brake emulator's thread starts: threads inherit the policy
+    harness_rt = request_realtime(rt_priority) if rt_priority else {"policy": "SCHED_OTHER", "priority": 0}
     rng = random.Random(sc.seed)
     params = RobotParams()
     plant = Plant(params=params, shape=make_shape(sc.shape), dt_s=sc.plant_dt_s)
@@ -110,14 +125,16 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
                   "encoder_pulses": drive_emu.cfg.encoder_lines},
         "control": kw,
         # this shared machine is no real-time host: a 20 ms stall is an overrun here
-        "run": {"duration_s": sc.duration_s, "display_hz": 0.0, "overrun_ms": 20.0},
+        "run": {"duration_s": sc.duration_s, "display_hz": 0.0, "overrun_ms": 20.0, "rt_priority": rt_priority},
     })
     rec = RunRecorder(folder)
     cmd = [sys.executable, "-m", "robbit.cli", "run", "--config", lab_path, "--yes", "--folder", ctl_folder,
            "--no-display"]
     log = open(os.path.join(folder, "controller.log"), "w")
     t0 = time.monotonic()
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    # the controller ends with this process (host/lab.py: parent-death signal, pid watch)
+    env = dict(os.environ, **{HARNESS_PID_ENV: str(os.getpid())})
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
     samples_t, samples_x = [], []
     every = 1.0 / sc.plant_rate_hz
     next_rec = 0.0
@@ -139,6 +156,9 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
                 if run_started_at is not None and elapsed >= run_started_at + kill_controller_at_s:
                     proc.send_signal(kill_signal)
                     killed_at = time.monotonic() - t0
+                    for _ in range(repeat_signal):  # more of the same, during the controller's shutdown
+                        time.sleep(repeat_every_s)
+                        proc.send_signal(kill_signal)
                     kill_report = {"signal": signal.Signals(kill_signal).name, "killed_at_s": round(killed_at, 4),
                                    "run_started_at_s": round(run_started_at, 4),
                                    "drive_safe_after_ms": None,
@@ -185,6 +205,8 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
         rec.close()
         adapter.close()
         brake.close()
+        if rt_priority:
+            drop_realtime()
     if kill_controller_at_s is not None and killed_at is None:
         raise RuntimeError("the controller process ended (exit %s) before it had run %.2f s: nothing was killed; "
                            "see %s" % (proc.returncode, kill_controller_at_s, os.path.join(folder, "controller.log")))
@@ -222,6 +244,7 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
         "median": round(delays_ms[len(delays_ms) // 2], 2) if delays_ms else None,
         "max": round(delays_ms[-1], 2) if delays_ms else None,
     }
+    timing["realtime"] = {"harness": harness_rt, "controller": ctl_timing.get("realtime")}
     timing["realtime_factor"] = 1.0
     timing["wall_s"] = round(time.monotonic() - t0, 3)
     write_json_atomic(os.path.join(folder, "summary.json"), summary)

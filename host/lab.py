@@ -28,7 +28,15 @@ from firmware.ticks import ticks_diff
 from host.recording import RunRecorder, write_json_atomic
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort, SerialBytePort
-from host.realtime import run_realtime
+from host.realtime import (StopRequested, StopSignals, drop_realtime, end_with_parent, parent_gone,
+                           request_realtime, run_realtime, safe_uninterruptibly)
+
+# set by a harness that starts this controller (hil/realtime.py): its pid, so that the
+# controller ends when the harness dies (parent-death signal plus a pid check)
+HARNESS_PID_ENV = "ROBBIT_HARNESS_PID"
+# consecutive CAN link failures (port gone, adapter unplugged, pty closed) that end a
+# run: the drive's own heartbeat consumer has made it safe long before
+LINK_GONE_ERRORS = 100
 
 
 class PreflightError(RuntimeError):
@@ -277,42 +285,74 @@ class LabSession:
 
         # no gc.collect() here: a collection pause without servicing the link would
         # trip the drive-silence watch; the collector is simply off during the run
-        # the first tick must see a fresh sample: service the link until one arrives
-        fresh = self._wait(lambda: self.meas.valid and ticks_diff(self.clock.ticks_us(), self.meas.stamp_us) < 2000,
-                           0.2, drive=True)
-        if not fresh:
-            self.rec.event(0.0, "no_fresh_sample")
-        t0 = self.clock.ticks_us()
-        t0_monotonic_s = time.monotonic()
-        # with the speed hold, the pin probe first (armed: it turns the flywheel slowly
-        # onto a pin), then the hops: started between ticks once the probe is back in IDLE
-        probing = [self.controller.find_pins()]
-        if probing[0]:
-            self.rec.event(0.0, "pin_probe")
-        else:
-            self.controller.start()
-            self.rec.event(0.0, "start", state=state_name(self.controller.state))
-        user_tick = tick
+        with StopSignals() as signals:
+            harness = _harness_pid()
+            if harness is not None and not end_with_parent(harness):
+                self.rec.event(0.0, "stop", reason="harness %d gone before the run" % harness)
+                safe_uninterruptibly(signals, self.safe)
+                raise RuntimeError("the harness (pid %d) that started this run is gone" % harness)
+            rt = request_realtime(self.lab.run["rt_priority"], self.lab.run["lock_memory"])
+            self.rec.event(0.0, "realtime", **rt)
+            stats = None
+            t0 = self.clock.ticks_us()
+            try:
+                # the first tick must see a fresh sample: service the link until one arrives
+                fresh = self._wait(lambda: self.meas.valid
+                                   and ticks_diff(self.clock.ticks_us(), self.meas.stamp_us) < 2000, 0.2, drive=True)
+                if not fresh:
+                    self.rec.event(0.0, "no_fresh_sample")
+                t0 = self.clock.ticks_us()
+                t0_monotonic_s = time.monotonic()
+                # with the speed hold, the pin probe first (armed: it turns the flywheel slowly
+                # onto a pin), then the hops: started between ticks once the probe is back in IDLE
+                probing = [self.controller.find_pins()]
+                if probing[0]:
+                    self.rec.event(0.0, "pin_probe")
+                else:
+                    self.controller.start()
+                    self.rec.event(0.0, "start", state=state_name(self.controller.state))
+                user_tick = tick
 
-        def tick(rec):
-            user_tick(rec)
-            if probing[0] and self.controller.state == IDLE:
-                probing[0] = False
-                t_s = ticks_diff(rec.t_us, t0) * 1e-6
-                hold = self.controller.hold
-                self.controller.start()
-                self.rec.event(t_s, "start", state=state_name(self.controller.state),
-                               pins_known=bool(hold.pin_known), servo_travel_ms=hold.travel_us * 1e-3)
-        try:
-            stats = run_realtime(self.loop, self.lab.control.tick_period_us, duration_s, on_tick=tick)
-        finally:
-            self.safe()
-        timing = stats.summary()
-        timing["t0_monotonic_s"] = t0_monotonic_s
-        timing["faults"] = faults
-        timing["hops"] = self.controller.hops
-        write_json_atomic(os.path.join(self.folder, "timing.json"), timing)
+                def probe_tick(rec):
+                    user_tick(rec)
+                    if probing[0] and self.controller.state == IDLE:
+                        probing[0] = False
+                        t_s = ticks_diff(rec.t_us, t0) * 1e-6
+                        hold = self.controller.hold
+                        self.controller.start()
+                        self.rec.event(t_s, "start", state=state_name(self.controller.state),
+                                       pins_known=bool(hold.pin_known), servo_travel_ms=hold.travel_us * 1e-3)
+
+                stats = run_realtime(self.loop, self.lab.control.tick_period_us, duration_s, on_tick=probe_tick,
+                                     signals=signals, watch=lambda: self._watch(harness))
+            except StopRequested as stop:  # arrived before the runner's own guard was up
+                t0_monotonic_s = time.monotonic()
+                reason = str(stop)
+            finally:
+                safe_uninterruptibly(signals, self.safe)
+                drop_realtime()
+            if stats is not None:
+                reason = stats.stop_reason
+            t_end = ticks_diff(self.clock.ticks_us(), t0) * 1e-6
+            self.rec.event(t_end, "stop", reason=reason or "duration", signals=list(signals.received))
+            timing = stats.summary() if stats is not None else {"ticks": 0}
+            timing["t0_monotonic_s"] = t0_monotonic_s
+            timing["faults"] = faults
+            timing["hops"] = self.controller.hops
+            timing["stop_reason"] = reason or "duration"
+            timing["realtime"] = rt
+            write_json_atomic(os.path.join(self.folder, "timing.json"), timing)
+            self.rec.flush()
         return timing
+
+    def _watch(self, harness):
+        """Reason to end the run now, or None (see run_realtime's ``watch``)."""
+        if harness is not None and parent_gone(harness):
+            return "harness %d gone" % harness
+        port = self.drive.port
+        if getattr(port, "link_errors_in_row", 0) >= LINK_GONE_ERRORS:
+            return "CAN link gone: %s" % (port.last_error,)
+        return None
 
     def safe(self):
         """Torque zero, drive disabled, brake released; never raises."""
@@ -335,6 +375,12 @@ class LabSession:
                     pass
         if self.bus is not None:
             self.bus.shutdown()
+
+
+def _harness_pid():
+    """The pid of the harness that started this controller (see HARNESS_PID_ENV), or None."""
+    text = os.environ.get(HARNESS_PID_ENV, "")
+    return int(text) if text.isdigit() else None
 
 
 class _KeepAlive:

@@ -77,6 +77,10 @@ SCHEMA = {
         "record": ("str", "", None, None, "runs"),
         "display_hz": ("float", "Hz", 0.0, 50.0, 5.0),
         "overrun_ms": ("float", "ms", 1.0, 1000.0, 5.0),
+        # SCHED_FIFO priority of the control loop (0: do not ask); below the kernel's
+        # interrupt threads (50 on PREEMPT_RT), which carry the USB adapters' traffic
+        "rt_priority": ("int", "", 0, 99, 40),
+        "lock_memory": ("bool", "", None, None, True),
     },
 }
 

@@ -3,10 +3,11 @@
 Ticks are paced on the monotonic clock (sleep to just before the deadline, then spin);
 Ctrl-C, SIGTERM, an exception anywhere or the end of the run all end in
 ``loop.safe()`` -- torque zero, drive disabled, brake released -- before the runner
-returns or re-raises.
+returns or re-raises; a second signal during that safe path is only noted.
 """
 
 import gc
+import os
 import signal
 import time
 
@@ -42,28 +43,82 @@ class PeriodStats:
                 "period_error_max_us": e[-1]}
 
 
-def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=100):
+class StopSignals:
+    """SIGINT and SIGTERM for one run (a context manager; main thread only).
+
+    While ``armed`` the first of them raises StopRequested where the run is; every
+    later one, and every one after ``disarm()`` (the safe path), is only noted in
+    ``received``: a second Ctrl-C must never interrupt the safe state half-way. On exit
+    the previous handlers are back. Off the main thread it installs nothing (the caller
+    handles signals there)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.received = []  # signal names, in order of arrival
+        self.armed = False
+        self.previous = {}
+
+    def _handler(self, signum, frame):
+        self.received.append(signal.Signals(signum).name)
+        if self.armed:
+            self.armed = False  # before the raise: nothing after this one raises
+            raise StopRequested(signal.Signals(signum).name)
+
+    def disarm(self):
+        self.armed = False
+
+    def __enter__(self):
+        for sig in self.SIGNALS:
+            try:
+                self.previous[sig] = signal.signal(sig, self._handler)
+            except ValueError:  # not the main thread
+                pass
+        self.armed = bool(self.previous)
+        return self
+
+    def __exit__(self, *exc):
+        self.armed = False
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+        self.previous = {}
+        return False
+
+
+def safe_uninterruptibly(signals, safe):
+    """Disarm ``signals`` and call ``safe()``; a stop that slipped in before the disarm
+    (it raised StopRequested here) only makes it start again -- ``safe`` is idempotent."""
+    while True:
+        try:
+            signals.disarm()
+            return safe()
+        except StopRequested:
+            continue
+
+
+def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=100, signals=None, watch=None,
+                 watch_every=50):
     """Tick ``loop`` every ``period_us`` until ``duration_s`` passes or a stop arrives.
 
-    ``on_tick(record)`` runs after each tick (display, recording). Returns PeriodStats.
-    The loop is made safe on every way out. The cyclic collector is off during the run.
+    ``on_tick(record)`` runs after each tick (display, recording). ``watch()`` runs
+    every ``watch_every`` ticks and returns None, or the reason to end the run now (the
+    harness that started us died, the link is gone). ``signals``: a StopSignals the
+    caller entered (to keep the safe path it runs afterwards uninterruptible too);
+    without one the run uses its own. Returns PeriodStats, with ``stop_reason`` set
+    (None: the duration passed). The loop is made safe on every way out, and a
+    second stop signal cannot interrupt that. The cyclic collector is off during the run.
     """
+    if signals is None:
+        with StopSignals() as own:
+            return run_realtime(loop, period_us, duration_s, on_tick, spin_us, own, watch, watch_every)
     stats = PeriodStats()
-    previous = {}
-
-    def _stop(signum, frame):
-        raise StopRequested(signal.Signals(signum).name)
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            previous[sig] = signal.signal(sig, _stop)
-        except ValueError:  # not the main thread: the caller handles signals
-            pass
+    stats.stop_reason = None
     period_ns = period_us * 1000
     start = time.monotonic_ns()
     deadline = start
     end = None if duration_s is None else start + int(duration_s * 1e9)
     last = None
+    n = 0
     # cyclic GC pauses of several ms would show as overruns; reference counting frees
     # what the tick makes, so the collector can wait until the run ends
     gc_was_enabled = gc.isenabled()
@@ -85,14 +140,105 @@ def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=100):
             rec = loop.tick()
             if on_tick is not None:
                 on_tick(rec)
+            n += 1
+            if watch is not None and n % watch_every == 0:
+                reason = watch()
+                if reason:
+                    stats.stop_reason = reason
+                    break
             if time.monotonic_ns() - deadline > 10 * period_ns:
                 deadline = time.monotonic_ns()  # hopelessly late: re-anchor, the loop saw the overrun
-    except (StopRequested, KeyboardInterrupt):
-        pass
+    except (StopRequested, KeyboardInterrupt) as stop:
+        stats.stop_reason = str(stop) or type(stop).__name__
     finally:
-        loop.safe()
+        safe_uninterruptibly(signals, loop.safe)
         if gc_was_enabled:
             gc.enable()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     return stats
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def end_with_parent(parent_pid, sig=signal.SIGTERM):
+    """Have the kernel send ``sig`` to this process when ``parent_pid`` (our parent,
+    e.g. the HIL harness) dies (Linux prctl PR_SET_PDEATHSIG), so that a SIGKILLed
+    harness does not leave its controller running against a dead link. Returns False
+    when ``parent_pid`` is no longer our parent (it died before the call and we were
+    re-parented: the caller must stop at once). Where prctl is missing (not Linux) only
+    the pid check is left: the run polls ``parent_gone``."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    return not parent_gone(parent_pid)
+
+
+def parent_gone(parent_pid):
+    """True when our parent is no longer ``parent_pid`` (it died and we were re-parented)."""
+    return os.getppid() != parent_pid
+
+
+MCL_CURRENT, MCL_FUTURE = 1, 2
+GRANT_HINT = ("real-time scheduling was refused: allow it for the lab user with an rtprio limit "
+              "(/etc/security/limits.d/robbit.conf: '@robbit - rtprio 95' and '@robbit - memlock unlimited', "
+              "then log in again), or run as root / with CAP_SYS_NICE and CAP_IPC_LOCK "
+              "(setcap cap_sys_nice,cap_ipc_lock+ep on the interpreter); a PREEMPT_RT kernel "
+              "(uname -v shows PREEMPT_RT) bounds the latency further")
+
+
+def request_realtime(priority, lock_memory=True):
+    """Ask for SCHED_FIFO at ``priority`` (1-99; 0: do not ask) for the calling thread
+    (and the threads it starts later) and, with ``lock_memory``, mlockall so that no page
+    of the run is paged out under memory pressure. Never raises: returns what was
+    granted, for timing.json -- ``{"policy", "priority", "memory_locked", "errors",
+    "how_to_grant"}`` (the last only when something was refused)."""
+    got = {"requested_priority": priority, "policy": "SCHED_OTHER", "priority": 0, "memory_locked": False,
+           "errors": []}
+    if priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError, ValueError) as e:
+            got["errors"].append("SCHED_FIFO %d: %s" % (priority, e))
+    if lock_memory:
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+                got["errors"].append("mlockall: %s" % os.strerror(ctypes.get_errno()))
+            else:
+                got["memory_locked"] = True
+        except (OSError, AttributeError) as e:
+            got["errors"].append("mlockall: %s" % e)
+    try:
+        policy = os.sched_getscheduler(0)
+        got["policy"] = {getattr(os, "SCHED_FIFO", -1): "SCHED_FIFO", getattr(os, "SCHED_RR", -2): "SCHED_RR"}.get(
+            policy, "SCHED_OTHER")
+        got["priority"] = os.sched_getparam(0).sched_priority
+    except (OSError, AttributeError):
+        pass
+    try:
+        got["preempt_rt"] = "PREEMPT_RT" in os.uname().version or os.path.exists("/sys/kernel/realtime")
+    except OSError:
+        got["preempt_rt"] = False
+    if got["errors"]:
+        got["how_to_grant"] = GRANT_HINT
+    return got
+
+
+def drop_realtime():
+    """Back to SCHED_OTHER and unlocked memory (after the run; never raises)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).munlockall()
+    except (OSError, AttributeError):
+        pass

@@ -6,33 +6,52 @@ the controller, so the drive must end the torque by itself when the controller's
 heartbeat stops (its heartbeat consumer, 50 ms here). Either way the recording
 written so far stays readable.
 
+A second and third signal during the shutdown only get noted (the safe path is
+uninterruptible, the handlers are restored, events.jsonl has its stop line), and a
+controller whose harness is SIGKILLed ends by itself (parent-death signal).
+
 Real time on a shared 2-core machine: a run in which the controller had already
 faulted before the signal (a scheduling stall) proves nothing about the signal path,
-so such a run is retried; after three, the test says so and skips.
+so such a run is tried once more; a second one fails the test (the runtime asks for
+SCHED_FIFO: a loaded host is no excuse). ``tests/load.py`` makes the load to try it.
 """
 
 import csv
 import json
 import os
 import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
 from hil.realtime import run_realtime_hil
 from hil.scenario import Scenario
+from host.realtime import run_realtime
 
 TWO_PERIODS_MS = 2.0
 LINK_LATENCY_MS = 3.0  # slcan on a pty, the plant loop's 1 ms step, process wake-up
 HEARTBEAT_BOUND_MS = 50 + 2 * 10 + 5  # consumer timeout + two producer periods + the step
 
 
-def _stopped_run(tmp_path, sig):
-    for attempt in range(3):
+def _stopped_run(tmp_path, sig, repeat_signal=0):
+    for attempt in range(2):
         folder, report = run_realtime_hil(Scenario(duration_s=3.0, seed=attempt), out_root=str(tmp_path),
-                                          plots=False, kill_controller_at_s=1.0, kill_signal=sig)
+                                          plots=False, kill_controller_at_s=1.0, kill_signal=sig,
+                                          repeat_signal=repeat_signal)
         if report["drive_enabled_at_kill"]:
             return folder, report
-    pytest.skip("controller faulted before the signal in 3 real-time attempts: machine too loaded (%r)" % report)
+    pytest.fail("controller faulted before the signal in 2 real-time attempts (%r); its events: %s"
+                % (report, _events(folder)))
+
+
+def _events(folder):
+    path = os.path.join(folder, "controller", "events.jsonl")
+    if not os.path.exists(path):
+        return []
+    with open(path, encoding="utf-8") as f:
+        return [json.loads(line) for line in f if line.strip()]
 
 
 def _ticks_readable(folder):
@@ -45,16 +64,125 @@ def _ticks_readable(folder):
     return complete
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_stop_signal_makes_the_drive_safe_within_two_periods(tmp_path, sig):
-    folder, report = _stopped_run(tmp_path, sig)
+@pytest.mark.parametrize("sig,repeat", [(signal.SIGTERM, 0), (signal.SIGINT, 0), (signal.SIGTERM, 3),
+                                        (signal.SIGINT, 3)])
+def test_stop_signal_makes_the_drive_safe_within_two_periods(tmp_path, sig, repeat):
+    folder, report = _stopped_run(tmp_path, sig, repeat_signal=repeat)
     assert report["drive_safe_after_ms"] is not None
     assert report["drive_safe_after_ms"] <= TWO_PERIODS_MS + LINK_LATENCY_MS, report
     assert report["brake_commanded_released"]
     assert report["controller_exit"] == 0
     _ticks_readable(folder)
     with open(os.path.join(folder, "controller", "timing.json")) as f:
-        assert json.load(f)["ticks"] > 500  # the recording was flushed and closed
+        timing = json.load(f)
+    assert timing["ticks"] > 500  # the recording was flushed and closed
+    assert timing["stop_reason"] == sig.name
+    stops = [e for e in _events(folder) if e["kind"] == "stop"]
+    assert len(stops) == 1 and stops[0]["reason"] == sig.name, _events(folder)
+    assert stops[0]["signals"][0] == sig.name
+    with open(os.path.join(folder, "controller.log"), encoding="utf-8") as f:
+        assert "Traceback" not in f.read()
+
+
+class _SeamLoop:
+    """A control loop (this test's seam) whose tick sends the process a stop signal and
+    whose safe path is hit by two more, the way an impatient operator presses Ctrl-C."""
+
+    def __init__(self, first_at=5):
+        self.ticks = 0
+        self.first_at = first_at
+        self.safe_started = 0
+        self.safe_completed = 0
+
+    def begin(self):
+        pass
+
+    def tick(self):
+        self.ticks += 1
+        if self.ticks == self.first_at:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return None
+
+    def safe(self):
+        self.safe_started += 1
+        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.01)  # the signals are handled here, in the middle of the safe path
+        self.safe_completed += 1
+
+
+def test_signals_during_the_safe_path_do_not_interrupt_it_and_handlers_come_back():
+    marker = []
+
+    def previous(signum, frame):  # what the caller had installed
+        marker.append(signum)
+
+    old_term = signal.signal(signal.SIGTERM, previous)
+    old_int = signal.signal(signal.SIGINT, previous)
+    try:
+        loop = _SeamLoop()
+        stats = run_realtime(loop, 1000, duration_s=1.0)  # before the fix: StopRequested out of safe()
+        assert stats.stop_reason == "SIGTERM"
+        assert loop.ticks == 5 and loop.safe_started == loop.safe_completed == 1
+        assert signal.getsignal(signal.SIGTERM) is previous and signal.getsignal(signal.SIGINT) is previous
+        assert marker == []  # the late signals went to the run's guard, not to the caller
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
+
+
+HARNESS = """
+import sys
+from hil.realtime import run_realtime_hil
+from hil.scenario import Scenario
+run_realtime_hil(Scenario(duration_s=20.0), folder=sys.argv[1], plots=False, progress=False)
+"""
+
+
+def _children(pid):
+    out = []
+    for tid in os.listdir("/proc/%d/task" % pid):
+        with open("/proc/%d/task/%s/children" % (pid, tid)) as f:
+            out += [int(x) for x in f.read().split()]
+    return out
+
+
+def _alive(pid):
+    try:
+        with open("/proc/%d/stat" % pid) as f:
+            return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except FileNotFoundError:
+        return False
+
+
+def test_controller_ends_when_its_harness_is_killed(tmp_path):
+    folder = str(tmp_path / "run")
+    harness = subprocess.Popen([sys.executable, "-c", HARNESS, folder])
+    try:
+        events = os.path.join(folder, "controller", "events.jsonl")
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not any(e["kind"] == "start" for e in _events(folder)):
+            assert harness.poll() is None, "the harness ended before the controller started"
+            time.sleep(0.05)
+        assert os.path.exists(events)
+        controllers = _children(harness.pid)
+        assert len(controllers) == 1
+        time.sleep(0.5)
+        harness.kill()
+        harness.wait()
+        ctl = controllers[0]
+        gone_by = time.monotonic() + 5.0  # before the fix: the 20 s run went on
+        while _alive(ctl) and time.monotonic() < gone_by:
+            time.sleep(0.01)
+        assert not _alive(ctl), "controller %d still running after its harness died" % ctl
+    finally:
+        if harness.poll() is None:
+            harness.kill()
+            harness.wait()
+    stops = [e for e in _events(folder) if e["kind"] == "stop"]
+    assert len(stops) == 1, _events(folder)
+    # the parent-death signal, or the watch when the signal raced the start
+    assert stops[0]["reason"] in ("SIGTERM",) or "harness" in stops[0]["reason"], stops
 
 
 def test_killed_controller_leaves_the_drive_to_its_heartbeat_consumer(tmp_path):

@@ -35,6 +35,7 @@ class CanBusPort:
         self.reads_per_poll = reads_per_poll
         self.rx_skipped = 0
         self.rx_bad_lines = 0
+        self.link_errors_in_row = 0  # link failures since the last successful call
         self.last_error = None  # the exception behind the last negative status
 
     def send(self, can_id, data, n):
@@ -52,10 +53,15 @@ class CanBusPort:
             # a full transmit buffer is transient; anything else means the link is gone
             text = ("%s %s" % (exc, exc.__cause__)).lower()
             transient = ("buffer" in text or "full" in text or "timeout" in text or "timed out" in text)
-            return ERR_FULL if transient else ERR_LINK
+            if transient:
+                return ERR_FULL
+            self.link_errors_in_row += 1
+            return ERR_LINK
         except (can.CanError, OSError, ValueError) as exc:
             self.last_error = exc
+            self.link_errors_in_row += 1
             return ERR_LINK
+        self.link_errors_in_row = 0
         if self.recorder is not None:
             msg.timestamp = _now()
             msg.is_rx = False
@@ -71,9 +77,11 @@ class CanBusPort:
             except Exception as exc:  # never into the loop (a stop is a BaseException)
                 self.last_error = exc
                 if not self._drop_bad_line(exc):
+                    self.link_errors_in_row += 1
                     return False
                 skipped += 1
                 continue
+            self.link_errors_in_row = 0
             if m is None:
                 empty += 1
                 pending = getattr(self.bus, "_buffer", None)
