@@ -42,7 +42,7 @@ FIELDS = (
     ("stall_check_ms", "ms", "f", 0.0, 5000.0, 300.0, "time into CHARGE by which the speed must rise (0: off)"),
     ("speed_jump_rpm", "rpm", "i", 1, 10000, 1500, "rise of |speed| between two ticks that is not physical"),
     ("current_margin_mA", "mA", "i", 0, 30000, 400, "measured current beyond the commanded that is a fault (0: off)"),
-    ("current_fault_ticks", "ticks", "i", 1, 1000, 10, "consecutive ticks beyond the margin before the fault"),
+    ("current_fault_ticks", "ticks", "i", 1, 1000, 10, "consecutive drive samples beyond the margin before the fault"),
     # speed hold (firmware/speed_hold.py): from the brake command to the engagement
     ("speed_hold", "", "i", 0, 1, 0, "1: hold the trigger speed by current commands until the pin meets the block"),
     ("hold_gain_mA_per_rpm", "mA/rpm", "f", 0.0, 1000.0, 60.0, "hold: proportional gain on the motor speed error"),

@@ -77,11 +77,17 @@ class HopController:
         self._stall_checked = 0
         self._prev_rpm = 0  # |speed| at the previous tick with a valid sample (jump check)
         self._prev_valid = 0
-        self._cmd_mA = 0  # largest |current| commanded over the last two ticks (current check)
-        self._cmd_prev_mA = 0
+        # current check: |command| in force, and a larger one it replaced (at tick
+        # _cmd_drop_us) whose effect a sample may still show; consecutive samples over
+        self._cmd_mA = 0
+        self._cmd_hi_mA = 0
+        self._cmd_drop_us = 0
+        self._cur_stamp_us = 0
+        self._cur_seen = 0
         self._over_ticks = 0
         self.hold = SpeedHold(config) if config.speed_hold else None
         self.probing = 0  # 1 while the pin probe runs (find_pins)
+        self._response_us = 2 * config.tick_period_us
 
     # --- operator events (between ticks) -----------------------------------------
     def start(self):
@@ -246,8 +252,13 @@ class HopController:
             out.motor_torque_uNm = 0
             out.current_mA = 0
             out.brake = 0
-        self._cmd_prev_mA = self._cmd_mA
-        self._cmd_mA = out.current_mA if out.current_mA >= 0 else -out.current_mA
+        new = out.current_mA if out.current_mA >= 0 else -out.current_mA
+        if new < self._cmd_mA:
+            # a drop: samples taken before the drive saw it still show the old current
+            if self._cmd_mA > self._cmd_hi_mA or ticks_diff(now_us, self._cmd_drop_us) > self._response_us:
+                self._cmd_hi_mA = self._cmd_mA
+            self._cmd_drop_us = now_us
+        self._cmd_mA = new
         return out
 
     # --- helpers (allocation-free) ---------------------------------------------------
@@ -276,11 +287,19 @@ class HopController:
         # a brake engagement collapses the speed at once; only a rise can be a jump
         if active and prev_valid and mag - prev > cfg.speed_jump_rpm:
             return FAULT_SENSOR
-        if cfg.current_margin_mA > 0:
+        if cfg.current_margin_mA > 0 and (meas.stamp_us != self._cur_stamp_us or not self._cur_seen):
             # the drive's current follows the command within a tick or two; more, for
-            # several ticks, is a drive that no longer obeys (runaway, lost setpoints)
+            # several samples, is a drive that no longer obeys (runaway, lost setpoints).
+            # Each sample is judged once, against the command of its own time: a host
+            # that stalls re-reads one old sample on several ticks, and ticks that catch
+            # up after a stall are closer than a period (issue 16: counting ticks made
+            # the charge current of one old sample a false "current beyond command")
+            self._cur_stamp_us = meas.stamp_us
+            self._cur_seen = 1
             cur = meas.current_mA if meas.current_mA >= 0 else -meas.current_mA
-            allowed = self._cmd_mA if self._cmd_mA > self._cmd_prev_mA else self._cmd_prev_mA
+            allowed = self._cmd_mA
+            if self._cmd_hi_mA > allowed and ticks_diff(meas.stamp_us, self._cmd_drop_us) <= self._response_us:
+                allowed = self._cmd_hi_mA
             if cur > allowed + cfg.current_margin_mA:
                 self._over_ticks += 1
                 if self._over_ticks >= cfg.current_fault_ticks:

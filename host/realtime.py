@@ -43,6 +43,11 @@ class PeriodStats:
                 "period_error_max_us": e[-1]}
 
 
+# the runner sleeps until this long before each deadline and spins the rest: waking
+# from a sleep costs up to a few hundred microseconds on a virtual machine's idle vCPU
+DEFAULT_SPIN_US = 100
+
+
 class StopSignals:
     """SIGINT and SIGTERM for one run (a context manager; main thread only).
 
@@ -96,7 +101,7 @@ def safe_uninterruptibly(signals, safe):
             continue
 
 
-def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=100, signals=None, watch=None,
+def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=None, signals=None, watch=None,
                  watch_every=50):
     """Tick ``loop`` every ``period_us`` until ``duration_s`` passes or a stop arrives.
 
@@ -111,6 +116,8 @@ def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=100, si
     if signals is None:
         with StopSignals() as own:
             return run_realtime(loop, period_us, duration_s, on_tick, spin_us, own, watch, watch_every)
+    if spin_us is None:
+        spin_us = DEFAULT_SPIN_US
     stats = PeriodStats()
     stats.stop_reason = None
     period_ns = period_us * 1000

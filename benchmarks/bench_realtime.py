@@ -1,0 +1,100 @@
+"""Control-period error of the real-time runner (host/realtime.py) at 1 kHz: p50, p99
+and max of |period - 1 ms|, with and without a competing load (``tests/load.py``: two
+memory-hungry busy processes per core), as SCHED_OTHER and as SCHED_FIFO with locked
+memory (``request_realtime``; refused without the rights: the row says so).
+
+Each case runs in its own process (the scheduling policy is per thread) and ticks a
+loop that does the work of a controller tick (~50 us of Python); the cases are
+interleaved over ``--repeat`` rounds, so that the machine's other load falls on all.
+
+    .venv/bin/python benchmarks/bench_realtime.py [--seconds 5] [--repeat 3] [--priority 40]
+
+Target (issue 16): p99 <= 200 us with the load, where real-time scheduling is granted.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+CHILD = r"""
+import json, sys, time
+from host.realtime import request_realtime, run_realtime, drop_realtime
+
+class WorkLoop:
+    # about the controller tick's share of a period: decode, step, encode
+    def begin(self): pass
+    def tick(self):
+        x = 0
+        for i in range(400):
+            x += i * i
+        return x
+    def safe(self): pass
+
+prio, seconds, spin = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+got = request_realtime(prio) if prio else {"policy": "SCHED_OTHER", "priority": 0, "memory_locked": False, "errors": []}
+s = run_realtime(WorkLoop(), 1000, duration_s=seconds, spin_us=spin).summary()
+s["realtime"] = got
+print(json.dumps(s))
+"""
+
+
+def _case(prio, seconds, spin):
+    out = subprocess.run([sys.executable, "-c", CHILD, str(prio), str(seconds), str(spin)], cwd=ROOT,
+                         capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None):
+    from host.realtime import DEFAULT_SPIN_US
+    from tests.load import busy_load
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=5.0, help="run length per case [s]")
+    ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds")
+    ap.add_argument("--priority", type=int, default=40, help="SCHED_FIFO priority of the RT cases")
+    ap.add_argument("--spin-us", type=int, default=DEFAULT_SPIN_US, help="spin before each deadline [us]")
+    ap.add_argument("--per-core", type=int, default=2, help="busy processes per CPU in the loaded cases")
+    ap.add_argument("--json", default=None, help="write the results here too")
+    a = ap.parse_args(argv)
+    cases = [("SCHED_OTHER", 0, False), ("SCHED_OTHER", 0, True), ("SCHED_FIFO", a.priority, False),
+             ("SCHED_FIFO", a.priority, True)]
+    runs = {c: [] for c in cases}
+    for _ in range(a.repeat):
+        for c in cases:
+            name, prio, loaded = c
+            if loaded:
+                with busy_load(per_core=a.per_core):
+                    runs[c].append(_case(prio, a.seconds, a.spin_us))
+            else:
+                runs[c].append(_case(prio, a.seconds, a.spin_us))
+    rows = []
+    print("%-12s %-7s %7s %9s %9s %9s  %s" % ("policy", "load", "ticks", "p50 us", "p99 us", "max us", "granted"))
+    for c in cases:
+        name, prio, loaded = c
+        rs = runs[c]
+        p99s = sorted(r["period_error_p99_us"] for r in rs)
+        row = {"policy": name, "priority": prio, "load_per_core": a.per_core if loaded else 0,
+               "ticks": sum(r["ticks"] for r in rs),
+               "p50_us": sorted(r["period_error_p50_us"] for r in rs)[len(rs) // 2],
+               "p99_us_median": p99s[len(p99s) // 2], "p99_us_worst": p99s[-1],
+               "max_us": max(r["period_error_max_us"] for r in rs),
+               "granted": rs[0]["realtime"]}
+        rows.append(row)
+        g = row["granted"]
+        print("%-12s %-7s %7d %9.1f %9.1f %9.1f  %s %s%s" % (
+            name, "%d/core" % a.per_core if loaded else "none", row["ticks"], row["p50_us"], row["p99_us_median"],
+            row["max_us"], g["policy"], g["priority"], " mlock" if g["memory_locked"] else ""))
+    print("p99 per round (loaded, FIFO): %s us" % [round(r["period_error_p99_us"], 1)
+                                                   for r in runs[cases[3]]])
+    if a.json:
+        with open(a.json, "w", encoding="utf-8") as f:
+            json.dump({"args": vars(a), "rows": rows}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
