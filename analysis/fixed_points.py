@@ -14,6 +14,7 @@ off for phi0 < 0, eq. 6; beyond about -0.9 rad the posture alone costs more
 than the energy range) and E in [0.01, 0.5] J.
 """
 import math
+import os
 import time
 
 import numpy as np
@@ -26,6 +27,7 @@ from analysis.reduced.return_map import (
 from analysis.reduced.shapes import OffsetDisc
 from analysis.reduced.simulate import interleave
 from analysis.reduced.stance import rate_for_energy
+from atomic_io import atomic_write
 
 PHI_RANGE_RAD = (-0.9, -0.05)
 ENERGY_RANGE_J = (0.01, 0.5)
@@ -303,7 +305,11 @@ def save_npz(result, path):
     """Write the grid result (plus reason legend) to an .npz file."""
     legend = np.array(["%d: %s" % (k, v) for k, v in sorted(REASONS.items())])
     data = {k: v for k, v in result.items() if k != "reason_legend"}
-    np.savez_compressed(path, reason_legend=legend, **data)
+    path = os.fspath(path)
+    if not path.endswith(".npz"):  # what np.savez_compressed does with a file name
+        path += ".npz"
+    with atomic_write(path, "wb") as f:
+        np.savez_compressed(f, reason_legend=legend, **data)
 
 
 def load_npz(path):

@@ -92,8 +92,9 @@ def main(argv=None):
     print("p99 per round (loaded, FIFO): %s us" % [round(r["period_error_p99_us"], 1)
                                                    for r in runs[cases[3]]])
     if a.json:
-        with open(a.json, "w", encoding="utf-8") as f:
-            json.dump({"args": vars(a), "rows": rows}, f, indent=1)
+        from atomic_io import write_json_atomic
+
+        write_json_atomic(a.json, {"args": vars(a), "rows": rows})
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ import os
 
 import can
 
+from atomic_io import atomic_write
 from hil.faults import FAULTS, make_fault
 from hil.lockstep import run_lockstep
 from host.recording import write_json_atomic
@@ -108,7 +109,7 @@ def markdown_table(rows):
 
 
 def write_matrix(rows, path_md, path_json):
-    with open(path_md, "w", encoding="utf-8") as f:
+    with atomic_write(path_md, "w") as f:
         f.write("# Fault matrix\n\nWritten by `tests/test_fault_matrix.py` (lock-step HIL, 3.5 s from rest, "
                 "fault at 1.5 s; times from the injection).\n\n")
         f.write(markdown_table(rows))

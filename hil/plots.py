@@ -6,6 +6,8 @@ import os
 
 import numpy as np
 
+from atomic_io import savefig_atomic
+
 
 def _plt():
     import matplotlib
@@ -160,7 +162,7 @@ def plot_speed_vs_impulse(results, path, epsilon_fit=None, title=""):
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    savefig_atomic(fig, path, dpi=120)
     plt.close(fig)
     return path
 
@@ -168,7 +170,7 @@ def plot_speed_vs_impulse(results, path, epsilon_fit=None, title=""):
 def _save(fig, folder, name):
     path = os.path.join(folder, name)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    savefig_atomic(fig, path, dpi=110)
     import matplotlib.pyplot as plt
 
     plt.close(fig)

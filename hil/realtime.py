@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 
+from atomic_io import atomic_write
 from firmware.epos2 import cia402
 from hil.lockstep import PlantShaft, controller_config
 from host.recording import RunRecorder, new_run_folder, write_json_atomic
@@ -43,7 +44,7 @@ def _toml_value(v):
 
 
 def write_lab_toml(path, sections):
-    with open(path, "w", encoding="utf-8") as f:
+    with atomic_write(path, "w") as f:
         for name, fields in sections.items():
             f.write("[%s]\n" % name)
             for k, v in fields.items():

@@ -9,6 +9,8 @@ import json
 import os
 import time
 
+from atomic_io import write_json_atomic  # noqa: F401  (the recording's JSON files; re-exported)
+
 
 class CsvTable:
     """An append-only CSV table with a header row, flushed after every row."""
@@ -72,17 +74,6 @@ class SinkTable:
 
     def close(self):
         self.writer.flush()  # the writer's owner closes it
-
-
-def write_json_atomic(path, data):
-    """Write ``data`` as JSON to ``path`` so that readers see the old or the new file."""
-    tmp = path + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(data, f, indent=2, sort_keys=True)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def new_run_folder(root, label):

@@ -3,6 +3,7 @@
 import numpy as np
 
 from analysis.figures.common import pyplot
+from atomic_io import savefig_atomic
 
 
 def box_maps(arrays, n, path):
@@ -19,6 +20,6 @@ def box_maps(arrays, n, path):
         ax.set_xlabel("torque T [Nm]")
         ax.set_ylabel("impulse limit dzeta_lim [Nms]")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    savefig_atomic(fig, path, dpi=120)
     plt.close(fig)
     return path

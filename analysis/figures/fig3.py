@@ -1,6 +1,7 @@
 """Fig. 3: CoM paths of three feet under one control."""
 
 from analysis.figures.common import pyplot
+from atomic_io import savefig_atomic
 
 
 def fig3(paths, path, T_Nm, dzeta_lim_Nms):
@@ -15,6 +16,6 @@ def fig3(paths, path, T_Nm, dzeta_lim_Nms):
     ax.legend(fontsize=7)
     ax.set_aspect("auto")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    savefig_atomic(fig, path, dpi=120)
     plt.close(fig)
     return path

@@ -6,6 +6,7 @@ import numpy as np
 
 from analysis import cube
 from analysis.figures.common import pyplot
+from atomic_io import savefig_atomic
 
 BEST_FRACTION = 0.2
 
@@ -60,7 +61,7 @@ def fig7(arrays, path, title=None):
     ax.set_title(title or "Full model from rest: last half of the run", fontsize=9)
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    savefig_atomic(fig, path, dpi=120)
     plt.close(fig)
     return {"path": path, "epsilon_fit": float(eps), "n_best": int(best.sum()), "n_plotted": int(good.sum()),
             "epsilon_fit_most_stable": float(eps_stable), "n_most_stable": int(stab.sum()),

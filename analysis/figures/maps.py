@@ -5,6 +5,7 @@ import os
 import numpy as np
 
 from analysis.figures.common import pyplot
+from atomic_io import savefig_atomic
 
 
 def _map(ax, res, values, label, cmap="viridis"):
@@ -48,7 +49,7 @@ def fig4(res, out_dir, demand=None):
         ax.set_title("Fig. 4%s: %s (white: no fixed point)" % ("a" if key == "T_Nm" else "b", key))
         fig.tight_layout()
         p = os.path.join(out_dir, name)
-        fig.savefig(p, dpi=120)
+        savefig_atomic(fig, p, dpi=120)
         plt.close(fig)
         paths.append(p)
     return paths
@@ -78,6 +79,6 @@ def fig5a(res, out_dir, cls=None, demand=None):
     ax.set_title("Fig. 5a: stability of the fixed points")
     fig.tight_layout()
     p = os.path.join(out_dir, "fig5a_stability.png")
-    fig.savefig(p, dpi=120)
+    savefig_atomic(fig, p, dpi=120)
     plt.close(fig)
     return p

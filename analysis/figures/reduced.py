@@ -13,6 +13,7 @@ from analysis.figures.maps import fig4, fig5a
 from analysis.friction import demand_summary, touchdown_friction_demand
 from analysis.reduced.return_map import OK
 from analysis.reduced.simulate import simulate_reduced_batch
+from atomic_io import atomic_write
 
 
 def performance(res, n_sub=30, duration_s=20.0, dt_s=5e-4, resume="touchdown"):
@@ -84,7 +85,8 @@ def make_all(out_dir, grid=150, n_sub=30, duration_s=20.0, res=None, quiet=False
     perf = performance(res, n_sub, duration_s)
     p7, eps = fig7_reduced(perf, out_dir)
     perf["epsilon_fit"] = np.float64(eps)
-    np.savez_compressed(os.path.join(out_dir, "performance.npz"), **perf)
+    with atomic_write(os.path.join(out_dir, "performance.npz"), "wb") as f:
+        np.savez_compressed(f, **perf)
     paths.append(p7)
     _say("  cube restitution fitted to the best stable points: eps = %.3f" % eps, quiet)
     return paths

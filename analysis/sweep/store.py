@@ -10,9 +10,11 @@ Layout of an output folder:
 import csv
 import json
 import os
-import tempfile
 
 import numpy as np
+
+# a reader (or a resumed sweep) never sees a half-written file
+from atomic_io import write_bytes_atomic as atomic_write_bytes
 
 MANIFEST = "manifest.json"
 CHUNK_DIR = "chunks"
@@ -24,23 +26,6 @@ class SweepStoreError(RuntimeError):
 
 class SweepMismatchError(SweepStoreError):
     """The output folder holds chunks of a different sweep (other controls or options)."""
-
-
-def atomic_write_bytes(path, data):
-    """Write data to path via a temporary file in the same folder and os.replace,
-    so a reader (or a resumed sweep) never sees a half-written file."""
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp_", dir=d)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _npz_bytes(arrays):

@@ -15,6 +15,7 @@ import time
 
 import serial
 
+from atomic_io import atomic_write
 from firmware.brake.client import BrakeClient, BrakeConfig, wait_ready
 from firmware.brake.codes import fault_name
 from firmware.clock import MonotonicClock
@@ -147,7 +148,7 @@ class RecordingBytePort:
         return r
 
     def dump(self, path):
-        with open(path, "w") as f:
+        with atomic_write(path, "w") as f:
             for t, d, data in self.records:
                 f.write("%d %s %s\n" % (t, d, data.hex()))
 
