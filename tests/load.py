@@ -22,6 +22,10 @@ import time
 def _hog(mb, seconds):
     """Write over ``mb`` MB, page by page, until ``seconds`` pass (or forever: 0)."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+    from host.realtime import end_with_parent
+
+    if not end_with_parent(os.getppid()):  # a hog never outlives whoever started it
+        return
     buf = bytearray(mb * 1024 * 1024)
     end = time.monotonic() + seconds if seconds else None
     v = 0
@@ -56,6 +60,11 @@ def main(argv=None):
     ap.add_argument("--mb", type=int, default=64, help="memory each one writes over [MB] (default 64)")
     ap.add_argument("--seconds", type=float, default=600.0, help="how long [s] (default 600)")
     a = ap.parse_args(argv)
+
+    def _term(signum, frame):
+        raise SystemExit(0)  # through the finally that stops the hogs
+
+    signal.signal(signal.SIGTERM, _term)
     with busy_load(a.per_core, a.mb, a.seconds) as procs:
         print("load: %d busy processes of %d MB for %.0f s" % (len(procs), a.mb, a.seconds), flush=True)
         try:
