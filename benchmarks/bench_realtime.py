@@ -7,7 +7,7 @@ Each case runs in its own process (the scheduling policy is per thread) and tick
 loop that does the work of a controller tick (~50 us of Python); the cases are
 interleaved over ``--repeat`` rounds, so that the machine's other load falls on all.
 
-    .venv/bin/python benchmarks/bench_realtime.py [--seconds 5] [--repeat 3] [--priority 40]
+    .venv/bin/python benchmarks/bench_realtime.py [--seconds 5] [--repeat 3] [--priority 40] [--spin-us N]
 
 Target (issue 16): p99 <= 200 us with the load, where real-time scheduling is granted.
 """
@@ -35,7 +35,7 @@ class WorkLoop:
         return x
     def safe(self): pass
 
-prio, seconds, spin = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+prio, seconds, spin = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]) or None
 got = request_realtime(prio) if prio else {"policy": "SCHED_OTHER", "priority": 0, "memory_locked": False, "errors": []}
 s = run_realtime(WorkLoop(), 1000, duration_s=seconds, spin_us=spin).summary()
 s["realtime"] = got
@@ -50,14 +50,14 @@ def _case(prio, seconds, spin):
 
 
 def main(argv=None):
-    from host.realtime import DEFAULT_SPIN_US
     from tests.load import busy_load
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=5.0, help="run length per case [s]")
     ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds")
     ap.add_argument("--priority", type=int, default=40, help="SCHED_FIFO priority of the RT cases")
-    ap.add_argument("--spin-us", type=int, default=DEFAULT_SPIN_US, help="spin before each deadline [us]")
+    ap.add_argument("--spin-us", type=int, default=0,
+                    help="spin before each deadline [us] (default 0: the runner's own choice)")
     ap.add_argument("--per-core", type=int, default=2, help="busy processes per CPU in the loaded cases")
     ap.add_argument("--json", default=None, help="write the results here too")
     a = ap.parse_args(argv)

@@ -43,9 +43,13 @@ class PeriodStats:
                 "period_error_max_us": e[-1]}
 
 
-# the runner sleeps until this long before each deadline and spins the rest: waking
-# from a sleep costs up to a few hundred microseconds on a virtual machine's idle vCPU
+# the runner sleeps until this long before each deadline and spins the rest. With
+# real-time scheduling it spins half a period: waking from a sleep costs up to a few
+# hundred microseconds on a virtual machine's idle vCPU (benchmarks/bench_realtime.py:
+# p99 ~600 us spinning 100 us, ~90 us spinning 500 us, with the load); without it, a
+# long spin only gets the process preempted, so it sleeps as close as it can
 DEFAULT_SPIN_US = 100
+RT_SPIN_FRACTION = 0.5
 
 
 class StopSignals:
@@ -117,7 +121,7 @@ def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=None, s
         with StopSignals() as own:
             return run_realtime(loop, period_us, duration_s, on_tick, spin_us, own, watch, watch_every)
     if spin_us is None:
-        spin_us = DEFAULT_SPIN_US
+        spin_us = int(period_us * RT_SPIN_FRACTION) if _is_realtime() else DEFAULT_SPIN_US
     stats = PeriodStats()
     stats.stop_reason = None
     period_ns = period_us * 1000
@@ -162,6 +166,13 @@ def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=None, s
         if gc_was_enabled:
             gc.enable()
     return stats
+
+
+def _is_realtime():
+    try:
+        return os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
+    except (OSError, AttributeError):
+        return False
 
 
 PR_SET_PDEATHSIG = 1
