@@ -293,6 +293,9 @@ class LabSession:
                 raise RuntimeError("the harness (pid %d) that started this run is gone" % harness)
             rt = request_realtime(self.lab.run["rt_priority"], self.lab.run["lock_memory"])
             self.rec.event(0.0, "realtime", **rt)
+            if rt["errors"]:
+                sys.stderr.write("robbit run: running without real-time scheduling (%s); %s\n"
+                                 % ("; ".join(rt["errors"]), rt["how_to_grant"]))
             stats = None
             t0 = self.clock.ticks_us()
             try:

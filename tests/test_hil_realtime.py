@@ -63,6 +63,14 @@ def test_realtime_run_completes_with_its_files(rt_run):
 
 def test_realtime_timing_has_period_errors_and_brake_delay(rt_run):
     _, _, timing = rt_run
+    # both processes asked for SCHED_FIFO and locked memory, and say what they got
+    for side in ("harness", "controller"):
+        rt = timing["realtime"][side]
+        assert rt["requested_priority"] == 40
+        if os.geteuid() == 0:  # granted here; elsewhere the refusal is reported with the way to grant it
+            assert (rt["policy"], rt["priority"], rt["memory_locked"]) == ("SCHED_FIFO", 40, True), rt
+        else:
+            assert rt["policy"] == "SCHED_FIFO" or "how_to_grant" in rt
     p50, p99 = timing["period_error_p50_us"], timing["period_error_p99_us"]
     assert isinstance(p50, float) and isinstance(p99, float)
     assert 0 <= p50 <= p99 < 1e6

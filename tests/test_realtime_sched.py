@@ -1,0 +1,46 @@
+"""host.realtime.request_realtime: SCHED_FIFO and locked memory where the OS allows,
+and a report of what was granted (timing.json), with how to grant it when refused.
+Checked against the kernel's own view (/proc/<pid>/sched policy, VmLck)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+CHILD = r"""
+import ctypes, json, os, sys
+from host.realtime import request_realtime  # imported first: nobody cannot read root's interpreter
+if len(sys.argv) > 1:
+    os.setgid(65534); os.setuid(65534)  # nobody: no CAP_SYS_NICE, rtprio limit 0
+got = request_realtime(30)
+with open("/proc/self/status") as f:
+    got["VmLck_kB"] = int(next(l for l in f if l.startswith("VmLck")).split()[1])
+print(json.dumps(got))
+"""
+
+
+def _child(*args):
+    r = subprocess.run([sys.executable, "-c", CHILD, *args], capture_output=True, text=True, timeout=60,
+                       cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="granting needs root or CAP_SYS_NICE; the refusal test runs anyway")
+def test_granted_as_root_the_kernel_agrees():
+    got = _child()
+    assert got["policy"] == "SCHED_FIFO" and got["priority"] == 30 and got["errors"] == []
+    assert got["memory_locked"] and got["VmLck_kB"] > 1000  # the interpreter's pages, locked
+    assert "how_to_grant" not in got
+
+
+def test_refused_without_the_rights_says_so_and_how_to_grant():
+    if os.geteuid() != 0:
+        got = _child()
+    else:
+        got = _child("drop")  # become nobody first
+    assert got["policy"] == "SCHED_OTHER" and got["priority"] == 0
+    assert any("SCHED_FIFO" in e for e in got["errors"])
+    assert "rtprio" in got["how_to_grant"] and "PREEMPT_RT" in got["how_to_grant"]
