@@ -43,6 +43,31 @@ print(json.dumps(s))
 """
 
 
+GAPS = r"""
+import json, os, sys, time
+os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(sys.argv[1])))
+gaps = []
+for _ in range(4):  # 0.8 s of spinning at a time: under the kernel's 95 % RT throttling
+    end = time.monotonic_ns() + 800_000_000
+    last = time.monotonic_ns()
+    while last < end:
+        now = time.monotonic_ns()
+        if now - last > 50_000:
+            gaps.append(now - last)
+        last = now
+    time.sleep(0.3)
+gaps.sort()
+print(json.dumps({"gaps_over_50us": len(gaps), "largest_us": [round(g / 1e3) for g in gaps[-5:]]}))
+"""
+
+
+def _gaps(prio):
+    """A SCHED_FIFO process that only spins and notes when it did not run for > 50 us:
+    what the host (hypervisor, interrupts) takes, whatever our code does."""
+    out = subprocess.run([sys.executable, "-c", GAPS, str(prio)], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout)
+
+
 def _case(prio, seconds, spin):
     out = subprocess.run([sys.executable, "-c", CHILD, str(prio), str(seconds), str(spin)], cwd=ROOT,
                          capture_output=True, text=True, check=True)
@@ -91,10 +116,14 @@ def main(argv=None):
             row["max_us"], g["policy"], g["priority"], " mlock" if g["memory_locked"] else ""))
     print("p99 per round (loaded, FIFO): %s us" % [round(r["period_error_p99_us"], 1)
                                                    for r in runs[cases[3]]])
+    gaps = _gaps(a.priority) if os.geteuid() == 0 else None
+    if gaps:
+        print("SCHED_FIFO %d spinning 3.2 s, no load of ours: %d gaps > 50 us, largest %s us"
+              % (a.priority, gaps["gaps_over_50us"], gaps["largest_us"]))
     if a.json:
         from atomic_io import write_json_atomic
 
-        write_json_atomic(a.json, {"args": vars(a), "rows": rows})
+        write_json_atomic(a.json, {"args": vars(a), "rows": rows, "spin_gaps": gaps})
 
 
 if __name__ == "__main__":

@@ -192,3 +192,44 @@ def test_killed_controller_leaves_the_drive_to_its_heartbeat_consumer(tmp_path):
     assert report["drive_safe_after_ms"] <= HEARTBEAT_BOUND_MS, report
     assert report["drive_error"] == "0x8130"  # EMCY heartbeat / life guard
     _ticks_readable(folder)
+
+
+class _CountingLoop(_SeamLoop):
+    def tick(self):
+        self.ticks += 1
+
+
+def test_a_watch_that_finds_a_reason_ends_the_run_safe():
+    loop = _CountingLoop()
+    stats = run_realtime(loop, 1000, duration_s=5.0, watch=lambda: "link gone" if loop.ticks >= 120 else None,
+                         watch_every=50)
+    assert stats.stop_reason == "link gone" and loop.ticks == 150  # checked every 50 ticks
+    assert loop.safe_completed == 1
+
+
+def test_the_lab_session_ends_a_run_whose_can_link_is_gone(tmp_path):
+    import types
+
+    import can
+
+    from host.lab import LINK_GONE_ERRORS, LabSession
+    from host.lab_config import LabConfig
+    from host.ports.can_port import CanBusPort
+
+    class _GoneBus:  # python-can raising what an unplugged adapter raises (the test's seam)
+        def recv(self, timeout=None):
+            raise can.CanOperationError("Could not read from serial device") from OSError(5, "EIO")
+
+        def send(self, msg, timeout=None):
+            raise can.CanOperationError("Could not write to serial device") from OSError(5, "EIO")
+
+    session = LabSession(LabConfig({}), str(tmp_path))
+    port = CanBusPort(_GoneBus())
+    session.drive = types.SimpleNamespace(port=port)
+    msg = [0, 0, bytearray(8)]
+    for _ in range(LINK_GONE_ERRORS - 1):
+        port.recv_into(msg)
+    assert session._watch(None) is None
+    port.send(0x080, bytearray(0), 0)
+    assert session._watch(None).startswith("CAN link gone")
+    assert "harness" in session._watch(os.getppid() + 12345)  # not our parent: gone
