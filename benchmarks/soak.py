@@ -9,8 +9,8 @@ Per target: inputs, crashes (an exception other than a failed invariant), hangs 
 input not done within --hang-s), invariant failures (the safe state not held, a
 misleading result), each failure kind once with an example. Command lines: one
 subprocess each; clean = a non-zero exit whose stderr holds no traceback (argparse's
-usage line plus one error line counts as clean); a hang is one still running after
---cli-timeout-s. Kills: ``robbit hil`` SIGKILLed at a random moment; its folder must
+usage line plus one error line counts as clean); a timeout is one still running after
+--cli-timeout-s (a hang, or bad input taken for a valid long job). Kills: ``robbit hil`` SIGKILLed at a random moment; its folder must
 stay readable (whole CSV rows but the last, JSON lines, a readable CAN log, JSON files
 whole or absent).
 """
@@ -124,7 +124,7 @@ def soak_cpp(n, seed, batch=5000):
 # -- the command line ------------------------------------------------------------------
 BAD_VALUES = ["nan", "inf", "-inf", "-5", "0", "1e9", "1e999", "9" * 5000, "", "abc", "\udcff", "-0",
               "0x10", "1,5", " 1", "--"]
-BAD_PATHS = ["/proc/version", "/proc/nonexistent/x", "/", "/dev/null", "", "x" * 5000, "\udcff", "/etc/passwd"]
+BAD_PATHS = ["/proc/version", "/proc/nonexistent/x", "/proc", "/dev/null", "", "x" * 5000, "\udcff", "/etc/passwd"]
 PATH_OPTIONS = ("--out", "--in", "--config", "--folder", "--port", "--scheduler")
 OPTIONS = {
     "hil": ["--torque", "--impulse-limit", "--duration", "--shape", "--runtime", "--clock", "--latency-ms",
@@ -173,8 +173,8 @@ def run_cli_case(argv, timeout_s):
         try:
             p = subprocess.run([sys.executable, "-m", "robbit"] + args, cwd=cwd, capture_output=True,
                                timeout=timeout_s, env=dict(env, PYTHONPATH=ROOT))
-        except subprocess.TimeoutExpired:
-            return {"argv": argv, "verdict": "hang"}
+        except subprocess.TimeoutExpired:  # a hang, or an input accepted as a valid long job
+            return {"argv": argv, "verdict": "timeout"}
     err = p.stderr.decode("utf-8", "replace")
     lines = [l for l in err.splitlines() if l.strip() and not l.startswith("usage:") and not l.startswith(" ")]
     if "Traceback" in err:
@@ -284,8 +284,8 @@ def main(argv=None):
     verdicts = {}
     for c in cli_results:
         verdicts[c["verdict"]] = verdicts.get(c["verdict"], 0) + 1
-    print("| command lines (robbit, adversarial) | %d | %d tracebacks | %d | clean one-line error: %d; accepted: %d; "
-          "several lines: %d |" % (len(cli_results), verdicts.get("traceback", 0), verdicts.get("hang", 0),
+    print("| command lines (robbit, adversarial) | %d | %d tracebacks | %d timeouts | clean one-line error: %d; "
+          "accepted: %d; several lines: %d |" % (len(cli_results), verdicts.get("traceback", 0), verdicts.get("timeout", 0),
                                    verdicts.get("clean", 0), verdicts.get("accepted", 0),
                                    verdicts.get("several lines", 0)))
     bad_kills = [k for k in kills if k["problems"]]
