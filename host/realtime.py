@@ -43,13 +43,14 @@ class PeriodStats:
                 "period_error_max_us": e[-1]}
 
 
-# the runner sleeps until this long before each deadline and spins the rest. With
-# real-time scheduling it spins half a period: waking from a sleep costs up to a few
-# hundred microseconds on a virtual machine's idle vCPU (benchmarks/bench_realtime.py:
-# p99 ~600 us spinning 100 us, ~90 us spinning 500 us, with the load); without it, a
-# long spin only gets the process preempted, so it sleeps as close as it can
+# the runner sleeps until this long before each deadline and spins the rest. Spinning
+# half a period cuts the p99 period error under load from ~0.6 ms to ~0.09 ms on this
+# virtual machine (benchmarks/bench_realtime.py --spin-us 500: an idle vCPU wakes
+# slowly), but a controller that spins half of every period and a HIL plant loop on the
+# same CPU together can exceed the kernel's real-time budget (95 % of each second,
+# kernel.sched_rt_runtime_us) and be throttled for tens of milliseconds: a 63 ms overrun
+# was seen so. The default stays short; pass spin_us to trade CPU for jitter.
 DEFAULT_SPIN_US = 100
-RT_SPIN_FRACTION = 0.5
 
 
 class StopSignals:
@@ -121,7 +122,7 @@ def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=None, s
         with StopSignals() as own:
             return run_realtime(loop, period_us, duration_s, on_tick, spin_us, own, watch, watch_every)
     if spin_us is None:
-        spin_us = int(period_us * RT_SPIN_FRACTION) if _is_realtime() else DEFAULT_SPIN_US
+        spin_us = DEFAULT_SPIN_US
     stats = PeriodStats()
     stats.stop_reason = None
     period_ns = period_us * 1000
@@ -166,13 +167,6 @@ def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=None, s
         if gc_was_enabled:
             gc.enable()
     return stats
-
-
-def _is_realtime():
-    try:
-        return os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
-    except (OSError, AttributeError):
-        return False
 
 
 PR_SET_PDEATHSIG = 1
