@@ -128,6 +128,10 @@ class LabSession:
         self.rec = None
 
     def open(self):
+        # lock the memory before any link has a deadline: mlockall faults in every page
+        # of the process at once, which takes long enough (tens of ms in a big process)
+        # to trip the drive's consumer of our heartbeat if it ran after commissioning
+        self._locked = request_realtime(0, self.lab.run["lock_memory"])
         c = self.lab.can
         os.makedirs(self.folder, exist_ok=True)
         kwargs = {}
@@ -291,7 +295,12 @@ class LabSession:
                 self.rec.event(0.0, "stop", reason="harness %d gone before the run" % harness)
                 safe_uninterruptibly(signals, self.safe)
                 raise RuntimeError("the harness (pid %d) that started this run is gone" % harness)
-            rt = request_realtime(self.lab.run["rt_priority"], self.lab.run["lock_memory"])
+            rt = request_realtime(self.lab.run["rt_priority"], lock_memory=False)
+            locked = getattr(self, "_locked", None) or {"memory_locked": False, "errors": []}
+            rt["memory_locked"] = locked["memory_locked"]
+            rt["errors"] += [e for e in locked["errors"] if e not in rt["errors"]]
+            if rt["errors"]:
+                rt.setdefault("how_to_grant", locked.get("how_to_grant"))
             self.rec.event(0.0, "realtime", **rt)
             if rt["errors"]:
                 sys.stderr.write("robbit run: running without real-time scheduling (%s); %s\n"
