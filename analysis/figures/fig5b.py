@@ -18,6 +18,7 @@ from analysis.reduced.params import TABLE_I
 from analysis.reduced.return_map import OK
 from analysis.reduced.shapes import OffsetDisc, contact
 from analysis.reduced.simulate import NSTAT, RESUME_TOUCHDOWN, run
+from atomic_io import savefig_atomic
 
 
 def pick_types(res):
@@ -81,6 +82,6 @@ def fig5b(res, out_dir):
     axes[0].set_title("Fig. 5b counterpart: CoM paths of trajectory types 1-5", fontsize=10)
     fig.tight_layout()
     p = os.path.join(out_dir, "fig5b_trajectory_types.png")
-    fig.savefig(p, dpi=120)
+    savefig_atomic(fig, p, dpi=120)
     plt.close(fig)
     return p, chosen
