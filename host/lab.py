@@ -11,7 +11,6 @@ with the recording flushed.
 
 import os
 import sys
-import threading
 import time
 
 import can
@@ -28,6 +27,7 @@ from firmware.ticks import ticks_diff
 from host.recording import RunRecorder, write_json_atomic
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort, SerialBytePort
+from host.keep_alive import KeepAlive as _KeepAlive
 from host.realtime import (StopRequested, StopSignals, drop_realtime, end_with_parent, parent_gone,
                            request_realtime, run_realtime, safe_uninterruptibly)
 
@@ -393,33 +393,3 @@ def _harness_pid():
     """The pid of the harness that started this controller (see HARNESS_PID_ENV), or None."""
     text = os.environ.get(HARNESS_PID_ENV, "")
     return int(text) if text.isdigit() else None
-
-
-class _KeepAlive:
-    """Services a LabSession's links from a thread every 2 ms (see keep_alive)."""
-
-    def __init__(self, session):
-        self.session = session
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="lab-keep-alive", daemon=True)
-        self.error = None
-
-    def _run(self):
-        while not self._stop.wait(0.002):
-            try:
-                self.session._service()
-            except Exception as e:  # reported by __exit__; the links are made safe there
-                self.error = e
-                return
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(timeout=1.0)
-        if self.error is not None:
-            self.session.safe()
-            raise RuntimeError("link service failed while waiting to arm: %s" % self.error)
-        return False
