@@ -11,7 +11,6 @@ with the recording flushed.
 
 import os
 import sys
-import threading
 import time
 
 import can
@@ -29,7 +28,16 @@ from host.recording import RunRecorder, write_json_atomic
 from host.ports.can_open import StampedRecorder, open_bus
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort, SerialBytePort
-from host.realtime import run_realtime
+from host.keep_alive import KeepAlive as _KeepAlive
+from host.realtime import (StopRequested, StopSignals, drop_realtime, end_with_parent, parent_gone,
+                           request_realtime, run_realtime, safe_uninterruptibly)
+
+# set by a harness that starts this controller (hil/realtime.py): its pid, so that the
+# controller ends when the harness dies (parent-death signal plus a pid check)
+HARNESS_PID_ENV = "ROBBIT_HARNESS_PID"
+# consecutive CAN link failures (port gone, adapter unplugged, pty closed) that end a
+# run: the drive's own heartbeat consumer has made it safe long before
+LINK_GONE_ERRORS = 100
 
 
 class PreflightError(RuntimeError):
@@ -121,6 +129,10 @@ class LabSession:
         self.rec = None
 
     def open(self):
+        # lock the memory before any link has a deadline: mlockall faults in every page
+        # of the process at once, which takes long enough (tens of ms in a big process)
+        # to trip the drive's consumer of our heartbeat if it ran after commissioning
+        self._locked = request_realtime(0, self.lab.run["lock_memory"])
         c = self.lab.can
         os.makedirs(self.folder, exist_ok=True)
         self.bus = open_bus(dict(c, options=self.lab.can_options))
@@ -283,44 +295,77 @@ class LabSession:
 
         # no gc.collect() here: a collection pause without servicing the link would
         # trip the drive-silence watch; the collector is simply off during the run
-        # the first tick must see a fresh sample: service the link until one arrives
-        fresh = self._wait(lambda: self.meas.valid and ticks_diff(self.clock.ticks_us(), self.meas.stamp_us) < 2000,
-                           0.2, drive=True)
-        if not fresh:
-            self.rec.event(0.0, "no_fresh_sample")
-        t0 = self.clock.ticks_us()
-        t0_monotonic_s = time.monotonic()
-        # with the speed hold, the pin probe first (armed: it turns the flywheel slowly
-        # onto a pin), then the hops: started between ticks once the probe is back in IDLE
-        probing = [self.controller.find_pins()]
-        if probing[0]:
-            self.rec.event(0.0, "pin_probe")
-        else:
-            self.controller.start()
-            self.rec.event(0.0, "start", state=state_name(self.controller.state), t0_ticks_us=t0,
-                           t0_monotonic_s=t0_monotonic_s)
-        user_tick = tick
+        with StopSignals() as signals:
+            harness = _harness_pid()
+            if harness is not None and not end_with_parent(harness):
+                self.rec.event(0.0, "stop", reason="harness %d gone before the run" % harness)
+                safe_uninterruptibly(signals, self.safe)
+                raise RuntimeError("the harness (pid %d) that started this run is gone" % harness)
+            rt = request_realtime(self.lab.run["rt_priority"], lock_memory=False)
+            locked = getattr(self, "_locked", None) or {"memory_locked": False, "errors": []}
+            rt["memory_locked"] = locked["memory_locked"]
+            rt["errors"] += [e for e in locked["errors"] if e not in rt["errors"]]
+            if rt["errors"]:
+                rt.setdefault("how_to_grant", locked.get("how_to_grant"))
+            self.rec.event(0.0, "realtime", **rt)
+            if rt["errors"]:
+                sys.stderr.write("robbit run: running without real-time scheduling (%s); %s\n"
+                                 % ("; ".join(rt["errors"]), rt["how_to_grant"]))
+            stats = None
+            stopped_by = None
+            t0 = self.clock.ticks_us()
+            try:
+                # the first tick must see a fresh sample: service the link until one arrives
+                fresh = self._wait(lambda: self.meas.valid
+                                   and ticks_diff(self.clock.ticks_us(), self.meas.stamp_us) < 2000, 0.2, drive=True)
+                if not fresh:
+                    self.rec.event(0.0, "no_fresh_sample")
+                t0 = self.clock.ticks_us()
+                t0_monotonic_s = time.monotonic()
+                # with the speed hold, the pin probe first (armed: it turns the flywheel slowly
+                # onto a pin), then the hops: started between ticks once the probe is back in IDLE
+                probing = [self.controller.find_pins()]
+                if probing[0]:
+                    self.rec.event(0.0, "pin_probe")
+                else:
+                    self.controller.start()
+                    self.rec.event(0.0, "start", state=state_name(self.controller.state), t0_ticks_us=t0,
+                                   t0_monotonic_s=t0_monotonic_s)
+                user_tick = tick
 
-        def tick(rec):
-            user_tick(rec)
-            if probing[0] and self.controller.state == IDLE:
-                probing[0] = False
-                t_s = ticks_diff(rec.t_us, t0) * 1e-6
-                hold = self.controller.hold
-                self.controller.start()
-                self.rec.event(t_s, "start", state=state_name(self.controller.state),
-                               pins_known=bool(hold.pin_known), servo_travel_ms=hold.travel_us * 1e-3)
-        try:
-            stats = run_realtime(self.loop, self.lab.control.tick_period_us, duration_s, on_tick=tick)
-        finally:
-            self.safe()
-        timing = stats.summary()
-        timing["t0_monotonic_s"] = t0_monotonic_s
-        timing["faults"] = faults
-        timing["hops"] = self.controller.hops
-        timing["t0_ticks_us"] = t0
-        write_json_atomic(os.path.join(self.folder, "timing.json"), timing)
-        write_json_atomic(os.path.join(self.folder, "summary.json"), self._summary(timing, duration_s))
+                def probe_tick(rec):
+                    user_tick(rec)
+                    if probing[0] and self.controller.state == IDLE:
+                        probing[0] = False
+                        t_s = ticks_diff(rec.t_us, t0) * 1e-6
+                        hold = self.controller.hold
+                        self.controller.start()
+                        self.rec.event(t_s, "start", state=state_name(self.controller.state),
+                                       pins_known=bool(hold.pin_known), servo_travel_ms=hold.travel_us * 1e-3)
+
+                stats = run_realtime(self.loop, self.lab.control.tick_period_us, duration_s, on_tick=probe_tick,
+                                     signals=signals, watch=lambda: self._watch(harness))
+            except StopRequested as stop:  # arrived before the runner's own guard was up
+                t0_monotonic_s = time.monotonic()
+                reason = str(stop)
+                stopped_by = str(stop)
+            finally:
+                safe_uninterruptibly(signals, self.safe)
+                drop_realtime()
+            if stats is not None:
+                reason = stats.stop_reason
+            t_end = ticks_diff(self.clock.ticks_us(), t0) * 1e-6
+            self.rec.event(t_end, "stop", reason=reason or "duration", signals=list(signals.received))
+            timing = stats.summary() if stats is not None else {"ticks": 0, "stopped_by": stopped_by}
+            timing["t0_monotonic_s"] = t0_monotonic_s
+            timing["t0_ticks_us"] = t0
+            timing["faults"] = faults
+            timing["hops"] = self.controller.hops
+            timing["stop_reason"] = reason or "duration"
+            timing["realtime"] = rt
+            write_json_atomic(os.path.join(self.folder, "timing.json"), timing)
+            write_json_atomic(os.path.join(self.folder, "summary.json"), self._summary(timing, duration_s))
+            self.rec.flush()
         return timing
 
     def _summary(self, timing, duration_s):
@@ -334,6 +379,15 @@ class LabSession:
                 "can": {"interface": self.lab.can["interface"], "channel": self.lab.can["channel"],
                         "bitrate_bit_per_s": self.lab.can["bitrate"]},
                 "brake_port": self.lab.brake["port"]}
+
+    def _watch(self, harness):
+        """Reason to end the run now, or None (see run_realtime's ``watch``)."""
+        if harness is not None and parent_gone(harness):
+            return "harness %d gone" % harness
+        port = self.drive.port
+        if getattr(port, "link_errors_in_row", 0) >= LINK_GONE_ERRORS:
+            return "CAN link gone: %s" % (port.last_error,)
+        return None
 
     def safe(self):
         """Torque zero, drive disabled, brake released; never raises."""
@@ -358,31 +412,7 @@ class LabSession:
             self.bus.shutdown()
 
 
-class _KeepAlive:
-    """Services a LabSession's links from a thread every 2 ms (see keep_alive)."""
-
-    def __init__(self, session):
-        self.session = session
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="lab-keep-alive", daemon=True)
-        self.error = None
-
-    def _run(self):
-        while not self._stop.wait(0.002):
-            try:
-                self.session._service()
-            except Exception as e:  # reported by __exit__; the links are made safe there
-                self.error = e
-                return
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(timeout=1.0)
-        if self.error is not None:
-            self.session.safe()
-            raise RuntimeError("link service failed while waiting to arm: %s" % self.error)
-        return False
+def _harness_pid():
+    """The pid of the harness that started this controller (see HARNESS_PID_ENV), or None."""
+    text = os.environ.get(HARNESS_PID_ENV, "")
+    return int(text) if text.isdigit() else None
