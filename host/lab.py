@@ -7,6 +7,9 @@ the lab file, every mismatch named; drive identity, NMT state, mode and heartbea
 commissioning; the brake's READY and a test engage/release), then ``run()`` (explicitly
 armed by the caller) and ``close()``. Every way out of ``run`` ends in the safe state
 with the recording flushed.
+
+Long module: the session's open, pre-flight, arm, run and safe path share its devices,
+its recorder and its stop signals.
 """
 
 import os
