@@ -12,7 +12,7 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LINT = os.path.join(os.path.dirname(sys.executable), "lint-imports")
-PACKAGES = ("firmware", "host", "sim_plant", "analysis", "hil", "robbit")
+PACKAGES = ("firmware", "host", "sim_plant", "analysis", "hil", "robbit", "atomic_io")
 
 
 def _lint(cwd, env=None):
@@ -59,6 +59,7 @@ def test_the_toy_tree_passes(toy_tree):
     ("sim_plant/plant.py", "import host\n", "Layers"),
     ("sim_plant/physics/kernel.py", "import analysis\n", "Layers"),
     ("hil/rig.py", "import robbit\n", "Layers"),
+    ("atomic_io/files.py", "import host\n", "Layers"),
     ("analysis/fit.py", "import sim_plant.epos2_emulator\n", "The analysis uses the physics"),
     ("firmware/loop.py", "import numpy\n", "The firmware imports only the MicroPython subset"),
     ("firmware/states.py", "from dataclasses import dataclass\n", "The firmware imports only the MicroPython subset"),
