@@ -96,23 +96,35 @@ def field(name):
     )
 
 
+def short_repr(value, limit=60):
+    """repr(value), cut to ``limit`` characters: an error line never echoes a huge value whole."""
+    r = repr(value)
+    return r if len(r) <= limit else r[:limit - 3] + "..."
+
+
 def check_value(name, value):
     """Validate one value against its FIELDS row; returns it as float or int."""
     row = field(name)
     unit, kind, lo, hi = row[1], row[2], row[3], row[4]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(
-            "%s must be a number in %s, got %r (%s)" % (name, unit or "no unit", value, type(value).__name__)
+            "%s must be a number in %s, got %s (%s)" % (name, unit or "no unit", short_repr(value), type(value).__name__)
         )
+    if isinstance(value, float) and (value != value or value in (float("inf"), float("-inf"))):
+        raise ConfigError("%s must be a finite number of %s, got %r" % (name, unit or "units", value))
     if kind == "i":
         if isinstance(value, float):
-            if value != value or value != math.floor(value):
+            if value != math.floor(value):
                 raise ConfigError("%s must be a whole number of %s, got %r" % (name, unit or "units", value))
             value = int(value)
     else:
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer too large for a float
+            value = float("inf") if value > 0 else float("-inf")
         if value != value or value in (float("inf"), float("-inf")):
-            raise ConfigError("%s must be a finite number of %s, got %r" % (name, unit or "units", value))
+            raise ConfigError("%s = %s is out of range [%s, %s]%s"
+                              % (name, short_repr(value), lo, hi, (" " + unit) if unit else ""))
     if value < lo or value > hi:
         raise ConfigError(
             "%s = %s is out of range [%s, %s]%s" % (name, _fmt(value, unit), lo, hi, (" " + unit) if unit else "")

@@ -3,6 +3,8 @@ acknowledgements, all against t = seconds since the controller's start."""
 
 import math
 
+from atomic_io import savefig_atomic
+
 
 def plot_report(run, brake_frames, path, gear_ratio=2.4):
     """Write the four-panel PNG to ``path``."""
@@ -45,7 +47,7 @@ def plot_report(run, brake_frames, path, gear_ratio=2.4):
     ax[3].set_xlabel("t [s] since the controller's start")
     fig.suptitle("%s (%s)" % (run.path.rstrip("/").split("/")[-1], run.kind), fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    savefig_atomic(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -89,6 +91,6 @@ def plot_fig11(track, starts, path, sim=None, sim_starts=(), title=""):
     axes[-1].set_xlabel("cycle progress [%] (brake command to brake command)")
     axes[0].set_title(title or "Fig. 11 analogue", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    savefig_atomic(fig, path, dpi=100)
     plt.close(fig)
     return n

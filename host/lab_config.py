@@ -37,7 +37,7 @@ The full, commented example is lab.example.toml at the repository root.
 import math
 import tomllib
 
-from firmware.config import ConfigError, ControllerConfig
+from firmware.config import ConfigError, ControllerConfig, short_repr
 
 BITRATES = (10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000, 1000000)
 
@@ -155,31 +155,34 @@ def _check(path, value, spec):
     unit_s = (" " + unit) if unit else ""
     if kind == "str":
         if not isinstance(value, str) or not value:
-            raise ConfigError("%s must be a non-empty string, got %r" % (path, value))
+            raise ConfigError("%s must be a non-empty string, got %s" % (path, short_repr(value)))
         return value
     if kind == "channel":
         if isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= 255:
             return value
         if not isinstance(value, str) or not value:
-            raise ConfigError("%s must be a channel name (text) or number 0..255, got %r" % (path, value))
+            raise ConfigError("%s must be a channel name (text) or number 0..255, got %s" % (path, short_repr(value)))
         return value
     if kind == "bool":
         if not isinstance(value, bool):
             raise ConfigError("%s must be true or false, got %r" % (path, value))
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError("%s must be a number%s, got %r" % (path, unit_s and " in" + unit_s, value))
+        raise ConfigError("%s must be a number%s, got %s" % (path, unit_s and " in" + unit_s, short_repr(value)))
     if kind == "int":
         if isinstance(value, float):
             if not value.is_integer():
                 raise ConfigError("%s must be a whole number%s, got %r" % (path, unit_s, value))
             value = int(value)
     else:
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer too large for a float
+            raise ConfigError("%s = %s%s is out of range [%s, %s]%s" % (path, short_repr(value), unit_s, lo, hi, unit_s))
         if not math.isfinite(value):
             raise ConfigError("%s must be finite, got %r" % (path, value))
     if not lo <= value <= hi:
-        raise ConfigError("%s = %s%s is out of range [%s, %s]%s" % (path, value, unit_s, lo, hi, unit_s))
+        raise ConfigError("%s = %s%s is out of range [%s, %s]%s" % (path, short_repr(value), unit_s, lo, hi, unit_s))
     return value
 
 

@@ -79,7 +79,7 @@ def test_rehearsal_rig_with_the_interactive_run_in_a_terminal(term, tmp_path):
 
     # 1. not armed: nothing driven, exit 5
     term.start("ctl", "cd %s && %s; echo EXIT=$?" % (ROOT, run))
-    term.wait_for("ctl", r"Type 'arm' to apply torque T = 0\.160 Nm:", 120)
+    term.wait_for("ctl", r"Type 'arm' to apply motor torque T = 0\.160 Nm:", 120)
     term.keys("ctl", "no", "Enter")
     _, text = term.wait_for("ctl", r"EXIT=(\d+)", 30)
     assert "not armed; nothing was driven" in text

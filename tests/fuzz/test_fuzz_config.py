@@ -1,11 +1,10 @@
 """Lab configurations, fuzzed (CI profile): any table is a valid configuration or one
 short ConfigError line; never another exception.
 
-Known failures (issue 16, defect 5, the CLI engineer's part: recorded here, fixed
-there): ``inf`` for an integer control field and an integer beyond a float for a float
-field raise OverflowError; a 5,000-character value is echoed whole in the error. They
-are pinned below as xfail (not strict: they pass once the fix lands); the random test
-leaves those value classes out, and benchmarks/soak.py, which keeps them, counts them.
+Once-known failures (issue 16, defect 5): ``inf`` for an integer control field and an
+integer beyond a float for a float field raised OverflowError; a 5,000-character value
+was echoed whole in the error. They are pinned below as regression tests; the random
+test leaves those value classes out, and benchmarks/soak.py, which keeps them, counts them.
 """
 
 import os
@@ -26,11 +25,9 @@ def test_lab_configurations_are_valid_or_one_clear_error(rng):
     check_lab_config(gen_lab_config(rng, known_bad=False))
 
 
-@pytest.mark.xfail(reason="issue 16 defect 5 (CLI engineer): OverflowError / a 5,000-character error line",
-                   raises=(OverflowError, AssertionError), strict=False)
 @pytest.mark.parametrize("data", [
     {"control": {"tick_period_us": float("inf")}},
-    {"control": {"torque_Nm": 10 ** 400}},
+    {"control": {"motor_torque_Nm": 10 ** 400}},
     {"run": {"duration_s": 10 ** 400}},
     {"can": {"node_id": "x" * 5000}},
 ], ids=["inf-for-an-int", "huge-int-for-a-float", "huge-int-run-duration", "5000-char-value"])
