@@ -27,6 +27,7 @@ from firmware.brake.codes import fault_name as brake_fault_name
 from firmware.epos2 import cia402
 from firmware.states import FAULT, fault_name, state_name
 from firmware.ticks import ticks_diff
+from hil.fault_schedule import FaultSchedule
 from hil.summary import hop_count, summarize
 from host.board_relay import FLAG_BUS_OFF, INTERRUPT_CLOSE, LocalBoard, MicroPythonBoard
 
@@ -190,6 +191,7 @@ class BoardHarness:
         rig.rec.event(0.0, "start", state=state_name(0), runtime=self.runtime_label())
         at_us = int(round(sc.fault_at_s * 1e6))
         running = [f for f in rig.faults_in if f.expect != "startup"]
+        schedule = FaultSchedule(running, at_us)
         injected_us = safe_us = first_fault = None
         stopped = False
         rig.recovered_at_us = None
@@ -200,24 +202,8 @@ class BoardHarness:
         wall_hop0 = time.perf_counter()
         for k in range(n_ticks + 1):
             t_rel_us = rig.time.us - rig.t0_us
-            if running and injected_us is None and t_rel_us >= at_us:
-                injected_us = t_rel_us
-                for f in running:
-                    f.active = True
-                    f.rig = rig
-                    f.start(rig)
-                    rig.rec.event(t_rel_us * 1e-6, "inject", fault=f.name)
-            if injected_us is not None and not stopped:
-                for f in running:
-                    if hasattr(f, "tick"):
-                        f.tick(rig)
-                if all(f.transient for f in running) and t_rel_us >= injected_us + max(
-                        f.duration_s for f in running) * 1e6:
-                    stopped = True
-                    for f in running:
-                        f.active = False
-                        f.stop(rig)
-                        rig.rec.event(t_rel_us * 1e-6, "clear", fault=f.name)
+            schedule.step(rig, t_rel_us)
+            injected_us, stopped = schedule.injected_us, schedule.stopped
             r = None
             if self.alive():
                 r = self._step()

@@ -34,6 +34,7 @@ from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
 from firmware.states import FAULT, IDLE, fault_name, state_name
 from hil.can_tap import CanTap
+from hil.fault_schedule import FaultSchedule
 from hil.faults import make_fault
 from hil.lockstep_bus import lockstep_pair
 from hil.log_writer import make_log_writer
@@ -435,6 +436,7 @@ class LockstepRig:
         n_ticks = int(round(sc.duration_s * 1e6 / self.period_us))
         at_us = int(round(sc.fault_at_s * 1e6))
         running = [f for f in self.faults_in if f.expect != "startup"]
+        schedule = FaultSchedule(running, at_us)
         injected_us = None
         stopped = False
         safe_us = None
@@ -447,24 +449,8 @@ class LockstepRig:
         wall_hop0 = time.perf_counter()
         for k in range(n_ticks + 1):
             t_rel_us = self.time.us - self.t0_us
-            if running and injected_us is None and t_rel_us >= at_us:
-                injected_us = t_rel_us
-                for f in running:
-                    f.active = True
-                    f.rig = self
-                    f.start(self)
-                    self.rec.event(t_rel_us * 1e-6, "inject", fault=f.name)
-            if injected_us is not None and not stopped:
-                for f in running:
-                    if hasattr(f, "tick"):
-                        f.tick(self)
-                if all(f.transient for f in running) and t_rel_us >= injected_us + max(
-                        f.duration_s for f in running) * 1e6:
-                    stopped = True
-                    for f in running:
-                        f.active = False
-                        f.stop(self)
-                        self.rec.event(t_rel_us * 1e-6, "clear", fault=f.name)
+            schedule.step(self, t_rel_us)
+            injected_us, stopped = schedule.injected_us, schedule.stopped
             out = loop_tick()
             rec_tick(t_rel_us * 1e-6, out)
             if out.state != last_state:
