@@ -165,7 +165,7 @@ def _check(path, value, spec):
         return value
     if kind == "bool":
         if not isinstance(value, bool):
-            raise ConfigError("%s must be true or false, got %r" % (path, value))
+            raise ConfigError("%s must be true or false, got %s" % (path, short_repr(value)))
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError("%s must be a number%s, got %s" % (path, unit_s and " in" + unit_s, short_repr(value)))

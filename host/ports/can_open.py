@@ -20,6 +20,8 @@ import time
 import can
 import can.interfaces
 
+from firmware.config import short_repr
+
 LAB_INTERFACES = ("pcan", "socketcan", "kvaser", "slcan", "virtual")
 
 INSTALL_HINTS = {
@@ -48,7 +50,7 @@ def valid_interfaces():
 def check_interface(name):
     """``name`` if python-can knows it; otherwise a message naming the valid ones."""
     if name not in can.interfaces.VALID_INTERFACES:
-        return "can.interface = %r is not a python-can interface; valid: %s" % (name, ", ".join(valid_interfaces()))
+        return "can.interface = %s is not a python-can interface; valid: %s" % (short_repr(name), ", ".join(valid_interfaces()))
     return None
 
 

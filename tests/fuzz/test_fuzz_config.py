@@ -33,3 +33,11 @@ def test_lab_configurations_are_valid_or_one_clear_error(rng):
 ], ids=["inf-for-an-int", "huge-int-for-a-float", "huge-int-run-duration", "5000-char-value"])
 def test_known_lab_config_crashes(data):
     check_lab_config(data)
+
+
+@pytest.mark.parametrize("data", [
+    {"can": {"interface": "x" * 5000}},
+    {"run": {"lock_memory": "x" * 5000}},
+], ids=["5000-char-interface", "5000-char-bool"])
+def test_a_long_value_is_not_echoed_whole(data):
+    check_lab_config(data)
