@@ -111,6 +111,11 @@ def known_error_line(exc):
 
 
 def main(argv=None):
+    # a path from the command line may hold bytes that are not UTF-8 (surrogate escapes):
+    # printing it must not end the run with a traceback
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

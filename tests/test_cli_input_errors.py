@@ -129,3 +129,17 @@ def test_output_files_are_readable_by_the_lab_group(tmp_path):
         os.umask(old)
     mode = stat.S_IMODE(path.stat().st_mode)
     assert mode & stat.S_IRGRP and mode & stat.S_IROTH, oct(mode)
+
+
+def test_an_out_path_that_is_not_utf8_is_printed_not_a_traceback(tmp_path):
+    """A folder name with a byte that is not UTF-8 (found by benchmarks/soak.py): the run
+    goes on and its output lines carry the name escaped."""
+    import subprocess
+    import sys
+
+    robbit = os.path.join(os.path.dirname(sys.executable), "robbit")
+    out = os.fsdecode(os.fsencode(str(tmp_path)) + b"/fp\xff")
+    r = subprocess.run([robbit, "fixed-points", "--grid", "2", "--out", out], capture_output=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert b"Traceback" not in r.stderr
+    assert b"fp\\udcff" in r.stdout
