@@ -294,10 +294,9 @@ def run_board_lockstep(sc, runtime=None, out_root="runs", folder=None, progress=
     ``harness_out``: a list that gets the BoardHarness (for its per-tick figures)."""
     import dataclasses
     import os
-    import sys
 
-    from hil.lockstep import LockstepRig, _progress_line
-    from host.recording import new_run_folder, write_json_atomic
+    from hil.lockstep import LockstepRig, record_run
+    from host.recording import new_run_folder
 
     if runtime is None:
         runtime = {"board": "cpython", "micropython": "micropython"}.get(sc.runtime, sc.runtime)
@@ -324,21 +323,4 @@ def run_board_lockstep(sc, runtime=None, out_root="runs", folder=None, progress=
     harness = BoardHarness(rig, session, trace_heap=trace_heap)
     if harness_out is not None:
         harness_out.append(harness)
-    try:
-        summary, timing = harness.run(progress=_progress_line if progress else None)
-        if progress:
-            sys.stderr.write("\n")
-        write_json_atomic(os.path.join(folder, "summary.json"), summary)
-        write_json_atomic(os.path.join(folder, "timing.json"), timing)
-    except BaseException as exc:
-        rig.rec.event((rig.time.us - rig.t0_us) * 1e-6, "aborted", error="%s: %s" % (type(exc).__name__, exc))
-        raise
-    finally:
-        rig.close()
-        if session is not None:
-            session.close()
-    if plots:
-        from hil.plots import plot_run
-
-        plot_run(folder)
-    return folder, summary
+    return record_run(rig, harness.run, folder, session, progress, plots)

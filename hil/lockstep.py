@@ -550,9 +550,15 @@ def run_lockstep(sc, out_root="runs", folder=None, progress=True, plots=True, lo
         os.makedirs(folder, exist_ok=True)
     session = None
     rig = LockstepRig(sc, folder, session=session, log_writer=log_writer)
-    summary = None
+    return record_run(rig, rig.run, folder, session, progress, plots)
+
+
+def record_run(rig, run, folder, session=None, progress=True, plots=True):
+    """``run(progress=...)`` to its end, then summary.json and timing.json; a failure
+    leaves an ``aborted`` event and is re-raised; the rig (and the MicroPython session)
+    is closed on every way out. Returns (folder, summary)."""
     try:
-        summary, timing = rig.run(progress=_progress_line if progress else None)
+        summary, timing = run(progress=_progress_line if progress else None)
         if progress and sys.stderr.isatty():
             sys.stderr.write("\n")
         write_json_atomic(os.path.join(folder, "summary.json"), summary)
