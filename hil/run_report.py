@@ -20,6 +20,7 @@ import os
 
 from firmware.brake import protocol as bp
 from firmware.states import fault_name, state_name
+from hil.summary import interpolate
 
 BRAKE_TYPES = {bp.T_ENGAGE: "ENGAGE", bp.T_RELEASE: "RELEASE", bp.T_PING: "PING", bp.T_CONFIG: "CONFIG",
                bp.T_READY: "READY", bp.T_ACK: "ACK", bp.T_IN_PLACE: "IN_PLACE", bp.T_HEARTBEAT: "HEARTBEAT",
@@ -352,7 +353,7 @@ def experiment_point(run):
         else:
             t0, t1 = t_half, t[-1]
             impulse = sum(e for tc, e in est if t0 <= tc < t1)
-        dist = _interp(t, x, t1) - _interp(t, x, t0)
+        dist = interpolate(t, x, t1) - interpolate(t, x, t0)
         speed = dist / (t1 - t0) if t1 > t0 else None
     else:
         duration = run.ticks["t_s"][-1] if run.ticks.get("t_s") else None
@@ -362,16 +363,3 @@ def experiment_point(run):
         return None
     return {"mean_speed_m_per_s": round(speed, 6), "impulse_per_distance_Ns": round(impulse / dist, 6),
             "motor_torque_Nm": run.summary.get("motor_torque_Nm"), "source": m["source"]}
-
-
-def _interp(ts, xs, t):
-    """x at time t, linear between the samples."""
-    import bisect
-
-    i = bisect.bisect_left(ts, t)
-    if i <= 0:
-        return xs[0]
-    if i >= len(ts):
-        return xs[-1]
-    a, b = ts[i - 1], ts[i]
-    return xs[i - 1] + (xs[i] - xs[i - 1]) * ((t - a) / (b - a) if b > a else 0.0)

@@ -31,7 +31,7 @@ def summarize(t_s, x_m, engagements, impulse_limit_Nms, faults=(), extra=None, h
     t_half = t_s[0] + 0.5 * (t_end - t_s[0])
     i_half = next(i for i, t in enumerate(t_s) if t >= t_half)
     late = [e for e in engagements if e[0] >= t_s[i_half]]
-    w = window_dict([e[0] for e in late], [_x_at(t_s, x_m, e[0]) for e in late], [e[1] for e in late],
+    w = window_dict([e[0] for e in late], [interpolate(t_s, x_m, e[0]) for e in late], [e[1] for e in late],
                     t_s[i_half], x_m[i_half], t_end, x_m[-1])
     impulses = [e[1] for e in engagements]
     errors = [imp - impulse_limit_Nms for imp in impulses]
@@ -57,8 +57,8 @@ def summarize(t_s, x_m, engagements, impulse_limit_Nms, faults=(), extra=None, h
     return out
 
 
-def _x_at(t_s, x_m, t):
-    """CoM x at time t, interpolated between the plant samples."""
+def interpolate(t_s, x_m, t):
+    """x at time t, linear between the samples (t_s ascending); held at either end."""
     i = bisect.bisect_left(t_s, t)
     if i <= 0:
         return x_m[0]
