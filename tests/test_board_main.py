@@ -27,7 +27,7 @@ from firmware.states import FAULT, FAULT_DRIVE, STOP
 from firmware.ticks import ticks_add, ticks_diff
 from host import micropython_runtime as mp
 from sim_plant.brake_emulator import BrakeEmulator
-from sim_plant.epos2_emulator import EMCY_OVERCURRENT, Epos2Emulator, FreeShaft
+from sim_plant.epos2_emulator import EMCY_HEARTBEAT, EMCY_OVERCURRENT, Epos2Emulator, FreeShaft
 
 START_US = (1 << 30) - 200000  # the tick counter wraps 200 ms into every run
 MAX_TICKS = 4000
@@ -199,7 +199,12 @@ def assert_safe(plant):
     rpdo = last_rpdo1(plant)
     assert rpdo[:2] == b"\x00\x00" and rpdo[2:4] == b"\x00\x00"  # disable voltage, 0 mA
     assert plant.commands[-1][1] in ("can", "uart")
-    assert plant.drive.state == cia402.SWITCH_ON_DISABLED
+    # the board left it switch-on disabled; the plant runs on after the board stopped,
+    # and the drive, consuming the master heartbeat (on by default), then faults on its
+    # loss (0x6007 = 1): that, and nothing else, may follow
+    assert plant.drive.state in (cia402.SWITCH_ON_DISABLED, cia402.FAULT)
+    if plant.drive.state == cia402.FAULT:
+        assert plant.drive.emcy_sent == [EMCY_HEARTBEAT], plant.drive.emcy_sent
     assert plant.drive.setpoint_mA == 0 and plant.drive._current_mA == 0
     assert not plant.brake.block_inserted
     assert plant.brake.servo_angle_deg == plant.brake.servo.released_deg
@@ -267,6 +272,44 @@ def test_interrupt_in_the_wait_ends_in_the_safe_state():
     out = cpython_run(plant)
     assert out.reason == END_INTERRUPT and out.safed, out.text()
     assert_safe(plant)
+
+
+class _DeadBoardPlant(Plant):
+    """Once the drive carries ``die_at_mA``, nothing the board sends reaches the devices:
+    to the drive the board is dead (power loss, a hard fault), whatever it goes on doing."""
+
+    def __init__(self, die_at_mA):
+        Plant.__init__(self)
+        self.die_at_mA = die_at_mA
+        self.dead = False
+        self.current = []  # (elapsed_us, drive current, mA) after the death
+
+    def exchange(self, frames, data, deadline_us):
+        self.dead = self.dead or abs(self.drive._current_mA) >= self.die_at_mA
+        if not self.dead:
+            return Plant.exchange(self, frames, data, deadline_us)
+        if not self.current:
+            self.current.append((self.elapsed_us, self.drive._current_mA))
+        while ticks_diff(deadline_us, self.t_us) > 1000:  # watch the drive every 1 ms
+            Plant.exchange(self, [], b"", ticks_add(self.t_us, 1000))
+            self.current.append((self.elapsed_us, self.drive._current_mA))
+        out = Plant.exchange(self, [], b"", deadline_us)
+        self.current.append((self.elapsed_us, self.drive._current_mA))
+        return out
+
+
+def test_a_dead_board_leaves_no_torque_by_default():
+    """The drive consumes the board's heartbeat with the defaults a user gets (no drive
+    section in robbit.json): silence ends the torque within the 50 ms timeout."""
+    assert board_config.build({}).drive.master_heartbeat_ms > 0
+    plant = _DeadBoardPlant(die_at_mA=500)
+    cpython_run(plant)
+    t0, i0 = plant.current[0]
+    assert abs(i0) >= 500, "the board should be charging the flywheel when it dies"
+    off = [t for t, i in plant.current if i == 0]
+    assert off, "the drive kept its current after the board died"
+    assert off[0] - t0 <= 50000 + 10000 + 2000, off[0] - t0  # timeout + one period + a tick
+    assert plant.drive.state == cia402.FAULT and plant.drive.emcy_sent == [EMCY_HEARTBEAT]
 
 
 class _ExplodingCan(RelayCanPort):

@@ -244,8 +244,12 @@ def test_averaged_velocity_can_be_mapped_instead():
         r.advance(1000)
         r.client.read(r.clock.ticks_us(), r.meas)  # the TPDO answering the last SYNC
         assert r.meas.velocity_rpm == r.emu._on_read(0x2028, 0, None)
-        # the average lags the instantaneous value while the flywheel accelerates
-        assert 0 < r.meas.velocity_rpm < r.emu._on_read(0x606C, 0, None)
+        # the average lags the true speed while the flywheel accelerates. Not checked
+        # against 0x606C: one encoder count in its 1 ms window is 30 rpm, so the sampled
+        # value sits up to 30 rpm either side of the true one depending on the window's
+        # phase (a heartbeat during commissioning shifts it)
+        true_rpm = r.emu.shaft.rel_speed_rad_s * r.emu.cfg.gear * 60 / (2 * math.pi)
+        assert 0 < r.meas.velocity_rpm < true_rpm - 5
     finally:
         r.close()
 

@@ -87,5 +87,6 @@ def test_tick_path_on_micropython_allocates_nothing():
     lines = dict(line.split(" ", 1) for line in r.stdout.strip().splitlines())
     assert lines["MEAS"].split() == ["311", "-1322", "123456", "1249", "1", "0"]
     assert lines["CUR"].split() == ["1248", "-2965"]
-    assert lines["COUNT"].split() == ["1020", "1020", "0", "2040"]
+    # RPDO1 and SYNC every 1 ms tick, and the master heartbeat (on by default) every 10 ms
+    assert lines["COUNT"].split() == ["1020", "1020", "0", str(2 * 1020 + 1020 // 10)]
     assert int(lines["ALLOC"]) == 0, "the tick allocated %s bytes in 1000 ticks" % lines["ALLOC"]

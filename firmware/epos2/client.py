@@ -63,9 +63,11 @@ class Epos2Config:
     ``master_heartbeat_ms`` > 0 makes the client produce its own heartbeat (node
     ``master_node_id``) and configures the drive to consume it (0x1016) with
     ``master_heartbeat_timeout_ms`` and to react by ``abort_connection_option`` (0x6007);
-    0 leaves a drive that outlives a dead controller at its last current. The lab
-    configuration (host/lab_config.py) turns it on by default; ``robbit run`` refuses
-    to arm without it unless told otherwise.
+    0 leaves a drive that outlives a dead controller at its last current, so it is on
+    by default (10 ms, lost after 50 ms), as in the lab configuration (host/lab_config.py);
+    ``robbit run`` refuses to arm without it unless told otherwise. A controller that
+    stops cleanly leaves the drive disabled, and the drive then reports the loss
+    (EMCY 0x8130, FAULT): the next start-up resets the node.
     """
 
     def __init__(
@@ -81,8 +83,8 @@ class Epos2Config:
         tpdo_timeout_us=20000,
         velocity_index=pdo.VELOCITY_ACTUAL,
         master_node_id=0x7F,
-        master_heartbeat_ms=0,
-        master_heartbeat_timeout_ms=100,
+        master_heartbeat_ms=10,
+        master_heartbeat_timeout_ms=50,
         sdo_timeout_us=100000,
         reset_node=True,
         bootup_timeout_us=5000000,

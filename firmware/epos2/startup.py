@@ -4,7 +4,7 @@ and the blocking ``commission`` helper. Outside the control tick; allocates free
 Also the result, phase and error codes the client shares with it."""
 
 from firmware.compat import const
-from firmware.ticks import ticks_diff
+from firmware.ticks import ticks_add, ticks_diff
 from firmware.epos2 import nmt, sdo, pdo, cia402, emcy
 
 # start_up_step results
@@ -188,7 +188,9 @@ class StartUpMixin:
         self.fault = 0
         self.controlword = cia402.CW_ENABLE_OPERATION
         self._tpdo_armed = False
-        self._last_master_hb_us = now_us
+        # the first write sends our heartbeat: the drive's consumer (0x1016) only starts
+        # watching at the first one it hears, so it must come before any torque
+        self._last_master_hb_us = ticks_add(now_us, -self._master_hb_us)
         if self.config.heartbeat_ms > 0 and self.config.heartbeat_timeout_us > 0:
             self.heartbeat.arm(now_us)
         return DONE
