@@ -393,8 +393,7 @@ def test_deployed_image_boots_in_micropython(fake_mpremote, tmp_path):
     assert len(outcome) == 1 and "start-up failed" in outcome[0] and "brake board not ready" in outcome[0]
     assert "safe state sent" in outcome[0]
     fields = dict(l.split(" ", 1) for l in lines if " " in l)
-    # safe: disable voltage, 0 mA, SYNC, and the master heartbeat (on by default; the drive
-    # was never told to consume it)
+    # safe: disable voltage, 0 mA, SYNC, our heartbeat (on by default; not yet consumed)
     assert fields["SENT"].split() == ["201:00000000", "80:", "77F:05"]
     assert int(fields["UART_BYTES"]) > 0  # pings to the brake board that never answered
     assert fields["FROM"].endswith("main.mpy")
