@@ -55,9 +55,10 @@ class StartUpError(RuntimeError):
     """The devices could not be brought up (commissioning failed, brake never ready)."""
 
 
-def make_brake_board(sc, start_us):
+def make_brake_board(sc, start_us, avr_class=None):
     """The brake board of ``sc``: the Python twin, or the sketch's real image in simavr,
-    built (once per servo travel) with the scenario's geometry."""
+    built (once per servo travel) with the scenario's geometry. ``avr_class``: the
+    AvrBoard (sub)class to run it in (the real-time harness paces one to the wall clock)."""
     servo = ServoParams(engage_travel_deg=sc.servo_travel_deg, us_per_deg=sc.servo_us_per_deg)
     if sc.brake_board == "python":
         return BrakeEmulator(servo=servo, boot_delay_us=sc.brake_boot_ms * 1000, start_us=start_us)
@@ -74,7 +75,8 @@ def make_brake_board(sc, start_us):
                                                                           % (servo.engage_travel_deg, speed)),
                                   defines=("BRAKE_ENGAGE_TRAVEL_DEG=%d" % servo.engage_travel_deg,
                                            "BRAKE_US_PER_DEG=%d" % servo.us_per_deg))
-        return AvrBoard(image=image.elf, servo=servo, boot_delay_us=sc.brake_boot_ms * 1000, start_us=start_us)
+        return (avr_class or AvrBoard)(image=image.elf, servo=servo, boot_delay_us=sc.brake_boot_ms * 1000,
+                                       start_us=start_us)
     except (brake_build.BrakeBuildError, AvrBoardError) as e:
         raise StartUpError("--brake-board avr: %s" % e) from None
 

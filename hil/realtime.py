@@ -25,7 +25,7 @@ from hil.summary import hop_count, summarize
 from host.lab import HARNESS_PID_ENV
 from host.realtime import drop_realtime, request_realtime
 from sim_plant.slcan_adapter import SlcanAdapter
-from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator, ServoParams
+from hil.realtime_brake import brake_board_failure, brake_timing, realtime_brake_board
 from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
 from sim_plant.physics import Plant, RobotParams
 
@@ -115,8 +115,16 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
     kw = controller_config(sc)
     drive_emu = Epos2Emulator(shaft=shaft, config=EmulatorConfig(substep_s=sc.drive_substep_s, encoder_lines=1024))
     adapter = SlcanAdapter()
-    brake = PtyBrakeEmulator(BrakeEmulator(servo=ServoParams(engage_travel_deg=sc.servo_travel_deg),
-                                           boot_delay_us=sc.brake_boot_ms * 1000))
+    try:  # the python twin, or the AVR image paced to the wall clock (--brake-board)
+        brake = realtime_brake_board(sc)
+    except Exception as e:
+        adapter.close()
+        if rt_priority:
+            drop_realtime()
+        rec = RunRecorder(folder)
+        rec.event(0.0, "aborted", error="%s: %s" % (type(e).__name__, e))
+        rec.close()
+        raise
     lab_path = os.path.join(folder, "lab.toml")
     write_lab_toml(lab_path, {
         "can": {"interface": "slcan", "channel": adapter.path, "bitrate": 1000000, "node_id": 1},
@@ -173,8 +181,7 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
             now = time.monotonic() - t0
             for can_id, data in adapter.recv_frames():
                 drive_emu.notify(can_id, data, now)
-            with brake.lock:
-                block = brake.emu.block_inserted
+            block = brake.block_inserted  # the board thread's latest: no wait on its lock
             plant.set_block(block)
             drive_emu.advance(now)
             for _, can_id, data in drive_emu.take_frames():
@@ -203,18 +210,28 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
             proc.terminate()
         proc.wait(timeout=10)
         log.close()
+        failed = brake_board_failure(brake)
+        if failed:  # the pty closed with it: the controller saw its port vanish
+            rec.event(time.monotonic() - t0, "aborted", error=failed)
         rec.close()
         adapter.close()
         brake.close()
         if rt_priority:
             drop_realtime()
+    if failed:
+        from sim_plant.avr_board import AvrBoardError
+
+        write_json_atomic(os.path.join(folder, "timing.json"), dict(brake_timing(sc, brake), error=failed,
+                                                                    controller_exit=proc.returncode))
+        raise AvrBoardError("%s; the controller (exit %s) saw its brake port vanish, its recording is in %s"
+                            % (brake.error, proc.returncode, ctl_folder))
     if kill_controller_at_s is not None and killed_at is None:
         raise RuntimeError("the controller process ended (exit %s) before it had run %.2f s: nothing was killed; "
                            "see %s" % (proc.returncode, kill_controller_at_s, os.path.join(folder, "controller.log")))
     if killed_at is not None:
         with brake.lock:
             kill_report["brake_block_inserted_at_end"] = bool(brake.emu.block_inserted)
-            kill_report["brake_commanded_released"] = brake.emu.core.target == brake.emu.core.released_deg * 1000
+            kill_report["brake_commanded_released"] = brake.emu.release_commanded
         kill_report["controller_exit"] = proc.returncode
         write_json_atomic(os.path.join(folder, "kill.json"), kill_report)
         return folder, kill_report
@@ -236,7 +253,7 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
     hops = hop_count([e for e in plant.engagement_details if e.t_s >= start_s], plant.flew_since_engagement)
     summary = summarize(ts, samples_x[i0:], eng, sc.impulse_limit_Nms, ctl_timing.get("faults", []), hops=hops, extra={
         "motor_torque_Nm": sc.motor_torque_Nm, "shape": sc.shape, "runtime": sc.runtime, "clock": "realtime",
-        "seed": sc.seed, "brake_commands": ctl_timing.get("hops"),
+        "seed": sc.seed, "brake_commands": ctl_timing.get("hops"), "brake_board": sc.brake_board,
         "brake_latency_compensation_ms": sc.brake_latency_ms,
     })
     timing = {k: ctl_timing[k] for k in ctl_timing if k.startswith("period_error") or k == "ticks"}
@@ -247,6 +264,7 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
     }
     timing["realtime"] = {"harness": harness_rt, "controller": ctl_timing.get("realtime")}
     timing["realtime_factor"] = 1.0
+    timing.update(brake_timing(sc, brake))
     timing["wall_s"] = round(time.monotonic() - t0, 3)
     write_json_atomic(os.path.join(folder, "summary.json"), summary)
     write_json_atomic(os.path.join(folder, "timing.json"), timing)

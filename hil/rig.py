@@ -221,8 +221,7 @@ class EmulatedRobot:
             frames.extend(self._route(now, True, can_id, data) if self.faults else [(can_id, data)])
         for can_id, data in frames:
             emu.notify(can_id, data, now)
-        with self.brake.lock:
-            block = self.brake.emu.block_inserted
+        block = self.brake.block_inserted  # the board thread's latest: no wait on its lock
         self.plant.set_block(block)
         emu.advance(now)
         out = [(c, b) for _, c, b in emu.take_frames()]

@@ -50,9 +50,6 @@ class Scenario:
             raise ScenarioError("clock must be one of %s, got %r" % (", ".join(CLOCKS), self.clock))
         if self.brake_board not in BRAKE_BOARDS:
             raise ScenarioError("brake_board must be one of %s, got %r" % (", ".join(BRAKE_BOARDS), self.brake_board))
-        if self.brake_board == "avr" and self.clock != "lockstep":
-            raise ScenarioError("brake_board 'avr' runs in lock-step only: use --clock lockstep, or the python "
-                                "board in real time")
         if self.clock == "realtime" and self.runtime != "cpython":
             raise ScenarioError("runtime %s runs in lock-step only; use --clock lockstep (the real-time run "
                                 "is the lab PC's firmware on CPython)" % self.runtime)
@@ -83,8 +80,9 @@ class Scenario:
         return self
 
     def label(self):
-        return "Tm%.3f_D%.4f_%s_%s_s%d" % (self.motor_torque_Nm, self.impulse_limit_Nms, self.shape.split(":")[0],
-                                         self.runtime, self.seed)
+        # the AVR image says so in the folder's name; the python twin, the default, does not
+        return "Tm%.3f_D%.4f_%s_%s_s%d%s" % (self.motor_torque_Nm, self.impulse_limit_Nms, self.shape.split(":")[0],
+                                           self.runtime, self.seed, "_avr" if self.brake_board == "avr" else "")
 
 
 def _in(name, value, lo, hi, unit):

@@ -445,8 +445,14 @@ class PtyBrakeEmulator:
 
     ``path`` is the slave device for pyserial. Opening it resets the board (as DTR
     does on an Uno; a close is noticed within ``tick_s``, so an immediate reopen may be
-    missed); ``reset()`` does so explicitly; ``vanish()`` closes the pty. Touch
-    ``emu`` (fault injection, ``block_inserted``) only while holding ``lock``.
+    missed); ``reset()`` does so explicitly; ``vanish()`` closes the pty, and so does
+    the board's own ``vanished`` (the fault, set under the lock): the host's port then
+    fails as an unplugged USB device's does. Touch ``emu`` (fault injection,
+    ``block_inserted``) only while holding ``lock``; ``block_inserted`` here is the
+    board's, as of the thread's latest step, to read without the lock (a plant loop
+    must not wait out a board that takes long to step, as simavr may). An exception
+    of the board's (a simulator that died) ends the service: the pty closes and
+    ``error`` keeps it.
     """
 
     def __init__(self, emulator=None, tick_s=0.0005):
@@ -463,15 +469,32 @@ class PtyBrakeEmulator:
         self.host_open = False
         self.opens = 0
         self._stop = threading.Event()
+        self._closed = False
+        self.error = None  # what ended the service early (the board's exception)
+        self.block_inserted = False
         self._t0 = time.monotonic_ns()
-        self._thread = threading.Thread(target=self._serve, name="brake-pty", daemon=True)
+        self._thread = threading.Thread(target=self._serve_until_gone, name="brake-pty", daemon=True)
         self._thread.start()
 
     def _now_us(self):
         return (time.monotonic_ns() - self._t0) // 1000
 
+    def _serve_until_gone(self):
+        try:
+            self._serve()
+        except Exception as e:  # noqa: BLE001 -- kept for the owner; the host sees the port go
+            self.error = e
+        finally:
+            with self.lock:
+                self._close_master()
+
+    def _close_master(self):
+        if not self._closed:
+            self._closed = True
+            os.close(self._master)
+
     def _serve(self):
-        while not self._stop.is_set():
+        while not self._stop.is_set() and not getattr(self.emu, "vanished", False):
             data = b""
             try:
                 data = os.read(self._master, 4096)
@@ -491,6 +514,7 @@ class PtyBrakeEmulator:
                     self.emu.feed(data)
                 self.emu.advance(now)
                 out = self.emu.drain()
+                self.block_inserted = self.emu.block_inserted
             if out and is_open:
                 try:
                     os.write(self._master, out)
@@ -515,7 +539,10 @@ class PtyBrakeEmulator:
             return
         self._stop.set()
         self._thread.join(timeout=2.0)
-        os.close(self._master)
+        with self.lock:
+            self._close_master()
+        if hasattr(self.emu, "close"):
+            self.emu.close()
 
     def __enter__(self):
         return self

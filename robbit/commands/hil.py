@@ -29,7 +29,7 @@ def add_parsers(sub):
                         "process on slcan and pty ports (lockstep)")
     p.add_argument("--brake-board", choices=("python", "avr"), default="python",
                    help="the brake board in the loop: python (the twin) or avr (the sketch's real image run by "
-                        "simavr; lock-step only) (python)")
+                        "simavr, in lock-step or paced to the wall clock) (python)")
     p.add_argument("--latency-ms", type=float, default=0.0, metavar="MS",
                    help="controller's brake latency compensation [ms] (0 = off)")
     p.add_argument("--speed-hold", action="store_true",
@@ -117,8 +117,8 @@ def run(args):
         # emulated devices; it has no injection points: the rehearsal rig has
         if sc.faults:
             print("robbit hil: --fault is not injected with --clock realtime; use --clock lockstep, or inject "
-                  "it into the rehearsal rig: robbit rig --fault %s (then robbit run --config ...)"
-                  % sc.faults[0], file=sys.stderr)
+                  "it into the rehearsal rig: robbit rig%s --fault %s (then robbit run --config ...)"
+                  % (" --brake-board avr" if sc.brake_board == "avr" else "", sc.faults[0]), file=sys.stderr)
             return 2
         if sc.runtime != "cpython":
             print("robbit hil: --runtime %s cannot run with --clock realtime: the real-time controller is "
