@@ -19,7 +19,7 @@ from firmware.epos2 import cia402
 from hil.faults import make_fault
 from hil.lockstep import PlantShaft, controller_config
 from hil.scenario import ScenarioError, make_shape
-from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator, ServoParams
+from hil.realtime_brake import brake_board_failure, realtime_brake_board
 from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
 from sim_plant.physics import Plant, RobotParams
 from sim_plant.slcan_adapter import SlcanAdapter
@@ -127,8 +127,12 @@ class EmulatedRobot:
         self.drive_emu = Epos2Emulator(shaft=self.shaft, config=EmulatorConfig(substep_s=sc.drive_substep_s,
                                                                                  encoder_lines=1024))
         self.adapter = SlcanAdapter()
-        self.brake = PtyBrakeEmulator(BrakeEmulator(servo=ServoParams(engage_travel_deg=sc.servo_travel_deg),
-                                                    boot_delay_us=sc.brake_boot_ms * 1000))
+        try:  # the python twin or the AVR image (sc.brake_board); StartUpError names the fix
+            self.brake = realtime_brake_board(sc)
+        except Exception:
+            self.adapter.close()
+            raise
+        self.brake_failed = None  # what ended the brake board (a simulator that died), once seen
         self.view = _FaultView(self)
         self.faults = [make_fault_or_error(n, sc.seed) for n in faults]
         self.fault_at_s = fault_at_s
@@ -215,6 +219,9 @@ class EmulatedRobot:
         """One plant step at rig time ``now`` [s]; returns a list of (kind, text) events."""
         self.view.time.us = int(now * 1e6)
         events = self._faults(now)
+        if self.brake_failed is None and self.brake.error is not None:
+            self.brake_failed = brake_board_failure(self.brake)
+            events.append(("brake", "the brake board failed, its port is gone: %s" % self.brake_failed))
         emu = self.drive_emu
         frames = self._due(now, True) if self._delayed else []
         for can_id, data in self.adapter.recv_frames():

@@ -96,11 +96,14 @@ def test_hil_without_the_runner_is_a_clear_error_and_the_recording_closes(tmp_pa
     assert '"aborted"' in events and "scripts/setup" in events
 
 
-def test_avr_board_in_real_time_is_refused_with_the_reason():
-    from hil.scenario import Scenario, ScenarioError
+def test_avr_board_runs_in_both_clocks_and_its_folders_say_so():
+    """Real time too (tests/test_brake_avr_realtime.py); the python board stays the default."""
+    from hil.scenario import Scenario
 
-    with pytest.raises(ScenarioError, match="lock-step only"):
-        Scenario(brake_board="avr", clock="realtime").validate()
+    assert Scenario().brake_board == "python" and Scenario().label().endswith("_s0")
+    for clock in ("lockstep", "realtime"):
+        sc = Scenario(brake_board="avr", clock=clock).validate()
+        assert sc.label().endswith("_s0_avr")
 
 
 def test_a_simulation_that_dies_mid_run_is_a_clear_error_and_the_recording_closes(tmp_path, monkeypatch):

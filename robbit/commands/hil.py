@@ -90,6 +90,10 @@ def print_summary(folder, summary, timing=None):
     ]
     if timing:
         rows.append(("wall time", "%.2f s (%.1fx real time)" % (timing["wall_s"], timing["realtime_factor"] or 0)))
+        p = timing.get("avr_pacing")
+        if p:  # the AVR image in real time: did simavr keep up with the wall clock?
+            rows.append(("brake board (simavr)", "%s simulated MHz, 16 needed; AVR %.3f s in %.3f s wall; kept up: %s"
+                         % (p["simulated_MHz"], p["avr_s"] or 0, p["wall_s"] or 0, "yes" if p["kept_up"] else "NO")))
     for k, v in rows:
         print("%-24s %s" % (k, v))
 

@@ -28,6 +28,9 @@ def add_parsers(sub):
     p.add_argument("--fault-at-s", type=_fault_at, default=1.5, metavar="S",
                    help="when the faults start, after the controller first commands torque [s]")
     p.add_argument("--seed", type=_seed, default=0, help="where the brake pins start")
+    p.add_argument("--brake-board", choices=("python", "avr"), default="python",
+                   help="the brake board behind the brake pty: python (the twin) or avr (the sketch's real image, "
+                        "as a lab flashes it, run by simavr paced to the wall clock) (python)")
     p.add_argument("--shape", default="disc", help="foot: disc, disc:R_M,A_M or ellipse:SEMI_X,SEMI_Y[,OX,OY] in m")
     p.add_argument("--status-every-s", type=_status_every, default=1.0, metavar="S",
                    help="rig status line interval [s]")
@@ -52,6 +55,7 @@ _stop_after = _conv("--stop-after-s", 0.1, 7 * 86400.0, "s")
 
 
 def run(args):
+    from hil.lockstep import StartUpError
     from hil.rig import EmulatedRobot, ask_realtime_priority, check_faults, toml_text
     from hil.scenario import Scenario, ScenarioError
     from robbit.commands.args import out_place_problem
@@ -63,13 +67,17 @@ def run(args):
                                                      % args.write_config), file=sys.stderr)
             return 2
     try:
-        sc = Scenario(shape=args.shape, seed=args.seed, duration_s=args.duration_s).validate()
+        sc = Scenario(shape=args.shape, seed=args.seed, duration_s=args.duration_s,
+                      brake_board=args.brake_board).validate()
         check_faults(args.fault, args.fault_at_s, args.duration_s)
         scheduling = ask_realtime_priority() if args.rt_priority else "normal scheduling"
         rig = EmulatedRobot(sc, faults=args.fault, fault_at_s=args.fault_at_s)
     except ScenarioError as e:
         print("robbit rig: %s" % e, file=sys.stderr)
         return 2
+    except StartUpError as e:  # the AVR image or its simulator cannot run here
+        print("robbit rig: %s" % e, file=sys.stderr)
+        return 1
     try:
         text = toml_text(rig.lab_sections(record=args.record))
         if args.write_config:
@@ -80,8 +88,10 @@ def run(args):
         sys.stdout.flush()
         err = sys.stderr
         where = args.write_config or "FILE (save the configuration above)"
-        err.write("rig ready (%s): drive behind slcan %s, brake on %s%s\n" % (
-            scheduling, rig.adapter.path, rig.brake.path, "; faults %s at %.2f s after the first torque"
+        err.write("rig ready (%s): drive behind slcan %s, brake on %s (%s)%s\n" % (
+            scheduling, rig.adapter.path, rig.brake.path,
+            "the AVR image under simavr" if sc.brake_board == "avr" else "the python board",
+            "; faults %s at %.2f s after the first torque"
             % (", ".join(args.fault), args.fault_at_s) if args.fault else ""))
         err.write("next: in another terminal, robbit run --config %s   (Ctrl-C here stops the rig)\n" % where)
         err.flush()
@@ -116,6 +126,15 @@ def run(args):
                 signal.signal(sig, handler)
         how = {signal.SIGINT: " (Ctrl-C)", signal.SIGTERM: " (SIGTERM)"}.get(stop["by"], "")
         err.write("\nrig stopped%s after %.1f s\n" % (how, t))
+        if sc.brake_board == "avr":
+            from hil.realtime_brake import brake_timing
+
+            p = brake_timing(sc, rig.brake)["avr_pacing"]
+            err.write("simavr: %s simulated MHz while running (real time needs 16), worst window %.2f of real "
+                      "time, kept up: %s\n" % (p["simulated_MHz"], p["busy_max"], "yes" if p["kept_up"] else "NO"))
+        if rig.brake_failed:
+            err.write("robbit rig: %s\n" % rig.brake_failed)
+            return 1
         return 0
     finally:
         rig.close()

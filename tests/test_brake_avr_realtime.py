@@ -1,0 +1,330 @@
+"""The brake board's AVR image in real time: ``robbit hil --clock realtime --brake-board
+avr`` and ``robbit rig --brake-board avr``. simavr runs the image paced to the wall
+clock behind the brake pty (sim_plant/avr_board/paced.py), the controller (``robbit
+run`` in its own process) opens that pty as the Uno's USB serial port, and the servo
+pulses the firmware writes to Timer1 move the block the plant sees.
+
+Skips like tests/test_brake_avr.py without the toolchain or the runner (fails under
+CI). Real-time runs on this shared 2-core machine: a run that ends in a host-timing
+fault is tried once more, as in tests/test_hil_realtime.py.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from hil.scenario import Scenario
+from sim_plant.avr_board import AvrBoardError
+from tests.test_brake_avr import image, need_avr  # noqa: F401 -- image: the module's built image
+from tests.test_hil_realtime import ATTEMPTS, TIMING_FAULTS
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DURATION_S = 2.0
+
+
+def _no_python_board(monkeypatch):
+    """The Python twin must not run at all: constructing it fails the run."""
+    import sim_plant.brake_emulator as be
+
+    def refuse(self, *a, **kw):
+        raise AssertionError("the python brake board was built in an --brake-board avr run")
+
+    monkeypatch.setattr(be.BrakeEmulator, "__init__", refuse)
+
+
+@pytest.fixture(scope="module")
+def avr_rt_run(tmp_path_factory):
+    need_avr()
+    from hil.realtime import run_realtime_hil
+
+    root = str(tmp_path_factory.mktemp("hil_avr_rt"))
+    with pytest.MonkeyPatch.context() as mp:
+        _no_python_board(mp)
+        for _ in range(ATTEMPTS):
+            folder, summary = run_realtime_hil(Scenario(duration_s=DURATION_S, clock="realtime", brake_board="avr"),
+                                               out_root=root, plots=False, progress=False)
+            faults = summary["faults"]
+            if not faults or not all(f["fault"] in TIMING_FAULTS for f in faults):
+                break
+    with open(os.path.join(folder, "timing.json"), encoding="utf-8") as f:
+        timing = json.load(f)
+    return folder, summary, timing
+
+
+def test_realtime_run_with_the_avr_board_hops_and_says_what_ran(avr_rt_run):
+    folder, summary, timing = avr_rt_run
+    assert os.path.basename(folder).endswith("_s0_avr_rt")
+    assert summary["brake_board"] == "avr" and timing["brake_board"] == "avr" and summary["clock"] == "realtime"
+    assert summary["faults"] == [], summary["faults"]
+    assert summary["hops"] >= 2
+    # the block the plant saw came from the image's pulses: command to engagement takes the
+    # servo travel (12 deg at 3.2 ms/deg) plus up to one 20 ms pulse period, and at most
+    # about a third of a flywheel turn for the next pin
+    b = timing["brake_command_to_engagement_ms"]
+    assert b["n"] >= 2 and 38 < b["median"] < 200, b
+    with open(os.path.join(folder, "lab.toml"), encoding="utf-8") as f:
+        assert '[brake]\nport = "/dev/pts/' in f.read()  # the controller opened a serial port
+
+
+def test_realtime_avr_board_kept_up_with_the_wall_clock(avr_rt_run):
+    _, _, timing = avr_rt_run
+    p = timing["avr_pacing"]
+    assert p["kept_up"] is True and p["busy_max"] <= p["max_busy"] == 1.0
+    # paced to the wall clock: the AVR's time and the wall time it ran agree
+    assert p["wall_s"] > DURATION_S and p["avr_over_wall"] == pytest.approx(1.0, abs=0.01)
+    assert p["simulated_MHz"] > p["needed_MHz"] == 16.0
+    assert p["realtime_headroom"] == pytest.approx(p["simulated_MHz"] / 16.0, abs=0.01)
+    assert 0 < p["behind_ms"]["p50"] <= p["behind_ms"]["p99"] <= p["behind_ms"]["max"]
+
+
+def test_realtime_cli_prints_how_simavr_kept_up(tmp_path, capsys):
+    need_avr()
+    from tests.test_hil_cli import run_cli
+
+    for _ in range(ATTEMPTS):
+        rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration", "1",
+                                "--out", str(tmp_path), "--no-plots"], capsys)
+        if rc == 0:
+            break
+    assert rc == 0, out + err
+    rows = {line[:24].strip(): line[25:] for line in out.splitlines()}  # print_summary's "%-24s %s"
+    assert rows["run folder"].endswith("_avr_rt")
+    assert "16 needed" in rows["brake board (simavr)"] and "kept up: yes" in rows["brake board (simavr)"]
+
+
+def test_a_runner_that_dies_mid_run_is_a_clear_error_and_the_run_ends_safe(tmp_path, monkeypatch):
+    need_avr()
+    import can
+
+    from hil.realtime import run_realtime_hil
+    from sim_plant.avr_board.paced import PacedAvrBoard
+
+    real = PacedAvrBoard.advance
+
+    def advance(self, now_us):  # the simulator dies at the first hop's release
+        if self._proc is not None and len(self.model.pulses) >= 5:
+            self._proc.proc.kill()
+        return real(self, now_us)
+
+    monkeypatch.setattr(PacedAvrBoard, "advance", advance)
+    folder = str(tmp_path / "run")
+    with pytest.raises(AvrBoardError, match=r"the simulated brake board failed .*saw its brake port vanish"):
+        run_realtime_hil(Scenario(duration_s=DURATION_S, clock="realtime", brake_board="avr"), folder=folder,
+                         plots=False, progress=False)
+    events = [json.loads(ln) for ln in open(os.path.join(folder, "events.jsonl"), encoding="utf-8")]
+    assert events[-1]["kind"] == "aborted" and "AvrBoardError" in events[-1]["error"]
+    with open(os.path.join(folder, "timing.json"), encoding="utf-8") as f:
+        timing = json.load(f)
+    assert timing["brake_board"] == "avr" and "AvrBoardError" in timing["error"]
+    assert timing["controller_exit"] == 6  # the run ended in a fault
+    # the controller saw the port go, ended in FAULT and left the drive safe
+    ctl = os.path.join(folder, "controller")
+    with open(os.path.join(ctl, "summary.json"), encoding="utf-8") as f:
+        faults = json.load(f)["faults"]
+    assert faults and faults[0]["fault"] == "brake link", faults
+    last = [m for m in can.LogReader(os.path.join(ctl, "can.log")) if m.arbitration_id == 0x201][-1]
+    assert bytes(last.data) == b"\x00\x00\x00\x00"
+
+
+def test_without_the_runner_the_realtime_run_is_refused_with_the_fix(tmp_path, monkeypatch, capsys):
+    from sim_plant.avr_board import board as avr_board
+    from tests.test_hil_cli import run_cli
+
+    monkeypatch.setattr(avr_board, "RUNNER", tmp_path / "no_runner")
+    rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration", "1",
+                            "--out", str(tmp_path / "runs"), "--no-plots"], capsys)
+    assert rc == 1 and out == ""
+    assert err.startswith("robbit hil: --brake-board avr: ") and "scripts/setup builds it" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    (folder,) = os.listdir(tmp_path / "runs")  # the folder names the board and keeps the reason
+    assert folder.endswith("_avr_rt")
+    events = (tmp_path / "runs" / folder / "events.jsonl").read_text()
+    assert '"aborted"' in events and "scripts/setup" in events
+
+
+def test_realtime_faults_point_to_the_rig_with_the_avr_board(capsys):
+    from tests.test_hil_cli import run_cli
+
+    rc, _, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--fault", "brake_no_ack"], capsys)
+    assert rc == 2 and "robbit rig --brake-board avr --fault brake_no_ack" in err
+
+
+# -- simavr against the wall clock, without the harness ---------------------------------
+
+def _pace(board, seconds):
+    """Advance ``board`` to the wall clock every 0.5 ms for ``seconds``."""
+    t0 = time.monotonic_ns()
+    while time.monotonic_ns() - t0 < seconds * 1e9:
+        board.advance((time.monotonic_ns() - t0) // 1000)
+        time.sleep(0.0005)
+
+
+def test_paced_board_measures_simulated_against_wall_time(image):
+    from sim_plant.avr_board.paced import PacedAvrBoard
+
+    board = PacedAvrBoard(image=image.elf, boot_delay_us=0)
+    try:
+        _pace(board, 1.0)
+        p = board.pacing()
+    finally:
+        board.close()
+    assert p["kept_up"] and 0 < p["busy_max"] < 1.0
+    assert p["wall_s"] == pytest.approx(1.0, abs=0.05) and p["avr_over_wall"] == pytest.approx(1.0, abs=0.01)
+    assert p["simulated_s"] == pytest.approx(p["avr_s"], abs=0.01)
+    assert p["simulated_MHz"] > 16.0
+
+
+def test_a_simavr_slower_than_the_wall_clock_is_named_and_fails(image, monkeypatch):
+    from sim_plant.avr_board import board as avr_board
+    from sim_plant.avr_board.paced import PacedAvrBoard
+
+    real = avr_board._Runner.run
+
+    def slow(self, cycle):  # a simavr at 2/3 of real time: 1.5 us of wall per simulated us
+        span_s = (cycle - self.cycle) / 16e6
+        t = time.monotonic()
+        r = real(self, cycle)
+        time.sleep(max(0.0, 1.5 * span_s - (time.monotonic() - t)))
+        return r
+
+    monkeypatch.setattr(avr_board._Runner, "run", slow)
+    board = PacedAvrBoard(image=image.elf, boot_delay_us=0)
+    try:
+        with pytest.raises(AvrBoardError, match=r"simavr cannot keep up with the wall clock: .* real time needs 16 MHz"):
+            _pace(board, 5.0)
+        assert board.pacing()["kept_up"] is False and board.pacing()["busy_max"] > 1.0
+    finally:
+        board.close()
+
+
+def test_paced_board_refuses_bad_settings(image):
+    from sim_plant.avr_board.paced import PacedAvrBoard
+
+    for kw in ({"window_us": 0}, {"window_us": 0.5}, {"max_busy": 0.0}):
+        with pytest.raises(ValueError):
+            PacedAvrBoard(image=image.elf, boot_delay_us=0, **kw)
+
+
+# -- the rehearsal rig with the image a lab would flash ---------------------------------
+
+def _rig_run(tmp_path, *rig_args):
+    """``robbit rig --brake-board avr ...`` and ``robbit run --yes`` against it with the
+    host-timing checks relaxed (a loaded machine must not fault first); returns
+    (run exit status, its output, the rig's log, the run's summary)."""
+    import tomllib
+
+    from hil.rig import toml_text
+    from tests.test_rig import _start_rig, _stop
+
+    proc, cfg = _start_rig(tmp_path, "--brake-board", "avr", "--duration-s", "2", *rig_args)
+    sections = tomllib.loads(cfg.read_text())
+    sections["control"].update(stale_after_us=200000)
+    sections["run"].update(overrun_ms=500.0)
+    relaxed = tmp_path / "relaxed.toml"
+    relaxed.write_text(toml_text(sections))
+    try:
+        r = subprocess.run([sys.executable, "-m", "robbit", "run", "--config", str(relaxed), "--yes", "--no-display"],
+                           cwd=ROOT, capture_output=True, text=True, timeout=180)
+    finally:
+        _, log = _stop(proc, tmp_path)
+    summary = None
+    if "recording: " in r.stdout:
+        with open(os.path.join(r.stdout.split("recording: ")[1].split()[0], "summary.json")) as f:
+            summary = json.load(f)
+    return r.returncode, r.stdout + r.stderr, log, summary, proc.returncode
+
+
+def test_rig_with_the_avr_board_rehearses_a_run(tmp_path):
+    need_avr()
+    rc, out, log, summary, rig_rc = _rig_run(tmp_path)
+    assert rc == 0, out
+    assert "(the AVR image under simavr)" in log and rig_rc == 0
+    assert summary["hops"] >= 2 and summary["faults"] == []
+    assert "kept up: yes" in log and "simulated MHz" in log
+
+
+@pytest.mark.parametrize("fault", ["brake_no_ack", "serial_vanish"])
+def test_brake_faults_injected_into_the_avr_rig_end_the_run_safe(tmp_path, fault):
+    need_avr()
+    import can
+
+    rc, out, log, summary, _ = _rig_run(tmp_path, "--fault", fault, "--fault-at-s", "0.4")
+    assert rc == 6, out
+    assert "inject: %s" % fault in log
+    assert summary["faults"][0]["fault"] == "brake link", summary["faults"]
+    folder = out.split("recording: ")[1].split()[0]
+    last = [m for m in can.LogReader(os.path.join(folder, "can.log")) if m.arbitration_id == 0x201][-1]
+    assert bytes(last.data) == b"\x00\x00\x00\x00"
+
+
+def test_garbage_from_the_avr_board_is_tolerated(tmp_path):
+    need_avr()
+    rc, out, log, summary, _ = _rig_run(tmp_path, "--fault", "serial_garbage", "--fault-at-s", "0.4")
+    assert "inject: serial_garbage" in log and "clear: serial_garbage" in log
+    assert rc == 0 and summary["faults"] == [], out
+
+
+def test_servo_stall_in_the_avr_rig_keeps_the_block_out_while_the_image_reports_in_place():
+    """The fault is injectable in real time: the horn stops, the plant never gets the
+    block, and the image -- a hobby servo has no feedback -- still reports IN_PLACE. Its
+    detection is the controller's (it must see the flywheel keep turning)."""
+    need_avr()
+    from firmware.brake.client import BrakeConfig
+    from firmware.clock import MonotonicClock
+    from hil.rig import EmulatedRobot
+    from host.ports.serial_port import connect_brake
+
+    rig = EmulatedRobot(Scenario(brake_board="avr"), faults=["servo_stall"], fault_at_s=0.0)
+    try:
+        port, client = connect_brake(rig.brake.path, BrakeConfig(ack_timeout_us=500000, engage_deadline_us=2000000,
+                                                                 release_deadline_us=2000000,
+                                                                 heartbeat_timeout_us=2000000))
+        try:
+            assert client.ready
+            rig.torque_at_s = 0.0  # the controller "started": the stall is injected at once
+            kinds = [k for k, _ in rig.step(0.0)]
+            assert "inject" in kinds
+            clock = MonotonicClock()
+
+            class M:
+                brake_engaged = brake_fault = 0
+
+            m = M()
+            client.command(clock.ticks_us(), True)
+            t0 = time.monotonic()
+            seen_block = False
+            while not client.in_place and time.monotonic() - t0 < 3.0:
+                client.poll(clock.ticks_us(), m)
+                seen_block |= rig.brake.block_inserted
+                time.sleep(0.001)
+            assert client.in_place and m.brake_engaged == 1  # what the firmware predicts
+            time.sleep(0.1)
+            assert not seen_block and not rig.brake.block_inserted  # the horn never moved
+            with rig.brake.lock:  # stalled where it was: released
+                assert rig.brake.emu.model.stalled
+                assert rig.brake.emu.servo_angle_deg == rig.brake.emu.servo.released_deg
+        finally:
+            port.close()
+    finally:
+        rig.close()
+
+
+def test_rig_without_the_runner_says_how_to_build_it(tmp_path):
+    """Run as a person would, in its own process: one line, exit 1, nothing on stdout."""
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    code = ("import sys, pathlib; from sim_plant.avr_board import board; board.RUNNER = pathlib.Path(%r); "
+            "from robbit.cli import main; sys.exit(main(['rig', '--brake-board', 'avr']))" % str(tmp_path / "none"))
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 1 and r.stdout == ""
+    assert r.stderr.startswith("robbit rig: --brake-board avr: ") and "scripts/setup builds it" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_rig_refuses_an_unknown_brake_board():
+    r = subprocess.run([sys.executable, "-m", "robbit", "rig", "--brake-board", "arduino"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--brake-board: invalid choice: 'arduino'" in r.stderr and r.stdout == ""
