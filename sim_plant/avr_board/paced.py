@@ -16,6 +16,11 @@ longer than the last), so the board fails with ``AvrBoardError`` naming the spee
 reached. A step that starts late because this process was not scheduled is counted
 in ``behind_ms`` (how far the AVR was behind the wall clock when a step ended) but
 is no failure of simavr's: the next step catches up.
+
+Why not runner.c's own ``--pty`` mode (``PtyAvrBoard``, where the runner owns the pty
+and paces itself): the harness must reach the bytes to inject the brake faults (lost
+commands, garbage, an unplugged port) and read the servo model at the plant's time;
+here they are Python's, as in lock-step, and the pty mode stays the standalone check.
 """
 
 import collections
