@@ -40,4 +40,8 @@ def brake_timing(sc, brake):
     if sc.brake_board == "avr":
         with brake.lock:
             out["avr_pacing"] = brake.emu.pacing()
+            pulses = list(brake.emu.model.pulses)  # (period start cycle, high ticks), this boot
+        # the servo as the image drove it on pin 9: each new width (0.5 us timer ticks)
+        out["avr_servo"] = {"new_widths": len(pulses),
+                            "pulse_widths_us": sorted({w / 2.0 for _, w in pulses})}
     return out

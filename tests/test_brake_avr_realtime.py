@@ -11,6 +11,7 @@ fault is tried once more, as in tests/test_hil_realtime.py.
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -66,6 +67,11 @@ def test_realtime_run_with_the_avr_board_hops_and_says_what_ran(avr_rt_run):
     # about a third of a flywheel turn for the next pin
     b = timing["brake_command_to_engagement_ms"]
     assert b["n"] >= 2 and 38 < b["median"] < 200, b
+    # Timer1's pulse on pin 9, measured in cycles: 1500 us released (90 deg), 2000 us
+    # engaged (150 deg); a new width at boot, the pre-flight's test and each command
+    servo = timing["avr_servo"]
+    assert servo["pulse_widths_us"] == [1500.0, 2000.0]
+    assert servo["new_widths"] >= 1 + 2 + 2 * summary["hops"] - 1
     with open(os.path.join(folder, "lab.toml"), encoding="utf-8") as f:
         assert '[brake]\nport = "/dev/pts/' in f.read()  # the controller opened a serial port
 
@@ -111,10 +117,17 @@ def test_a_runner_that_dies_mid_run_is_a_clear_error_and_the_run_ends_safe(tmp_p
         return real(self, now_us)
 
     monkeypatch.setattr(PacedAvrBoard, "advance", advance)
-    folder = str(tmp_path / "run")
-    with pytest.raises(AvrBoardError, match=r"the simulated brake board failed .*saw its brake port vanish"):
-        run_realtime_hil(Scenario(duration_s=DURATION_S, clock="realtime", brake_board="avr"), folder=folder,
-                         plots=False, progress=False)
+    for attempt in range(ATTEMPTS):  # a host-timing fault before the first hop: once more
+        folder = str(tmp_path / ("run%d" % attempt))
+        try:
+            _, summary = run_realtime_hil(Scenario(duration_s=DURATION_S, clock="realtime", brake_board="avr"),
+                                          folder=folder, plots=False, progress=False)
+        except AvrBoardError as e:
+            assert re.search(r"the simulated brake board failed .*saw its brake port vanish", str(e)), e
+            break
+        assert summary["faults"] and all(f["fault"] in TIMING_FAULTS for f in summary["faults"]), summary
+    else:
+        pytest.fail("the runner was never killed: each run ended in a host-timing fault first")
     events = [json.loads(ln) for ln in open(os.path.join(folder, "events.jsonl"), encoding="utf-8")]
     assert events[-1]["kind"] == "aborted" and "AvrBoardError" in events[-1]["error"]
     with open(os.path.join(folder, "timing.json"), encoding="utf-8") as f:
@@ -214,7 +227,7 @@ def test_paced_board_refuses_bad_settings(image):
 def _rig_run(tmp_path, *rig_args):
     """``robbit rig --brake-board avr ...`` and ``robbit run --yes`` against it with the
     host-timing checks relaxed (a loaded machine must not fault first); returns
-    (run exit status, its output, the rig's log, the run's summary)."""
+    (run exit status, its output, the rig's log, the run's summary, the rig's exit status)."""
     import tomllib
 
     from hil.rig import toml_text
