@@ -218,8 +218,24 @@ class AvrBoard:
                 k += 1
             if k:
                 if not self.hung:
-                    self._out += bytes(b for _, b in self._flight[:k])
+                    for _, b in self._flight[:k]:
+                        self._out.append(b)
+                        self._frame_byte(b)
                 del self._flight[:k]
+
+    def _frame_byte(self, b):
+        # where the board's own stream is: between frames (None), at the length byte
+        # (-1) or inside a frame (bytes left); injected garbage waits for a boundary
+        r = self._in_frame
+        if r is None:
+            self._in_frame = -1 if b == P.START else None
+        elif r == -1:
+            self._in_frame = b + P.OVERHEAD - 2
+        else:
+            self._in_frame = r - 1 if r > 1 else None
+        if self._in_frame is None and self._garbage:
+            self._out += self._garbage
+            self._garbage.clear()
 
     def _boot(self):
         self.booting = False
@@ -271,6 +287,8 @@ class AvrBoard:
         self.booting = True
         self._out.clear()
         self._flight = []
+        self._in_frame = None
+        self._garbage = bytearray()  # injected, waiting for the end of the frame on the line
         self._filter = P.FrameParser()
         self.uart_log = []
         self.rx_log = []
@@ -286,7 +304,12 @@ class AvrBoard:
         self.model.unstall(self._cycle(self.t_us))
 
     def inject_garbage(self, data):
-        self._out += bytes(data)
+        """Garbage on the line between the board's frames (as the Python twin's lands):
+        bytes that split a frame would be a corrupted frame, another fault."""
+        if self._in_frame is None:
+            self._out += bytes(data)
+        else:
+            self._garbage += bytes(data)
 
     def vanish(self):
         self.vanished = True
