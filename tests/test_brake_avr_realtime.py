@@ -150,6 +150,35 @@ def test_a_runner_that_dies_mid_run_is_a_clear_error_and_the_run_ends_safe(tmp_p
     assert bytes(last.data) == b"\x00\x00\x00\x00"
 
 
+def test_a_simavr_that_cannot_keep_up_fails_the_realtime_run_clearly(tmp_path, monkeypatch, capsys):
+    need_avr()
+    from sim_plant.avr_board import board as avr_board
+    from tests.test_hil_cli import run_cli
+
+    real = avr_board._Runner.run
+
+    def slow(self, cycle):  # a simavr at 2/3 of real time
+        span_s = (cycle - self.cycle) / 16e6
+        t = time.monotonic()
+        r = real(self, cycle)
+        time.sleep(max(0.0, 1.5 * span_s - (time.monotonic() - t)))
+        return r
+
+    monkeypatch.setattr(avr_board._Runner, "run", slow)
+    rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration", "1",
+                            "--out", str(tmp_path), "--no-plots"], capsys)
+    assert rc == 1 and out == "" and "Traceback" not in err
+    assert err.startswith("robbit hil: simavr cannot keep up with the wall clock: ") and "16 MHz" in err
+    (folder,) = os.listdir(tmp_path)
+    with open(tmp_path / folder / "timing.json", encoding="utf-8") as f:
+        timing = json.load(f)
+    assert timing["avr_pacing"]["kept_up"] is False and timing["avr_pacing"]["busy_max"] > 1.0
+    events = (tmp_path / folder / "events.jsonl").read_text()
+    assert '"aborted"' in events and "cannot keep up" in events
+    # the controller ended on the vanished port: pre-flight refused (4) or the run faulted (6)
+    assert timing["controller_exit"] in (4, 6)
+
+
 def test_without_the_runner_the_realtime_run_is_refused_with_the_fix(tmp_path, monkeypatch, capsys):
     from sim_plant.avr_board import board as avr_board
     from tests.test_hil_cli import run_cli
