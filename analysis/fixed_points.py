@@ -18,8 +18,10 @@ import os
 import time
 
 import numpy as np
+import numba
 from numba import njit, prange
 
+from analysis.progress import bar, chunk_size
 from analysis.reduced.params import TABLE_I
 from analysis.reduced.return_map import (
     ENERGY_BELOW_POSTURE, NDIAG, NO_CONVERGENCE, NONPHYSICAL, OK, REASONS, STANCE_DT_S, cycle,
@@ -188,12 +190,11 @@ def _sweep_row(sh, P, phis, E, row, j0, T0, D0, warm0, h, tol, maxit):
             j += direction
 
 
-@njit(cache=True, parallel=True)
-def _grid(sh, P, phis, Es, j0, h, tol, maxit):
+@njit(cache=True)
+def _seed_column(sh, P, phis, Es, j0, h, tol, maxit):
+    """The seed column j0, sequential in energy (from the top) so each point warm-starts
+    from the last converged one; returns (seedT, seedD), NaN where no seed."""
     nE = Es.shape[0]
-    nP = phis.shape[0]
-    out = np.full((nE, nP, NOUT), math.nan)
-    # seed column: sequential in energy so each point warm-starts from the last
     seedT = np.full(nE, math.nan)
     seedD = np.full(nE, math.nan)
     tmp = np.zeros(NOUT)
@@ -210,12 +211,18 @@ def _grid(sh, P, phis, Es, j0, h, tol, maxit):
             seedD[i] = D0
         else:
             warm = False
-    order = interleave(nE)
-    for q in prange(nE):
-        i = order[q]
+    return seedT, seedD
+
+
+@njit(cache=True, parallel=True)
+def _rows(sh, P, phis, Es, out, i0, i1, j0, seedT, seedD, h, tol, maxit):
+    """Energy rows i0 .. i1-1 of ``out`` (in place), each from its seed outwards. A row
+    depends only on its seed, so any split of the rows into calls gives the same bits."""
+    order = interleave(i1 - i0)
+    for q in prange(i1 - i0):
+        i = i0 + order[q]
         w = math.isfinite(seedT[i])
         _sweep_row(sh, P, phis, Es[i], out[i], j0, seedT[i], seedD[i], w, h, tol, maxit)
-    return out
 
 
 @njit(cache=True, parallel=True)
@@ -247,7 +254,8 @@ def _repair(sh, P, phis, Es, out, h, tol, maxit):
 
 
 def fixed_point_grid(n_phi=150, n_E=150, phi_range_rad=PHI_RANGE_RAD, energy_range_J=ENERGY_RANGE_J,
-                     shape=None, params=None, dt_s=STANCE_DT_S, tol=TOL, maxit=MAXIT, repair_passes=3):
+                     shape=None, params=None, dt_s=STANCE_DT_S, tol=TOL, maxit=MAXIT, repair_passes=3,
+                     progress=False, chunk_rows=None):
     """Fixed points and their linearised return maps on an n_E x n_phi grid.
 
     Returns a dict of arrays (axis 0 energy, axis 1 angle): phi_rad, energy_J, T_Nm,
@@ -255,6 +263,10 @@ def fixed_point_grid(n_phi=150, n_E=150, phi_range_rad=PHI_RANGE_RAD, energy_ran
     dphi0_rad_s, A (.., 2, 2) linearised map d z1 / d z0, eig (.., 2) complex
     eigenvalues, max_abs_eig, flight_s, stance_s, min_normal_force_N, liftoff
     (True where the stance needs a pulling ground, lambda_N < 0), elapsed_s.
+
+    The rows are solved ``chunk_rows`` energy rows per call (default: about
+    30 calls), so that ``progress`` (analysis.progress.bar on stderr) can move;
+    the result is the same bits for any chunk size.
     """
     if n_phi < 2 or n_E < 2:
         raise ValueError("grid needs at least 2 x 2 points, got %d x %d" % (n_E, n_phi))
@@ -268,7 +280,18 @@ def fixed_point_grid(n_phi=150, n_E=150, phi_range_rad=PHI_RANGE_RAD, energy_ran
     phis = np.linspace(phi_range_rad[0], phi_range_rad[1], n_phi)
     Es = np.linspace(energy_range_J[0], energy_range_J[1], n_E)
     t0 = time.perf_counter()
-    out = _grid(sh, P, phis, Es, n_phi // 2, dt_s, tol, maxit)
+    j0 = n_phi // 2
+    seedT, seedD = _seed_column(sh, P, phis, Es, j0, dt_s, tol, maxit)
+    out = np.full((n_E, n_phi, NOUT), math.nan)
+    rows = chunk_rows or chunk_size(n_E, numba.get_num_threads())
+    pbar = bar(n_E, "fixed points", "energy rows", enabled=progress, tqdm_unit="row")
+    for i0 in range(0, n_E, rows):
+        i1 = min(n_E, i0 + rows)
+        _rows(sh, P, phis, Es, out, i0, i1, j0, seedT, seedD, dt_s, tol, maxit)
+        if pbar is not None:
+            pbar.update(i1 - i0)
+    if pbar is not None:
+        pbar.close()
     for _ in range(repair_passes):
         if _repair(sh, P, phis, Es, out, dt_s, tol, maxit) == 0:
             break

@@ -6,8 +6,10 @@ jacobian_fd gives the finite-difference counterpart for cross-checks.
 """
 
 import numpy as np
+import numba
 from numba import njit, prange
 
+from analysis.progress import bar, chunk_size
 from analysis.reduced.params import TABLE_I
 from analysis.reduced.return_map import NDIAG, OK, STANCE_DT_S, cycle, return_map
 from analysis.reduced.shapes import OffsetDisc, contact
@@ -90,15 +92,14 @@ def _period(zs, n, tol):
 
 
 @njit(cache=True, parallel=True)
-def _classify(sh, P, phi, dphi, T, dz, cycle_s, mask, dt, n_cycles, perturb, tol):
-    m = phi.shape[0]
+def _classify(sh, P, phi, dphi, T, dz, cycle_s, idx, dt, n_cycles, perturb, tol, out):
+    """Classify the points ``idx`` (flat indices) into ``out`` in place; each point on its
+    own, so any split of the points into calls gives the same codes."""
+    m = idx.shape[0]
     I = P[1]
-    out = np.zeros(m, dtype=np.int64)
     order = interleave(m)
     for q in prange(m):
-        i = order[q]
-        if not mask[i]:
-            continue
+        i = idx[order[q]]
         # start just after the brake of the perturbed fixed point, in flight
         ph = phi[i] + perturb
         sx, sy, rho, drho = contact(sh, ph)
@@ -120,17 +121,20 @@ def _classify(sh, P, phi, dphi, T, dz, cycle_s, mask, dt, n_cycles, perturb, tol
             continue
         zs = brakes[:nb, 2:4]
         out[i] = _period(zs, nb, tol)
-    return out
 
 
 def classify_unstable(result, n_cycles=150, perturb_rad=1e-4, tol=1e-5, shape=None, params=None,
-                      dt_s=2e-3, which="unstable"):
+                      dt_s=2e-3, which="unstable", progress=False, chunk_points=None):
     """Simulate (reduced model, torque resumes at touchdown) from each fixed point nudged by
     perturb_rad in phi, for n_cycles nominal cycles, and classify the brake-state sequence.
 
     Brakes that fail to lift the body off (eq. 6) are part of the sequence, as in
     the paper's period-2 gaits. Returns an int array over the grid: k > 0 period-k
     (brakes per period), -1 aperiodic, -3 hopping stops, 0 not classified.
+    The points go ``chunk_points`` per call (default: about 30
+    calls) so that
+    ``progress`` (analysis.progress.bar on stderr) can move; the codes are the same for
+    any chunk size.
     """
     sh = (shape or OffsetDisc()).vector
     P = (params or TABLE_I).as_array()
@@ -138,8 +142,18 @@ def classify_unstable(result, n_cycles=150, perturb_rad=1e-4, tol=1e-5, shape=No
     mask = ok & (result["max_abs_eig"] > 1.0) if which == "unstable" else ok
     flat = lambda a: np.ascontiguousarray(np.where(ok, a, 0.0), dtype=float).ravel()
     cyc = flat(result["flight_s"] + result["stance_s"])
-    cls = _classify(sh, P, flat(result["phi_rad"]), flat(result["dphi0_rad_s"]), flat(result["T_Nm"]),
-                    flat(result["dzeta_Nms"]), cyc, mask.ravel(), dt_s, int(n_cycles), perturb_rad, tol)
+    phi, dphi, T, dz = (flat(result[k]) for k in ("phi_rad", "dphi0_rad_s", "T_Nm", "dzeta_Nms"))
+    todo = np.flatnonzero(mask.ravel())
+    cls = np.zeros(mask.size, dtype=np.int64)
+    step = chunk_points or chunk_size(todo.size, numba.get_num_threads())
+    pbar = bar(todo.size, "stability", "points", enabled=progress, tqdm_unit="pt")
+    for k0 in range(0, todo.size, step):
+        part = todo[k0:k0 + step]
+        _classify(sh, P, phi, dphi, T, dz, cyc, part, dt_s, int(n_cycles), perturb_rad, tol, cls)
+        if pbar is not None:
+            pbar.update(part.size)
+    if pbar is not None:
+        pbar.close()
     return cls.reshape(ok.shape)
 
 

@@ -57,11 +57,11 @@ def _say(msg, quiet):
 def compute(grid=150, n_cycles=150, quiet=False, **kw):
     """Fixed-point grid plus stability classification; returns the result dict."""
     _say("fixed points: %d x %d grid ..." % (grid, grid), quiet)
-    res = fixed_points.fixed_point_grid(grid, grid, **kw)
+    res = fixed_points.fixed_point_grid(grid, grid, progress=not quiet, **kw)
     _say("  %.1f s; %s" % (res["elapsed_s"], fixed_points.reason_counts(res)), quiet)
     t0 = time.perf_counter()
     _say("stability: classifying %d unstable fixed points ..." % int(np.sum(res["max_abs_eig"] > 1.0)), quiet)
-    res["unstable_class"] = stability.classify_unstable(res, n_cycles=n_cycles)
+    res["unstable_class"] = stability.classify_unstable(res, n_cycles=n_cycles, progress=not quiet)
     res["classify_elapsed_s"] = np.float64(time.perf_counter() - t0)
     _say("  %.1f s; %s" % (res["classify_elapsed_s"], stability.class_counts(res["unstable_class"])), quiet)
     return res

@@ -10,10 +10,11 @@ they are bit-identical to one direct simulate_batch call.
 import hashlib
 import json
 import os
-import sys
 import time
 
 import numpy as np
+
+from analysis.progress import bar
 
 from .backends import DEFAULT_THREADS, DEFAULT_WORKERS, _backend_name, make_backend
 from .chunk import run_chunk
@@ -136,32 +137,4 @@ def write_outputs(out_dir, arrays, info):
 
 
 def _bar(total, progress, initial):
-    if not progress:
-        return None
-    if not sys.stderr.isatty():  # a pipe or a log file: plain lines, no carriage returns
-        return _PlainProgress(total, initial)
-    from tqdm import tqdm
-    return tqdm(total=total, initial=initial, unit="ctrl", file=sys.stderr, desc="sweep",
-                dynamic_ncols=True)
-
-
-class _PlainProgress:
-    """tqdm's update/close for a pipe: one line at most every ``every_s`` and at the end."""
-
-    def __init__(self, total, initial, every_s=5.0):
-        import time
-
-        self.total, self.n, self.every_s, self._time = total, initial, every_s, time.monotonic
-        self._t0 = self._last = self._time()
-
-    def update(self, k=1):
-        self.n += k
-        now = self._time()
-        if now - self._last >= self.every_s or self.n >= self.total:
-            self._last = now
-            sys.stderr.write("sweep: %d / %d controls (%.0f %%), %.0f s\n" % (
-                self.n, self.total, 100.0 * self.n / max(self.total, 1), now - self._t0))
-            sys.stderr.flush()
-
-    def close(self):
-        pass
+    return bar(total, "sweep", "controls", enabled=progress, initial=initial, tqdm_unit="ctrl")

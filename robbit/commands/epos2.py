@@ -10,10 +10,12 @@ drive's abort code, and what was written before it.
 
 The functions below the parsers take a connected ``canopen.RemoteNode`` and can be
 used from scripts and tests.
+
+Long module: the seven actions, the bus they share and the RemoteNode functions they
+call, so that a script needs this one import; each action ends with its next step.
 """
 
 import argparse
-import math
 import os
 import sys
 import time
@@ -24,6 +26,7 @@ from canopen.sdo import SdoAbortedError, SdoCommunicationError
 from firmware.epos2 import cia402, pdo
 from firmware.epos2.emcy import fault_name
 from firmware.epos2.sdo import abort_name
+from robbit.commands.args import bounded_float, bounded_int
 
 BITRATES = (10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000, 1000000)
 DEFAULTS = {"interface": "socketcan", "channel": "can0", "bitrate": 1000000, "node_id": 1, "eds": None,
@@ -52,20 +55,8 @@ def _eds_path():
     return os.path.join(os.path.dirname(firmware.epos2.__file__), "epos2.eds")
 
 
-def _bounded(name, lo, hi, kind=float):
-    def conv(text):
-        try:
-            v = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError("%s must be a number, got %r" % (name, text))
-        if (kind is float and not math.isfinite(v)) or not lo <= v <= hi:
-            raise argparse.ArgumentTypeError("%s must be in [%s, %s], got %r" % (name, lo, hi, text))
-        return v
-    return conv
-
-
 def _bitrate(text):
-    v = _bounded("--bitrate", 10000, 1000000, int)(text)
+    v = bounded_int("--bitrate", 10000, 1000000, "bit/s")(text)
     if v not in BITRATES:
         raise argparse.ArgumentTypeError("--bitrate %d bit/s is not a CAN bitrate; use one of %s"
                                          % (v, ", ".join(map(str, BITRATES))))
@@ -80,9 +71,9 @@ def _common():
     c.add_argument("--interface", default=S, help="python-can interface (socketcan, pcan, kvaser, slcan, virtual, ...)")
     c.add_argument("--channel", default=S, help="python-can channel (can0, PCAN_USBBUS1, /dev/ttyACM0, ...)")
     c.add_argument("--bitrate", type=_bitrate, default=S, metavar="BIT/S", help="bit/s (default 1000000)")
-    c.add_argument("--node-id", type=_bounded("--node-id", 1, 127, int), default=S, help="EPOS2 node id 1..127 (default 1)")
+    c.add_argument("--node-id", type=bounded_int("--node-id", 1, 127), default=S, help="EPOS2 node id 1..127 (default 1)")
     c.add_argument("--eds", default=S, help="EDS file (default firmware/epos2/epos2.eds)")
-    c.add_argument("--sdo-timeout", type=_bounded("--sdo-timeout", 0.001, 10.0), default=S, metavar="S",
+    c.add_argument("--sdo-timeout", type=bounded_float("--sdo-timeout", 0.001, 10.0, "s"), default=S, metavar="S",
                    help="SDO response timeout in s (default 0.5)")
     return c
 
@@ -92,7 +83,7 @@ def add_parsers(sub):
     p = sub.add_parser("epos2", parents=[common], help="Maxon EPOS2 over CANopen: scan, inspect, configure, store")
     es = p.add_subparsers(dest="epos2_action", metavar="ACTION")
     s = es.add_parser("scan", parents=[common], help="list the node ids that answer on the bus")
-    s.add_argument("--wait", type=_bounded("--wait", 0.01, 60.0), default=0.5, metavar="S",
+    s.add_argument("--wait", type=bounded_float("--wait", 0.01, 60.0, "s"), default=0.5, metavar="S",
                    help="time to collect answers in s (0.01..60)")
     s.set_defaults(func=_cmd_scan)
     es.add_parser("info", parents=[common], help="identity, versions (0x2003), state, motor and sensor data").set_defaults(
@@ -104,7 +95,7 @@ def add_parsers(sub):
     w = es.add_parser("write-motor", parents=[common], help="motor data 0x6402, 0x6410 and sensor 0x2210")
     for key, index, subi, what, unit, lo, hi in MOTOR_FIELDS:
         opt = "--" + key.replace("_", "-").replace("-ma", "-mA")
-        w.add_argument(opt, dest=key, type=_bounded(opt, lo, hi, int),
+        w.add_argument(opt, dest=key, type=bounded_int(opt, lo, hi),
                        help="0x%04X:%02X %s%s" % (index, subi, what, (" (%s)" % unit) if unit else ""))
     w.set_defaults(func=_cmd_write_motor)
     c = es.add_parser("configure-pdo", parents=[common],
@@ -304,11 +295,35 @@ def _run(args, action):
         network.disconnect()
 
 
+_BUS_OPTIONS = (("config", "--config"), ("interface", "--interface"), ("channel", "--channel"),
+                ("bitrate", "--bitrate"), ("node_id", "--node-id"), ("eds", "--eds"), ("sdo_timeout", "--sdo-timeout"))
+
+
+def _next(args, action, why=None, node_id=None):
+    """``next: robbit epos2 <the bus options given> ACTION``, on stderr: stdout stays the
+    drive's answers, for scripts."""
+    from robbit.commands.next_step import say
+
+    words = ["epos2"]
+    for key, opt in _BUS_OPTIONS:
+        value = node_id if key == "node_id" and node_id is not None else getattr(args, key, None)
+        if value is not None:
+            words += [opt, str(value)]
+    say(words + list(action), why=why, stream=sys.stderr)
+
+
 def _cmd_scan(args):
     def action(network, node):
         ids = scan(network, args.wait)
         print(" ".join(str(i) for i in ids) if ids else "no nodes found")
-        return 0 if ids else 1
+        if not ids:
+            print("next: check the drive's power, the CAN wiring and its 120 ohm terminations and the bitrate, "
+                  "then scan again", file=sys.stderr)
+            return 1
+        mine = getattr(args, "node_id", DEFAULTS["node_id"])
+        _next(args, ["info"], node_id=None if mine in ids else ids[0],
+              why="node %d answers" % (mine if mine in ids else ids[0]))
+        return 0
 
     return _run(args, action)
 
@@ -325,6 +340,7 @@ def _cmd_info(args):
             else:
                 text = str(value)
             print("%-20s %s" % (key, text))
+        _next(args, ["faults"], why="a drive in FAULT will not enable")
 
     return _run(args, action)
 
@@ -337,6 +353,10 @@ def _cmd_faults(args):
             print("0x%04X %s" % (code & 0xFFFF, fault_name(code & 0xFFFF)))
         if not codes:
             print("no errors in history")
+        if register or codes:
+            _next(args, ["clear-faults"], why="after the cause is fixed")
+        else:
+            _next_setup(args)
 
     return _run(args, action)
 
@@ -345,9 +365,18 @@ def _cmd_clear_faults(args):
     def action(network, node):
         sw = clear_faults(node)
         print("statusword 0x%04X %s" % (sw, cia402.state_name(cia402.state_of(sw))))
-        return 1 if sw & cia402.SW_FAULT else 0
+        if sw & cia402.SW_FAULT:
+            _next(args, ["faults"], why="the fault is still there: its cause first")
+            return 1
+        _next_setup(args)
+        return 0
 
     return _run(args, action)
+
+
+def _next_setup(args):
+    _next(args, ["configure-pdo"], why="if info's motor data is not your motor's, first write-motor with "
+                                        "--continuous-mA, --output-mA, --pole-pairs from its data sheet")
 
 
 def _cmd_write_motor(args):
@@ -360,7 +389,7 @@ def _cmd_write_motor(args):
     def action(network, node):
         for line in write_motor(node, **values):
             print("written %s" % line)
-        print("not stored yet: 'robbit epos2 store' keeps it over a power cycle")
+        _next(args, ["configure-pdo"], why="then store: until then a power cycle loses what was written")
 
     return _run(args, action)
 
@@ -372,6 +401,7 @@ def _cmd_configure_pdo(args):
         configure_pdo(node, index)
         print("RPDO1 [6040 2030] type 255, TPDO1 [6041 %04X] type 1, TPDO2 [6064 6078] type 1; "
               "RPDO2-4, TPDO3-4 disabled" % index)
+        _next(args, ["store"], why="keeps the mapping and the motor data over a power cycle")
 
     return _run(args, action)
 
@@ -380,5 +410,11 @@ def _cmd_store(args):
     def action(network, node):
         store(node)
         print("parameters stored")
+        from robbit.commands.next_step import say
+
+        config = getattr(args, "config", None)
+        say(["run", "--config", config or "lab.toml", "--check"], stream=sys.stderr,
+            why="the drive is commissioned; %s" % ("then without --check: pre-flight and arm" if config else
+                                                  "copy lab.example.toml to lab.toml with this [can] first"))
 
     return _run(args, action)

@@ -78,4 +78,14 @@ def cmd_figures(args):
         paths.append(plot_fig12(results, args.out, eps_fit, experiments=experiments))
     for p in paths:
         sys.stdout.write(p + "\n")
+    from robbit.commands.next_step import say
+
+    # stderr: stdout is the list of files, for scripts
+    again = ["--sub", str(args.sub), "--duration", "%g" % args.duration, "--sweep-grid", str(args.sweep_grid)]
+    if args.fig12_grid:
+        again += ["--fig12-grid", str(args.fig12_grid)]
+    say(["figures", "--out", args.out, "--in", args.out] + again + ["--experiment", "RUN_DIR"], stream=sys.stderr,
+        before="open the PNGs above beside the paper's figures",
+        why="a lab run's measured point beside the HIL runs, once its report has --distance-m; "
+            "--in reuses this grid")
     return 0

@@ -16,6 +16,7 @@ def add_parsers(subparsers):
     p.add_argument("--energy-range", type=number, nargs=2, metavar=("MIN", "MAX"), default=None,
                    help="take-off energy range [J]")
     p.add_argument("--with-stability", action="store_true", help="also classify unstable points")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (or plain lines in a pipe) on stderr")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_fixed_points)
 
@@ -54,12 +55,12 @@ def cmd_fixed_points(args):
         kw["energy_range_J"] = tuple(args.energy_range)
     sys.stderr.write("fixed points: %d x %d grid ...\n" % (args.grid, args.grid))
     try:
-        res = fixed_points.fixed_point_grid(args.grid, args.grid, **kw)
+        res = fixed_points.fixed_point_grid(args.grid, args.grid, progress=not args.no_progress, **kw)
     except ValueError as exc:
         return fail(str(exc))
     if args.with_stability:
         sys.stderr.write("stability: classifying unstable points ...\n")
-        res["unstable_class"] = stability.classify_unstable(res)
+        res["unstable_class"] = stability.classify_unstable(res, progress=not args.no_progress)
     from analysis.friction import touchdown_friction_demand
     # |lambda_T / lambda_N| eq. 5's no-slip touchdown needs, per fixed point (issue 12)
     res["touchdown_friction_demand"] = touchdown_friction_demand(res)

@@ -172,7 +172,9 @@ def run(args):
             with open(tpath) as f:
                 timing = json.load(f)
         print_summary(folder, summary, timing)
-        print("next: robbit report %s" % folder)
+        from robbit.commands.next_step import say
+
+        say(["report", folder])
     rows = summary.get("fault_injection") or []
     recovered = bool(rows) and all(r.get("recovered") for r in rows)
     return 6 if summary["faults"] and not recovered else 0  # 6: the run ended in a fault

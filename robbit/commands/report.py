@@ -117,8 +117,31 @@ def run(args):
     else:
         print("\n".join(lines))
         print("report files: %s" % out)
-        print("next: open %s; compare runs with robbit figures" % os.path.join(out, "report.png"))
+        _next(folder, point, os.path.join(out, "report.png") if os.path.exists(os.path.join(out, "report.png"))
+              else os.path.join(out, "report.txt"))
     return 0
+
+
+def _next(folder, point, look):
+    """A measured run goes into the Fig. 12 analogue; a lab or rig run without a
+    measurement first gets one; a HIL run (the plant knows its distance) is compared
+    with the model's prediction of the same control."""
+    from robbit.commands.next_step import say
+
+    before = "open %s" % look
+    if point is not None:
+        say(["figures", "--out", "FIGURES_DIR", "--experiment", folder.path], before=before,
+            why="this run's measured point beside the HIL runs of the Fig. 12 analogue")
+    elif not folder.kind.startswith("hil"):
+        say(["report", folder.path, "--distance-m", "M"], before=before,
+            why="the distance it travelled, taped, in m (or --tracking-csv FILE): its Fig. 12 point")
+    else:
+        control = folder.summary.get("control") or {}
+        words = ["simulate", "--model", "full"]
+        if "flywheel_torque_Nm" in control and "impulse_limit_Nms" in control:
+            words += ["--flywheel-torque-Nm", "%.4g" % control["flywheel_torque_Nm"],
+                      "--impulse-limit", "%.4g" % control["impulse_limit_Nms"]]
+        say(words, before=before, why="the model's speed and impulse per distance for this control")
 
 
 def _fig11(folder, compare_dir, out, lines):

@@ -59,6 +59,7 @@ def run(args):
     from hil.rig import EmulatedRobot, ask_realtime_priority, check_faults, toml_text
     from hil.scenario import Scenario, ScenarioError
     from robbit.commands.args import out_place_problem
+    from robbit.commands.next_step import say
 
     if args.write_config:
         problem = out_place_problem(os.path.dirname(os.path.abspath(args.write_config)))
@@ -87,14 +88,14 @@ def run(args):
         sys.stdout.write(text)
         sys.stdout.flush()
         err = sys.stderr
-        where = args.write_config or "FILE (save the configuration above)"
+        where = args.write_config or "FILE"
         err.write("rig ready (%s): drive behind slcan %s, brake on %s (%s)%s\n" % (
             scheduling, rig.adapter.path, rig.brake.path,
             "the AVR image under simavr" if sc.brake_board == "avr" else "the python board",
             "; faults %s at %.2f s after the first torque"
             % (", ".join(args.fault), args.fault_at_s) if args.fault else ""))
-        err.write("next: in another terminal, robbit run --config %s   (Ctrl-C here stops the rig)\n" % where)
-        err.flush()
+        say(["run", "--config", where], stream=err, before="in another terminal",
+            why="%sCtrl-C here stops the rig" % ("" if args.write_config else "FILE: the configuration above, saved; "))
         stop = {"now": False, "by": None}
 
         def _stop(signum, frame):  # a flag, not an exception: the rig closes its ptys in order

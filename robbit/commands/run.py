@@ -125,6 +125,7 @@ def run(args):
     from robbit.commands.exits import (EXIT_DEVICE, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_NOT_ARMED, EXIT_PREFLIGHT,
                                        EXIT_USAGE)
     from robbit.commands.args import out_place_problem
+    from robbit.commands.next_step import line, say
     from host.recording import new_run_folder
     from host.lab import LabSession, PreflightError
     from host.lab_config import load_lab_config
@@ -140,7 +141,7 @@ def run(args):
         return EXIT_USAGE
     if args.check:
         print_resolved(lab, args.config)
-        print("# next: robbit run --config %s  (pre-flight without torque, then type 'arm')" % args.config)
+        print("# " + line(["run", "--config", args.config], why="pre-flight without torque, then type 'arm'"))
         return 0
     place = args.folder or lab.run["record"]
     problem = out_place_problem(place)
@@ -170,8 +171,8 @@ def run(args):
             print("robbit run: pre-flight failed:", file=sys.stderr)
             for name, ok, detail in e.report:
                 print("  [%s] %s (%s)" % ("ok" if ok else "FAILED", name, detail), file=sys.stderr)
-            print("next: fix the failed check, then run again; `robbit epos2 ... info` and `faults` inspect "
-                  "the drive; recording: %s" % folder, file=sys.stderr)
+            say(["epos2", "--config", args.config, "faults"], stream=sys.stderr, before="fix the failed check",
+                why="the drive's error history; then run again; recording: %s" % folder)
             status = EXIT_PREFLIGHT
             return status
         for name, ok, detail in report:
@@ -204,7 +205,7 @@ def run(args):
         print("hops: %d, faults: %s, ran %.2f s; period error p50 %s us, p99 %s us" % (
             timing["hops"], ", ".join(f["fault"] for f in timing["faults"]) or "none", time.monotonic() - wall0,
             timing.get("period_error_p50_us"), timing.get("period_error_p99_us")))
-        print("next: robbit report %s" % folder)
+        say(["report", folder])
         if timing.get("stopped_by"):
             print("robbit run: interrupted (%s); the robot was made safe" % timing["stopped_by"], file=sys.stderr)
             status = EXIT_INTERRUPTED

@@ -38,4 +38,29 @@ def cmd_simulate(args):
         for key in ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_period_s", "window_cycles"):
             if key in r:
                 sys.stdout.write("  %-26s %s\n" % (key, r[key]))
+        _next(args)
     return 0
+
+
+def _next(args):
+    """The reduced model's control next in the full model; the full model's on the HIL
+    robot (motor torque = flywheel torque / gear ratio) when its drive can give it."""
+    from firmware.config import field, motor_torque_Nm
+    from robbit.commands.next_step import say
+
+    same = ["--impulse-limit", "%g" % args.impulse_limit, "--duration", "%g" % args.duration]
+    if args.model == "reduced":
+        say(["simulate", "--model", "full", "--flywheel-torque-Nm", "%g" % args.flywheel_torque_Nm] + same
+            + (["--resume", "pause", "--pause", "%g" % args.pause] if args.resume == "pause" else []),
+            why="the same control in the full frictional model")
+        return
+    gear = field("gear_ratio")[5]
+    Tm = motor_torque_Nm(args.flywheel_torque_Nm, gear)
+    if Tm <= field("motor_torque_limit_Nm")[5] and field("impulse_limit_Nms")[3] <= args.impulse_limit \
+            <= field("impulse_limit_Nms")[4] and args.duration <= 600.0:
+        say(["hil", "--motor-torque-Nm", "%.4g" % Tm] + same,
+            why="the same control on the HIL robot: motor torque = flywheel torque / gear %g" % gear)
+    else:
+        say(["sweep", "--controls", "box", "--out", "SWEEP_DIR"],
+            why="motor torque %.3g Nm (flywheel / gear %g) is beyond the robot's %g Nm: the controls it can give"
+                % (Tm, gear, field("motor_torque_limit_Nm")[5]))

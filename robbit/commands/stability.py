@@ -11,6 +11,7 @@ def add_parsers(subparsers):
     p = subparsers.add_parser("stability", help="eigenvalues and classification of the fixed points (Fig. 5a)")
     p.add_argument("--in", dest="in_dir", required=True, help="folder with fixed_points.npz")
     p.add_argument("--cycles", type=grid_int, default=150, help="cycles simulated per unstable point")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (or plain lines in a pipe) on stderr")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_stability)
 
@@ -22,6 +23,7 @@ def cmd_stability(args):
         return fail("no fixed_points.npz in %s (run `robbit fixed-points --out %s` first)" % (args.in_dir, args.in_dir))
     res = fixed_points.load_npz(path)
     sys.stderr.write("stability: classifying %d unstable points ...\n" % int((res["max_abs_eig"] > 1.0).sum()))
-    res["unstable_class"] = stability.classify_unstable(res, n_cycles=args.cycles)
+    res["unstable_class"] = stability.classify_unstable(res, n_cycles=args.cycles,
+                                                      progress=not args.no_progress)
     return save_and_report(res, path, args.json,
                            next_hint="robbit figures --in %s --out FIGURES_DIR" % args.in_dir)

@@ -5,32 +5,9 @@ alone: `python -m robbit.commands.sweep --grid 2 --duration 0.5 --out /tmp/s`.
 """
 import argparse
 import json
-import math
 import sys
 
-
-def _int_in(name, lo, hi):
-    def conv(text):
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError("%s must be an integer, got %r" % (name, text))
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError("%s must be in [%d, %d], got %d" % (name, lo, hi, v))
-        return v
-    return conv
-
-
-def _float_in(name, lo, hi):
-    def conv(text):
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError("%s must be a number, got %r" % (name, text))
-        if not (math.isfinite(v) and lo < v <= hi):
-            raise argparse.ArgumentTypeError("%s must be in (%g, %g], got %r" % (name, lo, hi, text))
-        return v
-    return conv
+from robbit.commands.args import bounded_float, bounded_int, positive_float
 
 
 def add_parsers(subparsers):
@@ -40,26 +17,26 @@ def add_parsers(subparsers):
         description="Simulate the frictional full model from rest for a set of controls "
                     "(T [Nm], dzeta_lim [Nms]); writes sweep.npz, sweep.csv, PNG figures and "
                     "summary.json; an interrupted sweep resumes from its stored chunks.")
-    p.add_argument("--grid", type=_int_in("grid", 1, 1000), default=30,
+    p.add_argument("--grid", type=bounded_int("--grid", 1, 1000, "points per axis"), default=30,
                    help="points per axis (fixed-point grid or box grid), default 30")
-    p.add_argument("--duration", type=_float_in("duration [s]", 0.0, 3600.0), default=20.0,
+    p.add_argument("--duration", type=positive_float("--duration [s]", 3600.0), default=20.0,
                    help="run length [s] (metrics over the second half), default 20")
-    p.add_argument("--dt", type=_float_in("dt [s]", 1e-7, 1e-2), default=2e-4,
+    p.add_argument("--dt", type=bounded_float("--dt", 1e-7, 1e-2, "s"), default=2e-4,
                    help="integration step [s], default 2e-4")
     p.add_argument("--out", required=True, help="output folder (chunks, npz, csv, png, summary.json)")
     p.add_argument("--controls", choices=("fixed-points", "box"), default="fixed-points",
                    help="fixed-point controls of the grid x grid analysis grid, or a uniform box "
                         "T in [0.1, 0.3] Nm x dzeta_lim in [0.04, 0.07] Nms")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:8786)")
-    p.add_argument("--workers", type=_int_in("workers", 0, 256), default=None,
+    p.add_argument("--workers", type=bounded_int("--workers", 0, 256), default=None,
                    help="local worker processes (0 = in-process), default 1")
-    p.add_argument("--threads", type=_int_in("threads", 1, 256), default=None,
+    p.add_argument("--threads", type=bounded_int("--threads", 1, 256), default=None,
                    help="numba threads per worker, default cores // workers (1 per Dask task)")
-    p.add_argument("--chunk-size", type=_int_in("chunk size", 1, 10 ** 6), default=64,
+    p.add_argument("--chunk-size", type=bounded_int("--chunk-size", 1, 10 ** 6, "controls"), default=64,
                    help="controls per chunk (unit of work and of resume), default 64")
     p.add_argument("--resume-mode", choices=("touchdown", "pause"), default="touchdown",
                    help="torque resumes at touchdown (paper, default) or after --pause")
-    p.add_argument("--pause", type=_float_in("pause [s]", -1e-300, 10.0), default=0.1,
+    p.add_argument("--pause", type=bounded_float("--pause", 0.0, 10.0, "s"), default=0.1,
                    help="pause after the brake [s], default 0.1")
     p.add_argument("--fixed-points-npz", default=None,
                    help="reuse a fixed_points.npz (from `robbit fixed-points`) of the same grid")
@@ -95,6 +72,12 @@ def cmd_sweep(args):
         sys.stdout.write(json.dumps(s, sort_keys=True) + "\n")
     else:
         _print(s)
+        from robbit.commands.next_step import say
+
+        fig7 = s["files"].get("fig7")
+        say(["hil", "--motor-torque-Nm", "0.16", "--impulse-limit", "0.059"],
+            before="open %s" % (fig7 + " (Fig. 7)" if fig7 else s["files"]["csv"]),
+            why="the experiment's control on the HIL robot, to set beside it")
     return 0
 
 

@@ -1,0 +1,47 @@
+"""Progress of a long computation on stderr: tqdm's bar on a terminal, plain lines in a
+pipe or a log file (no carriage returns), one helper for `robbit sweep`, `fixed-points`,
+`stability` and `figures`."""
+
+import sys
+import time
+
+
+def bar(total, desc, unit, enabled=True, initial=0, tqdm_unit=None, every_s=5.0):
+    """An object with ``update(k)`` and ``close()`` counting ``total`` items of ``unit``
+    (plural, for the plain lines; ``tqdm_unit``, default ``unit``, for the bar), or None
+    when not ``enabled``. The plain line: ``desc: n / total unit (p %), t s``, at most one
+    every ``every_s`` seconds and always the last."""
+    if not enabled:
+        return None
+    if not sys.stderr.isatty():
+        return PlainProgress(total, desc, unit, initial, every_s)
+    from tqdm import tqdm
+    return tqdm(total=total, initial=initial, unit=tqdm_unit or unit, file=sys.stderr, desc=desc,
+                dynamic_ncols=True)
+
+
+class PlainProgress:
+    """tqdm's update/close for a pipe: one line at most every ``every_s`` [s] and at the end."""
+
+    def __init__(self, total, desc, unit, initial=0, every_s=5.0, clock=time.monotonic):
+        self.total, self.desc, self.unit, self.n, self.every_s, self._time = total, desc, unit, initial, every_s, clock
+        self._t0 = self._last = self._time()
+
+    def update(self, k=1):
+        self.n += k
+        now = self._time()
+        if now - self._last >= self.every_s or self.n >= self.total:
+            self._last = now
+            sys.stderr.write("%s: %d / %d %s (%.0f %%), %.0f s\n" % (
+                self.desc, self.n, self.total, self.unit, 100.0 * self.n / max(self.total, 1), now - self._t0))
+            sys.stderr.flush()
+
+    def close(self):
+        pass
+
+
+def chunk_size(n_items, multiple=1, steps=30):
+    """Items per call when a computation is cut up for its progress: about ``steps``
+    calls, a whole number of ``multiple`` (e.g. numba's thread count) per call."""
+    per_step = -(-n_items // steps)
+    return max(multiple, -(-per_step // multiple) * multiple)

@@ -1,0 +1,39 @@
+"""What to do next: the line each command's human output ends with (never in --json
+output). ``next: robbit WORDS  (why)``, the command quoted as a shell would need it, so
+that it can be pasted, and parsed back (tests/test_next_steps.py runs them)."""
+
+import re
+import shlex
+import sys
+
+PREFIX = "next: "
+
+
+def line(argv, why=None, before=None):
+    """``next: [before; ]robbit ARGV[  (why)]``; ``argv`` the words after ``robbit``."""
+    text = "robbit " + shlex.join(str(a) for a in argv)
+    if before:
+        text = before + "; " + text
+    if why:
+        text += "  (" + why + ")"
+    return PREFIX + text
+
+
+def say(argv, why=None, before=None, stream=None):
+    """Print ``line(argv, why, before)`` on ``stream`` (stdout by default)."""
+    stream = stream or sys.stdout
+    stream.write(line(argv, why, before) + "\n")
+    stream.flush()
+
+
+def commands_in(text):
+    """The robbit command lines (lists of words after ``robbit``) that the next lines of
+    ``text`` suggest: the reader side of ``line``, for the tests. A command runs to two
+    spaces, a semicolon, a backquote or the end of the line."""
+    found = []
+    for ln in text.splitlines():
+        ln = ln.lstrip("# ")
+        if ln.startswith(PREFIX):
+            for m in re.finditer(r"(?:^|[\s`])robbit ((?:(?!  |;|`).)+)", ln[len(PREFIX):]):
+                found.append(shlex.split(m.group(1)))
+    return found
