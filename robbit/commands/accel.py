@@ -16,6 +16,7 @@ def add_parsers(subparsers):
 
 
 def _run(args):
+    from robbit.commands.next_step import say
     from sim_plant import accel
 
     if args.action == "build":
@@ -26,7 +27,20 @@ def _run(args):
             return 1
         print("accel: %d compiled now, %d up to date, in %s"
               % (len(built), len(accel.ACCELERATED) - len(built), accel.cache_dir()))
+        say(["accel", "status"], why="which modules an import now loads compiled")
         return 0
-    for name, state in accel.status().items():
-        print("%-28s %s" % (name, state))
+    states = accel.status()
+    print(status_table(states))
+    if any(v == "source" for v in states.values()):
+        say(["accel", "build"], why="compiles the modules marked source")
+    elif any(v == "off" for v in states.values()):
+        print("next: unset ROBBIT_ACCEL (it is 0) to load the compiled modules")
+    else:
+        say(["hil"], why="the lock-step run loads them")
     return 0
+
+
+def status_table(states):
+    """One line per module, the states in one column whatever the longest name."""
+    width = max((len(n) for n in states), default=0)
+    return "\n".join("%-*s  %s" % (width, name, state) for name, state in states.items())

@@ -7,6 +7,8 @@ import shutil
 import subprocess
 import sys
 
+from robbit.commands.next_step import say
+
 
 def add_parsers(subparsers):
     """Register `brake` on an argparse subparsers object."""
@@ -44,6 +46,8 @@ def _build(args):
         return 1
     print(res.report())
     print("  hex   %s" % res.hex)
+    say(["brake", "flash", "--port", "/dev/ttyACM0", "--dry-run"],
+        why="the avrdude command it would run; the Uno's port may differ: ls /dev/ttyACM* /dev/ttyUSB*")
     return 0
 
 
@@ -60,6 +64,9 @@ def _flash(args):
     cmd = brake_build.flash_command(args.port, hexfile, baud=args.baud)
     if args.dry_run:
         print(shlex.join(cmd))
+        say(["brake", "flash", "--port", args.port] + (["--hex", args.hex] if args.hex else [])
+            + (["--baud", str(args.baud)] if args.baud != 115200 else []), why="uploads it",
+            stream=sys.stderr)  # stdout is the command alone, for scripts
         return 0
     if shutil.which(cmd[0]) is None:
         print("robbit brake flash: avrdude not found (Debian: apt-get install avrdude)", file=sys.stderr)
@@ -76,4 +83,6 @@ def _flash(args):
               file=sys.stderr)
         return 1
     print("flashed %s to %s" % (hexfile, args.port))
+    say(["run", "--config", "lab.toml"], why="its pre-flight waits for the board's READY and tries an engage and "
+                                              "a release before any torque; [brake] port = %s" % args.port)
     return 0

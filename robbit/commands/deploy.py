@@ -6,6 +6,7 @@ import tempfile
 
 from host import board_probe as B
 from host import deploy as D
+from robbit.commands.next_step import say
 
 
 def add_parsers(sub):
@@ -50,6 +51,8 @@ def _run(args, staging, out):
     out.write("\n".join(B.requirements(entries)) + "\n")
     if args.dry_run:
         out.write("dry run: nothing written to a board\n")
+        say(["deploy", "--port", args.port or "/dev/ttyACM0"] + _same(args), stream=out,
+            why="writes it, after asking the board%s" % ("" if args.port else "; the board's port may differ"))
         return 0
     # the board is asked first: a missing board, another MicroPython or too little
     # memory is refused before anything is written
@@ -60,4 +63,20 @@ def _run(args, staging, out):
     D.deploy(args.port, entries, mpremote=mpremote, reset=args.reset, echo=lambda argv: out.write("$ %s\n" % " ".join(
         a if "\n" not in a else "'<%d lines of code>'" % a.count("\n") for a in argv)))
     out.write("deployed %d files to %s\n" % (len(entries), args.port))
+    say(["hil", "--runtime", "micropython"], stream=out,
+        before="main.py runs now" if args.reset == "hard" else "reset the board to start main.py",
+        why="the same firmware inside MicroPython against the emulated robot, to compare with the board's run")
     return 0
+
+
+def _same(args):
+    """The options of this call that the real deploy must repeat."""
+    words = []
+    for opt, value in (("--config", args.config), ("--staging", args.staging)):
+        if value:
+            words += [opt, value]
+    if args.no_compile:
+        words.append("--no-compile")
+    if args.reset != "soft":
+        words += ["--reset", args.reset]
+    return words

@@ -136,11 +136,11 @@ def _next(folder, point, look):
         say(["report", folder.path, "--distance-m", "M"], before=before,
             why="the distance it travelled, taped, in m (or --tracking-csv FILE): its Fig. 12 point")
     else:
-        control = folder.summary.get("control") or {}
+        s = folder.summary
         words = ["simulate", "--model", "full"]
-        if "flywheel_torque_Nm" in control and "impulse_limit_Nms" in control:
-            words += ["--flywheel-torque-Nm", "%.4g" % control["flywheel_torque_Nm"],
-                      "--impulse-limit", "%.4g" % control["impulse_limit_Nms"]]
+        if "flywheel_torque_Nm" in s and "impulse_limit_Nms" in s:
+            words += ["--flywheel-torque-Nm", "%.4g" % s["flywheel_torque_Nm"],
+                      "--impulse-limit", "%.4g" % s["impulse_limit_Nms"]]
         say(words, before=before, why="the model's speed and impulse per distance for this control")
 
 
