@@ -39,7 +39,8 @@ def touchdown_friction_demand(res, shape=None, params=None):
 
 
 def demand_summary(demand, T_Nm, mu=1.0):
-    """Counts and medians of the demand: all fixed points, T <= 0.3 Nm, T > 0.6 Nm."""
+    """Counts and medians of the demand (a ratio): all fixed points, flywheel torque T <= 0.3 Nm
+    and T > 0.6 Nm."""
     d = np.asarray(demand).ravel()
     T = np.asarray(T_Nm).ravel()
     ok = np.isfinite(d)
@@ -48,4 +49,5 @@ def demand_summary(demand, T_Nm, mu=1.0):
         sel = sel & ok
         return {"n": int(sel.sum()), "median": float(np.median(d[sel])) if sel.any() else None,
                 "share_infeasible": float(np.mean(d[sel] > mu)) if sel.any() else None}
-    return {"mu": mu, "all": part(np.ones_like(ok)), "T_le_0.3Nm": part(T <= 0.3), "T_gt_0.6Nm": part(T > 0.6)}
+    return {"mu": mu, "all": part(np.ones_like(ok)), "flywheel_torque_le_0.3Nm": part(T <= 0.3),
+            "flywheel_torque_gt_0.6Nm": part(T > 0.6)}

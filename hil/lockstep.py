@@ -387,7 +387,7 @@ class LockstepRig:
             n += 1
         hold = getattr(self.controller, "hold", None)  # not visible through the MicroPython relay
         res = {"ran": True, "pins_known": bool(hold.pin_known) if hold is not None else None,
-               "ms": round((self.time.us - t_start) * 1e-3, 1), "state": state_name(self.controller.state),
+               "elapsed_ms": round((self.time.us - t_start) * 1e-3, 1), "state": state_name(self.controller.state),
                "driven_against_block_max_ms": round(self.shaft.driven_max_s * 1e3, 3)}
         self.rec.event(0.0, "pin_probe", **res)
         # the run's own figures start here

@@ -43,8 +43,8 @@ def test_demand_summary_counts_the_infeasible_touchdowns(grid):
     s = demand_summary(d, res["T_Nm"])
     assert s["all"]["n"] == int(np.isfinite(res["T_Nm"]).sum()) == 566
     assert 0.4 < s["all"]["share_infeasible"] < 0.6            # about half (issue 12)
-    assert s["T_gt_0.6Nm"]["share_infeasible"] == 1.0
-    assert 0.4 < s["T_le_0.3Nm"]["median"] < 0.7
+    assert s["flywheel_torque_gt_0.6Nm"]["share_infeasible"] == 1.0
+    assert 0.4 < s["flywheel_torque_le_0.3Nm"]["median"] < 0.7
 
 
 @pytest.mark.parametrize("target", [0.6, 2.0])

@@ -95,7 +95,7 @@ def test_best_points_and_fit_recover_a_known_restitution():
 def test_agreement_figures():
     a = agreement(np.array([1.0, 0.5, 0.2, np.nan]), np.array([1.05, 0.5, 0.4, 0.3]))
     assert a["n"] == 3
-    assert a["median_abs_diff_m_s"] == pytest.approx(0.05)
+    assert a["median_abs_diff_m_per_s"] == pytest.approx(0.05)
     assert a["share_within_10pct"] == pytest.approx(2 / 3)
 
 

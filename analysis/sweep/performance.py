@@ -48,7 +48,7 @@ def compare_reduced(arrays, options, dt_s=5e-4):
     agr = agreement(uf, ur, wall, dt_s)
     # the actuator's range (Table I) separately: the high-torque fixed points differ most
     inside = np.asarray(arrays["T_Nm"]) <= 0.3
-    agr["T_le_0.3Nm"] = agreement(uf[inside], ur[inside]) if inside.sum() > 2 else None
+    agr["flywheel_torque_le_0.3Nm"] = agreement(uf[inside], ur[inside]) if inside.sum() > 2 else None
     return ur, agr
 
 
@@ -58,11 +58,11 @@ def agreement(u_full, u_red, wall_s=float("nan"), dt_s=None):
     d = np.abs(u_full[ok] - u_red[ok])
     rel = d / np.maximum(np.abs(u_red[ok]), 0.05)
     corr = float(np.corrcoef(u_full[ok], u_red[ok])[0, 1]) if ok.sum() > 2 else float("nan")
-    return {"available": True, "n": int(ok.sum()), "median_abs_diff_m_s": _f(np.median(d)) if d.size else None,
-            "p90_abs_diff_m_s": _f(np.percentile(d, 90)) if d.size else None,
+    return {"available": True, "n": int(ok.sum()), "median_abs_diff_m_per_s": _f(np.median(d)) if d.size else None,
+            "p90_abs_diff_m_per_s": _f(np.percentile(d, 90)) if d.size else None,
             "share_within_10pct": _f(np.mean(rel <= 0.1)) if d.size else None,
-            "pearson_r": _f(corr), "median_full_m_s": _f(np.median(u_full[ok])) if d.size else None,
-            "median_reduced_m_s": _f(np.median(u_red[ok])) if d.size else None,
+            "pearson_r": _f(corr), "median_full_m_per_s": _f(np.median(u_full[ok])) if d.size else None,
+            "median_reduced_m_per_s": _f(np.median(u_red[ok])) if d.size else None,
             "reduced_dt_s": dt_s, "reduced_wall_s": _f(wall_s)}
 
 
@@ -112,7 +112,7 @@ def run_performance(out_dir, controls="fixed-points", grid=30, duration_s=20.0, 
         "robot_steps_per_s": _f(info["robot_steps"] / info["wall_s"]) if info["ran_chunks"] else None,
         "finite": int(res["finite"].sum()), "lcp_fallbacks": int(res["lcp_fallbacks"].sum()),
         "forward": int(fwd.sum()),
-        "speed_m_s": _stats(u), "impulse_per_distance_Ns": _stats(y[fwd]),
+        "mean_speed_m_per_s": _stats(u), "impulse_per_distance_Ns": _stats(y[fwd]),
         "files": {"npz": os.path.join(out_dir, "sweep.npz"), "csv": os.path.join(out_dir, "sweep.csv")},
     }
     if "max_abs_eig" in res:

@@ -65,18 +65,22 @@ def cmd_fixed_points(args):
     # |lambda_T / lambda_N| eq. 5's no-slip touchdown needs, per fixed point (issue 12)
     res["touchdown_friction_demand"] = touchdown_friction_demand(res)
     os.makedirs(args.out, exist_ok=True)
-    return save_and_report(res, os.path.join(args.out, "fixed_points.npz"), args.json)
+    return save_and_report(res, os.path.join(args.out, "fixed_points.npz"), args.json,
+                           next_hint=["figures", "--in", args.out, "--out", "FIGURES_DIR"] if args.with_stability
+                           else None)
 
 
 def save_and_report(res, path, as_json, next_hint=None):
     """Write the grid to ``path`` and print its summary (and, on stderr, what to do
-    next); the command's exit status."""
+    next: ``next_hint``, the words of a robbit command); the command's exit status."""
     from analysis import fixed_points
 
     fixed_points.save_npz(res, path)
     s = _summary(res)
     s["written"] = path
     _print_summary(s, as_json)
-    folder = os.path.dirname(path)
-    sys.stderr.write("next: %s\n" % (next_hint or "robbit stability --in %s" % folder))
+    if not as_json:  # stderr: stdout is the summary
+        from robbit.commands.next_step import say
+
+        say(next_hint or ["stability", "--in", os.path.dirname(path)], stream=sys.stderr)
     return 0

@@ -173,7 +173,9 @@ def _as_json(folder, frames, counters):
 
     return {
         "folder": folder.path, "kind": folder.kind, "time_base": "s since the controller's start",
-        "summary": folder.summary, "faults": folder.faults(),
+        # the run's summary.json, less what the report gives beside it (one key per quantity)
+        "summary": {k: v for k, v in folder.summary.items() if k not in ("faults", "hop_impulses_Nms")},
+        "faults": folder.faults(),
         "states": [{"t_s": t, "state": st, "statusword": sw, "fault": fl} for t, st, sw, fl in transitions(folder.ticks)],
         "hop_impulse_estimates_Nms": [e for _, e in hop_estimates(folder.ticks)],
         "hop_impulses_transferred_Nms": folder.transferred_impulses(),

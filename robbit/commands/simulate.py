@@ -31,7 +31,7 @@ def cmd_simulate(args):
     except (ValueError, RuntimeError) as exc:
         return fail(str(exc))
     if args.json:
-        sys.stdout.write(json.dumps(jsonable(r), sort_keys=True) + "\n")
+        sys.stdout.write(json.dumps(json_keys(jsonable(r)), sort_keys=True) + "\n")
     else:
         sys.stdout.write("model %s, flywheel torque T = %.4g Nm, dzeta_lim = %.4g Nms, %g s, torque resumes at %s\n"
                          % (r["model"], r["flywheel_torque_Nm"], r["impulse_limit_Nms"], r["duration_s"], r["resume"]))
@@ -40,6 +40,15 @@ def cmd_simulate(args):
                 sys.stdout.write("  %-26s %s\n" % (key, r[key]))
         _next(args)
     return 0
+
+
+def json_keys(r):
+    """The result under the keys summary.json of a HIL run uses for the same quantities:
+    the speed window as ``speed_window_s`` [start, end]."""
+    out = dict(r)
+    if "window_start_s" in out and "window_end_s" in out:
+        out["speed_window_s"] = [out.pop("window_start_s"), out.pop("window_end_s")]
+    return out
 
 
 def _next(args):

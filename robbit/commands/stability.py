@@ -26,4 +26,4 @@ def cmd_stability(args):
     res["unstable_class"] = stability.classify_unstable(res, n_cycles=args.cycles,
                                                       progress=not args.no_progress)
     return save_and_report(res, path, args.json,
-                           next_hint="robbit figures --in %s --out FIGURES_DIR" % args.in_dir)
+                           next_hint=["figures", "--in", args.in_dir, "--out", "FIGURES_DIR"])

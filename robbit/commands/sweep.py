@@ -92,7 +92,7 @@ def _print(s):
     w("sweep wall time     %.2f s%s\n" % (s["sweep_wall_s"], ", %.3g robot-steps/s" % rate if rate else ""))
     w("finite / forward    %d / %d of %d; LCP fallbacks %d\n" % (s["finite"], s["forward"], s["n_controls"],
                                                                   s["lcp_fallbacks"]))
-    for key, unit in (("speed_m_s", "m/s"), ("impulse_per_distance_Ns", "Ns")):
+    for key, unit in (("mean_speed_m_per_s", "m/s"), ("impulse_per_distance_Ns", "Ns")):
         st = s.get(key)
         if st:
             w("%-19s min %.4g, median %.4g, max %.4g %s\n" % (key, st["min"], st["median"], st["max"], unit))
@@ -108,11 +108,11 @@ def _print(s):
     if agr:
         if agr.get("available"):
             w("reduced vs full     median |du| %s m/s, %s within 10 %%, r = %s (%d controls)\n"
-              % (_g(agr["median_abs_diff_m_s"]), _g(agr["share_within_10pct"]), _g(agr["pearson_r"]), agr["n"]))
-            sub = agr.get("T_le_0.3Nm")
+              % (_g(agr["median_abs_diff_m_per_s"]), _g(agr["share_within_10pct"]), _g(agr["pearson_r"]), agr["n"]))
+            sub = agr.get("flywheel_torque_le_0.3Nm")
             if sub:
                 w("  T <= 0.3 Nm       median |du| %s m/s, %s within 10 %%, r = %s (%d controls)\n"
-                  % (_g(sub["median_abs_diff_m_s"]), _g(sub["share_within_10pct"]), _g(sub["pearson_r"]), sub["n"]))
+                  % (_g(sub["median_abs_diff_m_per_s"]), _g(sub["share_within_10pct"]), _g(sub["pearson_r"]), sub["n"]))
         else:
             w("reduced vs full     not available: %s\n" % agr["reason"])
     for k, v in sorted(s["files"].items()):
