@@ -28,12 +28,13 @@ def say(argv, why=None, before=None, stream=None):
 
 def commands_in(text):
     """The robbit command lines (lists of words after ``robbit``) that the next lines of
-    ``text`` suggest: the reader side of ``line``, for the tests. A command runs to two
-    spaces, a semicolon, a backquote or the end of the line."""
+    ``text`` suggest: the reader side of ``line``, for the tests. The why in brackets is
+    not read; a command runs to a semicolon or the end."""
     found = []
     for ln in text.splitlines():
         ln = ln.lstrip("# ")
         if ln.startswith(PREFIX):
-            for m in re.finditer(r"(?:^|[\s`])robbit ((?:(?!  |;|`).)+)", ln[len(PREFIX):]):
+            head = ln[len(PREFIX):].split("  (", 1)[0]
+            for m in re.finditer(r"(?:^|\s)robbit ([^;]+)", head):
                 found.append(shlex.split(m.group(1)))
     return found
