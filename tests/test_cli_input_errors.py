@@ -64,6 +64,10 @@ def files(tmp_path):
     (["deploy", "--dry-run", "--config", "{d}/adir"], r"adir"),
     (["hil", "--seed", "9" * 5000, "--out", "{d}/o"], r"argument --seed: invalid int value"),
     (["rig", "--write-config", "{d}/adir"], r"adir is a folder; give a file name"),
+    (["sweep", "--out", "{d}/s", "--grid", "0"], r"--grid must be in \[1, 1000\] points per axis, got 0"),
+    (["sweep", "--out", "{d}/s", "--chunk-size", "9" * 5000], r"--chunk-size must be in \[1, 1000000\] controls"),
+    (["sweep", "--out", "{d}/s", "--dt", "nan"], r"--dt must be in \[1e-07, 0.01\] s, got 'nan'"),
+    (["sweep", "--out", "{d}/s", "--pause", "-1"], r"--pause must be in \[0.0, 10.0\] s"),
 ])
 def test_bad_input_is_one_line_and_a_non_zero_exit(capsys, files, argv, words):
     argv = [a.replace("{d}", str(files)) for a in argv]
