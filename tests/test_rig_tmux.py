@@ -73,9 +73,12 @@ def test_rehearsal_rig_with_the_interactive_run_in_a_terminal(term, tmp_path):
     runs = tmp_path / "runs"
     term.start("rig", "cd %s && %s" % (ROOT, _robbit("rig", "--write-config", str(cfg), "--duration-s", "1.5",
                                                         "--record", str(runs))))
-    term.wait_for("rig", r"rig ready", 120)
+    _, text = term.wait_for("rig", r"rig ready", 120)
     assert cfg.exists()
     run = _robbit("run", "--config", str(cfg))
+    from robbit.commands.next_step import commands_in
+
+    assert commands_in(text) == [["run", "--config", str(cfg)]]  # what to type in the other terminal
 
     # 1. not armed: nothing driven, exit 5
     term.start("ctl", "cd %s && %s; echo EXIT=$?" % (ROOT, run))
@@ -84,6 +87,7 @@ def test_rehearsal_rig_with_the_interactive_run_in_a_terminal(term, tmp_path):
     _, text = term.wait_for("ctl", r"EXIT=(\d+)", 30)
     assert "not armed; nothing was driven" in text
     assert "EXIT=5" in text
+    assert commands_in(text) == [["run", "--config", str(cfg)]]  # again
 
     # 2. armed: the live status line, then the outcome, the folder and what to do next
     term.keys("ctl", "clear", "Enter")

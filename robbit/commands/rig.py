@@ -95,7 +95,8 @@ def run(args):
             "; faults %s at %.2f s after the first torque"
             % (", ".join(args.fault), args.fault_at_s) if args.fault else ""))
         say(["run", "--config", where], stream=err, before="in another terminal",
-            why="%sCtrl-C here stops the rig" % ("" if args.write_config else "FILE: the configuration above, saved; "))
+            why="%sCtrl-C here stops the rig" % ("" if args.write_config else "FILE: the lab configuration this printed on "
+                                                                    "stdout, saved (robbit rig > FILE does it); "))
         stop = {"now": False, "by": None}
 
         def _stop(signum, frame):  # a flag, not an exception: the rig closes its ptys in order

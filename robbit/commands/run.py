@@ -185,6 +185,7 @@ def run(args):
                     answer = ""
             if answer.strip().lower() != "arm":
                 print("robbit run: not armed; nothing was driven", file=sys.stderr)
+                say(["run", "--config", args.config], stream=sys.stderr, why="again, and type 'arm' to start")
                 status = EXIT_NOT_ARMED
                 return status
             lost = session.link_problem()
