@@ -12,10 +12,10 @@ import concurrent.futures as cf
 import json
 import multiprocessing
 import os
-import sys
 
 import numpy as np
 
+from analysis.progress import bar
 from host.recording import write_json_atomic
 
 MOTOR_TORQUE_RANGE_NM = (0.1, 0.3)  # Table I, at the motor shaft
@@ -43,16 +43,14 @@ def hil_grid(out_dir, n=4, duration_s=6.0, workers=2, progress=True):
     jobs = [(T, D, duration_s, runs_dir) for T in np.linspace(*MOTOR_TORQUE_RANGE_NM, n) for D in np.linspace(*DZETA_RANGE_NMS, n)]
     results = []
     ctx = multiprocessing.get_context("spawn")
+    pbar = bar(len(jobs), "fig12", "HIL runs", enabled=progress, tqdm_unit="run", every_s=0.0)
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        for i, r in enumerate(pool.map(_one, jobs)):
+        for r in pool.map(_one, jobs):
             results.append(r)
-            if progress:  # in place on a terminal, plain lines in a pipe
-                tty = sys.stderr.isatty()
-                sys.stderr.write("%s  fig12: %d / %d HIL runs%s" % ("\r" if tty else "", i + 1, len(jobs),
-                                                                   "" if tty else "\n"))
-                sys.stderr.flush()
-    if progress and sys.stderr.isatty():
-        sys.stderr.write("\n")
+            if pbar is not None:
+                pbar.update(1)
+    if pbar is not None:
+        pbar.close()
     write_json_atomic(os.path.join(out_dir, "fig12.json"), results)
     return results
 
