@@ -21,7 +21,7 @@ import numpy as np
 import numba
 from numba import njit, prange
 
-from analysis.progress import bar, chunk_size
+from analysis.progress import bar, chunk_size, one_iteration_at_a_time
 from analysis.reduced.params import TABLE_I
 from analysis.reduced.return_map import (
     ENERGY_BELOW_POSTURE, NDIAG, NO_CONVERGENCE, NONPHYSICAL, OK, REASONS, STANCE_DT_S, cycle,
@@ -285,11 +285,12 @@ def fixed_point_grid(n_phi=150, n_E=150, phi_range_rad=PHI_RANGE_RAD, energy_ran
     out = np.full((n_E, n_phi, NOUT), math.nan)
     rows = chunk_rows or chunk_size(n_E, numba.get_num_threads())
     pbar = bar(n_E, "fixed points", "energy rows", enabled=progress, tqdm_unit="row")
-    for i0 in range(0, n_E, rows):
-        i1 = min(n_E, i0 + rows)
-        _rows(sh, P, phis, Es, out, i0, i1, j0, seedT, seedD, dt_s, tol, maxit)
-        if pbar is not None:
-            pbar.update(i1 - i0)
+    with one_iteration_at_a_time():
+        for i0 in range(0, n_E, rows):
+            i1 = min(n_E, i0 + rows)
+            _rows(sh, P, phis, Es, out, i0, i1, j0, seedT, seedD, dt_s, tol, maxit)
+            if pbar is not None:
+                pbar.update(i1 - i0)
     if pbar is not None:
         pbar.close()
     for _ in range(repair_passes):

@@ -2,6 +2,7 @@
 pipe or a log file (no carriage returns), one helper for `robbit sweep`, `fixed-points`,
 `stability` and `figures`."""
 
+import contextlib
 import sys
 import time
 
@@ -45,3 +46,19 @@ def chunk_size(n_items, multiple=1, steps=30):
     calls, a whole number of ``multiple`` (e.g. numba's thread count) per call."""
     per_step = -(-n_items // steps)
     return max(multiple, -(-per_step // multiple) * multiple)
+
+
+@contextlib.contextmanager
+def one_iteration_at_a_time():
+    """numba's prange hands out one iteration at a time (a dynamic schedule) inside: in
+    a computation cut into calls, a thread slowed by a neighbour's job then takes fewer
+    items, and each call's end waits for at most one item instead of a static share.
+    The order in which items run does not change any item's bits."""
+    import numba
+
+    before = numba.get_parallel_chunksize()
+    numba.set_parallel_chunksize(1)
+    try:
+        yield
+    finally:
+        numba.set_parallel_chunksize(before)

@@ -9,7 +9,7 @@ import numpy as np
 import numba
 from numba import njit, prange
 
-from analysis.progress import bar, chunk_size
+from analysis.progress import bar, chunk_size, one_iteration_at_a_time
 from analysis.reduced.params import TABLE_I
 from analysis.reduced.return_map import NDIAG, OK, STANCE_DT_S, cycle, return_map
 from analysis.reduced.shapes import OffsetDisc, contact
@@ -147,11 +147,12 @@ def classify_unstable(result, n_cycles=150, perturb_rad=1e-4, tol=1e-5, shape=No
     cls = np.zeros(mask.size, dtype=np.int64)
     step = chunk_points or chunk_size(todo.size, numba.get_num_threads())
     pbar = bar(todo.size, "stability", "points", enabled=progress, tqdm_unit="pt")
-    for k0 in range(0, todo.size, step):
-        part = todo[k0:k0 + step]
-        _classify(sh, P, phi, dphi, T, dz, cyc, part, dt_s, int(n_cycles), perturb_rad, tol, cls)
-        if pbar is not None:
-            pbar.update(part.size)
+    with one_iteration_at_a_time():
+        for k0 in range(0, todo.size, step):
+            part = todo[k0:k0 + step]
+            _classify(sh, P, phi, dphi, T, dz, cyc, part, dt_s, int(n_cycles), perturb_rad, tol, cls)
+            if pbar is not None:
+                pbar.update(part.size)
     if pbar is not None:
         pbar.close()
     return cls.reshape(ok.shape)
