@@ -16,7 +16,7 @@ import pytest
 
 from robbit.cli import main
 
-UNIT = re.compile(r"_(s|ms|us|Nm|Nms|Ns|m|m_per_s|rpm|mA|J|rad|rad_s|deg|N|Hz|bit_per_s|us_per_deg|kgm2)$")
+UNIT = re.compile(r"_(s|ms|us|Nm|Nms|Ns|m|m_per_s|rpm|mA|J|rad|rad_s|deg|N|Hz|MHz|bit_per_s|us_per_deg|kgm2)$")
 
 # keys that are no physical quantity, each for a reason
 UNITLESS = {
