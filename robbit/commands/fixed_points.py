@@ -16,6 +16,7 @@ def add_parsers(subparsers):
     p.add_argument("--energy-range", type=number, nargs=2, metavar=("MIN", "MAX"), default=None,
                    help="take-off energy range [J]")
     p.add_argument("--with-stability", action="store_true", help="also classify unstable points")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (or plain lines in a pipe) on stderr")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_fixed_points)
 
@@ -54,28 +55,32 @@ def cmd_fixed_points(args):
         kw["energy_range_J"] = tuple(args.energy_range)
     sys.stderr.write("fixed points: %d x %d grid ...\n" % (args.grid, args.grid))
     try:
-        res = fixed_points.fixed_point_grid(args.grid, args.grid, **kw)
+        res = fixed_points.fixed_point_grid(args.grid, args.grid, progress=not args.no_progress, **kw)
     except ValueError as exc:
         return fail(str(exc))
     if args.with_stability:
         sys.stderr.write("stability: classifying unstable points ...\n")
-        res["unstable_class"] = stability.classify_unstable(res)
+        res["unstable_class"] = stability.classify_unstable(res, progress=not args.no_progress)
     from analysis.friction import touchdown_friction_demand
     # |lambda_T / lambda_N| eq. 5's no-slip touchdown needs, per fixed point (issue 12)
     res["touchdown_friction_demand"] = touchdown_friction_demand(res)
     os.makedirs(args.out, exist_ok=True)
-    return save_and_report(res, os.path.join(args.out, "fixed_points.npz"), args.json)
+    return save_and_report(res, os.path.join(args.out, "fixed_points.npz"), args.json,
+                           next_hint=["figures", "--in", args.out, "--out", "FIGURES_DIR"] if args.with_stability
+                           else None)
 
 
 def save_and_report(res, path, as_json, next_hint=None):
     """Write the grid to ``path`` and print its summary (and, on stderr, what to do
-    next); the command's exit status."""
+    next: ``next_hint``, the words of a robbit command); the command's exit status."""
     from analysis import fixed_points
 
     fixed_points.save_npz(res, path)
     s = _summary(res)
     s["written"] = path
     _print_summary(s, as_json)
-    folder = os.path.dirname(path)
-    sys.stderr.write("next: %s\n" % (next_hint or "robbit stability --in %s" % folder))
+    if not as_json:  # stderr: stdout is the summary
+        from robbit.commands.next_step import say
+
+        say(next_hint or ["stability", "--in", os.path.dirname(path)], stream=sys.stderr)
     return 0

@@ -117,8 +117,31 @@ def run(args):
     else:
         print("\n".join(lines))
         print("report files: %s" % out)
-        print("next: open %s; compare runs with robbit figures" % os.path.join(out, "report.png"))
+        _next(folder, point, os.path.join(out, "report.png") if os.path.exists(os.path.join(out, "report.png"))
+              else os.path.join(out, "report.txt"))
     return 0
+
+
+def _next(folder, point, look):
+    """A measured run goes into the Fig. 12 analogue; a lab or rig run without a
+    measurement first gets one; a HIL run (the plant knows its distance) is compared
+    with the model's prediction of the same control."""
+    from robbit.commands.next_step import say
+
+    before = "open %s" % look
+    if point is not None:
+        say(["figures", "--out", "FIGURES_DIR", "--experiment", folder.path], before=before,
+            why="this run's measured point beside the HIL runs of the Fig. 12 analogue")
+    elif not folder.kind.startswith("hil"):
+        say(["report", folder.path, "--distance-m", "M"], before=before,
+            why="the distance it travelled, taped, in m (or --tracking-csv FILE): its Fig. 12 point")
+    else:
+        s = folder.summary
+        words = ["simulate", "--model", "full"]
+        if "flywheel_torque_Nm" in s and "impulse_limit_Nms" in s:
+            words += ["--flywheel-torque-Nm", "%.4g" % s["flywheel_torque_Nm"],
+                      "--impulse-limit", "%.4g" % s["impulse_limit_Nms"]]
+        say(words, before=before, why="the model's speed and impulse per distance for this control")
 
 
 def _fig11(folder, compare_dir, out, lines):
@@ -150,7 +173,9 @@ def _as_json(folder, frames, counters):
 
     return {
         "folder": folder.path, "kind": folder.kind, "time_base": "s since the controller's start",
-        "summary": folder.summary, "faults": folder.faults(),
+        # the run's summary.json, less what the report gives beside it (one key per quantity)
+        "summary": {k: v for k, v in folder.summary.items() if k not in ("faults", "hop_impulses_Nms")},
+        "faults": folder.faults(),
         "states": [{"t_s": t, "state": st, "statusword": sw, "fault": fl} for t, st, sw, fl in transitions(folder.ticks)],
         "hop_impulse_estimates_Nms": [e for _, e in hop_estimates(folder.ticks)],
         "hop_impulses_transferred_Nms": folder.transferred_impulses(),
