@@ -35,6 +35,12 @@ FIELDS = (
     ("flight_pause_ms", "ms", "f", 0.0, 10000.0, 100.0, "torque-free time after each brake command"),
     ("brake_hold_ms", "ms", "f", 1.0, 5000.0, 250.0, "longest time the brake stays commanded (beyond the brake deadline)"),
     ("brake_release_rpm", "rpm", "i", 0, 10000, 50, "speed below which the brake is released early"),
+    # a hobby servo reports no position: its board's IN_PLACE is only a prediction, so
+    # the flywheel itself must show that the block stopped it (FAULT_BRAKE_STOP)
+    ("brake_stop_ms", "ms", "f", 0.0, 5000.0, 250.0,
+     "time from a brake command by which the speed must have collapsed (default: brake_hold_ms; 0: off)"),
+    ("brake_stop_rpm", "rpm", "i", 1, 10000, 50,
+     "motor speed relative to the body below which the brake stopped it (default: 50, at least brake_release_rpm)"),
     ("brake_latency_ms", "ms", "f", 0.0, 50.0, 0.0, "brake latency to compensate for (0: off)"),
     ("rate_window_ticks", "ticks", "i", 1, 16, 4, "samples back for the rate used in compensation"),
     ("tick_period_us", "us", "i", 100, 100000, 1000, "control tick period"),
@@ -182,6 +188,13 @@ class ControllerConfig:
             setattr(self, row[0], row[5])
         for name in values:
             setattr(self, name, check_value(name, values[name]))
+        if "brake_stop_ms" not in values:
+            # the flywheel must have stopped by the time the controller gives the brake
+            # up: the hold is meant to cover the board's engage deadline (pulse, travel;
+            # 200 ms in BrakeConfig) plus a pin pitch at the trigger speed (~37 ms)
+            self.brake_stop_ms = self.brake_hold_ms
+        if "brake_stop_rpm" not in values and self.brake_release_rpm > self.brake_stop_rpm:
+            self.brake_stop_rpm = self.brake_release_rpm  # a speed that releases early is a stop
         self._check_together()
         self._check_hold()
         self.derive()
@@ -217,6 +230,22 @@ class ControllerConfig:
                 "brake_release_rpm = %d rpm must be below half the trigger speed (%d rpm)"
                 % (self.brake_release_rpm, int(trigger_rpm))
             )
+        if self.brake_stop_rpm * 2 > trigger_rpm:
+            raise ConfigError(
+                "brake_stop_rpm = %d rpm must be below half the trigger speed (%d rpm)"
+                % (self.brake_stop_rpm, int(trigger_rpm))
+            )
+        if self.brake_stop_rpm < self.brake_release_rpm:
+            # BRAKE may end early at any speed below brake_release_rpm: that is a stop
+            raise ConfigError(
+                "brake_stop_rpm = %d rpm must not be below brake_release_rpm = %d rpm"
+                % (self.brake_stop_rpm, self.brake_release_rpm)
+            )
+        if self.brake_stop_ms > self.brake_hold_ms:
+            raise ConfigError(
+                "brake_stop_ms = %s ms exceeds brake_hold_ms = %s ms: the flywheel must have stopped "
+                "before the brake is given up" % (self.brake_stop_ms, self.brake_hold_ms)
+            )
 
     def _check_hold(self):
         if not self.speed_hold:
@@ -248,6 +277,7 @@ class ControllerConfig:
         self.flight_pause_us = round_half_up(self.flight_pause_ms * 1000.0)
         self.brake_hold_us = round_half_up(self.brake_hold_ms * 1000.0)
         self.brake_latency_us = round_half_up(self.brake_latency_ms * 1000.0)
+        self.brake_stop_us = round_half_up(self.brake_stop_ms * 1000.0)
         # the largest speed rise the torque can give over the latency (body free, the
         # least inertia): the compensation never predicts more than this
         accel_rad_s2 = self.flywheel_torque_Nm * (1.0 / self.inertia_flywheel_kgm2 + 1.0 / self.inertia_body_kgm2)

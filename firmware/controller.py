@@ -7,6 +7,11 @@ brake commanded) -> FLIGHT (torque zero, brake released, until the flight pause 
 the brake command) -> CHARGE ... Any fault latches FAULT (torque zero, brake released)
 until ``reset()``; ``stop()`` is the operator stop.
 
+A brake command must stop the flywheel: unless the relative speed falls to
+``brake_stop_rpm`` within ``brake_stop_ms`` of it, FAULT_BRAKE_STOP. The board cannot
+tell (a hobby servo has no position feedback: its IN_PLACE is the prediction of its
+travel model), so a stalled servo or a block that misses the pins shows only here.
+
 With ``speed_hold`` (firmware/speed_hold.py) BRAKE holds the trigger speed by current
 commands until the engagement, with the torque off around every pin passage that may
 meet the block, and FLIGHT ends only once the board reports the block out of the gap.
@@ -21,6 +26,7 @@ from firmware.states import (
     FAULT,
     FAULT_BOUNDS,
     FAULT_BRAKE_LINK,
+    FAULT_BRAKE_STOP,
     FAULT_CURRENT,
     FAULT_DRIVE,
     FAULT_EXTERNAL,
@@ -88,6 +94,9 @@ class HopController:
         self.hold = SpeedHold(config) if config.speed_hold else None
         self.probing = 0  # 1 while the pin probe runs (find_pins)
         self._response_us = 2 * config.tick_period_us
+        # brake-stop check: armed at a brake command, until a sample shows the stop
+        self._stop_armed = 0
+        self._stop_t_us = 0  # the command that armed it
 
     # --- operator events (between ticks) -----------------------------------------
     def start(self):
@@ -100,6 +109,7 @@ class HopController:
         # with the hold, through FLIGHT: no torque before the board reports the block out
         self.state = FLIGHT if (self.hops or self.hold is not None) else CHARGE
         self._hist_n = 0
+        self._stop_armed = 0
         self._stall_checked = 1 if self.hops else 0
         self._charge_t_us = -1  # stamped at the first CHARGE tick
         return True
@@ -124,6 +134,7 @@ class HopController:
         if self.state != FAULT:
             self.state = STOP
         self.probing = 0
+        self._stop_armed = 0
         self._safe_outputs()
 
     def reset(self):
@@ -136,6 +147,7 @@ class HopController:
         self.out.fault = FAULT_NONE
         self._prev_valid = 0
         self.probing = 0
+        self._stop_armed = 0
         if self.hold is not None:
             self.hold.forget()
         return True
@@ -170,6 +182,15 @@ class HopController:
                 self.state = FAULT
                 self.fault_code = code
                 state = FAULT
+        if state != FAULT and self._stop_armed:
+            if -cfg.brake_stop_rpm <= rpm <= cfg.brake_stop_rpm:
+                self._stop_armed = 0  # (an invalid sample faulted above)
+            elif ticks_diff(now_us, self._stop_t_us) >= cfg.brake_stop_us:
+                # still turning at the deadline: the block never met a pin
+                self.state = FAULT
+                self.fault_code = FAULT_BRAKE_STOP
+                self.fault_detail = rpm if rpm >= 0 else -rpm
+                state = FAULT
 
         if meas.valid and -cfg.speed_bound_rpm <= rpm <= cfg.speed_bound_rpm:
             out.impulse_uNms = (rpm * cfg.impulse_num) >> cfg.impulse_shift
@@ -199,6 +220,11 @@ class HopController:
                 self.brake_impulse_uNms = out.impulse_uNms
                 if hold is not None:
                     hold.begin(now_us)
+                if cfg.brake_stop_us > 0 and not self._stop_armed:
+                    # a re-brake before the stop keeps the first deadline: a brake that
+                    # never stops cannot postpone its own fault
+                    self._stop_armed = 1
+                    self._stop_t_us = now_us
         elif state == BRAKE and self.probing:
             if self.brake_t_us == -1:
                 self.brake_t_us = now_us

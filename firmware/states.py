@@ -22,6 +22,7 @@ FAULT_OVERRUN = const(7)  # control loop overran its period (raised by the loop)
 FAULT_EXTERNAL = const(8)  # any other cause raised by the host through fault()
 FAULT_SENSOR = const(9)  # speed implausible: no rise under torque (stuck), or a jump
 FAULT_CURRENT = const(10)  # motor current beyond the command: the drive is not following
+FAULT_BRAKE_STOP = const(11)  # brake commanded, the flywheel not stopped in time (servo stall)
 
 FAULT_NAMES = (
     "none",
@@ -35,6 +36,7 @@ FAULT_NAMES = (
     "external fault",
     "implausible speed (encoder stuck or jumping)",
     "motor current beyond command",
+    "brake not stopping the flywheel",
 )
 
 

@@ -267,10 +267,13 @@ class ServoStall(Fault):
     name = "servo_stall"
     doc = "the brake servo stalls: the block never reaches the gap"
     duration_s = 0.8
-    detect_names = ("brake link",)
+    # the Python twin withholds IN_PLACE (a missed deadline on the brake link); the real
+    # image cannot know and reports it: the flywheel that does not stop tells
+    detect_names = ("brake link", "brake not stopping the flywheel")
 
     def bound_s(self, rig):
-        return 0.8 + rig.brake.config.engage_deadline_us * 1e-6 + 3 * _period(rig)
+        # up to one charge, then whichever comes first
+        return 0.8 + min(rig.brake.config.engage_deadline_us, rig.cfg.brake_stop_us) * 1e-6 + 3 * _period(rig)
 
     def start(self, rig):
         rig.brake_emu.stall_servo()

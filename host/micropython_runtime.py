@@ -316,7 +316,7 @@ RECORD_FIELDS = ("t_us", "state", "velocity_rpm", "statusword", "motor_torque_uN
 DERIVED_FIELDS = ("motor_torque_uNm", "current_mA", "impulse_num", "impulse_shift", "impulse_limit_uNms",
                   "flight_pause_us", "brake_hold_us", "brake_latency_us", "tick_period_us",
                   "stale_after_us", "speed_bound_rpm", "overspeed_rpm", "brake_release_rpm",
-                  "rate_window_ticks", "motor_direction")
+                  "rate_window_ticks", "motor_direction", "brake_stop_us", "brake_stop_rpm")
 
 _RELAY_CODE = """
 from firmware.config import ControllerConfig as _CC

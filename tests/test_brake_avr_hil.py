@@ -59,11 +59,9 @@ def test_hil_with_the_avr_board_tracks_the_python_board(hil_runs):
     assert sa["faults"] == [] and sp["faults"] == []
 
 
-BRAKE_FAULTS = ["brake_no_ack", "serial_garbage", "serial_vanish",
-                pytest.param("servo_stall", marks=pytest.mark.xfail(
-                    strict=True, reason="a hobby servo has no position feedback: the real firmware reports the "
-                                        "IN_PLACE its model predicts, and the controller does not check that the "
-                                        "flywheel stopped; the Python twin's stall withholds IN_PLACE"))]
+# servo_stall: a hobby servo has no position feedback, so the real image reports the
+# IN_PLACE its model predicts; the controller's brake-stop check sees the flywheel turn on
+BRAKE_FAULTS = ["brake_no_ack", "serial_garbage", "serial_vanish", "servo_stall"]
 
 
 @pytest.fixture(scope="module")
@@ -81,6 +79,16 @@ def test_brake_faults_of_the_matrix_with_the_avr_board(avr_matrix, name):
     row = avr_matrix[name]
     assert row["recording"], row["recording_detail"]
     assert row["verdict"] == "pass", (name, row["verdict"], row["detected"])
+
+
+def test_a_stalled_servo_on_the_avr_board_is_caught_by_the_flywheel_not_stopping(avr_matrix):
+    """The image still reports IN_PLACE (nothing on the link is wrong): the fault is the
+    controller's own, within the brake-stop time of the first brake after the stall."""
+    row = avr_matrix["servo_stall"]
+    assert row["detected"] == "brake not stopping the flywheel"
+    with open(os.path.join(row["folder"], "summary.json")) as f:
+        summary = json.load(f)
+    assert summary["faults"][0]["brake"] == "none"  # the link saw no fault
 
 
 def test_hil_without_the_runner_is_a_clear_error_and_the_recording_closes(tmp_path, monkeypatch):
