@@ -52,6 +52,7 @@ class ControllerMachine(RuleBasedStateMachine):
         self.last_jump = 0  # its rise over the sample before: several ticks' rises if some were not fresh
         self.latched = False
         self.last_brake_us = None
+        self.stop_armed_us = None  # the brake command the brake-stop check waits on
         self.prev_brake = 0
         self.prev_hops = 0
         self.out = None
@@ -133,6 +134,7 @@ class ControllerMachine(RuleBasedStateMachine):
         if draw != 0:
             return
         self.ctl.stop()
+        self.stop_armed_us = None
         if not self.latched:
             assert self.ctl.state == STOP
         assert self.ctl.out.motor_torque_uNm == 0 and self.ctl.out.brake == 0
@@ -144,6 +146,7 @@ class ControllerMachine(RuleBasedStateMachine):
         assert ok == (was in (FAULT, STOP))
         if ok:
             self.latched = False
+            self.stop_armed_us = None
             self.meas.drive_fault = 0
             self.meas.brake_fault = 0
             self.meas.statusword = 0x0237
@@ -159,12 +162,17 @@ class ControllerMachine(RuleBasedStateMachine):
             return active
         rpm = m.velocity_rpm * cfg.motor_direction
         age = ticks_diff(self.clock.now, m.stamp_us)
+        if self.stop_armed_us is not None and abs(rpm) <= cfg.brake_stop_rpm:
+            self.stop_armed_us = None  # the brake stopped the flywheel
+        not_stopped = (self.stop_armed_us is not None
+                       and ticks_diff(self.clock.now, self.stop_armed_us) >= cfg.brake_stop_us)
         return (
             m.drive_fault != 0
             or (m.statusword & 0x8) != 0
             or m.brake_fault != 0
             or (active and abs(age) > cfg.stale_after_us)
             or abs(rpm) > cfg.overspeed_rpm
+            or not_stopped
         )
 
     def _step(self):
@@ -191,6 +199,8 @@ class ControllerMachine(RuleBasedStateMachine):
             assert before == CHARGE
             assert self.ctl.hops == self.prev_hops + 1
             self.last_brake_us = now
+            if self.stop_armed_us is None:
+                self.stop_armed_us = now  # a re-brake keeps the first deadline
             self._check_brake_impulse(out)
         else:
             assert self.ctl.hops == self.prev_hops
