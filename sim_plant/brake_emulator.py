@@ -31,9 +31,15 @@ from firmware.brake import protocol as P
 from firmware.brake.codes import NAK_BAD_LENGTH, NAK_BAD_VALUE, NAK_BUSY, NAK_STALE, NAK_UNKNOWN_TYPE
 from firmware.ports import ERR_LINK
 from firmware.ticks import ticks_diff
+from sim_plant.brake.serial_line import BYTE_NS, SerialLine
 
 FW_VERSION = 1
 _U32 = 0xFFFFFFFF
+# The sketch's own timing, measured on its AVR image under simavr (tests/test_brake_avr.py
+# checks them): Timer1, the pulse phase, starts SETUP_US after the reset vector (Arduino's
+# init(), Serial.begin), and a reply leaves about REPLY_US after it is due (the loop, CRC).
+SETUP_US = 402
+REPLY_US = 110
 
 
 def seq_is_newer(seq, ref):
@@ -293,16 +299,24 @@ class BrakeEmulator:
     servo keeps its last pulse), ``vanish()`` (the port reports ERR_LINK).
     """
 
-    def __init__(self, servo=None, boot_delay_us=1000000, start_us=0, fw_version=FW_VERSION):
+    def __init__(self, servo=None, boot_delay_us=1000000, start_us=0, fw_version=FW_VERSION, byte_ns=BYTE_NS,
+                 setup_us=SETUP_US, reply_us=REPLY_US):
         if not isinstance(boot_delay_us, int) or boot_delay_us < 0:
             raise ValueError("boot_delay_us must be an int >= 0, got %r" % (boot_delay_us,))
+        for name, v in (("setup_us", setup_us), ("reply_us", reply_us)):
+            if not isinstance(v, int) or not 0 <= v <= 100000:
+                raise ValueError("%s must be an int in [0, 100000], got %r" % (name, v))
         self.servo = servo or ServoParams()
         self.boot_delay_us = boot_delay_us
+        self.setup_us = setup_us
+        self.reply_ns = reply_us * 1000
         self.core = BoardCore(self.servo, fw_version)
         self._ticks = start_us
         self.t_us = 0  # unwrapped host time since construction
-        self._in = []  # (arrival t_us, bytes)
-        self._out = bytearray()
+        self._t_ns = 0  # the board has run to here (unwrapped host ns)
+        self._rx = SerialLine(byte_ns)  # host -> board, each byte with its line time
+        self._tx = SerialLine(byte_ns)  # board -> host
+        self._out = bytearray()  # arrived at the host, not yet drained
         self.vanished = False
         self.hung = False  # fault injection: the sketch hangs (no answers at all)
         self.resets = 0
@@ -311,47 +325,89 @@ class BrakeEmulator:
 
     # -- host time -----------------------------------------------------------------
 
-    def _board_us(self, t):
-        return (t - self._reset_t) & _U32
+    def _board_us(self, t_us):
+        return (t_us - self._reset_t) & _U32
 
     def advance(self, now_us):
-        """Run the board up to host time ``now_us`` (ticks or plain us; never backwards)."""
+        """Run the board up to host time ``now_us`` (ticks or plain us; never backwards).
+
+        Inside the step the board runs event by event, as the sketch's loop does: each
+        byte when its last bit has arrived, each reply at the time it is due (not at
+        the host's next tick), and what it sends reaches the host a line time later."""
         d = ticks_diff(now_us, self._ticks)
         if d < 0:
             raise ValueError("BrakeEmulator: time went backwards by %d us" % -d)
         self._ticks = now_us
-        end = self.t_us + d
-        while self._in and self._in[0][0] <= end:
-            t, data = self._in.pop(0)
-            self._run_to(t)
-            if self.hung:
-                continue
-            if self.booting:
-                self.bytes_lost_in_boot += len(data)
+        end_ns = (self.t_us + d) * 1000
+        while True:
+            t_rx = self._rx.next_ns()
+            t_due = self._due_ns()
+            if t_rx is not None and t_rx <= end_ns and (t_due is None or t_rx <= t_due):
+                t, b = self._rx.pop()
+                self._run_to(t)
+                if self.hung:
+                    continue
+                if self.booting:
+                    self.bytes_lost_in_boot += 1
+                else:
+                    self.core.receive((b,), self._board_us(t // 1000))
+                    self._send()
+            elif t_due is not None and t_due <= end_ns:
+                self._run_to(t_due)
             else:
-                self.core.receive(data, self._board_us(t))
-        self._run_to(end)
+                break
+        self._run_to(end_ns)
+        self.t_us += d
+        self._out += self._tx.take(end_ns)
 
-    def _run_to(self, t):
-        if self.booting and t >= self._ready_t:
+    def _due_ns(self):
+        """When the board next has something to do on its own (READY, a reply that is
+        due, the host watchdog's release), in host ns after now; None if nothing."""
+        if self.booting:
+            return self._ready_ns
+        c = self.core
+        now_b = self._board_us(self._t_ns // 1000)
+        due = None
+        if c.ack_due:
+            due = _u32_diff(c.t_act, now_b)
+        elif c.ip_due and c.ack_sent and not c.stalled:
+            due = _u32_diff(c.t_ip, now_b)
+        if c.host_timeout_us and c.commanded:
+            lost = _u32_diff((c.last_rx + c.host_timeout_us + 1) & _U32, now_b)
+            due = lost if due is None or lost < due else due
+        if due is None or due <= 0:
+            return None  # (what is due now, the last update has done)
+        return (self._t_ns // 1000 + due) * 1000
+
+    def _run_to(self, t_ns):
+        if self.booting and t_ns >= self._ready_ns:
             self.booting = False
-            self.core.begin(self._board_us(self._ready_t))
-        self.t_us = max(self.t_us, t)
+            self.core.begin(self._board_us(self._ready_ns // 1000))
+            self._t_ns = self._ready_ns
+            self._send()
+        if t_ns > self._t_ns:
+            self._t_ns = t_ns
         if self.hung:
             self.core.out.clear()
             return
         if not self.booting:
-            self.core.update(self._board_us(self.t_us))
-        self._out += self.core.out
-        self.core.out.clear()
+            self.core.update(self._board_us(self._t_ns // 1000))
+            self._send()
+
+    def _send(self):
+        if self.core.out:
+            if not self.hung:
+                self._tx.send(self._t_ns + self.reply_ns, self.core.out)
+            self.core.out.clear()
 
     def feed(self, data):
-        """Bytes from the host, arriving now (at the last ``advance`` time)."""
+        """Bytes from the host, sent now (at the last ``advance`` time); each reaches
+        the board one byte time after the one before."""
         if not self.vanished and data:
-            self._in.append((self.t_us, bytes(data)))
+            self._rx.send(self.t_us * 1000, data)
 
     def drain(self):
-        """Bytes the board has sent since the last drain."""
+        """Bytes that have reached the host since the last drain."""
         out = bytes(self._out)
         self._out.clear()
         return out
@@ -359,19 +415,21 @@ class BrakeEmulator:
     # -- reset and faults ----------------------------------------------------------
 
     def reset(self):
-        """DTR toggle / power-up: everything lost, READY after ``boot_delay_us``.
+        """DTR toggle / power-up: everything lost, the sketch's setup() after
+        ``boot_delay_us`` (the bootloader) and ``setup_us``, READY then.
 
         What the board had sent but the host had not read dies with it too: a port
         opened just as an earlier boot finished must see one READY, this boot's, and
         not that earlier one followed by a second that looks like a spurious reset."""
         self.resets += 1
         self._reset_t = self.t_us
-        self._ready_t = self.t_us + self.boot_delay_us
+        self._ready_ns = (self.t_us + self.boot_delay_us + self.setup_us) * 1000
         self.booting = True
-        self._in.clear()
+        self._rx.clear()
+        self._tx.clear()
         self._out.clear()
         self.core.out.clear()
-        self._run_to(self.t_us)
+        self._run_to(self.t_us * 1000)
 
     @property
     def never_ack(self):

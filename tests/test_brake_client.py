@@ -83,7 +83,8 @@ def test_ready_only_after_boot_delay_with_version():
     rig.tick(200)
     assert not rig.client.ready and rig.meas.brake_fault == 0
     waited = rig.until(lambda: rig.client.ready)
-    assert 249000 <= 200000 + waited <= 251000
+    # the boot, the sketch's setup, and READY's 12 bytes on the line (1.04 ms)
+    assert 251000 <= 200000 + waited <= 253000
     assert rig.client.board_version == 1 and rig.client.fault == 0
 
 
@@ -96,7 +97,7 @@ def test_engage_is_acked_at_next_pulse_and_in_place_after_modelled_travel():
     rig.until(lambda: c.in_place)
     assert rig.meas.brake_engaged == 1 and rig.meas.brake_fault == 0
     # ACK carries the first pulse with the new angle: a 20 ms boundary after READY
-    ready_board_us = 0 + rig.emu.boot_delay_us  # board time counts from the reset
+    ready_board_us = 0 + rig.emu.boot_delay_us + rig.emu.setup_us  # board time counts from the reset
     assert (c.ack_board_us - ready_board_us) % servo.pulse_period_us == 0
     assert ticks_diff(c.in_place_board_us, c.ack_board_us) == 25 * 2000
     assert emu.block_inserted
@@ -274,10 +275,11 @@ def test_silent_board_is_not_ready_fault_after_pinging():
 
 def test_board_that_was_not_reset_is_found_by_ping():
     rig = Rig(boot_delay_us=0, ready_ping_after_us=100000)
+    rig.clock.advance_us(3000)
     rig.emu.advance(rig.now)
     rig.emu.drain()  # the READY went out before we listened (DTR held, no reset)
     waited = rig.until(lambda: rig.client.ready)
-    assert 100000 <= waited <= 102000 and rig.client.board_version == 0
+    assert 100000 <= 3000 + waited <= 102000 and rig.client.board_version == 0
 
 
 def test_wait_ready_helper_in_lock_step():

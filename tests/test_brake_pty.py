@@ -115,7 +115,8 @@ def test_spy_url_and_recording_wrapper(pty, tmp_path):
         d == "rx" and data.startswith(bytes([P.START, P.LEN_HEARTBEAT, P.T_HEARTBEAT, 7]))
         for _, d, data in rec.records))
     assert ("tx", ping) in [(d, data) for _, d, data in rec.records]
-    assert rec.records[0][1] == "rx" and rec.records[0][2][2] == P.T_READY
+    # READY first; its bytes may come in pieces, as their line time passes
+    assert rec.records[0][1] == "rx" and b"".join(data for _, d, data in rec.records if d == "rx")[2] == P.T_READY
     out = tmp_path / "brake.log"
     rec.dump(str(out))
     first = out.read_text().split("\n")[0].split()
