@@ -35,7 +35,7 @@ from sim_plant.brake.serial_line import BYTE_NS, SerialLine
 
 FW_VERSION = 1
 _U32 = 0xFFFFFFFF
-# The sketch's own timing, measured on its AVR image under simavr (tests/test_brake_avr.py
+# The sketch's own timing, measured on its AVR image under simavr (tests/test_brake_avr_hil.py
 # checks them): Timer1, the pulse phase, starts SETUP_US after the reset vector (Arduino's
 # init(), Serial.begin), and a reply leaves about REPLY_US after it is due (the loop, CRC).
 SETUP_US = 402

@@ -43,20 +43,68 @@ def test_hil_default_run_with_the_avr_board_is_deterministic(hil_runs):
 
 
 def test_hil_with_the_avr_board_tracks_the_python_board(hil_runs):
-    """Same hops within the servo's resolution (one 20 ms pulse period) while the two
-    gaits have not parted: the AVR board's bytes take their line time and its pulses
-    their own Timer1 phase, a fraction of a millisecond per command that the hopping
-    amplifies over several hops (see benchmarks/README.md). With the experiment's motor
-    torque (0.384 Nm at the flywheel, issue 12) the gait is quicker and parts at the third
-    hop (0.860 s against 0.982 s measured), so the first two are compared."""
+    """Every hop of the default run, within a tick (1 ms) and 0.5 % of impulse, and the
+    controller's decisions tick by tick: the twin models what the image does in time
+    (each byte's line time both ways, replies when due plus the sketch's reply latency,
+    the setup time that sets the 20 ms pulse phase). Without that the gaits parted at the
+    third hop (0.860 s against 0.982 s): a command or READY that the twin took at once
+    and the image a line time later caught another pulse, or started the run 2 ms later
+    against the pulse phase."""
     (p, sp), (a, sa) = hil_runs["python"], hil_runs["avr"]
     hp, ha = _hops(p), _hops(a)
-    assert abs(len(hp) - len(ha)) <= 1 and len(hp) >= 8
-    for (tp, ip), (ta, ia) in list(zip(hp, ha))[:2]:
-        assert abs(tp - ta) <= 0.020, (tp, ta)
-        assert abs(ip - ia) <= 0.02 * ip, (ip, ia)
-    assert abs(sp["impulse_error_median_Nms"] - sa["impulse_error_median_Nms"]) <= 0.001
+    assert len(hp) == len(ha) >= 15
+    for (tp, ip), (ta, ia) in zip(hp, ha):
+        assert abs(tp - ta) <= 0.001, (tp, ta)
+        assert abs(ip - ia) <= 0.005 * ip, (ip, ia)
+    assert abs(sp["impulse_error_median_Nms"] - sa["impulse_error_median_Nms"]) <= 0.0005
     assert sa["faults"] == [] and sp["faults"] == []
+    # today the two runs are the same tick for tick (the servo model's 0.06 degree and
+    # the runner's pulse phase stay below the 1 ms tick)
+    for name in ("ticks.csv", "plant.csv", "can.log", "events.jsonl"):
+        with open(os.path.join(p, name), "rb") as fp, open(os.path.join(a, name), "rb") as fa:
+            assert fp.read() == fa.read(), name
+
+
+def test_the_twins_timing_constants_are_the_images():
+    """The Python twin's setup time, reply latency and byte time, measured on the image:
+    the first OCR1A write (Timer1 restarted right after it: the pulse phase), the first
+    byte of an ACK after the pulse it reports, and the runner's 8N1 byte time."""
+    need_avr()
+    import glob
+
+    from firmware.brake import protocol as P
+    from sim_plant.brake.serial_line import BYTE_NS
+    from sim_plant.brake_emulator import REPLY_US, SETUP_US
+
+    elf = sorted(glob.glob(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                        "build", "arduino_brake*", "arduino_brake.elf")))
+    if not elf:
+        from host import brake_build
+
+        elf = [str(brake_build.build().elf)]
+    b = AvrBoard(image=elf[0], boot_delay_us=0)
+    try:
+        t = 0
+        for t in range(1000, 60000, 1000):
+            b.advance(t)
+            b.drain()
+            if t == 10000:
+                b.feed(P.encode(P.T_ENGAGE, 1, b""))
+        u = b.uart_log
+        frames = [i for i in range(len(u) - 9) if u[i][1] == P.START and u[i + 2][1] in (P.T_READY, P.T_ACK)]
+        ready, ack = frames[0], frames[1]
+        board_us = lambda i: int.from_bytes(bytes(x for _, x in u[i + 4 + 1:i + 4 + 5]), "little")
+        ready_board = int.from_bytes(bytes(x for _, x in u[ready + 6:ready + 10]), "little")
+        setup_us = b.ocr_writes[0] / 16.0
+        # the pulse the ACK reports, on the host's time: the board's clock started at setup
+        t_act_us = setup_us + board_us(ack) - ready_board
+        reply_us = u[ack][0] / 16.0 - t_act_us
+    finally:
+        b.close()
+    print("image: setup %.1f us, reply %.1f us, byte %d cycles" % (setup_us, reply_us, b.cycles_per_byte))
+    assert abs(setup_us - SETUP_US) <= 5, setup_us
+    assert abs(reply_us - REPLY_US) <= 40, reply_us
+    assert abs(b.cycles_per_byte * 1000 // 16 - BYTE_NS) <= 100, b.cycles_per_byte
 
 
 # servo_stall: a hobby servo has no position feedback, so the real image reports the

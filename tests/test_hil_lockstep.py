@@ -260,7 +260,9 @@ def test_brake_link_log_parses_into_frames_matching_the_hops(default_run):
     assert len(hops) <= len(placed)
     for h, t_in_us in zip(hops, placed):
         t_hop_us = float(h["t_s"]) * 1e6 + t0_us
-        assert t_in_us - 1000 <= t_hop_us <= t_in_us + 150000
+        # the pin may meet the block at once: IN_PLACE then reaches the host the board's
+        # reply latency and its 11 bytes' line time (1.1 ms) later, read at the next tick
+        assert t_in_us - 3000 <= t_hop_us <= t_in_us + 150000
 
 
 # -- determinism ---------------------------------------------------------------------------
