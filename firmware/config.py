@@ -46,7 +46,9 @@ FIELDS = (
     ("tick_period_us", "us", "i", 100, 100000, 1000, "control tick period"),
     ("stale_after_us", "us", "i", 100, 1000000, 10000, "age at which a measurement is stale"),
     ("motor_direction", "", "i", -1, 1, 1, "+1 or -1: sign of the motor speed that charges"),
-    ("stall_check_ms", "ms", "f", 0.0, 5000.0, 300.0, "time into CHARGE by which the speed must rise (0: off)"),
+    # 150 ms: with the experiment's torque (0.384 Nm at the flywheel) 300 ms of torque against
+    # a stuck encoder spun the flywheel to 3128 rpm at the motor, past overspeed_rpm unseen
+    ("stall_check_ms", "ms", "f", 0.0, 5000.0, 150.0, "time into CHARGE by which the speed must rise (0: off)"),
     ("speed_jump_rpm", "rpm", "i", 1, 10000, 1500, "rise of |speed| between two ticks that is not physical"),
     ("current_margin_mA", "mA", "i", 0, 30000, 400, "measured current beyond the commanded that is a fault (0: off)"),
     ("current_fault_ticks", "ticks", "i", 1, 1000, 10, "consecutive drive samples beyond the margin before the fault"),

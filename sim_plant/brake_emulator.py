@@ -446,7 +446,9 @@ class BrakeEmulator:
         self.core.stalled = False
 
     def inject_garbage(self, data):
-        self._out += bytes(data)
+        """Garbage from the board's side: it takes its line time, between the board's
+        frames (the UART sends whole bytes in order)."""
+        self._tx.send(self._t_ns, bytes(data))
 
     def vanish(self):
         self.vanished = True

@@ -53,7 +53,7 @@ def test_check_prints_the_resolved_settings_and_touches_no_device(capsys):
     for section in ("[can]", "[brake]", "[drive]", "[control]", "[run]"):
         assert section in out
     assert re.search(r"^tpdo_timeout_us += 20000 +# us$", out, re.M)
-    assert re.search(r"^stall_check_ms += 300\.0 +# ms, default$", out, re.M)  # not in the file: marked
+    assert re.search(r"^stall_check_ms += 150\.0 +# ms, default$", out, re.M)  # not in the file: marked
     assert "next: robbit run --config" in out
 
 

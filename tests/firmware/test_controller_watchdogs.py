@@ -25,26 +25,26 @@ def _ticks(cfg, speeds):
 
 def test_stuck_encoder_under_torque_faults_at_the_stall_check():
     cfg = ControllerConfig()
-    assert cfg.stall_check_us == 300000 and cfg.stall_min_rise_rpm > 0
+    assert cfg.stall_check_us == 150000 and cfg.stall_min_rise_rpm > 0
     states, code = _ticks(cfg, [0] * 400)
     assert code == FAULT_SENSOR
     first_fault = states.index(FAULT)
-    # the check fires 300 ms after the first CHARGE tick
-    assert first_fault == 300
+    # the check fires 150 ms after the first CHARGE tick
+    assert first_fault == 150
     assert all(s == CHARGE for s in states[:first_fault])
 
 
 def test_a_rising_speed_passes_the_stall_check():
     cfg = ControllerConfig()
-    per_tick = cfg.stall_min_rise_rpm // 300 + 1
+    per_tick = cfg.stall_min_rise_rpm // 150 + 1
     states, code = _ticks(cfg, [k * per_tick for k in range(400)])
     assert FAULT not in states and code == 0
 
 
 def test_a_rise_just_short_of_the_minimum_faults():
     cfg = ControllerConfig()
-    ramp = [0] * 301
-    ramp[-1] = cfg.stall_min_rise_rpm - 1  # the 300 ms sample, one rpm short
+    ramp = [0] * 151
+    ramp[-1] = cfg.stall_min_rise_rpm - 1  # the 150 ms sample, one rpm short
     _, code = _ticks(cfg, ramp)
     assert code == FAULT_SENSOR
 
