@@ -216,7 +216,7 @@ def test_reply_with_wrong_sequence_is_ignored_and_counted():
     seq = rig.port.sent(P.T_ENGAGE)[0][1]
     rig.emu.inject_garbage(P.encode(P.T_ACK, (seq + 7) & 0xFF, bytes([P.T_ENGAGE, 0, 0, 0, 0])))
     rig.emu.inject_garbage(P.encode(P.T_ACK, seq, bytes([P.T_RELEASE, 0, 0, 0, 0])))  # wrong command
-    rig.tick()
+    rig.tick(3)  # 22 bytes on the line: 1.9 ms; the real ACK comes with the next pulse, ~18 ms on
     assert rig.client.seq_errors == 2 and rig.meas.brake_engaged == 0
     rig.until(lambda: rig.client.in_place)
     assert rig.meas.brake_engaged == 1
@@ -239,7 +239,7 @@ def test_reply_with_wrong_length_or_foreign_type_is_counted():
     rig = Rig().ready()
     rig.emu.inject_garbage(P.encode(P.T_HEARTBEAT, 1, bytes(3)))
     rig.emu.inject_garbage(P.encode(P.T_ENGAGE, 2))
-    rig.tick()
+    rig.tick(2)  # 15 bytes on the line: 1.3 ms
     assert rig.client.bad_replies == 2 and rig.meas.brake_fault == 0
 
 
