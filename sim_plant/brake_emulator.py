@@ -31,7 +31,7 @@ from firmware.brake import protocol as P
 from firmware.brake.codes import NAK_BAD_LENGTH, NAK_BAD_VALUE, NAK_BUSY, NAK_STALE, NAK_UNKNOWN_TYPE
 from firmware.ports import ERR_LINK
 from firmware.ticks import ticks_diff
-from sim_plant.brake.serial_line import BYTE_NS, SerialLine
+from sim_plant.serial_line import BYTE_NS, SerialLine
 
 FW_VERSION = 1
 _U32 = 0xFFFFFFFF

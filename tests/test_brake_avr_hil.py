@@ -73,7 +73,7 @@ def test_the_twins_timing_constants_are_the_images():
     import glob
 
     from firmware.brake import protocol as P
-    from sim_plant.brake.serial_line import BYTE_NS
+    from sim_plant.serial_line import BYTE_NS
     from sim_plant.brake_emulator import REPLY_US, SETUP_US
 
     elf = sorted(glob.glob(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),

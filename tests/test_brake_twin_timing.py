@@ -7,7 +7,7 @@ Without these the twin and the image caught different pulses and their gaits par
 import pytest
 
 from firmware.brake import protocol as P
-from sim_plant.brake.serial_line import BYTE_NS, SerialLine
+from sim_plant.serial_line import BYTE_NS, SerialLine
 from sim_plant.brake_emulator import REPLY_US, SETUP_US, BrakeEmulator
 
 PERIOD_US = 20000

@@ -95,8 +95,9 @@ def test_not_armed_drives_nothing(tmp_path, capsys, monkeypatch, drive):
 def test_armed_run_hops_the_flywheel_and_ends_safe(tmp_path, capsys, drive):
     channel, emu = drive
     with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
+        # the drive's own free flywheel: no brake block ever stops it (brake-stop check off)
         cfg = _config(tmp_path, channel, brake.path, run={"duration_s": 1.0, "overrun_ms": 50.0},
-                      control={"stall_check_ms": 0.0, "stale_after_us": 50000})
+                      control={"stall_check_ms": 0.0, "stale_after_us": 50000, "brake_stop_ms": 0.0})
         assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "rec")]) == 0
     out = capsys.readouterr().out
     assert "recording:" in out
@@ -148,7 +149,7 @@ def test_armed_run_with_the_hold_probes_for_the_pins_first(tmp_path, capsys, dri
         # a free flywheel has no pins: the probe gives up after its 200 ms, then the hops
         cfg = _config(tmp_path, channel, brake.path, run={"duration_s": 1.5, "overrun_ms": 50.0},
                       control={"stall_check_ms": 0.0, "stale_after_us": 50000, "speed_hold": 1,
-                               "pin_probe_ms": 200.0})
+                               "pin_probe_ms": 200.0, "brake_stop_ms": 0.0})
         assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "rec")]) == 0
     assert emu.state != 4 and abs(emu._current_mA) < 1.0
     with open(tmp_path / "rec" / "events.jsonl") as f:
