@@ -117,7 +117,8 @@ def _lab_run(root):
                                  "brake": {"port": brake.path, "baudrate": 115200, "ready_timeout_s": 0.5},
                                  "run": {"duration_s": 1.0, "record": os.path.join(root, "labruns"),
                                          "display_hz": 0.0, "overrun_ms": 50.0},
-                                 "control": {"stall_check_ms": 0.0, "stale_after_us": 50000}})
+                                 "control": {"stall_check_ms": 0.0, "stale_after_us": 50000,
+                                             "brake_stop_ms": 0.0}})  # a free flywheel: no brake stops it
             folder = os.path.join(root, "lab")
             with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
                 assert main(["run", "--config", cfg, "--yes", "--folder", folder]) == 0
