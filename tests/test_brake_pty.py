@@ -111,9 +111,10 @@ def test_spy_url_and_recording_wrapper(pty, tmp_path):
     run_until(client, meas, lambda: client.ready)
     ping = P.encode(P.T_PING, 7)
     assert rec.write(ping, len(ping)) == len(ping)
-    run_until(client, meas, lambda: client.board_rx_errors == 0 and any(
-        d == "rx" and data.startswith(bytes([P.START, P.LEN_HEARTBEAT, P.T_HEARTBEAT, 7]))
-        for _, d, data in rec.records))
+    # the board's bytes come in pieces as their line time passes: look at the stream
+    beat = bytes([P.START, P.LEN_HEARTBEAT, P.T_HEARTBEAT, 7])
+    run_until(client, meas, lambda: client.board_rx_errors == 0
+              and beat in b"".join(data for _, d, data in rec.records if d == "rx"))
     assert ("tx", ping) in [(d, data) for _, d, data in rec.records]
     # READY first; its bytes may come in pieces, as their line time passes
     assert rec.records[0][1] == "rx" and b"".join(data for _, d, data in rec.records if d == "rx")[2] == P.T_READY
