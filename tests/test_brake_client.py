@@ -83,7 +83,8 @@ def test_ready_only_after_boot_delay_with_version():
     rig.tick(200)
     assert not rig.client.ready and rig.meas.brake_fault == 0
     waited = rig.until(lambda: rig.client.ready)
-    assert 249000 <= 200000 + waited <= 251000
+    # the boot, the sketch's setup, and READY's 12 bytes on the line (1.04 ms)
+    assert 251000 <= 200000 + waited <= 253000
     assert rig.client.board_version == 1 and rig.client.fault == 0
 
 
@@ -96,7 +97,7 @@ def test_engage_is_acked_at_next_pulse_and_in_place_after_modelled_travel():
     rig.until(lambda: c.in_place)
     assert rig.meas.brake_engaged == 1 and rig.meas.brake_fault == 0
     # ACK carries the first pulse with the new angle: a 20 ms boundary after READY
-    ready_board_us = 0 + rig.emu.boot_delay_us  # board time counts from the reset
+    ready_board_us = 0 + rig.emu.boot_delay_us + rig.emu.setup_us  # board time counts from the reset
     assert (c.ack_board_us - ready_board_us) % servo.pulse_period_us == 0
     assert ticks_diff(c.in_place_board_us, c.ack_board_us) == 25 * 2000
     assert emu.block_inserted
@@ -215,7 +216,7 @@ def test_reply_with_wrong_sequence_is_ignored_and_counted():
     seq = rig.port.sent(P.T_ENGAGE)[0][1]
     rig.emu.inject_garbage(P.encode(P.T_ACK, (seq + 7) & 0xFF, bytes([P.T_ENGAGE, 0, 0, 0, 0])))
     rig.emu.inject_garbage(P.encode(P.T_ACK, seq, bytes([P.T_RELEASE, 0, 0, 0, 0])))  # wrong command
-    rig.tick()
+    rig.tick(3)  # 22 bytes on the line: 1.9 ms; the real ACK comes with the next pulse, ~18 ms on
     assert rig.client.seq_errors == 2 and rig.meas.brake_engaged == 0
     rig.until(lambda: rig.client.in_place)
     assert rig.meas.brake_engaged == 1
@@ -238,7 +239,7 @@ def test_reply_with_wrong_length_or_foreign_type_is_counted():
     rig = Rig().ready()
     rig.emu.inject_garbage(P.encode(P.T_HEARTBEAT, 1, bytes(3)))
     rig.emu.inject_garbage(P.encode(P.T_ENGAGE, 2))
-    rig.tick()
+    rig.tick(2)  # 15 bytes on the line: 1.3 ms
     assert rig.client.bad_replies == 2 and rig.meas.brake_fault == 0
 
 
@@ -274,10 +275,11 @@ def test_silent_board_is_not_ready_fault_after_pinging():
 
 def test_board_that_was_not_reset_is_found_by_ping():
     rig = Rig(boot_delay_us=0, ready_ping_after_us=100000)
+    rig.clock.advance_us(3000)
     rig.emu.advance(rig.now)
     rig.emu.drain()  # the READY went out before we listened (DTR held, no reset)
     waited = rig.until(lambda: rig.client.ready)
-    assert 100000 <= waited <= 102000 and rig.client.board_version == 0
+    assert 100000 <= 3000 + waited <= 102000 and rig.client.board_version == 0
 
 
 def test_wait_ready_helper_in_lock_step():
