@@ -37,8 +37,10 @@ class WorkLoop:
 
 prio, seconds, spin = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]) or None
 got = request_realtime(prio) if prio else {"policy": "SCHED_OTHER", "priority": 0, "memory_locked": False, "errors": []}
-s = run_realtime(WorkLoop(), 1000, duration_s=seconds, spin_us=spin).summary()
+stats = run_realtime(WorkLoop(), 1000, duration_s=seconds, spin_us=spin)
+s = stats.summary()
 s["realtime"] = got
+s["loop"] = stats.loop
 print(json.dumps(s))
 """
 
@@ -82,13 +84,14 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds")
     ap.add_argument("--priority", type=int, default=40, help="SCHED_FIFO priority of the RT cases")
     ap.add_argument("--spin-us", type=int, default=0,
-                    help="spin before each deadline [us] (default 0: the runner's own choice)")
+                    help="spin before each deadline [us] (default 0: the runner's own, learned)")
     ap.add_argument("--per-core", type=int, default=2, help="busy processes per CPU in the loaded cases")
     ap.add_argument("--json", default=None, help="write the results here too")
     a = ap.parse_args(argv)
     cases = [("SCHED_OTHER", 0, False), ("SCHED_OTHER", 0, True), ("SCHED_FIFO", a.priority, False),
              ("SCHED_FIFO", a.priority, True)]
     runs = {c: [] for c in cases}
+    load0 = os.getloadavg()  # the machine's own load (shared), before ours
     for _ in range(a.repeat):
         for c in cases:
             name, prio, loaded = c
@@ -98,7 +101,10 @@ def main(argv=None):
             else:
                 runs[c].append(_case(prio, a.seconds, a.spin_us))
     rows = []
-    print("%-12s %-7s %7s %9s %9s %9s  %s" % ("policy", "load", "ticks", "p50 us", "p99 us", "max us", "granted"))
+    print("load average (1/5/15 min) before: %s, at the end: %s" % (" ".join("%.2f" % x for x in load0),
+                                                                    " ".join("%.2f" % x for x in os.getloadavg())))
+    print("%-12s %-7s %7s %9s %9s %9s %7s %6s %7s  %s" % ("policy", "load", "ticks", "p50 us", "p99 us", "max us",
+                                                         "spin us", "cpu", "missed", "granted"))
     for c in cases:
         name, prio, loaded = c
         rs = runs[c]
@@ -108,14 +114,27 @@ def main(argv=None):
                "p50_us": sorted(r["period_error_p50_us"] for r in rs)[len(rs) // 2],
                "p99_us_median": p99s[len(p99s) // 2], "p99_us_worst": p99s[-1],
                "max_us": max(r["period_error_max_us"] for r in rs),
-               "granted": rs[0]["realtime"]}
+               "granted": rs[0]["realtime"], "loop": [r["loop"] for r in rs],
+               "spin_us_median": sorted(r["loop"]["spin_us"] for r in rs)[len(rs) // 2],
+               "cpu_share_max": max(r["loop"]["cpu_share"] for r in rs),
+               "missed_deadlines": sum(r["loop"]["missed_deadlines"] for r in rs)}
         rows.append(row)
         g = row["granted"]
-        print("%-12s %-7s %7d %9.1f %9.1f %9.1f  %s %s%s" % (
+        print("%-12s %-7s %7d %9.1f %9.1f %9.1f %7d %6.2f %7d  %s %s%s" % (
             name, "%d/core" % a.per_core if loaded else "none", row["ticks"], row["p50_us"], row["p99_us_median"],
-            row["max_us"], g["policy"], g["priority"], " mlock" if g["memory_locked"] else ""))
+            row["max_us"], row["spin_us_median"], row["cpu_share_max"], row["missed_deadlines"], g["policy"],
+            g["priority"], " mlock" if g["memory_locked"] else ""))
     print("p99 per round (loaded, FIFO): %s us" % [round(r["period_error_p99_us"], 1)
                                                    for r in runs[cases[3]]])
+    base, rt = rows[1]["p99_us_median"], rows[3]["p99_us_median"]
+    print("loaded p99, SCHED_FIFO against SCHED_OTHER in this run: %.3fx (%.1f us / %.1f us)%s"
+          % (rt / base if base else float("nan"), rt, base,
+             "; target p99 <= 200 us: %s" % ("met" if rt <= 200 else "NOT met") if rows[3]["granted"]["policy"]
+             == "SCHED_FIFO" else "; SCHED_FIFO was refused"))
+    thr = rows[3]["granted"].get("rt_throttle", {})
+    print("kernel RT throttling: %s us of every %s us (%s of a CPU); the loaded FIFO loop took at most %.2f"
+          % (thr.get("sched_rt_runtime_us"), thr.get("sched_rt_period_us"), thr.get("rt_share_limit"),
+             rows[3]["cpu_share_max"]))
     gaps = _gaps(a.priority) if os.geteuid() == 0 else None
     if gaps:
         print("SCHED_FIFO %d spinning 3.2 s, no load of ours: %d gaps > 50 us, largest %s us"
@@ -123,7 +142,8 @@ def main(argv=None):
     if a.json:
         from atomic_io import write_json_atomic
 
-        write_json_atomic(a.json, {"args": vars(a), "rows": rows, "spin_gaps": gaps})
+        write_json_atomic(a.json, {"args": vars(a), "rows": rows, "spin_gaps": gaps,
+                                   "loadavg_before": list(load0), "loadavg_after": list(os.getloadavg())})
 
 
 if __name__ == "__main__":

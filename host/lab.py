@@ -365,6 +365,8 @@ class LabSession:
             timing["faults"] = faults
             timing["hops"] = self.controller.hops
             timing["stop_reason"] = reason or "duration"
+            if stats is not None:
+                rt["loop"] = stats.loop  # spin, CPU share against rt_throttle, missed deadlines
             timing["realtime"] = rt
             write_json_atomic(os.path.join(self.folder, "timing.json"), timing)
             write_json_atomic(os.path.join(self.folder, "summary.json"), self._summary(timing, duration_s))

@@ -1,15 +1,18 @@
 """Run a control loop in real time on the lab PC (CPython), failing safe.
 
-Ticks are paced on the monotonic clock (sleep to just before the deadline, then spin);
+Ticks are paced on the monotonic clock (sleep to just before the deadline, then spin
+for a stretch learned from the OS's wake-up lateness and kept well below the kernel's
+real-time throttling: host/pacing.py);
 Ctrl-C, SIGTERM, an exception anywhere or the end of the run all end in
 ``loop.safe()`` -- torque zero, drive disabled, brake released -- before the runner
 returns or re-raises; a second signal during that safe path is only noted.
 """
 
-import gc
 import os
 import signal
 import time
+
+from host.pacing import FixedSpin, SlackCollector, SpinLearner
 
 
 class StopRequested(BaseException):
@@ -27,6 +30,7 @@ class PeriodStats:
         self.errors_us = []
         self.capacity = capacity
         self.stopped_by = None  # the signal's name when a stop ended the run early
+        self.loop = {}  # how the run was paced (run_realtime)
 
     def add(self, error_us):
         if len(self.errors_us) < self.capacity:
@@ -44,14 +48,10 @@ class PeriodStats:
                 "period_error_max_us": e[-1], "stopped_by": self.stopped_by}
 
 
-# the runner sleeps until this long before each deadline and spins the rest. Spinning
-# half a period cuts the p99 period error under load from ~0.6 ms to ~0.09 ms on this
-# virtual machine (benchmarks/bench_realtime.py --spin-us 500: an idle vCPU wakes
-# slowly), but a controller that spins half of every period and a HIL plant loop on the
-# same CPU together can exceed the kernel's real-time budget (95 % of each second,
-# kernel.sched_rt_runtime_us) and be throttled for tens of milliseconds: a 63 ms overrun
-# was seen so. The default stays short; pass spin_us to trade CPU for jitter.
-DEFAULT_SPIN_US = 100
+# a tick that starts more than this fraction of a period after its deadline moves the
+# schedule to itself instead of catching up: ticks run back to back after a stall only
+# make a burst of short periods (and the controller takes its time from the clock)
+REANCHOR_FRACTION = 4
 
 
 class StopSignals:
@@ -115,38 +115,52 @@ def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=None, s
     every ``watch_every`` ticks and returns None, or the reason to end the run now (the
     harness that started us died, the link is gone). ``signals``: a StopSignals the
     caller entered (to keep the safe path it runs afterwards uninterruptible too);
-    without one the run uses its own. Returns PeriodStats, with ``stop_reason`` set
-    (None: the duration passed). The loop is made safe on every way out, and a
-    second stop signal cannot interrupt that. The cyclic collector is off during the run.
+    without one the run uses its own. ``spin_us``: spin this long before each deadline
+    (None: learned, host/pacing.py). Returns PeriodStats, with ``stop_reason`` set
+    (None: the duration passed) and ``loop`` (how it was paced: spin, CPU share,
+    missed deadlines, collections). The loop is made safe on every way out, and a
+    second stop signal cannot interrupt that. The cyclic collector runs only in slack
+    time during the run.
     """
     if signals is None:
         with StopSignals() as own:
             return run_realtime(loop, period_us, duration_s, on_tick, spin_us, own, watch, watch_every)
-    if spin_us is None:
-        spin_us = DEFAULT_SPIN_US
+    pacer = SpinLearner(period_us) if spin_us is None else FixedSpin(spin_us)
+    collector = SlackCollector()
     stats = PeriodStats()
     stats.stop_reason = None
     period_ns = period_us * 1000
-    start = time.monotonic_ns()
+    reanchor_ns = period_ns // REANCHOR_FRACTION
+    mono = time.monotonic_ns
+    start = mono()
+    cpu0 = time.thread_time_ns()
     deadline = start
     end = None if duration_s is None else start + int(duration_s * 1e9)
     last = None
     n = 0
-    # cyclic GC pauses of several ms would show as overruns; reference counting frees
-    # what the tick makes, so the collector can wait until the run ends
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
+    missed = 0
+    spun_ns = 0
+    collector.begin()
     loop.begin()
     try:
         while end is None or deadline < end:
             deadline += period_ns
-            while True:
-                left = deadline - time.monotonic_ns()
-                if left <= 0:
-                    break
-                if left > spin_us * 1000:
-                    time.sleep((left - spin_us * 1000) / 1e9)
-            now = time.monotonic_ns()
+            spin_ns = pacer.spin_ns
+            left = deadline - mono()
+            if left > spin_ns:
+                target = deadline - spin_ns
+                time.sleep((left - spin_ns) / 1e9)  # an absolute deadline inside CPython
+                woke = mono()
+                pacer.note(woke - target)
+            else:
+                woke = mono()
+            while mono() < deadline:
+                pass
+            now = mono()
+            spun_ns += now - woke
+            if now - deadline > reanchor_ns:
+                missed += (now - deadline) // period_ns
+                deadline = now  # late: the schedule goes on from this tick
             if last is not None:
                 stats.add((now - last - period_ns) / 1000.0)
             last = now
@@ -159,15 +173,18 @@ def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=None, s
                 if reason:
                     stats.stop_reason = reason
                     break
-            if time.monotonic_ns() - deadline > 10 * period_ns:
-                deadline = time.monotonic_ns()  # hopelessly late: re-anchor, the loop saw the overrun
+            done = mono()
+            pacer.note_work(done - now)
+            collector.maybe_collect(deadline + period_ns - pacer.spin_ns - done)
     except (StopRequested, KeyboardInterrupt) as stop:
         stats.stop_reason = str(stop) or type(stop).__name__
         stats.stopped_by = str(stop) if isinstance(stop, StopRequested) else "SIGINT"
     finally:
         safe_uninterruptibly(signals, loop.safe)
-        if gc_was_enabled:
-            gc.enable()
+        collector.end()
+    wall = max(1, mono() - start)
+    stats.loop = dict(pacer.summary(), cpu_share=round((time.thread_time_ns() - cpu0) / wall, 3),
+                      spin_share=round(spun_ns / wall, 3), missed_deadlines=missed, **collector.summary())
     return stats
 
 
@@ -239,9 +256,48 @@ def request_realtime(priority, lock_memory=True):
         got["preempt_rt"] = "PREEMPT_RT" in os.uname().version or os.path.exists("/sys/kernel/realtime")
     except OSError:
         got["preempt_rt"] = False
+    got["timer_slack_ns"] = _least_timer_slack()
+    got["rt_throttle"] = rt_throttle()
+    try:
+        got["cpus"] = sorted(os.sched_getaffinity(0))
+    except (OSError, AttributeError):
+        pass
     if got["errors"]:
         got["how_to_grant"] = GRANT_HINT
     return got
+
+
+PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30
+
+
+def _least_timer_slack():
+    """Ask for 1 ns of timer slack (the kernel's default is 50 us, by which it may delay
+    a wake-up of a normal thread to group it with others; a real-time thread gets none
+    anyway). Returns the slack now in force [ns], or None where prctl is missing."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
+        return int(libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0))
+    except (OSError, AttributeError):
+        return None
+
+
+def rt_throttle(root="/proc/sys/kernel"):
+    """The kernel's real-time throttling: real-time threads of a CPU together may run
+    ``sched_rt_runtime_us`` of every ``sched_rt_period_us`` (-1: no limit), then are
+    stopped for the rest; ``rt_share_limit`` is that fraction (None: unlimited/unknown)."""
+    out = {}
+    for name in ("sched_rt_runtime_us", "sched_rt_period_us"):
+        try:
+            with open(os.path.join(root, name)) as f:
+                out[name] = int(f.read().strip())
+        except (OSError, ValueError):
+            out[name] = None
+    runtime, period = out["sched_rt_runtime_us"], out["sched_rt_period_us"]
+    out["rt_share_limit"] = round(runtime / period, 4) if runtime is not None and runtime >= 0 and period else None
+    return out
 
 
 def drop_realtime():

@@ -17,6 +17,8 @@ if len(sys.argv) > 1:
 got = request_realtime(30)
 with open("/proc/self/status") as f:
     got["VmLck_kB"] = int(next(l for l in f if l.startswith("VmLck")).split()[1])
+with open("/proc/self/timerslack_ns") as f:
+    got["kernel_timerslack_ns"] = int(f.read())
 print(json.dumps(got))
 """
 
@@ -34,6 +36,9 @@ def test_granted_as_root_the_kernel_agrees():
     assert got["policy"] == "SCHED_FIFO" and got["priority"] == 30 and got["errors"] == []
     assert got["memory_locked"] and got["VmLck_kB"] > 1000  # the interpreter's pages, locked
     assert "how_to_grant" not in got
+    assert got["timer_slack_ns"] == got["kernel_timerslack_ns"]
+    with open("/proc/sys/kernel/sched_rt_runtime_us") as f:
+        assert got["rt_throttle"]["sched_rt_runtime_us"] == int(f.read())
 
 
 def test_refused_without_the_rights_says_so_and_how_to_grant():
@@ -44,3 +49,5 @@ def test_refused_without_the_rights_says_so_and_how_to_grant():
     assert got["policy"] == "SCHED_OTHER" and got["priority"] == 0
     assert any("SCHED_FIFO" in e for e in got["errors"])
     assert "rtprio" in got["how_to_grant"] and "PREEMPT_RT" in got["how_to_grant"]
+    # a normal thread at least gets its wake-ups without the kernel's 50 us of slack
+    assert got["timer_slack_ns"] == got["kernel_timerslack_ns"] == 1
