@@ -22,19 +22,21 @@ BIN_US = 10  # histogram resolution of the wake-up lateness
 
 class SpinLearner:
     """Learns the wake-up lateness of ``sleep`` (``note(late_ns)`` after each one) and
-    says how long before a deadline to stop sleeping (``spin_ns``).
+    says how long before a deadline to stop sleeping (``spin_ns``); ``note_work`` after
+    every tick.
 
     The lateness is kept as a histogram of ``BIN_US`` bins up to the largest spin
     allowed (all later wake-ups in the last bin: spinning cannot hide them anyway), its
     counts halved every ``window`` samples so that it follows a load that comes and
-    goes (a new tail counts at once; an old one is forgotten in about ten windows). ``spin_us`` = p``quantile`` + ``margin_us``, within [``min_us``, the cap]; the
-    cap is ``cpu_ceiling`` of the period minus the mean tick of the last window
-    (``note_work``): the throttling counts CPU time over a second, so the mean is what
-    adds up (one tick stretched by a stall does not).
-    Until ``warmup`` samples are in, the spin is the cap."""
+    goes (a new tail counts at once; an old one is forgotten in about ten windows).
+    ``spin_us`` = p``quantile`` + ``margin_us``, within [``min_us``, the cap]; the cap
+    is ``cpu_ceiling`` of the period minus the mean tick (over ``work_window`` ticks;
+    the first estimate after 20): the throttling counts CPU time over a second, so the
+    mean is what adds up (one tick stretched by a stall does not). Until the first
+    tick estimate the spin is half the ceiling, until ``warmup`` sleeps the cap."""
 
     def __init__(self, period_us, quantile=0.999, margin_us=50, min_us=30, cpu_ceiling=0.5, window=2000,
-                 warmup=200):
+                 warmup=200, work_window=500):
         self.period_us = period_us
         self.quantile = quantile
         self.margin_us = margin_us
@@ -42,15 +44,17 @@ class SpinLearner:
         self.ceiling_us = int(period_us * cpu_ceiling)
         self.window = window
         self.warmup = warmup
+        self.work_window = work_window
         self.bins = [0] * (self.ceiling_us // BIN_US + 1)
         self.n = 0  # samples in the histogram (after halving)
-        self.seen = 0  # samples since the start
-        self.work_us = 0  # mean tick of the last window
+        self.seen = 0  # sleeps since the start
+        self.ticks = 0
+        self.work_us = None  # mean tick (None: not yet known)
         self._work_sum = 0
         self._work_n = 0
         self._since_halving = 0
         self.cap_us = self.ceiling_us
-        self.spin_us = self.ceiling_us
+        self.spin_us = max(self.min_us, self.ceiling_us // 2)
         self.spin_ns = self.spin_us * 1000
         self.lateness_us = None  # the learned quantile (None: not yet)
         self.beyond_cap = False
@@ -68,20 +72,21 @@ class SpinLearner:
         self._since_halving += 1
         if self._since_halving >= self.window:
             self._since_halving = 0
-            self.bins = [b >> 1 for b in self.bins]
+            for j in range(len(self.bins)):
+                self.bins[j] >>= 1
             self.n = sum(self.bins)
-        if self._work_n >= self.window:
-            self.work_us = self._work_sum // self._work_n
-            self._work_sum = self._work_n = 0
-        if self.seen % 50 == 0:
-            self._update()
 
     def note_work(self, work_ns):
-        """How long one tick (and what runs after it) took."""
+        """How long one tick (and what runs after it) took [ns]."""
         self._work_sum += work_ns // 1000
         self._work_n += 1
-        if self._work_n == 200 and not self.work_us:  # a first estimate early in the run
+        self.ticks += 1
+        if self._work_n >= self.work_window or (self.work_us is None and self._work_n >= 20):
             self.work_us = self._work_sum // self._work_n
+            self._work_sum = self._work_n = 0
+            self._update()
+        elif self.ticks % 50 == 0 and self.work_us is not None:
+            self._update()
 
     def _update(self):
         self.cap_us = max(self.min_us, self.ceiling_us - self.work_us)
@@ -102,8 +107,7 @@ class SpinLearner:
     def summary(self):
         return {"spin_us": self.spin_us, "spin_cap_us": self.cap_us, "learned": True,
                 "wake_late_p%s_us" % _pct_name(self.quantile): self.lateness_us,
-                "wake_late_beyond_cap": self.beyond_cap,
-                "mean_tick_us": self.work_us}
+                "wake_late_beyond_cap": self.beyond_cap, "mean_tick_us": self.work_us}
 
 
 class FixedSpin:

@@ -19,7 +19,8 @@ def _learn(learner, samples_us):
 
 def test_spin_is_the_learned_p999_plus_margin():
     sl = SpinLearner(1000, quantile=0.999, margin_us=50, window=5000)
-    assert sl.spin_us == sl.cap_us  # cautious until it has learned
+    _learn(sl, [60] * 100)
+    assert sl.spin_us == sl.cap_us == 500 - 20  # cautious until it has learned
     # 60 us mostly, one wake-up in 500 at 150 us: p99.9 is in the 150 us bin
     _learn(sl, [150 if i % 500 == 0 else 60 for i in range(4000)])
     assert sl.lateness_us == 150 + BIN_US and not sl.beyond_cap
@@ -141,3 +142,11 @@ def test_rt_throttle_is_what_the_kernel_says(tmp_path):
     (tmp_path / "sched_rt_runtime_us").write_text("950000\n")
     assert rt_throttle(str(tmp_path))["rt_share_limit"] == 0.95
     assert rt_throttle(os.path.join(str(tmp_path), "none"))["rt_share_limit"] is None
+
+
+def test_a_tick_that_leaves_no_time_to_sleep_still_sets_the_cap():
+    sl = SpinLearner(1000, cpu_ceiling=0.5)
+    assert sl.spin_us <= 250  # before anything is known: half the ceiling
+    for _ in range(30):
+        sl.note_work(600_000)  # 600 us ticks: the loop never sleeps, note() never runs
+    assert sl.spin_us == sl.min_us  # the tick alone is over the ceiling: no spin on top
