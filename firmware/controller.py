@@ -42,6 +42,7 @@ from firmware.states import (
 from firmware.ticks import ticks_diff
 from firmware.compat import const
 from firmware.speed_hold import SpeedHold, block_out
+from firmware.freshness import Freshness
 
 _STATUS_FAULT_BIT = const(0x0008)  # CiA 402 statusword bit 3
 
@@ -97,6 +98,8 @@ class HopController:
         # brake-stop check: armed at a brake command, until a sample shows the stop
         self._stop_armed = 0
         self._stop_t_us = 0  # the command that armed it
+        self.freshness = Freshness(config)  # staleness: the drive's silence as heard
+        self._stale_now = 0
 
     # --- operator events (between ticks) -----------------------------------------
     def start(self):
@@ -175,6 +178,7 @@ class HopController:
         out.t_us = now_us
         out.velocity_rpm = meas.velocity_rpm
         out.statusword = meas.statusword
+        self._stale_now = self.freshness.stale(now_us, meas)  # every tick, in any state
 
         if state != FAULT:
             code = self._check(now_us, meas, rpm, state)
@@ -299,10 +303,8 @@ class HopController:
         if meas.brake_fault != 0:
             self.fault_detail = meas.brake_fault
             return FAULT_BRAKE_LINK
-        if active:
-            age = ticks_diff(now_us, meas.stamp_us)
-            if age > cfg.stale_after_us or age < -cfg.stale_after_us:
-                return FAULT_STALE
+        if active and self._stale_now:
+            return FAULT_STALE
         if rpm > cfg.speed_bound_rpm or rpm < -cfg.speed_bound_rpm:
             return FAULT_BOUNDS
         mag = rpm if rpm >= 0 else -rpm
