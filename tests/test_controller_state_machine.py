@@ -23,6 +23,31 @@ MAX_RISE_RPM = 12  # largest per-tick speed rise the stand-in produces while cha
 RARE = st.integers(0, 5)
 
 
+class SilenceModel:
+    """The staleness contract of firmware/freshness.py, restated for the model: since
+    the last new sample the drive's silence grows by the time between ticks, at most two
+    periods per tick (a stalled host gave the drive no chance to answer); stale beyond
+    stale_after_us of it, or at an age beyond twice that, or stamped ahead by more."""
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.stamp = None
+        self.quiet = 0
+        self.last = None
+
+    def stale(self, now, stamp):
+        lim = self.cfg.stale_after_us
+        age = ticks_diff(now, stamp)
+        if stamp != self.stamp:
+            self.stamp = stamp
+            quiet = max(age, 0)
+        else:
+            quiet = self.quiet + min(max(ticks_diff(now, self.last), 0), 2 * self.cfg.tick_period_us)
+        self.quiet = min(quiet, 2 * lim)
+        self.last = now
+        return quiet > lim or age > 2 * lim or age < -lim
+
+
 class ControllerMachine(RuleBasedStateMachine):
     @initialize(
         torque=st.floats(0.1, 0.3),
@@ -56,6 +81,7 @@ class ControllerMachine(RuleBasedStateMachine):
         self.prev_brake = 0
         self.prev_hops = 0
         self.out = None
+        self.silence = SilenceModel(self.cfg)
         self.ctl.start()
 
     # --- the world ---------------------------------------------------------------------
@@ -119,9 +145,24 @@ class ControllerMachine(RuleBasedStateMachine):
 
     @rule(gap=st.integers(1, 20000), draw=RARE)
     def stale(self, gap, draw):
+        """The host stalls beyond the staleness bound; the drive's answer is not in yet
+        at its first tick (a fault only when the sample is older than twice the bound)."""
         if draw == 0:
             self.clock.advance_us(self.cfg.stale_after_us + gap)
             self._step()
+
+    @rule(extra=st.integers(1, 5), draw=RARE)
+    def drive_silent(self, extra, draw):
+        """The drive stops answering while the host ticks on time: FAULT once the
+        silence passes the bound."""
+        if draw != 0:
+            return
+        active = self.ctl.state in (CHARGE, BRAKE, FLIGHT)
+        for _ in range(self.cfg.stale_after_us // self.cfg.tick_period_us + extra):
+            self.clock.advance_us(self.cfg.tick_period_us)
+            self._step()
+        if active:
+            assert self.latched, "a drive silent for more than stale_after_us did not fault"
 
     @rule()
     def start(self):
@@ -161,7 +202,6 @@ class ControllerMachine(RuleBasedStateMachine):
         if not m.valid:
             return active
         rpm = m.velocity_rpm * cfg.motor_direction
-        age = ticks_diff(self.clock.now, m.stamp_us)
         if self.stop_armed_us is not None and abs(rpm) <= cfg.brake_stop_rpm:
             self.stop_armed_us = None  # the brake stopped the flywheel
         not_stopped = (self.stop_armed_us is not None
@@ -170,7 +210,7 @@ class ControllerMachine(RuleBasedStateMachine):
             m.drive_fault != 0
             or (m.statusword & 0x8) != 0
             or m.brake_fault != 0
-            or (active and abs(age) > cfg.stale_after_us)
+            or (active and self.stale_now)
             or abs(rpm) > cfg.overspeed_rpm
             or not_stopped
         )
@@ -178,6 +218,7 @@ class ControllerMachine(RuleBasedStateMachine):
     def _step(self):
         cfg = self.cfg
         before = self.ctl.state
+        self.stale_now = self.silence.stale(self.clock.now, self.meas.stamp_us)  # every tick, as the controller
         expect_fault = self.latched or self._expected_fault(before)
         out = self.ctl.step(self.clock.now, self.meas)
         now = self.clock.now
@@ -275,15 +316,15 @@ class HoldMachine(RuleBasedStateMachine):
         self.prev_state = IDLE
         self.driven = 0
         self.latched = False
+        self.silence = SilenceModel(self.cfg)
         self.ctl.find_pins() if probe else self.ctl.start()
 
     def _expected_fault(self, state_before):
         m, cfg = self.meas, self.cfg
         active = state_before in (CHARGE, BRAKE, FLIGHT)
         rpm = m.velocity_rpm * cfg.motor_direction
-        age = ticks_diff(self.clock.now, m.stamp_us)
         return (m.drive_fault != 0 or m.brake_fault != 0 or (m.statusword & 0x8) != 0
-                or (active and abs(age) > cfg.stale_after_us) or abs(rpm) > cfg.overspeed_rpm)
+                or (active and self.stale_now) or abs(rpm) > cfg.overspeed_rpm)
 
     def _tick(self, dt_us, fresh, drift16):
         w, cfg = self.world, self.cfg
@@ -298,6 +339,7 @@ class HoldMachine(RuleBasedStateMachine):
             self.meas.brake_engaged, self.meas.brake_in_place = w.engaged, w.in_place
         before = self.ctl.state
         probing = self.ctl.probing
+        self.stale_now = self.silence.stale(now, self.meas.stamp_us)
         expect_fault = self.latched or self._expected_fault(before)
         out = self.ctl.step(now, self.meas)
         if expect_fault:
