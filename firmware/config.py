@@ -44,7 +44,7 @@ FIELDS = (
     ("brake_latency_ms", "ms", "f", 0.0, 50.0, 0.0, "brake latency to compensate for (0: off)"),
     ("rate_window_ticks", "ticks", "i", 1, 16, 4, "samples back for the rate used in compensation"),
     ("tick_period_us", "us", "i", 100, 100000, 1000, "control tick period"),
-    ("stale_after_us", "us", "i", 100, 1000000, 10000, "age at which a measurement is stale"),
+    ("stale_after_us", "us", "i", 100, 1000000, 10000, "drive silence, as the host's ticks heard it, after which its sample is stale (on the clock: twice this)"),
     ("motor_direction", "", "i", -1, 1, 1, "+1 or -1: sign of the motor speed that charges"),
     # 150 ms: with the experiment's torque (0.384 Nm at the flywheel) 300 ms of torque against
     # a stuck encoder spun the flywheel to 3128 rpm at the motor, past overspeed_rpm unseen
