@@ -33,6 +33,9 @@ from sim_plant.physics import Plant, RobotParams
 # SCHED_FIFO priority of the plant loop and of the controller (host/lab_config.py's
 # default): both below the kernel's interrupt threads
 DEFAULT_RT_PRIORITY = 40
+# staleness bound of the real-time HIL's controller (the lab default is 10 ms; a
+# scenario's own controller setting wins): as the 20 ms overrun bound below
+EMULATED_DRIVE_STALE_US = 20000
 
 
 def _toml_value(v):
@@ -132,7 +135,9 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
         # the emulated drive was set up (EPOS Studio) for its own encoder: pre-flight checks it
         "drive": {"master_heartbeat_ms": 10, "master_heartbeat_timeout_ms": 50,
                   "encoder_pulses": drive_emu.cfg.encoder_lines},
-        "control": kw,
+        # the emulated drive runs on this shared, non-real-time machine too: under load it
+        # falls silent for up to ~14 ms (issue 16, 48 runs), which a real EPOS2 does not
+        "control": dict({"stale_after_us": EMULATED_DRIVE_STALE_US}, **kw),
         # this shared machine is no real-time host: a 20 ms stall is an overrun here
         "run": {"duration_s": sc.duration_s, "display_hz": 0.0, "overrun_ms": 20.0, "rt_priority": rt_priority},
     })

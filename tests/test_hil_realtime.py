@@ -71,6 +71,14 @@ def test_realtime_timing_has_period_errors_and_brake_delay(rt_run):
             assert (rt["policy"], rt["priority"], rt["memory_locked"]) == ("SCHED_FIFO", 40, True), rt
         else:
             assert rt["policy"] == "SCHED_FIFO" or "how_to_grant" in rt
+    # what the controller's loop got: spin, CPU share against the kernel's RT throttling
+    ctl = timing["realtime"]["controller"]
+    with open("/proc/sys/kernel/sched_rt_runtime_us") as f:
+        assert ctl["rt_throttle"]["sched_rt_runtime_us"] == int(f.read())
+    loop = ctl["loop"]
+    assert loop["learned"] and 0 < loop["spin_us"] <= loop["spin_cap_us"] <= 500
+    assert 0 <= loop["spin_share"] <= loop["cpu_share"] < (ctl["rt_throttle"]["rt_share_limit"] or 1.0)
+    assert loop["missed_deadlines"] >= 0 and loop["mean_tick_us"] > 0
     p50, p99 = timing["period_error_p50_us"], timing["period_error_p99_us"]
     assert isinstance(p50, float) and isinstance(p99, float)
     assert 0 <= p50 <= p99 < 1e6
