@@ -134,8 +134,12 @@ class LabSession:
     def open(self):
         # lock the memory before any link has a deadline: mlockall faults in every page
         # of the process at once, which takes long enough (tens of ms in a big process)
-        # to trip the drive's consumer of our heartbeat if it ran after commissioning
-        self._locked = request_realtime(0, self.lab.run["lock_memory"])
+        # to trip the drive's consumer of our heartbeat if it ran after commissioning.
+        # Real-time scheduling from here on too: pre-flight and commissioning have
+        # deadlines (SDO answers, the brake's heartbeat, the drive's watch of ours), and
+        # a loaded host let them pass (issue 16: SDO timeouts, "brake heartbeat lost");
+        # every wait there sleeps, so it takes little of the real-time budget
+        self._locked = request_realtime(self.lab.run["rt_priority"], self.lab.run["lock_memory"])
         c = self.lab.can
         os.makedirs(self.folder, exist_ok=True)
         self.bus = open_bus(dict(c, options=self.lab.can_options))
@@ -406,6 +410,7 @@ class LabSession:
 
     def close(self):
         self.safe()
+        drop_realtime()
         for closer in (getattr(self.rec, "close", None), getattr(self.can_log, "stop", None),
                        getattr(self.brake_port, "close", None), getattr(self._brake_log, "close", None)):
             if closer is not None:
