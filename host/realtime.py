@@ -54,6 +54,17 @@ class PeriodStats:
 REANCHOR_FRACTION = 4
 
 
+# the spin of a thread without real-time scheduling (the learned one needs SCHED_FIFO)
+NORMAL_THREAD_SPIN_US = 100
+
+
+def _realtime_thread():
+    try:
+        return os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
+    except (OSError, AttributeError):
+        return False
+
+
 class StopSignals:
     """SIGINT and SIGTERM for one run (a context manager; main thread only).
 
@@ -116,7 +127,8 @@ def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=None, s
     harness that started us died, the link is gone). ``signals``: a StopSignals the
     caller entered (to keep the safe path it runs afterwards uninterruptible too);
     without one the run uses its own. ``spin_us``: spin this long before each deadline
-    (None: learned, host/pacing.py). Returns PeriodStats, with ``stop_reason`` set
+    (None: learned, host/pacing.py, where the thread has real-time scheduling; 100 us
+    where not). Returns PeriodStats, with ``stop_reason`` set
     (None: the duration passed) and ``loop`` (how it was paced: spin, CPU share,
     missed deadlines, collections). The loop is made safe on every way out, and a
     second stop signal cannot interrupt that. The cyclic collector runs only in slack
@@ -125,7 +137,14 @@ def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=None, s
     if signals is None:
         with StopSignals() as own:
             return run_realtime(loop, period_us, duration_s, on_tick, spin_us, own, watch, watch_every)
-    pacer = SpinLearner(period_us) if spin_us is None else FixedSpin(spin_us)
+    if spin_us is not None:
+        pacer = FixedSpin(spin_us)
+    elif _realtime_thread():
+        pacer = SpinLearner(period_us)
+    else:
+        # a normal thread that spins is only scheduled worse (the fair scheduler counts
+        # the spin against it): p99 4.0 ms against 0.77 ms unloaded (benchmarks/README.md)
+        pacer = FixedSpin(NORMAL_THREAD_SPIN_US)
     collector = SlackCollector()
     stats = PeriodStats()
     stats.stop_reason = None

@@ -88,9 +88,21 @@ def test_after_a_stall_the_schedule_moves_on_without_a_burst_of_ticks():
 
 
 def test_the_loop_stays_well_below_the_rt_throttle_and_says_what_it_spun():
-    stats = run_realtime(_StallingLoop(0, 0), 1000, duration_s=0.5)
+    granted = False
+    try:  # the learned spin is for a real-time thread (root here; elsewhere the fixed one)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        granted = True
+    except OSError:
+        pass
+    try:
+        stats = run_realtime(_StallingLoop(0, 0), 1000, duration_s=0.5)
+    finally:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     lp = stats.loop
-    assert lp["learned"] and 0 < lp["spin_us"] <= lp["spin_cap_us"] <= 500
+    if granted:
+        assert lp["learned"] and 0 < lp["spin_us"] <= lp["spin_cap_us"] <= 500
+    else:
+        assert not lp["learned"] and lp["spin_us"] == 100
     assert 0 <= lp["spin_share"] <= lp["cpu_share"] <= 0.6
     assert lp["cpu_share"] < (rt_throttle()["rt_share_limit"] or 1.0)
 
@@ -150,3 +162,17 @@ def test_a_tick_that_leaves_no_time_to_sleep_still_sets_the_cap():
     for _ in range(30):
         sl.note_work(600_000)  # 600 us ticks: the loop never sleeps, note() never runs
     assert sl.spin_us == sl.min_us  # the tick alone is over the ceiling: no spin on top
+
+
+def test_a_thread_without_real_time_scheduling_keeps_a_short_fixed_spin():
+    import subprocess
+    import sys
+
+    code = ("import json; from host.realtime import run_realtime\n"
+            "class L:\n def begin(self): pass\n def tick(self): pass\n def safe(self): pass\n"
+            "print(json.dumps(run_realtime(L(), 1000, duration_s=0.2).loop))")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True)
+    loop = __import__("json").loads(out.stdout)
+    if os.sched_getscheduler(0) == os.SCHED_OTHER:  # the child inherits the policy
+        assert loop["learned"] is False and loop["spin_us"] == 100
