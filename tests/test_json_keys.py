@@ -16,7 +16,7 @@ import pytest
 
 from robbit.cli import main
 
-UNIT = re.compile(r"_(s|ms|us|Nm|Nms|Ns|m|m_per_s|rpm|mA|J|rad|rad_s|deg|N|Hz|MHz|bit_per_s|us_per_deg|kgm2)$")
+UNIT = re.compile(r"_(s|ms|us|ns|Nm|Nms|Ns|m|m_per_s|rpm|mA|J|rad|rad_s|deg|N|Hz|MHz|bit_per_s|us_per_deg|kgm2)$")
 
 # keys that are no physical quantity, each for a reason
 UNITLESS = {
@@ -46,6 +46,10 @@ UNITLESS = {
     "unstable_converge_to", "touchdown_friction_demand", "reduced_vs_full_speed", "available",
     "brake_link_errors", "signal", "drive_error", "brake_block_inserted_at_end", "brake_commanded_released",
     "recording", "recording_detail", "doc", "fig3", "box_maps",
+    # the real-time loop's pacing (host/realtime.py, host/pacing.py): counts, shares of
+    # one CPU, flags, CPU numbers and the sections that hold them
+    "missed_deadlines", "gc_in_slack", "cpu_share", "spin_share", "rt_share_limit", "learned",
+    "wake_late_beyond_cap", "cpus", "loop", "rt_throttle",
 }
 # maps whose keys are labels (reason names, class names, file names, link directions)
 LABEL_MAPS = {"reasons", "unstable_converge_to", "files", "brake_link_errors", "touchdown_friction_demand",
