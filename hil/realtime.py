@@ -36,6 +36,9 @@ DEFAULT_RT_PRIORITY = 40
 # staleness bound of the real-time HIL's controller (the lab default is 10 ms; a
 # scenario's own controller setting wins): as the 20 ms overrun bound below
 EMULATED_DRIVE_STALE_US = 20000
+# the harness serving the emulated drive stalled for up to 155 ms under load while the
+# controller commissioned (issue 16): the canopen library's SDO timeout, not the lab's 100 ms
+EMULATED_DRIVE_SDO_TIMEOUT_MS = 300
 
 
 def _toml_value(v):
@@ -134,7 +137,7 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
         "brake": {"port": brake.path, "baudrate": 115200},
         # the emulated drive was set up (EPOS Studio) for its own encoder: pre-flight checks it
         "drive": {"master_heartbeat_ms": 10, "master_heartbeat_timeout_ms": 50,
-                  "encoder_pulses": drive_emu.cfg.encoder_lines},
+                  "encoder_pulses": drive_emu.cfg.encoder_lines, "sdo_timeout_ms": EMULATED_DRIVE_SDO_TIMEOUT_MS},
         # the emulated drive runs on this shared, non-real-time machine too: under load it
         # falls silent for up to ~14 ms (issue 16, 48 runs), which a real EPOS2 does not
         "control": dict({"stale_after_us": EMULATED_DRIVE_STALE_US}, **kw),

@@ -156,10 +156,11 @@ class EmulatedRobot:
             # heartbeat supervision on, both ways, as on the robot; the rig shares a PC that
             # is no real-time host, where a 35 ms gap in the drive's heartbeat is load, not a
             # lost drive: the consumers wait 100 ms here, the drive 200 ms for ours (lab
-            # defaults: 35 ms, TPDO 20 ms, 50 ms)
+            # defaults: 35 ms, TPDO 20 ms, 50 ms), and an SDO answer 300 ms (canopen's
+            # default; the lab's 100 ms)
             "drive": {"heartbeat_ms": 10, "heartbeat_timeout_us": 100000, "tpdo_timeout_us": 100000,
                       "master_heartbeat_ms": 10, "master_heartbeat_timeout_ms": 200,
-                      "encoder_pulses": self.drive_emu.cfg.encoder_lines},
+                      "encoder_pulses": self.drive_emu.cfg.encoder_lines, "sdo_timeout_ms": 300},
             "control": dict(self.control),
             "run": {"duration_s": self.sc.duration_s, "record": record, "display_hz": display_hz,
                     # a shared PC is no real-time host: a 20 ms stall is an overrun here

@@ -153,7 +153,7 @@ class LabSession:
             output_current_mA=d["output_current_mA"], continuous_current_mA=d["continuous_current_mA"],
             master_heartbeat_ms=d["master_heartbeat_ms"],
             master_heartbeat_timeout_ms=d["master_heartbeat_timeout_ms"],
-            abort_connection_option=d["abort_connection_option"],
+            abort_connection_option=d["abort_connection_option"], sdo_timeout_us=d["sdo_timeout_ms"] * 1000,
             required_output_current_mA=abs(cfg.current_mA)))
         b = self.lab.brake
         self._brake_log = open(os.path.join(self.folder, "brake_link.log"), "w", buffering=1, encoding="utf-8")

@@ -70,6 +70,8 @@ SCHEMA = {
         "master_heartbeat_ms": ("int", "ms", 0, 1000, 10),
         "master_heartbeat_timeout_ms": ("int", "ms", 1, 65535, 50),
         "abort_connection_option": ("int", "", 1, 3, 1),
+        # an SDO answer later than this fails commissioning (canopen's own default is 300 ms)
+        "sdo_timeout_ms": ("int", "ms", 10, 5000, 100),
         "motor_type": ("int", "", 1, 11, 10),
         "pole_pairs": ("int", "", 1, 255, 7),
         "encoder_pulses": ("int", "", 16, 7500, 500),

@@ -125,3 +125,19 @@ def test_check_output_is_itself_a_lab_configuration_with_the_same_settings(capsy
     for section in SCHEMA:
         assert getattr(resolved, section) == getattr(lab, section)
     assert all(getattr(resolved.control, r[0]) == getattr(lab.control, r[0]) for r in FIELDS)
+
+
+def test_sdo_timeout_is_a_lab_field_in_ms_and_reaches_the_drive_client(tmp_path):
+    from host.lab import LabSession
+
+    assert LabConfig({}).drive["sdo_timeout_ms"] == 100
+    with pytest.raises(ConfigError, match=r"drive\.sdo_timeout_ms = 5 ms is out of range"):
+        LabConfig({"drive": {"sdo_timeout_ms": 5}})
+    lab = LabConfig({"can": {"interface": "virtual", "channel": "sdo-timeout-%d" % os.getpid()},
+                     "brake": {"port": "loop://"}, "drive": {"sdo_timeout_ms": 300}})
+    session = LabSession(lab, str(tmp_path / "rec"))
+    session.open()
+    try:
+        assert session.drive.sdo.timeout_us == 300000
+    finally:
+        session.close()
