@@ -81,3 +81,11 @@ def test_each_analysis_command_has_its_own_module():
     for cmd in (["simulate"], ["fixed-points", "--out", "x"], ["stability", "--in", "x"], ["figures", "--out", "x"]):
         args = ap.parse_args(cmd)
         assert callable(args.func)
+
+
+def test_summary_lines_flatten_nested_results_and_round_floats():
+    from robbit.commands.fixed_points import _lines
+
+    s = {"stable": 3, "elapsed_s": 12.576518, "demand": {"mu": 1.0, "all": {"median": 1.026820154}}}
+    assert list(_lines(s)) == [("stable", 3), ("elapsed_s", "12.58"), ("demand.mu", "1"),
+                               ("demand.all.median", "1.027")]

@@ -42,8 +42,17 @@ def _print_summary(s, as_json):
     if as_json:
         sys.stdout.write(json.dumps(s, sort_keys=True) + "\n")
         return
+    for k, v in _lines(s):
+        sys.stdout.write("%-44s %s\n" % (k, v))
+
+
+def _lines(s, prefix=""):
+    """(dotted key, text) of a nested summary, floats to 4 significant digits."""
     for k, v in s.items():
-        sys.stdout.write("%-22s %s\n" % (k, v))
+        if isinstance(v, dict):
+            yield from _lines(v, prefix + k + ".")
+        else:
+            yield prefix + k, ("%.4g" % v) if isinstance(v, float) else v
 
 
 def cmd_fixed_points(args):
