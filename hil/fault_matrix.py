@@ -8,6 +8,7 @@ import os
 import can
 
 from atomic_io import atomic_write
+from firmware.ticks import TICKS_PERIOD, ticks_diff
 from hil.faults import FAULTS, make_fault
 from hil.lockstep import run_lockstep
 from host.recording import write_json_atomic
@@ -34,6 +35,49 @@ def check_recording(folder):
     return ok, "%d ticks, %d plant rows, %d CAN frames, %d events" % (len(ticks), len(plant), frames, len(events))
 
 
+def host_watchdog_release(folder):
+    """The brake board's own release after the host fell silent, from the recording:
+    the host's last byte before the cut (brake_link.log, tx), the first plant record
+    after it with the block out of the gap (plant.csv). A dict of times in ms from the
+    host's last byte (``release_ms`` None if the block never left), or None if no cut
+    is recorded (events.jsonl, ``host_cut``)."""
+    with open(os.path.join(folder, "events.jsonl")) as f:
+        events = [json.loads(line) for line in f if line.strip()]
+    cut = next((e for e in events if e["kind"] == "host_cut"), None)
+    if cut is None:
+        return None
+    t0_ticks = int(round(next(e for e in events if e["kind"] == "start")["t0_s"] * 1e6)) & (TICKS_PERIOD - 1)
+    last_s = None
+    with open(os.path.join(folder, "brake_link.log")) as f:
+        for line in f:
+            ticks, direction, _ = line.split()
+            t_s = ticks_diff(int(ticks), t0_ticks) * 1e-6
+            if direction == "tx" and t_s < cut["t_s"] - 1e-9:  # the cut precedes that tick's writes
+                last_s = t_s
+    out_s = None
+    with open(os.path.join(folder, "plant.csv"), newline="") as f:
+        for r in csv.DictReader(f):
+            if float(r["t_s"]) > cut["t_s"] and r["block_inserted"] == "0":
+                out_s = float(r["t_s"])
+                break
+    return {"cut_ms": round((cut["t_s"] - last_s) * 1e3, 1),
+            "release_ms": None if out_s is None else round((out_s - last_s) * 1e3, 1),
+            "host_timeout_ms": cut["host_timeout_ms"], "release_bound_ms": cut["release_bound_ms"]}
+
+
+def judge_release(rel):
+    """'pass' when the board released on its own: not before its watchdog's timeout
+    (earlier, something still reached it) and within the bound."""
+    if rel is None:
+        return "the host was never cut off (the brake never engaged after the injection)"
+    if rel["release_ms"] is None:
+        return "the board never released the block on its own"
+    if not rel["host_timeout_ms"] <= rel["release_ms"] <= rel["release_bound_ms"]:
+        return "the board released %s ms after the host's last byte, expected %s..%s ms" % (
+            rel["release_ms"], rel["host_timeout_ms"], rel["release_bound_ms"])
+    return "pass"
+
+
 def judge(row, fault, hops, baseline_hops):
     """The verdict for one row: 'pass' or the reason it fails."""
     if not row["recording"]:
@@ -52,6 +96,8 @@ def judge(row, fault, hops, baseline_hops):
         return "safe state after %s ms, bound %s ms" % (row["safe_ms"], row["bound_ms"])
     if fault.transient and not row["recovered"]:
         return "did not resume after the reset"
+    if fault.board_releases:
+        return judge_release(row.get("board_release"))
     return "pass"
 
 
@@ -80,6 +126,8 @@ def run_matrix(out_root, names=None, duration_s=3.5, seed=0, progress=None, brak
                        detected="start-up refused", bound_ms=None)
         elif fault.expect == "tolerated":
             row["bound_ms"] = None
+        if fault.board_releases:
+            row["board_release"] = host_watchdog_release(folder)
         row["verdict"] = judge(row, fault, summary["hops"], base["hops"])
         rows.append(row)
         if progress:
@@ -105,6 +153,13 @@ def markdown_table(rows):
             r["fault"], r["doc"], r["expect"], _cell(r["detected"]), _cell(r["detection_ms"]),
             _cell(r["safe_ms"]), _cell(r["bound_ms"]), rec, "readable" if r["recording"] else "BROKEN",
             r["verdict"]))
+    for r in rows:
+        rel = r.get("board_release")
+        if rel and rel["release_ms"] is not None:
+            lines.append("\n%s: the board's own watchdog released the block %s ms after the host's last byte "
+                         "(its timeout %s ms, bound %s ms; the cut came %s ms after that byte)\n"
+                         % (r["fault"], rel["release_ms"], rel["host_timeout_ms"], rel["release_bound_ms"],
+                            rel["cut_ms"]))
     return "\n".join(lines) + "\n"
 
 

@@ -10,11 +10,15 @@ A fault starts at ``at_s`` (time into the hopping phase) and, if transient, ends
                  torque is ever applied.
 The injection works at the device or bus level only: the controller and its clients
 run unchanged.
+
+Long module: one small class per fault of the matrix; the matrix reads best in one place.
 """
 
 import random
 
+from firmware.brake.protocol import MAX_FRAME
 from firmware.epos2 import cob
+from sim_plant.serial_line import BYTE_NS
 from sim_plant.epos2_emulator import EMCY_OVERCURRENT
 
 
@@ -27,6 +31,7 @@ class Fault:
     transient = True
     duration_s = 0.2
     detect_names = ()  # controller fault names that count as the right detection
+    board_releases = False  # the brake board must release on its own (hil.fault_matrix checks)
 
     def __init__(self, seed=0):
         self.rng = random.Random(seed)
@@ -282,6 +287,47 @@ class ServoStall(Fault):
         rig.brake_emu.unstall_servo()
 
 
+class BrakeHostSilent(Fault):
+    name = "brake_host_silent"
+    doc = ("the host -> brake board direction of the serial link is cut while the brake is "
+           "engaged (the board -> host direction still works): the board's host watchdog")
+    transient = False
+    detect_names = ("brake link",)
+    board_releases = True
+
+    def __init__(self, seed=0):
+        super().__init__(seed)
+        self.cut_s = None  # when the cut took effect, from the run's start
+
+    def bound_s(self, rig):
+        # the cut waits for the next engage (up to one charge); then the controller's
+        # unanswered brake command or ping (its retries, its heartbeat timeout) and the
+        # board's watchdog (its timeout, the next servo pulse) end it, the later of them
+        b = rig.brake.config
+        ctl = max((b.max_retries + 1) * b.ack_timeout_us + rig.cfg.brake_hold_us, b.heartbeat_timeout_us)
+        board = rig.brake_emu.host_timeout_us + rig.brake_emu.servo.pulse_period_us
+        return 0.8 + max(ctl, board) * 1e-6 + 3 * _period(rig)
+
+    def release_bound_s(self, rig):
+        """From the host's last byte sent to the block out of the gap: that frame's line
+        time, the board's watchdog, the next pulse, the horn's travel from the engaged
+        angle out of the gap, one plant record and one tick."""
+        s = rig.brake_emu.servo
+        travel_us = (abs(s.engaged_deg - s.released_deg) - s.engage_travel_deg + 1) * s.us_per_deg
+        line_us = MAX_FRAME * BYTE_NS / 1000.0
+        return ((line_us + rig.brake_emu.host_timeout_us + s.pulse_period_us + travel_us) * 1e-6
+                + 1.0 / rig.sc.plant_rate_hz + _period(rig))
+
+    def tick(self, rig):
+        # cut once the board holds the brake: only then has its watchdog something to do
+        if self.cut_s is None and rig.brake_emu.block_inserted:
+            rig.brake_emu.host_silent = True
+            self.cut_s = (rig.time.us - rig.t0_us) * 1e-6
+            rig.rec.event(self.cut_s, "host_cut", fault=self.name,
+                          host_timeout_ms=rig.brake_emu.host_timeout_us * 1e-3,
+                          release_bound_ms=round(self.release_bound_s(rig) * 1e3, 1))
+
+
 class EncoderStuck(Fault):
     name = "encoder_stuck"
     doc = "the motor encoder sticks: the drive sees a frozen shaft angle"
@@ -349,7 +395,7 @@ class Overspeed(Fault):
 
 FAULTS = {f.name: f for f in (DropTpdo, DropRandom, Delay, Duplicate, Corrupt, BusOff, DriveEmcy, DriveReboot,
                               HeartbeatLoss, SdoAbortAtStartup, SerialGarbage, SerialVanish, BrakeNoAck,
-                              ServoStall, EncoderStuck, EncoderJump, DriveRunaway, Overspeed)}
+                              BrakeHostSilent, ServoStall, EncoderStuck, EncoderJump, DriveRunaway, Overspeed)}
 
 
 def make_fault(name, seed=0):

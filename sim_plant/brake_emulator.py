@@ -296,7 +296,9 @@ class BrakeEmulator:
     ``boot_delay_us``: time from reset (DTR) to READY; input during boot is lost.
     Fault injection: ``never_ack`` (commands silently dropped, pings answered),
     ``stall_servo()``, ``inject_garbage(data)``, ``hung`` (no answers at all, the
-    servo keeps its last pulse), ``vanish()`` (the port reports ERR_LINK).
+    servo keeps its last pulse), ``host_silent`` (nothing from the host reaches the
+    board, which still sends: its host watchdog's case), ``vanish()`` (the port
+    reports ERR_LINK).
     """
 
     def __init__(self, servo=None, boot_delay_us=1000000, start_us=0, fw_version=FW_VERSION, byte_ns=BYTE_NS,
@@ -319,6 +321,7 @@ class BrakeEmulator:
         self._out = bytearray()  # arrived at the host, not yet drained
         self.vanished = False
         self.hung = False  # fault injection: the sketch hangs (no answers at all)
+        self.host_silent = False  # fault injection: the host -> board direction is cut
         self.resets = 0
         self.bytes_lost_in_boot = 0
         self.reset()
@@ -403,7 +406,7 @@ class BrakeEmulator:
     def feed(self, data):
         """Bytes from the host, sent now (at the last ``advance`` time); each reaches
         the board one byte time after the one before."""
-        if not self.vanished and data:
+        if not self.vanished and not self.host_silent and data:
             self._rx.send(self.t_us * 1000, data)
 
     def drain(self):
@@ -452,6 +455,11 @@ class BrakeEmulator:
 
     def vanish(self):
         self.vanished = True
+
+    @property
+    def host_timeout_us(self):
+        """The board's host watchdog (us; 0: none)."""
+        return self.core.host_timeout_us
 
     def close(self):
         """Nothing to release (the AVR board closes its simulator here)."""

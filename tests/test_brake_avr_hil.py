@@ -109,7 +109,7 @@ def test_the_twins_timing_constants_are_the_images():
 
 # servo_stall: a hobby servo has no position feedback, so the real image reports the
 # IN_PLACE its model predicts; the controller's brake-stop check sees the flywheel turn on
-BRAKE_FAULTS = ["brake_no_ack", "serial_garbage", "serial_vanish", "servo_stall"]
+BRAKE_FAULTS = ["brake_host_silent", "brake_no_ack", "serial_garbage", "serial_vanish", "servo_stall"]
 
 
 @pytest.fixture(scope="module")
@@ -118,8 +118,7 @@ def avr_matrix(tmp_path_factory):
     from hil.fault_matrix import run_matrix
 
     return {r["fault"]: r for r in run_matrix(str(tmp_path_factory.mktemp("matrix_avr")), brake_board="avr",
-                                                names=["brake_no_ack", "serial_garbage", "serial_vanish",
-                                                       "servo_stall"])}
+                                                names=BRAKE_FAULTS)}
 
 
 @pytest.mark.parametrize("name", BRAKE_FAULTS)
@@ -137,6 +136,29 @@ def test_a_stalled_servo_on_the_avr_board_is_caught_by_the_flywheel_not_stopping
     with open(os.path.join(row["folder"], "summary.json")) as f:
         summary = json.load(f)
     assert summary["faults"][0]["brake"] == "none"  # the link saw no fault
+
+
+def test_the_avr_image_releases_on_its_own_when_the_host_falls_silent(avr_matrix):
+    """The image's watchdog, in the loop: the block leaves the gap no sooner than its
+    timeout after the host's last byte (earlier, a byte still got through) and within
+    the timeout, a pulse and the horn's travel; the controller named the brake link."""
+    row = avr_matrix["brake_host_silent"]
+    rel = row["board_release"]
+    assert row["detected"] == "brake link" and rel is not None, row
+    assert 500.0 <= rel["release_ms"] <= rel["release_bound_ms"], rel
+
+
+def test_the_avr_boards_watchdog_timeout_is_the_sketchs():
+    """AvrBoard.host_timeout_us (the fault matrix's bounds) is the default in the
+    sketch's header, and the Python twin's."""
+    import re
+
+    from sim_plant.brake_emulator import BrakeEmulator
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with open(os.path.join(root, "firmware", "arduino_brake", "brake_protocol.h")) as f:
+        header = int(re.search(r"uint32_t host_timeout_us = (\d+);", f.read()).group(1))
+    assert AvrBoard.host_timeout_us == header == BrakeEmulator().host_timeout_us
 
 
 def test_hil_without_the_runner_is_a_clear_error_and_the_recording_closes(tmp_path, monkeypatch):

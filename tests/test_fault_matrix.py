@@ -24,7 +24,7 @@ def test_the_matrix_covers_every_fault(matrix):
     assert [r["fault"] for r in matrix] == sorted(FAULTS)
     required = {"can_drop", "can_delay", "can_duplicate", "can_corrupt", "bus_off", "drive_emcy", "drive_reboot",
                 "heartbeat_loss", "sdo_abort_startup", "serial_garbage", "serial_vanish", "brake_no_ack",
-                "servo_stall", "encoder_stuck", "encoder_jump", "flywheel_overspeed"}
+                "servo_stall", "encoder_stuck", "encoder_jump", "flywheel_overspeed", "brake_host_silent"}
     assert required <= set(FAULTS)
 
 
@@ -46,3 +46,26 @@ def test_table_lists_every_row(matrix):
     for r in matrix:
         assert "| %s |" % r["fault"] in table
     assert "BROKEN" not in table
+
+
+def test_the_board_released_on_its_own_when_the_host_fell_silent(matrix):
+    """From the recording: the block left the gap no sooner than the board's watchdog
+    timeout after the host's last byte, and within its bound."""
+    row = next(r for r in matrix if r["fault"] == "brake_host_silent")
+    rel = row["board_release"]
+    assert rel is not None and rel["host_timeout_ms"] == 500.0, row
+    assert 500.0 <= rel["release_ms"] <= rel["release_bound_ms"], rel
+    assert "brake_host_silent: the board's own watchdog released" in markdown_table(matrix)
+
+
+def test_a_board_without_its_watchdog_fails_the_host_silent_row(tmp_path, monkeypatch):
+    """The verdict really rests on the board's release: with the twin's watchdog off
+    (host_timeout_us 0) the block stays in the gap and the row fails."""
+    from sim_plant.brake_emulator import BoardCore
+
+    defaults = list(BoardCore.__init__.__defaults__)
+    defaults[-1] = 0  # host_timeout_us
+    monkeypatch.setattr(BoardCore.__init__, "__defaults__", tuple(defaults))
+    rows = run_matrix(str(tmp_path), names=["brake_host_silent"])
+    assert rows[0]["board_release"]["release_ms"] is None
+    assert rows[0]["verdict"] != "pass", rows[0]

@@ -156,8 +156,13 @@ class AvrBoard:
     Fault switches as on ``BrakeEmulator``: ``never_ack`` (ENGAGE / RELEASE frames from
     the host are lost before the board; pings pass), ``stall_servo()`` (the horn stops;
     the firmware cannot know and still reports IN_PLACE), ``inject_garbage(data)``,
-    ``hung`` (nothing reaches the host), ``vanish()`` (the port reports ERR_LINK).
+    ``hung`` (nothing reaches the host), ``host_silent`` (nothing from the host reaches
+    the board, which still sends), ``vanish()`` (the port reports ERR_LINK).
     """
+
+    # the sketch's host watchdog (BrakeConfig::host_timeout_us in brake_protocol.h; a
+    # test reads it there): engaged and no frame for this long, it releases on its own
+    host_timeout_us = 500000
 
     def __init__(self, image=IMAGE, servo=None, boot_delay_us=1000000, start_us=0, runner=RUNNER):
         if not isinstance(boot_delay_us, int) or boot_delay_us < 0:
@@ -176,6 +181,7 @@ class AvrBoard:
         self.vanished = False
         self.hung = False
         self.never_ack = False
+        self.host_silent = False
         self.resets = 0
         self.bytes_lost_in_boot = 0
         self.cycles_run = 0  # simulated cycles over all boots
@@ -245,7 +251,7 @@ class AvrBoard:
 
     def feed(self, data):
         """Bytes from the host, arriving now (at the last ``advance`` time)."""
-        if self.vanished or not data:
+        if self.vanished or self.host_silent or not data:
             return
         if self.booting or self._proc is None:
             self.bytes_lost_in_boot += len(data)
