@@ -322,9 +322,10 @@ class BrakeHostSilent(Fault):
         # cut once the board holds the brake: only then has its watchdog something to do
         if self.cut_s is None and rig.brake_emu.block_inserted:
             rig.brake_emu.host_silent = True
-            self.cut_s = (rig.time.us - rig.t0_us) * 1e-6
-            rig.rec.event(self.cut_s, "host_cut", fault=self.name,
-                          host_timeout_ms=rig.brake_emu.host_timeout_us * 1e-3,
+            self.cut_s = (rig.time.us - getattr(rig, "t0_us", 0)) * 1e-6
+            rec = getattr(rig, "rec", None)  # the rehearsal rig (hil.rig) has no recorder here
+            if rec is not None:
+                rec.event(self.cut_s, "host_cut", fault=self.name, host_timeout_ms=rig.brake_emu.host_timeout_us * 1e-3,
                           release_bound_ms=round(self.release_bound_s(rig) * 1e3, 1))
 
 
