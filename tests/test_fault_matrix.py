@@ -69,3 +69,14 @@ def test_a_board_without_its_watchdog_fails_the_host_silent_row(tmp_path, monkey
     rows = run_matrix(str(tmp_path), names=["brake_host_silent"])
     assert rows[0]["board_release"]["release_ms"] is None
     assert rows[0]["verdict"] != "pass", rows[0]
+
+
+def test_the_release_judge_wants_the_watchdog_neither_early_nor_late():
+    from hil.fault_matrix import judge_release
+
+    rel = {"cut_ms": 17.0, "host_timeout_ms": 500.0, "release_bound_ms": 681.4}
+    assert judge_release(dict(rel, release_ms=672.0)) == "pass"
+    assert "expected 500.0..681.4" in judge_release(dict(rel, release_ms=300.0))  # something got through
+    assert "expected" in judge_release(dict(rel, release_ms=700.0))
+    assert "never released" in judge_release(dict(rel, release_ms=None))
+    assert "never cut off" in judge_release(None)
