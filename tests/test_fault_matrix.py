@@ -60,12 +60,15 @@ def test_the_board_released_on_its_own_when_the_host_fell_silent(matrix):
 
 def test_a_board_without_its_watchdog_fails_the_host_silent_row(tmp_path, monkeypatch):
     """The verdict really rests on the board's release: with the twin's watchdog off
-    (host_timeout_us 0) the block stays in the gap and the row fails."""
-    from sim_plant.brake_emulator import BoardCore
+    (host_timeout_us 0, set on the board as the fault starts; the emulator may run
+    compiled, sim_plant.accel) the block stays in the gap and the row fails."""
+    from hil import faults
 
-    defaults = list(BoardCore.__init__.__defaults__)
-    defaults[-1] = 0  # host_timeout_us
-    monkeypatch.setattr(BoardCore.__init__, "__defaults__", tuple(defaults))
+    class NoWatchdog(faults.BrakeHostSilent):
+        def start(self, rig):
+            rig.brake_emu.core.host_timeout_us = 0
+
+    monkeypatch.setitem(faults.FAULTS, "brake_host_silent", NoWatchdog)
     rows = run_matrix(str(tmp_path), names=["brake_host_silent"])
     assert rows[0]["board_release"]["release_ms"] is None
     assert rows[0]["verdict"] != "pass", rows[0]
