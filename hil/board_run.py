@@ -252,17 +252,8 @@ class BoardHarness:
             total_hops += r.outcome["hops"]
         self.shutdown()
         final_state = self.last.ticks[-1][1] if self.last is not None and self.last.ticks else last_state
-        for f in running:
-            row = {"fault": f.name, "expect": f.expect, "injected_s": None if injected_us is None
-                   else round(injected_us * 1e-6, 6), "bound_ms": round(f.bound_s(rig) * 1e3, 1)}
-            if first_fault is not None:
-                row.update(detected=first_fault[1], detection_ms=round((first_fault[0] - injected_us) * 1e-3, 1))
-            else:
-                row.update(detected=None, detection_ms=None)
-            row["safe_ms"] = None if safe_us is None else round((safe_us - injected_us) * 1e-3, 1)
-            row["recovered"] = (rig.recovered_at_us is not None and hops_at_recovery is not None
-                                and total_hops > hops_at_recovery and final_state != FAULT)
-            rig.fault_report.append(row)
+        schedule.report(rig, first_fault, safe_us, rig.recovered_at_us is not None and hops_at_recovery is not None
+                        and total_hops > hops_at_recovery and final_state != FAULT)
         eng = [(e.t_s - rig.t0_us * 1e-6, e.ideal_impulse_Nms, e.rel_speed_before_rad_s)
                for e in rig.plant.engagement_details if e.t_s >= rig.t0_us * 1e-6]
         hops = hop_count([e for e in rig.plant.engagement_details if e.t_s >= rig.t0_us * 1e-6],

@@ -33,3 +33,19 @@ class FaultSchedule:
                     f.active = False
                     f.stop(rig)
                     rig.rec.event(t_rel_us * 1e-6, "clear", fault=f.name)
+
+    def report(self, rig, first_fault, safe_us, recovered):
+        """One row per running fault into ``rig.fault_report``: ``first_fault`` is
+        (t_rel_us, name) of the first detection or None, ``safe_us`` when the safe state
+        was reached (None: never), ``recovered`` whether the run hopped on after the reset."""
+        injected_us = self.injected_us
+        for f in self.running:
+            row = {"fault": f.name, "expect": f.expect, "injected_s": None if injected_us is None
+                   else round(injected_us * 1e-6, 6), "bound_ms": round(f.bound_s(rig) * 1e3, 1)}
+            if first_fault is not None:
+                row.update(detected=first_fault[1], detection_ms=round((first_fault[0] - injected_us) * 1e-3, 1))
+            else:
+                row.update(detected=None, detection_ms=None)
+            row["safe_ms"] = None if safe_us is None else round((safe_us - injected_us) * 1e-3, 1)
+            row["recovered"] = recovered
+            rig.fault_report.append(row)

@@ -484,18 +484,8 @@ class LockstepRig:
                 progress(t_rel_us * 1e-6, sc.duration_s, self.plant.x, self.controller.hops)
         wall = time.perf_counter() - wall_hop0
         self.loop.safe()
-        for f in running:
-            row = {"fault": f.name, "expect": f.expect, "injected_s": None if injected_us is None
-                   else round(injected_us * 1e-6, 6), "bound_ms": round(f.bound_s(self) * 1e3, 1)}
-            if first_fault is not None:
-                row.update(detected=first_fault[1], detection_ms=round((first_fault[0] - injected_us) * 1e-3, 1))
-            else:
-                row.update(detected=None, detection_ms=None)
-            row["safe_ms"] = None if safe_us is None else round((safe_us - injected_us) * 1e-3, 1)
-            row["recovered"] = (self.recovered_at_us is not None and hops_at_recovery is not None
-                                and self.controller.hops > hops_at_recovery
-                                and self.controller.state != FAULT)
-            self.fault_report.append(row)
+        schedule.report(self, first_fault, safe_us, self.recovered_at_us is not None and hops_at_recovery is not None
+                        and self.controller.hops > hops_at_recovery and self.controller.state != FAULT)
         eng = [(e.t_s - self.t0_us * 1e-6, e.ideal_impulse_Nms, e.rel_speed_before_rad_s)
                for e in self.plant.engagement_details if e.t_s >= self.t0_us * 1e-6]
         hops = hop_count([e for e in self.plant.engagement_details if e.t_s >= self.t0_us * 1e-6],
