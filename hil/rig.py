@@ -19,6 +19,7 @@ from firmware.epos2 import cia402
 from hil.faults import make_fault
 from hil.lockstep import PlantShaft, controller_config
 from hil.scenario import ScenarioError, make_shape
+from hil.realtime import EMULATED_DRIVE_SDO_TIMEOUT_MS
 from hil.realtime_brake import brake_board_failure, realtime_brake_board
 from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
 from sim_plant.physics import Plant, RobotParams
@@ -156,11 +157,12 @@ class EmulatedRobot:
             # heartbeat supervision on, both ways, as on the robot; the rig shares a PC that
             # is no real-time host, where a 35 ms gap in the drive's heartbeat is load, not a
             # lost drive: the consumers wait 100 ms here, the drive 200 ms for ours (lab
-            # defaults: 35 ms, TPDO 20 ms, 50 ms), and an SDO answer 300 ms (canopen's
-            # default; the lab's 100 ms)
+            # defaults: 35 ms, TPDO 20 ms, 50 ms), and an SDO answer as long as in the
+            # real-time HIL (the lab's: 100 ms)
             "drive": {"heartbeat_ms": 10, "heartbeat_timeout_us": 100000, "tpdo_timeout_us": 100000,
                       "master_heartbeat_ms": 10, "master_heartbeat_timeout_ms": 200,
-                      "encoder_pulses": self.drive_emu.cfg.encoder_lines, "sdo_timeout_ms": 300},
+                      "encoder_pulses": self.drive_emu.cfg.encoder_lines,
+                      "sdo_timeout_ms": EMULATED_DRIVE_SDO_TIMEOUT_MS},
             "control": dict(self.control),
             "run": {"duration_s": self.sc.duration_s, "record": record, "display_hz": display_hz,
                     # a shared PC is no real-time host: a 20 ms stall is an overrun here
