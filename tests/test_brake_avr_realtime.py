@@ -20,7 +20,7 @@ import pytest
 from hil.scenario import Scenario
 from sim_plant.avr_board import AvrBoardError
 from tests.test_brake_avr import image, need_avr  # noqa: F401 -- image: the module's built image
-from tests.test_hil_realtime import ATTEMPTS
+from tests.test_hil_realtime import ATTEMPTS, retried_run
 from tests.test_hil_realtime import TIMING_FAULTS as HOST_TIMING_FAULTS
 
 DURATION_S = 2.0
@@ -48,15 +48,9 @@ def avr_rt_run(tmp_path_factory):
     root = str(tmp_path_factory.mktemp("hil_avr_rt"))
     with pytest.MonkeyPatch.context() as mp:
         _no_python_board(mp)
-        for _ in range(ATTEMPTS):
-            folder, summary = run_realtime_hil(Scenario(duration_s=DURATION_S, clock="realtime", brake_board="avr"),
-                                               out_root=root, plots=False, progress=False)
-            faults = summary["faults"]
-            if not faults or not all(f["fault"] in TIMING_FAULTS for f in faults):
-                break
-    with open(os.path.join(folder, "timing.json"), encoding="utf-8") as f:
-        timing = json.load(f)
-    return folder, summary, timing
+        return retried_run(lambda attempt: run_realtime_hil(
+            Scenario(duration_s=DURATION_S, clock="realtime", brake_board="avr"), out_root=root, plots=False,
+            progress=False), TIMING_FAULTS)
 
 
 def test_realtime_run_with_the_avr_board_hops_and_says_what_ran(avr_rt_run):

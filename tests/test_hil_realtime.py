@@ -25,21 +25,32 @@ TIMING_FAULTS = ("control loop overrun", "stale measurement")
 ATTEMPTS = 2
 
 
+def retried_run(run, timing_faults=TIMING_FAULTS):
+    """``run(attempt)`` -> (folder, summary), once more while a run ends in nothing but
+    host-timing faults; returns (folder, summary, its timing.json)."""
+    for attempt in range(ATTEMPTS):
+        folder, summary = run(attempt)
+        faults = summary["faults"]
+        if not faults or not all(f["fault"] in timing_faults for f in faults):
+            break
+    with open(os.path.join(folder, "timing.json"), encoding="utf-8") as f:
+        timing = json.load(f)
+    return folder, summary, timing
+
+
 @pytest.fixture(scope="module")
 def rt_run(tmp_path_factory):
     from hil.realtime import run_realtime_hil
 
     root = tmp_path_factory.mktemp("hil_rt")
-    for attempt in range(ATTEMPTS):
+
+    def run(attempt):
         folder = str(root / ("run%d" % attempt))
         _, summary = run_realtime_hil(Scenario(duration_s=DURATION_S, clock="realtime"), folder=folder,
                                       plots=False, progress=False)
-        faults = summary["faults"]
-        if not faults or not all(f["fault"] in TIMING_FAULTS for f in faults):
-            break
-    with open(os.path.join(folder, "timing.json"), encoding="utf-8") as f:
-        timing = json.load(f)
-    return folder, summary, timing
+        return folder, summary
+
+    return retried_run(run)
 
 
 def test_realtime_run_completes_with_its_files(rt_run):
