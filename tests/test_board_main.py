@@ -26,6 +26,7 @@ from firmware.epos2 import cia402
 from firmware.states import FAULT, FAULT_DRIVE, STOP
 from firmware.ticks import ticks_add, ticks_diff
 from host import micropython_runtime as mp
+from host.board_relay import encode_step, parse_reply
 from sim_plant.brake_emulator import BrakeEmulator
 from sim_plant.epos2_emulator import EMCY_HEARTBEAT, EMCY_OVERCURRENT, Epos2Emulator, FreeShaft
 
@@ -151,28 +152,14 @@ def micropython_run(session, plant, config=CONFIG, ticks=MAX_TICKS, name="_bs"):
     rx, rx_bytes = [], b""
     allocs = []
     while True:
-        args = [now, 1 if plant.stop_requested else 0, 1 if plant.interrupt_due() else 0, len(rx)]
-        for cid, d in rx:
-            args += [cid, len(d)] + list(d) + [0] * (8 - len(d))
-        args += [len(rx_bytes)] + list(rx_bytes)
-        v = session.call_ints(name + "_step", args)
-        alive, deadline, alloc, _cost_us, phase, nf = v[:6]
-        k = 6
-        frames = []
-        for _ in range(nf):
-            frames.append((v[k], bytes(v[k + 2:k + 2 + v[k + 1]])))
-            k += 10
-        nb = v[k]
-        data = bytes(v[k + 1:k + 1 + nb])
-        k += 1 + nb
-        k += 1 + 9 * v[k]  # the tick records (the harness's, not needed here)
-        allocs.append((phase, alloc))
-        if not alive:
-            plant.settle(frames, data)
-            keys = ("reason", "phase", "ticks", "hops", "state", "fault", "detail", "brake_fault", "safed")
-            return dict(zip(keys, v[k:k + 9])), allocs
-        rx, rx_bytes = plant.exchange(frames, data, deadline)
-        now = deadline
+        args = encode_step(now, 1 if plant.stop_requested else 0, 1 if plant.interrupt_due() else 0, rx, rx_bytes)
+        r = parse_reply(session.call_ints(name + "_step", args))
+        allocs.append((r.phase, r.alloc_bytes))
+        if not r.alive:
+            plant.settle(r.frames, r.data)
+            return r.outcome, allocs
+        rx, rx_bytes = plant.exchange(r.frames, r.data, r.deadline)
+        now = r.deadline
 
 
 def last_rpdo1(plant):
