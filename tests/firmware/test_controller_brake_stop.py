@@ -5,11 +5,12 @@ board reports (a hobby servo has no position feedback, so its IN_PLACE is a pred
 Plain asserts only: these run under pytest on CPython and inside MicroPython."""
 
 from firmware.clock import VirtualClock
-from firmware.config import ConfigError, ControllerConfig
+from firmware.config import ControllerConfig
 from firmware.controller import HopController
 from firmware.measurement import Measurement
 from firmware.states import BRAKE, CHARGE, FAULT, FAULT_BRAKE_STOP, FAULT_NONE, fault_name
 from firmware.ticks import ticks_add, ticks_diff
+from tests.firmware.test_config import _refused
 
 ENABLED = 0x0237
 WRAP_START_US = (1 << 30) - 100000  # the clock wraps 100 ms into the run
@@ -74,14 +75,6 @@ def test_the_default_is_the_brake_hold_and_the_release_speed():
     assert ControllerConfig(brake_release_rpm=80).brake_stop_rpm == 80
     assert ControllerConfig(brake_stop_ms=0.0).brake_stop_us == 0  # off
     assert fault_name(FAULT_BRAKE_STOP) == "brake not stopping the flywheel"
-
-
-def _refused(**kwargs):
-    try:
-        ControllerConfig(**kwargs)
-    except ConfigError as e:
-        return str(e)
-    raise AssertionError("accepted %r" % (kwargs,))
 
 
 def test_bad_brake_stop_settings_are_refused_with_the_reason():
