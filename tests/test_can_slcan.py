@@ -115,3 +115,54 @@ def test_remote_node_over_slcan_with_the_emulator_in_real_time():
             network.disconnect()
             runner.stop()
     assert emu.internal_errors == 0 and ad.bad_commands == 0
+
+
+def _settled_bytes(ser, timeout_s=1.0):
+    """Wait until the tty's byte count stops growing (its flush worker has run)."""
+    deadline = time.monotonic() + timeout_s
+    last = -1
+    while time.monotonic() < deadline:
+        n = ser.in_waiting
+        if n == last and n > 0:
+            return n
+        last = n
+        time.sleep(0.02)
+    return last
+
+
+def test_a_backlog_behind_acknowledgements_is_drained_in_one_poll():
+    """A delivery hiccup (the tty's flush worker late, a host stall) leaves several
+    ticks of traffic waiting: per tick the adapter's acks of our two frames, then the
+    drive's two TPDOs. Before the fix the port stopped at the first two acks in a row
+    (two empty reads), so each tick read one tick's worth and the backlog never
+    drained: measured under load, the controller ran on TPDOs 11 ms old and raised a
+    false "motor current beyond command"."""
+    from host.ports.can_port import CanBusPort
+
+    ticks = 12
+    with SlcanAdapter() as ad:
+        bus = can.Bus(interface="slcan", channel=ad.path, bitrate=1000000, sleep_after_open=0)
+        try:
+            deadline = time.monotonic() + 1.0
+            while not ad.is_open and time.monotonic() < deadline:  # python-can's S and O
+                select.select([ad._master], [], [], 0.01)
+                ad.recv_frames()
+            assert ad.is_open
+            port = CanBusPort(bus)
+            msg = [0, 0, bytearray(8)]
+            while port.recv_into(msg):  # the open's acknowledgements
+                pass
+            for k in range(ticks):
+                ad._reply(b"z\r")
+                ad._reply(b"z\r")
+                ad.send_frame(0x181, bytes([0x37, 0x01, k, 0, 0, 0]))
+                ad.send_frame(0x281, bytes([k, 0, 0, 0, 0xB4, 0x0B]))
+            assert _settled_bytes(bus.serialPortOrig) > 0
+            got = []
+            while len(got) < 64 and port.recv_into(msg):  # one tick's drain (the client's loop)
+                got.append((msg[0], bytes(msg[2][:msg[1]])))
+            assert [g[0] for g in got] == [0x181, 0x281] * ticks
+            assert [g[1][2] for g in got[::2]] == list(range(ticks))  # the newest sample is read too
+            assert bus.serialPortOrig.in_waiting == 0
+        finally:
+            bus.shutdown()

@@ -14,12 +14,37 @@ from firmware.ports import ERR_ARG, ERR_FULL, ERR_LINK, OK
 _LONGEST_LINE = 1 + 8 + 1 + 2 * 64 + 1
 
 
+def tty_input_probe(bus):
+    """``has_input()`` for a bus that reads a tty (python-can's slcan), None otherwise.
+
+    Reading or polling a tty whose line discipline holds nothing waits inside the
+    kernel for the tty's flush worker (n_tty_read and n_tty_poll call
+    tty_buffer_flush_work), an ordinary-priority kworker: under CPU load that held a
+    SCHED_FIFO process for up to 28.6 ms (ftrace, issue 16), in the lab's USB serial
+    adapters as on a pty. TIOCINQ (pyserial's ``in_waiting``) does not wait on it, so
+    the bus is read only once bytes are there; bytes the worker has not passed on yet
+    are read at a later poll instead of in a blocked one."""
+    ser = getattr(bus, "serialPortOrig", None)
+    if ser is None or not hasattr(type(ser), "in_waiting"):
+        return None
+    queue = getattr(bus, "_queue", None)  # lines python-can put aside while awaiting a reply
+
+    def has_input():
+        try:
+            return bool(ser.in_waiting) or bool(queue is not None and queue.qsize())
+        except Exception:  # a port gone: the read reports it
+            return True
+
+    return has_input
+
+
 class CanBusPort:
     """Firmware CAN port over a python-can bus. Never raises into the loop.
 
-    ``recv_into`` skips frames the firmware cannot use (error, remote, extended, FD)
-    and allows ``reads_per_poll`` empty reads, because some interfaces (slcan) return an empty
-    read for an acknowledgement line that sits between two frames.
+    ``recv_into`` skips frames the firmware cannot use (error, remote, extended, FD).
+    Some interfaces (slcan) return an empty read for an acknowledgement line between two
+    frames: on a tty (``tty_input_probe``) the drain goes on while bytes are waiting,
+    elsewhere it allows ``reads_per_poll`` empty reads.
 
     A line the interface cannot parse is dropped and counted in ``rx_bad_lines``, and
     reading goes on: python-can's slcan (seen in 4.6.1) raises IndexError out of
@@ -29,10 +54,13 @@ class CanBusPort:
     a bad line too.
     """
 
-    def __init__(self, bus, recorder=None, reads_per_poll=2):
+    def __init__(self, bus, recorder=None, reads_per_poll=2, has_input="auto"):
         self.bus = bus
         self.recorder = recorder
         self.reads_per_poll = reads_per_poll
+        # False only when no recv could return anything: the bus is not read then
+        # (tty_input_probe; "auto": the bus's own, None: always read)
+        self.has_input = tty_input_probe(bus) if has_input == "auto" else has_input
         self.rx_skipped = 0
         self.rx_bad_lines = 0
         self.link_errors_in_row = 0  # link failures since the last successful call
@@ -71,7 +99,14 @@ class CanBusPort:
     def recv_into(self, msg):
         empty = 0
         skipped = 0
-        while empty < self.reads_per_poll and skipped < 64:
+        probe = self.has_input
+        # with a probe, an empty read (slcan's acknowledgement line) ends the drain only
+        # once no bytes are left: ``reads_per_poll`` empty reads in a row would stop at
+        # the acks in front of a backlog, read one tick's worth per tick and never catch
+        # up (issue 16: TPDOs 11 ms old); without one, empty reads are all it has
+        while skipped < 64 and (probe is not None or empty < self.reads_per_poll):
+            if probe is not None and not probe():
+                return False
             try:
                 m = self.bus.recv(timeout=0)
             except Exception as exc:  # never into the loop (a stop is a BaseException)
@@ -84,6 +119,8 @@ class CanBusPort:
             self.link_errors_in_row = 0
             if m is None:
                 empty += 1
+                if probe is not None:
+                    skipped += 1  # bounds the call's work as the other skipped lines do
                 pending = getattr(self.bus, "_buffer", None)
                 if isinstance(pending, bytearray) and len(pending) > _LONGEST_LINE:
                     # bytes without a line end: no slcan line is this long (``D``, 8 id
