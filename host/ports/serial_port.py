@@ -78,6 +78,10 @@ class SerialBytePort:
         if self.closed:
             return ERR_LINK
         try:
+            # nothing waiting: no read, which on a tty would wait for its flush worker
+            # (host.ports.can_port.tty_input_probe)
+            if not self._ser.in_waiting:
+                return 0
             data = self._ser.read(len(buf))
         except (serial.SerialException, OSError, AttributeError, TypeError) as e:
             return self._gone(e)
