@@ -23,7 +23,7 @@ from host.recording import RunRecorder, new_run_folder, write_json_atomic
 from hil.scenario import make_shape
 from hil.summary import hop_count, summarize
 from host.lab import HARNESS_PID_ENV
-from host.realtime import drop_realtime, request_realtime
+from host.realtime import children_without_realtime, drop_realtime, request_realtime
 from sim_plant.slcan_adapter import SlcanAdapter
 from hil.realtime_brake import brake_board_failure, brake_timing, realtime_brake_board
 from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
@@ -151,7 +151,8 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
     t0 = time.monotonic()
     # the controller ends with this process (host/lab.py: parent-death signal, pid watch)
     env = dict(os.environ, **{HARNESS_PID_ENV: str(os.getpid())})
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
+    with children_without_realtime():  # it asks for its own, as from a shell
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
     samples_t, samples_x = [], []
     every = 1.0 / sc.plant_rate_hz
     next_rec = 0.0
@@ -159,6 +160,7 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
     next_step = t0
     killed_at = None
     kill_report = None
+    prev_now = None  # the previous step's time: the harness's own stalls are measured too
     run_started_at = None  # when the controller's events said "start" (s since launch)
     next_start_check = 0.0
     ctl_events = os.path.join(ctl_folder, "events.jsonl")
@@ -179,6 +181,10 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
                     kill_report = {"signal": signal.Signals(kill_signal).name, "killed_at_s": round(killed_at, 4),
                                    "run_started_at_s": round(run_started_at, 4),
                                    "drive_safe_after_ms": None,
+                                   # the longest gap between two of this loop's 1 ms polls
+                                   # from the kill to the safe drive: the measurement's own
+                                   # stall (a host that stops this process), not the controller's
+                                   "harness_poll_gap_ms": 0.0,
                                    "current_at_kill_mA": round(drive_emu._current_mA, 1),
                                    "drive_enabled_at_kill": drive_emu.state == cia402.OPERATION_ENABLED}
                     rec.event(killed_at, "controller_killed")
@@ -187,6 +193,10 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
             if delay > 0:
                 time.sleep(delay)
             now = time.monotonic() - t0
+            if killed_at is not None and kill_report["drive_safe_after_ms"] is None and prev_now is not None:
+                gap_ms = round((now - max(prev_now, killed_at)) * 1e3, 1)
+                kill_report["harness_poll_gap_ms"] = max(kill_report["harness_poll_gap_ms"], gap_ms)
+            prev_now = now
             for can_id, data in adapter.recv_frames():
                 drive_emu.notify(can_id, data, now)
             block = brake.block_inserted  # the board thread's latest: no wait on its lock

@@ -8,6 +8,7 @@ Ctrl-C, SIGTERM, an exception anywhere or the end of the run all end in
 returns or re-raises; a second signal during that safe path is only noted.
 """
 
+import contextlib
 import os
 import signal
 import time
@@ -331,3 +332,27 @@ def drop_realtime():
         ctypes.CDLL(None).munlockall()
     except (OSError, AttributeError):
         pass
+
+
+@contextlib.contextmanager
+def children_without_realtime():
+    """Processes started inside this block begin with the normal policy, not this
+    thread's real-time one (SCHED_RESET_ON_FORK on the calling thread for the block;
+    threads it started before keep theirs). A harness starts ``robbit run`` so: the
+    controller asks for its own priority as it does from a shell, instead of running
+    its interpreter start-up (about 175 ms of CPU) at the harness's, where ftrace saw it
+    hold a CPU that the harness's brake thread waited 174 ms for."""
+    flag = getattr(os, "SCHED_RESET_ON_FORK", 0)
+    try:
+        policy = os.sched_getscheduler(0) & ~flag
+        param = os.sched_getparam(0)
+    except (OSError, AttributeError):
+        policy = None
+    if not flag or policy not in (getattr(os, "SCHED_FIFO", None), getattr(os, "SCHED_RR", None)):
+        yield
+        return
+    os.sched_setscheduler(0, policy | flag, param)
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, policy, param)

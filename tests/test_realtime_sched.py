@@ -51,3 +51,33 @@ def test_refused_without_the_rights_says_so_and_how_to_grant():
     assert "rtprio" in got["how_to_grant"] and "PREEMPT_RT" in got["how_to_grant"]
     # a normal thread at least gets its wake-ups without the kernel's 50 us of slack
     assert got["timer_slack_ns"] == got["kernel_timerslack_ns"] == 1
+
+
+SPAWNER = r"""
+import json, os, subprocess, sys, threading
+from host.realtime import children_without_realtime, request_realtime
+request_realtime(30, lock_memory=False)
+probe = [sys.executable, "-c", "import os; print(os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)"]
+seen = {}
+def thread_policy():
+    seen["thread_started_inside"] = os.sched_getscheduler(0)
+with children_without_realtime():
+    seen["inside"] = subprocess.run(probe, capture_output=True, text=True).stdout.split()
+    t = threading.Thread(target=thread_policy); t.start(); t.join()
+    seen["self_inside"] = os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK
+seen["after"] = subprocess.run(probe, capture_output=True, text=True).stdout.split()
+seen["self_after"] = os.sched_getscheduler(0)
+print(json.dumps(seen))
+"""
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="a real-time parent needs root or CAP_SYS_NICE")
+def test_a_child_started_without_realtime_starts_normal_and_the_parent_keeps_its_own():
+    r = subprocess.run([sys.executable, "-c", SPAWNER], capture_output=True, text=True, timeout=60,
+                       cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    assert r.returncode == 0, r.stderr
+    seen = json.loads(r.stdout)
+    assert seen["inside"] == [str(os.SCHED_OTHER), "0"]  # robbit run asks for its own
+    assert seen["thread_started_inside"] == os.SCHED_OTHER
+    assert seen["self_inside"] == seen["self_after"] == os.SCHED_FIFO
+    assert seen["after"] == [str(os.SCHED_FIFO), "30"]  # the usual inheritance outside the block

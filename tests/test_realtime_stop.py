@@ -12,8 +12,11 @@ controller whose harness is SIGKILLed ends by itself (parent-death signal).
 
 Real time on a shared 2-core machine: a run in which the controller had already
 faulted before the signal (a scheduling stall) proves nothing about the signal path,
-so such a run is tried once more; a second one fails the test (the runtime asks for
-SCHED_FIFO: a loaded host is no excuse). ``tests/load.py`` makes the load to try it.
+nor does a late safe drive that the harness saw only after its own poll stalled (the
+host stopped the measuring process: ftrace showed its CPU without a single event for
+5 ms). Such a run is tried again, up to three runs; the controller's own misses are
+never retried (the runtime asks for SCHED_FIFO: a loaded host is no excuse).
+``tests/load.py`` makes the load to try it.
 """
 
 import csv
@@ -35,15 +38,53 @@ LINK_LATENCY_MS = 3.0  # slcan on a pty, the plant loop's 1 ms step, process wak
 HEARTBEAT_BOUND_MS = 50 + 2 * 10 + 5  # consumer timeout + two producer periods + the step
 
 
-def _stopped_run(tmp_path, sig, repeat_signal=0):
-    for attempt in range(2):
+ATTEMPTS = 3
+PLANT_STEP_MS = 1.0  # the harness polls the drive's link every step
+
+
+def _void(report, bound_ms):
+    """Why this stopped run cannot judge the signal path, or None (see _stopped_run)."""
+    if not report["drive_enabled_at_kill"]:
+        return "faulted before the signal"
+    safe_ms = report["drive_safe_after_ms"]
+    stall_ms = max(0.0, report["harness_poll_gap_ms"] - PLANT_STEP_MS)
+    if bound_ms is not None and safe_ms is not None and safe_ms > bound_ms >= safe_ms - stall_ms:
+        return "drive safe after %.1f ms across a %.1f ms harness stall" % (safe_ms, report["harness_poll_gap_ms"])
+    return None
+
+
+def _stopped_run(tmp_path, sig, repeat_signal=0, bound_ms=None):
+    """A real-time run stopped by ``sig``; returns (folder, kill report).
+
+    Tried again (up to ATTEMPTS runs) only when the run cannot judge the signal path: the
+    controller had faulted before the signal (a scheduling stall), or the safe drive was
+    seen later than ``bound_ms`` only because the harness's own poll stalled (the miss
+    is no larger than its longest gap beyond a step, ``harness_poll_gap_ms`` in the
+    report). A miss larger than the stall is the controller's, for the caller to judge;
+    every void attempt is named in the failure."""
+    void = []
+    for attempt in range(ATTEMPTS):
         folder, report = run_realtime_hil(Scenario(duration_s=3.0, seed=attempt), out_root=str(tmp_path),
                                           plots=False, kill_controller_at_s=1.0, kill_signal=sig,
                                           repeat_signal=repeat_signal)
-        if report["drive_enabled_at_kill"]:
+        why = _void(report, bound_ms)
+        if why is None:
+            if report["drive_safe_after_ms"] is not None:  # measured inside the window from the kill
+                assert 0 <= report["harness_poll_gap_ms"] <= report["drive_safe_after_ms"] + 0.1, report
             return folder, report
-    pytest.fail("controller faulted before the signal in 2 real-time attempts (%r); its events: %s"
-                % (report, _events(folder)))
+        void.append("%s %s" % (why, [e for e in _events(folder) if e["kind"] == "fault"]))
+    pytest.fail("no real-time attempt of %d could judge the signal path: %s; the last report: %r"
+                % (ATTEMPTS, "; ".join(void), report))
+
+
+def test_only_a_miss_the_harness_stall_explains_is_tried_again():
+    # seen under load (ftrace: the harness's CPU had no event for 5.06 ms): void
+    seen = {"drive_enabled_at_kill": True, "drive_safe_after_ms": 5.6, "harness_poll_gap_ms": 5.3}
+    assert "harness stall" in _void(seen, 5.0)
+    assert _void(dict(seen, harness_poll_gap_ms=1.1), 5.0) is None  # the controller's own miss
+    assert _void(dict(seen, drive_safe_after_ms=12.0), 5.0) is None  # more than the stall explains
+    assert _void(dict(seen, drive_safe_after_ms=3.0), 5.0) is None  # within the bound: judged
+    assert _void(dict(seen, drive_enabled_at_kill=False), 5.0) == "faulted before the signal"
 
 
 def _events(folder):
@@ -67,7 +108,7 @@ def _ticks_readable(folder):
 @pytest.mark.parametrize("sig,repeat", [(signal.SIGTERM, 0), (signal.SIGINT, 0), (signal.SIGTERM, 3),
                                         (signal.SIGINT, 3)])
 def test_stop_signal_makes_the_drive_safe_within_two_periods(tmp_path, sig, repeat):
-    folder, report = _stopped_run(tmp_path, sig, repeat_signal=repeat)
+    folder, report = _stopped_run(tmp_path, sig, repeat_signal=repeat, bound_ms=TWO_PERIODS_MS + LINK_LATENCY_MS)
     assert report["drive_safe_after_ms"] is not None
     assert report["drive_safe_after_ms"] <= TWO_PERIODS_MS + LINK_LATENCY_MS, report
     assert report["brake_commanded_released"]
@@ -186,7 +227,7 @@ def test_controller_ends_when_its_harness_is_killed(tmp_path):
 
 
 def test_killed_controller_leaves_the_drive_to_its_heartbeat_consumer(tmp_path):
-    folder, report = _stopped_run(tmp_path, signal.SIGKILL)
+    folder, report = _stopped_run(tmp_path, signal.SIGKILL, bound_ms=HEARTBEAT_BOUND_MS)
     assert report["controller_exit"] == -signal.SIGKILL
     assert report["drive_safe_after_ms"] is not None
     assert report["drive_safe_after_ms"] <= HEARTBEAT_BOUND_MS, report
