@@ -20,7 +20,8 @@ def drive():
     channel = "lab-test-%d" % os.getpid()
     bus = can.Bus(interface="virtual", channel=channel)
     emu = Epos2Emulator(shaft=FreeShaft())
-    runner = RealTimeRunner(emu, BusTransport(bus)).start()
+    # the emulated drive as real-time as the controller run in this process (FIFO 40)
+    runner = RealTimeRunner(emu, BusTransport(bus), rt_priority=40).start()
     yield channel, emu
     runner.stop()
     bus.shutdown()

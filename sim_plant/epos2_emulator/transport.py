@@ -1,6 +1,7 @@
 """Couplings of an emulated EPOS2 to the world: a python-can bus transport, the
 lock-step ``pump`` and the wall-clock ``RealTimeRunner``."""
 
+import os
 import threading
 import time
 
@@ -40,16 +41,24 @@ class RealTimeRunner:
     """Pumps an emulator from a thread with wall-clock time (for canopen's blocking
     SDO client, the CLI, or real-time HIL). ``with RealTimeRunner(emu, t): ...``"""
 
-    def __init__(self, emu, transport, period_s=2e-4):
+    def __init__(self, emu, transport, period_s=2e-4, rt_priority=0):
         self.emu = emu
         self.transport = transport
         self.period_s = period_s
+        # SCHED_FIFO for the pump thread (0: the caller's policy): a controller in the
+        # same process that runs real-time would otherwise starve the drive it talks to
+        self.rt_priority = rt_priority
         self.error = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="epos2-emulator", daemon=True)
         self._t0 = time.monotonic() - emu.now_s
 
     def _run(self):
+        if self.rt_priority:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            except (OSError, AttributeError):  # not granted: the pump runs as it was started
+                pass
         try:
             while not self._stop.is_set():
                 pump(self.emu, self.transport, time.monotonic() - self._t0)
