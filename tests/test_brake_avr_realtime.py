@@ -20,7 +20,7 @@ import pytest
 from hil.scenario import Scenario
 from sim_plant.avr_board import AvrBoardError
 from tests.test_brake_avr import image, need_avr  # noqa: F401 -- image: the module's built image
-from tests.test_hil_realtime import ATTEMPTS, retried_run
+from tests.test_hil_realtime import ATTEMPTS, host_timing, retried_run
 from tests.test_hil_realtime import TIMING_FAULTS as HOST_TIMING_FAULTS
 
 DURATION_S = 2.0
@@ -58,7 +58,7 @@ def test_realtime_run_with_the_avr_board_hops_and_says_what_ran(avr_rt_run):
     assert os.path.basename(folder).endswith("_s0_avr_rt")
     assert summary["brake_board"] == "avr" and timing["brake_board"] == "avr" and summary["clock"] == "realtime"
     # no brake fault; a host-timing fault in both tries is this loaded machine's (reported)
-    assert all(f["fault"] in TIMING_FAULTS for f in summary["faults"]), summary["faults"]
+    assert not summary["faults"] or host_timing(summary["faults"], TIMING_FAULTS), summary["faults"]
     assert summary["hops"] >= 2, summary["faults"]
     # the block the plant saw came from the image's pulses: command to engagement takes the
     # servo travel (12 deg at 3.2 ms/deg) plus up to one 20 ms pulse period, and at most
@@ -123,7 +123,7 @@ def test_a_runner_that_dies_mid_run_is_a_clear_error_and_the_run_ends_safe(tmp_p
         except AvrBoardError as e:
             assert re.search(r"the simulated brake board failed .*saw its brake port vanish", str(e)), e
             break
-        assert summary["faults"] and all(f["fault"] in TIMING_FAULTS for f in summary["faults"]), summary
+        assert host_timing(summary["faults"], TIMING_FAULTS), summary
     else:
         pytest.fail("the runner was never killed: each run ended in a host-timing fault first")
     events = [json.loads(ln) for ln in open(os.path.join(folder, "events.jsonl"), encoding="utf-8")]

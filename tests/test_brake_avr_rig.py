@@ -17,6 +17,7 @@ import pytest
 from hil.scenario import Scenario
 from tests.test_brake_avr import need_avr
 from tests.test_brake_avr_realtime import ATTEMPTS, TIMING_FAULTS
+from tests.test_hil_realtime import host_timing
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -28,8 +29,7 @@ def _host_spoiled(rc, log, summary, faulted):
     if faulted:
         return "inject: " not in log
     faults = (summary or {}).get("faults") or []
-    return rc != 0 and bool(faults) and all(f["fault"] in TIMING_FAULTS or "DRIVE_SILENT" in f.get("drive", "")
-                                            for f in faults)
+    return rc != 0 and host_timing(faults, TIMING_FAULTS)
 
 
 def _rig_run(tmp_path, *rig_args):

@@ -25,13 +25,22 @@ TIMING_FAULTS = ("control loop overrun", "stale measurement")
 ATTEMPTS = 2
 
 
+def host_timing(faults, timing_faults=TIMING_FAULTS):
+    """True when ``faults`` (a summary's) are there and all say only that the host missed
+    deadlines: ``timing_faults``, or the drive's silence as the controller heard it (the
+    emulated drive is a process on this shared host too; seen once, 67.6 ms without a
+    frame from it in a CI run)."""
+    return bool(faults) and all(f["fault"] in timing_faults
+                                or (f["fault"] == "drive fault" and "DRIVE_SILENT" in f.get("drive", ""))
+                                for f in faults)
+
+
 def retried_run(run, timing_faults=TIMING_FAULTS):
     """``run(attempt)`` -> (folder, summary), once more while a run ends in nothing but
-    host-timing faults; returns (folder, summary, its timing.json)."""
+    host-timing faults (host_timing); returns (folder, summary, its timing.json)."""
     for attempt in range(ATTEMPTS):
         folder, summary = run(attempt)
-        faults = summary["faults"]
-        if not faults or not all(f["fault"] in timing_faults for f in faults):
+        if not host_timing(summary["faults"], timing_faults):
             break
     with open(os.path.join(folder, "timing.json"), encoding="utf-8") as f:
         timing = json.load(f)
@@ -163,3 +172,11 @@ def test_slow_brake_boot_does_not_fault_the_drive_before_the_run(tmp_path):
     silent = [f for f in summary["faults"] if "DRIVE_SILENT" in f["drive"] and f["t_s"] < 0.02]
     assert not silent, silent
 
+
+
+def test_only_deadline_faults_and_the_drives_silence_count_as_the_hosts():
+    silent = {"fault": "drive fault", "drive": "fault DRIVE_SILENT (0x10001)", "brake": "none"}
+    assert host_timing([silent, {"fault": "control loop overrun", "drive": "ok"}])
+    assert not host_timing([])  # a clean run is not retried
+    assert not host_timing([{"fault": "drive fault", "drive": "fault EMCY 0x8130", "brake": "none"}])
+    assert not host_timing([silent, {"fault": "brake link", "drive": "ok", "brake": "no ack"}])
