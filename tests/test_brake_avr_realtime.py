@@ -24,10 +24,10 @@ from tests.test_hil_realtime import ATTEMPTS, host_timing, retried_run
 from tests.test_hil_realtime import TIMING_FAULTS as HOST_TIMING_FAULTS
 
 DURATION_S = 2.0
-# the host's deadline faults, and one more seen here under load with either board: a
-# drive sample that reaches the controller late is judged against a newer, lower
-# command (issue 16's ground); none of them is the brake board's
-TIMING_FAULTS = HOST_TIMING_FAULTS + ("motor current beyond command",)
+# the host's deadline faults, none of them the brake board's. "motor current beyond
+# command" was one too while the slcan port left a backlog undrained (the controller
+# judged TPDOs 11 ms old against a newer command, issue 16); it is the drive's again
+TIMING_FAULTS = HOST_TIMING_FAULTS
 
 
 def _no_python_board(monkeypatch):
