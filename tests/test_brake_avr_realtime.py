@@ -21,13 +21,27 @@ from hil.scenario import Scenario
 from sim_plant.avr_board import AvrBoardError
 from tests.test_brake_avr import image, need_avr  # noqa: F401 -- image: the module's built image
 from tests.test_hil_realtime import ATTEMPTS, host_timing, retried_run
-from tests.test_hil_realtime import TIMING_FAULTS as HOST_TIMING_FAULTS
 
 DURATION_S = 2.0
-# the host's deadline faults, none of them the brake board's. "motor current beyond
-# command" was one too while the slcan port left a backlog undrained (the controller
-# judged TPDOs 11 ms old against a newer command, issue 16); it is the drive's again
-TIMING_FAULTS = HOST_TIMING_FAULTS
+# host timing is the HIL's (its TIMING_FAULTS, host_timing), none of it the brake board's.
+# "motor current beyond command" was taken for it too while the slcan port left a
+# backlog undrained (TPDOs 11 ms old judged against a newer command, issue 16); no more
+
+
+def _slow_simavr(monkeypatch):
+    """simavr at 2/3 of real time: 1.5 us of wall per simulated us."""
+    from sim_plant.avr_board import board as avr_board
+
+    real = avr_board._Runner.run
+
+    def slow(self, cycle):
+        span_s = (cycle - self.cycle) / 16e6
+        t = time.monotonic()
+        r = real(self, cycle)
+        time.sleep(max(0.0, 1.5 * span_s - (time.monotonic() - t)))
+        return r
+
+    monkeypatch.setattr(avr_board._Runner, "run", slow)
 
 
 def _no_python_board(monkeypatch):
@@ -50,7 +64,7 @@ def avr_rt_run(tmp_path_factory):
         _no_python_board(mp)
         return retried_run(lambda attempt: run_realtime_hil(
             Scenario(duration_s=DURATION_S, clock="realtime", brake_board="avr"), out_root=root, plots=False,
-            progress=False), TIMING_FAULTS)
+            progress=False))
 
 
 def test_realtime_run_with_the_avr_board_hops_and_says_what_ran(avr_rt_run):
@@ -58,7 +72,7 @@ def test_realtime_run_with_the_avr_board_hops_and_says_what_ran(avr_rt_run):
     assert os.path.basename(folder).endswith("_s0_avr_rt")
     assert summary["brake_board"] == "avr" and timing["brake_board"] == "avr" and summary["clock"] == "realtime"
     # no brake fault; a host-timing fault in both tries is this loaded machine's (reported)
-    assert not summary["faults"] or host_timing(summary["faults"], TIMING_FAULTS), summary["faults"]
+    assert not summary["faults"] or host_timing(summary["faults"]), summary["faults"]
     assert summary["hops"] >= 2, summary["faults"]
     # the block the plant saw came from the image's pulses: command to engagement takes the
     # servo travel (12 deg at 3.2 ms/deg) plus up to one 20 ms pulse period, and at most
@@ -123,7 +137,7 @@ def test_a_runner_that_dies_mid_run_is_a_clear_error_and_the_run_ends_safe(tmp_p
         except AvrBoardError as e:
             assert re.search(r"the simulated brake board failed .*saw its brake port vanish", str(e)), e
             break
-        assert host_timing(summary["faults"], TIMING_FAULTS), summary
+        assert host_timing(summary["faults"]), summary
     else:
         pytest.fail("the runner was never killed: each run ended in a host-timing fault first")
     events = [json.loads(ln) for ln in open(os.path.join(folder, "events.jsonl"), encoding="utf-8")]
@@ -143,19 +157,9 @@ def test_a_runner_that_dies_mid_run_is_a_clear_error_and_the_run_ends_safe(tmp_p
 
 def test_a_simavr_that_cannot_keep_up_fails_the_realtime_run_clearly(tmp_path, monkeypatch, capsys):
     need_avr()
-    from sim_plant.avr_board import board as avr_board
     from tests.test_hil_cli import run_cli
 
-    real = avr_board._Runner.run
-
-    def slow(self, cycle):  # a simavr at 2/3 of real time
-        span_s = (cycle - self.cycle) / 16e6
-        t = time.monotonic()
-        r = real(self, cycle)
-        time.sleep(max(0.0, 1.5 * span_s - (time.monotonic() - t)))
-        return r
-
-    monkeypatch.setattr(avr_board._Runner, "run", slow)
+    _slow_simavr(monkeypatch)
     rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration", "1",
                             "--out", str(tmp_path), "--no-plots"], capsys)
     assert rc == 1 and out == "" and "Traceback" not in err
@@ -221,19 +225,9 @@ def test_paced_board_measures_simulated_against_wall_time(image):
 
 
 def test_a_simavr_slower_than_the_wall_clock_is_named_and_fails(image, monkeypatch):
-    from sim_plant.avr_board import board as avr_board
     from sim_plant.avr_board.paced import PacedAvrBoard
 
-    real = avr_board._Runner.run
-
-    def slow(self, cycle):  # a simavr at 2/3 of real time: 1.5 us of wall per simulated us
-        span_s = (cycle - self.cycle) / 16e6
-        t = time.monotonic()
-        r = real(self, cycle)
-        time.sleep(max(0.0, 1.5 * span_s - (time.monotonic() - t)))
-        return r
-
-    monkeypatch.setattr(avr_board._Runner, "run", slow)
+    _slow_simavr(monkeypatch)
     board = PacedAvrBoard(image=image.elf, boot_delay_us=0)
     try:
         with pytest.raises(AvrBoardError, match=r"simavr cannot keep up with the wall clock: .* real time needs 16 MHz"):

@@ -16,8 +16,7 @@ import pytest
 
 from hil.scenario import Scenario
 from tests.test_brake_avr import need_avr
-from tests.test_brake_avr_realtime import ATTEMPTS, TIMING_FAULTS
-from tests.test_hil_realtime import host_timing
+from tests.test_hil_realtime import ATTEMPTS, host_timing
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -29,7 +28,7 @@ def _host_spoiled(rc, log, summary, faulted):
     if faulted:
         return "inject: " not in log
     faults = (summary or {}).get("faults") or []
-    return rc != 0 and host_timing(faults, TIMING_FAULTS)
+    return rc != 0 and host_timing(faults)
 
 
 def _rig_run(tmp_path, *rig_args):

@@ -173,7 +173,6 @@ def test_slow_brake_boot_does_not_fault_the_drive_before_the_run(tmp_path):
     assert not silent, silent
 
 
-
 def test_only_deadline_faults_and_the_drives_silence_count_as_the_hosts():
     silent = {"fault": "drive fault", "drive": "fault DRIVE_SILENT (0x10001)", "brake": "none"}
     assert host_timing([silent, {"fault": "control loop overrun", "drive": "ok"}])
