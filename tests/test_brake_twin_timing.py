@@ -9,6 +9,7 @@ import pytest
 from firmware.brake import protocol as P
 from sim_plant.serial_line import BYTE_NS, SerialLine
 from sim_plant.brake_emulator import REPLY_US, SETUP_US, BrakeEmulator
+from tests.test_brake_client import _types
 
 PERIOD_US = 20000
 
@@ -99,10 +100,4 @@ def test_garbage_from_the_board_does_not_split_its_frames():
         emu.advance(t)
         emu.inject_garbage(b"\x00\xff")
         rx += emu.drain()
-    p = P.FrameParser()
-    types = []
-    for b in rx:
-        p.push(b)
-        while p.next_frame():
-            types.append(p.msg_type)
-    assert P.T_ACK in types  # whole, between the garbage
+    assert P.T_ACK in _types(rx)  # whole, between the garbage
