@@ -29,6 +29,7 @@ from firmware.states import FAULT, fault_name, state_name
 from firmware.ticks import ticks_diff
 from hil.fault_schedule import FaultSchedule
 from hil.summary import hop_count, summarize
+from host.fault_event import fault_event
 from host.board_relay import FLAG_BUS_OFF, INTERRUPT_CLOSE, LocalBoard, MicroPythonBoard
 
 START_UP_LIMIT_S = 20.0  # virtual time a boot may take before the harness gives up
@@ -213,9 +214,8 @@ class BoardHarness:
                     if out.state != last_state:
                         if out.state == FAULT:
                             o = r.outcome or {}
-                            fault = {"t_s": round(t_rel_us * 1e-6, 6), "fault": fault_name(out.fault),
-                                     "detail": "0x%X" % o.get("detail", 0),
-                                     "brake": brake_fault_name(o.get("brake_fault", 0))}
+                            fault = fault_event(t_rel_us * 1e-6, out.fault, o.get("detail", 0),
+                                                brake_fault_name(o.get("brake_fault", 0)))
                             rig.faults.append(fault)
                             rig.rec.event(t_rel_us * 1e-6, "fault", **fault)
                             if first_fault is None and injected_us is not None:

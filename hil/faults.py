@@ -161,10 +161,10 @@ class BusOff(Fault):
         return (c.master_heartbeat_timeout_ms + 2 * c.master_heartbeat_ms) * 1e-3 + 3 * _period(rig)
 
     def start(self, rig):
-        rig.ctl_bus.off = True
+        rig.ctl_bus.take_off()
 
     def stop(self, rig):
-        rig.ctl_bus.off = False
+        rig.ctl_bus.put_on()
 
 
 class DriveEmcy(Fault):
@@ -223,7 +223,7 @@ class SdoAbortAtStartup(Fault):
                 self.left -= 1
                 raise SdoAbortedError(0x06090030)
 
-        rig.drive_emu.node.add_write_callback(refuse)
+        rig.drive_emu.on_write(refuse)
 
 
 class SerialGarbage(Fault):
@@ -262,10 +262,10 @@ class BrakeNoAck(Fault):
         return 0.8 + (b.max_retries + 1) * b.ack_timeout_us * 1e-6 + 3 * _period(rig)
 
     def start(self, rig):
-        rig.brake_emu.never_ack = True
+        rig.brake_emu.stop_acknowledging()
 
     def stop(self, rig):
-        rig.brake_emu.never_ack = False
+        rig.brake_emu.resume_acknowledging()
 
 
 class ServoStall(Fault):
@@ -321,7 +321,7 @@ class BrakeHostSilent(Fault):
     def tick(self, rig):
         # cut once the board holds the brake: only then has its watchdog something to do
         if self.cut_s is None and rig.brake_emu.block_inserted:
-            rig.brake_emu.host_silent = True
+            rig.brake_emu.cut_host_link()
             self.cut_s = (rig.time.us - getattr(rig, "t0_us", 0)) * 1e-6
             rec = getattr(rig, "rec", None)  # the rehearsal rig (hil.rig) has no recorder here
             if rec is not None:
@@ -340,10 +340,10 @@ class EncoderStuck(Fault):
         return (c.flight_pause_us + c.brake_hold_us + c.stall_check_us) * 1e-6 + 3 * _period(rig)
 
     def start(self, rig):
-        rig.shaft.frozen_angle_rad = rig.plant.rel_angle_rad
+        rig.shaft.freeze_encoder()
 
     def stop(self, rig):
-        rig.shaft.frozen_angle_rad = None
+        rig.shaft.release_encoder()
 
 
 class EncoderJump(Fault):
@@ -358,7 +358,7 @@ class EncoderJump(Fault):
 
     def start(self, rig):
         cpr = 4 * rig.drive_emu.cfg.encoder_lines
-        rig.shaft.angle_offset_rad += 300 * 2 * 3.141592653589793 / (cpr * rig.drive_emu.cfg.gear)
+        rig.shaft.shift_encoder(300 * 2 * 3.141592653589793 / (cpr * rig.drive_emu.cfg.gear))
 
 
 class DriveRunaway(Fault):
@@ -371,7 +371,7 @@ class DriveRunaway(Fault):
         return (rig.cfg.current_fault_ticks + 4) * _period(rig)
 
     def start(self, rig):
-        rig.drive_emu.runaway_mA = rig.cfg.current_limit_mA
+        rig.drive_emu.run_away(rig.cfg.current_limit_mA)
 
 
 class Overspeed(Fault):

@@ -38,6 +38,7 @@ from hil.fault_schedule import FaultSchedule
 from hil.faults import make_fault
 from hil.lockstep_bus import lockstep_pair
 from hil.log_writer import make_log_writer
+from host.fault_event import fault_event
 from host.recording import RunRecorder, close_all, new_run_folder, write_json_atomic
 from hil.scenario import Scenario, make_shape
 from hil.summary import hop_count, summarize
@@ -108,6 +109,18 @@ class PlantShaft:
     @property
     def rel_speed_rad_s(self):
         return self.plant.rel_speed_rad_s
+
+    def freeze_encoder(self):
+        """Fault injection: the encoder reads the present angle from now on."""
+        self.frozen_angle_rad = self.plant.rel_angle_rad
+
+    def release_encoder(self):
+        """The encoder follows the shaft again (after ``freeze_encoder``)."""
+        self.frozen_angle_rad = None
+
+    def shift_encoder(self, offset_rad):
+        """Fault injection: the encoder's reading jumps by ``offset_rad`` [rad, at the flywheel]."""
+        self.angle_offset_rad += offset_rad
 
     def advance(self, dt_s):
         plant = self.plant
@@ -457,9 +470,8 @@ class LockstepRig:
             rec_tick(t_rel_us * 1e-6, out)
             if out.state != last_state:
                 if out.state == FAULT:
-                    fault = {"t_s": round(t_rel_us * 1e-6, 6), "fault": fault_name(out.fault),
-                             "detail": "0x%X" % self.controller.fault_detail,
-                             "drive": self.drive.error_text(), "brake": self.brake.fault_name()}
+                    fault = fault_event(t_rel_us * 1e-6, out.fault, self.controller.fault_detail,
+                                        self.brake.fault_name(), drive=self.drive.error_text())
                     self.faults.append(fault)
                     self.rec.event(t_rel_us * 1e-6, "fault", **fault)
                     if first_fault is None and injected_us is not None:

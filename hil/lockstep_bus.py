@@ -53,6 +53,14 @@ class LockstepBus(can.BusABC):
             return msg, False
         return None, False
 
+    def take_off(self):
+        """Bus-off (fault injection): sends fail and nothing is heard until ``put_on``."""
+        self.off = True
+
+    def put_on(self):
+        """Back on the bus after ``take_off``."""
+        self.off = False
+
     def pending(self):
         """Frames waiting to be received."""
         return len(self._rx)

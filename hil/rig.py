@@ -37,7 +37,16 @@ class _Now:
 
 
 class _CtlBus:
-    off = False  # bus_off: nothing passes either way
+    """The controller's side of the rig's bus as the faults see it (bus_off: nothing
+    passes either way)."""
+
+    off = False
+
+    def take_off(self):
+        self.off = True
+
+    def put_on(self):
+        self.off = False
 
 
 class _DriveSide:

@@ -25,8 +25,9 @@ from firmware.epos2 import sdo
 from firmware.epos2.client import DONE, Epos2Client, Epos2Config, commission
 from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
-from firmware.states import FAULT, IDLE, fault_name, state_name
+from firmware.states import FAULT, IDLE, state_name
 from firmware.ticks import ticks_diff
+from host.fault_event import fault_event
 from host.recording import RunRecorder, write_json_atomic
 from host.ports.can_open import StampedRecorder, open_bus
 from host.ports.can_port import CanBusPort
@@ -291,9 +292,8 @@ class LabSession:
             self.rec.tick(t_s, rec)
             if rec.state != last[0]:
                 if rec.state == FAULT:
-                    f = {"t_s": round(t_s, 6), "fault": fault_name(rec.fault),
-                         "detail": "0x%X" % self.controller.fault_detail,
-                         "drive": self.drive.error_text(), "brake": self.brake.fault_name()}
+                    f = fault_event(t_s, rec.fault, self.controller.fault_detail, self.brake.fault_name(),
+                                    drive=self.drive.error_text())
                     faults.append(f)
                     self.rec.event(t_s, "fault", **f)
                 last[0] = rec.state

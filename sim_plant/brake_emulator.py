@@ -442,6 +442,17 @@ class BrakeEmulator:
     def never_ack(self, value):
         self.core.drop_commands = bool(value)
 
+    def stop_acknowledging(self):
+        """Fault injection: ENGAGE/RELEASE are dropped unanswered (pings still are)."""
+        self.never_ack = True
+
+    def resume_acknowledging(self):
+        self.never_ack = False
+
+    def cut_host_link(self):
+        """Fault injection: nothing from the host reaches the board any more."""
+        self.host_silent = True
+
     def stall_servo(self):
         self.core.stall(self._board_us(self.t_us))
 

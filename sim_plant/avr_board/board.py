@@ -11,6 +11,9 @@ Time: host microseconds (ticks, as the harness's clock) map to AVR cycles at 16 
 from the moment the bootloader hands over (``boot_delay_us`` after a reset; bytes sent
 during boot are lost, as on an Uno). A byte written to UDR0 at cycle c reaches the host
 one byte time later.
+
+Long module: the board's lock-step face (time, bytes, fault switches) and the runner's
+pipe share one cycle count and its bookkeeping.
 """
 
 import os
@@ -153,11 +156,10 @@ class _Runner:
 class AvrBoard:
     """The Uno with the real brake image, driven in host microseconds (lock-step API).
 
-    Fault switches as on ``BrakeEmulator``: ``never_ack`` (ENGAGE / RELEASE frames from
-    the host are lost before the board; pings pass), ``stall_servo()`` (the horn stops;
-    the firmware cannot know and still reports IN_PLACE), ``inject_garbage(data)``,
-    ``hung`` (nothing reaches the host), ``host_silent`` (nothing from the host reaches
-    the board, which still sends), ``vanish()`` (the port reports ERR_LINK).
+    Fault switches as on ``BrakeEmulator``: ``stop_acknowledging()``, ``stall_servo()``
+    (the horn stops; the firmware cannot know and still reports IN_PLACE),
+    ``inject_garbage(data)``, ``hung`` (nothing reaches the host), ``cut_host_link()``
+    (nothing from the host reaches the board, which still sends), ``vanish()``.
     """
 
     # the sketch's host watchdog (BrakeConfig::host_timeout_us in brake_protocol.h; a
@@ -302,6 +304,16 @@ class AvrBoard:
         self.model = ServoModel(self.servo, CYCLES_PER_US)
         if self.boot_delay_us == 0:
             self._boot()
+
+    def stop_acknowledging(self, on=True):
+        """Fault injection: ENGAGE/RELEASE frames lost before the board (pings pass)."""
+        self.never_ack = on
+
+    def resume_acknowledging(self):
+        self.stop_acknowledging(False)
+
+    def cut_host_link(self):
+        self.host_silent = True
 
     def stall_servo(self):
         self.model.stall(self._cycle(self.t_us))

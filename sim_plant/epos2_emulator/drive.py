@@ -65,7 +65,7 @@ class Epos2Emulator(DictionaryMixin, StateMachineMixin, PdoMixin, MotorMixin):
         self._od_cache = {}
         self._exp_dt = None
         self._exp_gain = 0.0
-        self.runaway_mA = None  # fault injection: current driven whatever the setpoint
+        self.runaway_mA = None  # fault injection (run_away): current driven whatever the setpoint
         self.network.add_node(self.node)
         # our own gated NMT and SDO handling replaces the library's subscriptions
         self.network.unsubscribe(0x600 + self.node_id, self.node.sdo.on_request)
@@ -110,6 +110,17 @@ class Epos2Emulator(DictionaryMixin, StateMachineMixin, PdoMixin, MotorMixin):
         self._boot_at_s = self.now_s + self.cfg.boot_delay_s
         if self.cfg.boot_delay_s <= 0:
             self._boot()
+
+    def on_write(self, callback):
+        """Call ``callback(index, subindex, od, data)`` before every SDO download is
+        stored; raising canopen's SdoAbortedError from it refuses the write (fault
+        injection: a drive that aborts a download)."""
+        self.node.add_write_callback(callback)
+
+    def run_away(self, current_mA):
+        """Fault injection: drive ``current_mA`` [mA] whatever the setpoint while enabled
+        (None: follow the setpoint again)."""
+        self.runaway_mA = current_mA
 
     def power_off(self):
         """The drive goes silent (cable pulled / supply lost)."""
