@@ -111,6 +111,11 @@ class Epos2Emulator(DictionaryMixin, StateMachineMixin, PdoMixin, MotorMixin):
         if self.cfg.boot_delay_s <= 0:
             self._boot()
 
+    @property
+    def current_mA(self):
+        """The motor current the current loop produces now [mA]."""
+        return self._current_mA
+
     def on_write(self, callback):
         """Call ``callback(index, subindex, od, data)`` before every SDO download is
         stored; raising canopen's SdoAbortedError from it refuses the write (fault

@@ -1,0 +1,152 @@
+"""The simulated robot, assembled in one place: the rigid-body plant, the flywheel shaft
+that the drive's encoder reads, the emulated EPOS2 and the brake board.
+
+Every driver of the simulation -- the lock-step rig (virtual clock, in-process ports),
+the board runs, the real-time HIL and the rehearsal rig (wall clock, ptys) -- builds
+its robot here and adds only a clock, a pacing and its ports. Faults act through the
+parts' own methods (``robot.drive.run_away``, ``robot.brake.stop_acknowledging``,
+``robot.shaft.freeze_encoder`` ...).
+"""
+
+from __future__ import annotations
+
+import random
+from typing import Any, Iterator
+
+from firmware.epos2 import cia402
+from hil.scenario import Scenario, make_shape
+from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
+from sim_plant.physics import Plant, RobotParams
+
+ENCODER_LINES = 1024  # the emulated drive's encoder (the controller is told its counts)
+TWO_PI = 6.283185307179586
+
+
+def initial_pin_phase_rad(seed: int) -> float:
+    """Where the brake pins start relative to the body [rad, 0..2 pi): the seed's first
+    uniform draw, so that a seed names one start everywhere."""
+    return random.Random(seed).uniform(0.0, TWO_PI)
+
+
+class PlantShaft:
+    """The drive emulator's view of the flywheel: it samples the relative angle and
+    speed and steps the plant with the torque its current loop produces. Encoder faults
+    are injected here: a frozen reading or an offset."""
+
+    # a flywheel torque above this while a pin rests on the block is "driven against it"
+    DRIVEN_NM = 0.005
+
+    def __init__(self, plant: Plant) -> None:
+        self.plant = plant
+        self.motor_torque_Nm = 0.0
+        self.flywheel_torque_Nm = 0.0
+        self.frozen_angle_rad: float | None = None
+        self.angle_offset_rad = 0.0
+        self.driven_s = 0.0  # the current stretch of torque against the engaged block
+        self.driven_max_s = 0.0
+        self.driven_stretches = 0
+
+    @property
+    def rel_angle_rad(self) -> float:
+        if self.frozen_angle_rad is not None:
+            return self.frozen_angle_rad
+        return self.plant.rel_angle_rad + self.angle_offset_rad
+
+    @property
+    def rel_speed_rad_s(self) -> float:
+        return self.plant.rel_speed_rad_s
+
+    def freeze_encoder(self) -> None:
+        """Fault injection: the encoder reads the present angle from now on."""
+        self.frozen_angle_rad = self.plant.rel_angle_rad
+
+    def release_encoder(self) -> None:
+        """The encoder follows the shaft again (after ``freeze_encoder``)."""
+        self.frozen_angle_rad = None
+
+    def shift_encoder(self, offset_rad: float) -> None:
+        """Fault injection: the encoder's reading jumps by ``offset_rad`` [rad, at the flywheel]."""
+        self.angle_offset_rad += offset_rad
+
+    def reset_driven(self) -> None:
+        """Forget the torque-against-the-block figures (a run's own start after a probe)."""
+        self.driven_s = self.driven_max_s = 0.0
+        self.driven_stretches = 0
+
+    def advance(self, dt_s: float) -> None:
+        plant = self.plant
+        locked = plant.brake_locked
+        plant.advance(dt_s, self.flywheel_torque_Nm)
+        if (locked or plant.brake_locked) and abs(self.flywheel_torque_Nm) > self.DRIVEN_NM:
+            if self.driven_s == 0.0:
+                self.driven_stretches += 1
+            self.driven_s += dt_s
+            if self.driven_s > self.driven_max_s:
+                self.driven_max_s = self.driven_s
+        else:
+            self.driven_s = 0.0
+
+
+def drive_config(sc: Scenario, gear: float, kt_Nm_per_A: float) -> EmulatorConfig:
+    """The emulated EPOS2 of ``sc``: the controller's gear and torque constant, the
+    scenario's current-loop substep, the robot's 1024-line encoder."""
+    return EmulatorConfig(gear=gear, kt_Nm_per_A=kt_Nm_per_A, substep_s=sc.drive_substep_s,
+                          encoder_lines=ENCODER_LINES)
+
+
+class SimulatedRobot:
+    """Plant, shaft, emulated drive and brake board of one scenario, wired together.
+
+    ``brake``: the brake board (the Python twin or the AVR image, lock-step or paced by
+    its driver); it moves the block, the plant learns of each change in ``set_block``.
+    ``drive``: the emulated EPOS2 stepping the plant through ``shaft``.
+    """
+
+    def __init__(self, sc: Scenario, brake: Any, drive: EmulatorConfig, start_s: float = 0.0) -> None:
+        self.sc = sc
+        self.plant = Plant(params=RobotParams(), shape=make_shape(sc.shape), dt_s=sc.plant_dt_s)
+        st = self.plant.state_dict()
+        st["phi_R"] = st["phi"] + initial_pin_phase_rad(sc.seed)  # where the pins start
+        self.plant.set_state(st)
+        self.shaft = PlantShaft(self.plant)
+        self.drive = Epos2Emulator(shaft=self.shaft, config=drive, start_s=start_s)
+        self.brake = brake
+        self._block: bool | None = None  # the block state last given to the plant
+        self._engagements_seen = 0
+
+    def set_block(self, inserted: bool) -> None:
+        """Give the plant the brake block's state (only its changes cost anything)."""
+        if inserted != self._block:
+            self._block = inserted
+            self.plant.set_block(inserted)
+
+    def drive_safe(self) -> bool:
+        """The drive's side of the safe state: unpowered, or not enabled with no current."""
+        d = self.drive
+        return d.silent or (d.state != cia402.OPERATION_ENABLED and abs(d.current_mA) < 1.0)
+
+    def brake_safe(self) -> bool:
+        """The brake's side of the safe state: released, unless its link is gone."""
+        return self.brake.vanished or self.brake.release_commanded
+
+    def safe_now(self) -> bool:
+        """Drive torque zero and not enabled (or unpowered); brake released (or gone)."""
+        return self.drive_safe() and self.brake_safe()
+
+    def plant_row(self, t_s: float) -> tuple:
+        """One row of plant.csv at ``t_s`` [s]: x, y, phi, dx, the flywheel's relative
+        speed, its torque, the contact forces, the contact phase, the block."""
+        p = self.plant
+        return (t_s, p.x, p.y, p.phi, p.dx, p.rel_speed_rad_s, self.shaft.flywheel_torque_Nm,
+                p.normal_force_N, p.tangential_force_N, p.phase, int(self.brake.block_inserted))
+
+    def skip_engagements(self) -> None:
+        """Count the engagements so far as seen (a run's hops start after them)."""
+        self._engagements_seen = len(self.plant.engagement_details)
+
+    def new_engagements(self) -> Iterator[tuple[int, Any]]:
+        """(number, engagement) of each brake engagement not yet seen, numbered from 1."""
+        details = self.plant.engagement_details
+        while self._engagements_seen < len(details):
+            self._engagements_seen += 1
+            yield self._engagements_seen, details[self._engagements_seen - 1]
