@@ -48,7 +48,7 @@ def _rig_run(tmp_path, *rig_args):
 def _rig_run_once(tmp_path, *rig_args):
     import tomllib
 
-    from hil.rig import toml_text
+    from hil.wall_devices import toml_text
     from tests.test_rig import _start_rig, _stop
 
     proc, cfg = _start_rig(tmp_path, "--brake-board", "avr", "--duration-s", "2", *rig_args)

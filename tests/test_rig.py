@@ -59,7 +59,7 @@ def test_a_fault_injected_into_the_rig_ends_the_run_safe_with_exit_6(tmp_path, f
     # controller first on its timing checks (as in test_lab_run)
     import tomllib
 
-    from hil.rig import toml_text
+    from hil.wall_devices import toml_text
 
     sections = tomllib.loads(cfg.read_text())
     sections["control"].update(stale_after_us=200000)

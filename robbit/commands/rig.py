@@ -56,7 +56,8 @@ _stop_after = _conv("--stop-after-s", 0.1, 7 * 86400.0, "s")
 
 def run(args):
     from hil.lockstep import StartUpError
-    from hil.rig import EmulatedRobot, ask_realtime_priority, check_faults, toml_text
+    from hil.rig import EmulatedRobot, ask_realtime_priority, check_faults
+    from hil.wall_devices import toml_text
     from hil.scenario import Scenario, ScenarioError
     from robbit.commands.args import out_place_problem
     from robbit.commands.next_step import say
