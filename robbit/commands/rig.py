@@ -5,12 +5,16 @@ stdout carries only the lab configuration (``robbit rig > rig.toml`` works);
 stderr carries the rig's own status and events.
 """
 
+from __future__ import annotations
+
+import argparse
 import os
 import signal
 import sys
+import time
 
 
-def add_parsers(sub):
+def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "rig", help="rehearsal rig: the emulated robot on an slcan pty and a brake pty, for `robbit run`",
         description="Start the emulated robot (EPOS2 behind an emulated slcan USB-CAN adapter, Arduino brake "
@@ -54,90 +58,140 @@ _status_every = _conv("--status-every-s", 0.05, 3600.0, "s")
 _stop_after = _conv("--stop-after-s", 0.1, 7 * 86400.0, "s")
 
 
-def run(args):
+def run(args: argparse.Namespace) -> int:
+    """``robbit rig``: start the rig, print its lab configuration, serve it until Ctrl-C
+    (or ``--stop-after-s``); 0, 2 (bad arguments) or 1 (the rig cannot run / its brake
+    board failed)."""
+    problem = _write_config_problem(args.write_config)
+    if problem:
+        print("robbit rig: --write-config %s" % problem, file=sys.stderr)
+        return 2
+    built = _start_rig(args)
+    if isinstance(built, int):
+        return built
+    sc, scheduling, rig = built
+    try:
+        _announce(args, sc, scheduling, rig)
+        t, by = _serve(args, rig)
+        return _report_end(sc, rig, t, by)
+    finally:
+        rig.close()
+
+
+def _write_config_problem(path: str | None) -> str | None:
+    """Why ``--write-config path`` cannot be written (None: it can, or none was given)."""
+    from robbit.commands.args import out_place_problem
+
+    if not path:
+        return None
+    problem = out_place_problem(os.path.dirname(os.path.abspath(path)))
+    if problem or os.path.isdir(path):
+        return problem or "%s is a folder; give a file name" % path
+    return None
+
+
+def _start_rig(args: argparse.Namespace) -> tuple | int:
+    """(scenario, what scheduling was granted, the started rig), or the exit status
+    after saying why it could not start."""
     from hil.lockstep import StartUpError
     from hil.rig import EmulatedRobot, ask_realtime_priority, check_faults
-    from hil.wall_devices import toml_text
     from hil.scenario import Scenario, ScenarioError
-    from robbit.commands.args import out_place_problem
-    from robbit.commands.next_step import say
 
-    if args.write_config:
-        problem = out_place_problem(os.path.dirname(os.path.abspath(args.write_config)))
-        if problem or os.path.isdir(args.write_config):
-            print("robbit rig: --write-config %s" % (problem or "%s is a folder; give a file name"
-                                                     % args.write_config), file=sys.stderr)
-            return 2
     try:
         sc = Scenario(shape=args.shape, seed=args.seed, duration_s=args.duration_s,
                       brake_board=args.brake_board).validate()
         check_faults(args.fault, args.fault_at_s, args.duration_s)
         scheduling = ask_realtime_priority() if args.rt_priority else "normal scheduling"
-        rig = EmulatedRobot(sc, faults=args.fault, fault_at_s=args.fault_at_s)
+        return sc, scheduling, EmulatedRobot(sc, faults=args.fault, fault_at_s=args.fault_at_s)
     except ScenarioError as e:
         print("robbit rig: %s" % e, file=sys.stderr)
         return 2
     except StartUpError as e:  # the AVR image or its simulator cannot run here
         print("robbit rig: %s" % e, file=sys.stderr)
         return 1
-    try:
-        text = toml_text(rig.lab_sections(record=args.record))
-        if args.write_config:
-            with open(args.write_config, "w", encoding="utf-8") as f:
-                f.write("# lab configuration of the rehearsal rig (robbit rig); valid while the rig runs\n")
-                f.write(text)
-        sys.stdout.write(text)
-        sys.stdout.flush()
-        err = sys.stderr
-        where = args.write_config or "FILE"
-        err.write("rig ready (%s): drive behind slcan %s, brake on %s (%s)%s\n" % (
-            scheduling, rig.adapter.path, rig.brake.path,
-            "the AVR image under simavr" if sc.brake_board == "avr" else "the python board",
-            "; faults %s at %.2f s after the first torque"
-            % (", ".join(args.fault), args.fault_at_s) if args.fault else ""))
-        say(["run", "--config", where], stream=err, before="in another terminal",
-            why="%sCtrl-C here stops the rig" % ("" if args.write_config else "FILE: the lab configuration this printed on "
-                                                                    "stdout, saved (robbit rig > FILE does it); "))
-        stop = {"now": False, "by": None}
 
-        def _stop(signum, frame):  # a flag, not an exception: the rig closes its ptys in order
-            stop["now"] = True
-            stop["by"] = signum
 
+def _announce(args: argparse.Namespace, sc, scheduling: str, rig) -> None:
+    """The lab configuration on stdout (and in --write-config), the ready line and the
+    next step on stderr."""
+    from hil.wall_devices import toml_text
+    from robbit.commands.next_step import say
+
+    text = toml_text(rig.lab_sections(record=args.record))
+    if args.write_config:
+        with open(args.write_config, "w", encoding="utf-8") as f:
+            f.write("# lab configuration of the rehearsal rig (robbit rig); valid while the rig runs\n")
+            f.write(text)
+    sys.stdout.write(text)
+    sys.stdout.flush()
+    err = sys.stderr
+    err.write("rig ready (%s): drive behind slcan %s, brake on %s (%s)%s\n" % (
+        scheduling, rig.adapter.path, rig.brake.path,
+        "the AVR image under simavr" if sc.brake_board == "avr" else "the python board",
+        "; faults %s at %.2f s after the first torque"
+        % (", ".join(args.fault), args.fault_at_s) if args.fault else ""))
+    say(["run", "--config", args.write_config or "FILE"], stream=err, before="in another terminal",
+        why="%sCtrl-C here stops the rig" % ("" if args.write_config else "FILE: the lab configuration this printed on "
+                                                                "stdout, saved (robbit rig > FILE does it); "))
+
+
+class _StopFlag:
+    """SIGINT / SIGTERM as a flag, not an exception: the rig closes its ptys in order.
+    A context manager that installs the handlers and restores the previous ones."""
+
+    def __init__(self, limit_s: float | None) -> None:
+        self.limit_s = limit_s
+        self.by: int | None = None  # the signal that stopped the rig
+        self._started = time.monotonic()
+        self._previous: dict = {}
+
+    def __enter__(self) -> "_StopFlag":
         # SIGINT explicitly: a rig started from a script may have inherited it ignored
-        previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-        limit = args.stop_after_s
-        import time
+        self._previous = {sig: signal.signal(sig, self._stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+        return self
 
-        started = time.monotonic()
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
-        def should_stop():
-            return stop["now"] or (limit is not None and time.monotonic() - started >= limit)
+    def _stop(self, signum, frame) -> None:
+        self.by = signum
 
-        def on_event(t, kind, text):
-            err.write("rig t %7.2f s  %s: %s\n" % (t, kind, text))
-            err.flush()
+    def __call__(self) -> bool:
+        """True once a signal came or the time limit [s] is up."""
+        return self.by is not None or (self.limit_s is not None and time.monotonic() - self._started >= self.limit_s)
 
-        def on_status(t, line):
-            err.write(line + "\n")
-            err.flush()
 
-        try:
-            t = rig.serve(should_stop, on_event=on_event, on_status=on_status, status_every_s=args.status_every_s)
-        finally:
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
-        how = {signal.SIGINT: " (Ctrl-C)", signal.SIGTERM: " (SIGTERM)"}.get(stop["by"], "")
-        err.write("\nrig stopped%s after %.1f s\n" % (how, t))
-        if sc.brake_board == "avr":
-            from hil.realtime_brake import brake_timing
+def _serve(args: argparse.Namespace, rig) -> tuple[float, int | None]:
+    """Serve the rig until stopped, its events and status on stderr; (rig time [s],
+    the signal that stopped it or None)."""
+    err = sys.stderr
 
-            p = brake_timing(sc, rig.brake)["avr_pacing"]
-            err.write("simavr: %s simulated MHz while running (real time needs 16), worst window %.2f of real "
-                      "time, kept up: %s\n" % (p["simulated_MHz"], p["busy_max"], "yes" if p["kept_up"] else "NO"))
-        if rig.brake_failed:
-            err.write("robbit rig: %s\n" % rig.brake_failed)
-            return 1
-        return 0
-    finally:
-        rig.close()
+    def on_event(t, kind, text):
+        err.write("rig t %7.2f s  %s: %s\n" % (t, kind, text))
+        err.flush()
+
+    def on_status(t, line):
+        err.write(line + "\n")
+        err.flush()
+
+    with _StopFlag(args.stop_after_s) as should_stop:
+        t = rig.serve(should_stop, on_event=on_event, on_status=on_status, status_every_s=args.status_every_s)
+    return t, should_stop.by
+
+
+def _report_end(sc, rig, t: float, by: int | None) -> int:
+    """The closing lines on stderr (and simavr's pacing); the exit status."""
+    err = sys.stderr
+    how = {signal.SIGINT: " (Ctrl-C)", signal.SIGTERM: " (SIGTERM)"}.get(by, "")
+    err.write("\nrig stopped%s after %.1f s\n" % (how, t))
+    if sc.brake_board == "avr":
+        from hil.realtime_brake import brake_timing
+
+        p = brake_timing(sc, rig.brake)["avr_pacing"]
+        err.write("simavr: %s simulated MHz while running (real time needs 16), worst window %.2f of real "
+                  "time, kept up: %s\n" % (p["simulated_MHz"], p["busy_max"], "yes" if p["kept_up"] else "NO"))
+    if rig.brake_failed:
+        err.write("robbit rig: %s\n" % rig.brake_failed)
+        return 1
+    return 0
