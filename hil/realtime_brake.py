@@ -8,11 +8,16 @@ model whose block the plant sees. Either way the controller opens the pty as it
 opens the Uno's USB serial port, and a reset follows each open.
 """
 
+from __future__ import annotations
+
+from typing import Any
+
 from hil.lockstep import StartUpError, make_brake_board
+from hil.scenario import Scenario
 from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator, ServoParams
 
 
-def realtime_brake_board(sc):
+def realtime_brake_board(sc: Scenario) -> PtyBrakeEmulator:
     """A started ``PtyBrakeEmulator`` with the brake board of ``sc``; StartUpError
     (naming ``--brake-board avr`` and the fix) when the AVR image cannot run here."""
     if sc.brake_board == "python":
@@ -28,13 +33,13 @@ def realtime_brake_board(sc):
         raise StartUpError("--brake-board avr: no pseudo-terminal for the board: %s" % e.strerror) from None
 
 
-def brake_board_failure(brake):
+def brake_board_failure(brake: PtyBrakeEmulator) -> str | None:
     """The text of what ended the board's service early (None: it ran to the end)."""
     e = brake.error
     return None if e is None else "%s: %s" % (type(e).__name__, e)
 
 
-def brake_timing(sc, brake):
+def brake_timing(sc: Scenario, brake: PtyBrakeEmulator) -> dict[str, Any]:
     """timing.json's fields of the board: which, and for the AVR how simavr kept up."""
     out = {"brake_board": sc.brake_board}
     if sc.brake_board == "avr":
