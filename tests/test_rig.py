@@ -106,3 +106,43 @@ def test_every_fault_can_be_injected_into_the_rig_and_cleared(name):
             assert ("clear" in kinds) == f.transient
     finally:
         rig.close()
+
+
+def test_the_wall_clock_devices_record_plant_rows_at_the_plant_rate():
+    """WallDevices (the rig's and the real-time HIL's device side) with a recorder
+    attached: one plant row per plant period, each a row of plant.csv's columns."""
+    from hil.scenario import Scenario
+    from hil.wall_devices import WallDevices
+    from host.recording import PLANT_COLUMNS
+
+    class Table(list):
+        pass
+
+    class Rec:
+        plant, hops = Table(), Table()
+
+    sc = Scenario()
+    devices = WallDevices(sc)
+    try:
+        devices.record_to(Rec)
+        t = 0.0
+        for _ in range(200):
+            t += 1e-3
+            assert devices.step(t) == []  # no controller, no faults: nothing to report
+    finally:
+        devices.close()
+    assert abs(len(Rec.plant) - 0.2 * sc.plant_rate_hz) <= 1  # the first row at the first step
+    assert all(len(row) == len(PLANT_COLUMNS) for row in Rec.plant)
+    assert [t for t, _ in devices.samples] == [row[0] for row in Rec.plant]
+    assert Rec.hops == [] and devices.hops == 0
+
+
+def test_the_lab_toml_writer_round_trips(tmp_path):
+    import tomllib
+
+    from hil.wall_devices import toml_text, write_lab_toml
+
+    sections = {"can": {"interface": "slcan", "bitrate": 1000000}, "run": {"overrun_ms": 20.0, "yes": True}}
+    assert tomllib.loads(toml_text(sections)) == sections
+    write_lab_toml(str(tmp_path / "lab.toml"), sections)
+    assert (tmp_path / "lab.toml").read_text() == toml_text(sections)
