@@ -131,6 +131,16 @@ class HopController:
         self._prev_valid = 0
         return True
 
+    def set_servo_travel(self, travel_us):
+        """The servo's travel from ACK to IN_PLACE [us], measured before the run (the
+        lab's pre-flight engage test, on the board's clock): the speed hold's first
+        estimate of when the block may be in, until it learns its own at an
+        engagement. Returns False (and changes nothing) without the hold."""
+        if self.hold is None:
+            return False
+        self.hold.travel_us = travel_us
+        return True
+
     def stop(self):
         """Operator stop: torque zero, brake released, STOP until ``reset()``.
         A latched FAULT stays FAULT so that its cause is not lost."""

@@ -243,12 +243,11 @@ class LabSession:
         first estimate of when the block may be in (it learns it again every hop)."""
         travel_us = ticks_diff(self.brake.in_place_board_us, self.brake.ack_board_us)
         ok = 0 < travel_us < 1000000
-        hold = self.controller.hold
-        if ok and hold is not None:
-            hold.travel_us = travel_us
+        if ok:
+            self.controller.set_servo_travel(travel_us)
         self.servo_travel_us = travel_us if ok else None
         return ("servo travel ACK to IN_PLACE %.1f ms (board clock)" % (travel_us * 1e-3), ok,
-                "given to the speed hold" if hold is not None else "speed hold off")
+                "given to the speed hold" if self.controller.hold is not None else "speed hold off")
 
     def _wait(self, cond, timeout_s, drive):
         start = self.clock.ticks_us()
