@@ -21,12 +21,12 @@ import can
 from firmware.brake.client import BrakeClient, BrakeConfig, wait_ready
 from firmware.clock import MonotonicClock
 from firmware.controller import HopController
-from firmware.epos2 import sdo
 from firmware.epos2.client import DONE, Epos2Client, Epos2Config, commission
 from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
 from firmware.states import FAULT, IDLE, state_name
 from firmware.ticks import ticks_diff
+from host.drive_setup import read_drive_setup, setup_detail, setup_mismatches
 from host.fault_event import fault_event
 from host.recording import RunRecorder, write_json_atomic
 from host.ports.can_open import StampedRecorder, open_bus
@@ -51,61 +51,6 @@ class PreflightError(RuntimeError):
         self.report = report
         failed = [r for r in report if not r[1]]
         super().__init__("; ".join("%s: %s" % (r[0], r[2]) for r in failed))
-
-
-# (lab [drive] field, index, sub, what) the pre-flight compares with the drive
-SETUP_FIELDS = (
-    ("motor_type", 0x6402, 0, "motor type"),
-    ("pole_pairs", 0x6410, 3, "pole pairs"),
-    ("encoder_pulses", 0x2210, 1, "encoder pulses"),
-    ("sensor_type", 0x2210, 2, "position sensor type"),
-    ("continuous_current_mA", 0x6410, 1, "continuous current limit (mA)"),
-    ("output_current_mA", 0x6410, 2, "output current limit (mA)"),
-)
-
-
-def read_drive_setup(client, clock, meas, poll=None):
-    """Blocking SDO reads of the motor and sensor setup (before commissioning; never in
-    the loop): {field: value}, or raises RuntimeError naming the object that failed."""
-    out = {}
-    t0 = clock.ticks_us()
-    for field, index, sub, _ in SETUP_FIELDS:
-        while True:
-            st = sdo.BUSY if client.sdo.upload(clock.ticks_us(), index, sub) == 0 else sdo.SEND_FAILED
-            while st == sdo.BUSY:
-                now = clock.ticks_us()
-                client.read(now, meas)  # the SDO answer arrives through the client's port
-                st = client.sdo.poll(now)
-                if st == sdo.BUSY and poll is not None:
-                    poll(now)
-            # a drive still booting (or an adapter still opening) does not answer yet:
-            # ask again within the boot-up bound; an abort is an answer and final
-            if st != sdo.TIMEOUT or ticks_diff(clock.ticks_us(), t0) > client.config.bootup_timeout_us:
-                break
-        if st != sdo.DONE:
-            raise RuntimeError("reading 0x%04X:%02X: %s" % (index, sub, client.sdo.describe()))
-        out[field] = client.sdo.value
-    return out
-
-
-def setup_mismatches(values, drive_cfg, command_mA=0):
-    """Every (field, drive value, expected) where the drive is not set up as the lab file
-    says. A current of 0 in the lab file means "leave the drive's": then the drive's
-    output limit must admit the controller's command ``command_mA`` (else the torque
-    would be clipped); a non-zero one is written at commissioning."""
-    out = []
-    for field, index, sub, what in SETUP_FIELDS:
-        expected = drive_cfg[field]
-        got = values[field]
-        if field == "output_current_mA":
-            if expected == 0 and got < command_mA:
-                out.append((field, got, ">= %d (the controller's current)" % command_mA))
-            continue
-        if field == "continuous_current_mA":
-            continue  # written at commissioning when set; the drive's own limits bound it
-        if got != expected:
-            out.append((field, got, expected))
-    return out
 
 
 class LabSession:
@@ -208,11 +153,7 @@ class LabSession:
             report.append(("drive motor and sensor setup", False, str(e)))
         if values is not None:
             bad = setup_mismatches(values, d, abs(self.lab.control.current_mA))
-            detail = "; ".join("%s: drive %s, expected %s" % m for m in bad) if bad else ", ".join(
-                "%s %d" % (f, values[f]) for f, *_ in SETUP_FIELDS)
-            if bad:
-                detail += " (set the drive up with EPOS Studio or `robbit epos2 write-motor`, or fix [drive])"
-            report.append(("drive motor and sensor setup", not bad, detail))
+            report.append(("drive motor and sensor setup", not bad, setup_detail(values, bad)))
         if not all(x[1] for x in report):
             r = None  # nothing is enabled on a drive that fails the checks above
         else:

@@ -313,7 +313,7 @@ def _client_objects():
     from firmware.epos2 import startup
     from firmware.epos2.client import Epos2Client
     from firmware.ports import NullCanPort
-    from host.lab import SETUP_FIELDS
+    from host.drive_setup import DRIVE_SETUP
 
     client = Epos2Client(NullCanPort(), Epos2Config(master_heartbeat_ms=10, continuous_current_mA=1000,
                                                     output_current_mA=2000, required_output_current_mA=1))
@@ -324,9 +324,9 @@ def _client_objects():
             out.add((step[1], step[2], step[0] == startup._WRITE))
     out |= {(0x6041, 0, False), (0x6040, 0, True)}  # the enable sequence
     out |= {(i, s, True) for i, s, _, _ in pdo_mod.mapping_script(1)}
-    out |= {(i, s, False) for _, i, s, _ in SETUP_FIELDS}
+    out |= {(o.index, o.sub, False) for o in DRIVE_SETUP if o.lab_field}  # the pre-flight's reads
     out |= {(i, s or 0, False) for _, i, s in cmd.INFO}
-    out |= {(i, s, True) for _, i, s, *_ in cmd.MOTOR_FIELDS}
+    out |= {(o.index, o.sub, True) for o in DRIVE_SETUP}  # write-motor
     return out
 
 

@@ -118,7 +118,7 @@ def test_run_refuses_to_arm_an_unsupervised_drive_unless_overridden_loudly(tmp_p
 
 
 def test_setup_mismatches_name_field_drive_value_and_expectation():
-    from host.lab import setup_mismatches
+    from host.drive_setup import setup_mismatches
 
     d = LabConfig({}).drive
     good = {"motor_type": 10, "pole_pairs": 7, "encoder_pulses": 500, "sensor_type": 1,

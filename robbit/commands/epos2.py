@@ -26,23 +26,12 @@ from canopen.sdo import SdoAbortedError, SdoCommunicationError
 from firmware.epos2 import cia402, pdo
 from firmware.epos2.emcy import fault_name
 from firmware.epos2.sdo import abort_name
+from host.drive_setup import DRIVE_SETUP
 from robbit.commands.args import bounded_float, bounded_int
 
 BITRATES = (10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000, 1000000)
 DEFAULTS = {"interface": "socketcan", "channel": "can0", "bitrate": 1000000, "node_id": 1, "eds": None,
             "sdo_timeout": 0.5}
-# write-motor: option -> (index, sub, what, unit, lo, hi); hi is the object's type range,
-# the drive itself refuses what is beyond its own limits (named abort)
-MOTOR_FIELDS = (
-    ("motor_type", 0x6402, 0, "motor type (1 DC, 10 EC sinus, 11 EC block)", "", 0, 0xFFFF),
-    ("continuous_mA", 0x6410, 1, "continuous current limit", "mA", 0, 0xFFFF),
-    ("output_mA", 0x6410, 2, "output current limit", "mA", 0, 0xFFFF),
-    ("pole_pairs", 0x6410, 3, "pole pairs", "", 0, 0xFF),
-    ("max_rpm", 0x6410, 4, "maximal speed", "rpm", 0, 0xFFFFFFFF),
-    ("thermal_ds", 0x6410, 5, "winding thermal time constant", "0.1 s", 0, 0xFFFF),
-    ("encoder_pulses", 0x2210, 1, "encoder pulses per turn", "", 0, 0xFFFF),
-    ("sensor_type", 0x2210, 2, "position sensor type (1 encoder with index, 2 without, 3 hall)", "", 0, 0xFFFF),
-)
 
 
 class DriveError(RuntimeError):
@@ -61,6 +50,11 @@ def _bitrate(text):
         raise argparse.ArgumentTypeError("--bitrate %d bit/s is not a CAN bitrate; use one of %s"
                                          % (v, ", ".join(map(str, BITRATES))))
     return v
+
+
+def _option(key):
+    """write-motor's option for a DRIVE_SETUP option key: continuous_mA -> --continuous-mA."""
+    return "--" + key.replace("_", "-").replace("-ma", "-mA")
 
 
 def _common():
@@ -93,10 +87,10 @@ def add_parsers(sub):
     es.add_parser("clear-faults", parents=[common], help="fault reset (rising edge of 0x6040 bit 7) and clear 0x1003"
                   ).set_defaults(func=_cmd_clear_faults)
     w = es.add_parser("write-motor", parents=[common], help="motor data 0x6402, 0x6410 and sensor 0x2210")
-    for key, index, subi, what, unit, lo, hi in MOTOR_FIELDS:
-        opt = "--" + key.replace("_", "-").replace("-ma", "-mA")
-        w.add_argument(opt, dest=key, type=bounded_int(opt, lo, hi),
-                       help="0x%04X:%02X %s%s" % (index, subi, what, (" (%s)" % unit) if unit else ""))
+    for o in DRIVE_SETUP:
+        opt = _option(o.option)
+        w.add_argument(opt, dest=o.option, type=bounded_int(opt, o.lo, o.hi),
+                       help="0x%04X:%02X %s%s" % (o.index, o.sub, o.what, (" (%s)" % o.unit) if o.unit else ""))
     w.set_defaults(func=_cmd_write_motor)
     c = es.add_parser("configure-pdo", parents=[common],
                       help="RPDO1 [6040,2030] type 255, TPDO1 [6041,606C|2028] and TPDO2 [6064,6078] type 1, others off")
@@ -171,23 +165,24 @@ def clear_faults(node):
 
 
 def write_motor(node, **values):
-    """Write the given motor/sensor entries (keys of MOTOR_FIELDS; None = leave), in
-    table order. A refusal raises DriveError naming the object, the value, the abort
-    and what was written before it; the drive is disabled first (0x6040 = 0)."""
+    """Write the given motor/sensor entries (option keys of host.drive_setup.DRIVE_SETUP;
+    None = leave), in table order. A refusal raises DriveError naming the object, the
+    value, the abort and what was written before it; the drive is disabled first
+    (0x6040 = 0)."""
     node.sdo[0x6040].raw = cia402.CW_DISABLE_VOLTAGE  # the drive refuses motor data with the stage enabled
     done = []
-    for key, index, sub, what, unit, lo, hi in MOTOR_FIELDS:
-        value = values.get(key)
+    for o in DRIVE_SETUP:
+        value = values.get(o.option)
         if value is None:
             continue
         try:
-            var = node.sdo[index] if sub == 0 and index == 0x6402 else node.sdo[index][sub]
+            var = node.sdo[o.index] if o.sub == 0 and o.index == 0x6402 else node.sdo[o.index][o.sub]
             var.raw = value
         except SdoAbortedError as e:
             raise DriveError("0x%04X:%02X (%s) = %d refused: %s (0x%08X); written before it: %s"
-                             % (index, sub, what, value, abort_name(e.code), e.code,
+                             % (o.index, o.sub, o.what, value, abort_name(e.code), e.code,
                                 ", ".join(done) if done else "nothing")) from None
-        done.append("0x%04X:%02X = %d" % (index, sub, value))
+        done.append("0x%04X:%02X = %d" % (o.index, o.sub, value))
     return done
 
 
@@ -380,10 +375,10 @@ def _next_setup(args):
 
 
 def _cmd_write_motor(args):
-    values = {key: getattr(args, key) for key, *_ in MOTOR_FIELDS}
+    values = {o.option: getattr(args, o.option) for o in DRIVE_SETUP}
     if all(v is None for v in values.values()):
         print("robbit epos2 write-motor: give at least one of %s"
-              % " ".join("--" + k.replace("_", "-").replace("-ma", "-mA") for k, *_ in MOTOR_FIELDS), file=sys.stderr)
+              % " ".join(_option(o.option) for o in DRIVE_SETUP), file=sys.stderr)
         return 2
 
     def action(network, node):
