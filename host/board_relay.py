@@ -20,7 +20,7 @@ import json
 import time
 from collections import namedtuple
 
-from host.micropython_runtime import DERIVED_FIELDS, INT32_LIMIT, ControllerRelayMismatch, MicroPythonError
+from host.micropython_runtime import INT32_LIMIT, MicroPythonError, check_derived
 
 FLAG_STOP = 1  # operator stop
 FLAG_BUS_OFF = 2  # the board's CAN adapter is bus-off: its sends fail with ERR_LINK
@@ -151,19 +151,14 @@ class MicroPythonBoard:
         session.exec(_BOARD_CODE % {"name": self.name, "config": text, "start": start_us,
                                     "ticks": "None" if ticks is None else "%d" % ticks,
                                     "trace": "True" if trace_heap else "False"})
-        theirs = [int(x) for x in session.call(self.name + "_derived", " ".join(DERIVED_FIELDS)).split()]
-        ours = [getattr(self.cfg.controller, n) for n in DERIVED_FIELDS]
-        if theirs != ours:
-            diff = ["%s: CPython %d, MicroPython %d" % (n, a, b) for n, a, b in zip(DERIVED_FIELDS, ours, theirs)
-                    if a != b]
-            raise ControllerRelayMismatch("derived config differs between runtimes: " + "; ".join(diff))
+        check_derived(session, self.name + "_derived", self.cfg.controller)
         self._fn = self.name + "_step"
 
     def step(self, now_us, flags=0, interrupt=0, frames=(), data=b""):
         v = encode_step(now_us, flags, interrupt, frames, data)
         if not -INT32_LIMIT <= now_us < INT32_LIMIT:
             raise ValueError("board time %d is outside int32" % now_us)
-        reply = self.session._request("I %s %s\n" % (self._fn, " ".join(["%d" % x for x in v])))
+        reply = self.session.request("I %s %s\n" % (self._fn, " ".join(["%d" % x for x in v])))
         if reply[:2] != "R ":
             raise MicroPythonError("unexpected reply to a board step: %r" % reply)
         return parse_reply([int(x) for x in reply[2:].split()])

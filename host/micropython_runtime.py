@@ -217,7 +217,11 @@ class MicroPythonSession:
                 raise self._died("ended")
             buf += chunk
 
-    def _request(self, line):
+    def request(self, line: str) -> str:
+        """Send one protocol line (``E``/``C``/``I`` request, with its newline) and return
+        the reply line (``K``, ``R <text>``); text printed meanwhile goes to ``printed``.
+        For a caller that builds its own line per tick (a relay's ``I`` step) and so
+        skips the checks of ``call_ints``; MicroPythonError for an exception inside."""
         if self._proc.poll() is not None:
             raise self._died("is not running")
         data = line.encode("utf8")
@@ -242,7 +246,7 @@ class MicroPythonSession:
     def exec(self, code):
         """Execute ``code`` in the interpreter's ``__main__``; returns what it printed."""
         mark = len(self.printed)
-        reply = self._request("E %s\n" % json.dumps(code))
+        reply = self.request("E %s\n" % json.dumps(code))
         if reply != "K":
             raise MicroPythonError("unexpected reply to exec: %r" % reply)
         out = "".join(self.printed[mark:])
@@ -253,7 +257,7 @@ class MicroPythonSession:
         """``name(text)`` in the interpreter; returns its str result ('' for None)."""
         if "\n" in text or " " in name or "\n" in name:
             raise ValueError("call name and text must be single-line (name without spaces)")
-        reply = self._request("C %s %s\n" % (name, text))
+        reply = self.request("C %s %s\n" % (name, text))
         if reply[:1] != "R":
             raise MicroPythonError("unexpected reply to call: %r" % reply)
         return reply[2:]
@@ -264,7 +268,7 @@ class MicroPythonSession:
         for v in ints:
             if not -INT32_LIMIT <= v < INT32_LIMIT:
                 raise ValueError("call_ints argument %r is outside int32 (the JS bridge keeps 32 bits)" % (v,))
-        reply = self._request("I %s %s\n" % (name, " ".join(["%d" % v for v in ints])))
+        reply = self.request("I %s %s\n" % (name, " ".join(["%d" % v for v in ints])))
         if reply[:1] != "R":
             raise MicroPythonError("unexpected reply to call: %r" % reply)
         return [int(v) for v in reply[2:].split()]
@@ -307,11 +311,14 @@ class MicroPythonSession:
             pass
 
 
-# Measurement fields sent each tick, and record fields read back, in wire order.
+# Measurement fields sent each tick, and record fields read back, in wire order; the
+# step's reply carries the controller's hops and fault detail after the record.
 MEAS_FIELDS = ("stamp_us", "valid", "velocity_rpm", "position_counts", "statusword", "current_mA",
                "drive_fault", "brake_fault", "brake_engaged", "brake_in_place")
 RECORD_FIELDS = ("t_us", "state", "velocity_rpm", "statusword", "motor_torque_uNm", "current_mA", "brake",
                  "impulse_uNms", "fault")
+# measurement fields a stand-in measurement may lack: sent as 0
+MEAS_OPTIONAL = ("current_mA", "brake_in_place")
 # Derived integers the tick works with: must agree between the runtimes.
 DERIVED_FIELDS = ("motor_torque_uNm", "current_mA", "impulse_num", "impulse_shift", "impulse_limit_uNms",
                   "flight_pause_us", "brake_hold_us", "brake_latency_us", "tick_period_us",
@@ -327,16 +334,10 @@ def _mk():
     ctl = _HC(cfg)
     m = _M()
     out = ctl.out
-    def step(now_us, stamp_us, valid, velocity_rpm, position_counts, statusword, current_mA,
-             drive_fault, brake_fault, brake_engaged, brake_in_place):
-        m.stamp_us = stamp_us; m.valid = valid; m.velocity_rpm = velocity_rpm
-        m.position_counts = position_counts; m.statusword = statusword; m.current_mA = current_mA
-        m.drive_fault = drive_fault; m.brake_fault = brake_fault; m.brake_engaged = brake_engaged
-        m.brake_in_place = brake_in_place
+    def step(now_us, %(meas_args)s):
+        %(meas_set)s
         ctl.step(now_us, m)
-        return '%%d %%d %%d %%d %%d %%d %%d %%d %%d %%d %%d' %% (out.t_us, out.state, out.velocity_rpm,
-            out.statusword, out.motor_torque_uNm, out.current_mA, out.brake, out.impulse_uNms, out.fault,
-            ctl.hops, ctl.fault_detail)
+        return '%(reply_format)s' %% (%(record_values)s, ctl.hops, ctl.fault_detail)
     def event(line):
         v = line.split()
         if v[0] == 'start':
@@ -356,6 +357,22 @@ def _mk():
 %(name)s_step, %(name)s_event, %(name)s_derived = _mk()
 del _mk
 """
+# the step's wire order in the relay's MicroPython code, from the tables above
+_RELAY_WIRE = {"meas_args": ", ".join(MEAS_FIELDS),
+               "meas_set": "; ".join("m.%s = %s" % (f, f) for f in MEAS_FIELDS),
+               "reply_format": " ".join(["%d"] * (len(RECORD_FIELDS) + 2)),
+               "record_values": ", ".join("out." + f for f in RECORD_FIELDS)}
+
+
+def check_derived(session: MicroPythonSession, function: str, config) -> None:
+    """Compare the DERIVED_FIELDS of ``config`` (a firmware.config.ControllerConfig
+    built here) with what ``function`` (a ``derived`` function defined in the session)
+    answers for the same fields; ControllerRelayMismatch naming every difference."""
+    theirs = [int(v) for v in session.call(function, " ".join(DERIVED_FIELDS)).split()]
+    ours = [getattr(config, n) for n in DERIVED_FIELDS]
+    if theirs != ours:
+        diff = ["%s: CPython %d, MicroPython %d" % (n, a, b) for n, a, b in zip(DERIVED_FIELDS, ours, theirs) if a != b]
+        raise ControllerRelayMismatch("derived config differs between runtimes: " + "; ".join(diff))
 
 
 class ControllerRelay:
@@ -383,14 +400,10 @@ class ControllerRelay:
         ControllerRelay._count += 1
         self.name = "_relay%d" % ControllerRelay._count
         self.session = session
-        session.exec(_RELAY_CODE % {"kwargs": repr(dict(config_kwargs)), "name": self.name})
+        session.exec(_RELAY_CODE % dict(_RELAY_WIRE, kwargs=repr(dict(config_kwargs)), name=self.name))
         self._step = self.name + "_step"
         self._event = self.name + "_event"
-        theirs = [int(v) for v in session.call(self.name + "_derived", " ".join(DERIVED_FIELDS)).split()]
-        ours = [getattr(self.config, n) for n in DERIVED_FIELDS]
-        if theirs != ours:
-            diff = ["%s: CPython %d, MicroPython %d" % (n, a, b) for n, a, b in zip(DERIVED_FIELDS, ours, theirs) if a != b]
-            raise ControllerRelayMismatch("derived config differs between runtimes: " + "; ".join(diff))
+        check_derived(session, self.name + "_derived", self.config)
         self.cfg = self.config  # the name HopController and ControlLoop use
         self.out = TickRecord()
         self.state = 0
@@ -398,28 +411,20 @@ class ControllerRelay:
         self.fault_detail = 0
         self.hops = 0
 
-    def step(self, now_us, meas):
+    def step(self, now_us: int, meas) -> object:
         """One tick inside MicroPython; returns the reused TickRecord."""
-        line = "I %s %d %d %d %d %d %d %d %d %d %d %d\n" % (
-            self._step, now_us, meas.stamp_us, meas.valid, meas.velocity_rpm, meas.position_counts,
-            meas.statusword, getattr(meas, "current_mA", 0), meas.drive_fault, meas.brake_fault,
-            meas.brake_engaged, getattr(meas, "brake_in_place", 0))
-        reply = self.session._request(line)
-        if reply[:2] != "R ":
-            raise MicroPythonError("unexpected reply to a relay step: %r" % reply)
+        ints = [now_us] + [getattr(meas, f, 0) if f in MEAS_OPTIONAL else getattr(meas, f) for f in MEAS_FIELDS]
+        reply = self.session.request("I %s %s\n" % (self._step, " ".join(["%d" % v for v in ints])))
         v = reply[2:].split()
+        if reply[:2] != "R " or len(v) != len(RECORD_FIELDS) + 2:
+            raise MicroPythonError("unexpected reply to a relay step: %r" % reply)
         out = self.out
-        out.t_us = int(v[0])
-        out.state = self.state = int(v[1])
-        out.velocity_rpm = int(v[2])
-        out.statusword = int(v[3])
-        out.motor_torque_uNm = int(v[4])
-        out.current_mA = int(v[5])
-        out.brake = int(v[6])
-        out.impulse_uNms = int(v[7])
-        out.fault = self.fault_code = int(v[8])
-        self.hops = int(v[9])
-        self.fault_detail = int(v[10])
+        for name, text in zip(RECORD_FIELDS, v):
+            setattr(out, name, int(text))
+        self.state = out.state
+        self.fault_code = out.fault
+        self.hops = int(v[-2])
+        self.fault_detail = int(v[-1])
         return out
 
     def _relay(self, text):
