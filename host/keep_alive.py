@@ -16,7 +16,7 @@ class KeepAlive:
     def _run(self):
         while not self._stop.wait(0.002):
             try:
-                self.session._service()
+                self.session.service_links()
             except Exception as e:  # reported by __exit__; the links are made safe there
                 self.error = e
                 return

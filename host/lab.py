@@ -1,20 +1,22 @@
 """The lab session: the real EPOS2 over a python-can adapter and the real Arduino over
 pyserial, with the controller running in real time on this PC.
 
-``LabSession(lab_config, folder)``: ``open()`` the ports, ``preflight()`` before any
-torque (drive-side supervision configured; the drive's motor and sensor setup against
-the lab file, every mismatch named; drive identity, NMT state, mode and heartbeat by
-commissioning; the brake's READY and a test engage/release), then ``run()`` (explicitly
-armed by the caller) and ``close()``. Every way out of ``run`` ends in the safe state
-with the recording flushed.
-
-Long module: the session's open, pre-flight, arm, run and safe path share its devices,
-its recorder and its stop signals.
+``with LabSession(lab_config, folder) as session:`` opens the ports; ``preflight()``
+before any torque (drive-side supervision configured; the drive's motor and sensor
+setup against the lab file, every mismatch named; drive identity, NMT state, mode and
+heartbeat by commissioning; the brake's READY and a test engage/release), then
+``run()`` (explicitly armed by the caller). Every way out of ``run`` ends in the safe
+state with the recording flushed; every way out of the ``with`` block makes the robot
+safe and closes everything (``open()``/``close()`` do the same by hand).
 """
 
+from __future__ import annotations
+
+import logging
 import os
 import sys
 import time
+from typing import Callable
 
 import can
 
@@ -24,17 +26,18 @@ from firmware.controller import HopController
 from firmware.epos2.client import DONE, Epos2Client, Epos2Config, commission
 from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
-from firmware.states import FAULT, IDLE, state_name
 from firmware.ticks import ticks_diff
 from host.drive_setup import read_drive_setup, setup_detail, setup_mismatches
-from host.fault_event import fault_event
+from host.keep_alive import KeepAlive
+from host.lab_run import LabRun, lab_summary
 from host.recording import RunRecorder, write_json_atomic
 from host.ports.can_open import StampedRecorder, open_bus
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort, SerialBytePort
-from host.keep_alive import KeepAlive as _KeepAlive
 from host.realtime import (StopRequested, StopSignals, drop_realtime, end_with_parent, parent_gone,
-                           request_realtime, run_realtime, safe_uninterruptibly)
+                           request_realtime, run_realtime, safe_uninterruptibly, with_locked_memory)
+
+log = logging.getLogger(__name__)
 
 # set by a harness that starts this controller (hil/realtime.py): its pid, so that the
 # controller ends when the harness dies (parent-death signal plus a pid check)
@@ -43,14 +46,29 @@ HARNESS_PID_ENV = "ROBBIT_HARNESS_PID"
 # run: the drive's own heartbeat consumer has made it safe long before
 LINK_GONE_ERRORS = 100
 
+SETUP_CHECK = "drive motor and sensor setup"
+COMMISSIONING_CHECK = ("drive commissioning (identity, NMT, current mode -3, output current limit, PDOs, "
+                       "heartbeat, enabled state confirmed by TPDO1)")
+
+Check = tuple[str, bool, str]  # (name, passed, detail): one row of the pre-flight report
+
 
 class PreflightError(RuntimeError):
     """A pre-flight check failed; ``report`` lists every check with its result."""
 
-    def __init__(self, report):
+    def __init__(self, report: list[Check]):
         self.report = report
         failed = [r for r in report if not r[1]]
         super().__init__("; ".join("%s: %s" % (r[0], r[2]) for r in failed))
+
+
+class DeviceOpenError(RuntimeError):
+    """A port or adapter of the session could not be opened (``cause``: what the port
+    raised; its text is this error's). What was opened before it is closed again."""
+
+    def __init__(self, cause: BaseException):
+        super().__init__(str(cause))
+        self.cause = cause
 
 
 class LabSession:
@@ -60,7 +78,7 @@ class LabSession:
     (drive.master_heartbeat_ms = 0): a dead PC then leaves the drive at its last
     current. Only by explicit request; logged loudly (events.jsonl, stderr)."""
 
-    def __init__(self, lab, folder, clock=None, allow_unsupervised=False):
+    def __init__(self, lab, folder: str, clock=None, allow_unsupervised: bool = False):
         self.allow_unsupervised = allow_unsupervised
         self.lab = lab
         self.folder = folder
@@ -76,8 +94,28 @@ class LabSession:
         self.servo_travel_us = None  # measured by the pre-flight engage test
         self.loop = None
         self.rec = None
+        self._locked = None  # what open() was granted of real-time scheduling and locked memory
 
-    def open(self):
+    # --- open and close -----------------------------------------------------------
+    def __enter__(self) -> LabSession:
+        """``open()``; a port that fails raises DeviceOpenError, after what was opened
+        before it is closed again (so does an interrupt, re-raised as it is)."""
+        try:
+            self.open()
+        except BaseException as e:
+            self.close()
+            if isinstance(e, Exception):
+                raise DeviceOpenError(e) from e
+            raise
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        self.close()
+        return False
+
+    def open(self) -> LabSession:
+        """Lock the memory, open the CAN bus (with can.log) and the brake port (with
+        brake_link.log), the recorder and the control loop; raises what a port raises."""
         # lock the memory before any link has a deadline: mlockall faults in every page
         # of the process at once, which takes long enough (tens of ms in a big process)
         # to trip the drive's consumer of our heartbeat if it ran after commissioning.
@@ -90,17 +128,7 @@ class LabSession:
         os.makedirs(self.folder, exist_ok=True)
         self.bus = open_bus(dict(c, options=self.lab.can_options))
         self.can_log = StampedRecorder(can.Logger(os.path.join(self.folder, "can.log")), c["channel"])
-        cfg = self.lab.control
-        d = self.lab.drive
-        self.drive = Epos2Client(CanBusPort(self.bus, recorder=self.can_log), Epos2Config(
-            node_id=c["node_id"], gear=cfg.gear_ratio, kt_Nm_per_A=cfg.torque_constant_Nm_per_A,
-            current_limit_mA=cfg.current_limit_mA, heartbeat_ms=d["heartbeat_ms"],
-            heartbeat_timeout_us=d["heartbeat_timeout_us"], tpdo_timeout_us=d["tpdo_timeout_us"],
-            output_current_mA=d["output_current_mA"], continuous_current_mA=d["continuous_current_mA"],
-            master_heartbeat_ms=d["master_heartbeat_ms"],
-            master_heartbeat_timeout_ms=d["master_heartbeat_timeout_ms"],
-            abort_connection_option=d["abort_connection_option"], sdo_timeout_us=d["sdo_timeout_ms"] * 1000,
-            required_output_current_mA=abs(cfg.current_mA)))
+        self.drive = Epos2Client(CanBusPort(self.bus, recorder=self.can_log), self._drive_config())
         b = self.lab.brake
         self._brake_log = open(os.path.join(self.folder, "brake_link.log"), "w", buffering=1, encoding="utf-8")
         self.brake_port = SerialBytePort(b["port"], baudrate=b["baudrate"])
@@ -112,73 +140,127 @@ class LabSession:
                                 overrun_us=int(self.lab.run["overrun_ms"] * 1000))
         return self
 
-    def _sleep(self, _now=None):
-        time.sleep(0.0005)
+    def _drive_config(self) -> Epos2Config:
+        """The drive client's configuration from [can], [drive] and the control."""
+        cfg = self.lab.control
+        d = self.lab.drive
+        return Epos2Config(
+            node_id=self.lab.can["node_id"], gear=cfg.gear_ratio, kt_Nm_per_A=cfg.torque_constant_Nm_per_A,
+            current_limit_mA=cfg.current_limit_mA, heartbeat_ms=d["heartbeat_ms"],
+            heartbeat_timeout_us=d["heartbeat_timeout_us"], tpdo_timeout_us=d["tpdo_timeout_us"],
+            output_current_mA=d["output_current_mA"], continuous_current_mA=d["continuous_current_mA"],
+            master_heartbeat_ms=d["master_heartbeat_ms"],
+            master_heartbeat_timeout_ms=d["master_heartbeat_timeout_ms"],
+            abort_connection_option=d["abort_connection_option"], sdo_timeout_us=d["sdo_timeout_ms"] * 1000,
+            required_output_current_mA=abs(cfg.current_mA))
 
-    def preflight(self, test_brake=True):
-        """Bring the devices up and check them; raises PreflightError with the report.
+    def close(self) -> None:
+        """Make the robot safe, leave real-time scheduling and close every part that was
+        opened: each one even if another fails (a failure is logged), the CAN bus last
+        (its failure is raised). Idempotent."""
+        self.safe()
+        self.loop = None  # closed devices are not driven again
+        drop_realtime()
+        for what, close in (("the recording", None if self.rec is None else self.rec.close),
+                            ("can.log", None if self.can_log is None else self.can_log.stop),
+                            ("the brake port", None if self.brake_port is None else self.brake_port.close),
+                            ("brake_link.log", None if self._brake_log is None else self._brake_log.close)):
+            if close is not None:
+                try:
+                    close()
+                except Exception as e:  # the others and the bus must still be closed
+                    log.warning("closing %s failed: %s: %s", what, type(e).__name__, e)
+        self.rec = self.can_log = self.brake_port = self._brake_log = None
+        bus, self.bus = self.bus, None
+        if bus is not None:
+            bus.shutdown()
+
+    def safe(self) -> None:
+        """Torque zero, drive disabled, brake released; never raises (a failure is
+        recorded as a safe_error event and logged)."""
+        if self.loop is None:
+            return
+        try:
+            self.loop.safe()
+        except Exception as e:  # the safe path must not stop at the first broken device
+            log.warning("making the robot safe failed: %s: %s", type(e).__name__, e)
+            if self.rec is not None:
+                self.rec.event(0.0, "safe_error", error="%s: %s" % (type(e).__name__, e))
+
+    # --- pre-flight ---------------------------------------------------------------
+    def preflight(self, test_brake: bool = True) -> list[Check]:
+        """Bring the devices up and check them; returns the report (name, passed,
+        detail) or raises PreflightError with it, the robot made safe.
 
         The brake comes first (an Uno resets when its port opens and needs a while);
         then the drive is commissioned while the brake link is kept polled, and from
         then on the drive link is serviced in every wait, so that the drive's heartbeat
         consumer never sees the controller fall silent."""
-        report = []
-        d = self.lab.drive
-        supervised = d["master_heartbeat_ms"] > 0
-        if supervised:
-            report.append(("drive-side supervision", True, "the drive consumes this PC's heartbeat every %d ms, "
-                           "timeout %d ms, reaction 0x6007 = %d" % (d["master_heartbeat_ms"],
-                                                                     d["master_heartbeat_timeout_ms"],
-                                                                     d["abort_connection_option"])))
-        elif self.allow_unsupervised:
-            warning = ("WARNING: drive-side supervision OFF by explicit override (drive.master_heartbeat_ms = 0): "
-                       "if this PC dies the drive keeps its last current")
-            sys.stderr.write(warning + "\n")
-            self.rec.event(0.0, "unsupervised_override", warning=warning)
-            report.append(("drive-side supervision", True, "OVERRIDDEN: " + warning))
-        else:
-            report.append(("drive-side supervision", False, "drive.master_heartbeat_ms = 0: the drive would not notice "
-                           "a dead PC; set it > 0 (default 10) or pass --allow-unsupervised-drive"))
+        report = [self._supervision_check()]
         ready = wait_ready(self.brake, self.clock, self.meas, idle=self._sleep)
         report.append(("brake READY", ready, self.brake.fault_name()))
-
-        def poll_brake(now):
-            self.brake.poll(now, self.meas)
-            self._sleep()
-
-        try:
-            values = read_drive_setup(self.drive, self.clock, self.meas, poll=poll_brake)
-        except RuntimeError as e:
-            values = None
-            report.append(("drive motor and sensor setup", False, str(e)))
-        if values is not None:
-            bad = setup_mismatches(values, d, abs(self.lab.control.current_mA))
-            report.append(("drive motor and sensor setup", not bad, setup_detail(values, bad)))
-        if not all(x[1] for x in report):
-            r = None  # nothing is enabled on a drive that fails the checks above
-        else:
-            r = commission(self.drive, self.clock, self.meas, poll=poll_brake)
-        report.append(("drive commissioning (identity, NMT, current mode -3, output current limit, PDOs, "
-                       "heartbeat, enabled state confirmed by TPDO1)",
-                       r == DONE, self.drive.error_text() if r is not None else "not attempted"))
-        if r == DONE:
-            self.meas.reset()  # only a TPDO sent after commissioning counts
-            ok = self._wait(lambda: self.meas.valid, 0.5, drive=True)
-            report.append(("drive TPDO1 arriving", ok, "statusword 0x%04X" % self.meas.statusword))
+        report.append(self._setup_check())
+        commissioned = self._commission(report)
         if ready and test_brake:
-            for engage in (1, 0):
-                self.brake.command(self.clock.ticks_us(), engage)
-                ok = self._wait(lambda: self.brake.in_place and not self.brake.fault, 1.0, drive=r == DONE)
-                report.append(("brake test %s" % ("engage" if engage else "release"), ok, self.brake.fault_name()))
-                if engage and ok:
-                    report.append(self._servo_latency())
+            report += self._brake_test(drive=commissioned)
         self.rec.event(0.0, "preflight", report=[list(x) for x in report])
         if not all(x[1] for x in report):
             self.safe()
             raise PreflightError(report)
         return report
 
-    def _servo_latency(self):
+    def _supervision_check(self) -> Check:
+        """Is the drive told to watch this PC's heartbeat (or the override given)?"""
+        d = self.lab.drive
+        if d["master_heartbeat_ms"] > 0:
+            return ("drive-side supervision", True, "the drive consumes this PC's heartbeat every %d ms, "
+                    "timeout %d ms, reaction 0x6007 = %d" % (d["master_heartbeat_ms"],
+                                                              d["master_heartbeat_timeout_ms"],
+                                                              d["abort_connection_option"]))
+        if self.allow_unsupervised:
+            warning = ("WARNING: drive-side supervision OFF by explicit override (drive.master_heartbeat_ms = 0): "
+                       "if this PC dies the drive keeps its last current")
+            sys.stderr.write(warning + "\n")
+            self.rec.event(0.0, "unsupervised_override", warning=warning)
+            return ("drive-side supervision", True, "OVERRIDDEN: " + warning)
+        return ("drive-side supervision", False, "drive.master_heartbeat_ms = 0: the drive would not notice "
+                "a dead PC; set it > 0 (default 10) or pass --allow-unsupervised-drive")
+
+    def _setup_check(self) -> Check:
+        """The drive's motor and sensor setup against [drive] (host.drive_setup)."""
+        try:
+            values = read_drive_setup(self.drive, self.clock, self.meas, poll=self._poll_brake)
+        except RuntimeError as e:
+            return (SETUP_CHECK, False, str(e))
+        bad = setup_mismatches(values, self.lab.drive, abs(self.lab.control.current_mA))
+        return (SETUP_CHECK, not bad, setup_detail(values, bad))
+
+    def _commission(self, report: list[Check]) -> bool:
+        """Commission the drive when every check in ``report`` passed (nothing is
+        enabled on a drive that fails them) and append its row and, once commissioned,
+        whether its TPDO1 arrives. True when the drive is commissioned."""
+        r = commission(self.drive, self.clock, self.meas, poll=self._poll_brake) if all(x[1] for x in report) else None
+        report.append((COMMISSIONING_CHECK, r == DONE, self.drive.error_text() if r is not None else "not attempted"))
+        if r != DONE:
+            return False
+        self.meas.reset()  # only a TPDO sent after commissioning counts
+        ok = self._wait(lambda: self.meas.valid, 0.5, drive=True)
+        report.append(("drive TPDO1 arriving", ok, "statusword 0x%04X" % self.meas.statusword))
+        return True
+
+    def _brake_test(self, drive: bool) -> list[Check]:
+        """Engage, then release, each within 1 s (``drive``: service the commissioned
+        drive meanwhile); the engagement's servo travel goes to the speed hold."""
+        rows = []
+        for engage in (1, 0):
+            self.brake.command(self.clock.ticks_us(), engage)
+            ok = self._wait(lambda: self.brake.in_place and not self.brake.fault, 1.0, drive=drive)
+            rows.append(("brake test %s" % ("engage" if engage else "release"), ok, self.brake.fault_name()))
+            if engage and ok:
+                rows.append(self._servo_latency())
+        return rows
+
+    def _servo_latency(self) -> Check:
         """The servo's travel, from the board's own times of the engage test (ACK: the
         pulse that starts the move; IN_PLACE: the block in the gap): the speed hold's
         first estimate of when the block may be in (it learns it again every hop)."""
@@ -190,11 +272,22 @@ class LabSession:
         return ("servo travel ACK to IN_PLACE %.1f ms (board clock)" % (travel_us * 1e-3), ok,
                 "given to the speed hold" if self.controller.hold is not None else "speed hold off")
 
-    def _wait(self, cond, timeout_s, drive):
+    # --- the links between runs ---------------------------------------------------
+    def _sleep(self, _now=None) -> None:
+        time.sleep(0.0005)
+
+    def _poll_brake(self, now: int) -> None:
+        """The brake link's service while the drive's SDO answers are awaited."""
+        self.brake.poll(now, self.meas)
+        self._sleep()
+
+    def _wait(self, cond: Callable[[], bool], timeout_s: float, drive: bool) -> bool:
+        """Service the links (``drive``: both, else the brake's) until ``cond()`` or
+        ``timeout_s`` passes; returns whether ``cond()`` came true."""
         start = self.clock.ticks_us()
         while ticks_diff(self.clock.ticks_us(), start) < timeout_s * 1e6:
             if drive:
-                self._service()
+                self.service_links()
             else:
                 self.brake.poll(self.clock.ticks_us(), self.meas)
             if cond():
@@ -202,12 +295,12 @@ class LabSession:
             time.sleep(0.001)
         return False
 
-    def keep_alive(self):
+    def keep_alive(self) -> KeepAlive:
         """A context manager servicing both links (zero current, SYNC, master heartbeat,
         brake pings) from a thread while the operator decides whether to arm."""
-        return _KeepAlive(self)
+        return KeepAlive(self)
 
-    def link_problem(self):
+    def link_problem(self) -> str | None:
         """What went wrong on a link since pre-flight (e.g. while waiting to arm), or None."""
         if self.drive.fault:
             return "the drive link faulted (%s)" % self.drive.error_text()
@@ -215,121 +308,74 @@ class LabSession:
             return "the brake link faulted (%s)" % self.brake.fault_name()
         return None
 
-    def _service(self):
+    def service_links(self) -> None:
+        """One service of both links outside the run: read the drive, command zero
+        current (with SYNC and the master heartbeat), poll the brake."""
         now = self.clock.ticks_us()
         self.drive.read(now, self.meas)
         self.drive.write(now, 0)
         self.brake.poll(now, self.meas)
 
-    def run(self, duration_s=None, on_tick=None):
+    # --- the armed run ------------------------------------------------------------
+    def run(self, duration_s: float | None = None, on_tick: Callable[[float, object], None] | None = None) -> dict:
         """Armed run: start the controller and tick it in real time until the duration
-        passes, a stop arrives or anything fails; always ends safe. Returns timing."""
-        faults = []
-        last = [None]
-
-        def tick(rec):
-            t_s = ticks_diff(rec.t_us, t0) * 1e-6
-            self.rec.tick(t_s, rec)
-            if rec.state != last[0]:
-                if rec.state == FAULT:
-                    f = fault_event(t_s, rec.fault, self.controller.fault_detail, self.brake.fault_name(),
-                                    drive=self.drive.error_text())
-                    faults.append(f)
-                    self.rec.event(t_s, "fault", **f)
-                last[0] = rec.state
-            if on_tick is not None:
-                on_tick(t_s, rec)
-
+        passes, a stop arrives or anything fails; always ends safe. ``on_tick(t_s,
+        record)`` after each tick. Returns timing (timing.json's content)."""
         # no gc.collect() here: a collection pause without servicing the link would
         # trip the drive-silence watch; the collector is simply off during the run
         with StopSignals() as signals:
-            harness = _harness_pid()
-            if harness is not None and not end_with_parent(harness):
-                self.rec.event(0.0, "stop", reason="harness %d gone before the run" % harness)
-                safe_uninterruptibly(signals, self.safe)
-                raise RuntimeError("the harness (pid %d) that started this run is gone" % harness)
-            rt = request_realtime(self.lab.run["rt_priority"], lock_memory=False)
-            locked = getattr(self, "_locked", None) or {"memory_locked": False, "errors": []}
-            rt["memory_locked"] = locked["memory_locked"]
-            rt["errors"] += [e for e in locked["errors"] if e not in rt["errors"]]
-            if rt["errors"]:
-                rt.setdefault("how_to_grant", locked.get("how_to_grant"))
-            self.rec.event(0.0, "realtime", **rt)
-            if rt["errors"]:
-                sys.stderr.write("robbit run: running without real-time scheduling (%s); %s\n"
-                                 % ("; ".join(rt["errors"]), rt["how_to_grant"]))
-            stats = None
-            stopped_by = None
-            t0 = self.clock.ticks_us()
-            try:
-                # the first tick must see a fresh sample: service the link until one arrives
-                fresh = self._wait(lambda: self.meas.valid
-                                   and ticks_diff(self.clock.ticks_us(), self.meas.stamp_us) < 2000, 0.2, drive=True)
-                if not fresh:
-                    self.rec.event(0.0, "no_fresh_sample")
-                t0 = self.clock.ticks_us()
-                t0_monotonic_s = time.monotonic()
-                # with the speed hold, the pin probe first (armed: it turns the flywheel slowly
-                # onto a pin), then the hops: started between ticks once the probe is back in IDLE
-                probing = [self.controller.find_pins()]
-                if probing[0]:
-                    self.rec.event(0.0, "pin_probe")
-                else:
-                    self.controller.start()
-                    self.rec.event(0.0, "start", state=state_name(self.controller.state), t0_ticks_us=t0,
-                                   t0_monotonic_s=t0_monotonic_s)
-                user_tick = tick
-
-                def probe_tick(rec):
-                    user_tick(rec)
-                    if probing[0] and self.controller.state == IDLE:
-                        probing[0] = False
-                        t_s = ticks_diff(rec.t_us, t0) * 1e-6
-                        hold = self.controller.hold
-                        self.controller.start()
-                        self.rec.event(t_s, "start", state=state_name(self.controller.state),
-                                       pins_known=bool(hold.pin_known), servo_travel_ms=hold.travel_us * 1e-3)
-
-                stats = run_realtime(self.loop, self.lab.control.tick_period_us, duration_s, on_tick=probe_tick,
-                                     signals=signals, watch=lambda: self._watch(harness))
-            except StopRequested as stop:  # arrived before the runner's own guard was up
-                t0_monotonic_s = time.monotonic()
-                reason = str(stop)
-                stopped_by = str(stop)
-            finally:
-                safe_uninterruptibly(signals, self.safe)
-                drop_realtime()
-            if stats is not None:
-                reason = stats.stop_reason
-            t_end = ticks_diff(self.clock.ticks_us(), t0) * 1e-6
-            self.rec.event(t_end, "stop", reason=reason or "duration", signals=list(signals.received))
-            timing = stats.summary() if stats is not None else {"ticks": 0, "stopped_by": stopped_by}
-            timing["t0_monotonic_s"] = t0_monotonic_s
-            timing["t0_ticks_us"] = t0
-            timing["faults"] = faults
-            timing["hops"] = self.controller.hops
-            timing["stop_reason"] = reason or "duration"
-            if stats is not None:
-                rt["loop"] = stats.loop  # spin, CPU share against rt_throttle, missed deadlines
-            timing["realtime"] = rt
+            harness = self._harness_still_there(signals)
+            rt = self._realtime_grant()
+            run = LabRun(self.clock, self.controller, self.drive, self.brake, self.rec, on_tick)
+            stats, stopped_by = self._tick_safely(run, duration_s, signals, harness)
+            timing = run.finish(stats, stopped_by, signals.received, rt)
             write_json_atomic(os.path.join(self.folder, "timing.json"), timing)
-            write_json_atomic(os.path.join(self.folder, "summary.json"), self._summary(timing, duration_s))
+            write_json_atomic(os.path.join(self.folder, "summary.json"), lab_summary(self.lab, timing, duration_s))
             self.rec.flush()
         return timing
 
-    def _summary(self, timing, duration_s):
-        """summary.json of a lab run: what ran and how it ended (the robot's own position
-        is not observed; a measured distance is added by ``robbit report --distance-m``)."""
-        c = self.lab.control
-        return {"kind": "lab", "clock": "realtime", "runtime": "cpython", "motor_torque_Nm": c.motor_torque_Nm,
-                "gear_ratio": c.gear_ratio,
-                "impulse_limit_Nms": c.impulse_limit_Nms, "duration_s": duration_s,
-                "hops": self.controller.hops, "faults": timing["faults"], "stopped_by": timing.get("stopped_by"),
-                "can": {"interface": self.lab.can["interface"], "channel": self.lab.can["channel"],
-                        "bitrate_bit_per_s": self.lab.can["bitrate"]},
-                "brake_port": self.lab.brake["port"]}
+    def _harness_still_there(self, signals: StopSignals) -> int | None:
+        """The pid of the harness that started us (HARNESS_PID_ENV), or None; a harness
+        gone before the run makes it safe and raises RuntimeError."""
+        harness = _harness_pid()
+        if harness is not None and not end_with_parent(harness):
+            self.rec.event(0.0, "stop", reason="harness %d gone before the run" % harness)
+            safe_uninterruptibly(signals, self.safe)
+            raise RuntimeError("the harness (pid %d) that started this run is gone" % harness)
+        return harness
 
-    def _watch(self, harness):
+    def _realtime_grant(self) -> dict:
+        """Real-time scheduling for the run's thread, with what open() got of locked
+        memory; recorded, and said on stderr when anything was refused."""
+        rt = with_locked_memory(request_realtime(self.lab.run["rt_priority"], lock_memory=False), self._locked)
+        self.rec.event(0.0, "realtime", **rt)
+        if rt["errors"]:
+            sys.stderr.write("robbit run: running without real-time scheduling (%s); %s\n"
+                             % ("; ".join(rt["errors"]), rt["how_to_grant"]))
+        return rt
+
+    def _tick_safely(self, run: LabRun, duration_s: float | None, signals: StopSignals,
+                     harness: int | None) -> tuple:
+        """Start ``run`` and tick it in real time; safe and back to normal scheduling on
+        every way out. Returns (the runner's PeriodStats, None), or (None, the signal's
+        name) for a stop that came before the runner's own guard was up."""
+        try:
+            # the first tick must see a fresh sample: service the link until one arrives
+            fresh = self._wait(lambda: self.meas.valid
+                               and ticks_diff(self.clock.ticks_us(), self.meas.stamp_us) < 2000, 0.2, drive=True)
+            if not fresh:
+                self.rec.event(0.0, "no_fresh_sample")
+            run.begin()
+            return run_realtime(self.loop, self.lab.control.tick_period_us, duration_s,
+                                on_tick=run.tick, signals=signals, watch=lambda: self._watch(harness)), None
+        except StopRequested as stop:
+            run.t0_monotonic_s = time.monotonic()
+            return None, str(stop)
+        finally:
+            safe_uninterruptibly(signals, self.safe)
+            drop_realtime()
+
+    def _watch(self, harness: int | None) -> str | None:
         """Reason to end the run now, or None (see run_realtime's ``watch``)."""
         if harness is not None and parent_gone(harness):
             return "harness %d gone" % harness
@@ -338,31 +384,8 @@ class LabSession:
             return "CAN link gone: %s" % (port.last_error,)
         return None
 
-    def safe(self):
-        """Torque zero, drive disabled, brake released; never raises."""
-        if self.loop is None:
-            return
-        try:
-            self.loop.safe()
-        except Exception as e:  # the safe path must not stop at the first broken device
-            if self.rec is not None:
-                self.rec.event(0.0, "safe_error", error="%s: %s" % (type(e).__name__, e))
 
-    def close(self):
-        self.safe()
-        drop_realtime()
-        for closer in (getattr(self.rec, "close", None), getattr(self.can_log, "stop", None),
-                       getattr(self.brake_port, "close", None), getattr(self._brake_log, "close", None)):
-            if closer is not None:
-                try:
-                    closer()
-                except Exception:
-                    pass
-        if self.bus is not None:
-            self.bus.shutdown()
-
-
-def _harness_pid():
+def _harness_pid() -> int | None:
     """The pid of the harness that started this controller (see HARNESS_PID_ENV), or None."""
     text = os.environ.get(HARNESS_PID_ENV, "")
     return int(text) if text.isdigit() else None

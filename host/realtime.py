@@ -287,6 +287,18 @@ def request_realtime(priority, lock_memory=True):
     return got
 
 
+def with_locked_memory(granted: dict, locked: dict | None) -> dict:
+    """``granted`` (request_realtime for a run's thread, without locking) completed by
+    ``locked`` (an earlier request_realtime that locked the memory, or None): its
+    memory lock, its errors and its hint how to grant what was refused."""
+    locked = locked or {"memory_locked": False, "errors": []}
+    granted["memory_locked"] = locked["memory_locked"]
+    granted["errors"] += [e for e in locked["errors"] if e not in granted["errors"]]
+    if granted["errors"]:
+        granted.setdefault("how_to_grant", locked.get("how_to_grant"))
+    return granted
+
+
 PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30
 
 

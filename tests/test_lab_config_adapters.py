@@ -135,9 +135,5 @@ def test_sdo_timeout_is_a_lab_field_in_ms_and_reaches_the_drive_client(tmp_path)
         LabConfig({"drive": {"sdo_timeout_ms": 5}})
     lab = LabConfig({"can": {"interface": "virtual", "channel": "sdo-timeout-%d" % os.getpid()},
                      "brake": {"port": "loop://"}, "drive": {"sdo_timeout_ms": 300}})
-    session = LabSession(lab, str(tmp_path / "rec"))
-    session.open()
-    try:
+    with LabSession(lab, str(tmp_path / "rec")) as session:
         assert session.drive.sdo.timeout_us == 300000
-    finally:
-        session.close()

@@ -121,108 +121,166 @@ class StatusLine:
         self.stream.flush()
 
 
-def run(args):
-    from robbit.commands.exits import (EXIT_DEVICE, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_NOT_ARMED, EXIT_PREFLIGHT,
-                                       EXIT_USAGE)
-    from robbit.commands.args import out_place_problem
-    from robbit.commands.next_step import line, say
+def run(args) -> int:
+    """``robbit run``: the exit status (EPILOG)."""
+    from robbit.commands.exits import EXIT_USAGE
     from host.recording import new_run_folder
-    from host.lab import LabSession, PreflightError
-    from host.lab_config import load_lab_config
 
-    try:
-        lab = load_lab_config(args.config)
-    except ConfigError as e:
-        print("robbit run: %s" % e, file=sys.stderr)
+    lab = _load(args.config)
+    if lab is None:
         return EXIT_USAGE
-    duration = args.duration if args.duration is not None else lab.run["duration_s"]
-    if not (math.isfinite(duration) and 0 < duration <= 3600):
-        print("robbit run: --duration must be in (0, 3600] s, got %s s" % duration, file=sys.stderr)
+    duration = _duration(args, lab)
+    if duration is None:
         return EXIT_USAGE
     if args.check:
-        print_resolved(lab, args.config)
-        print("# " + line(["run", "--config", args.config], why="pre-flight without torque, then type 'arm'"))
-        return 0
-    place = args.folder or lab.run["record"]
-    problem = out_place_problem(place)
-    if problem:
-        print("robbit run: %s %s" % ("--folder" if args.folder else "run.record", problem), file=sys.stderr)
+        return _check_only(lab, args.config)
+    if not _record_place_ok(args, lab):
         return EXIT_USAGE
     # before any device is opened: once the drive is commissioned its link must never pause
     speed_estimate = None if args.no_display else model_speed_estimate(lab.control)
     folder = args.folder or new_run_folder(lab.run["record"], "lab")
-    session = LabSession(lab, folder, allow_unsupervised=args.allow_unsupervised_drive)
+    return _session(args, lab, duration, folder, speed_estimate)
+
+
+def _load(path):
+    """The lab configuration, or None (said on stderr) when it is refused."""
+    from host.lab_config import load_lab_config
+
+    try:
+        return load_lab_config(path)
+    except ConfigError as e:
+        print("robbit run: %s" % e, file=sys.stderr)
+        return None
+
+
+def _duration(args, lab):
+    """The run's duration [s] (--duration over run.duration_s), or None (said) when out of range."""
+    duration = args.duration if args.duration is not None else lab.run["duration_s"]
+    if not (math.isfinite(duration) and 0 < duration <= 3600):
+        print("robbit run: --duration must be in (0, 3600] s, got %s s" % duration, file=sys.stderr)
+        return None
+    return duration
+
+
+def _check_only(lab, path):
+    """--check: the resolved settings and the next step; touches no device."""
+    from robbit.commands.next_step import line
+
+    print_resolved(lab, path)
+    print("# " + line(["run", "--config", path], why="pre-flight without torque, then type 'arm'"))
+    return 0
+
+
+def _record_place_ok(args, lab):
+    """Whether the recording's place (--folder or run.record) can be written (else said)."""
+    from robbit.commands.args import out_place_problem
+
+    place = args.folder or lab.run["record"]
+    problem = out_place_problem(place)
+    if problem:
+        print("robbit run: %s %s" % ("--folder" if args.folder else "run.record", problem), file=sys.stderr)
+        return False
+    return True
+
+
+def _session(args, lab, duration, folder, speed_estimate):
+    """Open the devices, pre-flight, arm and run; the session makes the robot safe and
+    closes everything on every way out. Returns the exit status."""
+    from robbit.commands.exits import EXIT_DEVICE, EXIT_INTERRUPTED
+    from host.lab import DeviceOpenError, LabSession
+
     status = None
     try:
-        try:
-            session.open()
-        except Exception as e:
-            print("robbit run: cannot open the devices: %s" % e, file=sys.stderr)
-            status = EXIT_DEVICE
-            return status
-        print("pre-flight (no torque): waiting for the brake board's READY on %s (up to %.1f s), then "
-              "commissioning the drive (node %d on %s %s)%s ..." % (
-                  lab.brake["port"], lab.brake["ready_timeout_s"], lab.can["node_id"], lab.can["interface"],
-                  lab.can["channel"], "" if args.skip_brake_test else ", then a brake engage/release test"),
-              file=sys.stderr)
-        try:
-            report = session.preflight(test_brake=not args.skip_brake_test)
-        except PreflightError as e:
-            print("robbit run: pre-flight failed:", file=sys.stderr)
-            for name, ok, detail in e.report:
-                print("  [%s] %s (%s)" % ("ok" if ok else "FAILED", name, detail), file=sys.stderr)
-            say(["epos2", "--config", args.config, "faults"], stream=sys.stderr, before="fix the failed check",
-                why="the drive's error history; then run again; recording: %s" % folder)
-            status = EXIT_PREFLIGHT
-            return status
-        for name, ok, detail in report:
-            print("  [ok] %s (%s)" % (name, detail), file=sys.stderr)
-        if not args.yes:
-            with session.keep_alive():  # the drive's heartbeat consumer must keep hearing us
-                try:
-                    answer = input("Type 'arm' to apply motor torque T = %.3f Nm: " % lab.control.motor_torque_Nm)
-                except EOFError:
-                    answer = ""
-            if answer.strip().lower() != "arm":
-                print("robbit run: not armed; nothing was driven", file=sys.stderr)
-                say(["run", "--config", args.config], stream=sys.stderr, why="again, and type 'arm' to start")
-                status = EXIT_NOT_ARMED
-                return status
-            lost = session.link_problem()
-            if lost:  # e.g. the drive's heartbeat stopped while the operator decided
-                print("robbit run: %s while waiting to arm; nothing was driven; run again (pre-flight "
-                      "commissions the drive afresh); recording: %s" % (lost, folder), file=sys.stderr)
-                status = EXIT_PREFLIGHT
-                return status
-        display = None
-        if not args.no_display:
-            display = StatusLine(lab.control, lab.run["display_hz"], speed_estimate_m_per_s=speed_estimate)
-            print("running %.1f s; Ctrl-C stops safely" % duration, file=sys.stderr)
-        wall0 = time.monotonic()
-        timing = session.run(duration, on_tick=display)
-        if display is not None:
-            sys.stderr.write("\n")
-        print("recording: %s" % folder)
-        print("hops: %d, faults: %s, ran %.2f s; period error p50 %s us, p99 %s us" % (
-            timing["hops"], ", ".join(f["fault"] for f in timing["faults"]) or "none", time.monotonic() - wall0,
-            timing.get("period_error_p50_us"), timing.get("period_error_p99_us")))
-        say(["report", folder])
-        if timing.get("stopped_by"):
-            print("robbit run: interrupted (%s); the robot was made safe" % timing["stopped_by"], file=sys.stderr)
-            status = EXIT_INTERRUPTED
-        elif timing["faults"]:
-            status = EXIT_FAULT
-        else:
-            status = 0
-        return status
+        with LabSession(lab, folder, allow_unsupervised=args.allow_unsupervised_drive) as session:
+            status = _preflight(session, args, lab, folder)
+            if status is None:
+                status = _arm(session, args, lab, folder)
+            if status is None:
+                status = _armed_run(session, args, lab, duration, folder, speed_estimate)
+    except DeviceOpenError as e:
+        print("robbit run: cannot open the devices: %s" % e, file=sys.stderr)
+        status = EXIT_DEVICE
     except KeyboardInterrupt:
         print("robbit run: interrupted; the robot was made safe; recording: %s" % folder, file=sys.stderr)
         status = EXIT_INTERRUPTED
-        return status
-    finally:
-        session.close()
-        if status == EXIT_DEVICE and not args.folder:
-            _remove_if_empty(folder)
+    if status == EXIT_DEVICE and not args.folder:
+        _remove_if_empty(folder)
+    return status
+
+
+def _preflight(session, args, lab, folder):
+    """Pre-flight without torque, its report on stderr; None when it passed, else the exit status."""
+    from robbit.commands.exits import EXIT_PREFLIGHT
+    from robbit.commands.next_step import say
+    from host.lab import PreflightError
+
+    print("pre-flight (no torque): waiting for the brake board's READY on %s (up to %.1f s), then "
+          "commissioning the drive (node %d on %s %s)%s ..." % (
+              lab.brake["port"], lab.brake["ready_timeout_s"], lab.can["node_id"], lab.can["interface"],
+              lab.can["channel"], "" if args.skip_brake_test else ", then a brake engage/release test"),
+          file=sys.stderr)
+    try:
+        report = session.preflight(test_brake=not args.skip_brake_test)
+    except PreflightError as e:
+        print("robbit run: pre-flight failed:", file=sys.stderr)
+        for name, ok, detail in e.report:
+            print("  [%s] %s (%s)" % ("ok" if ok else "FAILED", name, detail), file=sys.stderr)
+        say(["epos2", "--config", args.config, "faults"], stream=sys.stderr, before="fix the failed check",
+            why="the drive's error history; then run again; recording: %s" % folder)
+        return EXIT_PREFLIGHT
+    for name, ok, detail in report:
+        print("  [ok] %s (%s)" % (name, detail), file=sys.stderr)
+    return None
+
+
+def _arm(session, args, lab, folder):
+    """The operator's 'arm' (skipped with --yes), the links kept alive meanwhile; None
+    when armed with both links still up, else the exit status."""
+    from robbit.commands.exits import EXIT_NOT_ARMED, EXIT_PREFLIGHT
+    from robbit.commands.next_step import say
+
+    if args.yes:
+        return None
+    with session.keep_alive():  # the drive's heartbeat consumer must keep hearing us
+        try:
+            answer = input("Type 'arm' to apply motor torque T = %.3f Nm: " % lab.control.motor_torque_Nm)
+        except EOFError:
+            answer = ""
+    if answer.strip().lower() != "arm":
+        print("robbit run: not armed; nothing was driven", file=sys.stderr)
+        say(["run", "--config", args.config], stream=sys.stderr, why="again, and type 'arm' to start")
+        return EXIT_NOT_ARMED
+    lost = session.link_problem()
+    if lost:  # e.g. the drive's heartbeat stopped while the operator decided
+        print("robbit run: %s while waiting to arm; nothing was driven; run again (pre-flight "
+              "commissions the drive afresh); recording: %s" % (lost, folder), file=sys.stderr)
+        return EXIT_PREFLIGHT
+    return None
+
+
+def _armed_run(session, args, lab, duration, folder, speed_estimate):
+    """The real-time run with the live status line, then its figures and the next step;
+    returns the exit status."""
+    from robbit.commands.exits import EXIT_FAULT, EXIT_INTERRUPTED
+    from robbit.commands.next_step import say
+
+    display = None
+    if not args.no_display:
+        display = StatusLine(lab.control, lab.run["display_hz"], speed_estimate_m_per_s=speed_estimate)
+        print("running %.1f s; Ctrl-C stops safely" % duration, file=sys.stderr)
+    wall0 = time.monotonic()
+    timing = session.run(duration, on_tick=display)
+    if display is not None:
+        sys.stderr.write("\n")
+    print("recording: %s" % folder)
+    print("hops: %d, faults: %s, ran %.2f s; period error p50 %s us, p99 %s us" % (
+        timing["hops"], ", ".join(f["fault"] for f in timing["faults"]) or "none", time.monotonic() - wall0,
+        timing.get("period_error_p50_us"), timing.get("period_error_p99_us")))
+    say(["report", folder])
+    if timing.get("stopped_by"):
+        print("robbit run: interrupted (%s); the robot was made safe" % timing["stopped_by"], file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return EXIT_FAULT if timing["faults"] else 0
 
 
 def _remove_if_empty(folder):
