@@ -34,8 +34,8 @@ from host.recording import RunRecorder, write_json_atomic
 from host.ports.can_open import StampedRecorder, open_bus
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort, SerialBytePort
-from host.realtime import (StopRequested, StopSignals, drop_realtime, end_with_parent, parent_gone,
-                           request_realtime, run_realtime, safe_uninterruptibly, with_locked_memory)
+from host.realtime import StopRequested, StopSignals, run_realtime, safe_uninterruptibly
+from host.sched import drop_realtime, end_with_parent, parent_gone, request_realtime, with_locked_memory
 
 log = logging.getLogger(__name__)
 

@@ -8,12 +8,20 @@ Ctrl-C, SIGTERM, an exception anywhere or the end of the run all end in
 returns or re-raises; a second signal during that safe path is only noted.
 """
 
-import contextlib
+from __future__ import annotations
+
+import logging
 import os
 import signal
 import time
+from typing import Callable
 
 from host.pacing import FixedSpin, SlackCollector, SpinLearner
+# the OS's grant, here for the callers that import it with the runner (host/sched.py)
+from host.sched import (children_without_realtime, drop_realtime, end_with_parent, parent_gone,  # noqa: F401
+                        request_realtime, rt_throttle, with_locked_memory)
+
+log = logging.getLogger(__name__)
 
 
 class StopRequested(BaseException):
@@ -27,17 +35,20 @@ class StopRequested(BaseException):
 class PeriodStats:
     """Tick-to-tick period error in microseconds (p50, p99, max)."""
 
-    def __init__(self, capacity=1_000_000):
-        self.errors_us = []
+    def __init__(self, capacity: int = 1_000_000):
+        self.errors_us: list[float] = []
         self.capacity = capacity
-        self.stopped_by = None  # the signal's name when a stop ended the run early
-        self.loop = {}  # how the run was paced (run_realtime)
+        self.stopped_by: str | None = None  # the signal's name when a stop ended the run early
+        self.stop_reason: str | None = None  # why the run ended early (None: its duration passed)
+        self.loop: dict = {}  # how the run was paced (run_realtime)
 
-    def add(self, error_us):
+    def add(self, error_us: float) -> None:
+        """One tick-to-tick period error [us] (beyond ``capacity`` dropped)."""
         if len(self.errors_us) < self.capacity:
             self.errors_us.append(error_us)
 
-    def summary(self):
+    def summary(self) -> dict:
+        """timing.json's figures: ticks, period error p50/p99/max [us], stopped_by."""
         e = sorted(abs(x) for x in self.errors_us)
         if not e:
             return {"ticks": 0, "stopped_by": self.stopped_by}
@@ -59,10 +70,11 @@ REANCHOR_FRACTION = 4
 NORMAL_THREAD_SPIN_US = 100
 
 
-def _realtime_thread():
+def _realtime_thread() -> bool:
     try:
         return os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
-    except (OSError, AttributeError):
+    except (OSError, AttributeError) as e:
+        log.debug("scheduling policy unknown (%s): taken as not real-time", e)
         return False
 
 
@@ -78,9 +90,9 @@ class StopSignals:
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self):
-        self.received = []  # signal names, in order of arrival
+        self.received: list[str] = []  # signal names, in order of arrival
         self.armed = False
-        self.previous = {}
+        self.previous: dict = {}
 
     def _handler(self, signum, frame):
         self.received.append(signal.Signals(signum).name)
@@ -88,19 +100,20 @@ class StopSignals:
             self.armed = False  # before the raise: nothing after this one raises
             raise StopRequested(signal.Signals(signum).name)
 
-    def disarm(self):
+    def disarm(self) -> None:
+        """From now on a signal is only noted (the safe path)."""
         self.armed = False
 
-    def __enter__(self):
+    def __enter__(self) -> StopSignals:
         for sig in self.SIGNALS:
             try:
                 self.previous[sig] = signal.signal(sig, self._handler)
-            except ValueError:  # not the main thread
-                pass
+            except ValueError:  # not the main thread: the caller handles signals there
+                log.debug("not the main thread: no handler for %s", signal.Signals(sig).name)
         self.armed = bool(self.previous)
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc) -> bool:
         self.armed = False
         for sig, handler in self.previous.items():
             signal.signal(sig, handler)
@@ -108,7 +121,7 @@ class StopSignals:
         return False
 
 
-def safe_uninterruptibly(signals, safe):
+def safe_uninterruptibly(signals: StopSignals, safe: Callable[[], object]) -> object:
     """Disarm ``signals`` and call ``safe()``; a stop that slipped in before the disarm
     (it raised StopRequested here) only makes it start again -- ``safe`` is idempotent."""
     while True:
@@ -119,8 +132,9 @@ def safe_uninterruptibly(signals, safe):
             continue
 
 
-def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=None, signals=None, watch=None,
-                 watch_every=50):
+def run_realtime(loop, period_us: int, duration_s: float | None = None, on_tick: Callable | None = None,
+                 spin_us: int | None = None, signals: StopSignals | None = None,
+                 watch: Callable[[], str | None] | None = None, watch_every: int = 50) -> PeriodStats:
     """Tick ``loop`` every ``period_us`` until ``duration_s`` passes or a stop arrives.
 
     ``on_tick(record)`` runs after each tick (display, recording). ``watch()`` runs
@@ -138,233 +152,113 @@ def run_realtime(loop, period_us, duration_s=None, on_tick=None, spin_us=None, s
     if signals is None:
         with StopSignals() as own:
             return run_realtime(loop, period_us, duration_s, on_tick, spin_us, own, watch, watch_every)
-    if spin_us is not None:
-        pacer = FixedSpin(spin_us)
-    elif _realtime_thread():
-        pacer = SpinLearner(period_us)
-    else:
-        # a normal thread that spins is only scheduled worse (the fair scheduler counts
-        # the spin against it): p99 4.0 ms against 0.77 ms unloaded (benchmarks/README.md)
-        pacer = FixedSpin(NORMAL_THREAD_SPIN_US)
     collector = SlackCollector()
     stats = PeriodStats()
-    stats.stop_reason = None
-    period_ns = period_us * 1000
-    reanchor_ns = period_ns // REANCHOR_FRACTION
-    mono = time.monotonic_ns
-    start = mono()
-    cpu0 = time.thread_time_ns()
-    deadline = start
-    end = None if duration_s is None else start + int(duration_s * 1e9)
-    last = None
-    n = 0
-    missed = 0
-    spun_ns = 0
+    schedule = _Schedule(period_us, duration_s, _pacer(spin_us, period_us))
     collector.begin()
     loop.begin()
     try:
-        while end is None or deadline < end:
-            deadline += period_ns
-            spin_ns = pacer.spin_ns
-            left = deadline - mono()
-            if left > spin_ns:
-                target = deadline - spin_ns
-                time.sleep((left - spin_ns) / 1e9)  # an absolute deadline inside CPython
-                woke = mono()
-                pacer.note(woke - target)
-            else:
-                woke = mono()
-            while mono() < deadline:
-                pass
-            now = mono()
-            spun_ns += now - woke
-            if now - deadline > reanchor_ns:
-                missed += (now - deadline) // period_ns
-                deadline = now  # late: the schedule goes on from this tick
-            if last is not None:
-                stats.add((now - last - period_ns) / 1000.0)
-            last = now
-            rec = loop.tick()
-            if on_tick is not None:
-                on_tick(rec)
-            n += 1
-            if watch is not None and n % watch_every == 0:
-                reason = watch()
-                if reason:
-                    stats.stop_reason = reason
-                    break
-            done = mono()
-            pacer.note_work(done - now)
-            collector.maybe_collect(deadline + period_ns - pacer.spin_ns - done)
+        stats.stop_reason = _tick_until_done(loop, schedule, stats, collector, on_tick, watch, watch_every)
     except (StopRequested, KeyboardInterrupt) as stop:
         stats.stop_reason = str(stop) or type(stop).__name__
         stats.stopped_by = str(stop) if isinstance(stop, StopRequested) else "SIGINT"
     finally:
         safe_uninterruptibly(signals, loop.safe)
         collector.end()
-    wall = max(1, mono() - start)
-    stats.loop = dict(pacer.summary(), cpu_share=round((time.thread_time_ns() - cpu0) / wall, 3),
-                      spin_share=round(spun_ns / wall, 3), missed_deadlines=missed, **collector.summary())
+    stats.loop = dict(schedule.summary(), **collector.summary())
     return stats
 
 
-PR_SET_PDEATHSIG = 1
+def _pacer(spin_us: int | None, period_us: int):
+    """The spin before each deadline: ``spin_us`` when given, else learned on a
+    real-time thread, else a fixed short one (host/pacing.py)."""
+    if spin_us is not None:
+        return FixedSpin(spin_us)
+    if _realtime_thread():
+        return SpinLearner(period_us)
+    # a normal thread that spins is only scheduled worse (the fair scheduler counts
+    # the spin against it): p99 4.0 ms against 0.77 ms unloaded (benchmarks/README.md)
+    return FixedSpin(NORMAL_THREAD_SPIN_US)
 
 
-def end_with_parent(parent_pid, sig=signal.SIGTERM):
-    """Have the kernel send ``sig`` to this process when ``parent_pid`` (our parent,
-    e.g. the HIL harness) dies (Linux prctl PR_SET_PDEATHSIG), so that a SIGKILLed
-    harness does not leave its controller running against a dead link. Returns False
-    when ``parent_pid`` is no longer our parent (it died before the call and we were
-    re-parented: the caller must stop at once). Where prctl is missing (not Linux) only
-    the pid check is left: the run polls ``parent_gone``."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
-    return not parent_gone(parent_pid)
-
-
-def parent_gone(parent_pid):
-    """True when our parent is no longer ``parent_pid`` (it died and we were re-parented)."""
-    return os.getppid() != parent_pid
+def _tick_until_done(loop, schedule: _Schedule, stats: PeriodStats, collector: SlackCollector, on_tick, watch,
+                     watch_every: int) -> str | None:
+    """Tick on the schedule until its end (returns None) or ``watch()`` gives a reason
+    to end (returns it); the collector runs in the slack after each tick."""
+    n = 0
+    while schedule.more():
+        now = schedule.wait(stats)
+        rec = loop.tick()
+        if on_tick is not None:
+            on_tick(rec)
+        n += 1
+        if watch is not None and n % watch_every == 0:
+            reason = watch()
+            if reason:
+                return reason
+        schedule.after_tick(now, collector)
+    return None
 
 
-MCL_CURRENT, MCL_FUTURE = 1, 2
-GRANT_HINT = ("real-time scheduling was refused: allow it for the lab user with an rtprio limit "
-              "(/etc/security/limits.d/robbit.conf: '@robbit - rtprio 95' and '@robbit - memlock unlimited', "
-              "then log in again), or run as root / with CAP_SYS_NICE and CAP_IPC_LOCK "
-              "(setcap cap_sys_nice,cap_ipc_lock+ep on the interpreter); a PREEMPT_RT kernel "
-              "(uname -v shows PREEMPT_RT) bounds the latency further")
+class _Schedule:
+    """The deadlines of one run on the monotonic clock [ns], paced by ``pacer``
+    (host/pacing.py): sleep to just before each deadline, then spin to it. A tick that
+    starts more than 1/REANCHOR_FRACTION of a period late moves the schedule to itself."""
 
+    def __init__(self, period_us: int, duration_s: float | None, pacer):
+        self.pacer = pacer
+        self.period_ns = period_us * 1000
+        self.reanchor_ns = self.period_ns // REANCHOR_FRACTION
+        self.start = time.monotonic_ns()
+        self.cpu0 = time.thread_time_ns()
+        self.deadline = self.start
+        self.end = None if duration_s is None else self.start + int(duration_s * 1e9)
+        self.last = None  # the previous tick's start [ns]
+        self.missed = 0  # deadlines passed over after a stall
+        self.spun_ns = 0
 
-def request_realtime(priority, lock_memory=True):
-    """Ask for SCHED_FIFO at ``priority`` (1-99; 0: do not ask) for the calling thread
-    (and the threads it starts later) and, with ``lock_memory``, mlockall so that no page
-    of the run is paged out under memory pressure. Never raises: returns what was
-    granted, for timing.json -- ``{"policy", "priority", "memory_locked", "errors",
-    "how_to_grant"}`` (the last only when something was refused)."""
-    got = {"requested_priority": priority, "policy": "SCHED_OTHER", "priority": 0, "memory_locked": False,
-           "errors": []}
-    if priority:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        except (OSError, AttributeError, ValueError) as e:
-            got["errors"].append("SCHED_FIFO %d: %s" % (priority, e))
-    if lock_memory:
-        try:
-            import ctypes
+    def more(self) -> bool:
+        """Whether another tick is due before the end."""
+        return self.end is None or self.deadline < self.end
 
-            libc = ctypes.CDLL(None, use_errno=True)
-            if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
-                got["errors"].append("mlockall: %s" % os.strerror(ctypes.get_errno()))
-            else:
-                got["memory_locked"] = True
-        except (OSError, AttributeError) as e:
-            got["errors"].append("mlockall: %s" % e)
-    try:
-        policy = os.sched_getscheduler(0)
-        got["policy"] = {getattr(os, "SCHED_FIFO", -1): "SCHED_FIFO", getattr(os, "SCHED_RR", -2): "SCHED_RR"}.get(
-            policy, "SCHED_OTHER")
-        got["priority"] = os.sched_getparam(0).sched_priority
-    except (OSError, AttributeError):
-        pass
-    try:
-        got["preempt_rt"] = "PREEMPT_RT" in os.uname().version or os.path.exists("/sys/kernel/realtime")
-    except OSError:
-        got["preempt_rt"] = False
-    got["timer_slack_ns"] = _least_timer_slack()
-    got["rt_throttle"] = rt_throttle()
-    try:
-        got["cpus"] = sorted(os.sched_getaffinity(0))
-    except (OSError, AttributeError):
-        pass
-    if got["errors"]:
-        got["how_to_grant"] = GRANT_HINT
-    return got
+    def wait(self, stats: PeriodStats) -> int:
+        """Sleep and spin to the next deadline; the period since the last tick goes to
+        ``stats``. Returns the tick's start [ns]."""
+        mono = time.monotonic_ns
+        pacer = self.pacer
+        self.deadline += self.period_ns
+        deadline = self.deadline
+        spin_ns = pacer.spin_ns
+        left = deadline - mono()
+        if left > spin_ns:
+            target = deadline - spin_ns
+            time.sleep((left - spin_ns) / 1e9)  # an absolute deadline inside CPython
+            woke = mono()
+            pacer.note(woke - target)
+        else:
+            woke = mono()
+        while mono() < deadline:
+            pass
+        now = mono()
+        self.spun_ns += now - woke
+        if now - deadline > self.reanchor_ns:
+            self.missed += (now - deadline) // self.period_ns
+            self.deadline = now  # late: the schedule goes on from this tick
+        if self.last is not None:
+            stats.add((now - self.last - self.period_ns) / 1000.0)
+        self.last = now
+        return now
 
+    def after_tick(self, now: int, collector: SlackCollector) -> None:
+        """The tick that started at ``now`` [ns] is done: its work time to the pacer,
+        the slack up to the next spin to the collector."""
+        done = time.monotonic_ns()
+        self.pacer.note_work(done - now)
+        collector.maybe_collect(self.deadline + self.period_ns - self.pacer.spin_ns - done)
 
-def with_locked_memory(granted: dict, locked: dict | None) -> dict:
-    """``granted`` (request_realtime for a run's thread, without locking) completed by
-    ``locked`` (an earlier request_realtime that locked the memory, or None): its
-    memory lock, its errors and its hint how to grant what was refused."""
-    locked = locked or {"memory_locked": False, "errors": []}
-    granted["memory_locked"] = locked["memory_locked"]
-    granted["errors"] += [e for e in locked["errors"] if e not in granted["errors"]]
-    if granted["errors"]:
-        granted.setdefault("how_to_grant", locked.get("how_to_grant"))
-    return granted
-
-
-PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30
-
-
-def _least_timer_slack():
-    """Ask for 1 ns of timer slack (the kernel's default is 50 us, by which it may delay
-    a wake-up of a normal thread to group it with others; a real-time thread gets none
-    anyway). Returns the slack now in force [ns], or None where prctl is missing."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
-        return int(libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0))
-    except (OSError, AttributeError):
-        return None
-
-
-def rt_throttle(root="/proc/sys/kernel"):
-    """The kernel's real-time throttling: real-time threads of a CPU together may run
-    ``sched_rt_runtime_us`` of every ``sched_rt_period_us`` (-1: no limit), then are
-    stopped for the rest; ``rt_share_limit`` is that fraction (None: unlimited/unknown)."""
-    out = {}
-    for name in ("sched_rt_runtime_us", "sched_rt_period_us"):
-        try:
-            with open(os.path.join(root, name)) as f:
-                out[name] = int(f.read().strip())
-        except (OSError, ValueError):
-            out[name] = None
-    runtime, period = out["sched_rt_runtime_us"], out["sched_rt_period_us"]
-    out["rt_share_limit"] = round(runtime / period, 4) if runtime is not None and runtime >= 0 and period else None
-    return out
-
-
-def drop_realtime():
-    """Back to SCHED_OTHER and unlocked memory (after the run; never raises)."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (OSError, AttributeError):
-        pass
-    try:
-        import ctypes
-
-        ctypes.CDLL(None).munlockall()
-    except (OSError, AttributeError):
-        pass
-
-
-@contextlib.contextmanager
-def children_without_realtime():
-    """Processes started inside this block begin with the normal policy, not this
-    thread's real-time one (SCHED_RESET_ON_FORK on the calling thread for the block;
-    threads it started before keep theirs). A harness starts ``robbit run`` so: the
-    controller asks for its own priority as it does from a shell, instead of running
-    its interpreter start-up (about 175 ms of CPU) at the harness's, where ftrace saw it
-    hold a CPU that the harness's brake thread waited 174 ms for."""
-    flag = getattr(os, "SCHED_RESET_ON_FORK", 0)
-    try:
-        policy = os.sched_getscheduler(0) & ~flag
-        param = os.sched_getparam(0)
-    except (OSError, AttributeError):
-        policy = None
-    if not flag or policy not in (getattr(os, "SCHED_FIFO", None), getattr(os, "SCHED_RR", None)):
-        yield
-        return
-    os.sched_setscheduler(0, policy | flag, param)
-    try:
-        yield
-    finally:
-        os.sched_setscheduler(0, policy, param)
+    def summary(self) -> dict:
+        """How the run was paced: the pacer's figures, CPU and spin shares of the wall
+        time, deadlines missed."""
+        wall = max(1, time.monotonic_ns() - self.start)
+        return dict(self.pacer.summary(), cpu_share=round((time.thread_time_ns() - self.cpu0) / wall, 3),
+                    spin_share=round(self.spun_ns / wall, 3), missed_deadlines=self.missed)

@@ -8,7 +8,8 @@ import time
 import weakref
 
 from host.pacing import BIN_US, SlackCollector, SpinLearner
-from host.realtime import REANCHOR_FRACTION, rt_throttle, run_realtime
+from host.realtime import REANCHOR_FRACTION, run_realtime
+from host.sched import rt_throttle
 
 
 def _learn(learner, samples_us):

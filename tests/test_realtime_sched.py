@@ -1,4 +1,4 @@
-"""host.realtime.request_realtime: SCHED_FIFO and locked memory where the OS allows,
+"""host.sched.request_realtime: SCHED_FIFO and locked memory where the OS allows,
 and a report of what was granted (timing.json), with how to grant it when refused.
 Checked against the kernel's own view (/proc/<pid>/sched policy, VmLck)."""
 
@@ -11,7 +11,7 @@ import pytest
 
 CHILD = r"""
 import ctypes, json, os, sys
-from host.realtime import request_realtime  # imported first: nobody cannot read root's interpreter
+from host.sched import request_realtime  # imported first: nobody cannot read root's interpreter
 if len(sys.argv) > 1:
     os.setgid(65534); os.setuid(65534)  # nobody: no CAP_SYS_NICE, rtprio limit 0
 got = request_realtime(30)
@@ -55,7 +55,7 @@ def test_refused_without_the_rights_says_so_and_how_to_grant():
 
 SPAWNER = r"""
 import json, os, subprocess, sys, threading
-from host.realtime import children_without_realtime, request_realtime
+from host.sched import children_without_realtime, request_realtime
 request_realtime(30, lock_memory=False)
 probe = [sys.executable, "-c", "import os; print(os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)"]
 seen = {}
