@@ -16,11 +16,14 @@ one interface, so that a harness cannot tell them apart except by the runtime:
 make ``flags``.
 """
 
+from __future__ import annotations
+
 import json
 import time
 from collections import namedtuple
+from typing import Sequence
 
-from host.micropython_runtime import INT32_LIMIT, MicroPythonError, check_derived
+from host.micropython_runtime import INT32_LIMIT, MicroPythonError, MicroPythonSession, check_derived
 
 FLAG_STOP = 1  # operator stop
 FLAG_BUS_OFF = 2  # the board's CAN adapter is bus-off: its sends fail with ERR_LINK
@@ -36,12 +39,13 @@ control ticks run, firmware.tick_log.FIELDS], ``outcome`` (dict of OUTCOME_FIELD
 the run has ended, else None)."""
 
 
-def board_config_text(config):
+def board_config_text(config: dict) -> str:
     """The board configuration dict as the JSON text both runtimes parse."""
     return json.dumps(config, sort_keys=True)
 
 
-def encode_step(now_us, flags, interrupt, frames, data):
+def encode_step(now_us: int, flags: int, interrupt: int, frames: Sequence[tuple[int, bytes]],
+                data: bytes) -> list[int]:
     """The ints of one BoardSession.step request."""
     v = [now_us, flags, interrupt, len(frames)]
     for can_id, payload in frames:
@@ -55,7 +59,7 @@ def encode_step(now_us, flags, interrupt, frames, data):
     return v
 
 
-def parse_reply(v):
+def parse_reply(v: Sequence[int]) -> BoardReply:
     """BoardReply from the ints of a BoardSession.step reply."""
     alive, deadline, alloc, cost, phase, nf = v[:6]
     k = 6
@@ -81,14 +85,16 @@ class LocalBoard:
 
     runtime = "cpython"
 
-    def __init__(self, config, start_us=0, ticks=None):
+    def __init__(self, config: dict, start_us: int = 0, ticks: int | None = None):
         from firmware.board.relay import BoardSession
 
         self.session = BoardSession(json.loads(board_config_text(config)), start_us, ticks,
                                     cost_clock=lambda: time.perf_counter_ns() // 1000)
         self.cfg = self.session.cfg
 
-    def step(self, now_us, flags=0, interrupt=0, frames=(), data=b""):
+    def step(self, now_us: int, flags: int = 0, interrupt: int = 0, frames: Sequence[tuple[int, bytes]] = (),
+             data: bytes = b"") -> BoardReply:
+        """One BoardSession step (see the module docstring)."""
         line = self.session.step(encode_step(now_us, flags, interrupt, frames, data))
         return parse_reply([int(x) for x in line.split()])
 
@@ -140,7 +146,8 @@ class MicroPythonBoard:
     runtime = "micropython"
     _count = 0
 
-    def __init__(self, session, config, start_us=0, ticks=None, trace_heap=False):
+    def __init__(self, session: MicroPythonSession, config: dict, start_us: int = 0, ticks: int | None = None,
+                 trace_heap: bool = False):
         from firmware.board import board_config
 
         text = board_config_text(config)
@@ -154,7 +161,9 @@ class MicroPythonBoard:
         check_derived(session, self.name + "_derived", self.cfg.controller)
         self._fn = self.name + "_step"
 
-    def step(self, now_us, flags=0, interrupt=0, frames=(), data=b""):
+    def step(self, now_us: int, flags: int = 0, interrupt: int = 0, frames: Sequence[tuple[int, bytes]] = (),
+             data: bytes = b"") -> BoardReply:
+        """One BoardSession step inside MicroPython (see the module docstring)."""
         v = encode_step(now_us, flags, interrupt, frames, data)
         if not -INT32_LIMIT <= now_us < INT32_LIMIT:
             raise ValueError("board time %d is outside int32" % now_us)
@@ -163,7 +172,7 @@ class MicroPythonBoard:
             raise MicroPythonError("unexpected reply to a board step: %r" % reply)
         return parse_reply([int(x) for x in reply[2:].split()])
 
-    def heap(self):
+    def heap(self) -> dict[str, int]:
         """With ``trace_heap``: {'live_bytes' (after a collection, last step),
         'live_max_bytes', 'peak_bytes' (live + what one step allocated, max), 'steps',
         'heap_bytes' (the interpreter's heap)}. The live heap holds the interpreter's
@@ -171,6 +180,6 @@ class MicroPythonBoard:
         v = [int(x) for x in self.session.call(self.name + "_heapinfo", "").split()]
         return dict(zip(("live_bytes", "live_max_bytes", "peak_bytes", "steps", "heap_bytes"), v))
 
-    def close(self):
+    def close(self) -> None:
         """Forget the board's objects in the interpreter (the session stays up)."""
         self.session.exec("del %s, %s_step, %s_derived, %s_heap, %s_heapinfo\n" % ((self.name,) * 5))

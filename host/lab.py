@@ -16,7 +16,7 @@ import logging
 import os
 import sys
 import time
-from typing import Callable
+from typing import Callable, TextIO
 
 import can
 
@@ -84,17 +84,18 @@ class LabSession:
         self.folder = folder
         self.clock = clock or MonotonicClock()
         self.meas = Measurement()
-        self.bus = None
-        self.can_log = None
-        self.drive = None
-        self.brake = None
-        self.brake_port = None
-        self._brake_log = None
+        # the parts open() makes; close() closes those that were made
+        self.bus: can.BusABC | None = None
+        self.can_log: StampedRecorder | None = None
+        self.drive: Epos2Client | None = None
+        self.brake: BrakeClient | None = None
+        self.brake_port: SerialBytePort | None = None
+        self._brake_log: TextIO | None = None
         self.controller = HopController(lab.control)
-        self.servo_travel_us = None  # measured by the pre-flight engage test
-        self.loop = None
-        self.rec = None
-        self._locked = None  # what open() was granted of real-time scheduling and locked memory
+        self.servo_travel_us: int | None = None  # measured by the pre-flight engage test
+        self.loop: ControlLoop | None = None
+        self.rec: RunRecorder | None = None
+        self._locked: dict | None = None  # what open() was granted of real-time scheduling and locked memory
 
     # --- open and close -----------------------------------------------------------
     def __enter__(self) -> LabSession:

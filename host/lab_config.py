@@ -34,7 +34,10 @@ The full, commented example is lab.example.toml at the repository root.
     record = "runs"
 """
 
+from __future__ import annotations
+
 import math
+import os
 import tomllib
 
 from firmware.config import ConfigError, ControllerConfig, short_repr
@@ -94,7 +97,7 @@ class LabConfig:
     """Validated lab configuration: ``can``, ``brake``, ``drive``, ``run`` dicts and
     ``control`` (a ControllerConfig)."""
 
-    def __init__(self, data):
+    def __init__(self, data: dict):
         if not isinstance(data, dict):
             raise ConfigError("lab configuration must be a table of sections, got %r" % type(data).__name__)
         self.given = {k: dict(v) for k, v in data.items() if isinstance(v, dict)}  # as written, for --check
@@ -130,7 +133,8 @@ class LabConfig:
             raise ConfigError("control.%s" % e) from None
         self.control_fields = dict(control)
 
-    def as_dict(self):
+    def as_dict(self) -> dict:
+        """The configuration as the tables of a lab file (what was written of [control])."""
         out = {s: dict(getattr(self, s)) for s in SCHEMA}
         out["can"]["options"] = dict(self.can_options)
         out["control"] = dict(self.control_fields)
@@ -213,7 +217,7 @@ def _check_relations(cfg):
         raise ConfigError(bad)
 
 
-def load_lab_config(path):
+def load_lab_config(path: str | os.PathLike) -> LabConfig:
     """Read and validate a TOML lab configuration file; every failure is a ConfigError
     naming the file and the fix."""
     try:

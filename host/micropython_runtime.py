@@ -15,7 +15,10 @@ Long module: the Node process, its in-memory file system and the relays that run
 in it are one session object and its two users.
 """
 
+from __future__ import annotations
+
 import json
+import logging
 import os
 import select
 import shutil
@@ -25,6 +28,10 @@ import tempfile
 import time
 from collections import namedtuple
 from pathlib import Path
+from typing import TYPE_CHECKING, Sequence
+
+if TYPE_CHECKING:
+    from firmware.controller import TickRecord
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 TOOL_DIR = REPO_ROOT / "tools" / "micropython"
@@ -36,6 +43,8 @@ DEFAULT_HEAP_BYTES = 1 << 20
 DEFAULT_MOUNTS = (("firmware", "/firmware"),)
 INT32_LIMIT = 1 << 31  # integers crossing the JS bridge as arguments must be int32
 
+log = logging.getLogger(__name__)
+
 
 class MicroPythonUnavailable(RuntimeError):
     """Node or the pinned MicroPython package is missing; the message says how to install."""
@@ -46,7 +55,7 @@ class MicroPythonError(RuntimeError):
 
     ``text`` holds the MicroPython traceback (or the interpreter's stderr)."""
 
-    def __init__(self, message, text=""):
+    def __init__(self, message: str, text: str = ""):
         RuntimeError.__init__(self, message if not text else "%s\n%s" % (message, text.rstrip()))
         self.text = text
 
@@ -62,7 +71,7 @@ class ControllerRelayMismatch(MicroPythonError):
 ScriptResult = namedtuple("ScriptResult", "stdout stderr returncode elapsed_s")
 
 
-def find_node():
+def find_node() -> str:
     """Path of the ``node`` executable ($ROBBIT_NODE, else PATH); MicroPythonUnavailable if none."""
     node = os.environ.get("ROBBIT_NODE") or shutil.which("node")
     if not node or not os.path.exists(node):
@@ -70,7 +79,7 @@ def find_node():
     return node
 
 
-def find_runtime():
+def find_runtime() -> tuple[str, str]:
     """(node, run.mjs) ready to use; MicroPythonUnavailable naming what is missing."""
     node = find_node()
     if not PACKAGE_MJS.is_file():
@@ -80,7 +89,7 @@ def find_runtime():
     return node, str(RUN_MJS)
 
 
-def available():
+def available() -> bool:
     """True when node and the MicroPython package are installed."""
     try:
         find_runtime()
@@ -117,8 +126,9 @@ def _text(data):
     return data or ""
 
 
-def run_script(path_or_source, timeout_s=60.0, heap_bytes=DEFAULT_HEAP_BYTES, mounts=DEFAULT_MOUNTS,
-               args=(), check=False):
+def run_script(path_or_source: str | Path, timeout_s: float = 60.0, heap_bytes: int = DEFAULT_HEAP_BYTES,
+               mounts: Sequence[tuple[str, str]] = DEFAULT_MOUNTS, args: Sequence = (),
+               check: bool = False) -> ScriptResult:
     """Run a file (a ``Path`` or an existing ``*.py`` path) or a source string in a fresh
     MicroPython; returns ``ScriptResult(stdout, stderr, returncode, elapsed_s)``.
 
@@ -165,7 +175,8 @@ class MicroPythonSession:
     manager; ``close()`` stops the interpreter. Not thread-safe: one caller at a time.
     """
 
-    def __init__(self, heap_bytes=DEFAULT_HEAP_BYTES, mounts=DEFAULT_MOUNTS, timeout_s=10.0):
+    def __init__(self, heap_bytes: int = DEFAULT_HEAP_BYTES, mounts: Sequence[tuple[str, str]] = DEFAULT_MOUNTS,
+                 timeout_s: float = 10.0):
         self.timeout_s = timeout_s
         self.printed = []
         self._buf = b""
@@ -243,7 +254,7 @@ class MicroPythonSession:
             return reply
 
     # --- API ------------------------------------------------------------------------------
-    def exec(self, code):
+    def exec(self, code: str) -> str:
         """Execute ``code`` in the interpreter's ``__main__``; returns what it printed."""
         mark = len(self.printed)
         reply = self.request("E %s\n" % json.dumps(code))
@@ -253,7 +264,7 @@ class MicroPythonSession:
         del self.printed[mark:]
         return out
 
-    def call(self, name, text=""):
+    def call(self, name: str, text: str = "") -> str:
         """``name(text)`` in the interpreter; returns its str result ('' for None)."""
         if "\n" in text or " " in name or "\n" in name:
             raise ValueError("call name and text must be single-line (name without spaces)")
@@ -262,7 +273,7 @@ class MicroPythonSession:
             raise MicroPythonError("unexpected reply to call: %r" % reply)
         return reply[2:]
 
-    def call_ints(self, name, ints):
+    def call_ints(self, name: str, ints: Sequence[int]) -> list[int]:
         """``name(i0, i1, ...)`` in the interpreter (int arguments, converted by the JS
         side: no parsing in MicroPython); returns the ints of its space-separated str."""
         for v in ints:
@@ -273,13 +284,13 @@ class MicroPythonSession:
             raise MicroPythonError("unexpected reply to call: %r" % reply)
         return [int(v) for v in reply[2:].split()]
 
-    def take_printed(self):
+    def take_printed(self) -> str:
         """Text printed during calls since the last take, and forget it."""
         out = "".join(self.printed)
         del self.printed[:]
         return out
 
-    def close(self):
+    def close(self) -> None:
         """Stop the interpreter (idempotent)."""
         proc = getattr(self, "_proc", None)
         if proc is None:
@@ -288,26 +299,26 @@ class MicroPythonSession:
             try:
                 os.write(self._in, b"Q\n")
                 proc.wait(timeout=2.0)
-            except (OSError, subprocess.TimeoutExpired):
-                pass
+            except (OSError, subprocess.TimeoutExpired) as e:  # killed below
+                log.debug("MicroPython session did not quit: %s", e)
         self._kill()
         for f in (proc.stdin, proc.stdout, self._stderr):
             try:
                 f.close()
-            except OSError:
-                pass
+            except OSError as e:
+                log.debug("closing a MicroPython session pipe failed: %s", e)
         self._proc = None
 
-    def __enter__(self):
+    def __enter__(self) -> MicroPythonSession:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc) -> None:
         self.close()
 
     def __del__(self):
         try:
             self.close()
-        except Exception:
+        except Exception:  # at interpreter shutdown even logging may be gone: nothing to tell
             pass
 
 
@@ -389,7 +400,7 @@ class ControllerRelay:
 
     _count = 0
 
-    def __init__(self, session, **config_kwargs):
+    def __init__(self, session: MicroPythonSession, **config_kwargs: int | float):
         from firmware.config import ControllerConfig
         from firmware.controller import TickRecord
 
@@ -411,7 +422,7 @@ class ControllerRelay:
         self.fault_detail = 0
         self.hops = 0
 
-    def step(self, now_us: int, meas) -> object:
+    def step(self, now_us: int, meas) -> TickRecord:
         """One tick inside MicroPython; returns the reused TickRecord."""
         ints = [now_us] + [getattr(meas, f, 0) if f in MEAS_OPTIONAL else getattr(meas, f) for f in MEAS_FIELDS]
         reply = self.session.request("I %s %s\n" % (self._step, " ".join(["%d" % v for v in ints])))
@@ -427,33 +438,33 @@ class ControllerRelay:
         self.fault_detail = int(v[-1])
         return out
 
-    def _relay(self, text):
+    def _relay(self, text: str) -> bool:
         v = [int(x) for x in self.session.call(self._event, text).split()]
         ok, self.state, self.fault_code, self.hops, self.fault_detail = v
         return bool(ok)
 
-    def start(self):
+    def start(self) -> bool:
         """IDLE -> CHARGE (or FLIGHT after an earlier brake); False elsewhere."""
         return self._relay("start")
 
-    def stop(self):
+    def stop(self) -> None:
         """Operator stop."""
         self._relay("stop")
 
-    def find_pins(self):
+    def find_pins(self) -> bool:
         """IDLE -> the speed hold's pin probe; False elsewhere."""
         return self._relay("find_pins")
 
-    def reset(self):
+    def reset(self) -> bool:
         """FAULT or STOP -> IDLE; False elsewhere."""
         return self._relay("reset")
 
-    def fault(self, code, detail=0):
+    def fault(self, code: int, detail: int = 0) -> None:
         """Latch FAULT for an external cause."""
         self._relay("fault %d %d" % (code, detail))
 
 
-def measure_round_trip(n_calls=1000, heap_bytes=DEFAULT_HEAP_BYTES):
+def measure_round_trip(n_calls: int = 1000, heap_bytes: int = DEFAULT_HEAP_BYTES) -> dict[str, float]:
     """Timing figures in seconds / microseconds: cold start of a script run (median of 5,
     process spawn to exit, firmware copied in), start-up of a session, and median and p99
     round trips over ``n_calls`` of an echo call and of a ControllerRelay tick
@@ -501,7 +512,7 @@ def measure_round_trip(n_calls=1000, heap_bytes=DEFAULT_HEAP_BYTES):
 TEST_MOUNTS = (("firmware", "/firmware"), ("tests/firmware", "/tests/firmware"))
 
 
-def cli(argv):
+def cli(argv: list[str]) -> int:
     """``run FILE [ARG ...]`` | ``test [MODULE ...]`` | ``bench [N]``; returns an exit status.
 
     run: a file in MicroPython with firmware/ mounted; test: tests/firmware/ inside

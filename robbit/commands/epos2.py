@@ -15,6 +15,8 @@ Long module: the seven actions, the bus they share and the RemoteNode functions 
 call, so that a script needs this one import; each action ends with its next step.
 """
 
+from __future__ import annotations
+
 import argparse
 import os
 import sys
@@ -72,7 +74,7 @@ def _common():
     return c
 
 
-def add_parsers(sub):
+def add_parsers(sub: argparse._SubParsersAction) -> None:
     common = _common()
     p = sub.add_parser("epos2", parents=[common], help="Maxon EPOS2 over CANopen: scan, inspect, configure, store")
     es = p.add_subparsers(dest="epos2_action", metavar="ACTION")
@@ -102,7 +104,7 @@ def add_parsers(sub):
 
 
 # -- library functions on a connected RemoteNode -------------------------------------
-def scan(network, wait_s=0.5):
+def scan(network: canopen.Network, wait_s: float = 0.5) -> list[int]:
     """Node ids that answer an SDO probe of 0x1000 within ``wait_s``."""
     network.scanner.reset()
     network.scanner.search()
@@ -134,7 +136,7 @@ HEX32 = ("device_type", "vendor_id", "product_code", "revision", "heartbeat_cons
 HEX16 = ("software_version", "hardware_version", "statusword")
 
 
-def read_info(node):
+def read_info(node: canopen.RemoteNode) -> dict:
     """Identity, versions (0x2003), heartbeat, statusword/state, mode display, motor and
     sensor data; None for an object this drive does not have."""
     info = {}
@@ -147,7 +149,7 @@ def read_info(node):
     return info
 
 
-def read_faults(node):
+def read_faults(node: canopen.RemoteNode) -> tuple[int, list[int]]:
     """(error register, [newest first EMCY codes from 0x1003])."""
     register = _read(node, 0x1001)
     count = _read(node, 0x1003, 0)
@@ -155,7 +157,7 @@ def read_faults(node):
     return register, codes
 
 
-def clear_faults(node):
+def clear_faults(node: canopen.RemoteNode) -> int:
     """Fault reset on a rising edge of bit 7, then clear the error history."""
     node.sdo[0x6040].raw = cia402.CW_DISABLE_VOLTAGE
     node.sdo[0x6040].raw = cia402.CW_FAULT_RESET
@@ -164,7 +166,7 @@ def clear_faults(node):
     return node.sdo[0x6041].raw
 
 
-def write_motor(node, **values):
+def write_motor(node: canopen.RemoteNode, **values: int | None) -> list[str]:
     """Write the given motor/sensor entries (option keys of host.drive_setup.DRIVE_SETUP;
     None = leave), in table order. A refusal raises DriveError naming the object, the
     value, the abort and what was written before it; the drive is disabled first
@@ -186,7 +188,7 @@ def write_motor(node, **values):
     return done
 
 
-def configure_pdo(node, velocity_index=pdo.VELOCITY_ACTUAL):
+def configure_pdo(node: canopen.RemoteNode, velocity_index: int = pdo.VELOCITY_ACTUAL) -> tuple:
     """Install the firmware's PDO layout (``firmware.epos2.pdo.mapping_script``, the
     same SDO writes the client makes at start-up), then read it back with canopen's
     PDO API. The node is put in PRE-OPERATIONAL first: the EPOS2 refuses PDO changes
@@ -204,7 +206,7 @@ def configure_pdo(node, velocity_index=pdo.VELOCITY_ACTUAL):
     return node.rpdo, node.tpdo
 
 
-def enable_current_mode(node, timeout_s=1.0):
+def enable_current_mode(node: canopen.RemoteNode, timeout_s: float = 1.0) -> int:
     """Mode -3 and the CiA 402 sequence to Operation Enabled (fault reset included).
 
     canopen's BaseNode402 has no name for mode -3, so this writes 0x6060 raw.
@@ -224,13 +226,13 @@ def enable_current_mode(node, timeout_s=1.0):
         node.sdo[0x6040].raw = last_cw
 
 
-def store(node):
+def store(node: canopen.RemoteNode) -> None:
     """Save all parameters (0x1010:1 = 'save' as UINT32 0x65766173)."""
     node.sdo[0x1010][1].raw = 0x65766173
 
 
 # -- command wrappers ----------------------------------------------------------------
-def settings(args):
+def settings(args: argparse.Namespace) -> dict:
     """Bus settings: defaults < lab file [can] (``--config``) < options given."""
     out = dict(DEFAULTS)
     path = getattr(args, "config", None)

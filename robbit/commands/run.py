@@ -5,11 +5,18 @@ explicit arm (type ``arm``, or ``--yes``) -> real-time run with a live status li
 safe state and flushed recording, whatever ends the run.
 """
 
+from __future__ import annotations
+
+import argparse
 import math
 import sys
 import time
+from typing import TYPE_CHECKING, TextIO
 
-from firmware.config import ConfigError
+from firmware.config import ConfigError, ControllerConfig
+
+if TYPE_CHECKING:
+    from host.lab_config import LabConfig
 
 
 EPILOG = ("Exit status: 0 the run ended as planned; 2 the configuration or an option is refused; 3 a device "
@@ -17,7 +24,7 @@ EPILOG = ("Exit status: 0 the run ended as planned; 2 the configuration or an op
           "130 interrupted (Ctrl-C, SIGTERM). Rehearse against the emulated robot first: robbit rig.")
 
 
-def add_parsers(sub):
+def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run the real robot (EPOS2 over CAN, Arduino brake over serial)",
                        description="Run the robot from a lab configuration: validate it, open the CAN adapter "
                                    "and the brake port, pre-flight checks without torque, then type 'arm' to "
@@ -37,7 +44,7 @@ def add_parsers(sub):
     p.set_defaults(func=run)
 
 
-def print_resolved(lab, path, stream=None):
+def print_resolved(lab: LabConfig, path: str, stream: TextIO | None = None) -> None:
     """Every setting the run would use, with its unit, marking the defaults."""
     from firmware.config import FIELDS
     from host.lab_config import SCHEMA
@@ -74,7 +81,7 @@ def _toml(v):
     return repr(v)
 
 
-def model_speed_estimate(cfg, duration_s=10.0):
+def model_speed_estimate(cfg: ControllerConfig, duration_s: float = 10.0) -> float | None:
     """Converged speed [m/s] the full model predicts for this control (the robot has no
     sensor of its own position: the display shows this model figure beside the hop rate)."""
     import numpy as np
@@ -91,7 +98,8 @@ class StatusLine:
     """Live terminal display: state, flywheel speed, impulse per hop, hop rate, and the
     model's speed estimate for the control."""
 
-    def __init__(self, cfg, hz, stream=sys.stderr, speed_estimate_m_per_s=None):
+    def __init__(self, cfg: ControllerConfig, hz: float, stream: TextIO = sys.stderr,
+                 speed_estimate_m_per_s: float | None = None):
         self.cfg = cfg
         self.speed_estimate = speed_estimate_m_per_s
         self.every_s = 1.0 / hz if hz > 0 else None
@@ -101,7 +109,7 @@ class StatusLine:
         self.last_brake = 0
         self.last_impulse = 0
 
-    def __call__(self, t_s, rec):
+    def __call__(self, t_s: float, rec) -> None:
         from firmware.states import state_name
 
         if rec.brake and not self.last_brake:
@@ -121,7 +129,7 @@ class StatusLine:
         self.stream.flush()
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     """``robbit run``: the exit status (EPILOG)."""
     from robbit.commands.exits import EXIT_USAGE
     from host.recording import new_run_folder
@@ -292,5 +300,5 @@ def _remove_if_empty(folder):
         files = [os.path.join(d, f) for d, _, fs in os.walk(folder) for f in fs]
         if all(os.path.getsize(f) == 0 for f in files):
             shutil.rmtree(folder)
-    except OSError:
+    except OSError:  # a folder left behind is untidy, not wrong: the error said what failed
         pass
