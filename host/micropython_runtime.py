@@ -15,7 +15,10 @@ Long module: the Node process, its in-memory file system and the relays that run
 in it are one session object and its two users.
 """
 
+from __future__ import annotations
+
 import json
+import logging
 import os
 import select
 import shutil
@@ -25,6 +28,10 @@ import tempfile
 import time
 from collections import namedtuple
 from pathlib import Path
+from typing import TYPE_CHECKING, Sequence
+
+if TYPE_CHECKING:
+    from firmware.controller import TickRecord
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 TOOL_DIR = REPO_ROOT / "tools" / "micropython"
@@ -36,6 +43,8 @@ DEFAULT_HEAP_BYTES = 1 << 20
 DEFAULT_MOUNTS = (("firmware", "/firmware"),)
 INT32_LIMIT = 1 << 31  # integers crossing the JS bridge as arguments must be int32
 
+log = logging.getLogger(__name__)
+
 
 class MicroPythonUnavailable(RuntimeError):
     """Node or the pinned MicroPython package is missing; the message says how to install."""
@@ -46,7 +55,7 @@ class MicroPythonError(RuntimeError):
 
     ``text`` holds the MicroPython traceback (or the interpreter's stderr)."""
 
-    def __init__(self, message, text=""):
+    def __init__(self, message: str, text: str = ""):
         RuntimeError.__init__(self, message if not text else "%s\n%s" % (message, text.rstrip()))
         self.text = text
 
@@ -62,7 +71,7 @@ class ControllerRelayMismatch(MicroPythonError):
 ScriptResult = namedtuple("ScriptResult", "stdout stderr returncode elapsed_s")
 
 
-def find_node():
+def find_node() -> str:
     """Path of the ``node`` executable ($ROBBIT_NODE, else PATH); MicroPythonUnavailable if none."""
     node = os.environ.get("ROBBIT_NODE") or shutil.which("node")
     if not node or not os.path.exists(node):
@@ -70,7 +79,7 @@ def find_node():
     return node
 
 
-def find_runtime():
+def find_runtime() -> tuple[str, str]:
     """(node, run.mjs) ready to use; MicroPythonUnavailable naming what is missing."""
     node = find_node()
     if not PACKAGE_MJS.is_file():
@@ -80,7 +89,7 @@ def find_runtime():
     return node, str(RUN_MJS)
 
 
-def available():
+def available() -> bool:
     """True when node and the MicroPython package are installed."""
     try:
         find_runtime()
@@ -117,8 +126,9 @@ def _text(data):
     return data or ""
 
 
-def run_script(path_or_source, timeout_s=60.0, heap_bytes=DEFAULT_HEAP_BYTES, mounts=DEFAULT_MOUNTS,
-               args=(), check=False):
+def run_script(path_or_source: str | Path, timeout_s: float = 60.0, heap_bytes: int = DEFAULT_HEAP_BYTES,
+               mounts: Sequence[tuple[str, str]] = DEFAULT_MOUNTS, args: Sequence = (),
+               check: bool = False) -> ScriptResult:
     """Run a file (a ``Path`` or an existing ``*.py`` path) or a source string in a fresh
     MicroPython; returns ``ScriptResult(stdout, stderr, returncode, elapsed_s)``.
 
@@ -165,7 +175,8 @@ class MicroPythonSession:
     manager; ``close()`` stops the interpreter. Not thread-safe: one caller at a time.
     """
 
-    def __init__(self, heap_bytes=DEFAULT_HEAP_BYTES, mounts=DEFAULT_MOUNTS, timeout_s=10.0):
+    def __init__(self, heap_bytes: int = DEFAULT_HEAP_BYTES, mounts: Sequence[tuple[str, str]] = DEFAULT_MOUNTS,
+                 timeout_s: float = 10.0):
         self.timeout_s = timeout_s
         self.printed = []
         self._buf = b""
@@ -217,7 +228,11 @@ class MicroPythonSession:
                 raise self._died("ended")
             buf += chunk
 
-    def _request(self, line):
+    def request(self, line: str) -> str:
+        """Send one protocol line (``E``/``C``/``I`` request, with its newline) and return
+        the reply line (``K``, ``R <text>``); text printed meanwhile goes to ``printed``.
+        For a caller that builds its own line per tick (a relay's ``I`` step) and so
+        skips the checks of ``call_ints``; MicroPythonError for an exception inside."""
         if self._proc.poll() is not None:
             raise self._died("is not running")
         data = line.encode("utf8")
@@ -239,43 +254,43 @@ class MicroPythonSession:
             return reply
 
     # --- API ------------------------------------------------------------------------------
-    def exec(self, code):
+    def exec(self, code: str) -> str:
         """Execute ``code`` in the interpreter's ``__main__``; returns what it printed."""
         mark = len(self.printed)
-        reply = self._request("E %s\n" % json.dumps(code))
+        reply = self.request("E %s\n" % json.dumps(code))
         if reply != "K":
             raise MicroPythonError("unexpected reply to exec: %r" % reply)
         out = "".join(self.printed[mark:])
         del self.printed[mark:]
         return out
 
-    def call(self, name, text=""):
+    def call(self, name: str, text: str = "") -> str:
         """``name(text)`` in the interpreter; returns its str result ('' for None)."""
         if "\n" in text or " " in name or "\n" in name:
             raise ValueError("call name and text must be single-line (name without spaces)")
-        reply = self._request("C %s %s\n" % (name, text))
+        reply = self.request("C %s %s\n" % (name, text))
         if reply[:1] != "R":
             raise MicroPythonError("unexpected reply to call: %r" % reply)
         return reply[2:]
 
-    def call_ints(self, name, ints):
+    def call_ints(self, name: str, ints: Sequence[int]) -> list[int]:
         """``name(i0, i1, ...)`` in the interpreter (int arguments, converted by the JS
         side: no parsing in MicroPython); returns the ints of its space-separated str."""
         for v in ints:
             if not -INT32_LIMIT <= v < INT32_LIMIT:
                 raise ValueError("call_ints argument %r is outside int32 (the JS bridge keeps 32 bits)" % (v,))
-        reply = self._request("I %s %s\n" % (name, " ".join(["%d" % v for v in ints])))
+        reply = self.request("I %s %s\n" % (name, " ".join(["%d" % v for v in ints])))
         if reply[:1] != "R":
             raise MicroPythonError("unexpected reply to call: %r" % reply)
         return [int(v) for v in reply[2:].split()]
 
-    def take_printed(self):
+    def take_printed(self) -> str:
         """Text printed during calls since the last take, and forget it."""
         out = "".join(self.printed)
         del self.printed[:]
         return out
 
-    def close(self):
+    def close(self) -> None:
         """Stop the interpreter (idempotent)."""
         proc = getattr(self, "_proc", None)
         if proc is None:
@@ -284,34 +299,37 @@ class MicroPythonSession:
             try:
                 os.write(self._in, b"Q\n")
                 proc.wait(timeout=2.0)
-            except (OSError, subprocess.TimeoutExpired):
-                pass
+            except (OSError, subprocess.TimeoutExpired) as e:  # killed below
+                log.debug("MicroPython session did not quit: %s", e)
         self._kill()
         for f in (proc.stdin, proc.stdout, self._stderr):
             try:
                 f.close()
-            except OSError:
-                pass
+            except OSError as e:
+                log.debug("closing a MicroPython session pipe failed: %s", e)
         self._proc = None
 
-    def __enter__(self):
+    def __enter__(self) -> MicroPythonSession:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc) -> None:
         self.close()
 
     def __del__(self):
         try:
             self.close()
-        except Exception:
+        except Exception:  # at interpreter shutdown even logging may be gone: nothing to tell
             pass
 
 
-# Measurement fields sent each tick, and record fields read back, in wire order.
+# Measurement fields sent each tick, and record fields read back, in wire order; the
+# step's reply carries the controller's hops and fault detail after the record.
 MEAS_FIELDS = ("stamp_us", "valid", "velocity_rpm", "position_counts", "statusword", "current_mA",
                "drive_fault", "brake_fault", "brake_engaged", "brake_in_place")
 RECORD_FIELDS = ("t_us", "state", "velocity_rpm", "statusword", "motor_torque_uNm", "current_mA", "brake",
                  "impulse_uNms", "fault")
+# measurement fields a stand-in measurement may lack: sent as 0
+MEAS_OPTIONAL = ("current_mA", "brake_in_place")
 # Derived integers the tick works with: must agree between the runtimes.
 DERIVED_FIELDS = ("motor_torque_uNm", "current_mA", "impulse_num", "impulse_shift", "impulse_limit_uNms",
                   "flight_pause_us", "brake_hold_us", "brake_latency_us", "tick_period_us",
@@ -327,16 +345,10 @@ def _mk():
     ctl = _HC(cfg)
     m = _M()
     out = ctl.out
-    def step(now_us, stamp_us, valid, velocity_rpm, position_counts, statusword, current_mA,
-             drive_fault, brake_fault, brake_engaged, brake_in_place):
-        m.stamp_us = stamp_us; m.valid = valid; m.velocity_rpm = velocity_rpm
-        m.position_counts = position_counts; m.statusword = statusword; m.current_mA = current_mA
-        m.drive_fault = drive_fault; m.brake_fault = brake_fault; m.brake_engaged = brake_engaged
-        m.brake_in_place = brake_in_place
+    def step(now_us, %(meas_args)s):
+        %(meas_set)s
         ctl.step(now_us, m)
-        return '%%d %%d %%d %%d %%d %%d %%d %%d %%d %%d %%d' %% (out.t_us, out.state, out.velocity_rpm,
-            out.statusword, out.motor_torque_uNm, out.current_mA, out.brake, out.impulse_uNms, out.fault,
-            ctl.hops, ctl.fault_detail)
+        return '%(reply_format)s' %% (%(record_values)s, ctl.hops, ctl.fault_detail)
     def event(line):
         v = line.split()
         if v[0] == 'start':
@@ -356,6 +368,22 @@ def _mk():
 %(name)s_step, %(name)s_event, %(name)s_derived = _mk()
 del _mk
 """
+# the step's wire order in the relay's MicroPython code, from the tables above
+_RELAY_WIRE = {"meas_args": ", ".join(MEAS_FIELDS),
+               "meas_set": "; ".join("m.%s = %s" % (f, f) for f in MEAS_FIELDS),
+               "reply_format": " ".join(["%d"] * (len(RECORD_FIELDS) + 2)),
+               "record_values": ", ".join("out." + f for f in RECORD_FIELDS)}
+
+
+def check_derived(session: MicroPythonSession, function: str, config) -> None:
+    """Compare the DERIVED_FIELDS of ``config`` (a firmware.config.ControllerConfig
+    built here) with what ``function`` (a ``derived`` function defined in the session)
+    answers for the same fields; ControllerRelayMismatch naming every difference."""
+    theirs = [int(v) for v in session.call(function, " ".join(DERIVED_FIELDS)).split()]
+    ours = [getattr(config, n) for n in DERIVED_FIELDS]
+    if theirs != ours:
+        diff = ["%s: CPython %d, MicroPython %d" % (n, a, b) for n, a, b in zip(DERIVED_FIELDS, ours, theirs) if a != b]
+        raise ControllerRelayMismatch("derived config differs between runtimes: " + "; ".join(diff))
 
 
 class ControllerRelay:
@@ -372,7 +400,7 @@ class ControllerRelay:
 
     _count = 0
 
-    def __init__(self, session, **config_kwargs):
+    def __init__(self, session: MicroPythonSession, **config_kwargs: int | float):
         from firmware.config import ControllerConfig
         from firmware.controller import TickRecord
 
@@ -383,14 +411,10 @@ class ControllerRelay:
         ControllerRelay._count += 1
         self.name = "_relay%d" % ControllerRelay._count
         self.session = session
-        session.exec(_RELAY_CODE % {"kwargs": repr(dict(config_kwargs)), "name": self.name})
+        session.exec(_RELAY_CODE % dict(_RELAY_WIRE, kwargs=repr(dict(config_kwargs)), name=self.name))
         self._step = self.name + "_step"
         self._event = self.name + "_event"
-        theirs = [int(v) for v in session.call(self.name + "_derived", " ".join(DERIVED_FIELDS)).split()]
-        ours = [getattr(self.config, n) for n in DERIVED_FIELDS]
-        if theirs != ours:
-            diff = ["%s: CPython %d, MicroPython %d" % (n, a, b) for n, a, b in zip(DERIVED_FIELDS, ours, theirs) if a != b]
-            raise ControllerRelayMismatch("derived config differs between runtimes: " + "; ".join(diff))
+        check_derived(session, self.name + "_derived", self.config)
         self.cfg = self.config  # the name HopController and ControlLoop use
         self.out = TickRecord()
         self.state = 0
@@ -398,57 +422,49 @@ class ControllerRelay:
         self.fault_detail = 0
         self.hops = 0
 
-    def step(self, now_us, meas):
+    def step(self, now_us: int, meas) -> TickRecord:
         """One tick inside MicroPython; returns the reused TickRecord."""
-        line = "I %s %d %d %d %d %d %d %d %d %d %d %d\n" % (
-            self._step, now_us, meas.stamp_us, meas.valid, meas.velocity_rpm, meas.position_counts,
-            meas.statusword, getattr(meas, "current_mA", 0), meas.drive_fault, meas.brake_fault,
-            meas.brake_engaged, getattr(meas, "brake_in_place", 0))
-        reply = self.session._request(line)
-        if reply[:2] != "R ":
-            raise MicroPythonError("unexpected reply to a relay step: %r" % reply)
+        ints = [now_us] + [getattr(meas, f, 0) if f in MEAS_OPTIONAL else getattr(meas, f) for f in MEAS_FIELDS]
+        reply = self.session.request("I %s %s\n" % (self._step, " ".join(["%d" % v for v in ints])))
         v = reply[2:].split()
+        if reply[:2] != "R " or len(v) != len(RECORD_FIELDS) + 2:
+            raise MicroPythonError("unexpected reply to a relay step: %r" % reply)
         out = self.out
-        out.t_us = int(v[0])
-        out.state = self.state = int(v[1])
-        out.velocity_rpm = int(v[2])
-        out.statusword = int(v[3])
-        out.motor_torque_uNm = int(v[4])
-        out.current_mA = int(v[5])
-        out.brake = int(v[6])
-        out.impulse_uNms = int(v[7])
-        out.fault = self.fault_code = int(v[8])
-        self.hops = int(v[9])
-        self.fault_detail = int(v[10])
+        for name, text in zip(RECORD_FIELDS, v):
+            setattr(out, name, int(text))
+        self.state = out.state
+        self.fault_code = out.fault
+        self.hops = int(v[-2])
+        self.fault_detail = int(v[-1])
         return out
 
-    def _relay(self, text):
+    def _relay(self, text: str) -> bool:
         v = [int(x) for x in self.session.call(self._event, text).split()]
         ok, self.state, self.fault_code, self.hops, self.fault_detail = v
         return bool(ok)
 
-    def start(self):
+    def start(self) -> bool:
         """IDLE -> CHARGE (or FLIGHT after an earlier brake); False elsewhere."""
         return self._relay("start")
 
-    def stop(self):
+    def stop(self) -> None:
         """Operator stop."""
         self._relay("stop")
 
-    def find_pins(self):
+    def find_pins(self) -> bool:
         """IDLE -> the speed hold's pin probe; False elsewhere."""
         return self._relay("find_pins")
 
-    def reset(self):
+    def reset(self) -> bool:
         """FAULT or STOP -> IDLE; False elsewhere."""
         return self._relay("reset")
 
-    def fault(self, code, detail=0):
+    def fault(self, code: int, detail: int = 0) -> None:
         """Latch FAULT for an external cause."""
         self._relay("fault %d %d" % (code, detail))
 
 
-def measure_round_trip(n_calls=1000, heap_bytes=DEFAULT_HEAP_BYTES):
+def measure_round_trip(n_calls: int = 1000, heap_bytes: int = DEFAULT_HEAP_BYTES) -> dict[str, float]:
     """Timing figures in seconds / microseconds: cold start of a script run (median of 5,
     process spawn to exit, firmware copied in), start-up of a session, and median and p99
     round trips over ``n_calls`` of an echo call and of a ControllerRelay tick
@@ -496,7 +512,7 @@ def measure_round_trip(n_calls=1000, heap_bytes=DEFAULT_HEAP_BYTES):
 TEST_MOUNTS = (("firmware", "/firmware"), ("tests/firmware", "/tests/firmware"))
 
 
-def cli(argv):
+def cli(argv: list[str]) -> int:
     """``run FILE [ARG ...]`` | ``test [MODULE ...]`` | ``bench [N]``; returns an exit status.
 
     run: a file in MicroPython with firmware/ mounted; test: tests/firmware/ inside
