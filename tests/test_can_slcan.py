@@ -11,7 +11,7 @@ import pytest
 from firmware.epos2 import cia402
 from sim_plant.slcan_adapter import SlcanAdapter
 from sim_plant.epos2_emulator import EmulatorConfig
-from tests.test_epos2_rig import started_rig
+from tests.support.epos2_rig import started_rig
 
 
 def _wait_frames(adapter, n, timeout_s=1.0):

@@ -5,10 +5,8 @@ drive's TPDO. The expected values are the reference's (REFERENCE.md, "Added fact
 written here as literals, not read from the emulator's own table."""
 
 import argparse
-import itertools
 import time
 
-import can
 import canopen
 import pytest
 from canopen.sdo import SdoAbortedError
@@ -24,33 +22,14 @@ from sim_plant.epos2_emulator import (
     EmulatorConfig,
     Epos2Emulator,
     FreeShaft,
-    RealTimeRunner,
 )
-from tests.test_epos2_rig import Rig, started_rig
-
-_ids = itertools.count()
+from tests.support.drive import DriveOptions
+from tests.support.epos2_rig import Rig, started_rig
 
 
 @pytest.fixture(params=["factory", "studio"])
-def drive(request):
-    channel = "factory-%s-%d" % (request.param, next(_ids))
-    emu = Epos2Emulator(config=EmulatorConfig(setup=request.param, encoder_lines=1024))
-    bus = can.Bus(interface="virtual", channel=channel)
-    runner = RealTimeRunner(emu, BusTransport(bus)).start()
-    yield emu, channel, request.param
-    runner.stop()
-    bus.shutdown()
-
-
-@pytest.fixture
-def node(drive):
-    emu, channel, setup = drive
-    network = canopen.Network()
-    network.NOTIFIER_CYCLE = 0.02
-    network.connect(interface="virtual", channel=channel)
-    node = network.add_node(1, EDS_PATH)
-    yield emu, node, setup
-    network.disconnect()
+def drive_options(request):
+    return DriveOptions(config=EmulatorConfig(setup=request.param, encoder_lines=1024))
 
 
 def _abort(fn):
@@ -60,7 +39,7 @@ def _abort(fn):
 
 
 def test_identity_versions_and_missing_objects_are_the_drives(node):
-    emu, node, setup = node
+    emu, node, setup = node.drive.emu, node.remote, node.drive.setup
     assert node.sdo[0x1018][1].raw == 0x000000FB
     assert node.sdo[0x1018][2].raw == 0x64200000  # EPOS2 70/10
     assert node.sdo[0x1018][3].raw == 0x21220000
@@ -74,7 +53,7 @@ def test_identity_versions_and_missing_objects_are_the_drives(node):
 
 
 def test_factory_pdos_and_motor_data(node):
-    emu, node, setup = node
+    emu, node, setup = node.drive.emu, node.remote, node.drive.setup
     node.tpdo.read()  # canopen's own PDO reader, from the drive
     node.rpdo.read()
     assert [[v.index for v in node.rpdo[n].map] for n in (1, 2, 3, 4)] == [
@@ -111,7 +90,7 @@ def _cli(*argv):
 
 
 def test_cli_on_factory_and_set_up_drive_reads_the_lab_file(drive, tmp_path, capsys):
-    emu, channel, setup = drive
+    emu, channel, setup = drive.emu, drive.channel, drive.setup
     lab = tmp_path / "lab.toml"
     lab.write_text('[can]\ninterface = "virtual"\nchannel = "%s"\nnode_id = 1\n' % channel)
     assert _cli("scan", "--config", str(lab), "--wait", "0.1") == 0  # options after the action

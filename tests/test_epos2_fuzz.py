@@ -9,7 +9,7 @@ from firmware.epos2 import cia402
 from firmware.epos2.client import RUNNING, Epos2Client, Epos2Config
 from firmware.measurement import Measurement
 from sim_plant.epos2_emulator import OPERATIONAL, PRE_OPERATIONAL, STOPPED, Epos2Emulator
-from tests.test_epos2_units import _Port
+from tests.support.drive import FakeCanPort
 
 NODE = 1
 INTERESTING_IDS = [0x000, 0x080, 0x080 + NODE, 0x180 + NODE, 0x280 + NODE, 0x200 + NODE, 0x580 + NODE,
@@ -19,7 +19,7 @@ frames = st.lists(st.tuples(can_ids, st.binary(min_size=0, max_size=8)), min_siz
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-class _RawPort(_Port):
+class _RawPort(FakeCanPort):
     """Hands out frames with any dlc, even ones a port should never report."""
 
     def recv_into(self, msg):
@@ -35,7 +35,7 @@ class _RawPort(_Port):
 @FUZZ
 @given(frames, st.booleans())
 def test_client_decode_never_raises_and_stays_in_its_fields(fs, running):
-    port = _Port()
+    port = FakeCanPort()
     client = Epos2Client(port, Epos2Config(node_id=NODE))
     if running:
         client.start_up(0)

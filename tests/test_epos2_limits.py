@@ -2,7 +2,7 @@
 controller will command: a configured torque must never be silently clipped."""
 
 from firmware.epos2.client import DONE, FAILED, Epos2Config
-from tests.test_epos2_rig import Rig
+from tests.support.epos2_rig import Rig
 
 
 def test_enough_output_current_passes():

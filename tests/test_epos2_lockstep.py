@@ -8,16 +8,9 @@ import pytest
 from firmware.epos2 import cia402, emcy
 from firmware.epos2.client import DONE, ERR_BOOTUP_TIMEOUT, ERR_SDO, FAILED, RUNNING, Epos2Config
 from firmware.epos2.sdo import ABORT_VALUE_TOO_HIGH, ABORT_NO_OBJECT
-from sim_plant.epos2_emulator import EMCY_OVERCURRENT, EmulatorConfig
+from sim_plant.epos2_emulator import EMCY_OVERCURRENT
 from sim_plant.epos2_emulator import OPERATIONAL
-from tests.test_epos2_rig import Rig, started_rig
-
-
-@pytest.fixture
-def rig():
-    r = started_rig(emu_config=EmulatorConfig(powerup_fault=0x8120))
-    yield r
-    r.close()
+from tests.support.epos2_rig import Rig, started_rig
 
 
 def test_commissioning_clears_powerup_fault_and_enables_current_mode(rig):

@@ -5,7 +5,7 @@ import can
 
 from firmware.epos2 import emcy
 from firmware.epos2.client import DONE
-from tests.test_epos2_rig import Rig
+from tests.support.epos2_rig import Rig
 
 
 def _heartbeat(rig, state):

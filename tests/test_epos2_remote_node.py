@@ -2,48 +2,21 @@
 time on a python-can virtual bus), and the ``robbit epos2`` commands work on it."""
 
 import argparse
-import itertools
 import time
 
-import can
-import canopen
 import pytest
 from canopen.sdo import SdoAbortedError
 
 from firmware.epos2 import cia402
 from robbit.commands import epos2 as cmd
-from sim_plant.epos2_emulator import (
-    EDS_PATH,
-    OPERATIONAL,
-    BusTransport,
-    EmulatorConfig,
-    Epos2Emulator,
-    RealTimeRunner,
-)
-
-_ids = itertools.count()
+from sim_plant.epos2_emulator import OPERATIONAL, EmulatorConfig
+from tests.support.drive import DriveOptions
+from tests.support.epos2_rig import POWERUP_FAULT
 
 
 @pytest.fixture
-def drive():
-    channel = "remote-node-%d" % next(_ids)
-    emu = Epos2Emulator(config=EmulatorConfig(powerup_fault=0x8120))
-    bus = can.Bus(interface="virtual", channel=channel)
-    runner = RealTimeRunner(emu, BusTransport(bus)).start()
-    yield emu, channel
-    runner.stop()
-    bus.shutdown()
-
-
-@pytest.fixture
-def node(drive):
-    emu, channel = drive
-    network = canopen.Network()
-    network.NOTIFIER_CYCLE = 0.02  # fast disconnect
-    network.connect(interface="virtual", channel=channel)
-    node = network.add_node(1, EDS_PATH)
-    yield emu, node, network
-    network.disconnect()
+def drive_options():
+    return DriveOptions(config=EmulatorConfig(powerup_fault=POWERUP_FAULT))
 
 
 def _abort(fn):
@@ -53,7 +26,7 @@ def _abort(fn):
 
 
 def test_remote_node_commissions_the_emulator(node):
-    emu, node, network = node
+    emu, node, network = node.drive.emu, node.remote, node.network
     info = cmd.read_info(node)
     assert info["vendor_id"] == 0xFB and info["device_type"] & 0xFFFF == 0x0192
     assert info["name"] == "EPOS2"  # a segmented SDO upload
@@ -87,7 +60,7 @@ def test_remote_node_commissions_the_emulator(node):
 
 
 def test_drive_refuses_what_the_real_one_refuses(node):
-    emu, node, network = node
+    emu, node, network = node.drive.emu, node.remote, node.network
     assert _abort(lambda: setattr(node.sdo[0x6041], "raw", 1)) == 0x06010002  # read-only
     assert _abort(lambda: node.sdo.upload(0x5FFF, 0)) == 0x06020000  # no object
     assert _abort(lambda: node.sdo.upload(0x6410, 9)) == 0x06090011  # no sub-index
@@ -119,7 +92,7 @@ def test_drive_refuses_what_the_real_one_refuses(node):
 
 
 def test_store_survives_a_power_cycle(node):
-    emu, node, network = node
+    emu, node, network = node.drive.emu, node.remote, node.network
     node.sdo[0x6410][1].raw = 2500
     node.sdo[0x1017].raw = 20
     cmd.store(node)
@@ -138,7 +111,7 @@ def _cli(channel, *argv):
 
 
 def test_cli_commands_against_the_emulator(drive, capsys):
-    emu, channel = drive
+    emu, channel = drive.emu, drive.channel
     assert _cli(channel, "scan", "--wait", "0.1") == 0
     assert capsys.readouterr().out.split() == ["1"]
     assert _cli(channel, "faults") == 0

@@ -1,21 +1,15 @@
 """The control tick with the lab's default supervision (the PC's heartbeat to the drive
 every 10 ms) on a real MicroPython: still allocation-free, one heartbeat per 10 ticks."""
 
-import os
-
-import pytest
-
 from host import micropython_runtime as mp
-from tests.test_epos2_micropython import SCRIPT
+from tests.support.micropython_tick import TICK_SCRIPT
+from tests.support.need import need_micropython
 
 
 def test_tick_with_master_heartbeat_allocates_nothing_on_micropython():
-    if not mp.available():
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail("MicroPython under Node is required under CI: " + mp.INSTALL_HINT)
-        pytest.skip(mp.INSTALL_HINT)
-    script = SCRIPT.replace("Epos2Config()", "Epos2Config(master_heartbeat_ms=10, master_heartbeat_timeout_ms=50)")
-    assert script != SCRIPT
+    need_micropython()
+    script = TICK_SCRIPT.replace("Epos2Config()", "Epos2Config(master_heartbeat_ms=10, master_heartbeat_timeout_ms=50)")
+    assert script != TICK_SCRIPT
     r = mp.run_script(script, timeout_s=60)
     assert r.returncode == 0, r.stderr
     lines = dict(line.split(" ", 1) for line in r.stdout.strip().splitlines())

@@ -16,31 +16,10 @@ from firmware.epos2.heartbeat import HeartbeatConsumer
 from firmware.measurement import Measurement
 from firmware.ports import NullCanPort
 from sim_plant.epos2_emulator import EDS_PATH, STATUSWORD
+from tests.support.drive import FakeCanPort
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MPY_CROSS = os.path.join(ROOT, ".venv", "bin", "mpy-cross")
-
-
-class _Port:
-    """Records sent frames; hands out queued ones (this test's own seam)."""
-
-    def __init__(self, status=0):
-        self.sent = []
-        self.rx = []
-        self.status = status
-
-    def send(self, can_id, data, n):
-        self.sent.append((can_id, bytes(data[:n])))
-        return self.status
-
-    def recv_into(self, msg):
-        if not self.rx:
-            return False
-        can_id, data = self.rx.pop(0)
-        msg[0] = can_id
-        msg[1] = len(data)
-        msg[2][: len(data)] = data
-        return True
 
 
 @pytest.mark.parametrize("path", sorted(glob.glob(os.path.join(ROOT, "firmware", "epos2", "*.py")))
@@ -130,7 +109,7 @@ def test_abort_names(code, name):
 
 
 def test_sdo_client_expedited_transfers_abort_and_timeout():
-    port = _Port()
+    port = FakeCanPort()
     c = sdo.SdoClient(port, 1, timeout_us=1000)
     c.download(0, 0x6060, 0, -3, 1)
     assert port.sent[-1] == (0x601, bytes([0x2F, 0x60, 0x60, 0x00, 0xFD, 0, 0, 0]))
@@ -157,7 +136,7 @@ def test_sdo_client_expedited_transfers_abort_and_timeout():
     assert c.poll(500) == sdo.BUSY  # 600 us later, across the wrap
     assert c.poll(1000) == sdo.TIMEOUT and c.abort_code == 0x05040000
     assert port.sent[-1] == (0x601, bytes([0x80, 0x00, 0x10, 0x00, 0x00, 0x00, 0x04, 0x05]))
-    assert sdo.SdoClient(_Port(status=-2), 1).upload(0, 0x1000, 0) == -2
+    assert sdo.SdoClient(FakeCanPort(status=-2), 1).upload(0, 0x1000, 0) == -2
 
 
 def test_emcy_decode_and_names():
@@ -189,7 +168,7 @@ def test_heartbeat_consumer_times_out_across_the_wrap():
 
 
 def test_nmt_command_frame():
-    port = _Port()
+    port = FakeCanPort()
     assert nmt.send_command(port, bytearray(2), nmt.CMD_RESET_NODE, 4) == 0
     assert port.sent == [(0x000, b"\x81\x04")]
     assert nmt.state_name(0x7F) == "PRE-OPERATIONAL"
@@ -222,7 +201,7 @@ def test_config_rejects_bad_values_by_name():
 
 
 def test_port_errors_are_statuses_and_a_lost_link_is_a_fault():
-    port = _Port(status=-2)
+    port = FakeCanPort(status=-2)
     c = Epos2Client(port)
     c.phase = 2  # RUNNING, as if commissioned
     assert c.write(0, 100) == -2 and c.fault == 0 and c.send_errors == 1

@@ -105,30 +105,18 @@ def _stdout_json(argv):
 def _lab_run(root):
     """A one-second robbit run on the EPOS2 emulator (python-can's virtual bus) and the
     brake emulator on a pseudo-terminal, as tests/test_lab_run.py runs it."""
-    import can
+    from tests.support.brake import pty_brake
+    from tests.support.drive import running_drive
+    from tests.support.runs import lab_config
 
-    from hil.realtime import write_lab_toml
-    from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator
-    from sim_plant.epos2_emulator import BusTransport, Epos2Emulator, FreeShaft, RealTimeRunner
-
-    channel = "json-keys-%d" % os.getpid()
-    bus = can.Bus(interface="virtual", channel=channel)
-    runner = RealTimeRunner(Epos2Emulator(shaft=FreeShaft()), BusTransport(bus)).start()
-    try:
-        with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
-            cfg = os.path.join(root, "lab.toml")
-            write_lab_toml(cfg, {"can": {"interface": "virtual", "channel": channel, "bitrate": 1000000, "node_id": 1},
-                                 "brake": {"port": brake.path, "baudrate": 115200, "ready_timeout_s": 0.5},
-                                 "run": {"duration_s": 1.0, "record": os.path.join(root, "labruns"),
-                                         "display_hz": 0.0, "overrun_ms": 50.0},
-                                 "control": {"stall_check_ms": 0.0, "stale_after_us": 50000,
-                                             "brake_stop_ms": 0.0}})  # a free flywheel: no brake stops it
-            folder = os.path.join(root, "lab")
-            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-                assert main(["run", "--config", cfg, "--yes", "--folder", folder]) == 0
-    finally:
-        runner.stop()
-        bus.shutdown()
+    with running_drive() as drive, pty_brake() as brake:
+        cfg = lab_config(root, drive.channel, brake.path,
+                         run={"duration_s": 1.0, "record": os.path.join(root, "labruns"), "overrun_ms": 50.0},
+                         control={"stall_check_ms": 0.0, "stale_after_us": 50000,
+                                  "brake_stop_ms": 0.0})  # a free flywheel: no brake stops it
+        folder = os.path.join(root, "lab")
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            assert main(["run", "--config", cfg, "--yes", "--folder", folder]) == 0
     return folder
 
 

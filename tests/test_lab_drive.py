@@ -3,47 +3,30 @@ defaults a user gets: supervision on both ways, ranges that are the EPOS2 70/10'
 drive's motor and sensor setup compared field by field, and `robbit run` refusing to
 arm a drive that would not notice a dead PC (unless explicitly, loudly overridden)."""
 
-import itertools
 import json
 import os
 import time
 
-import can
 import pytest
 
 from firmware.config import ConfigError
 from firmware.epos2 import cia402
 from host.lab_config import LabConfig
 from robbit.cli import main
-from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator
-from sim_plant.epos2_emulator import EMCY_HEARTBEAT, BusTransport, EmulatorConfig, Epos2Emulator, FreeShaft, RealTimeRunner
-from tests.test_lab_run import _config
-
-_ids = itertools.count()
-
-
-def _drive(setup):
-    channel = "lab-drive-%d-%d" % (os.getpid(), next(_ids))
-    bus = can.Bus(interface="virtual", channel=channel)
-    emu = Epos2Emulator(shaft=FreeShaft(), config=EmulatorConfig(setup=setup))
-    runner = RealTimeRunner(emu, BusTransport(bus)).start()
-    return channel, emu, runner, bus
+from sim_plant.epos2_emulator import EMCY_HEARTBEAT, EmulatorConfig
+from tests.support.drive import DriveOptions, running_drive
+from tests.support.runs import lab_config, read_events
 
 
 @pytest.fixture(params=["studio"])
-def drive(request):
-    channel, emu, runner, bus = _drive(request.param)
-    yield channel, emu
-    runner.stop()
-    bus.shutdown()
+def drive_options(request):
+    return DriveOptions(config=EmulatorConfig(setup=request.param))
 
 
 @pytest.fixture
 def factory_drive():
-    channel, emu, runner, bus = _drive("factory")
-    yield channel, emu
-    runner.stop()
-    bus.shutdown()
+    with running_drive(DriveOptions(config=EmulatorConfig(setup="factory"))) as d:
+        yield d
 
 
 def test_the_default_lab_file_supervises_both_ways():
@@ -70,15 +53,14 @@ def test_drive_ranges_follow_the_drives_limits(bad, words):
         assert w in str(e.value)
 
 
-def test_default_lab_file_makes_the_drive_watch_the_pc(tmp_path, capsys, monkeypatch, drive):
-    channel, emu = drive
-    with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
-        cfg = _config(tmp_path, channel, brake.path)  # no [drive] section: the defaults
-        monkeypatch.setattr("builtins.input", lambda prompt: "no")
-        assert main(["run", "--config", cfg, "--folder", str(tmp_path / "rec")]) == 5
-        err = capsys.readouterr().err
-        assert "[ok] drive-side supervision" in err and "[ok] drive motor and sensor setup" in err
-        assert emu._od(0x1016, 1) == (0x7F << 16) | 50 and emu._od(0x6007, 0) == 1
+def test_default_lab_file_makes_the_drive_watch_the_pc(tmp_path, capsys, monkeypatch, drive, brake, run_folder):
+    channel, emu = drive.channel, drive.emu
+    cfg = lab_config(tmp_path, channel, brake.path)  # no [drive] section: the defaults
+    monkeypatch.setattr("builtins.input", lambda prompt: "no")
+    assert main(["run", "--config", cfg, "--folder", str(run_folder)]) == 5
+    err = capsys.readouterr().err
+    assert "[ok] drive-side supervision" in err and "[ok] drive motor and sensor setup" in err
+    assert emu._od(0x1016, 1) == (0x7F << 16) | 50 and emu._od(0x6007, 0) == 1
     # the PC has gone quiet: the drive notices by itself and ends in FAULT with EMCY 0x8130
     deadline = time.monotonic() + 2.0
     while EMCY_HEARTBEAT not in emu.emcy_sent and time.monotonic() < deadline:
@@ -86,11 +68,10 @@ def test_default_lab_file_makes_the_drive_watch_the_pc(tmp_path, capsys, monkeyp
     assert EMCY_HEARTBEAT in emu.emcy_sent and emu.state in (cia402.FAULT, cia402.FAULT_REACTION_ACTIVE)
 
 
-def test_preflight_names_every_setup_mismatch_of_a_factory_drive(tmp_path, capsys, factory_drive):
-    channel, emu = factory_drive
-    with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
-        cfg = _config(tmp_path, channel, brake.path, drive={"encoder_pulses": 1024, "output_current_mA": 8000})
-        assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "rec")]) == 4
+def test_preflight_names_every_setup_mismatch_of_a_factory_drive(tmp_path, capsys, factory_drive, brake, run_folder):
+    channel, emu = factory_drive.channel, factory_drive.emu
+    cfg = lab_config(tmp_path, channel, brake.path, drive={"encoder_pulses": 1024, "output_current_mA": 8000})
+    assert main(["run", "--config", cfg, "--yes", "--folder", str(run_folder)]) == 4
     err = capsys.readouterr().err
     assert "[FAILED] drive motor and sensor setup" in err
     assert "pole_pairs: drive 1, expected 7" in err  # factory 0x6410:03 = 1, the EC 60 flat has 7
@@ -100,20 +81,19 @@ def test_preflight_names_every_setup_mismatch_of_a_factory_drive(tmp_path, capsy
     assert emu.state != cia402.OPERATION_ENABLED and emu.setpoint_mA == 0  # nothing was enabled
 
 
-def test_run_refuses_to_arm_an_unsupervised_drive_unless_overridden_loudly(tmp_path, capsys, monkeypatch, drive):
-    channel, emu = drive
-    with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
-        cfg = _config(tmp_path, channel, brake.path, drive={"master_heartbeat_ms": 0})
-        assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "a")]) == 4
-        err = capsys.readouterr().err
-        assert "[FAILED] drive-side supervision" in err and "--allow-unsupervised-drive" in err
-        assert emu.setpoint_mA == 0 and emu.state != cia402.OPERATION_ENABLED
-        monkeypatch.setattr("builtins.input", lambda prompt: "no")
-        assert main(["run", "--config", cfg, "--allow-unsupervised-drive", "--folder", str(tmp_path / "b")]) == 5
-        err = capsys.readouterr().err
-        assert "WARNING: drive-side supervision OFF by explicit override" in err
-    with open(tmp_path / "b" / "events.jsonl") as f:
-        events = [json.loads(line) for line in f]
+def test_run_refuses_to_arm_an_unsupervised_drive_unless_overridden_loudly(tmp_path, capsys, monkeypatch, drive,
+                                                                           brake):
+    channel, emu = drive.channel, drive.emu
+    cfg = lab_config(tmp_path, channel, brake.path, drive={"master_heartbeat_ms": 0})
+    assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "a")]) == 4
+    err = capsys.readouterr().err
+    assert "[FAILED] drive-side supervision" in err and "--allow-unsupervised-drive" in err
+    assert emu.setpoint_mA == 0 and emu.state != cia402.OPERATION_ENABLED
+    monkeypatch.setattr("builtins.input", lambda prompt: "no")
+    assert main(["run", "--config", cfg, "--allow-unsupervised-drive", "--folder", str(tmp_path / "b")]) == 5
+    err = capsys.readouterr().err
+    assert "WARNING: drive-side supervision OFF by explicit override" in err
+    events = read_events(tmp_path / "b")
     assert any(e.get("event") == "unsupervised_override" or "unsupervised_override" in json.dumps(e) for e in events)
 
 

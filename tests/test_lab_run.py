@@ -4,38 +4,19 @@ its real-time thread), the brake the Arduino emulator on a pseudo-terminal."""
 
 import os
 
-import can
 import pytest
 
-from hil.realtime import write_lab_toml
 from robbit.cli import main
 from host.lab_config import LabConfig, load_lab_config
 from firmware.config import ConfigError
-from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator
-from sim_plant.epos2_emulator import BusTransport, Epos2Emulator, FreeShaft, RealTimeRunner
+from tests.support.drive import DriveOptions
+from tests.support.runs import lab_config
 
 
 @pytest.fixture
-def drive():
-    channel = "lab-test-%d" % os.getpid()
-    bus = can.Bus(interface="virtual", channel=channel)
-    emu = Epos2Emulator(shaft=FreeShaft())
+def drive_options():
     # the emulated drive as real-time as the controller run in this process (FIFO 40)
-    runner = RealTimeRunner(emu, BusTransport(bus), rt_priority=40).start()
-    yield channel, emu
-    runner.stop()
-    bus.shutdown()
-
-
-def _config(tmp_path, channel, brake_port, **sections):
-    path = str(tmp_path / "lab.toml")
-    data = {"can": {"interface": "virtual", "channel": channel, "bitrate": 1000000, "node_id": 1},
-            "brake": {"port": brake_port, "baudrate": 115200, "ready_timeout_s": 0.5},
-            "run": {"duration_s": 0.5, "record": str(tmp_path / "runs"), "display_hz": 0.0}}
-    for k, v in sections.items():
-        data.setdefault(k, {}).update(v)
-    write_lab_toml(path, data)
-    return path
+    return DriveOptions(rt_priority=40)
 
 
 @pytest.mark.parametrize("bad, words", [
@@ -64,27 +45,26 @@ def test_cli_refuses_a_bad_file_before_touching_any_device(tmp_path, capsys):
         load_lab_config(str(tmp_path / "missing.toml"))
 
 
-def test_preflight_reports_a_silent_brake_and_never_applies_torque(tmp_path, capsys, drive):
-    channel, emu = drive
+def test_preflight_reports_a_silent_brake_and_never_applies_torque(tmp_path, capsys, drive, run_folder):
+    channel, emu = drive.channel, drive.emu
     master, slave = os.openpty()  # a serial port with nothing behind it
     try:
-        cfg = _config(tmp_path, channel, os.ttyname(slave))
-        assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "rec")]) == 4
+        cfg = lab_config(tmp_path, channel, os.ttyname(slave))
+        assert main(["run", "--config", cfg, "--yes", "--folder", str(run_folder)]) == 4
     finally:
         os.close(master)
         os.close(slave)
     err = capsys.readouterr().err
     assert "[FAILED] brake READY" in err
     assert emu.setpoint_mA == 0 and emu.state != 4  # OPERATION_ENABLED: never left enabled
-    assert os.path.exists(tmp_path / "rec" / "events.jsonl")
+    assert os.path.exists(run_folder.path / "events.jsonl")
 
 
-def test_not_armed_drives_nothing(tmp_path, capsys, monkeypatch, drive):
-    channel, emu = drive
-    with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
-        cfg = _config(tmp_path, channel, brake.path)
-        monkeypatch.setattr("builtins.input", lambda prompt: "no")
-        assert main(["run", "--config", cfg, "--folder", str(tmp_path / "rec")]) == 5
+def test_not_armed_drives_nothing(tmp_path, capsys, monkeypatch, drive, brake, run_folder):
+    channel, emu = drive.channel, drive.emu
+    cfg = lab_config(tmp_path, channel, brake.path)
+    monkeypatch.setattr("builtins.input", lambda prompt: "no")
+    assert main(["run", "--config", cfg, "--folder", str(run_folder)]) == 5
     err = capsys.readouterr().err
     assert "[ok] drive commissioning" in err and "[ok] brake test engage" in err
     # the servo model: 40 deg of travel at 3167 us/deg from the pulse that starts it
@@ -93,18 +73,16 @@ def test_not_armed_drives_nothing(tmp_path, capsys, monkeypatch, drive):
     assert emu.setpoint_mA == 0
 
 
-def test_armed_run_hops_the_flywheel_and_ends_safe(tmp_path, capsys, drive):
-    channel, emu = drive
-    with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
-        # the drive's own free flywheel: no brake block ever stops it (brake-stop check off)
-        cfg = _config(tmp_path, channel, brake.path, run={"duration_s": 1.0, "overrun_ms": 50.0},
-                      control={"stall_check_ms": 0.0, "stale_after_us": 50000, "brake_stop_ms": 0.0})
-        assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "rec")]) == 0
+def test_armed_run_hops_the_flywheel_and_ends_safe(tmp_path, capsys, drive, brake, run_folder):
+    channel, emu = drive.channel, drive.emu
+    # the drive's own free flywheel: no brake block ever stops it (brake-stop check off)
+    cfg = lab_config(tmp_path, channel, brake.path, run={"duration_s": 1.0, "overrun_ms": 50.0},
+                     control={"stall_check_ms": 0.0, "stale_after_us": 50000, "brake_stop_ms": 0.0})
+    assert main(["run", "--config", cfg, "--yes", "--folder", str(run_folder)]) == 0
     out = capsys.readouterr().out
     assert "recording:" in out
     assert emu.state != 4 and abs(emu._current_mA) < 1.0  # disabled, no current at the end
-    with open(tmp_path / "rec" / "ticks.csv") as f:
-        rows = f.read().splitlines()
+    rows = run_folder.lines("ticks.csv")
     assert len(rows) > 500
     # a free flywheel (no body) charges: the torque was applied, then removed
     assert any(r.split(",")[4] != "0" for r in rows[1:])
@@ -131,37 +109,32 @@ def test_status_line_shows_state_flywheel_impulse_and_model_speed(capsys):
     assert "(model)" in text
 
 
-def test_preflight_gives_the_measured_servo_travel_to_the_speed_hold(tmp_path, capsys, monkeypatch, drive):
-    channel, emu = drive
-    with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
-        cfg = _config(tmp_path, channel, brake.path, control={"speed_hold": 1})
-        monkeypatch.setattr("builtins.input", lambda prompt: "no")
-        assert main(["run", "--config", cfg, "--folder", str(tmp_path / "rec")]) == 5
+def test_preflight_gives_the_measured_servo_travel_to_the_speed_hold(tmp_path, capsys, monkeypatch, drive, brake,
+                                                                     run_folder):
+    channel, emu = drive.channel, drive.emu
+    cfg = lab_config(tmp_path, channel, brake.path, control={"speed_hold": 1})
+    monkeypatch.setattr("builtins.input", lambda prompt: "no")
+    assert main(["run", "--config", cfg, "--folder", str(run_folder)]) == 5
     err = capsys.readouterr().err
     assert "[ok] servo travel ACK to IN_PLACE 126.7 ms (board clock) (given to the speed hold)" in err
     assert emu.setpoint_mA == 0
 
 
-def test_armed_run_with_the_hold_probes_for_the_pins_first(tmp_path, capsys, drive):
-    import json
-
-    channel, emu = drive
-    with PtyBrakeEmulator(BrakeEmulator(boot_delay_us=50000)) as brake:
-        # a free flywheel has no pins: the probe gives up after its 200 ms, then the hops
-        cfg = _config(tmp_path, channel, brake.path, run={"duration_s": 1.5, "overrun_ms": 50.0},
-                      control={"stall_check_ms": 0.0, "stale_after_us": 50000, "speed_hold": 1,
-                               "pin_probe_ms": 200.0, "brake_stop_ms": 0.0})
-        assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "rec")]) == 0
+def test_armed_run_with_the_hold_probes_for_the_pins_first(tmp_path, capsys, drive, brake, run_folder):
+    channel, emu = drive.channel, drive.emu
+    # a free flywheel has no pins: the probe gives up after its 200 ms, then the hops
+    cfg = lab_config(tmp_path, channel, brake.path, run={"duration_s": 1.5, "overrun_ms": 50.0},
+                     control={"stall_check_ms": 0.0, "stale_after_us": 50000, "speed_hold": 1,
+                              "pin_probe_ms": 200.0, "brake_stop_ms": 0.0})
+    assert main(["run", "--config", cfg, "--yes", "--folder", str(run_folder)]) == 0
     assert emu.state != 4 and abs(emu._current_mA) < 1.0
-    with open(tmp_path / "rec" / "events.jsonl") as f:
-        events = [json.loads(line) for line in f]
+    events = run_folder.events()
     kinds = [e["kind"] for e in events]
     assert "pin_probe" in kinds and kinds.index("pin_probe") < kinds.index("start")
     start = events[kinds.index("start")]
     assert start["pins_known"] is False and start["t_s"] >= 0.2
     assert abs(start["servo_travel_ms"] - 126.68) < 0.01  # from the pre-flight engage test
-    with open(tmp_path / "rec" / "ticks.csv") as f:
-        rows = f.read().splitlines()
+    rows = run_folder.lines("ticks.csv")
     head = rows[0].split(",")
     i_state, i_cur = head.index("state"), head.index("current_mA")
     states = [int(r.split(",")[i_state]) for r in rows[1:]]

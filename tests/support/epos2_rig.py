@@ -1,5 +1,7 @@
-"""Shared rig for the EPOS2 tests: the firmware client and the emulator in lock-step
-over a python-can ``virtual`` bus (or slcan on a pty). Holds no tests itself."""
+"""The EPOS2 tests' rig: the firmware client and the emulator in lock-step over a
+python-can ``virtual`` bus (or slcan on a pty), in virtual time."""
+
+from __future__ import annotations
 
 import itertools
 import select
@@ -14,12 +16,15 @@ from sim_plant.epos2_emulator import BusTransport, EmulatorConfig, Epos2Emulator
 
 _channels = itertools.count()
 START_US = (1 << 30) - 150000  # ticks wrap 150 ms into every run
+POWERUP_FAULT = 0x8120  # the EMCY an EPOS2 may raise at power-up (a spurious CAN error)
 
 
 class Rig:
-    """Client + emulator; ``tick(current_mA)`` is one 1 ms control period."""
+    """Client + emulator; ``tick(current_mA)`` is one 1 ms control period. ``transport``
+    "virtual" or "slcan"; ``with`` closes it."""
 
-    def __init__(self, client_config=None, emu_config=None, transport="virtual", recorder=None, shaft=None):
+    def __init__(self, client_config: Epos2Config | None = None, emu_config: EmulatorConfig | None = None,
+                 transport: str = "virtual", recorder=None, shaft=None) -> None:
         self.kind = transport
         if transport == "virtual":
             channel = "epos2-rig-%d" % next(_channels)
@@ -39,11 +44,11 @@ class Rig:
         self.client = Epos2Client(self.port, client_config or Epos2Config())
         self.meas = Measurement()
 
-    def advance(self, dt_us):
+    def advance(self, dt_us: int) -> None:
         self.clock.advance_us(dt_us)
         self.elapsed_us += dt_us
 
-    def pump(self):
+    def pump(self) -> None:
         if self.kind == "slcan":
             # a pty delivers through the tty layer a little later: wait for the bytes
             select.select([self.transport._master], [], [], 0.02)
@@ -51,14 +56,16 @@ class Rig:
         if self.kind == "slcan":
             select.select([self.client_bus.fileno()], [], [], 0.002)
 
-    def commission(self):
+    def commission(self) -> int:
+        """The client's start-up to its end, in 100 us steps: DONE or FAILED."""
+
         def poll(now_us):
             self.advance(100)
             self.pump()
 
         return commission(self.client, self.clock, self.meas, poll)
 
-    def tick(self, current_mA=0, dt_us=1000):
+    def tick(self, current_mA: int = 0, dt_us: int = 1000) -> int:
         self.advance(dt_us)
         now = self.clock.ticks_us()
         self.client.read(now, self.meas)
@@ -66,19 +73,26 @@ class Rig:
         self.pump()
         return status
 
-    def run(self, n, current_mA=0):
+    def run(self, n: int, current_mA: int = 0) -> None:
         for _ in range(n):
             self.tick(current_mA)
 
-    def close(self):
+    def close(self) -> None:
         self.port.close()
         if self.emu_bus is not None:
             self.emu_bus.shutdown()
         if self.kind == "slcan":
             self.transport.close()
 
+    def __enter__(self) -> Rig:
+        return self
 
-def started_rig(**kw):
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def started_rig(**kw) -> Rig:
+    """A Rig(**kw) whose client has commissioned the drive (asserted)."""
     rig = Rig(**kw)
     assert rig.commission() == DONE, rig.client.error_text()
     return rig

@@ -1,0 +1,77 @@
+"""Fixtures the test files share, each with one named shape (tests/support builds them).
+
+- ``drive``: a Drive (channel, emu, setup), the emulated EPOS2 in real time on its own
+  virtual CAN channel; a module sets it up otherwise by its own ``drive_options``
+  fixture (a DriveOptions; parametrize that fixture for several setups)
+- ``node``: a CanopenNode (drive, remote, network), canopen's RemoteNode on ``drive``
+- ``brake``: the brake emulator on a pty (PtyBrakeEmulator: its ``path``), 50 ms boot
+- ``rig``: the EPOS2 lock-step Rig, commissioned, its drive having raised the spurious
+  power-up fault
+- ``run_folder``: a RunFolder for ``robbit run --folder`` (tmp_path/rec)
+- ``image``: the brake sketch's AVR image, built once per module (skips without the toolchain)
+- ``fake_mpremote``: a FakeMpremote (board, log) on PATH
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from sim_plant.brake_emulator import PtyBrakeEmulator
+from sim_plant.epos2_emulator import EmulatorConfig
+from tests.support.brake import pty_brake
+from tests.support.deploy import FakeMpremote, install_fake_mpremote
+from tests.support.drive import CanopenNode, Drive, DriveOptions, canopen_node, running_drive
+from tests.support.epos2_rig import POWERUP_FAULT, Rig, started_rig
+from tests.support.need import need_avr
+from tests.support.runs import RunFolder
+
+
+@pytest.fixture
+def drive_options() -> DriveOptions:
+    """How ``drive`` is built: the emulator's defaults (set up with EPOS Studio)."""
+    return DriveOptions()
+
+
+@pytest.fixture
+def drive(drive_options: DriveOptions) -> Iterator[Drive]:
+    with running_drive(drive_options) as d:
+        yield d
+
+
+@pytest.fixture
+def node(drive: Drive) -> Iterator[CanopenNode]:
+    with canopen_node(drive) as n:
+        yield n
+
+
+@pytest.fixture
+def brake() -> Iterator[PtyBrakeEmulator]:
+    with pty_brake() as b:
+        yield b
+
+
+@pytest.fixture
+def rig() -> Iterator[Rig]:
+    with started_rig(emu_config=EmulatorConfig(powerup_fault=POWERUP_FAULT)) as r:
+        yield r
+
+
+@pytest.fixture
+def run_folder(tmp_path) -> RunFolder:
+    return RunFolder(tmp_path / "rec")
+
+
+@pytest.fixture(scope="module")
+def image(tmp_path_factory):
+    """The brake sketch built for the Uno (host.brake_build.build's BuildResult: elf, hex, sizes)."""
+    from host import brake_build
+
+    need_avr()
+    return brake_build.build(out_dir=tmp_path_factory.mktemp("avr") / "arduino_brake")
+
+
+@pytest.fixture
+def fake_mpremote(tmp_path, monkeypatch) -> FakeMpremote:
+    return install_fake_mpremote(tmp_path, monkeypatch)
