@@ -8,74 +8,7 @@ from firmware.brake.client import BrakeClient, BrakeConfig, wait_ready
 from firmware.clock import VirtualClock
 from firmware.ticks import ticks_add, ticks_diff
 from sim_plant.brake_emulator import BrakeEmulator, EmulatorBytePort, ServoParams
-
-TICK_US = 1000
-
-
-class Meas:
-    """Stand-in for firmware.measurement.Measurement: only the two brake fields."""
-
-    brake_engaged = -1
-    brake_fault = -1
-
-
-class TapPort:
-    """Test seam around a byte port: records host->board frames, can drop replies."""
-
-    def __init__(self, port):
-        self.port = port
-        self.tx = bytearray()
-        self.drop_rx = False
-
-    def write(self, buf, n):
-        self.tx += bytes(buf[:n])
-        return self.port.write(buf, n)
-
-    def readinto(self, buf):
-        n = self.port.readinto(buf)
-        return 0 if (self.drop_rx and n > 0) else n
-
-    def sent(self, msg_type=None):
-        p = P.FrameParser()
-        out = []
-        for b in self.tx:
-            p.push(b)
-            while p.next_frame():
-                if msg_type is None or p.msg_type == msg_type:
-                    out.append((p.msg_type, p.seq))
-        return out
-
-
-class Rig:
-    def __init__(self, servo=None, boot_delay_us=300000, start_us=0, **cfg):
-        self.clock = VirtualClock(start_us)
-        self.emu = BrakeEmulator(servo or ServoParams(), boot_delay_us=boot_delay_us, start_us=start_us)
-        self.port = TapPort(EmulatorBytePort(self.emu))
-        self.client = BrakeClient(self.port, BrakeConfig(**cfg))
-        self.meas = Meas()
-        self.client.begin(self.clock.ticks_us())
-
-    @property
-    def now(self):
-        return self.clock.ticks_us()
-
-    def tick(self, n=1):
-        for _ in range(n):
-            now = self.clock.advance_us(TICK_US)
-            self.emu.advance(now)
-            self.client.poll(now, self.meas)
-
-    def until(self, cond, limit_us=2000000):
-        start = self.now
-        while not cond():
-            if ticks_diff(self.now, start) > limit_us:
-                raise AssertionError("condition not met within %d us" % limit_us)
-            self.tick()
-        return ticks_diff(self.now, start)
-
-    def ready(self):
-        self.until(lambda: self.client.ready)
-        return self
+from tests.support.brake import TICK_US, Meas, Rig, frame_types
 
 
 def test_ready_only_after_boot_delay_with_version():
@@ -350,16 +283,6 @@ def test_client_sets_only_the_brake_fields_of_the_real_measurement():
     assert {k: v for k, v in vars(meas).items() if not k.startswith("brake_")} == before
 
 
-def _types(data):
-    p = P.FrameParser()
-    out = []
-    for b in data:
-        p.push(b)
-        while p.next_frame():
-            out.append(p.msg_type)
-    return out
-
-
 @pytest.mark.parametrize("reset_after_us", [-1, 0, 1, 5000])
 def test_a_reset_drops_what_the_board_had_not_delivered(reset_after_us):
     """The port opened (DTR reset) just as the power-up boot finished: the host must see
@@ -369,7 +292,7 @@ def test_a_reset_drops_what_the_board_had_not_delivered(reset_after_us):
     emu.advance(200000 + reset_after_us)  # the power-up READY is out, or just about to be
     emu.reset()
     emu.advance(200000 + reset_after_us + 250000)
-    assert _types(emu.drain()) == [P.T_READY]
+    assert frame_types(emu.drain()) == [P.T_READY]
     assert emu.resets == 2
 
 

@@ -3,7 +3,7 @@ with the AVR board at the experiment's torque): the release is offered until tak
 
 from firmware.brake import codes
 from firmware.brake import protocol as P
-from tests.test_brake_client import Rig
+from tests.support.brake import Rig
 
 
 def test_a_dropped_release_is_offered_until_the_board_takes_it():

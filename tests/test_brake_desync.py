@@ -10,22 +10,11 @@ always commands the release.
 from firmware.brake import codes
 from firmware.brake import protocol as P
 from sim_plant.brake_emulator import BoardCore
-from tests.test_brake_client import Rig
-
-
-def frames(data, msg_type=None):
-    p = P.FrameParser()
-    out = []
-    for b in data:
-        p.push(b)
-        while p.next_frame():
-            if msg_type is None or p.msg_type == msg_type:
-                out.append((p.msg_type, p.seq, bytes(p.payload[:p.length])))
-    return out
+from tests.support.brake import Rig, frames_of
 
 
 def last_seq(rig, msg_type):
-    return frames(rig.port.tx, msg_type)[-1][1]
+    return frames_of(rig.port.tx, msg_type)[-1][1]
 
 
 def engage_then_release(rig):
@@ -39,7 +28,7 @@ def engage_then_release(rig):
 def test_replayed_engage_is_refused_by_the_board_and_the_client_stays_right():
     rig = Rig().ready()
     engage_then_release(rig)
-    replay = [f for f in frames(rig.port.tx, P.T_ENGAGE)][0]
+    replay = [f for f in frames_of(rig.port.tx, P.T_ENGAGE)][0]
     rig.emu.feed(P.encode(P.T_ENGAGE, replay[1]))  # the old ENGAGE arrives again
     rig.tick(300)
     assert not rig.emu.core.commanded and not rig.emu.block_inserted
@@ -58,24 +47,24 @@ def test_forged_engage_is_caught_by_the_next_heartbeat_and_safe_releases():
     assert rig.client.fault_name() == "brake state mismatch"
     assert waited <= 100000 + 2000  # the next heartbeat
     assert rig.emu.core.commanded  # the board really is engaged
-    sent = len(frames(rig.port.tx, P.T_RELEASE))
+    sent = len(frames_of(rig.port.tx, P.T_RELEASE))
     rig.client.safe(rig.now)
     rig.tick(5)
-    assert len(frames(rig.port.tx, P.T_RELEASE)) == sent + 1
+    assert len(frames_of(rig.port.tx, P.T_RELEASE)) == sent + 1
     rig.until(lambda: not rig.emu.core.commanded and not rig.emu.block_inserted, limit_us=400000)
 
 
 def test_safe_commands_release_even_when_the_client_believes_released():
     rig = Rig().ready()
     engage_then_release(rig)
-    sent = len(frames(rig.port.tx, P.T_RELEASE))
+    sent = len(frames_of(rig.port.tx, P.T_RELEASE))
     rig.client.safe(rig.now)
     rig.tick()
-    assert len(frames(rig.port.tx, P.T_RELEASE)) == sent + 1
+    assert len(frames_of(rig.port.tx, P.T_RELEASE)) == sent + 1
     for _ in range(50):  # every tick in FAULT: the one release runs, no flood
         rig.client.safe(rig.now)
         rig.tick()
-    assert len(frames(rig.port.tx, P.T_RELEASE)) == sent + 1
+    assert len(frames_of(rig.port.tx, P.T_RELEASE)) == sent + 1
     assert rig.client.in_place and rig.meas.brake_fault == 0
 
 
@@ -111,11 +100,11 @@ def test_delayed_engage_after_a_newer_release_is_refused_by_the_twin():
     core.out.clear()
     core.receive(P.encode(P.T_ENGAGE, 7), 220000)  # the first one, late
     assert core.commanded == 0
-    assert frames(core.out) == [(P.T_NAK, 7, bytes([codes.NAK_STALE, P.T_ENGAGE]))]
+    assert frames_of(core.out) == [(P.T_NAK, 7, bytes([codes.NAK_STALE, P.T_ENGAGE]))]
     # a replayed PING gets no answer, the next one does
     core.receive(P.encode(P.T_PING, 4), 230000)
     core.receive(P.encode(P.T_PING, 4), 231000)
-    assert len(frames(core.out, P.T_HEARTBEAT)) == 1
+    assert len(frames_of(core.out, P.T_HEARTBEAT)) == 1
 
 
 class FaultyChannel:

@@ -10,7 +10,7 @@ from firmware.brake.client import BrakeClient, BrakeConfig
 from firmware.ports import ERR_LINK
 from firmware.ticks import ticks_us
 from host.ports.serial_port import BrakeLinkError, RecordingBytePort, SerialBytePort, connect_brake
-from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator
+from tests.support.brake import pty_brake
 
 
 class Meas:
@@ -30,9 +30,8 @@ def run_until(client, meas, cond, limit_s=2.0):
 
 @pytest.fixture
 def pty():
-    emu = PtyBrakeEmulator(BrakeEmulator(boot_delay_us=80000))
-    yield emu
-    emu.close()
+    with pty_brake(boot_delay_us=80000) as emu:
+        yield emu
 
 
 def test_client_over_pty_engage_release_and_reset_on_open(pty):

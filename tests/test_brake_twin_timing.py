@@ -9,7 +9,7 @@ import pytest
 from firmware.brake import protocol as P
 from sim_plant.serial_line import BYTE_NS, SerialLine
 from sim_plant.brake_emulator import REPLY_US, SETUP_US, BrakeEmulator
-from tests.test_brake_client import _types
+from tests.support.brake import frame_types
 
 PERIOD_US = 20000
 
@@ -100,4 +100,4 @@ def test_garbage_from_the_board_does_not_split_its_frames():
         emu.advance(t)
         emu.inject_garbage(b"\x00\xff")
         rx += emu.drain()
-    assert P.T_ACK in _types(rx)  # whole, between the garbage
+    assert P.T_ACK in frame_types(rx)  # whole, between the garbage

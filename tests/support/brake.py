@@ -1,6 +1,7 @@
 """The brake board as the tests meet it: the Python emulator behind a pseudo-terminal
-(as ``robbit run`` opens it), the frames of a byte stream read back, and the brake client
-against the emulator in lock-step (virtual time, no threads)."""
+(as ``robbit run`` opens it), the frames of a byte stream read back, the brake client
+against the emulator in lock-step (virtual time, no threads), and the sketch's AVR
+image on simavr in lock-step."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from firmware.brake import protocol as P
 from firmware.brake.client import BrakeClient, BrakeConfig
 from firmware.clock import VirtualClock
 from firmware.ticks import ticks_diff
+from sim_plant.avr_board import AvrBoard
 from sim_plant.brake_emulator import BrakeEmulator, EmulatorBytePort, PtyBrakeEmulator, ServoParams
 
 BOOT_DELAY_US = 50000  # a short boot: the pre-flight's wait for READY stays short
@@ -100,3 +102,27 @@ class Rig:
     def ready(self) -> Rig:
         self.until(lambda: self.client.ready)
         return self
+
+
+class Bench:
+    """The AVR board (the image ``elf`` on simavr) on the lock-step API, in 100 us
+    steps; ``rx`` the bytes it sent, as the host gets them."""
+
+    def __init__(self, elf, boot_delay_us: int = 0) -> None:
+        self.board = AvrBoard(image=elf, boot_delay_us=boot_delay_us)
+        self.clock = VirtualClock(0)
+        self.rx = bytearray()
+
+    def run_us(self, us: int, step: int = 100) -> None:
+        for _ in range(max(1, us // step)):
+            self.board.advance(self.clock.advance_us(step))
+            self.rx += self.board.drain()
+
+    def send(self, data: bytes) -> None:
+        self.board.feed(data)
+
+    def frames(self) -> list[tuple[int, int, bytes]]:
+        return frames_of(self.rx)
+
+    def close(self) -> None:
+        self.board.close()
