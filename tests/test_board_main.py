@@ -8,7 +8,6 @@ Long module: one test module for the board entry point, its ports and its relays
 """
 
 import json
-import os
 
 import pytest
 
@@ -29,6 +28,7 @@ from host import micropython_runtime as mp
 from host.board_relay import encode_step, parse_reply
 from sim_plant.brake_emulator import BrakeEmulator
 from sim_plant.epos2_emulator import EMCY_HEARTBEAT, EMCY_OVERCURRENT, Epos2Emulator, FreeShaft
+from tests.support.need import need_micropython
 
 START_US = (1 << 30) - 200000  # the tick counter wraps 200 ms into every run
 MAX_TICKS = 4000
@@ -39,13 +39,6 @@ CONFIG = {
     "controller": {"impulse_limit_Nms": 0.02, "brake_hold_ms": 400.0},
     "brake": {"ready_timeout_us": 500000},
 }
-
-
-def need_micropython():
-    if not mp.available():
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail("MicroPython under Node is required under CI: " + mp.INSTALL_HINT)
-        pytest.skip(mp.INSTALL_HINT)
 
 
 class BrakedShaft(FreeShaft):

@@ -19,60 +19,15 @@ from firmware.brake import protocol as P
 from firmware.brake.client import BrakeClient, BrakeConfig
 from firmware.clock import VirtualClock
 from host import brake_build
-from sim_plant.avr_board import AvrBoard, AvrBoardError, missing_runner
+from sim_plant.avr_board import AvrBoard, AvrBoardError
 from sim_plant.avr_board.board import CYCLES_PER_US
 from sim_plant.brake_emulator import EmulatorBytePort
+from tests.support.brake import Bench, frames_of
+from tests.support.need import need_avr
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 VECTORS = json.loads((ROOT / "tests" / "vectors" / "brake_frames.json").read_text())
 PERIOD_CYCLES = 20000 * CYCLES_PER_US
-
-
-def need_avr():
-    why = brake_build.missing_toolchain() or missing_runner()
-    if why:
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail("the AVR toolchain and simavr runner are required under CI: " + why)
-        pytest.skip("AVR image tests need the toolchain and the simavr runner: " + why)
-
-
-@pytest.fixture(scope="module")
-def image(tmp_path_factory):
-    need_avr()
-    return brake_build.build(out_dir=tmp_path_factory.mktemp("avr") / "arduino_brake")
-
-
-def frames_of(data):
-    p = P.FrameParser()
-    out = []
-    for b in data:
-        p.push(b)
-        while p.next_frame():
-            out.append((p.msg_type, p.seq, bytes(p.payload[:p.length])))
-    return out
-
-
-class Bench:
-    """The AVR board on the lock-step API, in 100 us steps; frames as the host gets them."""
-
-    def __init__(self, elf, boot_delay_us=0):
-        self.board = AvrBoard(image=elf, boot_delay_us=boot_delay_us)
-        self.clock = VirtualClock(0)
-        self.rx = bytearray()
-
-    def run_us(self, us, step=100):
-        for _ in range(max(1, us // step)):
-            self.board.advance(self.clock.advance_us(step))
-            self.rx += self.board.drain()
-
-    def send(self, data):
-        self.board.feed(data)
-
-    def frames(self):
-        return frames_of(self.rx)
-
-    def close(self):
-        self.board.close()
 
 
 # -- the image ------------------------------------------------------------------------

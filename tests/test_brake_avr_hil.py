@@ -9,7 +9,7 @@ import os
 import pytest
 
 from sim_plant.avr_board import AvrBoard, AvrBoardError
-from tests.test_brake_avr import need_avr
+from tests.support.need import need_avr
 
 
 def _hops(folder):

@@ -19,8 +19,8 @@ import pytest
 
 from hil.scenario import Scenario
 from sim_plant.avr_board import AvrBoardError
-from tests.test_brake_avr import image, need_avr  # noqa: F401 -- image: the module's built image
-from tests.test_hil_realtime import ATTEMPTS, host_timing, retried_run
+from tests.support.need import need_avr
+from tests.support.runs import ATTEMPTS, host_timing, retried_run, run_cli
 
 DURATION_S = 2.0
 # host timing is the HIL's (its TIMING_FAULTS, host_timing), none of it the brake board's.
@@ -101,8 +101,6 @@ def test_realtime_avr_board_kept_up_with_the_wall_clock(avr_rt_run):
 
 def test_realtime_cli_prints_how_simavr_kept_up(tmp_path, capsys):
     need_avr()
-    from tests.test_hil_cli import run_cli
-
     for _ in range(ATTEMPTS):
         rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration", "1",
                                 "--out", str(tmp_path), "--no-plots"], capsys)
@@ -157,8 +155,6 @@ def test_a_runner_that_dies_mid_run_is_a_clear_error_and_the_run_ends_safe(tmp_p
 
 def test_a_simavr_that_cannot_keep_up_fails_the_realtime_run_clearly(tmp_path, monkeypatch, capsys):
     need_avr()
-    from tests.test_hil_cli import run_cli
-
     _slow_simavr(monkeypatch)
     rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration", "1",
                             "--out", str(tmp_path), "--no-plots"], capsys)
@@ -176,7 +172,6 @@ def test_a_simavr_that_cannot_keep_up_fails_the_realtime_run_clearly(tmp_path, m
 
 def test_without_the_runner_the_realtime_run_is_refused_with_the_fix(tmp_path, monkeypatch, capsys):
     from sim_plant.avr_board import board as avr_board
-    from tests.test_hil_cli import run_cli
 
     monkeypatch.setattr(avr_board, "RUNNER", tmp_path / "no_runner")
     rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration", "1",
@@ -193,8 +188,6 @@ def test_without_the_runner_the_realtime_run_is_refused_with_the_fix(tmp_path, m
 
 
 def test_realtime_faults_point_to_the_rig_with_the_avr_board(capsys):
-    from tests.test_hil_cli import run_cli
-
     rc, _, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--fault", "brake_no_ack"], capsys)
     assert rc == 2 and "robbit rig --brake-board avr --fault brake_no_ack" in err
 
@@ -250,7 +243,7 @@ def test_garbage_lands_between_the_boards_frames_not_inside_one(image):
     the line would cut it (a corrupted frame, another fault than serial_garbage): it
     waits for the frame's last byte, as the Python twin's lands between whole frames."""
     from firmware.brake import protocol as P
-    from tests.test_brake_avr import Bench, frames_of
+    from tests.support.brake import Bench, frames_of
 
     b = Bench(image.elf)
     try:

@@ -6,7 +6,6 @@ under CI); runs the loaded host spoiled before the fault was injected are tried 
 more.
 """
 
-import json
 import os
 import subprocess
 import sys
@@ -15,8 +14,8 @@ import time
 import pytest
 
 from hil.scenario import Scenario
-from tests.test_brake_avr import need_avr
-from tests.test_hil_realtime import ATTEMPTS, host_timing
+from tests.support.need import need_avr
+from tests.support.runs import ATTEMPTS, host_timing, read_json, run_against_rig, start_rig
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -46,27 +45,15 @@ def _rig_run(tmp_path, *rig_args):
 
 
 def _rig_run_once(tmp_path, *rig_args):
-    import tomllib
-
-    from hil.rig import toml_text
-    from tests.test_rig import _start_rig, _stop
-
-    proc, cfg = _start_rig(tmp_path, "--brake-board", "avr", "--duration-s", "2", *rig_args)
-    sections = tomllib.loads(cfg.read_text())
-    sections["control"].update(stale_after_us=200000, current_fault_ticks=200)
-    sections["drive"].update(heartbeat_timeout_us=500000, tpdo_timeout_us=500000, master_heartbeat_timeout_ms=500)
-    sections["run"].update(overrun_ms=500.0)
-    relaxed = tmp_path / "relaxed.toml"
-    relaxed.write_text(toml_text(sections))
-    try:
-        r = subprocess.run([sys.executable, "-m", "robbit", "run", "--config", str(relaxed), "--yes", "--no-display"],
-                           cwd=ROOT, capture_output=True, text=True, timeout=180)
-    finally:
-        _, log = _stop(proc, tmp_path)
+    proc, cfg = start_rig(tmp_path, "--brake-board", "avr", "--duration-s", "2", *rig_args)
+    r, _, log = run_against_rig(proc, cfg, tmp_path,
+                                control={"stale_after_us": 200000, "current_fault_ticks": 200},
+                                drive={"heartbeat_timeout_us": 500000, "tpdo_timeout_us": 500000,
+                                       "master_heartbeat_timeout_ms": 500},
+                                run={"overrun_ms": 500.0})
     summary = None
     if "recording: " in r.stdout:
-        with open(os.path.join(r.stdout.split("recording: ")[1].split()[0], "summary.json")) as f:
-            summary = json.load(f)
+        summary = read_json(os.path.join(r.stdout.split("recording: ")[1].split()[0], "summary.json"))
     return r.returncode, r.stdout + r.stderr, log, summary, proc.returncode
 
 

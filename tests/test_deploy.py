@@ -1,16 +1,12 @@
 """``robbit deploy``: the dry run lists every deployable firmware module with the size of
-its compiled .mpy; a fake ``mpremote`` on PATH (this test's seam: it records each call
-and keeps the files in a folder standing for the board) checks the commands a real
+its compiled .mpy; a fake ``mpremote`` on PATH (tests/support/deploy.py: it records each
+call and keeps the files in a folder standing for the board) checks the commands a real
 deploy runs; the deployed image then boots in a real MicroPython with fake pyb/machine
 peripherals. Missing Node skips the boot test locally but fails it under CI=true."""
 
-import argparse
-import io
 import json
 import os
-import stat
 import subprocess
-import sys
 import textwrap
 
 import pytest
@@ -18,21 +14,8 @@ import pytest
 from host import board_probe as B
 from host import deploy as D
 from host import micropython_runtime as mp
-from robbit.commands import deploy as cmd
-
-FIRMWARE = D.FIRMWARE_DIR
-
-
-def parse(argv):
-    p = argparse.ArgumentParser(prog="robbit")
-    cmd.add_parsers(p.add_subparsers(dest="command"))
-    return p.parse_args(argv)
-
-
-def run_cli(argv):
-    out, err = io.StringIO(), io.StringIO()
-    status = cmd.cmd_deploy(parse(argv), out, err)
-    return status, out.getvalue(), err.getvalue()
+from tests.support.deploy import FIRMWARE, board_files, calls, plan_rows, run_cli
+from tests.support.need import need_micropython
 
 
 def repo_python_files():
@@ -43,16 +26,6 @@ def repo_python_files():
         if "__pycache__" not in p.parts and "robbit: no-deploy" not in head and "robbit: cpython-only" not in head:
             out.append(p.relative_to(FIRMWARE.parent).as_posix())
     return sorted(out)
-
-
-def plan_rows(text):
-    """(source, target, size) rows of the dry-run table."""
-    rows = []
-    for line in text.splitlines():
-        parts = line.split()
-        if len(parts) >= 3 and parts[-1].isdigit():
-            rows.append((" ".join(parts[:-2]), parts[-2], int(parts[-1])))
-    return rows
 
 
 # -- the dry run ---------------------------------------------------------------------------
@@ -154,79 +127,6 @@ def test_port_is_required_for_a_real_deploy():
 
 
 # -- a fake mpremote on PATH ---------------------------------------------------------------
-
-FAKE_MPREMOTE = r'''#!%(python)s
-"""Fake mpremote: logs argv, keeps the board's files under $FAKE_BOARD_ROOT."""
-import json, os, shutil, sys
-argv = sys.argv[1:]
-with open(os.environ["FAKE_MPREMOTE_LOG"], "a") as f:
-    f.write(json.dumps(argv) + "\n")
-root = os.environ["FAKE_BOARD_ROOT"]
-if argv[:1] != ["connect"] or len(argv) < 3:
-    sys.exit("fake mpremote: expected connect PORT ...")
-cmd = argv[2:]
-if os.environ.get("FAKE_MPREMOTE_NO_BOARD"):
-    sys.exit("mpremote: failed to access %%s (it may be in use by another program)" %% argv[1])
-def board(path):
-    assert path.startswith(":") and not path.startswith(":/"), path  # relative to the working dir
-    return os.path.join(root, path[1:])
-if cmd[0] == "exec" and "ROBBIT-PROBE" in cmd[1]:
-    print(os.environ.get("FAKE_BOARD_PROBE",
-                         "ROBBIT-PROBE micropython 1 29 0 774 102400 90000 2000000 512 0 pyboard_stm32f405"))
-elif cmd[0] == "exec":
-    if "_rm('firmware')" in cmd[1]:
-        shutil.rmtree(os.path.join(root, "firmware"), ignore_errors=True)
-elif cmd[:2] == ["fs", "mkdir"]:
-    for p in cmd[2:]:
-        if os.path.exists(board(p)):
-            sys.exit("mkdir: %%s: File exists" %% p)
-        os.mkdir(board(p))
-elif cmd[:2] == ["fs", "cp"]:
-    dest = cmd[-1]
-    if os.environ.get("FAKE_MPREMOTE_FAIL_CP"):
-        sys.exit("cp: device busy")
-    if dest.endswith("/"):
-        if not os.path.isdir(board(dest)):
-            sys.exit("cp: destination is not a directory")
-        for src in cmd[2:-1]:
-            shutil.copyfile(src, os.path.join(board(dest), os.path.basename(src)))
-    elif len(cmd) == 4:
-        shutil.copyfile(cmd[2], board(dest))
-    else:
-        sys.exit("cp: destination is not a directory")
-elif cmd[0] in ("soft-reset", "reset"):
-    pass
-else:
-    sys.exit("fake mpremote: unknown command %%r" %% cmd)
-'''
-
-
-@pytest.fixture
-def fake_mpremote(tmp_path, monkeypatch):
-    bin_dir = tmp_path / "bin"
-    bin_dir.mkdir()
-    exe = bin_dir / "mpremote"
-    exe.write_text(FAKE_MPREMOTE % {"python": sys.executable})
-    exe.chmod(exe.stat().st_mode | stat.S_IXUSR)
-    board = tmp_path / "board"
-    board.mkdir()
-    (board / "firmware").mkdir()
-    (board / "firmware" / "controller.py").write_text("stale = True\n")  # an older --no-compile deploy
-    log = tmp_path / "mpremote.log"
-    monkeypatch.setenv("PATH", str(bin_dir) + os.pathsep + os.environ.get("PATH", ""))
-    monkeypatch.delenv("ROBBIT_MPREMOTE", raising=False)
-    monkeypatch.setenv("FAKE_MPREMOTE_LOG", str(log))
-    monkeypatch.setenv("FAKE_BOARD_ROOT", str(board))
-    return board, log
-
-
-def calls(log):
-    return [json.loads(line) for line in log.read_text().splitlines()]
-
-
-def board_files(board):
-    return sorted(p.relative_to(board).as_posix() for p in board.rglob("*") if p.is_file())
-
 
 BOOT_CONFIG = {"brake": {"ready_timeout_us": 30000, "ready_ping_after_us": 10000}, "board": {"uart_id": 3}}
 
@@ -368,10 +268,7 @@ print("FROM", m.__file__)
 
 
 def test_deployed_image_boots_in_micropython(fake_mpremote, tmp_path):
-    if not mp.available():
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail("MicroPython under Node is required under CI: " + mp.INSTALL_HINT)
-        pytest.skip(mp.INSTALL_HINT)
+    need_micropython()
     board, log = fake_mpremote
     cfg = tmp_path / "cfg.json"
     cfg.write_text(json.dumps(BOOT_CONFIG))

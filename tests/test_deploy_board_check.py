@@ -2,17 +2,14 @@
 missing board, another MicroPython release or .mpy format, too small a heap or a full
 file system is one clear line and nothing is written; the dry run names the board
 firmware and memory needed; the probe runs in the pinned MicroPython. Uses the fake
-mpremote of tests/test_deploy.py (its seam); tests/test_deploy_mpremote.py runs the real
-one."""
-
-import os
-
-import pytest
+mpremote of tests/support/deploy.py (the deploy tests' seam);
+tests/test_deploy_mpremote.py runs the real one."""
 
 from host import board_probe as B
 from host import deploy as D
 from host import micropython_runtime as mp
-from tests.test_deploy import FIRMWARE, board_files, calls, fake_mpremote, plan_rows, run_cli  # noqa: F401
+from tests.support.deploy import FIRMWARE, board_files, calls, plan_rows, run_cli
+from tests.support.need import need_micropython
 
 
 def _refused(fake_mpremote, tmp_path, monkeypatch, env, words):
@@ -82,10 +79,7 @@ def test_dry_run_names_the_board_firmware_and_memory_needed(tmp_path):
 
 
 def test_the_probe_runs_in_the_pinned_micropython_and_parses():
-    if not mp.available():
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail("MicroPython under Node is required under CI: " + mp.INSTALL_HINT)
-        pytest.skip(mp.INSTALL_HINT)
+    need_micropython()
     r = mp.run_script(B.PROBE_CODE, check=True)
     info = B.parse_probe(r.stdout)
     assert info is not None, r.stdout

@@ -4,7 +4,6 @@
 booting; and the real mpremote's answer for a port with no board. Missing Node or
 mpremote skips locally but fails under CI=true."""
 
-import os
 import subprocess
 import sys
 
@@ -13,13 +12,7 @@ import pytest
 from host import board_probe as B
 from host import deploy as D
 from host import micropython_runtime as mp
-
-
-def need(ok, why):
-    if not ok:
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail("required under CI: " + why)
-        pytest.skip(why)
+from tests.support.need import need
 
 
 def mpremote():

@@ -15,7 +15,8 @@ from firmware.states import FAULT
 from hil.board_run import run_board_lockstep
 from hil.faults import FAULTS
 from hil.scenario import Scenario
-from host import micropython_runtime as mp
+from tests.support.need import need_micropython
+from tests.support.runs import read_events
 
 DURATION_S = 1.2
 FAULT_DURATION_S = 1.0  # the fault runs: long enough for a brake command after the injection
@@ -23,21 +24,9 @@ FAULT_AT_S = 0.4
 COMPARED = ("ticks.csv", "can.log", "brake_link.log", "plant.csv", "hops.csv")
 
 
-def need_micropython():
-    if not mp.available():
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail("MicroPython under Node is required under CI: " + mp.INSTALL_HINT)
-        pytest.skip(mp.INSTALL_HINT)
-
-
 def _bytes(folder, name):
     with open(os.path.join(folder, name), "rb") as f:
         return f.read()
-
-
-def _events(folder):
-    with open(os.path.join(folder, "events.jsonl"), encoding="utf-8") as f:
-        return [json.loads(line) for line in f]
 
 
 def _pair(tmp_path, tag, **kw):
@@ -79,7 +68,7 @@ def test_default_run_is_byte_identical_and_really_ran_in_micropython(default_pai
     # on CPython nothing is measured (-1), so the figure really came from MicroPython
     assert set(default_pair["cpython"][2].alloc_bytes) == {-1}
     # the first CAN frame is the board's NMT reset, sent only after the brake's READY
-    ready = [e for e in _events(folder) if e["kind"] == "devices_ready"]
+    ready = [e for e in read_events(folder) if e["kind"] == "devices_ready"]
     assert len(ready) == 1
     with open(os.path.join(folder, "can.log"), encoding="utf-8") as f:
         sent = [line.split() for line in f if line.rstrip().endswith(" T")]
@@ -91,7 +80,7 @@ def test_default_run_is_byte_identical_and_really_ran_in_micropython(default_pai
 
 def test_board_ends_in_the_safe_state(default_pair):
     folder = default_pair["micropython"][0]
-    ended = [e for e in _events(folder) if e["kind"] == "board_ended"]
+    ended = [e for e in read_events(folder) if e["kind"] == "board_ended"]
     assert len(ended) == 1 and ended[0]["reason"] == "ticks done" and ended[0]["safe_state_sent"]
 
 
@@ -112,7 +101,7 @@ def test_every_fault_is_byte_identical(tmp_path, name):
     runs = _pair(tmp_path, name, faults=(name,), fault_at_s=FAULT_AT_S, duration_s=FAULT_DURATION_S)
     assert_identical(runs)
     folder, summary, harness = runs["micropython"]
-    kinds = [e["kind"] for e in _events(folder)]
+    kinds = [e["kind"] for e in read_events(folder)]
     if FAULTS[name].expect == "startup":
         assert "startup_failed" in kinds and summary["fault_injection"][0].get("recovered")
         assert not summary["fault_injection"][0]["torque_applied"]
@@ -125,7 +114,7 @@ def test_a_board_fault_ends_the_run_safe_and_the_reset_reboots_it(tmp_path, name
     need_micropython()
     sc = Scenario(duration_s=1.6, faults=(name,), fault_at_s=FAULT_AT_S)
     folder, summary = run_board_lockstep(sc, "micropython", folder=str(tmp_path / name))
-    ev = _events(folder)
+    ev = read_events(folder)
     faults = [e for e in ev if e["kind"] == "fault"]
     assert faults and faults[0]["fault"] in FAULTS[name].detect_names
     ended = [e for e in ev if e["kind"] == "board_ended"]
@@ -153,7 +142,7 @@ def test_after_a_drive_fault_the_rebooted_board_commissions_and_hops_again(tmp_p
     row = summary["fault_injection"][0]
     assert row["detected"] == "drive fault" and row["recovered"], row
     assert summary["boots"] == 2 and summary["brake_commands"] >= 2
-    faults = [e for e in _events(folder) if e["kind"] == "fault"]
+    faults = [e for e in read_events(folder) if e["kind"] == "fault"]
     assert len(faults) == 1  # the second boot ran without one
 
 
@@ -189,7 +178,7 @@ def test_the_command_line_without_node_is_one_line(tmp_path, capsys, monkeypatch
 def test_with_the_brake_boards_real_avr_image_too(tmp_path):
     # the brake board's firmware image under simavr (--brake-board avr) instead of its
     # Python twin: the board firmware still gives the same bytes in both runtimes
-    from tests.test_brake_avr import need_avr
+    from tests.support.need import need_avr
 
     need_avr()
     runs = _pair(tmp_path, "avr", brake_board="avr", duration_s=0.8)

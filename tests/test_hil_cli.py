@@ -6,18 +6,7 @@ import os
 
 import pytest
 
-from robbit.cli import main
-
-
-def run_cli(argv, capsys):
-    """(exit status, stdout, stderr) of ``robbit`` in this process; argparse's own
-    refusals (SystemExit) count as exit statuses."""
-    try:
-        rc = main(argv)
-    except SystemExit as e:
-        rc = e.code
-    out, err = capsys.readouterr()
-    return rc, out, err
+from tests.support.runs import run_cli
 
 
 def test_json_output_names_the_folder_and_the_summary(tmp_path, capsys):

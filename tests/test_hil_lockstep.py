@@ -8,8 +8,6 @@ other runs are 1-3 s without plots, so the file takes a few seconds of wall time
 Long module: the lock-step run's tests share one default run (module fixture).
 """
 
-import csv
-import json
 import math
 import os
 import struct
@@ -22,6 +20,8 @@ from firmware.brake import protocol as bp
 from hil.lockstep import LockstepRig, run_lockstep
 from host.recording import HOP_COLUMNS, PLANT_COLUMNS, TICK_COLUMNS
 from hil.scenario import Scenario
+from tests.support.need import need_micropython
+from tests.support.runs import read_csv, read_events, read_json
 
 DURATION_S = 3.0
 PERIOD_US = 1000  # ControllerConfig's default tick
@@ -34,21 +34,6 @@ RECORDED = ("ticks.csv", "plant.csv", "hops.csv", "can.log", "brake_link.log", "
 
 
 # -- helpers -------------------------------------------------------------------------
-def read_csv(path):
-    with open(path, newline="", encoding="utf-8") as f:
-        return list(csv.DictReader(f))
-
-
-def read_events(folder):
-    with open(os.path.join(folder, "events.jsonl"), encoding="utf-8") as f:
-        return [json.loads(line) for line in f]
-
-
-def read_json(path):
-    with open(path, encoding="utf-8") as f:
-        return json.load(f)
-
-
 def start_offset_us(folder):
     """Absolute virtual time (us) of tick 0: the devices_ready event, logged right before
     the loop starts; can.log and brake_link.log are stamped in absolute time."""
@@ -284,21 +269,10 @@ def test_different_seed_changes_the_plant(default_run, tmp_path):
 
 
 # -- the two runtimes -------------------------------------------------------------------
-def _micropython_or_skip():
-    from host.micropython_runtime import MicroPythonUnavailable, find_runtime
-
-    try:
-        find_runtime()
-    except MicroPythonUnavailable as e:
-        if os.environ.get("CI"):
-            pytest.fail("MicroPython is required in CI: %s" % e)
-        pytest.skip(str(e))
-
-
 def test_micropython_runtime_runs_the_board_firmware_with_the_board_runtimes_logs(tmp_path, monkeypatch):
     # --runtime micropython is the board's whole firmware inside MicroPython (one relay
     # step per wait), logging what --runtime board logs on CPython (more: test_hil_board)
-    _micropython_or_skip()
+    need_micropython()
     import host.board_relay as br
 
     steps = []

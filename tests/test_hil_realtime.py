@@ -2,8 +2,9 @@
 python-can's slcan interface and a pty brake port, the plant paced by the wall clock.
 
 One short run (2.5 s of hopping, ~5 s of wall time) shared by the module, tried a second
-time only when the first ended in a deadline fault of the host (TIMING_FAULTS). Plus a
-lock-step reproduction of a start-up race seen in real-time runs, and a slow brake boot.
+time only when the first ended in a deadline fault of the host (host_timing, in
+tests/support/runs.py). Plus a lock-step reproduction of a start-up race seen in
+real-time runs, and a slow brake boot.
 """
 
 import csv
@@ -14,37 +15,9 @@ import can
 import pytest
 
 from hil.scenario import Scenario
+from tests.support.runs import host_timing, retried_run
 
 DURATION_S = 2.5
-
-
-# faults that only say the host missed its deadlines (this 2-core machine is shared, no
-# real-time kernel): a run that ends in one of these is tried once more; any other
-# fault fails the test at once
-TIMING_FAULTS = ("control loop overrun", "stale measurement")
-ATTEMPTS = 2
-
-
-def host_timing(faults, timing_faults=TIMING_FAULTS):
-    """True when ``faults`` (a summary's) are there and all say only that the host missed
-    deadlines: ``timing_faults``, or the drive's silence as the controller heard it (the
-    emulated drive is a process on this shared host too; seen once, 67.6 ms without a
-    frame from it in a CI run)."""
-    return bool(faults) and all(f["fault"] in timing_faults
-                                or (f["fault"] == "drive fault" and "DRIVE_SILENT" in f.get("drive", ""))
-                                for f in faults)
-
-
-def retried_run(run, timing_faults=TIMING_FAULTS):
-    """``run(attempt)`` -> (folder, summary), once more while a run ends in nothing but
-    host-timing faults (host_timing); returns (folder, summary, its timing.json)."""
-    for attempt in range(ATTEMPTS):
-        folder, summary = run(attempt)
-        if not host_timing(summary["faults"], timing_faults):
-            break
-    with open(os.path.join(folder, "timing.json"), encoding="utf-8") as f:
-        timing = json.load(f)
-    return folder, summary, timing
 
 
 @pytest.fixture(scope="module")

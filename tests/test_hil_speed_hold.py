@@ -10,6 +10,7 @@ from hil.lockstep import LockstepRig
 from hil.scenario import Scenario
 from hil.summary import percentile
 from sim_plant.physics import RobotParams
+from tests.support.need import need_micropython
 
 
 def _run(tmp_path, **kw):
@@ -63,14 +64,8 @@ def test_hold_is_identical_inside_micropython(tmp_path):
     import os
 
     from hil.board_run import run_board_lockstep
-    from host.micropython_runtime import MicroPythonUnavailable, find_runtime
 
-    try:
-        find_runtime()
-    except MicroPythonUnavailable as e:
-        if os.environ.get("CI"):
-            pytest.fail("MicroPython is required in CI: %s" % e)
-        pytest.skip(str(e))
+    need_micropython()
     folders = {}
     for rt in ("cpython", "micropython"):
         sc = Scenario(duration_s=1.5, runtime="board", controller={"speed_hold": 1})

@@ -1,7 +1,7 @@
 """The firmware inside a real MicroPython: its plain tests, the runtime bridge, mpy-cross.
 
 Needs Node and tools/micropython (``npm ci`` there). Without them the MicroPython tests
-skip with the reason, or fail when $CI is set.
+skip with the reason, or fail under CI=true.
 """
 
 import os
@@ -22,16 +22,11 @@ from host.micropython_runtime import (
     MicroPythonUnavailable,
     run_script,
 )
+from tests.support.need import need
 
 REPO = Path(__file__).resolve().parent.parent
 FIRMWARE_TESTS = REPO / "tests" / "firmware"
 TEST_MOUNTS = mpr.TEST_MOUNTS
-
-
-def _missing(reason):
-    if os.environ.get("CI"):
-        pytest.fail("required in CI: " + reason)
-    pytest.skip(reason)
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +34,7 @@ def runtime():
     try:
         return mpr.find_runtime()
     except MicroPythonUnavailable as e:
-        _missing(str(e))
+        need(False, str(e))
 
 
 @pytest.fixture(scope="module")
@@ -110,7 +105,7 @@ FIRMWARE_FILES = sorted(p.relative_to(REPO).as_posix() for p in (REPO / "firmwar
 def test_firmware_file_compiles_with_mpy_cross(rel):
     cmd = _mpy_cross()
     if cmd is None:
-        _missing("mpy-cross not installed (pip install mpy-cross)")
+        need(False, "mpy-cross not installed (pip install mpy-cross)")
     proc = subprocess.run(cmd + ["-o", os.devnull, str(REPO / rel)], capture_output=True, text=True, timeout=30)
     assert proc.returncode == 0, "%s: %s%s" % (rel, proc.stdout, proc.stderr)
 
@@ -118,7 +113,7 @@ def test_firmware_file_compiles_with_mpy_cross(rel):
 def test_mpy_cross_rejects_what_micropython_lacks(tmp_path):
     cmd = _mpy_cross()
     if cmd is None:
-        _missing("mpy-cross not installed (pip install mpy-cross)")
+        need(False, "mpy-cross not installed (pip install mpy-cross)")
     bad = tmp_path / "bad.py"
     bad.write_text("def f(x):\n    match x:\n        case 1:\n            return 2\n")
     proc = subprocess.run(cmd + ["-o", os.devnull, str(bad)], capture_output=True, text=True, timeout=30)

@@ -5,18 +5,10 @@ Missing tools skip locally but fail under CI=true."""
 import os
 import subprocess
 
-import pytest
-
 from host import deploy as D
 from host import micropython_runtime as mp
 from host import micropython_version as V
-
-
-def need(ok, why):
-    if not ok:
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail("required under CI: " + why)
-        pytest.skip(why)
+from tests.support.need import need
 
 
 def test_every_manifest_pins_the_release():

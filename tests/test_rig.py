@@ -3,39 +3,15 @@ the rig reach the controller, which ends safe and says so in its exit status."""
 
 import json
 import os
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def _start_rig(tmp_path, *extra):
-    cfg = tmp_path / "rig.toml"
-    log = open(tmp_path / "rig.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "robbit", "rig", "--write-config", str(cfg), "--record",
-                             str(tmp_path / "runs"), "--status-every-s", "0.5"] + list(extra),
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=log, text=True)
-    deadline = time.monotonic() + 120
-    while not cfg.exists() or "rig ready" not in (tmp_path / "rig.log").read_text():
-        assert proc.poll() is None, (tmp_path / "rig.log").read_text()
-        assert time.monotonic() < deadline, "rig did not start"
-        time.sleep(0.2)
-    return proc, cfg
-
-
-def _stop(proc, tmp_path):
-    proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=30)
-    return out, (tmp_path / "rig.log").read_text()
+from tests.support.runs import run_against_rig, start_rig, stop_rig
 
 
 def test_rig_prints_the_lab_configuration_it_writes(tmp_path):
-    proc, cfg = _start_rig(tmp_path)
-    out, err = _stop(proc, tmp_path)
+    proc, cfg = start_rig(tmp_path)
+    out, err = stop_rig(proc, tmp_path)
     assert proc.returncode == 0
     import tomllib
 
@@ -54,23 +30,10 @@ def test_rig_prints_the_lab_configuration_it_writes(tmp_path):
     ("drive_runaway", ("motor current beyond command",)),
 ])
 def test_a_fault_injected_into_the_rig_ends_the_run_safe_with_exit_6(tmp_path, fault, names):
-    proc, cfg = _start_rig(tmp_path, "--fault", fault, "--fault-at-s", "0.4", "--duration-s", "2")
+    proc, cfg = start_rig(tmp_path, "--fault", fault, "--fault-at-s", "0.4", "--duration-s", "2")
     # what is tested is the injected fault: a loaded shared machine must not fault the
     # controller first on its timing checks (as in test_lab_run)
-    import tomllib
-
-    from hil.rig import toml_text
-
-    sections = tomllib.loads(cfg.read_text())
-    sections["control"].update(stale_after_us=200000)
-    sections["run"].update(overrun_ms=500.0)
-    cfg = tmp_path / "relaxed.toml"
-    cfg.write_text(toml_text(sections))
-    try:
-        r = subprocess.run([sys.executable, "-m", "robbit", "run", "--config", str(cfg), "--yes", "--no-display"],
-                           cwd=ROOT, capture_output=True, text=True, timeout=180)
-    finally:
-        out, err = _stop(proc, tmp_path)
+    r, out, err = run_against_rig(proc, cfg, tmp_path, control={"stale_after_us": 200000}, run={"overrun_ms": 500.0})
     assert r.returncode == 6, r.stdout + r.stderr
     assert "inject: %s" % fault in err
     folder = r.stdout.split("recording: ")[1].split()[0]

@@ -10,10 +10,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 from firmware.states import BRAKE, CHARGE, FAULT, FAULT_DRIVE, FAULT_STALE, FLIGHT, STOP
 from host import micropython_runtime as mpr
+from tests.support.need import need_micropython
 
 REPO = Path(__file__).resolve().parent.parent
 SCENARIO = REPO / "tests" / "firmware" / "scenario.py"
@@ -29,12 +28,7 @@ def _cpython_trace():
 
 
 def _micropython_trace():
-    try:
-        mpr.find_runtime()
-    except mpr.MicroPythonUnavailable as e:
-        if os.environ.get("CI"):
-            pytest.fail("required in CI: %s" % e)
-        pytest.skip(str(e))
+    need_micropython()
     res = mpr.run_script(SCENARIO, timeout_s=50.0, mounts=MOUNTS)
     assert res.returncode == 0, res.stderr
     return res.stdout.splitlines()
