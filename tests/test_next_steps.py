@@ -118,17 +118,12 @@ def test_json_output_has_no_next_line(capsys, tmp_path, argv):
 def test_epos2_commissioning_in_the_order_of_the_runbook(capsys, tmp_path):
     """scan -> info -> faults -> configure-pdo -> store -> run --check, each step the last
     one's next line, on the emulated EPOS2 behind python-can's virtual bus."""
-    import can
+    from sim_plant.epos2_emulator import EmulatorConfig
+    from tests.support.drive import DriveOptions, running_drive
 
-    from sim_plant.epos2_emulator import BusTransport, EmulatorConfig, Epos2Emulator, RealTimeRunner
-
-    channel = "next-steps-%d" % os.getpid()
-    emu = Epos2Emulator(config=EmulatorConfig(setup="factory", encoder_lines=1024))
-    bus = can.Bus(interface="virtual", channel=channel)
-    runner = RealTimeRunner(emu, BusTransport(bus)).start()
-    lab = tmp_path / "lab.toml"
-    lab.write_text('[can]\ninterface = "virtual"\nchannel = "%s"\nnode_id = 1\n' % channel)
-    try:
+    with running_drive(DriveOptions(config=EmulatorConfig(setup="factory", encoder_lines=1024))) as drive:
+        lab = tmp_path / "lab.toml"
+        lab.write_text('[can]\ninterface = "virtual"\nchannel = "%s"\nnode_id = 1\n' % drive.channel)
         rc, out, err = _run(capsys, ["epos2", "--config", lab, "scan", "--wait", "0.2"])
         assert rc == 0 and out.split() == ["1"]
         steps = []
@@ -145,9 +140,6 @@ def test_epos2_commissioning_in_the_order_of_the_runbook(capsys, tmp_path):
         # a write-motor leads on to the PDOs; a fault in the history to clearing it
         rc, out, err = _run(capsys, ["epos2", "--config", lab, "write-motor", "--pole-pairs", "7"])
         assert rc == 0 and _next(err)[3] == "configure-pdo"
-    finally:
-        runner.stop()
-        bus.shutdown()
 
 
 def test_the_bus_options_given_are_carried_into_the_next_step(capsys):
