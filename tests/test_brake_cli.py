@@ -8,6 +8,7 @@ import sys
 import pytest
 
 from host import brake_build
+from tests.support.need import need
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -42,10 +43,7 @@ def test_mistakes_are_one_line_and_non_zero(args, needle):
 
 def test_build_reports_flash_and_ram_against_the_uno():
     why = brake_build.missing_toolchain()
-    if why:
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(why)
-        pytest.skip(why)
+    need(not why, why)
     r = robbit("build")
     assert r.returncode == 0, r.stderr
     assert "flash" in r.stdout and "of 32768" in r.stdout and "of 2048" in r.stdout

@@ -3,12 +3,13 @@
 Missing g++ skips locally but fails under CI=true: the C++ side must be tested there.
 """
 
-import os
 import pathlib
 import shutil
 import subprocess
 
 import pytest
+
+from tests.support.need import need
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SRC = ROOT / "firmware" / "arduino_brake"
@@ -17,10 +18,7 @@ VECTORS = ROOT / "tests" / "vectors" / "brake_frames.json"
 
 def gxx():
     path = shutil.which("g++")
-    if path is None:
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail("g++ is required under CI to test firmware/arduino_brake")
-        pytest.skip("g++ not installed")
+    need(path is not None, "g++ not installed (needed to test firmware/arduino_brake)")
     return path
 
 

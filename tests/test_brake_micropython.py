@@ -13,6 +13,7 @@ import subprocess
 import pytest
 
 from firmware.brake import protocol as P
+from tests.support.need import need
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 MPY_CROSS = ROOT / ".venv" / "bin" / "mpy-cross"
@@ -23,16 +24,9 @@ FIRMWARE_FILES = ["firmware/__init__.py", "firmware/compat.py", "firmware/ticks.
                   "firmware/brake/client.py"]
 
 
-def need(tool_ok, what):
-    if not tool_ok:
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail("%s is required under CI" % what)
-        pytest.skip("%s not available" % what)
-
-
 @pytest.mark.parametrize("name", sorted(p.name for p in (ROOT / "firmware" / "brake").glob("*.py")))
 def test_mpy_cross_compiles(name):
-    need(MPY_CROSS.exists(), "mpy-cross")
+    need(MPY_CROSS.exists(), "mpy-cross not available")
     r = subprocess.run([str(MPY_CROSS), "-o", os.devnull, str(ROOT / "firmware" / "brake" / name)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
@@ -178,7 +172,7 @@ print("alloc_bytes", alloc)
 
 def test_real_micropython_runs_vectors_and_client_tick_allocates_nothing(tmp_path):
     node = shutil.which("node")
-    need(node is not None and MP_MJS.exists(), "node with the MicroPython wasm package")
+    need(node is not None and MP_MJS.exists(), "node with the MicroPython wasm package not available")
     vec = [(v["type"], v["seq"], bytes.fromhex(v["payload_hex"]), bytes.fromhex(v["frame_hex"]))
            for v in VECTORS["frames"]]
     streams = [(bytes.fromhex(s["stream_hex"]), [(f["type"], f["seq"]) for f in s["frames"]])

@@ -15,7 +15,8 @@ def under_ci() -> bool:
 
 def need(ok: bool, why: str) -> None:
     """Nothing when ``ok``; otherwise skip the calling test with ``why`` (what is missing),
-    or fail it under CI."""
+    or fail it under CI. The report names the caller's line (this frame is hidden)."""
+    __tracebackhide__ = True
     if not ok:
         if under_ci():
             pytest.fail("required under CI: " + why)
@@ -25,6 +26,7 @@ def need(ok: bool, why: str) -> None:
 def need_micropython() -> None:
     """Node and the pinned MicroPython package (tools/micropython), or skip / fail naming
     what is missing."""
+    __tracebackhide__ = True
     from host.micropython_runtime import MicroPythonUnavailable, find_runtime
 
     try:
@@ -35,6 +37,7 @@ def need_micropython() -> None:
 
 def need_avr() -> None:
     """The AVR toolchain (avr-gcc, the Arduino core) and the simavr runner, or skip / fail."""
+    __tracebackhide__ = True
     from host import brake_build
     from sim_plant.avr_board import missing_runner
 
