@@ -4,13 +4,18 @@ Independent of the numba kernels (own disc equations, solve_ivp with events,
 brentq for the flight time), so it doubles as a cross-check of the return map
 and as the speed baseline of benchmarks/bench_fixed_points.py.
 """
+
+from __future__ import annotations
+
 import math
+from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq, minimize
 
-from analysis.reduced.params import TABLE_I
+from analysis.reduced.params import TABLE_I, Params
 
 R_M = 0.2
 A_M = 0.1
@@ -52,7 +57,9 @@ def _to_touchdown(phi0, dphi0, dz, p, R, a):
     return phiT, u_post[2], w, tF
 
 
-def scipy_return_map(phi0, dphi0, T, dz, params=None, R=R_M, a=A_M, rtol=1e-11, atol=1e-12):
+def scipy_return_map(phi0: float, dphi0: float, T: float, dz: float, params: Params | None = None,
+                     R: float = R_M, a: float = A_M, rtol: float = 1e-11,
+                     atol: float = 1e-12) -> npt.NDArray[np.float64] | None:
     """Brake-to-brake map with solve_ivp; returns (phi1, dphi1) or None."""
     p = params or TABLE_I
     td = _to_touchdown(phi0, dphi0, dz, p, R, a)
@@ -63,8 +70,8 @@ def scipy_return_map(phi0, dphi0, T, dz, params=None, R=R_M, a=A_M, rtol=1e-11, 
 
     def brake(t, z):
         return k * (w + T * t / p.I_R_kgm2 - z[1]) - dz
-    brake.terminal = True
-    brake.direction = 1
+    brake.terminal = True  # type: ignore[attr-defined]  # solve_ivp reads its events' attributes
+    brake.direction = 1  # type: ignore[attr-defined]
     sol = solve_ivp(_disc_rhs(T, p, R, a), (0.0, 3.0), [phiT, wT], events=brake, rtol=rtol, atol=atol,
                     method="DOP853")
     if sol.t_events[0].size == 0:
@@ -72,7 +79,8 @@ def scipy_return_map(phi0, dphi0, T, dz, params=None, R=R_M, a=A_M, rtol=1e-11, 
     return sol.y_events[0][0]
 
 
-def paper_cost(beta, phi0, dphi0, params=None, R=R_M, a=A_M):
+def paper_cost(beta: Sequence[float] | npt.NDArray[np.float64], phi0: float, dphi0: float,
+               params: Params | None = None, R: float = R_M, a: float = A_M) -> float:
     """Eq. 16: stop the stance when phi returns to phi0, compare rate and transferred impulse."""
     T, dz = beta
     p = params or TABLE_I
@@ -85,8 +93,8 @@ def paper_cost(beta, phi0, dphi0, params=None, R=R_M, a=A_M):
 
     def back(t, z):
         return z[0] - phi0
-    back.terminal = True
-    back.direction = -1
+    back.terminal = True  # type: ignore[attr-defined]  # solve_ivp reads its events' attributes
+    back.direction = -1  # type: ignore[attr-defined]
     sol = solve_ivp(_disc_rhs(T, p, R, a), (0.0, 3.0), [phiT, wT], events=back, rtol=1e-9, atol=1e-11)
     if sol.t_events[0].size == 0:
         return 10.0
@@ -96,7 +104,8 @@ def paper_cost(beta, phi0, dphi0, params=None, R=R_M, a=A_M):
     return math.sqrt(((dphi0 - dphi1) / dphi0) ** 2 + ((dz - dz1) / dz) ** 2)
 
 
-def fmincon_like(phi0, dphi0, beta0=(0.2, 0.05), params=None):
+def fmincon_like(phi0: float, dphi0: float, beta0: tuple[float, float] = (0.2, 0.05),
+                 params: Params | None = None) -> tuple[npt.NDArray[np.float64], float, int]:
     """Per-point constrained search with SLSQP (the paper used Matlab's fmincon).
 
     If beta0 is infeasible (cost 10), start from the best of a coarse guess grid.

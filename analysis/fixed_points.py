@@ -13,22 +13,27 @@ paper's Figs. 4-5 and text): phi0 in [-0.9, -0.05] rad (the disc only takes
 off for phi0 < 0, eq. 6; beyond about -0.9 rad the posture alone costs more
 than the energy range) and E in [0.01, 0.5] J.
 """
+
+from __future__ import annotations
+
 import math
 import os
 import time
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import numba
 from numba import njit, prange
 
 from analysis.progress import bar, chunk_size, one_iteration_at_a_time
-from analysis.reduced.params import TABLE_I
+from analysis.reduced.params import TABLE_I, Params
 from analysis.reduced.return_map import (
     ENERGY_BELOW_POSTURE, NDIAG, NO_CONVERGENCE, NONPHYSICAL, OK, REASONS, STANCE_DT_S, cycle,
 )
-from analysis.reduced.shapes import OffsetDisc
+from analysis.reduced.shapes import OffsetDisc, ReducedShape
 from analysis.reduced.simulate import interleave
-from analysis.reduced.stance import rate_for_energy
+from analysis.reduced.stance import Vec, rate_for_energy
 from atomic_io import atomic_write
 
 PHI_RANGE_RAD = (-0.9, -0.05)
@@ -38,6 +43,10 @@ MAXIT = 40
 # cold-start guesses for (T [Nm], dzeta [Nms])
 _T_GUESS = np.array([0.05, 0.1, 0.2, 0.35, 0.6, 1.0])
 _DZ_GUESS = np.array([0.01, 0.02, 0.035, 0.05, 0.07, 0.1])
+
+# fixed_point_grid's result: arrays over the grid (axis 0 energy, axis 1 angle) and
+# scalars such as elapsed_s (np.float64); later steps add their own keys
+GridResult = dict[str, Any]
 
 
 @njit(cache=True)
@@ -51,7 +60,8 @@ def _residual(sh, P, phi0, dphi0, T, dz, h, jac, diag):
 
 
 @njit(cache=True)
-def newton(sh, P, phi0, dphi0, T, dz, h, tol, maxit, jac, diag):
+def newton(sh: Vec, P: Vec, phi0: float, dphi0: float, T: float, dz: float, h: float, tol: float, maxit: int,
+           jac: Vec, diag: Vec) -> tuple[int, float, float, float, int]:
     """Newton on beta from (T, dz); returns (status, T, dz, residual, iterations).
 
     The residual is max(|phi1 - phi0| [rad], |dphi1 - dphi0| [rad/s]). Steps are
@@ -116,7 +126,8 @@ def _eig_max_abs(A00, A01, A10, A11):
 
 
 @njit(cache=True)
-def solve_point(sh, P, phi0, E, T0, D0, warm, h, tol, maxit, out):
+def solve_point(sh: Vec, P: Vec, phi0: float, E: float, T0: float, D0: float, warm: bool, h: float, tol: float,
+                maxit: int, out: Vec) -> int:
     """Solve one grid point; out = [status, T, dz, residual, iters, A00, A01, A10, A11, dphi0, diag...]."""
     jac = np.zeros((2, 4))
     diag = np.zeros(NDIAG)
@@ -253,9 +264,11 @@ def _repair(sh, P, phis, Es, out, h, tol, maxit):
     return fixed.sum()
 
 
-def fixed_point_grid(n_phi=150, n_E=150, phi_range_rad=PHI_RANGE_RAD, energy_range_J=ENERGY_RANGE_J,
-                     shape=None, params=None, dt_s=STANCE_DT_S, tol=TOL, maxit=MAXIT, repair_passes=3,
-                     progress=False, chunk_rows=None):
+def fixed_point_grid(n_phi: int = 150, n_E: int = 150, phi_range_rad: tuple[float, float] = PHI_RANGE_RAD,
+                     energy_range_J: tuple[float, float] = ENERGY_RANGE_J, shape: ReducedShape | None = None,
+                     params: Params | None = None, dt_s: float = STANCE_DT_S, tol: float = TOL, maxit: int = MAXIT,
+                     repair_passes: int = 3, progress: bool = False,
+                     chunk_rows: int | None = None) -> GridResult:
     """Fixed points and their linearised return maps on an n_E x n_phi grid.
 
     Returns a dict of arrays (axis 0 energy, axis 1 angle): phi_rad, energy_J, T_Nm,
@@ -319,16 +332,16 @@ def _pack(out, phis, Es, elapsed):
     }
 
 
-def reason_counts(result):
+def reason_counts(result: GridResult) -> dict[str, int]:
     """{reason text: count} over the grid."""
     codes, counts = np.unique(result["reason"], return_counts=True)
     return {REASONS.get(int(c), "code %d" % c): int(n) for c, n in zip(codes, counts)}
 
 
-def save_npz(result, path):
+def save_npz(result: GridResult, path: str | os.PathLike[str]) -> None:
     """Write the grid result (plus reason legend) to an .npz file."""
     legend = np.array(["%d: %s" % (k, v) for k, v in sorted(REASONS.items())])
-    data = {k: v for k, v in result.items() if k != "reason_legend"}
+    data: dict[str, Any] = {k: v for k, v in result.items() if k != "reason_legend"}
     path = os.fspath(path)
     if not path.endswith(".npz"):  # what np.savez_compressed does with a file name
         path += ".npz"
@@ -336,7 +349,7 @@ def save_npz(result, path):
         np.savez_compressed(f, reason_legend=legend, **data)
 
 
-def load_npz(path):
+def load_npz(path: str | os.PathLike[str]) -> GridResult:
     """Read a result written by save_npz into a dict of arrays."""
     with np.load(path, allow_pickle=False) as f:
         return {k: f[k] for k in f.files}

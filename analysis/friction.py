@@ -5,13 +5,21 @@ on the CoM. With Coulomb friction it is feasible only if |Lambda_T| <= mu Lambda
 the demand |Lambda_T / Lambda_N| at the touchdown of each fixed point's cycle says
 where the paper's reduced model and the frictional full model (mu = 1) must part.
 """
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
+import numpy.typing as npt
 
-from analysis.reduced.params import TABLE_I
-from analysis.reduced.shapes import OffsetDisc, contact
+from analysis.reduced.params import TABLE_I, Params
+from analysis.reduced.shapes import OffsetDisc, ReducedShape, contact
 
 
-def touchdown_friction_demand(res, shape=None, params=None):
+def touchdown_friction_demand(res: Mapping[str, Any], shape: ReducedShape | None = None,
+                              params: Params | None = None) -> npt.NDArray[np.float64]:
     """|Lambda_T / Lambda_N| of eq. 5's touchdown for every point of a fixed-point grid
     result (analysis.fixed_points); NaN where there is no fixed point or Lambda_N <= 0."""
     sh = (shape or OffsetDisc()).vector
@@ -38,7 +46,7 @@ def touchdown_friction_demand(res, shape=None, params=None):
     return out
 
 
-def demand_summary(demand, T_Nm, mu=1.0):
+def demand_summary(demand: npt.ArrayLike, T_Nm: npt.ArrayLike, mu: float = 1.0) -> dict[str, Any]:
     """Counts and medians of the demand (a ratio): all fixed points, flywheel torque T <= 0.3 Nm
     and T > 0.6 Nm."""
     d = np.asarray(demand).ravel()

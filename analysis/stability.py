@@ -5,14 +5,21 @@ equations carried by analysis.reduced.return_map.cycle (appendix eqs. 22-34);
 jacobian_fd gives the finite-difference counterpart for cross-checks.
 """
 
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
+import numpy.typing as npt
 import numba
 from numba import njit, prange
 
 from analysis.progress import bar, chunk_size, one_iteration_at_a_time
-from analysis.reduced.params import TABLE_I
+from analysis.reduced.params import TABLE_I, Params
 from analysis.reduced.return_map import NDIAG, OK, STANCE_DT_S, cycle, return_map
-from analysis.reduced.shapes import OffsetDisc, contact
+from analysis.reduced.shapes import OffsetDisc, ReducedShape, contact
+from analysis.reduced.stance import Vec
 from analysis.reduced.simulate import NSTAT, RESUME_TOUCHDOWN, interleave, run
 
 # classification of the iterated map from a perturbed fixed point
@@ -23,14 +30,15 @@ MAX_PERIOD = 8
 CLASS_NAMES = {CLASS_NONE: "not classified", CLASS_APERIODIC: "aperiodic", CLASS_STOPS: "hopping stops"}
 
 
-def class_name(code):
+def class_name(code: int) -> str:
     """Readable name of a classification code (k > 0: period-k cycle)."""
     if code > 0:
         return "period %d" % code
     return CLASS_NAMES[int(code)]
 
 
-def jacobian(phi0, dphi0, T_Nm, dzeta_Nms, shape=None, params=None, dt_s=STANCE_DT_S):
+def jacobian(phi0: float, dphi0: float, T_Nm: float, dzeta_Nms: float, shape: ReducedShape | None = None,
+             params: Params | None = None, dt_s: float = STANCE_DT_S) -> Vec:
     """Analytic (variational) d z1 / d z0 (2x2) at fixed beta."""
     r = return_map(phi0, dphi0, T_Nm, dzeta_Nms, shape, params, dt_s)
     if r["status"] != OK:
@@ -38,15 +46,17 @@ def jacobian(phi0, dphi0, T_Nm, dzeta_Nms, shape=None, params=None, dt_s=STANCE_
     return r["jac"][:, :2].copy()
 
 
-def jacobian_fd(phi0, dphi0, T_Nm, dzeta_Nms, shape=None, params=None, dt_s=STANCE_DT_S, eps=1e-6):
+def jacobian_fd(phi0: float, dphi0: float, T_Nm: float, dzeta_Nms: float, shape: ReducedShape | None = None,
+                params: Params | None = None, dt_s: float = STANCE_DT_S, eps: float = 1e-6) -> Vec:
     """Central finite-difference d z1 / d z0 (2x2) at fixed beta."""
     z = np.array([phi0, dphi0], dtype=float)
     A = np.zeros((2, 2))
     for j in range(2):
         e = np.zeros(2)
         e[j] = eps * max(1.0, abs(z[j]))
-        zp = return_map(*(z + e), T_Nm, dzeta_Nms, shape, params, dt_s)
-        zm = return_map(*(z - e), T_Nm, dzeta_Nms, shape, params, dt_s)
+        up, um = z + e, z - e
+        zp = return_map(up[0], up[1], T_Nm, dzeta_Nms, shape, params, dt_s)
+        zm = return_map(um[0], um[1], T_Nm, dzeta_Nms, shape, params, dt_s)
         if zp["status"] != OK or zm["status"] != OK:
             raise ValueError("return map undefined near the point")
         A[:, j] = (zp["z1"] - zm["z1"]) / (2.0 * e[j])
@@ -54,7 +64,7 @@ def jacobian_fd(phi0, dphi0, T_Nm, dzeta_Nms, shape=None, params=None, dt_s=STAN
 
 
 @njit(cache=True)
-def iterate_map(sh, P, phi0, dphi0, T, dz, h, n, zs):
+def iterate_map(sh: Vec, P: Vec, phi0: float, dphi0: float, T: float, dz: float, h: float, n: int, zs: Vec) -> int:
     """Iterate the return map n times from (phi0, dphi0); zs (n+1 x 2) gets the iterates.
 
     Returns the number of successful iterations (< n if the map failed).
@@ -123,8 +133,10 @@ def _classify(sh, P, phi, dphi, T, dz, cycle_s, idx, dt, n_cycles, perturb, tol,
         out[i] = _period(zs, nb, tol)
 
 
-def classify_unstable(result, n_cycles=150, perturb_rad=1e-4, tol=1e-5, shape=None, params=None,
-                      dt_s=2e-3, which="unstable", progress=False, chunk_points=None):
+def classify_unstable(result: Mapping[str, Any], n_cycles: int = 150, perturb_rad: float = 1e-4,
+                      tol: float = 1e-5, shape: ReducedShape | None = None, params: Params | None = None,
+                      dt_s: float = 2e-3, which: str = "unstable", progress: bool = False,
+                      chunk_points: int | None = None) -> npt.NDArray[np.int64]:
     """Simulate (reduced model, torque resumes at touchdown) from each fixed point nudged by
     perturb_rad in phi, for n_cycles nominal cycles, and classify the brake-state sequence.
 
@@ -158,7 +170,7 @@ def classify_unstable(result, n_cycles=150, perturb_rad=1e-4, tol=1e-5, shape=No
     return cls.reshape(ok.shape)
 
 
-def class_counts(cls):
+def class_counts(cls: npt.NDArray[np.int64]) -> dict[str, int]:
     """{class name: count} for the classified points."""
     codes, counts = np.unique(cls[cls != CLASS_NONE], return_counts=True)
     return {class_name(int(c)): int(n) for c, n in zip(codes, counts)}

@@ -1,12 +1,17 @@
 """Speed and impulse per distance over a box sweep of the controls (T, dzeta_lim)."""
 
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 
 from analysis.figures.common import pyplot
 from atomic_io import savefig_atomic
 
 
-def box_maps(arrays, n, path):
+def box_maps(arrays: Mapping[str, Any], n: int, path: str) -> str:
     """Speed and impulse per distance over an n x n box sweep (T fastest)."""
     plt = pyplot()
     T = np.asarray(arrays["T_Nm"]).reshape(n, n)

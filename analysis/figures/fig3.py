@@ -1,10 +1,15 @@
 """Fig. 3: CoM paths of three feet under one control."""
 
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
 from analysis.figures.common import pyplot
 from atomic_io import savefig_atomic
 
 
-def fig3(paths, path, T_Nm, dzeta_lim_Nms):
+def fig3(paths: Sequence[tuple[str, Mapping[str, Any]]], path: str, T_Nm: float, dzeta_lim_Nms: float) -> str:
     """CoM paths [(label, trajectory dict)] on one plot."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 3.2))

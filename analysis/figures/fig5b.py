@@ -9,9 +9,15 @@ with the shortest stance against its flight; type 4 the most stable (smallest ma
 |eigenvalue|) with E_TO >= 0.1 J; type 5 stable (max |eigenvalue| < 0.9) at the median
 energy of those points. (Our unstable fixed points all have stance/flight > 5.)
 """
+
+from __future__ import annotations
+
 import os
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from analysis.figures.common import pyplot
 from analysis.reduced.params import TABLE_I
@@ -21,7 +27,7 @@ from analysis.reduced.simulate import NSTAT, RESUME_TOUCHDOWN, run
 from atomic_io import savefig_atomic
 
 
-def pick_types(res):
+def pick_types(res: Mapping[str, npt.NDArray[Any]]) -> tuple[int, int, int, int, int]:
     """Grid indices (flat) of the five trajectory types, or -1 where none fits."""
     ok = (res["reason"] == OK).ravel()
     eig = res["max_abs_eig"].ravel()
@@ -41,7 +47,8 @@ def pick_types(res):
             best(un, ratio), best(E >= 0.1, eig), best(st, np.abs(E - med)))
 
 
-def path_from_fixed_point(res, i, distance_m=1.0, dt_s=2e-4, max_s=40.0):
+def path_from_fixed_point(res: Mapping[str, npt.NDArray[Any]], i: int, distance_m: float = 1.0, dt_s: float = 2e-4,
+                          max_s: float = 40.0) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float]:
     """(x, y, speed to the 1 m mark) of the reduced model from fixed point i (flat index)."""
     sh = OffsetDisc().vector
     P = TABLE_I.as_array()
@@ -59,7 +66,7 @@ def path_from_fixed_point(res, i, distance_m=1.0, dt_s=2e-4, max_s=40.0):
     return x[:k + 1], y[:k + 1], distance_m / t[k]
 
 
-def fig5b(res, out_dir):
+def fig5b(res: Mapping[str, npt.NDArray[Any]], out_dir: str) -> tuple[str, list[dict[str, Any]]]:
     """Write fig5b_trajectory_types.png; returns (path, list of the chosen points)."""
     plt = pyplot()
     fig, axes = plt.subplots(5, 1, figsize=(7, 7), sharex=True)

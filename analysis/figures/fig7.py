@@ -2,7 +2,13 @@
 (eps = 0, the paper's 0.87 and eps fitted to the best stable points). One plotter for
 the reduced model's and the full model's points."""
 
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
+import numpy.typing as npt
 
 from analysis import cube
 from analysis.figures.common import pyplot
@@ -11,20 +17,21 @@ from atomic_io import savefig_atomic
 BEST_FRACTION = 0.2
 
 
-def usable(speed_m_s, ipd_Ns):
+def usable(speed_m_s: npt.ArrayLike, ipd_Ns: npt.ArrayLike) -> npt.NDArray[np.bool_]:
     """Points that moved forward with a finite, positive impulse per distance."""
     u = np.asarray(speed_m_s, dtype=float)
     y = np.asarray(ipd_Ns, dtype=float)
     return np.isfinite(u) & np.isfinite(y) & (u > 0.0) & (y > 0.0)
 
 
-def best_points(speed_m_s, ipd_Ns, max_abs_eig=None, fraction=BEST_FRACTION):
+def best_points(speed_m_s: npt.ArrayLike, ipd_Ns: npt.ArrayLike, max_abs_eig: npt.ArrayLike | None = None,
+                fraction: float = BEST_FRACTION) -> npt.NDArray[np.bool_]:
     """The 'best disc points' the cube restitution is fitted to (see
     ``analysis.cube.best_disc_points``)."""
     return cube.best_disc_points(speed_m_s, ipd_Ns, max_abs_eig, fraction)
 
 
-def fig7(arrays, path, title=None):
+def fig7(arrays: Mapping[str, Any], path: str, title: str | None = None) -> dict[str, Any]:
     """Speed vs impulse per travelled distance, brightness = max |eigenvalue|
     (if the arrays have it), cube eps = 0, 0.87 (paper) and eps fitted to the best
     points. Returns {"path", "epsilon_fit", "n_best", "n_plotted"}."""
@@ -68,7 +75,8 @@ def fig7(arrays, path, title=None):
             "epsilon_fit_body_mass_only": float(eps_mS)}
 
 
-def most_stable(speed_m_s, ipd_Ns, max_abs_eig, fraction=BEST_FRACTION):
+def most_stable(speed_m_s: npt.ArrayLike, ipd_Ns: npt.ArrayLike, max_abs_eig: npt.ArrayLike | None,
+                fraction: float = BEST_FRACTION) -> npt.NDArray[np.bool_]:
     """Alternative fit set: the forward points with the smallest max |eigenvalue|
     (lowest `fraction` of the stable ones); empty without eigenvalues."""
     good = usable(speed_m_s, ipd_Ns)

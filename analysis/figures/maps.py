@@ -1,8 +1,14 @@
 """Fig. 4a/4b (fixed-point controls) and Fig. 5a (their stability) over the take-off
 angle-energy grid."""
+
+from __future__ import annotations
+
 import os
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from analysis.figures.common import pyplot
 from atomic_io import savefig_atomic
@@ -27,7 +33,7 @@ def _mark_slip(ax, res, demand, mu=1.0, colour="w"):
             label="eq. 5 touchdown needs |lambda_T/lambda_N| > %g" % mu)
 
 
-def fig4(res, out_dir, demand=None):
+def fig4(res: Mapping[str, npt.NDArray[Any]], out_dir: str, demand: npt.NDArray[np.float64] | None = None) -> list[str]:
     """Fig. 4a (T* [Nm], colour clipped at the 95th percentile: a few points near phi = 0
     need torques of several Nm) and 4b (dzeta* [Nms]); white x: eq. 5 infeasible with
     mu = 1 (demand from analysis.friction). Returns the two paths. T* is flywheel torque."""
@@ -55,7 +61,8 @@ def fig4(res, out_dir, demand=None):
     return paths
 
 
-def fig5a(res, out_dir, cls=None, demand=None):
+def fig5a(res: Mapping[str, npt.NDArray[Any]], out_dir: str, cls: npt.NDArray[np.int64] | None = None,
+          demand: npt.NDArray[np.float64] | None = None) -> str:
     """Fig. 5a: max |eigenvalue| of the linearised return map, unstable points dotted and
     coloured by what they converge to (period k, aperiodic); blue x: eq. 5 infeasible with mu = 1."""
     plt = pyplot()

@@ -1,8 +1,12 @@
 """The reduced model's figures from the fixed-point grid: Figs. 4a/4b and 5a, and Fig. 7
 from rest over a subgrid of the fixed-point controls (PNG plus their npz results)."""
+
+from __future__ import annotations
+
 import os
 import sys
 import time
+from typing import Any
 
 import numpy as np
 
@@ -16,7 +20,8 @@ from analysis.reduced.simulate import simulate_reduced_batch
 from atomic_io import atomic_write
 
 
-def performance(res, n_sub=30, duration_s=20.0, dt_s=5e-4, resume="touchdown"):
+def performance(res: fixed_points.GridResult, n_sub: int = 30, duration_s: float = 20.0, dt_s: float = 5e-4,
+                resume: str = "touchdown") -> dict[str, Any]:
     """Simulate the reduced model from rest with the fixed-point controls of an n_sub x n_sub
     subgrid; returns a dict of arrays (speed, impulse per distance, max |eig|, beta)."""
     nE, nP = res["reason"].shape
@@ -39,7 +44,7 @@ def performance(res, n_sub=30, duration_s=20.0, dt_s=5e-4, resume="touchdown"):
             "gait_period_s": sims["gait_period_s"], "duration_s": np.float64(duration_s)}
 
 
-def fig7_reduced(perf, out_dir):
+def fig7_reduced(perf: dict[str, Any], out_dir: str) -> tuple[str, float]:
     """Fig. 7 from the reduced model's runs from rest; returns (path, eps fitted)."""
     arrays = {"mean_speed_m_per_s": perf["mean_speed_m_per_s"], "impulse_per_distance_Ns": perf["impulse_per_distance_Ns"],
               "max_abs_eig": perf["max_abs_eig"]}
@@ -54,7 +59,7 @@ def _say(msg, quiet):
         sys.stderr.flush()
 
 
-def compute(grid=150, n_cycles=150, quiet=False, **kw):
+def compute(grid: int = 150, n_cycles: int = 150, quiet: bool = False, **kw: Any) -> fixed_points.GridResult:
     """Fixed-point grid plus stability classification; returns the result dict."""
     _say("fixed points: %d x %d grid ..." % (grid, grid), quiet)
     res = fixed_points.fixed_point_grid(grid, grid, progress=not quiet, **kw)
@@ -67,7 +72,8 @@ def compute(grid=150, n_cycles=150, quiet=False, **kw):
     return res
 
 
-def make_all(out_dir, grid=150, n_sub=30, duration_s=20.0, res=None, quiet=False):
+def make_all(out_dir: str, grid: int = 150, n_sub: int = 30, duration_s: float = 20.0,
+             res: fixed_points.GridResult | None = None, quiet: bool = False) -> list[str]:
     """Compute (or reuse) the grid, write fixed_points.npz, performance.npz and the PNGs; returns paths."""
     os.makedirs(out_dir, exist_ok=True)
     if res is None:

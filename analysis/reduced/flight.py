@@ -1,4 +1,9 @@
 """Ballistic flight without torque (paper eqs. 12-14)."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
 from numba import njit
 
 from analysis.reduced.shapes import contact
@@ -8,19 +13,19 @@ FLIGHT_MAX_S = 3.0
 
 
 @njit(cache=True)
-def gap_m(sh, g, y0, vy0, phi0, w, t):
+def gap_m(sh: npt.NDArray[np.float64], g: float, y0: float, vy0: float, phi0: float, w: float, t: float) -> float:
     """Height [m] of the shape's lowest point at flight time t [s] (eq. 12 left side)."""
     return y0 + vy0 * t - 0.5 * g * t * t + contact(sh, phi0 + w * t)[1]
 
 
 @njit(cache=True)
-def gap_rate(sh, g, vy0, phi0, w, t):
+def gap_rate(sh: npt.NDArray[np.float64], g: float, vy0: float, phi0: float, w: float, t: float) -> float:
     """d gap / dt [m/s]; uses d sigma_y / d phi = sigma_x."""
     return vy0 - g * t + contact(sh, phi0 + w * t)[0] * w
 
 
 @njit(cache=True)
-def flight_time_s(sh, g, y0, vy0, phi0, w):
+def flight_time_s(sh: npt.NDArray[np.float64], g: float, y0: float, vy0: float, phi0: float, w: float) -> float:
     """First touchdown time [s] > 0 of eq. 12, or -1.0 if none within FLIGHT_MAX_S.
 
     The gap starts at 0 with positive slope (eq. 6), so scan forward for the first

@@ -1,7 +1,11 @@
 """Inertial parameters of the planar model (paper Table I)."""
+
+from __future__ import annotations
+
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from sim_plant.physics.params import RobotParams
 
@@ -24,15 +28,15 @@ class Params:
     g_m_per_s2: float = _TABLE_I.g_m_s2
 
     @property
-    def m_kg(self):
+    def m_kg(self) -> float:
         return self.m_S_kg + self.m_R_kg
 
     @property
-    def k_Nms_per_rad_s(self):
+    def k_Nms_per_rad_s(self) -> float:
         """Impulse per rad/s of relative flywheel speed, I_S I_R / (I_S + I_R) (eqs. 8-9)."""
         return self.I_S_kgm2 * self.I_R_kgm2 / (self.I_S_kgm2 + self.I_R_kgm2)
 
-    def as_array(self):
+    def as_array(self) -> npt.NDArray[np.float64]:
         """[m, I_S, I_R, g] as float64, the layout the numba kernels take."""
         return np.array([self.m_kg, self.I_S_kgm2, self.I_R_kgm2, self.g_m_per_s2])
 

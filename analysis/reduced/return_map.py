@@ -9,14 +9,22 @@ equations of the stance (appendix eq. 27) with the impulse-limit stopping
 condition (the time-domain form of eqs. 29-31: the final state is corrected by
 f * dt_B/dp), and the implicit flight-time derivatives (eqs. 32-34).
 """
+
+from __future__ import annotations
+
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numba import njit
 
 from analysis.reduced.flight import flight_time_s, gap_rate
 from analysis.reduced.shapes import contact
-from analysis.reduced.stance import normal_force, stance_terms
+from analysis.reduced.stance import Vec, normal_force, stance_terms
+
+if TYPE_CHECKING:
+    from analysis.reduced.params import Params
+    from analysis.reduced.shapes import ReducedShape
 
 # status codes shared with the analysis
 OK = 0
@@ -71,7 +79,7 @@ def _rk4(sh, P, T, y, h, out, k1, k2, k3, k4, tmp):
 
 
 @njit(cache=True)
-def cycle(sh, P, phi0, dphi0, T, dz, h, jac, diag):
+def cycle(sh: Vec, P: Vec, phi0: float, dphi0: float, T: float, dz: float, h: float, jac: Vec, diag: Vec) -> int:
     """One take-off-to-take-off cycle; returns a status code.
 
     jac (2x4) receives d(phi1, dphi1)/d(phi0, dphi0, T, dzeta); diag (NDIAG)
@@ -200,7 +208,8 @@ def cycle(sh, P, phi0, dphi0, T, dz, h, jac, diag):
     return OK
 
 
-def return_map(phi0, dphi0, T_Nm, dzeta_Nms, shape=None, params=None, dt_s=STANCE_DT_S):
+def return_map(phi0: float, dphi0: float, T_Nm: float, dzeta_Nms: float, shape: ReducedShape | None = None,
+               params: Params | None = None, dt_s: float = STANCE_DT_S) -> dict[str, Any]:
     """Python entry: one cycle from the pre-take-off state; returns a dict.
 
     Keys: status, reason, z1 (phi [rad], dphi [rad/s]), jac (2x4, d z1 / d(phi0, dphi0, T, dzeta)),

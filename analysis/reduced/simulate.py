@@ -12,14 +12,19 @@ Simplification (documented): a brake whose impulse would push the contact point
 into the ground (eq. 6 fails) is followed by the no-slip ground impulse of eq. 5
 on the body alone; the flywheel keeps the post-brake rate.
 """
+
+from __future__ import annotations
+
 import math
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from numba import njit, prange
 
-from analysis.reduced.params import TABLE_I
-from analysis.reduced.shapes import OffsetDisc, contact
-from analysis.reduced.stance import brake, normal_force, stance_terms, touchdown_rate
+from analysis.reduced.params import TABLE_I, Params
+from analysis.reduced.shapes import OffsetDisc, ReducedShape, contact
+from analysis.reduced.stance import Vec, brake, normal_force, stance_terms, touchdown_rate
 from sim_plant.physics import metrics as M
 
 RESUME_TOUCHDOWN = 0
@@ -31,7 +36,7 @@ NSTAT = 10
 
 
 @njit(cache=True)
-def interleave(n):
+def interleave(n: int) -> npt.NDArray[np.int64]:
     """Index order that spreads neighbouring (similar-cost) items over prange's static chunks."""
     out = np.empty(n, dtype=np.int64)
     half = (n + 1) // 2
@@ -92,7 +97,8 @@ def _events(sh, P, mode, T, o, k, dz_lim, brake_armed):
 
 
 @njit(cache=True)
-def run(sh, P, T_set, dz_lim, duration, dt, resume, pause, decim, traj, brakes, stats, s0, mode0):
+def run(sh: Vec, P: Vec, T_set: float, dz_lim: float, duration: float, dt: float, resume: int, pause: float,
+        decim: int, traj: Vec, brakes: Vec, stats: Vec, s0: Vec, mode0: int) -> int:
     """Simulate from rest (or from s0 if s0[0] is finite); fills traj rows
     [t, x, y, phi, mode, torque_on] and brakes rows [t, dzeta, phi-, dphi-, took_off].
 
@@ -252,7 +258,7 @@ def run(sh, P, T_set, dz_lim, duration, dt, resume, pause, decim, traj, brakes, 
 
 
 @njit(cache=True, parallel=True)
-def run_batch(sh, P, T, dz, duration, dt, resume, pause):
+def run_batch(sh: Vec, P: Vec, T: Vec, dz: Vec, duration: float, dt: float, resume: int, pause: float) -> Vec:
     """Many runs in parallel; returns stats (N x NSTAT)."""
     n = T.shape[0]
     out = np.zeros((n, NSTAT))
@@ -298,8 +304,10 @@ def _check(T_Nm, dz_Nms, duration_s, dt_s, resume, pause_s):
         raise ValueError("pause_s must be >= 0 s, got %r" % (pause_s,))
 
 
-def simulate_reduced(flywheel_torque_Nm, impulse_limit_Nms, duration_s=20.0, resume="touchdown", pause_s=0.1,
-                     dt_s=2e-4, shape=None, params=None, trajectory=False, decimate=5):
+def simulate_reduced(flywheel_torque_Nm: float, impulse_limit_Nms: float, duration_s: float = 20.0,
+                     resume: str = "touchdown", pause_s: float = 0.1, dt_s: float = 2e-4,
+                     shape: ReducedShape | None = None, params: Params | None = None, trajectory: bool = False,
+                     decimate: int = 5) -> dict[str, Any]:
     """One run from rest; metrics over the second half of the run.
 
     flywheel_torque_Nm is the flywheel torque [Nm]. Returns the figures of merit of
@@ -330,8 +338,10 @@ def simulate_reduced(flywheel_torque_Nm, impulse_limit_Nms, duration_s=20.0, res
     return out
 
 
-def simulate_reduced_batch(flywheel_torque_Nm, impulse_limit_Nms, duration_s=20.0, resume="touchdown", pause_s=0.1,
-                           dt_s=2e-4, shape=None, params=None):
+def simulate_reduced_batch(flywheel_torque_Nm: npt.ArrayLike, impulse_limit_Nms: npt.ArrayLike,
+                           duration_s: float = 20.0, resume: str = "touchdown", pause_s: float = 0.1,
+                           dt_s: float = 2e-4, shape: ReducedShape | None = None,
+                           params: Params | None = None) -> dict[str, npt.NDArray[Any]]:
     """Parallel runs from rest; returns a dict of arrays (same metric names as simulate_reduced)."""
     T = np.ascontiguousarray(flywheel_torque_Nm, dtype=float).ravel()
     dz = np.ascontiguousarray(impulse_limit_Nms, dtype=float).ravel()
@@ -350,8 +360,9 @@ def simulate_reduced_batch(flywheel_torque_Nm, impulse_limit_Nms, duration_s=20.
     return res
 
 
-def simulate(model="reduced", flywheel_torque_Nm=0.384, impulse_limit_Nms=0.059, duration_s=20.0,
-             resume="touchdown", pause_s=0.1, dt_s=2e-4, trajectory=False, **kw):
+def simulate(model: str = "reduced", flywheel_torque_Nm: float = 0.384, impulse_limit_Nms: float = 0.059,
+             duration_s: float = 20.0, resume: str = "touchdown", pause_s: float = 0.1, dt_s: float = 2e-4,
+             trajectory: bool = False, **kw: Any) -> dict[str, Any]:
     """Run one simulation from rest with model 'reduced' or 'full' (sim_plant.physics).
 
     flywheel_torque_Nm: torque at the flywheel (the paper's model; the experiment's

@@ -5,15 +5,23 @@ T [Nm] accelerates the flywheel; the body gets the reaction -T, so with the
 paper's signs (eq. 15, +T in the numerator) positive T rolls the body forward
 (phi decreasing, x increasing).
 """
+
+from __future__ import annotations
+
 import math
 
+import numpy as np
+import numpy.typing as npt
 from numba import njit
 
+from analysis.reduced.params import Params
 from analysis.reduced.shapes import contact
+
+Vec = npt.NDArray[np.float64]  # a shape vector ``sh`` or the parameter vector ``P``
 
 
 @njit(cache=True)
-def stance_terms(sh, P, phi, dphi, T):
+def stance_terms(sh: Vec, P: Vec, phi: float, dphi: float, T: float) -> tuple[float, float, float, float]:
     """Angular acceleration [rad/s^2] in stance and its partials.
 
     Returns (ddphi, d ddphi/d phi, d ddphi/d dphi, d ddphi/d T). From the
@@ -38,7 +46,7 @@ def stance_terms(sh, P, phi, dphi, T):
 
 
 @njit(cache=True)
-def normal_force(sh, P, phi, dphi, T):
+def normal_force(sh: Vec, P: Vec, phi: float, dphi: float, T: float) -> float:
     """Ground normal force [N] while rolling (lambda_N of eq. 3); < 0 means lift-off."""
     m = P[0]
     g = P[3]
@@ -50,7 +58,7 @@ def normal_force(sh, P, phi, dphi, T):
 
 
 @njit(cache=True)
-def touchdown_rate(sh, P, phi, vx, vy, dphi):
+def touchdown_rate(sh: Vec, P: Vec, phi: float, vx: float, vy: float, dphi: float) -> float:
     """Post-impact body rate [rad/s] of the no-slip inelastic touchdown (eq. 5).
 
     Eq. 5 with M = diag(m, m, I_S) conserves the angular momentum about the contact
@@ -65,7 +73,7 @@ def touchdown_rate(sh, P, phi, vx, vy, dphi):
 
 
 @njit(cache=True)
-def brake(P, dphi, w_fly):
+def brake(P: Vec, dphi: float, w_fly: float) -> tuple[float, float]:
     """Brake momentum exchange (eqs. 8-9): returns (common rate [rad/s], impulse [Nms])."""
     I = P[1]
     IR = P[2]
@@ -73,26 +81,26 @@ def brake(P, dphi, w_fly):
     return w_post, I * (w_post - dphi)
 
 
-def impulse_from_relative_speed_Nms(params, w_rel_rad_s):
+def impulse_from_relative_speed_Nms(params: Params, w_rel_rad_s: float) -> float:
     """Impulse [Nms] that a brake transfers at relative flywheel speed w_rel [rad/s] (eqs. 8-9)."""
     return params.k_Nms_per_rad_s * w_rel_rad_s
 
 
 @njit(cache=True)
-def takeoff_ok(sh, phi, dzeta):
+def takeoff_ok(sh: Vec, phi: float, dzeta: float) -> bool:
     """Eq. 6 for a rolling body: the brake impulse lifts the contact point iff sigma_x dzeta > 0."""
     sx = contact(sh, phi)[0]
     return sx * dzeta > 0.0
 
 
 @njit(cache=True)
-def potential_J(sh, P, phi):
+def potential_J(sh: Vec, P: Vec, phi: float) -> float:
     """Potential energy [J] in stance relative to the posture phi = 0."""
     return P[0] * P[3] * (contact(sh, 0.0)[1] - contact(sh, phi)[1])
 
 
 @njit(cache=True)
-def kinetic_J(sh, P, phi, dphi):
+def kinetic_J(sh: Vec, P: Vec, phi: float, dphi: float) -> float:
     """Body kinetic energy [J] while rolling, J(phi) dphi^2 / 2."""
     sx, sy, rho, drho = contact(sh, phi)
     J = P[1] + P[0] * (sx * sx + sy * sy)
@@ -100,7 +108,7 @@ def kinetic_J(sh, P, phi, dphi):
 
 
 @njit(cache=True)
-def rate_for_energy(sh, P, phi, E_J):
+def rate_for_energy(sh: Vec, P: Vec, phi: float, E_J: float) -> float:
     """Forward (negative) rolling rate [rad/s] with take-off energy E_J, or NaN below the posture's need."""
     Ek = E_J - potential_J(sh, P, phi)
     if not (Ek > 0.0):

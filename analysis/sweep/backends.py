@@ -1,9 +1,14 @@
 """Where the chunks run: in-process, a local process pool, or a Dask cluster
 (``dask_backend``); all run the same ``chunk.run_chunk``."""
-import os
-from concurrent.futures import ProcessPoolExecutor, FIRST_COMPLETED, wait
 
-from .chunk import _warm, run_chunk
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor, FIRST_COMPLETED, wait
+from typing import Any, Protocol
+
+from .chunk import ChunkResult, Job, _warm, run_chunk
 from .options import SweepError
 
 # Measured on the 2-core box (benchmarks/bench_sweep.py --layouts, README
@@ -14,31 +19,37 @@ DEFAULT_WORKERS = 1
 DEFAULT_THREADS = 2
 
 
+class Backend(Protocol):
+    """Where a sweep's chunks run: results come back as they finish, in any order."""
+
+    def run(self, jobs: Iterable[Job]) -> Iterator[tuple[int, ChunkResult]]: ...
+
+    def close(self) -> None: ...
 class _Local:
     """In-process backend (workers=0): no pickling, handy for tests and debugging."""
 
-    def __init__(self, threads):
+    def __init__(self, threads: int) -> None:
         self.threads = threads
 
-    def run(self, jobs):
+    def run(self, jobs: Iterable[Job]) -> Iterator[tuple[int, ChunkResult]]:
         for idx, T, dz, opts in jobs:
             yield idx, run_chunk(T, dz, opts, self.threads)
 
-    def close(self):
+    def close(self) -> None:
         pass
 
 
 class _Pool:
     """Local process pool (spawn: numba's thread pool is not fork-safe)."""
 
-    def __init__(self, workers, threads):
+    def __init__(self, workers: int, threads: int) -> None:
         import multiprocessing
         self.threads = threads
         self.ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                                       initializer=_warm, initargs=(threads,))
 
-    def run(self, jobs):
-        pending = {self.ex.submit(run_chunk, T, dz, opts, self.threads): idx for idx, T, dz, opts in jobs}
+    def run(self, jobs: Iterable[Job]) -> Iterator[tuple[int, ChunkResult]]:
+        pending: dict[Future[ChunkResult], int] = {self.ex.submit(run_chunk, T, dz, opts, self.threads): idx for idx, T, dz, opts in jobs}
         try:
             while pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -49,11 +60,11 @@ class _Pool:
             for f in pending:
                 f.cancel()
 
-    def close(self):
+    def close(self) -> None:
         self.ex.shutdown(wait=True, cancel_futures=True)
 
 
-def default_threads(workers, scheduler=None):
+def default_threads(workers: int, scheduler: Any = None) -> int:
     """Numba threads per worker when not given: the local cores shared among the
     local workers (no oversubscription); 1 per Dask task, since a Dask cluster
     already runs one task per worker thread."""
@@ -63,7 +74,7 @@ def default_threads(workers, scheduler=None):
     return max(1, cores // max(1, workers))
 
 
-def make_backend(workers=None, threads=None, scheduler=None):
+def make_backend(workers: int | None = None, threads: int | None = None, scheduler: Any = None) -> Backend:
     """Backend for run_sweep: Dask when scheduler (address or Client) is given,
     in-process for workers == 0, else a local process pool."""
     workers = DEFAULT_WORKERS if workers is None else workers

@@ -1,5 +1,9 @@
 """Control sets beta = (T [Nm], dzeta_lim [Nms]) for sweeps."""
+
+from __future__ import annotations
+
 import os
+from typing import Any
 
 import numpy as np
 
@@ -11,7 +15,8 @@ class ControlsUnavailableError(RuntimeError):
     """The requested control set cannot be built (e.g. no fixed-point module)."""
 
 
-def box_controls(n, T_range_Nm=T_RANGE_NM, dzeta_range_Nms=DZETA_RANGE_NMS):
+def box_controls(n: int, T_range_Nm: tuple[float, float] = T_RANGE_NM,
+                 dzeta_range_Nms: tuple[float, float] = DZETA_RANGE_NMS) -> dict[str, Any]:
     """Uniform n x n grid over the box; dict T_Nm, dzeta_lim_Nms (flat, T fastest)."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError("grid must be an int >= 1 points per axis, got %r" % (n,))
@@ -23,7 +28,8 @@ def box_controls(n, T_range_Nm=T_RANGE_NM, dzeta_range_Nms=DZETA_RANGE_NMS):
             "skipped": 0}
 
 
-def fixed_point_controls(n=30, cache_path=None, grid_result=None):
+def fixed_point_controls(n: int = 30, cache_path: str | None = None,
+                         grid_result: dict[str, Any] | None = None) -> dict[str, Any]:
     """Fixed-point controls beta* of an n x n (take-off angle, energy) grid (Figs. 4, 5a),
     from analysis.fixed_points. Points without a fixed point are skipped.
 

@@ -1,11 +1,20 @@
 """Dask backend: the same run_chunk as the local pool, submitted to a
 dask.distributed cluster (scheduler address "tcp://host:8786" or a Client)."""
 
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .chunk import ChunkResult, Job
+
 
 class DaskBackend:
     """Chunks as Dask futures; results yielded as they complete."""
 
-    def __init__(self, scheduler, threads):
+    def __init__(self, scheduler: Any, threads: int) -> None:
+        """scheduler: an address string or a dask.distributed Client."""
         try:
             from dask.distributed import Client
         except ImportError as exc:
@@ -27,7 +36,7 @@ class DaskBackend:
             from .options import SweepError
             raise SweepError("scheduler must be an address string or a dask Client, got %r" % (scheduler,))
 
-    def run(self, jobs):
+    def run(self, jobs: Iterable[Job]) -> Iterator[tuple[int, ChunkResult]]:
         from dask.distributed import as_completed
         from .chunk import run_chunk
         futs = {}
@@ -43,6 +52,6 @@ class DaskBackend:
                 if not f.done():
                     f.cancel()
 
-    def close(self):
+    def close(self) -> None:
         if self._own:
             self.client.close()

@@ -1,7 +1,14 @@
 """What a sweep runs: its options (SI units), the model they build, the result columns
 and the sweep's input error. Shared by the runner, every backend and the trajectories."""
+
+from __future__ import annotations
+
 import math
 from dataclasses import dataclass, asdict, field
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from sim_plant.physics import RobotParams, Shape
 
 OUT_KEYS = ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_period_s",
             "engagements", "impulse_sum_Nms", "distance_m", "x_final_m",
@@ -26,10 +33,10 @@ class SweepOptions:
     dt_s: float = 2e-4
     pause_s: float = 0.1
     resume: str = "touchdown"
-    shape: tuple = ("disc", 0.2, 0.1)
-    params: dict = field(default=None)
+    shape: tuple[Any, ...] = ("disc", 0.2, 0.1)
+    params: dict[str, float] | None = field(default=None)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("duration_s", "dt_s", "pause_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -48,13 +55,13 @@ class SweepOptions:
         if self.params is not None and not isinstance(self.params, dict):
             raise SweepError("params must be a dict of RobotParams fields or None")
 
-    def as_dict(self):
+    def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["shape"] = list(self.shape)
         return d
 
 
-def build_model(opts):
+def build_model(opts: SweepOptions | dict[str, Any]) -> tuple[RobotParams, Shape]:
     """(RobotParams, shape) for SweepOptions or their as_dict()."""
     from sim_plant.physics import Disc, Ellipse, RobotParams
     d = opts.as_dict() if isinstance(opts, SweepOptions) else opts

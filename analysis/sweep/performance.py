@@ -2,12 +2,18 @@
 full frictional model from rest over a control set, fit the cube of eq. 21
 to the best points, compare terminal speeds with the no-slip reduced model,
 and write the figures and a summary.json."""
+
+from __future__ import annotations
+
 import json
 import os
 import sys
 import time
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from . import controls as C
 from analysis.figures.box_maps import box_maps
@@ -18,7 +24,8 @@ from .store import atomic_write_bytes
 from .trajectory import FIG3_DZETA_NMS, FIG3_T_NM, fig3_shapes, simulate_trajectory
 
 
-def build_controls(kind, grid, out_dir=None, fixed_points_npz=None):
+def build_controls(kind: str, grid: int, out_dir: str | None = None,
+                   fixed_points_npz: str | None = None) -> dict[str, Any]:
     """Control set 'box' (grid x grid over the experiment's range) or 'fixed-points'
     (the fixed-point controls of a grid x grid analysis grid, cached in out_dir)."""
     if kind == "box":
@@ -29,7 +36,8 @@ def build_controls(kind, grid, out_dir=None, fixed_points_npz=None):
     raise ValueError("controls must be 'box' or 'fixed-points', got %r" % (kind,))
 
 
-def compare_reduced(arrays, options, dt_s=5e-4):
+def compare_reduced(arrays: Mapping[str, npt.NDArray[Any]], options: SweepOptions, dt_s: float = 5e-4,
+                    ) -> tuple[npt.NDArray[np.float64] | None, dict[str, Any]]:
     """Terminal (second-half) speed of the no-slip reduced model for the same
     controls; returns (reduced speeds m/s or None, agreement dict or reason)."""
     try:
@@ -52,7 +60,8 @@ def compare_reduced(arrays, options, dt_s=5e-4):
     return ur, agr
 
 
-def agreement(u_full, u_red, wall_s=float("nan"), dt_s=None):
+def agreement(u_full: npt.NDArray[np.float64], u_red: npt.NDArray[np.float64], wall_s: float = float("nan"),
+              dt_s: float | None = None) -> dict[str, Any]:
     """Agreement of full-model and reduced-model speeds (m/s)."""
     ok = np.isfinite(u_full) & np.isfinite(u_red)
     d = np.abs(u_full[ok] - u_red[ok])
@@ -66,7 +75,7 @@ def agreement(u_full, u_red, wall_s=float("nan"), dt_s=None):
             "reduced_dt_s": dt_s, "reduced_wall_s": _f(wall_s)}
 
 
-def run_fig3(out_dir, options, duration_s=4.0):
+def run_fig3(out_dir: str, options: SweepOptions, duration_s: float = 4.0) -> tuple[str, list[dict[str, Any]]]:
     """CoM paths of the disc and the two ellipses at T = 0.38 Nm, dzeta_lim = 0.052 Nms."""
     paths = []
     stats = []
@@ -81,11 +90,13 @@ def run_fig3(out_dir, options, duration_s=4.0):
     return p, stats
 
 
-def run_performance(out_dir, controls="fixed-points", grid=30, duration_s=20.0, dt_s=2e-4,
-                    resume="touchdown", pause_s=0.1, workers=None, threads=None, scheduler=None,
-                    chunk_size=DEFAULT_CHUNK, progress=True, make_figures=True, with_fig3=True,
-                    fig3_duration_s=4.0, with_reduced=True, reduced_dt_s=5e-4, overwrite=False,
-                    fixed_points_npz=None, log=None):
+def run_performance(out_dir: str, controls: str = "fixed-points", grid: int = 30, duration_s: float = 20.0,
+                    dt_s: float = 2e-4, resume: str = "touchdown", pause_s: float = 0.1, workers: int | None = None,
+                    threads: int | None = None, scheduler: Any = None, chunk_size: int = DEFAULT_CHUNK,
+                    progress: bool = True, make_figures: bool = True, with_fig3: bool = True,
+                    fig3_duration_s: float = 4.0, with_reduced: bool = True, reduced_dt_s: float = 5e-4,
+                    overwrite: bool = False, fixed_points_npz: str | None = None,
+                    log: Callable[[str], object] | None = None) -> dict[str, Any]:
     """Everything `robbit sweep` does; returns the summary dict (also summary.json)."""
     log = log or (lambda msg: sys.stderr.write(msg + "\n"))
     os.makedirs(out_dir, exist_ok=True)

@@ -7,17 +7,23 @@ Every robot of a chunk is independent (simulate_batch has no cross-robot
 reduction), so results do not depend on chunking, backend or thread count:
 they are bit-identical to one direct simulate_batch call.
 """
+
+from __future__ import annotations
+
 import hashlib
 import json
 import os
 import time
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from analysis.progress import bar
 
 from .backends import DEFAULT_THREADS, DEFAULT_WORKERS, _backend_name, make_backend
-from .chunk import run_chunk
+from .chunk import ChunkResult, FloatArray, run_chunk
 from .options import OUT_KEYS, SweepError, SweepOptions
 from .store import ChunkStore, write_csv, write_npz
 
@@ -27,7 +33,8 @@ __all__ = ["DEFAULT_CHUNK", "DEFAULT_THREADS", "DEFAULT_WORKERS", "OUT_KEYS", "S
            "chunk_bounds", "make_backend", "run_chunk", "run_sweep", "write_outputs"]
 
 
-def check_controls(T_Nm, dzeta_lim_Nms):
+def check_controls(T_Nm: npt.ArrayLike, dzeta_lim_Nms: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """The controls as flat float arrays of one length; SweepError for unusable ones."""
     T = np.ascontiguousarray(T_Nm, dtype=float).ravel()
     dz = np.ascontiguousarray(dzeta_lim_Nms, dtype=float).ravel()
     if T.shape != dz.shape:
@@ -41,14 +48,14 @@ def check_controls(T_Nm, dzeta_lim_Nms):
     return T, dz
 
 
-def chunk_bounds(n, chunk_size):
+def chunk_bounds(n: int, chunk_size: int) -> list[tuple[int, int]]:
     """[(start, stop)] covering range(n) in chunks of chunk_size."""
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
         raise SweepError("chunk_size must be an int >= 1, got %r" % (chunk_size,))
     return [(a, min(a + int(chunk_size), n)) for a in range(0, n, int(chunk_size))]
 
 
-def fingerprint(T, dz, opts, chunk_size):
+def fingerprint(T: FloatArray, dz: FloatArray, opts: SweepOptions, chunk_size: int) -> str:
     """Hash of everything that decides the chunk results (hex, 16 chars)."""
     h = hashlib.sha256()
     h.update(T.tobytes())
@@ -58,9 +65,12 @@ def fingerprint(T, dz, opts, chunk_size):
     return h.hexdigest()[:16]
 
 
-def run_sweep(T_Nm, dzeta_lim_Nms, options=None, out_dir=None, chunk_size=DEFAULT_CHUNK,
-              workers=None, threads=None, scheduler=None, progress=True, on_chunk=None,
-              extra=None, overwrite=False, meta=None):
+def run_sweep(T_Nm: npt.ArrayLike, dzeta_lim_Nms: npt.ArrayLike, options: SweepOptions | None = None,
+              out_dir: str | None = None, chunk_size: int = DEFAULT_CHUNK, workers: int | None = None,
+              threads: int | None = None, scheduler: Any = None, progress: bool = True,
+              on_chunk: Callable[[int, int, int], object] | None = None,
+              extra: Mapping[str, npt.ArrayLike] | None = None, overwrite: bool = False,
+              meta: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Run all controls; returns a dict of arrays (T_Nm, dzeta_lim_Nms, extra columns,
     OUT_KEYS) and "info" (dict: chunks, ran_chunks, reused_chunks, wall_s, ...).
 
@@ -75,21 +85,21 @@ def run_sweep(T_Nm, dzeta_lim_Nms, options=None, out_dir=None, chunk_size=DEFAUL
     opts = options if options is not None else SweepOptions()
     if not isinstance(opts, SweepOptions):
         raise SweepError("options must be a SweepOptions")
-    extra = {k: np.asarray(v, dtype=float).ravel() for k, v in (extra or {}).items()}
-    for k, v in extra.items():
+    extra_cols = {k: np.asarray(v, dtype=float).ravel() for k, v in (extra or {}).items()}
+    for k, v in extra_cols.items():
         if v.size != T.size:
             raise SweepError("extra column %r has %d values for %d controls" % (k, v.size, T.size))
     bounds = chunk_bounds(T.size, chunk_size)
     fp = fingerprint(T, dz, opts, chunk_size)
     store = None
-    done = set()
+    done: set[int] = set()
     if out_dir is not None:
         os.makedirs(out_dir, exist_ok=True)
         store = ChunkStore(out_dir, fp, {"n_controls": int(T.size), "chunk_size": int(chunk_size),
                                          "n_chunks": len(bounds), "options": opts.as_dict()},
                            overwrite=overwrite)
         done = store.done() & set(range(len(bounds)))
-    parts = {i: store.load(i) for i in sorted(done)}
+    parts: dict[int, ChunkResult] = {i: store.load(i) for i in sorted(done)} if store is not None else {}
     todo = [i for i in range(len(bounds)) if i not in done]
     od = opts.as_dict()
     bar = _bar(T.size, progress, sum(bounds[i][1] - bounds[i][0] for i in done))
@@ -112,8 +122,8 @@ def run_sweep(T_Nm, dzeta_lim_Nms, options=None, out_dir=None, chunk_size=DEFAUL
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - t0
-    out = {"T_Nm": T, "dzeta_lim_Nms": dz}
-    out.update(extra)
+    out: dict[str, Any] = {"T_Nm": T, "dzeta_lim_Nms": dz}
+    out.update(extra_cols)
     for k in OUT_KEYS:
         out[k] = np.concatenate([parts[i][k] for i in range(len(bounds))])
     info = {"n_controls": int(T.size), "chunks": len(bounds), "chunk_size": int(chunk_size),
@@ -129,7 +139,7 @@ def run_sweep(T_Nm, dzeta_lim_Nms, options=None, out_dir=None, chunk_size=DEFAUL
     return out
 
 
-def write_outputs(out_dir, arrays, info):
+def write_outputs(out_dir: str, arrays: Mapping[str, Any], info: Mapping[str, Any]) -> None:
     """sweep.npz (all arrays + meta) and sweep.csv (one row per control)."""
     arrays = {k: v for k, v in arrays.items() if k != "info"}
     write_npz(os.path.join(out_dir, "sweep.npz"), arrays, info)

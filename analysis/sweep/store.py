@@ -7,11 +7,17 @@ Layout of an output folder:
   sweep.npz              all arrays of the merged sweep (+ "meta_json")
   sweep.csv              one row per control, units in the column names
 """
+
+from __future__ import annotations
+
 import csv
 import json
 import os
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 # a reader (or a resumed sweep) never sees a half-written file
 from atomic_io import write_bytes_atomic as atomic_write_bytes
@@ -35,14 +41,15 @@ def _npz_bytes(arrays):
     return buf.getvalue()
 
 
-def atomic_savez(path, arrays):
+def atomic_savez(path: str, arrays: Mapping[str, npt.ArrayLike]) -> None:
+    """np.savez of ``arrays`` to ``path``, written atomically."""
     atomic_write_bytes(path, _npz_bytes(arrays))
 
 
 class ChunkStore:
     """Finished chunks of one sweep in out_dir; fingerprint guards against mixing sweeps."""
 
-    def __init__(self, out_dir, fingerprint, manifest, overwrite=False):
+    def __init__(self, out_dir: str, fingerprint: str, manifest: Mapping[str, Any], overwrite: bool = False) -> None:
         self.out_dir = out_dir
         self.chunk_dir = os.path.join(out_dir, CHUNK_DIR)
         os.makedirs(self.chunk_dir, exist_ok=True)
@@ -65,15 +72,15 @@ class ChunkStore:
             atomic_write_bytes(path, (json.dumps(m, indent=1, sort_keys=True) + "\n").encode())
         self.fingerprint = fingerprint
 
-    def path(self, index):
+    def path(self, index: int) -> str:
         return os.path.join(self.chunk_dir, "chunk_%05d.npz" % index)
 
-    def clear(self):
+    def clear(self) -> None:
         for name in os.listdir(self.chunk_dir):
             if name.startswith("chunk_") or name.startswith(".tmp_"):
                 os.unlink(os.path.join(self.chunk_dir, name))
 
-    def done(self):
+    def done(self) -> set[int]:
         """Indices of the chunks already stored."""
         out = set()
         for name in os.listdir(self.chunk_dir):
@@ -84,12 +91,12 @@ class ChunkStore:
                     pass
         return out
 
-    def save(self, index, arrays):
+    def save(self, index: int, arrays: Mapping[str, npt.ArrayLike]) -> None:
         a = dict(arrays)
         a["fingerprint"] = np.array(self.fingerprint)
         atomic_savez(self.path(index), a)
 
-    def load(self, index):
+    def load(self, index: int) -> dict[str, npt.NDArray[Any]]:
         p = self.path(index)
         try:
             with np.load(p, allow_pickle=False) as f:
@@ -101,13 +108,14 @@ class ChunkStore:
                                   "that chunk" % (p, exc))
 
 
-def write_npz(path, arrays, meta):
+def write_npz(path: str, arrays: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any]) -> None:
+    """np.savez of ``arrays`` plus ``meta`` as JSON (key meta_json), written atomically."""
     a = dict(arrays)
     a["meta_json"] = np.array(json.dumps(meta, sort_keys=True))
     atomic_savez(path, a)
 
 
-def read_npz(path):
+def read_npz(path: str) -> tuple[dict[str, npt.NDArray[Any]], dict[str, Any]]:
     """(arrays, meta) from a file written by write_npz."""
     with np.load(path, allow_pickle=False) as f:
         arrays = {k: f[k] for k in f.files if k != "meta_json"}
@@ -115,7 +123,7 @@ def read_npz(path):
     return arrays, meta
 
 
-def write_csv(path, columns):
+def write_csv(path: str, columns: Mapping[str, npt.NDArray[Any] | Sequence[float]]) -> None:
     """One row per control; columns is an ordered dict name -> 1-D array.
     Floats with 17 significant digits, so the CSV round-trips exactly."""
     names = list(columns)
@@ -133,7 +141,7 @@ def write_csv(path, columns):
     atomic_write_bytes(path, buf.getvalue().encode())
 
 
-def read_csv(path):
+def read_csv(path: str) -> dict[str, npt.NDArray[Any]]:
     """Columns of a CSV written by write_csv as float arrays (index as int)."""
     with open(path, newline="") as f:
         rows = list(csv.reader(f))

@@ -5,15 +5,23 @@ while charging; ideal brake at the impulse limit, released the step after the
 lock; torque back after pause_s or at the first touchdown), driven through the stepping Plant so the path is
 recorded; the final x equals simulate_batch's x_final_m.
 """
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from sim_plant.physics import Plant
+
+if TYPE_CHECKING:
+    from .options import SweepOptions
 
 FIG3_T_NM = 0.38
 FIG3_DZETA_NMS = 0.052
 
 
-def fig3_shapes(R_m=0.2):
+def fig3_shapes(R_m: float = 0.2) -> tuple[tuple[str, tuple[Any, ...]], ...]:
     """The paper's Fig. 3 feet as SweepOptions shape specs: the disc (a = R/2) and
     the ellipses 0.75R x 0.25R and 0.5R x 0.25R. The paper does not give the
     ellipses' CoM position; they are taken centred (offset 0), a documented choice."""
@@ -22,7 +30,8 @@ def fig3_shapes(R_m=0.2):
             ("ellipse 0.5R x 0.25R", ("ellipse", 0.5 * R_m, 0.25 * R_m, 0.0, 0.0)))
 
 
-def simulate_trajectory(T_Nm, dzeta_lim_Nms, options, decimate=10):
+def simulate_trajectory(T_Nm: float, dzeta_lim_Nms: float, options: SweepOptions,
+                        decimate: int = 10) -> dict[str, Any]:
     """CoM path of one run from rest; options is a SweepOptions.
 
     Returns dict t_s, x_m, y_m, phi_rad (every `decimate` steps, plus the end),
