@@ -13,11 +13,14 @@ t/T/r/R (transmit, acknowledged with z/Z like LAWICEL adapters); anything else g
 BEL. Only standard data frames (t) reach the bus side.
 """
 
+from __future__ import annotations
+
 import fcntl
 import os
 import struct
 import termios
 import tty
+from typing import Any
 
 _OK = b"\r"
 _ERR = b"\a"
@@ -30,7 +33,7 @@ class SlcanAdapter:
     Counters: ``bad_commands`` (BEL answers), ``dropped`` (host not reading, pty full).
     """
 
-    def __init__(self, ack_transmit=True):
+    def __init__(self, ack_transmit: bool = True) -> None:
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)  # no echo, no CR->LF: a tty that carries bytes
         os.set_blocking(self._master, False)
@@ -38,16 +41,16 @@ class SlcanAdapter:
         self.ack_transmit = ack_transmit
         self.is_open = False
         self.listen_only = False
-        self.bitrate_code = None
+        self.bitrate_code: str | None = None
         self.bad_commands = 0
         self.dropped = 0
         self._buf = bytearray()
         self._closed = False
 
     # -- host -> bus -------------------------------------------------------------------
-    def recv_frames(self):
+    def recv_frames(self) -> list[tuple[int, bytes]]:
         """Standard data frames the host sent since the last call, as (id, bytes)."""
-        frames = []
+        frames: list[tuple[int, bytes]] = []
         while True:
             try:
                 # read only what is there: a read of an empty tty waits for its flush
@@ -75,7 +78,7 @@ class SlcanAdapter:
             self._command(line.lstrip(b"\n"), frames)
         return frames
 
-    def _command(self, line, frames):
+    def _command(self, line: bytes, frames: list[tuple[int, bytes]]) -> None:
         if not line:
             self._reply(_OK)
             return
@@ -115,7 +118,7 @@ class SlcanAdapter:
             self._reply(_ERR)
 
     @staticmethod
-    def _parse_frame(line):
+    def _parse_frame(line: bytes) -> tuple[int, bytes] | None:
         ext = line[:1] in (b"T", b"R")
         remote = line[:1] in (b"r", b"R")
         n_id = 8 if ext else 3
@@ -134,26 +137,26 @@ class SlcanAdapter:
             return None
 
     # -- bus -> host -------------------------------------------------------------------
-    def send_frame(self, can_id, data):
+    def send_frame(self, can_id: int, data: bytes | bytearray) -> None:
         """Deliver a standard frame to the host (dropped while the channel is closed)."""
         if not self.is_open:
             return
         self._reply(b"t%03X%d%s\r" % (can_id & 0x7FF, len(data), bytes(data).hex().upper().encode()))
 
-    def _reply(self, payload):
+    def _reply(self, payload: bytes) -> None:
         try:
             os.write(self._master, payload)
         except (BlockingIOError, OSError):
             self.dropped += 1
 
-    def close(self):
+    def close(self) -> None:
         if not self._closed:
             self._closed = True
             os.close(self._master)
             os.close(self._slave)
 
-    def __enter__(self):
+    def __enter__(self) -> SlcanAdapter:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: Any) -> None:
         self.close()

@@ -4,22 +4,26 @@ Only after a deliberate protocol change: the C++ test then checks that
 firmware/arduino_brake still agrees byte for byte. CRCs come from an independent
 implementation (binascii.crc_hqx), the frame layout is asserted here too.
 """
+
+from __future__ import annotations
+
 import binascii
 import json
 import pathlib
+from typing import Any
 
 from firmware.brake import protocol as P
 from sim_plant.brake_emulator import BoardCore, ServoParams
 
-def crc_ref(b):  # independent oracle: binascii's CRC-CCITT with init 0xFFFF
+def crc_ref(b: bytes) -> int:  # independent oracle: binascii's CRC-CCITT with init 0xFFFF
     return binascii.crc_hqx(b, 0xFFFF)
 
 crc = []
 for d in [b"123456789", b"", b"\x00", b"\xff\xff", bytes(range(16))]:
     crc.append({"data_hex": d.hex(), "crc": crc_ref(d)})
 
-frames = []
-def fr(name, t, seq, pl):
+frames: list[dict[str, Any]] = []
+def fr(name: str, t: int, seq: int, pl: bytes) -> None:
     f = P.encode(t, seq, pl)
     assert binascii.crc_hqx(f[1:-2], 0xFFFF) == f[-2] | f[-1] << 8
     frames.append({"name": name, "type": t, "seq": seq, "payload_hex": pl.hex(), "frame_hex": f.hex()})
@@ -34,7 +38,7 @@ fr("heartbeat", P.T_HEARTBEAT, 3, (5000).to_bytes(4, "little") + (2).to_bytes(2,
 fr("nak", P.T_NAK, 9, bytes([1, 0x42]))
 fr("max_payload", 0x42, 0xA5, bytes([0xA5] * 8))
 
-def parse(stream):
+def parse(stream: bytes) -> tuple[list[dict[str, Any]], Any]:
     p = P.FrameParser(); out = []
     for b in stream:
         p.push(b)
@@ -43,8 +47,8 @@ def parse(stream):
     return out, p
 
 E = P.encode
-streams = []
-def st(name, s, expect_frames):
+streams: list[dict[str, Any]] = []
+def st(name: str, s: bytes, expect_frames: list[tuple[int, int]]) -> None:
     got, p = parse(s)
     assert [(g["type"], g["seq"]) for g in got] == expect_frames, (name, got)
     streams.append({"name": name, "stream_hex": s.hex(), "frames": got,
@@ -62,7 +66,7 @@ st("start_bytes_only", b"\xa5" * 5 + eng, [(1, 6)])
 st("flipped_type", eng[:2] + bytes([eng[2] ^ 4]) + eng[3:] + ping, [(3, 5)])
 
 # board scenarios: BoardCore output for inputs at board times (run by the C++ BrakeBoard too)
-def scenario(name, cfg, boot_us, steps):
+def scenario(name: str, cfg: dict[str, int], boot_us: int, steps: list[tuple[int, bytes]]) -> dict[str, Any]:
     core = BoardCore(ServoParams(**cfg)); core.out.clear(); core.servo_writes.clear()
     core.begin(boot_us)
     for t, rx in steps:
@@ -109,7 +113,7 @@ doc = {"about": "Brake link test vectors (firmware/arduino_brake/README.md), rea
 OUT = pathlib.Path(__file__).resolve().parents[2] / "tests" / "vectors" / "brake_frames.json"
 
 
-def main():
+def main() -> None:
     OUT.write_text(json.dumps(doc, indent=1))
     print("wrote %s: %d frames, %d streams, %d board scenarios" % (OUT, len(frames), len(streams), len(boards)))
 

@@ -1,11 +1,14 @@
 """Rigid-body plant of Robbit: planar body + flywheel, unilateral Coulomb
 contact solved exactly per step, pin brake; numba kernels shared by the
 stepping Plant (HIL) and simulate_batch (sweeps)."""
+
+from __future__ import annotations
+
 from .params import RobotParams, ParamError
-from .shapes import Disc, Ellipse, CurveShape, ShapeError
+from .shapes import Disc, Ellipse, CurveShape, Shape, ShapeError
 from .plant import Plant, PlantInputError, PlantDivergedError, Engagement, PHASE_NAMES
 from .batch import simulate_batch, rest_state
 
-__all__ = ["RobotParams", "ParamError", "Disc", "Ellipse", "CurveShape", "ShapeError",
+__all__ = ["RobotParams", "ParamError", "Disc", "Ellipse", "CurveShape", "Shape", "ShapeError",
            "Plant", "PlantInputError", "PlantDivergedError", "Engagement", "PHASE_NAMES",
            "simulate_batch", "rest_state"]

@@ -12,15 +12,19 @@ The torque resumes separately, after pause_s ('pause') or at the first
 touchdown after a flight ('touchdown'; falls back to pause_s when no flight
 followed).
 """
+
+from __future__ import annotations
+
 import math
 
 import numpy as np
+import numpy.typing as npt
 from numba import njit, prange
 
 from . import kernel as K
 from . import metrics as M
 from .params import RobotParams
-from .shapes import Disc
+from .shapes import Disc, Shape
 
 RESUME_MODES = {"pause": 0, "touchdown": 1}
 
@@ -125,7 +129,7 @@ _OUT_KEYS = ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_peri
              "lcp_fallbacks", "finite", "window_cycles", "window_start_s", "window_end_s")
 
 
-def rest_state(shape):
+def rest_state(shape: Shape) -> npt.NDArray[np.float64]:
     """Kernel state vector at rest in the shape's stable equilibrium on the ground."""
     s = np.zeros(K.N_STATE)
     s[K.S_PHI] = shape.rest_angle_rad
@@ -134,8 +138,10 @@ def rest_state(shape):
     return s
 
 
-def simulate_batch(T_Nm, dzeta_lim_Nms, duration_s=20.0, dt_s=2e-4, pause_s=0.1,
-                   resume="pause", params=None, shape=None, state0=None):
+def simulate_batch(T_Nm: npt.ArrayLike, dzeta_lim_Nms: npt.ArrayLike, duration_s: float = 20.0, dt_s: float = 2e-4,
+                   pause_s: float = 0.1, resume: str = "pause", params: RobotParams | None = None,
+                   shape: Shape | None = None,
+                   state0: npt.ArrayLike | None = None) -> dict[str, npt.NDArray[np.float64]]:
     """Run N robots; returns a dict of float arrays of length N.
 
     T_Nm is the flywheel torque (N m; the paper's model speaks flywheel torque).

@@ -13,6 +13,9 @@ In 2-D the cone has two edges, so the complementarity problem has four
 cases (open, stick, slide +, slide -); each is one small linear solve and a
 sign check. No iteration.
 """
+
+from __future__ import annotations
+
 from numba import njit
 
 MODE_OPEN = 0
@@ -22,7 +25,7 @@ MODE_FALLBACK = 3   # no case consistent (should not happen for A > 0): friction
 
 
 @njit(cache=True)
-def solve_contact(vN, vT, ANN, ANT, ATT, mu):
+def solve_contact(vN: float, vT: float, ANN: float, ANT: float, ATT: float, mu: float) -> tuple[float, float, int]:
     """Return (LN, LT, mode) for the single-contact problem above."""
     if vN >= 0.0:
         return 0.0, 0.0, MODE_OPEN

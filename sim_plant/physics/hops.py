@@ -5,12 +5,19 @@ state (for instance exactly on a reduced-model fixed point just before its take-
 stopped after a number of brake engagements. Returns the state just before each
 engagement: the Poincare section of the paper's return map (pre-take-off phi, dphi).
 """
+
+from __future__ import annotations
+
 import numpy as np
+import numpy.typing as npt
 
+from .params import RobotParams
 from .plant import Plant
+from .shapes import Shape
 
 
-def pretakeoff_state(params, shape, phi_rad, dphi_rad_s, dzeta_lim_Nms, margin_Nms=1e-12):
+def pretakeoff_state(params: RobotParams, shape: Shape, phi_rad: float, dphi_rad_s: float, dzeta_lim_Nms: float,
+                     margin_Nms: float = 1e-12) -> dict[str, float]:
     """Plant state dict rolling without slip at (phi, dphi) with the flywheel charged to
     dzeta_lim (+ margin): the ideal brake fires at the first step."""
     sx, sy = (float(v) for v in shape.sigma(float(phi_rad)))
@@ -19,8 +26,10 @@ def pretakeoff_state(params, shape, phi_rad, dphi_rad_s, dzeta_lim_Nms, margin_N
             "dphi_R": w + (dzeta_lim_Nms + margin_Nms) / params.reduced_inertia_kgm2}
 
 
-def run_hops(T_Nm, dzeta_lim_Nms, n_engagements, state, params=None, shape=None, dt_s=2e-4,
-             resume="touchdown", pause_s=0.1, max_s=60.0):
+def run_hops(T_Nm: float, dzeta_lim_Nms: float, n_engagements: int, state: dict[str, float] | None,
+             params: RobotParams | None = None, shape: Shape | None = None, dt_s: float = 2e-4,
+             resume: str = "touchdown", pause_s: float = 0.1, max_s: float = 60.0,
+             ) -> tuple[npt.NDArray[np.float64], Plant]:
     """Step the ideal controller (flywheel torque T_Nm) from state until n_engagements
     brake engagements have happened; returns an (n, 4) array of (t_s, phi_rad,
     dphi_rad_s, x_m) just before each engagement, and the Plant."""

@@ -21,12 +21,23 @@ velocity projection; never gained). Constant torque 0.1 N m from rest:
 4.8e-7 rad in 0.5 s. The ground gap stays 0 to round-off while in contact.
 All arrays are float64; state layout is given by the S_* indices.
 """
+
+from __future__ import annotations
+
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 from numba import njit
 
 from .contact import solve_contact, MODE_OPEN, MODE_STICK, MODE_FALLBACK
+
+if TYPE_CHECKING:
+    from .params import RobotParams
+    from .shapes import Shape
+
+Vec = npt.NDArray[np.float64]  # a state s (N_STATE), parameters p (N_PARAM), a shape table
 
 TWO_PI = 2.0 * math.pi
 
@@ -83,7 +94,7 @@ ENG_FIELDS = 6  # t, dzeta_body, w_rel_before, dzeta_ideal, brake_impulse, previ
 
 
 @njit(cache=True)
-def geom(phi, kind, R, a, tab):
+def geom(phi: float, kind: int, R: float, a: float, tab: Vec) -> tuple[float, float, float]:
     """Contact geometry (sx, sy, dsx/dphi) in m for body angle phi (rad)."""
     if kind == 0:
         sn = math.sin(phi)
@@ -114,7 +125,7 @@ def geom(phi, kind, R, a, tab):
 
 
 @njit(cache=True)
-def geom_vec(phi, tab):
+def geom_vec(phi: Vec, tab: Vec) -> Vec:
     """Vectorised table geometry for Python callers: rows sx, sy, dsx."""
     out = np.empty((3, phi.shape[0]))
     for k in range(phi.shape[0]):
@@ -126,7 +137,7 @@ def geom_vec(phi, tab):
 
 
 @njit(cache=True)
-def step(s, p, tab, tau):
+def step(s: Vec, p: Vec, tab: Vec, tau: float) -> int:
     """Advance state s by one step p[P_DT] with motor torque tau (N m).
 
     Returns 1 when the brake engaged in this step (details in S_ENG_*), else 0.
@@ -258,7 +269,7 @@ def step(s, p, tab, tau):
 
 
 @njit(cache=True)
-def advance(s, p, tab, tau, nsteps, eng):
+def advance(s: Vec, p: Vec, tab: Vec, tau: float, nsteps: int, eng: Vec) -> int:
     """nsteps steps at constant torque; engagements copied into eng rows.
 
     Returns the number of engagements, or -1 if the state became non-finite.
@@ -284,7 +295,7 @@ def advance(s, p, tab, tau, nsteps, eng):
     return ne
 
 
-def pack_params(params, shape, dt_s):
+def pack_params(params: RobotParams, shape: Shape, dt_s: float) -> Vec:
     """Parameter vector for the kernels from RobotParams, a shape and dt (s)."""
     kind, R, a = shape.kernel_params()
     p = np.zeros(N_PARAM)

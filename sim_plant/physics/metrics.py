@@ -12,9 +12,14 @@ batch and Plant runs, the reduced model, the sweep and the HIL summary.
   all but the window's last engagement) over |distance| (Ns = Nms per m);
 - gait period: window duration / number of cycles in it (mean engagement interval).
 """
+
+from __future__ import annotations
+
 import math
+from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 from numba import njit
 
 from .kernel import MIN_FLIGHT_S  # noqa: F401  (the one threshold, kept by the kernel)
@@ -24,7 +29,9 @@ WINDOW_KEYS = ("mean_speed_m_per_s", "impulse_per_distance_Ns", "gait_period_s",
 
 
 @njit(cache=True)
-def window_metrics(t_eng, x_eng, imp_eng, n, t_half, x_half, t_end, x_end, out):
+def window_metrics(t_eng: npt.NDArray[np.float64], x_eng: npt.NDArray[np.float64], imp_eng: npt.NDArray[np.float64],
+                   n: int, t_half: float, x_half: float, t_end: float, x_end: float,
+                   out: npt.NDArray[np.float64]) -> None:
     """Fill out[0:7] (WINDOW_KEYS) from the n engagements of the second half.
 
     t_eng [s], x_eng [m] (CoM x at the engagement), imp_eng [Nms] (transferred impulse);
@@ -55,7 +62,9 @@ def window_metrics(t_eng, x_eng, imp_eng, n, t_half, x_half, t_end, x_end, out):
     out[3] = dist
 
 
-def window_dict(t_eng_s, x_eng_m, imp_eng_Nms, t_half_s, x_half_m, t_end_s, x_end_m):
+def window_dict(t_eng_s: Sequence[float] | npt.NDArray[np.float64], x_eng_m: Sequence[float] | npt.NDArray[np.float64],
+                imp_eng_Nms: Sequence[float] | npt.NDArray[np.float64], t_half_s: float, x_half_m: float,
+                t_end_s: float, x_end_m: float) -> dict[str, float | int]:
     """window_metrics for Python callers: engagements of the second half as sequences."""
     t = np.ascontiguousarray(t_eng_s, dtype=np.float64)
     x = np.ascontiguousarray(x_eng_m, dtype=np.float64)

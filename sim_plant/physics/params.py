@@ -4,6 +4,9 @@ Units are SI and in the field names. The translating mass is m = m_S + m_R
 lumped at the centre of mass; I_S is the body's moment of inertia about the
 CoM, I_R the flywheel's about its axle (the disc centre).
 """
+
+from __future__ import annotations
+
 import math
 from dataclasses import dataclass, asdict
 
@@ -26,7 +29,7 @@ class RobotParams:
     n_pins: int = 3           # brake pins on the flywheel, equally spaced
     pin_phase_rad: float = 0.0  # relative angle at which pin 0 sits at the block
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         positive = ("m_S_kg", "m_R_kg", "I_S_kgm2", "I_R_kgm2", "R_m")
         for name in positive:
             v = getattr(self, name)
@@ -45,18 +48,18 @@ class RobotParams:
             raise ParamError("pin_phase_rad must be finite, got %r" % (self.pin_phase_rad,))
 
     @property
-    def m_kg(self):
+    def m_kg(self) -> float:
         """Translating mass m = m_S + m_R (kg)."""
         return self.m_S_kg + self.m_R_kg
 
     @property
-    def reduced_inertia_kgm2(self):
+    def reduced_inertia_kgm2(self) -> float:
         """I_S I_R / (I_S + I_R): impulse per rad/s of relative speed (eqs. 8-9)."""
         return self.I_S_kgm2 * self.I_R_kgm2 / (self.I_S_kgm2 + self.I_R_kgm2)
 
-    def as_dict(self):
+    def as_dict(self) -> dict[str, float | int]:
         return asdict(self)
 
 
-def _finite(v):
+def _finite(v: object) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)

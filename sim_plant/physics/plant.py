@@ -1,3 +1,4 @@
+# cython: annotation_typing=False
 """Stepping plant object for the HIL harness: body + flywheel + contact + brake.
 
 All stepping happens in the numba kernel (kernel.advance), called once per
@@ -5,15 +6,22 @@ All stepping happens in the numba kernel (kernel.advance), called once per
 units. Angles in rad, positive counter-clockwise; x forward, y up, ground at
 y = 0; positive motor torque spins the flywheel positive and the body
 negative, which rolls the robot towards +x.
+
+Compiled by Cython (sim_plant/accel.py): the directive above keeps its type
+hints mere hints, not C types, so the compiled copy computes what the source does.
 """
+
+from __future__ import annotations
+
 import math
 from collections import namedtuple
+from typing import Any
 
 import numpy as np
 
 from . import kernel as K
 from .params import RobotParams
-from .shapes import Disc
+from .shapes import Disc, Shape
 
 PHASE_NAMES = ("flight", "roll", "slide")
 MAX_ADVANCE_S = 600.0   # one call is one uninterruptible kernel run
@@ -42,7 +50,8 @@ class Plant:
     which defaults to resting on the ground at the given phi).
     """
 
-    def __init__(self, params=None, shape=None, dt_s=2e-4, state=None):
+    def __init__(self, params: RobotParams | None = None, shape: Shape | None = None, dt_s: float = 2e-4,
+                 state: dict[str, float] | None = None) -> None:
         self.params = params if params is not None else RobotParams()
         if not isinstance(self.params, RobotParams):
             raise PlantInputError("params must be a RobotParams")
@@ -58,16 +67,16 @@ class Plant:
         self._s = np.zeros(K.N_STATE)
         self._eng = np.zeros((8, K.ENG_FIELDS))
         self._t_goal_s = 0.0
-        self.engagements = []          # (t_s, impulse_Nms, rel_speed_before_rad_s)
-        self.engagement_details = []   # Engagement namedtuples
+        self.engagements: list[tuple[float, float, float]] = []  # (t_s, impulse_Nms, rel_speed_before_rad_s)
+        self.engagement_details: list[Engagement] = []
         self.set_state(state)
 
     # -- state ---------------------------------------------------------------------
-    def ground_height_m(self, phi_rad):
+    def ground_height_m(self, phi_rad: float) -> float:
         """CoM height (m) that puts the foot on the ground at body angle phi_rad."""
         return -float(self.shape.sigma(float(phi_rad))[1])
 
-    def set_state(self, state=None):
+    def set_state(self, state: dict[str, float] | None = None) -> None:
         """Replace the mechanical state (brake released, time kept)."""
         s = self._s
         t = s[K.S_T]
@@ -94,11 +103,11 @@ class Plant:
         s[K.S_PHASE] = K.PHASE_ROLL if s[K.S_Y] <= y0 + 1e-12 else K.PHASE_FLIGHT
         self._t_goal_s = s[K.S_T]
 
-    def state_dict(self):
+    def state_dict(self) -> dict[str, float]:
         return {k: float(self._s[i]) for k, i in zip(STATE_KEYS, _STATE_IDX)}
 
     # -- commands ------------------------------------------------------------------
-    def advance(self, duration_s, motor_torque_Nm):
+    def advance(self, duration_s: float, motor_torque_Nm: float) -> None:
         """Integrate duration_s (s) at constant motor torque (N m, on the flywheel).
 
         Whole substeps of dt_s; a remainder is carried to the next call, so
@@ -118,11 +127,12 @@ class Plant:
         if ne < 0:
             raise PlantDivergedError("plant state became non-finite near t=%.6f s" % s[K.S_T])
         for k in range(min(ne, self._eng.shape[0])):
-            e = Engagement(*(float(v) for v in self._eng[k][:5]), bool(self._eng[k][5]))
+            row = self._eng[k]
+            e = Engagement(float(row[0]), float(row[1]), float(row[2]), float(row[3]), float(row[4]), bool(row[5]))
             self.engagements.append((e.t_s, e.impulse_Nms, e.rel_speed_before_rad_s))
             self.engagement_details.append(e)
 
-    def set_block(self, inserted):
+    def set_block(self, inserted: bool) -> None:
         """Brake block in (True) or out (False). Out releases a locked pin at once."""
         if not isinstance(inserted, (bool, int)) and not isinstance(inserted, np.bool_):
             raise PlantInputError("inserted must be a bool, got %r" % (inserted,))
@@ -133,7 +143,7 @@ class Plant:
             self._s[K.S_LOCKED] = 0.0
             self._s[K.S_FORCE] = 0.0
 
-    def engage_now(self):
+    def engage_now(self) -> None:
         """Ideal brake: insert the block and lock at the next substep, whatever the pins."""
         self._s[K.S_BLOCK] = 1.0
         self._s[K.S_FORCE] = 1.0
@@ -161,31 +171,31 @@ class Plant:
                              doc="Contact steps where no Coulomb case was consistent (expect 0).")
 
     @property
-    def rel_angle_rad(self):
+    def rel_angle_rad(self) -> float:
         """Flywheel angle relative to the body (rad), + = positive motor torque direction."""
         return float(self._s[K.S_PHIR] - self._s[K.S_PHI])
 
     @property
-    def rel_speed_rad_s(self):
+    def rel_speed_rad_s(self) -> float:
         return float(self._s[K.S_DPHIR] - self._s[K.S_DPHI])
 
     @property
-    def phase(self):
+    def phase(self) -> str:
         return PHASE_NAMES[int(self._s[K.S_PHASE])]
 
     @property
-    def phases_in_last_advance(self):
+    def phases_in_last_advance(self) -> set[str]:
         """Names of all phases any substep of the last advance ended in (a
         touchdown or lift-off inside one tick shows here, not only in phase)."""
         mask = int(self._s[K.S_PHASE_MASK])
         return {name for i, name in enumerate(PHASE_NAMES) if mask >> i & 1}
 
     @property
-    def gap_m(self):
+    def gap_m(self) -> float:
         """Height of the lowest foot point above the ground (m)."""
         return self._s[K.S_Y] - self.ground_height_m(self._s[K.S_PHI])
 
-    def energy_J(self):
+    def energy_J(self) -> float:
         """Kinetic + potential energy (J), potential zero at CoM height 0."""
         s = self._s
         pr = self.params
@@ -195,12 +205,12 @@ class Plant:
                 + 0.5 * pr.I_R_kgm2 * s[K.S_DPHIR] ** 2
                 + m * pr.g_m_s2 * s[K.S_Y])
 
-    def angular_momentum_Nms(self):
+    def angular_momentum_Nms(self) -> float:
         """Total angular momentum about the CoM (N m s): I_S dphi + I_R dphi_R."""
         return self.params.I_S_kgm2 * self._s[K.S_DPHI] + self.params.I_R_kgm2 * self._s[K.S_DPHIR]
 
 
-def _is_finite(v):
+def _is_finite(v: Any) -> bool:
     try:
         return math.isfinite(v)
     except TypeError:

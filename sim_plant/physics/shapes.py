@@ -7,9 +7,18 @@ theorem gives d(sy)/dphi = sx, and d(sx)/dphi = -sy - rho with rho (m) the
 radius of curvature at the contact, so three periodic functions of phi,
 tabulated once, are all the kernel needs for any strictly convex foot.
 """
+
+from __future__ import annotations
+
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+Curve = Callable[[Any], tuple[Any, Any]]  # theta_rad (float or array) -> (x_m, y_m), like it
 
 KIND_DISC = 0
 KIND_TABLE = 1
@@ -25,7 +34,7 @@ class Disc:
     """Disc of radius R_m whose centre is a_m above the CoM at phi = 0 (eq. 10)."""
     kind = KIND_DISC
 
-    def __init__(self, R_m=0.2, a_m=0.1):
+    def __init__(self, R_m: float = 0.2, a_m: float = 0.1) -> None:
         for name, v in (("R_m", R_m), ("a_m", a_m)):
             if not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ShapeError("%s must be a finite number, got %r" % (name, v))
@@ -40,15 +49,15 @@ class Disc:
         self.rest_angle_rad = 0.0
         self.rest_height_m = self.R_m - self.a_m
 
-    def kernel_params(self):
+    def kernel_params(self) -> tuple[int, float, float]:
         return KIND_DISC, self.R_m, self.a_m
 
-    def sigma(self, phi_rad):
-        """(sx, sy) in m, CoM to contact point, eq. (10)."""
+    def sigma(self, phi_rad: npt.ArrayLike) -> tuple[Any, Any]:
+        """(sx, sy) in m, CoM to contact point, eq. (10); floats or arrays like ``phi_rad``."""
         phi = np.asarray(phi_rad, dtype=float)
         return -self.a_m * np.sin(phi), self.a_m * np.cos(phi) - self.R_m
 
-    def dsigma_x(self, phi_rad):
+    def dsigma_x(self, phi_rad: npt.ArrayLike) -> Any:
         """d(sx)/dphi in m/rad."""
         return -self.a_m * np.cos(np.asarray(phi_rad, dtype=float))
 
@@ -67,7 +76,7 @@ class CurveShape:
     """
     kind = KIND_TABLE
 
-    def __init__(self, curve, n_table=4096, n_check=4096, name="curve"):
+    def __init__(self, curve: Curve, n_table: int = 4096, n_check: int = 4096, name: str = "curve") -> None:
         if not callable(curve):
             raise ShapeError("curve must be a callable theta_rad -> (x_m, y_m)")
         if int(n_table) < 64 or int(n_check) < 64:
@@ -178,7 +187,7 @@ class CurveShape:
         self.rest_height_m = float(-self.sigma(self.rest_angle_rad)[1])
 
     # -- geometry (same interpolation as the kernel) ------------------------------
-    def kernel_params(self):
+    def kernel_params(self) -> tuple[int, float, float]:
         return KIND_TABLE, 0.0, 0.0
 
     def _geom(self, phi_rad):
@@ -187,12 +196,13 @@ class CurveShape:
         g = geom_vec(np.ascontiguousarray(phi.ravel()), self.table)
         return [row.reshape(phi.shape) if phi.ndim else float(row[0]) for row in g]
 
-    def sigma(self, phi_rad):
-        """(sx, sy) in m, CoM to the downward support point, for body angle phi_rad."""
+    def sigma(self, phi_rad: npt.ArrayLike) -> tuple[Any, Any]:
+        """(sx, sy) in m, CoM to the downward support point, for body angle phi_rad
+        (floats for a scalar angle, else arrays of its shape)."""
         g = self._geom(phi_rad)
         return g[0], g[1]
 
-    def dsigma_x(self, phi_rad):
+    def dsigma_x(self, phi_rad: npt.ArrayLike) -> Any:
         """d(sx)/dphi in m/rad (= -sy - radius of curvature at the contact)."""
         return self._geom(phi_rad)[2]
 
@@ -204,7 +214,8 @@ class Ellipse(CurveShape):
     """Ellipse with semi-axes semi_x_m (body x) and semi_y_m (body y), centre at
     offset_m = (ox, oy) from the CoM in the body frame."""
 
-    def __init__(self, semi_x_m, semi_y_m, offset_m=(0.0, 0.0), n_table=4096):
+    def __init__(self, semi_x_m: float, semi_y_m: float, offset_m: tuple[float, float] = (0.0, 0.0),
+                 n_table: int = 4096) -> None:
         for name, v in (("semi_x_m", semi_x_m), ("semi_y_m", semi_y_m)):
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ShapeError("%s must be a finite number > 0, got %r" % (name, v))
@@ -221,6 +232,9 @@ class Ellipse(CurveShape):
 
     def __repr__(self):
         return "Ellipse(%g, %g, offset_m=%r)" % (self.semi_x_m, self.semi_y_m, self.offset_m)
+
+
+Shape = Disc | CurveShape  # a foot: what Plant, simulate_batch and the kernels' packers take
 
 
 def _wrap(a):
