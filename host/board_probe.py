@@ -15,10 +15,16 @@ run objects, the relay seam's ports included); ``MIN_HEAP_BYTES`` adds a margin 
 the control loop's own objects and fragmentation.
 """
 
+from __future__ import annotations
+
 import subprocess
-from collections import namedtuple
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from host import micropython_version as V
+
+if TYPE_CHECKING:
+    from host.deploy import Entry
 
 MIN_HEAP_BYTES = 96 * 1024
 PROBE_TAG = "ROBBIT-PROBE"
@@ -45,17 +51,28 @@ PROBE_CODE = (
     " getattr(sys.implementation, '_machine', sys.platform).replace(' ', '_'))\n"
 )
 
-BoardInfo = namedtuple("BoardInfo", "name version mpy heap_total heap_free fs_free fs_block firmware_bytes machine")
-BoardInfo.__doc__ = """What the probe found: ``name`` ('micropython'), ``version``
-(major, minor, patch), ``mpy`` (sys.implementation._mpy, 0 if absent), heap and file
-system bytes (``fs_free`` -1 when unknown), the bytes a deploy replaces, ``machine``."""
+
+class BoardInfo(NamedTuple):
+    """What the probe found: ``name`` ('micropython'), ``version``
+    (major, minor, patch), ``mpy`` (sys.implementation._mpy, 0 if absent), heap and file
+    system bytes (``fs_free`` -1 when unknown), the bytes a deploy replaces, ``machine``."""
+
+    name: str
+    version: tuple[int, ...]
+    mpy: int
+    heap_total: int
+    heap_free: int
+    fs_free: int
+    fs_block: int
+    firmware_bytes: int
+    machine: str
 
 
 class BoardCheckError(RuntimeError):
     """The board cannot take this firmware; the message says what to do."""
 
 
-def parse_probe(text):
+def parse_probe(text: str) -> BoardInfo | None:
     """BoardInfo from the probe's output; None when there is no probe line."""
     for line in text.splitlines():
         parts = line.split()
@@ -68,7 +85,8 @@ def parse_probe(text):
     return None
 
 
-def probe_board(port, mpremote, runner=subprocess.run, timeout_s=60.0):
+def probe_board(port: str, mpremote: str, runner: Callable[..., subprocess.CompletedProcess[Any]] = subprocess.run,
+                timeout_s: float = 60.0) -> BoardInfo:
     """Run the probe on the board at ``port``; BoardCheckError when no board answers."""
     argv = [mpremote, "connect", port, "exec", PROBE_CODE]
     try:
@@ -90,7 +108,7 @@ def probe_board(port, mpremote, runner=subprocess.run, timeout_s=60.0):
     return info
 
 
-def needed_bytes(entries, block):
+def needed_bytes(entries: Sequence[Entry], block: int) -> int:
     """File system bytes the entries take: each file and folder rounded up to blocks."""
     if block <= 0:
         return sum(e.size for e in entries)
@@ -103,7 +121,7 @@ def needed_bytes(entries, block):
     return files + len(dirs) * block
 
 
-def requirements(entries):
+def requirements(entries: Sequence[Entry]) -> list[str]:
     """Lines naming what a board needs for these entries (the dry run prints them)."""
     total = sum(e.size for e in entries)
     return ["board firmware needed: MicroPython %s.x (sys.implementation), .mpy %s; %s"
@@ -112,7 +130,7 @@ def requirements(entries):
             % (MIN_HEAP_BYTES, MIN_HEAP_BYTES // 1024, total, len(entries))]
 
 
-def check_board(info, entries, compiled=True):
+def check_board(info: BoardInfo, entries: Sequence[Entry], compiled: bool = True) -> BoardInfo:
     """BoardCheckError naming the fix when the board cannot take ``entries``."""
     if info.name != "micropython":
         raise BoardCheckError("the board runs %s, not MicroPython; %s" % (info.name, V.board_firmware_hint()))

@@ -12,10 +12,13 @@ The core's ``WString.cpp`` is left out: avr-gcc 5.4 cannot compile it against De
 headers (``DECIMAL_DIG``) and the sketch uses no ``String``.
 """
 
+from __future__ import annotations
+
 import os
 import pathlib
 import shutil
 import subprocess
+from collections.abc import Sequence
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SKETCH_DIR = ROOT / "firmware" / "arduino_brake"
@@ -44,7 +47,7 @@ class BrakeBuildError(RuntimeError):
     """The image could not be built (toolchain missing, a compile error, too big)."""
 
 
-def missing_toolchain():
+def missing_toolchain() -> str | None:
     """What is missing to build the image (a sentence), or None when all is there."""
     gone = [t for t in TOOLS if shutil.which(t) is None]
     if gone:
@@ -59,14 +62,14 @@ def missing_toolchain():
 class BuildResult:
     """Paths of the image and its size: flash = .text + .data, RAM = .data + .bss (bytes)."""
 
-    def __init__(self, elf, hexfile, text, data, bss):
+    def __init__(self, elf: pathlib.Path, hexfile: pathlib.Path, text: int, data: int, bss: int) -> None:
         self.elf = elf
         self.hex = hexfile
         self.flash_bytes = text + data
         self.ram_bytes = data + bss
         self.text, self.data, self.bss = text, data, bss
 
-    def report(self):
+    def report(self) -> str:
         return ("%s\n  flash %d bytes of %d (%.1f %%; %d below the Uno's bootloader)\n"
                 "  RAM   %d bytes of %d (%.1f %%) static (.data + .bss), the rest is stack"
                 % (self.elf, self.flash_bytes, FLASH_BYTES, 100.0 * self.flash_bytes / FLASH_BYTES, FLASH_BYTES_UNO,
@@ -87,7 +90,8 @@ def _stale(obj, src, extra=()):
     return any(p.stat().st_mtime > t for p in (src, *extra))
 
 
-def build(sketch_dir=SKETCH_DIR, out_dir=BUILD_DIR, defines=(), core_dir=CORE_DIR):
+def build(sketch_dir: str | pathlib.Path = SKETCH_DIR, out_dir: str | pathlib.Path = BUILD_DIR,
+          defines: Sequence[str] = (), core_dir: str | pathlib.Path = CORE_DIR) -> BuildResult:
     """Compile core and sketch into ``out_dir``; returns a BuildResult.
 
     ``defines``: extra ``NAME=VALUE`` strings for our sources (tests use them to build
@@ -144,14 +148,15 @@ def build(sketch_dir=SKETCH_DIR, out_dir=BUILD_DIR, defines=(), core_dir=CORE_DI
     return res
 
 
-def section_sizes(elf):
+def section_sizes(elf: str | pathlib.Path) -> tuple[int, int, int]:
     """(.text, .data, .bss) bytes of an AVR ELF, from avr-size's Berkeley format."""
     r = _run(["avr-size", "--format=berkeley", str(elf)], "avr-size")
     text, data, bss = (int(x) for x in r.stdout.splitlines()[1].split()[:3])
     return text, data, bss
 
 
-def flash_command(port, hexfile=None, baud=115200, programmer="arduino"):
+def flash_command(port: str, hexfile: str | pathlib.Path | None = None, baud: int = 115200,
+                  programmer: str = "arduino") -> list[str]:
     """The avrdude command line (a list) that writes ``hexfile`` to an Uno on ``port``."""
     hexfile = pathlib.Path(hexfile or BUILD_DIR / "arduino_brake.hex")
     return ["avrdude", "-p", MCU, "-c", programmer, "-P", str(port), "-b", str(baud), "-D",

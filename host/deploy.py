@@ -14,12 +14,15 @@ that say so in their first lines with ``# robbit: no-deploy`` (test seams such a
 ``firmware/board/relay.py``) or ``# robbit: cpython-only``.
 """
 
+from __future__ import annotations
+
 import os
 import shutil
 import subprocess
 import sys
-from collections import namedtuple
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any, NamedTuple
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE_DIR = REPO_ROOT / "firmware"
@@ -55,17 +58,25 @@ CLEAN_CODE = (
     "_rm('firmware')\n"
 )
 
-Entry = namedtuple("Entry", "source target size kind origin")
-Entry.__doc__ = """One file to write: ``source`` (local path), ``target`` (board path,
-relative to its working directory), ``size`` (bytes of ``source``), ``kind`` ('mpy', 'py', 'entry' or 'config'),
-``origin`` (the repository file it comes from)."""
+
+class Entry(NamedTuple):
+    """One file to write: ``source`` (local path), ``target`` (board path,
+    relative to its working directory), ``size`` (bytes of ``source``), ``kind`` ('mpy', 'py', 'entry' or 'config'),
+    ``origin`` (the repository file it comes from)."""
+
+    source: Path
+    target: str
+    size: int
+    kind: str
+    origin: Path | None
 
 
 class DeployError(RuntimeError):
     """A deploy step that cannot go on; the message says what to do."""
 
 
-def find_tool(name, env_var, hint, search_path=None, fallback_dirs=None):
+def find_tool(name: str, env_var: str, hint: str, search_path: str | None = None,
+              fallback_dirs: Sequence[str] | None = None) -> str:
     """Path of the executable ``name``: ``$env_var`` if set (must exist), else on
     ``search_path`` (default $PATH), else beside the running Python (the venv's bin);
     DeployError with ``hint`` if none."""
@@ -85,12 +96,12 @@ def find_tool(name, env_var, hint, search_path=None, fallback_dirs=None):
     raise DeployError("%s not found (looked at $%s, PATH and %s); %s" % (name, env_var, ", ".join(dirs) or "-", hint))
 
 
-def find_mpy_cross(**kw):
+def find_mpy_cross(**kw: Any) -> str:
     """The ``mpy-cross`` compiler ($ROBBIT_MPY_CROSS, PATH, the venv)."""
     return find_tool("mpy-cross", "ROBBIT_MPY_CROSS", MPY_CROSS_HINT, **kw)
 
 
-def find_mpremote(**kw):
+def find_mpremote(**kw: Any) -> str:
     """The ``mpremote`` tool ($ROBBIT_MPREMOTE, PATH, the venv)."""
     return find_tool("mpremote", "ROBBIT_MPREMOTE", MPREMOTE_HINT, **kw)
 
@@ -106,7 +117,7 @@ def _has_marker(path):
     return False
 
 
-def firmware_sources(firmware_dir=FIRMWARE_DIR):
+def firmware_sources(firmware_dir: str | Path = FIRMWARE_DIR) -> list[Path]:
     """The deployable ``.py`` files under ``firmware_dir``, sorted (see module docstring)."""
     firmware_dir = Path(firmware_dir)
     if not (firmware_dir / "__init__.py").is_file():
@@ -127,19 +138,20 @@ def firmware_sources(firmware_dir=FIRMWARE_DIR):
     return out
 
 
-def board_target(path, firmware_dir=FIRMWARE_DIR, suffix=".mpy"):
+def board_target(path: str | Path, firmware_dir: str | Path = FIRMWARE_DIR, suffix: str = ".mpy") -> str:
     """Board path of a firmware source: firmware/epos2/sdo.py -> firmware/epos2/sdo.mpy."""
     return Path(path).relative_to(Path(firmware_dir).parent).with_suffix(suffix).as_posix()
 
 
-def mpy_cross_version(mpy_cross=None):
+def mpy_cross_version(mpy_cross: str | None = None) -> str:
     """``mpy-cross --version`` (the .mpy format must match the board's MicroPython)."""
     exe = mpy_cross or find_mpy_cross()
     r = subprocess.run([exe, "--version"], capture_output=True, text=True, timeout=30)
     return (r.stdout or r.stderr).strip()
 
 
-def stage(staging_dir, compile=True, config=None, mpy_cross=None, firmware_dir=FIRMWARE_DIR):
+def stage(staging_dir: str | Path, compile: bool = True, config: str | Path | None = None,
+          mpy_cross: str | None = None, firmware_dir: str | Path = FIRMWARE_DIR) -> list[Entry]:
     """Write the board's files into ``staging_dir``; returns the Entries, in copy order.
 
     ``compile``: .mpy via mpy-cross (else the .py sources); ``config``: a JSON file,
@@ -152,12 +164,13 @@ def stage(staging_dir, compile=True, config=None, mpy_cross=None, firmware_dir=F
     if config is not None:
         config_text = check_config(config)
     exe = find_mpy_cross() if compile and mpy_cross is None else mpy_cross
-    entries = []
+    entries: list[Entry] = []
     for src in sources:
         target = board_target(src, firmware_dir, ".mpy" if compile else ".py")
         dest = staging_dir / target
         dest.parent.mkdir(parents=True, exist_ok=True)
         if compile:
+            assert exe is not None  # found above when not given
             rel = src.relative_to(firmware_dir.parent).as_posix()
             r = subprocess.run([exe, "-o", str(dest), "-s", rel, str(src)], capture_output=True, text=True,
                                timeout=60)
@@ -170,14 +183,14 @@ def stage(staging_dir, compile=True, config=None, mpy_cross=None, firmware_dir=F
     entry = staging_dir / BOARD_MAIN_TARGET
     entry.write_text(BOARD_MAIN_SOURCE)
     entries.append(Entry(entry, BOARD_MAIN_TARGET, entry.stat().st_size, "entry", None))
-    if config_text is not None:
+    if config is not None and config_text is not None:
         dest = staging_dir / CONFIG_TARGET
         dest.write_text(config_text)
         entries.append(Entry(dest, CONFIG_TARGET, dest.stat().st_size, "config", Path(config)))
     return entries
 
 
-def check_config(path):
+def check_config(path: str | Path) -> str:
     """Read and validate a board configuration file; returns its text."""
     from firmware.board import board_config
     from firmware.config import ConfigError
@@ -193,7 +206,7 @@ def check_config(path):
     return text
 
 
-def board_dirs(entries):
+def board_dirs(entries: Sequence[Entry]) -> list[str]:
     """Folders to create on the board, parents first (the working directory exists)."""
     dirs = set()
     for e in entries:
@@ -203,7 +216,8 @@ def board_dirs(entries):
     return sorted(dirs, key=lambda d: (d.count("/"), d))
 
 
-def mpremote_commands(port, entries, mpremote="mpremote", reset="soft"):
+def mpremote_commands(port: str, entries: Sequence[Entry], mpremote: str = "mpremote",
+                      reset: str = "soft") -> list[list[str]]:
     """The mpremote invocations (argv lists) that write ``entries`` to the board on
     ``port``: clean, mkdir, one ``fs cp`` per folder, then the reset."""
     if not port:
@@ -215,7 +229,7 @@ def mpremote_commands(port, entries, mpremote="mpremote", reset="soft"):
     dirs = board_dirs(entries)
     if dirs:
         cmds.append(base + ["fs", "mkdir"] + [":" + d for d in dirs])
-    by_dir = {}
+    by_dir: dict[str, list[str]] = {}
     for e in entries:
         if "/" not in e.target:  # top level: an explicit name, no directory semantics
             cmds.append(base + ["fs", "cp", str(e.source), ":" + e.target])
@@ -233,7 +247,9 @@ def mpremote_commands(port, entries, mpremote="mpremote", reset="soft"):
     return cmds
 
 
-def deploy(port, entries, mpremote=None, reset="soft", runner=subprocess.run, timeout_s=120.0, echo=None):
+def deploy(port: str, entries: Sequence[Entry], mpremote: str | None = None, reset: str = "soft",
+           runner: Callable[..., subprocess.CompletedProcess[Any]] = subprocess.run, timeout_s: float = 120.0,
+           echo: Callable[[list[str]], object] | None = None) -> None:
     """Run the mpremote commands; DeployError naming the failing step. ``echo(argv)``
     is told each command before it runs."""
     exe = mpremote or find_mpremote()
@@ -252,7 +268,7 @@ def deploy(port, entries, mpremote=None, reset="soft", runner=subprocess.run, ti
                 " ".join(argv[3:5]), r.returncode, (r.stderr or r.stdout).strip()))
 
 
-def format_plan(entries):
+def format_plan(entries: Sequence[Entry]) -> str:
     """The dry-run table: source, target on the board, size."""
     width = max([len(_shown(e)) for e in entries] + [6])
     lines = ["%-*s  %-34s %8s" % (width, "source", "target (board working dir)", "bytes")]

@@ -11,10 +11,13 @@ another ``.mpy`` format and names the board firmware to install.
 ``python -m host.micropython_version`` prints the figures and exits 1 on a mismatch.
 """
 
+from __future__ import annotations
+
 import json
 import re
 import subprocess
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 RELEASE = (1, 29)  # major, minor: any 1.29.x patch release is the same language and .mpy format
@@ -34,11 +37,11 @@ class VersionMismatch(RuntimeError):
     """A pin or an installed tool is not the release named here."""
 
 
-def release_text():
+def release_text() -> str:
     return "%d.%d" % RELEASE
 
 
-def parse_version(text):
+def parse_version(text: str | None) -> tuple[int, int, int] | None:
     """(major, minor, patch) from text such as 'MicroPython v1.29.0-6.gc763859f35' or
     '1.29.0.post2'; None when there is no version in it."""
     m = re.search(r"(\d+)\.(\d+)(?:\.(\d+))?", text or "")
@@ -47,19 +50,19 @@ def parse_version(text):
     return int(m.group(1)), int(m.group(2)), int(m.group(3) or 0)
 
 
-def same_release(version):
+def same_release(version: Sequence[int] | None) -> bool:
     """True when ``version`` (a tuple from parse_version) is of RELEASE."""
     return version is not None and tuple(version[:2]) == RELEASE
 
 
-def board_firmware_hint():
+def board_firmware_hint() -> str:
     """What to install on a board that runs something else (one sentence)."""
     return ("install MicroPython %s.x on the board (pyboard: PYBV11 firmware v%s.x from %s, "
             "flashed over DFU; other boards: their v%s.x build)" % (
                 release_text(), release_text(), BOARD_FIRMWARE_URL, release_text()))
 
 
-def mpy_abi_text(mpy=None):
+def mpy_abi_text(mpy: int | None = None) -> str:
     """'v6.3' for a sys.implementation._mpy value (default: the pinned format)."""
     if mpy is None:
         return "v%d.%d" % (MPY_VERSION, MPY_SUB_VERSION)
@@ -67,7 +70,7 @@ def mpy_abi_text(mpy=None):
 
 
 # -- the manifests -------------------------------------------------------------------------
-def manifest_pins():
+def manifest_pins() -> dict[str, str]:
     """{'npm': ..., 'npm-lock': ..., 'mpy-cross': ..., 'mpremote': ...}: the version
     strings (or specifiers) each manifest pins."""
     import tomllib
@@ -84,7 +87,7 @@ def manifest_pins():
     return pins
 
 
-def check_pins(pins=None):
+def check_pins(pins: dict[str, str] | None = None) -> list[str]:
     """List of problems (empty when every manifest pins RELEASE exactly: '==1.29.*' for
     PyPI, an exact 1.29.x version for npm)."""
     pins = manifest_pins() if pins is None else pins
@@ -101,7 +104,7 @@ def check_pins(pins=None):
 
 
 # -- the installed tools -------------------------------------------------------------------
-def interpreter_version():
+def interpreter_version() -> tuple[tuple[int, int, int], int]:
     """(version tuple, _mpy) of the installed WebAssembly interpreter."""
     from host import micropython_runtime as mp
 
@@ -111,18 +114,19 @@ def interpreter_version():
     return (major, minor, patch), mpy
 
 
-def tool_version(argv):
+def tool_version(argv: Sequence[str]) -> str:
     """The version a command-line tool prints (``argv``: e.g. [mpy-cross, --version])."""
     r = subprocess.run(argv, capture_output=True, text=True, timeout=60)
     return (r.stdout + r.stderr).strip()
 
 
-def check_installed():
+def check_installed() -> tuple[dict[str, str], list[str]]:
     """(figures, problems): what each installed tool reports and what is wrong."""
     from host import deploy as D
     from host import micropython_runtime as mp
 
-    figures, problems = {}, []
+    figures: dict[str, str] = {}
+    problems: list[str] = []
     try:
         version, mpy = interpreter_version()
         figures["webassembly interpreter"] = "%d.%d.%d, .mpy %s" % (version + (mpy_abi_text(mpy),))
@@ -147,14 +151,15 @@ def check_installed():
     return figures, problems
 
 
-def check():
+def check() -> list[str]:
     """Every problem with the pins and the installed tools (empty: all are RELEASE)."""
     problems = check_pins()
     problems += check_installed()[1]
     return problems
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
+    """Print the pinned release and what each tool reports; 1 when anything differs."""
     figures, problems = check_installed()
     problems = check_pins() + problems
     print("MicroPython release pinned: %s (.mpy %s)" % (release_text(), mpy_abi_text()))

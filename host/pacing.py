@@ -14,8 +14,11 @@ leaves the loop (spin plus its own tick's work) ``cpu_ceiling`` of one CPU: half
 under the throttle, so that the HIL plant loop or another real-time thread fits beside.
 """
 
+from __future__ import annotations
+
 import gc
 import time
+from typing import Any
 
 BIN_US = 10  # histogram resolution of the wake-up lateness
 
@@ -35,8 +38,8 @@ class SpinLearner:
     mean is what adds up (one tick stretched by a stall does not). Until the first
     tick estimate the spin is half the ceiling, until ``warmup`` sleeps the cap."""
 
-    def __init__(self, period_us, quantile=0.999, margin_us=50, min_us=30, cpu_ceiling=0.5, window=2000,
-                 warmup=200, work_window=500):
+    def __init__(self, period_us: int, quantile: float = 0.999, margin_us: int = 50, min_us: int = 30,
+                 cpu_ceiling: float = 0.5, window: int = 2000, warmup: int = 200, work_window: int = 500) -> None:
         self.period_us = period_us
         self.quantile = quantile
         self.margin_us = margin_us
@@ -49,17 +52,17 @@ class SpinLearner:
         self.n = 0  # samples in the histogram (after halving)
         self.seen = 0  # sleeps since the start
         self.ticks = 0
-        self.work_us = None  # mean tick (None: not yet known)
+        self.work_us: int | None = None  # mean tick (None: not yet known)
         self._work_sum = 0
         self._work_n = 0
         self._since_halving = 0
         self.cap_us = self.ceiling_us
         self.spin_us = max(self.min_us, self.ceiling_us // 2)
         self.spin_ns = self.spin_us * 1000
-        self.lateness_us = None  # the learned quantile (None: not yet)
+        self.lateness_us: int | None = None  # the learned quantile (None: not yet)
         self.beyond_cap = False
 
-    def note(self, late_ns):
+    def note(self, late_ns: int) -> None:
         """One sleep's lateness (woke this long after the time asked; negative: early)."""
         i = late_ns // (BIN_US * 1000)
         if i < 0:
@@ -76,7 +79,7 @@ class SpinLearner:
                 self.bins[j] >>= 1
             self.n = sum(self.bins)
 
-    def note_work(self, work_ns):
+    def note_work(self, work_ns: int) -> None:
         """How long one tick (and what runs after it) took [ns]."""
         self._work_sum += work_ns // 1000
         self._work_n += 1
@@ -104,7 +107,7 @@ class SpinLearner:
             self.spin_us = min(self.cap_us, max(self.min_us, self.lateness_us + self.margin_us))
         self.spin_ns = self.spin_us * 1000
 
-    def summary(self):
+    def summary(self) -> dict[str, Any]:
         return {"spin_us": self.spin_us, "spin_cap_us": self.cap_us, "learned": True,
                 "wake_late_p%s_us" % _pct_name(self.quantile): self.lateness_us,
                 "wake_late_beyond_cap": self.beyond_cap, "mean_tick_us": self.work_us}
@@ -113,20 +116,20 @@ class SpinLearner:
 class FixedSpin:
     """A spin the caller chose (``run_realtime(spin_us=...)``): nothing learned."""
 
-    def __init__(self, spin_us):
+    def __init__(self, spin_us: int) -> None:
         self.spin_us = spin_us
         self.spin_ns = spin_us * 1000
         self._work_sum = 0
         self._work_n = 0
 
-    def note(self, late_ns):
+    def note(self, late_ns: int) -> None:
         pass
 
-    def note_work(self, work_ns):
+    def note_work(self, work_ns: int) -> None:
         self._work_sum += work_ns
         self._work_n += 1
 
-    def summary(self):
+    def summary(self) -> dict[str, Any]:
         return {"spin_us": self.spin_us, "learned": False,
                 "mean_tick_us": self._work_sum // max(1, self._work_n) // 1000}
 
@@ -144,7 +147,7 @@ class SlackCollector:
     too) runs in that slack. Reference counting frees what a tick makes, so this
     rarely runs; it keeps a long run's reference cycles from growing without end."""
 
-    def __init__(self, threshold=700, min_slack_ns=300_000, deep_every=10):
+    def __init__(self, threshold: int = 700, min_slack_ns: int = 300_000, deep_every: int = 10) -> None:
         self.threshold = threshold
         self.min_slack_ns = min_slack_ns
         self.deep_every = deep_every
@@ -152,12 +155,12 @@ class SlackCollector:
         self.longest_ns = 0
         self.was_enabled = False
 
-    def begin(self):
+    def begin(self) -> None:
         self.was_enabled = gc.isenabled()
         gc.disable()
         gc.freeze()
 
-    def maybe_collect(self, slack_ns):
+    def maybe_collect(self, slack_ns: int) -> int:
         """Collect if worth it and ``slack_ns`` (time to spare now) allows; returns the
         time it took [ns] (0: nothing done)."""
         if slack_ns < self.min_slack_ns or gc.get_count()[0] < self.threshold:
@@ -170,10 +173,10 @@ class SlackCollector:
             self.longest_ns = took
         return took
 
-    def end(self):
+    def end(self) -> None:
         gc.unfreeze()
         if self.was_enabled:
             gc.enable()
 
-    def summary(self):
+    def summary(self) -> dict[str, Any]:
         return {"gc_in_slack": self.collections, "gc_longest_us": round(self.longest_ns / 1000.0, 1)}

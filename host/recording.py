@@ -1,21 +1,71 @@
+# cython: annotation_typing=False
 """One folder per run, written so that a crash leaves everything recorded so far readable.
 
 Tables are CSV files flushed line by line (a killed process loses at most the line being
 written); ``summary.json`` is written atomically (temporary file, then rename) at the
 end, so it is either absent or complete.
+
+Compiled by Cython (sim_plant/accel.py): the directive above keeps its type hints mere
+hints, not C types, so the compiled copy writes what the source does.
 """
+
+from __future__ import annotations
 
 import json
 import os
 import time
+from collections.abc import Callable, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Protocol
 
 from atomic_io import write_json_atomic  # noqa: F401  (the recording's JSON files; re-exported)
+
+if TYPE_CHECKING:  # for the type checker only: the compiled copy defines no classes of its own for them
+    class TickRecord(Protocol):
+        """One controller tick as RunRecorder.tick reads it (ints; units in the names)."""
+
+        state: int
+        velocity_rpm: int
+        statusword: int
+        motor_torque_uNm: int
+        current_mA: int
+        brake: int
+        impulse_uNms: int
+        fault: int
+
+    class Sink(Protocol):
+        """A log file of a LogWriter (hil.log_writer): rows appended to ``records``, ``count`` written."""
+
+        records: list[tuple[Any, ...]]
+        count: int
+
+    class LogWriter(Protocol):
+        """hil.log_writer's writers, as a SinkTable uses them."""
+
+        def sink(self, path: str, kind: str, arg: Any = None, header: str = "") -> Sink: ...
+
+        def flush(self) -> None: ...
+
+    class Table(Protocol):
+        """A CsvTable or a SinkTable."""
+
+        path: str
+        columns: tuple[str, ...]
+
+        @property
+        def rows(self) -> int: ...
+
+        def append(self, values: Sequence[Any]) -> None: ...
+
+        def flush(self) -> None: ...
+
+        def close(self) -> None: ...
 
 
 class CsvTable:
     """An append-only CSV table with a header row, flushed after every row."""
 
-    def __init__(self, path, columns, row_format=None, line_buffered=True):
+    def __init__(self, path: str, columns: Iterable[str], row_format: str | None = None,
+                 line_buffered: bool = True) -> None:
         self.path = path
         self.columns = tuple(columns)
         # a %-format for the row (same text as str() of each value, faster than a join)
@@ -27,7 +77,8 @@ class CsvTable:
         self._f.write(",".join(self.columns) + "\n")
         self.rows = 0
 
-    def append(self, values):
+    def append(self, values: Sequence[Any]) -> None:
+        """One row; with a row_format, ``values`` is a tuple."""
         if len(values) != len(self.columns):
             raise ValueError("%s: %d values for %d columns" % (self.path, len(values), len(self.columns)))
         if self.row_format is not None:
@@ -36,11 +87,11 @@ class CsvTable:
             self._f.write(",".join(map(str, values)) + "\n")
         self.rows += 1
 
-    def flush(self):
+    def flush(self) -> None:
         if not self._f.closed:
             self._f.flush()
 
-    def close(self):
+    def close(self) -> None:
         if not self._f.closed:
             self._f.flush()
             os.fsync(self._f.fileno())
@@ -51,7 +102,7 @@ class SinkTable:
     """A CsvTable whose rows a ``hil.log_writer`` writer formats and writes at its
     flush (``row_format`` as for CsvTable; without one, str() of each value)."""
 
-    def __init__(self, writer, path, columns, row_format=None):
+    def __init__(self, writer: LogWriter, path: str, columns: Iterable[str], row_format: str | None = None) -> None:
         self.path = path
         self.columns = tuple(columns)
         self.row_format = row_format
@@ -61,22 +112,22 @@ class SinkTable:
         self._append = self.sink.records.append
 
     @property
-    def rows(self):
+    def rows(self) -> int:
         return self.sink.count + len(self.sink.records)
 
-    def append(self, values):
+    def append(self, values: Sequence[Any]) -> None:
         if len(values) != len(self.columns):
             raise ValueError("%s: %d values for %d columns" % (self.path, len(values), len(self.columns)))
         self._append(tuple(values))
 
-    def flush(self):
+    def flush(self) -> None:
         self.writer.flush()
 
-    def close(self):
+    def close(self) -> None:
         self.writer.flush()  # the writer's owner closes it
 
 
-def new_run_folder(root, label):
+def new_run_folder(root: str, label: str) -> str:
     """A fresh folder ``root/<UTC time>_<label>`` (suffixed when it already exists)."""
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     base = os.path.join(root, "%s_%s" % (stamp, label))
@@ -104,10 +155,13 @@ class RunRecorder:
     row by row). Hops and events, a few rows per run, are always written here at once.
     """
 
-    def __init__(self, folder, with_plant=True, line_buffered=True, writer=None):
+    def __init__(self, folder: str, with_plant: bool = True, line_buffered: bool = True,
+                 writer: LogWriter | None = None) -> None:
         self.folder = folder
         tick_format = "%r,%d,%d,%d,%d,%d,%d,%d,%d\n"
         ticks_path, plant_path = os.path.join(folder, "ticks.csv"), os.path.join(folder, "plant.csv")
+        self.ticks: Table
+        self.plant: Table | None
         if writer is None:
             self.ticks = CsvTable(ticks_path, TICK_COLUMNS, tick_format, line_buffered=line_buffered)
             self.plant = (CsvTable(plant_path, PLANT_COLUMNS, line_buffered=line_buffered)
@@ -118,27 +172,28 @@ class RunRecorder:
         self.hops = CsvTable(os.path.join(folder, "hops.csv"), HOP_COLUMNS) if with_plant else None
         self._events = open(os.path.join(folder, "events.jsonl"), "w", buffering=1, encoding="utf-8")
 
-    def tick(self, t_s, rec):
+    def tick(self, t_s: float, rec: TickRecord) -> None:
         self.ticks.append((t_s, rec.state, rec.velocity_rpm, rec.statusword, rec.motor_torque_uNm,
                            rec.current_mA, rec.brake, rec.impulse_uNms, rec.fault))
 
-    def flush(self):
+    def flush(self) -> None:
         for table in (self.ticks, self.plant, self.hops):
             if table is not None:
                 table.flush()
 
-    def event(self, at_s, kind, **fields):
+    def event(self, at_s: float, kind: str, **fields: Any) -> None:
+        """One line of events.jsonl: ``fields`` and t_s [s, rounded to 1 us] and kind."""
         fields.update(t_s=round(at_s, 6), kind=kind)
         self._events.write(json.dumps(fields, sort_keys=True) + "\n")
 
-    def close(self):
+    def close(self) -> None:
         """Close every table and the events file; each is closed even if another fails,
         and the first failure is raised afterwards."""
         close_all([table.close for table in (self.ticks, self.plant, self.hops) if table is not None]
                   + [self._events.close])
 
 
-def close_all(closers):
+def close_all(closers: Iterable[Callable[[], object]]) -> None:
     """Call every closer; re-raise the first exception once all have run."""
     first = None
     for close in closers:

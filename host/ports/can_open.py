@@ -12,10 +12,14 @@ Adapters the lab uses, and what each needs:
   virtual    python-can's in-process bus (tests)
 """
 
+from __future__ import annotations
+
 import json
 import shutil
 import subprocess
 import time
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import can
 import can.interfaces
@@ -41,20 +45,21 @@ class CanOpenError(RuntimeError):
     """The adapter could not be opened; the message names the cause and the fix."""
 
 
-def valid_interfaces():
+def valid_interfaces() -> tuple[str, ...]:
     """Every interface name python-can accepts (the lab's ones first)."""
     rest = sorted(set(can.interfaces.VALID_INTERFACES) - set(LAB_INTERFACES))
     return LAB_INTERFACES + tuple(rest)
 
 
-def check_interface(name):
-    """``name`` if python-can knows it; otherwise a message naming the valid ones."""
+def check_interface(name: str) -> str | None:
+    """None if python-can knows ``name``; otherwise a message naming the valid ones."""
     if name not in can.interfaces.VALID_INTERFACES:
         return "can.interface = %s is not a python-can interface; valid: %s" % (short_repr(name), ", ".join(valid_interfaces()))
     return None
 
 
-def socketcan_bitrate(channel, run=subprocess.run):
+def socketcan_bitrate(channel: str,
+                      run: Callable[..., subprocess.CompletedProcess[Any]] = subprocess.run) -> int | None:
     """The bitrate [bit/s] the kernel has set for ``channel``, or None when it has none
     (vcan) or ``ip`` is not there; CanOpenError when the interface does not exist."""
     if shutil.which("ip") is None:
@@ -71,7 +76,8 @@ def socketcan_bitrate(channel, run=subprocess.run):
     return info.get("linkinfo", {}).get("info_data", {}).get("bittiming", {}).get("bitrate")
 
 
-def open_bus(section, bitrate_of=socketcan_bitrate):
+def open_bus(section: Mapping[str, Any],
+             bitrate_of: Callable[[str], int | None] = socketcan_bitrate) -> can.BusABC:
     """A python-can bus for the ``[can]`` section (interface, channel, bitrate, options)."""
     interface, channel, bitrate = section["interface"], section["channel"], section["bitrate"]
     kwargs = dict(section.get("options", {}))
@@ -117,15 +123,15 @@ class StampedRecorder(can.Listener):
     when this PC handled it -- the clock of the run's ``t0_monotonic_s`` -- and the
     configured channel instead of python-can's placeholder."""
 
-    def __init__(self, writer, channel, clock=time.monotonic):
+    def __init__(self, writer: can.Listener, channel: str, clock: Callable[[], float] = time.monotonic) -> None:
         self.writer = writer
         self.channel = channel
         self.clock = clock
 
-    def on_message_received(self, msg):
+    def on_message_received(self, msg: can.Message) -> None:
         msg.timestamp = self.clock()
         msg.channel = self.channel
         self.writer(msg)
 
-    def stop(self):
+    def stop(self) -> None:
         self.writer.stop()

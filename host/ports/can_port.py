@@ -6,6 +6,11 @@ An optional ``recorder`` (any ``can.Listener``, e.g. ``can.Logger("run.asc")``) 
 every frame sent and received, so a session can be replayed with ``can.LogReader``.
 """
 
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, Literal
+
 import can
 
 from firmware.ports import ERR_ARG, ERR_FULL, ERR_LINK, OK
@@ -14,7 +19,7 @@ from firmware.ports import ERR_ARG, ERR_FULL, ERR_LINK, OK
 _LONGEST_LINE = 1 + 8 + 1 + 2 * 64 + 1
 
 
-def tty_input_probe(bus):
+def tty_input_probe(bus: can.BusABC) -> Callable[[], bool] | None:
     """``has_input()`` for a bus that reads a tty (python-can's slcan), None otherwise.
 
     Reading or polling a tty whose line discipline holds nothing waits inside the
@@ -29,7 +34,7 @@ def tty_input_probe(bus):
         return None
     queue = getattr(bus, "_queue", None)  # lines python-can put aside while awaiting a reply
 
-    def has_input():
+    def has_input() -> bool:
         try:
             return bool(ser.in_waiting) or bool(queue is not None and queue.qsize())
         except Exception:  # a port gone: the read reports it
@@ -54,7 +59,9 @@ class CanBusPort:
     a bad line too.
     """
 
-    def __init__(self, bus, recorder=None, reads_per_poll=2, has_input="auto"):
+    def __init__(self, bus: can.BusABC, recorder: can.Listener | None = None, reads_per_poll: int = 2,
+                 has_input: Callable[[], bool] | Literal["auto"] | None = "auto") -> None:
+        """``has_input``: "auto" (tty_input_probe of the bus), a probe, or None (always read)."""
         self.bus = bus
         self.recorder = recorder
         self.reads_per_poll = reads_per_poll
@@ -64,9 +71,11 @@ class CanBusPort:
         self.rx_skipped = 0
         self.rx_bad_lines = 0
         self.link_errors_in_row = 0  # link failures since the last successful call
-        self.last_error = None  # the exception behind the last negative status
+        self.last_error: BaseException | None = None  # the exception behind the last negative status
 
-    def send(self, can_id, data, n):
+    def send(self, can_id: int, data: bytes | bytearray, n: int) -> int:
+        """Send the first ``n`` bytes of ``data`` as a standard frame: OK or a negative
+        status of firmware.ports (ERR_ARG, ERR_FULL, ERR_LINK)."""
         if not 0 <= n <= 8 or not 0 <= can_id <= 0x7FF:
             return ERR_ARG
         # a fresh bytearray: the firmware reuses its buffer, python-can keeps this one as is
@@ -96,7 +105,9 @@ class CanBusPort:
             self.recorder(msg)
         return OK
 
-    def recv_into(self, msg):
+    def recv_into(self, msg: list[Any]) -> bool:
+        """Fill ``msg`` ([can_id, length, bytearray(8)]) with the next usable frame: True,
+        or False when none is waiting or the link failed."""
         empty = 0
         skipped = 0
         probe = self.has_input
@@ -149,7 +160,7 @@ class CanBusPort:
             return True
         return False
 
-    def _drop_bad_line(self, exc):
+    def _drop_bad_line(self, exc: BaseException) -> bool:
         """True when ``exc`` is a line the interface failed to parse (then dropped and
         counted); False when it is the link itself (port gone, bus off)."""
         cause = exc.__cause__ if isinstance(exc, can.CanError) else exc
@@ -165,7 +176,7 @@ class CanBusPort:
         self.rx_bad_lines += 1
         return True
 
-    def close(self):
+    def close(self) -> None:
         """Shut the bus down and stop the recorder (flushes a log file)."""
         try:
             self.bus.shutdown()
@@ -174,13 +185,14 @@ class CanBusPort:
                 self.recorder.stop()
 
 
-def _now():
+def _now() -> float:
     import time
 
     return time.time()
 
 
-def open_can_port(interface, channel, bitrate=1000000, log_path=None, **kwargs):
+def open_can_port(interface: str, channel: str, bitrate: int = 1000000, log_path: str | None = None,
+                  **kwargs: Any) -> CanBusPort:
     """Open a python-can bus from configuration and wrap it as a firmware CAN port.
 
     ``log_path`` (.asc, .log, .blf, .csv, .trc ...) records the session with

@@ -10,8 +10,11 @@ about a second before the sketch sends READY. ``connect_brake`` opens the port a
 waits for that READY (or a heartbeat reply from a board that was not reset).
 """
 
+from __future__ import annotations
+
 import os
 import time
+from typing import IO, Any, Protocol
 
 import serial
 
@@ -26,17 +29,31 @@ class BrakeLinkError(Exception):
     """The brake board could not be reached or did not come up."""
 
 
+class BytePort(Protocol):
+    """A firmware byte port (firmware/ports.py): counts or negative statuses, never raises."""
+
+    def write(self, buf: bytes | bytearray, n: int) -> int: ...
+
+    def readinto(self, buf: bytearray) -> int: ...
+
+
+class MicrosecondClock(Protocol):
+    """A firmware clock (firmware/clock.py)."""
+
+    def ticks_us(self) -> int: ...
+
+
 class SerialBytePort:
     """Non-blocking byte port on a pyserial port; errors are statuses, not exceptions.
 
     ``last_error`` keeps the text of the exception that ended the link (for reports).
     """
 
-    def __init__(self, url_or_path, baudrate=115200, dtr=None):
+    def __init__(self, url_or_path: str, baudrate: int = 115200, dtr: bool | None = None) -> None:
         if not isinstance(url_or_path, str) or not url_or_path:
             raise ValueError("serial port: a device path or pyserial URL is required, got %r" % (url_or_path,))
         self.url = url_or_path
-        self.last_error = None
+        self.last_error: str | None = None
         self.closed = False
         try:
             ser = serial.serial_for_url(url_or_path, baudrate=baudrate, timeout=0, do_not_open=True)
@@ -53,11 +70,11 @@ class SerialBytePort:
         # write its non-blocking fd directly (wrappers such as spy:// keep their write)
         self._fd = ser.fd if type(ser) is serial.Serial and isinstance(getattr(ser, "fd", None), int) else None
 
-    def _gone(self, e):
+    def _gone(self, e: BaseException) -> int:
         self.last_error = "%s: %s" % (type(e).__name__, e)
         return ERR_LINK
 
-    def write(self, buf, n):
+    def write(self, buf: bytes | bytearray, n: int) -> int:
         """Write ``buf[:n]``; returns the count accepted, ERR_FULL or ERR_LINK."""
         if self.closed:
             return ERR_LINK
@@ -73,7 +90,7 @@ class SerialBytePort:
         except (serial.SerialException, OSError, AttributeError, TypeError) as e:
             return self._gone(e)
 
-    def readinto(self, buf):
+    def readinto(self, buf: bytearray) -> int:
         """Read what is pending (at most len(buf)); 0 when nothing, ERR_LINK when gone."""
         if self.closed:
             return ERR_LINK
@@ -90,7 +107,7 @@ class SerialBytePort:
             buf[:k] = data
         return k
 
-    def reset_board(self, low_s=0.05):
+    def reset_board(self, low_s: float = 0.05) -> bool:
         """Pulse DTR low as the IDE does to reboot an Uno; False if the port cannot."""
         try:
             self._ser.dtr = False
@@ -102,17 +119,17 @@ class SerialBytePort:
             self.last_error = "%s: %s" % (type(e).__name__, e)
             return False
 
-    def close(self):
+    def close(self) -> None:
         self.closed = True
         try:
             self._ser.close()
         except (serial.SerialException, OSError):
             pass
 
-    def __enter__(self):
+    def __enter__(self) -> SerialBytePort:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: Any) -> None:
         self.close()
 
 
@@ -123,15 +140,16 @@ class RecordingBytePort:
     ``stream``, an open text file, gets the same line at once (crash-safe recording).
     """
 
-    def __init__(self, port, clock=None, max_records=100000, stream=None):
+    def __init__(self, port: BytePort, clock: MicrosecondClock | None = None, max_records: int = 100000,
+                 stream: IO[str] | None = None) -> None:
         self.port = port
         self.clock = clock or MonotonicClock()
         self.max_records = max_records
-        self.records = []
+        self.records: list[tuple[int, str, bytes]] = []
         self.dropped = 0
         self.stream = stream
 
-    def _record(self, direction, data):
+    def _record(self, direction: str, data: bytes | bytearray) -> None:
         if self.stream is not None:
             self.stream.write("%d %s %s\n" % (self.clock.ticks_us(), direction, bytes(data).hex()))
         if len(self.records) < self.max_records:
@@ -139,19 +157,19 @@ class RecordingBytePort:
         else:
             self.dropped += 1
 
-    def write(self, buf, n):
+    def write(self, buf: bytes | bytearray, n: int) -> int:
         r = self.port.write(buf, n)
         if r > 0:
             self._record("tx", buf[:r])
         return r
 
-    def readinto(self, buf):
+    def readinto(self, buf: bytearray) -> int:
         r = self.port.readinto(buf)
         if r > 0:
             self._record("rx", buf[:r])
         return r
 
-    def dump(self, path):
+    def dump(self, path: str) -> None:
         with atomic_write(path, "w") as f:
             for t, d, data in self.records:
                 f.write("%d %s %s\n" % (t, d, data.hex()))
@@ -162,7 +180,8 @@ class _Meas:
     brake_fault = 0
 
 
-def connect_brake(url_or_path, config=None, baudrate=115200, dtr=None, poll_s=0.001):
+def connect_brake(url_or_path: str, config: BrakeConfig | None = None, baudrate: int = 115200,
+                  dtr: bool | None = None, poll_s: float = 0.001) -> tuple[SerialBytePort, BrakeClient]:
     """Open the brake port and wait for the board to be ready.
 
     Returns ``(port, client)`` with ``client.ready`` True; raises BrakeLinkError
