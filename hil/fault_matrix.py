@@ -1,15 +1,19 @@
 """The fault matrix: every injectable fault, one lock-step run each, judged against
 what the fault's definition expects (hil/faults.py), with the recording checked."""
 
+from __future__ import annotations
+
 import csv
 import json
 import os
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import can
 
 from atomic_io import atomic_write
 from firmware.ticks import TICKS_PERIOD, ticks_diff
-from hil.faults import FAULTS, make_fault
+from hil.faults import FAULTS, Fault, make_fault
 from hil.lockstep import run_lockstep
 from host.recording import write_json_atomic
 from hil.scenario import Scenario
@@ -17,7 +21,7 @@ from hil.scenario import Scenario
 COLUMNS = ("fault", "expect", "detected", "detection_ms", "safe_ms", "bound_ms", "recovered", "recording", "verdict")
 
 
-def check_recording(folder):
+def check_recording(folder: str) -> tuple[bool, str]:
     """Every table of the run folder parses; returns (ok, detail)."""
     try:
         with open(os.path.join(folder, "ticks.csv"), newline="") as f:
@@ -35,7 +39,7 @@ def check_recording(folder):
     return ok, "%d ticks, %d plant rows, %d CAN frames, %d events" % (len(ticks), len(plant), frames, len(events))
 
 
-def host_watchdog_release(folder):
+def host_watchdog_release(folder: str) -> dict[str, Any] | None:
     """The brake board's own release after the host fell silent, from the recording:
     the host's last byte before the cut (brake_link.log, tx), the first plant record
     after it with the block out of the gap (plant.csv). A dict of times in ms from the
@@ -54,6 +58,8 @@ def host_watchdog_release(folder):
             t_s = ticks_diff(int(ticks), t0_ticks) * 1e-6
             if direction == "tx" and t_s < cut["t_s"] - 1e-9:  # the cut precedes that tick's writes
                 last_s = t_s
+    if last_s is None:  # the cut needs a host that sent before it
+        raise ValueError("%s: the brake link log has no host byte before the cut at %s s" % (folder, cut["t_s"]))
     out_s = None
     with open(os.path.join(folder, "plant.csv"), newline="") as f:
         for r in csv.DictReader(f):
@@ -65,7 +71,7 @@ def host_watchdog_release(folder):
             "host_timeout_ms": cut["host_timeout_ms"], "release_bound_ms": cut["release_bound_ms"]}
 
 
-def judge_release(rel):
+def judge_release(rel: Mapping[str, Any] | None) -> str:
     """'pass' when the board released on its own: not before its watchdog's timeout
     (earlier, something still reached it) and within the bound."""
     if rel is None:
@@ -78,7 +84,7 @@ def judge_release(rel):
     return "pass"
 
 
-def judge(row, fault, hops, baseline_hops):
+def judge(row: Mapping[str, Any], fault: Fault, hops: int, baseline_hops: int) -> str:
     """The verdict for one row: 'pass' or the reason it fails."""
     if not row["recording"]:
         return "recording unreadable"
@@ -101,14 +107,16 @@ def judge(row, fault, hops, baseline_hops):
     return "pass"
 
 
-def run_matrix(out_root, names=None, duration_s=3.5, seed=0, progress=None, brake_board="python"):
+def run_matrix(out_root: str, names: Iterable[str] | None = None, duration_s: float = 3.5, seed: int = 0,
+               progress: Callable[[dict[str, Any]], object] | None = None,
+               brake_board: str = "python") -> list[dict[str, Any]]:
     """Run the matrix; returns the rows (dicts with COLUMNS and more). ``brake_board``:
     the Python twin or the sketch's AVR image (hil.scenario.BRAKE_BOARDS)."""
     names = sorted(FAULTS) if names is None else list(names)
     _, base = run_lockstep(Scenario(duration_s=duration_s, seed=seed, brake_board=brake_board), out_root=out_root,
                            progress=False,
                            plots=False)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for name in names:
         fault = make_fault(name)
         folder, summary = run_lockstep(Scenario(duration_s=duration_s, seed=seed, faults=(name,),
@@ -116,7 +124,7 @@ def run_matrix(out_root, names=None, duration_s=3.5, seed=0, progress=None, brak
                                        out_root=out_root, progress=False, plots=False)
         report = dict(summary["fault_injection"][0])
         ok, detail = check_recording(folder)
-        row = {"fault": name, "expect": fault.expect, "detected": report.get("detected"),
+        row: dict[str, Any] = {"fault": name, "expect": fault.expect, "detected": report.get("detected"),
                "detection_ms": report.get("detection_ms"), "safe_ms": report.get("safe_ms"),
                "bound_ms": report.get("bound_ms"), "recovered": bool(report.get("recovered")),
                "recording": ok, "recording_detail": detail, "folder": folder, "hops": summary["hops"],
@@ -135,7 +143,7 @@ def run_matrix(out_root, names=None, duration_s=3.5, seed=0, progress=None, brak
     return rows
 
 
-def _cell(v):
+def _cell(v: object) -> str:
     if v is None:
         return "-"
     if isinstance(v, bool):
@@ -143,7 +151,8 @@ def _cell(v):
     return str(v)
 
 
-def markdown_table(rows):
+def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The matrix as a Markdown table, with a line per board release after it."""
     lines = ["| fault | what is injected | expected | detected as | detection [ms] | safe state [ms] "
              "| bound [ms] | resumed after reset | recording | verdict |",
              "| --- | --- | --- | --- | ---: | ---: | ---: | --- | --- | --- |"]
@@ -163,7 +172,8 @@ def markdown_table(rows):
     return "\n".join(lines) + "\n"
 
 
-def write_matrix(rows, path_md, path_json):
+def write_matrix(rows: Sequence[Mapping[str, Any]], path_md: str, path_json: str) -> None:
+    """The matrix as Markdown (``path_md``) and JSON (``path_json``, without the run folders)."""
     with atomic_write(path_md, "w") as f:
         f.write("# Fault matrix\n\nWritten by `tests/test_fault_matrix.py` (lock-step HIL, 3.5 s from rest, "
                 "fault at 1.5 s; times from the injection).\n\n")

@@ -8,10 +8,14 @@ plotted beside the cube of eq. 21 and, when a full-model sweep is given, the cub
 curve fitted to the sweep's most impulse-effective stable points (the paper's red line).
 """
 
+from __future__ import annotations
+
 import concurrent.futures as cf
 import json
 import multiprocessing
 import os
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -34,7 +38,8 @@ def _one(args):
             "hops": s["hops"], "gait_period_s": s["gait_period_s"], "faults": [f["fault"] for f in s["faults"]]}
 
 
-def hil_grid(out_dir, n=4, duration_s=6.0, workers=2, progress=True):
+def hil_grid(out_dir: str, n: int = 4, duration_s: float = 6.0, workers: int = 2,
+             progress: bool = True) -> list[dict[str, Any]]:
     """Run the n x n control grid; returns the list of per-run results (also fig12.json)."""
     if not 1 <= n <= 20:
         raise ValueError("fig12 grid must be 1..20 controls per axis, got %r" % (n,))
@@ -55,7 +60,8 @@ def hil_grid(out_dir, n=4, duration_s=6.0, workers=2, progress=True):
     return results
 
 
-def plot_fig12(results, out_dir, epsilon_fit=None, experiments=()):
+def plot_fig12(results: Sequence[dict[str, Any]], out_dir: str, epsilon_fit: float | None = None,
+               experiments: Sequence[dict[str, Any]] = ()) -> str:
     """Write fig12_hil_speed_vs_impulse.png for a grid of runs; returns its path."""
     from hil.plots import plot_speed_vs_impulse
 
@@ -65,7 +71,7 @@ def plot_fig12(results, out_dir, epsilon_fit=None, experiments=()):
         experiments=experiments)
 
 
-def load_epsilon_fit(sweep_dir):
+def load_epsilon_fit(sweep_dir: str) -> float | None:
     """The fitted restitution from a full-model sweep's summary.json, or None."""
     path = os.path.join(sweep_dir, "summary.json")
     if not os.path.isfile(path):

@@ -19,11 +19,15 @@ the end, writes everything flushed so far and closes the files; if the writer di
 the next ``flush()`` raises ``LogWriterError`` with what it printed.
 """
 
+from __future__ import annotations
+
 import os
 import pickle
 import signal
 import subprocess
 import sys
+from collections.abc import Iterable
+from typing import Any
 
 KINDS = ("candump", "rows", "csv")
 
@@ -32,7 +36,7 @@ class LogWriterError(RuntimeError):
     """The log writer process failed (its stderr is in the message)."""
 
 
-def format_lines(kind, arg, records):
+def format_lines(kind: str, arg: Any, records: Iterable[tuple[Any, ...]]) -> str:
     """The text of ``records`` for a sink of ``kind`` (see the module docstring)."""
     if kind == "candump":
         line = {True: "(%%.6f) %s %%03X#%%s T\n" % arg, False: "(%%.6f) %s %%03X#%%s R\n" % arg}
@@ -47,12 +51,12 @@ def format_lines(kind, arg, records):
 class Sink:
     """One log file: append records to ``records``; the writer empties it on flush."""
 
-    def __init__(self, sid, path, kind, arg):
+    def __init__(self, sid: int, path: str, kind: str, arg: Any) -> None:
         self.sid = sid
         self.path = path
         self.kind = kind
         self.arg = arg
-        self.records = []
+        self.records: list[tuple[Any, ...]] = []
         self.count = 0  # records handed to the writer so far (the pending ones excluded)
 
 
@@ -64,11 +68,14 @@ def _create(path, header):
 class _LogWriter:
     """What both writers share: the sinks, created and checked here."""
 
-    def __init__(self):
-        self.sinks = []
+    def __init__(self) -> None:
+        self.sinks: list[Sink] = []
         self.closed = False
 
-    def sink(self, path, kind, arg=None, header=""):
+    def _open(self, s: Sink) -> None:
+        raise NotImplementedError  # each writer opens its sinks its own way
+
+    def sink(self, path: str, kind: str, arg: Any = None, header: str = "") -> Sink:
         """A new sink writing ``path`` (created now, with ``header``)."""
         if kind not in KINDS:
             raise ValueError("unknown log sink kind %r (one of %s)" % (kind, ", ".join(KINDS)))
@@ -83,14 +90,14 @@ class _LogWriter:
 class InlineLogWriter(_LogWriter):
     """Formats and writes in the calling process (no second process)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         super().__init__()
-        self._files = []
+        self._files: list[Any] = []
 
-    def _open(self, s):
+    def _open(self, s: Sink) -> None:
         self._files.append(open(s.path, "a", encoding="utf-8", newline="\n"))
 
-    def flush(self):
+    def flush(self) -> None:
         if self.closed:
             return
         for s, f in zip(self.sinks, self._files):
@@ -100,7 +107,7 @@ class InlineLogWriter(_LogWriter):
                 s.records.clear()
             f.flush()
 
-    def close(self):
+    def close(self) -> None:
         if self.closed:
             return
         try:
@@ -116,15 +123,15 @@ class InlineLogWriter(_LogWriter):
 class ProcessLogWriter(_LogWriter):
     """Formats and writes in a second process fed through a pipe."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         super().__init__()
         self._proc = subprocess.Popen([sys.executable, os.path.abspath(__file__)], stdin=subprocess.PIPE,
                                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, close_fds=True)
 
-    def _open(self, s):
+    def _open(self, s: Sink) -> None:
         self._send(("open", s.sid, s.path, s.kind, s.arg))
 
-    def flush(self):
+    def flush(self) -> None:
         if self.closed:
             return
         batch = [(s.sid, s.records) for s in self.sinks if s.records]
@@ -134,7 +141,7 @@ class ProcessLogWriter(_LogWriter):
                 s.count += len(s.records)
                 s.records.clear()
 
-    def close(self):
+    def close(self) -> None:
         """Hand over what is pending, let the writer finish and wait for it."""
         if self.closed:
             return
@@ -183,7 +190,10 @@ def _mask_sigint():
     return signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
 
 
-def usable_cpus():
+LogWriter = InlineLogWriter | ProcessLogWriter
+
+
+def usable_cpus() -> int:
     """CPUs this process may run on."""
     try:
         return len(os.sched_getaffinity(0))
@@ -191,7 +201,7 @@ def usable_cpus():
         return os.cpu_count() or 1
 
 
-def make_log_writer(mode="auto"):
+def make_log_writer(mode: str = "auto") -> LogWriter:
     """``"process"`` (a second process), ``"inline"`` (this one) or ``"auto"``: a second
     process where this one may use two CPUs or more (on one, it would only take turns
     with the simulation)."""

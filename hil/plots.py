@@ -1,12 +1,19 @@
 """PNG figures of one HIL run, drawn from the run folder's own tables."""
 
+from __future__ import annotations
+
 import csv
 import json
 import os
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from atomic_io import savefig_atomic
+
+FloatArray = npt.NDArray[np.float64]
 
 
 def _plt():
@@ -18,14 +25,14 @@ def _plt():
     return plt
 
 
-def read_table(path):
+def read_table(path: str) -> dict[str, npt.NDArray[Any]]:
     """A CSV table of the run folder as a dict of numpy arrays (strings kept as str)."""
     with open(path, newline="", encoding="utf-8") as f:
         rows = list(csv.reader(f))
     if not rows:
         raise ValueError("%s is empty" % path)
     cols = rows[0]
-    out = {}
+    out: dict[str, npt.NDArray[Any]] = {}
     for j, name in enumerate(cols):
         vals = [r[j] for r in rows[1:] if len(r) == len(cols)]
         try:
@@ -35,7 +42,7 @@ def read_table(path):
     return out
 
 
-def plot_run(folder, cycles_to_fold=7):
+def plot_run(folder: str, cycles_to_fold: int = 7) -> list[str]:
     """Write trajectory.png, gait_cycle.png, flywheel.png and speed_vs_impulse.png into
     ``folder``; returns their paths."""
     plt = _plt()
@@ -113,7 +120,8 @@ def _fold(axes, t, x, y, phi, starts, colour):
     return n
 
 
-def simulated_cycles(flywheel_torque_Nm, impulse_limit_Nms, duration_s, n_cycles=10, pause_s=0.1):
+def simulated_cycles(flywheel_torque_Nm: float, impulse_limit_Nms: float, duration_s: float, n_cycles: int = 10,
+                     pause_s: float = 0.1) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None:
     """The full model from rest under the ideal controller (torque back 100 ms after the
     brake, as the robot's), run for at least 20 s (the paper's convergence time): (t, x, y,
     phi, starts) of its last n_cycles."""
@@ -130,7 +138,8 @@ def simulated_cycles(flywheel_torque_Nm, impulse_limit_Nms, duration_s, n_cycles
     return tr["t_s"], tr["x_m"], tr["y_m"], tr["phi_rad"], bt
 
 
-def plot_speed_vs_impulse(results, path, epsilon_fit=None, title="", experiments=()):
+def plot_speed_vs_impulse(results: Sequence[dict[str, Any]], path: str, epsilon_fit: float | None = None,
+                          title: str = "", experiments: Sequence[dict[str, Any]] = ()) -> str:
     """The Fig. 12 analogue, for one run or a grid of runs: converged speed [m/s] against
     impulse per travelled distance [Ns], coloured by motor torque, beside the cube of eq. 21
     (eps = 0, the paper's 0.87, and the fitted eps when given). Writes ``path``; returns it."""

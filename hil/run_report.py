@@ -14,9 +14,13 @@ A real-time HIL folder holds the controller's own folder in ``controller/``; the
 plant's ``hops.csv`` there is in the harness's time, shown by hop number only.
 """
 
+from __future__ import annotations
+
 import csv
 import json
 import os
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 from firmware.brake import protocol as bp
 from firmware.states import fault_name, state_name
@@ -33,11 +37,11 @@ class ReportError(ValueError):
     """The folder is not a run folder (the message says what is missing)."""
 
 
-def _u32(p, off):
+def _u32(p: bytes | bytearray, off: int) -> int:
     return p[off] | (p[off + 1] << 8) | (p[off + 2] << 16) | (p[off + 3] << 24)
 
 
-def brake_fields(msg_type, payload):
+def brake_fields(msg_type: int, payload: bytes | bytearray) -> str:
     """The payload of one brake frame in words."""
     p = payload
     try:
@@ -57,11 +61,12 @@ def brake_fields(msg_type, payload):
     return bytes(p).hex() if p else ""
 
 
-def decode_brake_log(path, to_t=lambda t_us: t_us * 1e-6):
+def decode_brake_log(path: str, to_t: Callable[[int], float] = lambda t_us: t_us * 1e-6,
+                     ) -> tuple[list[dict[str, Any]], dict[str, dict[str, int]]]:
     """Frames of a brake_link.log, in order: dicts t_s, dir ('host->board' or
     'board->host'), type, seq, fields. Returns (frames, counters per direction)."""
     parsers = {"tx": bp.FrameParser(), "rx": bp.FrameParser()}
-    frames = []
+    frames: list[dict[str, Any]] = []
     with open(path, encoding="utf-8", errors="replace") as f:
         for line in f:
             parts = line.split()
@@ -87,7 +92,7 @@ def decode_brake_log(path, to_t=lambda t_us: t_us * 1e-6):
     return frames, counters
 
 
-def _json(path):
+def _json(path: str) -> Any:
     try:
         with open(path, encoding="utf-8") as f:
             return json.load(f)
@@ -95,7 +100,8 @@ def _json(path):
         return None
 
 
-def read_events(path):
+def read_events(path: str) -> list[dict[str, Any]]:
+    """The events.jsonl rows (a line cut short by a crash is dropped; no file: none)."""
     out = []
     try:
         with open(path, encoding="utf-8", errors="replace") as f:
@@ -109,9 +115,9 @@ def read_events(path):
     return out
 
 
-def read_ticks(path):
+def read_ticks(path: str) -> dict[str, list[float]]:
     """ticks.csv as columns of numbers (a last line cut short by a crash is dropped)."""
-    cols = {}
+    cols: dict[str, list[float]] = {}
     with open(path, newline="", encoding="utf-8") as f:
         reader = csv.reader(f)
         header = next(reader, None)
@@ -130,7 +136,7 @@ def read_ticks(path):
     return cols
 
 
-def transitions(ticks):
+def transitions(ticks: Mapping[str, Sequence[float]]) -> list[tuple[float, str, str, str]]:
     """(t_s, state name, statusword hex, fault name) at every change of state or fault."""
     out = []
     last = None
@@ -142,10 +148,10 @@ def transitions(ticks):
     return out
 
 
-def hop_estimates(ticks):
+def hop_estimates(ticks: Mapping[str, Sequence[float]]) -> list[tuple[float, float]]:
     """(t_s, impulse estimate [Nms]) at each brake command (rising edge of the brake column)."""
     out = []
-    prev = 0
+    prev: float = 0
     for i, b in enumerate(ticks.get("brake", [])):
         if b and not prev:
             out.append((ticks["t_s"][i], ticks["impulse_uNms"][i] * 1e-6))
@@ -156,17 +162,17 @@ def hop_estimates(ticks):
 class RunFolder:
     """A run folder read for the report (see module docstring for the time base)."""
 
-    def __init__(self, path):
+    def __init__(self, path: str) -> None:
         if not os.path.isdir(path):
             raise ReportError("%s is not a folder; give a run folder (robbit run / hil print its name)" % path)
         self.path = path
         ctl = os.path.join(path, "controller")
-        self.kind = "hil-realtime" if os.path.isdir(ctl) else None
+        self.kind: str | None = "hil-realtime" if os.path.isdir(ctl) else None
         self.ctl_path = ctl if self.kind else path
         if not os.path.exists(os.path.join(self.ctl_path, "ticks.csv")):
             raise ReportError("%s has no ticks.csv: not a run folder (or the run never started)" % path)
-        self.summary = _json(os.path.join(path, "summary.json")) or {}
-        self.timing = _json(os.path.join(self.ctl_path, "timing.json")) or {}
+        self.summary: dict[str, Any] = _json(os.path.join(path, "summary.json")) or {}
+        self.timing: dict[str, Any] = _json(os.path.join(self.ctl_path, "timing.json")) or {}
         self.events = read_events(os.path.join(self.ctl_path, "events.jsonl"))
         self.start = next((e for e in self.events if e.get("kind") == "start"), {})
         if self.kind is None:
@@ -181,30 +187,34 @@ class RunFolder:
         if measured:  # a tape or tracking measurement stored by an earlier report
             self.add_measurement(measured)
 
-    def add_measurement(self, measured):
+    def add_measurement(self, measured: Mapping[str, Any]) -> None:
+        """Take a measured distance (measured.json: distance_m, source) as the run's."""
         self.summary["distance_m"] = measured["distance_m"]
         self.summary["distance_source"] = measured["source"]
 
     # -- the one time base ---------------------------------------------------------
-    def can_t(self, ts):
+    def can_t(self, ts: float) -> float:
+        """t [s since the controller's start] of a can.log time stamp."""
         if "t0_monotonic_s" in self.start:
             return ts - self.start["t0_monotonic_s"]
         return ts - self.start.get("t0_s", 0.0)
 
-    def brake_t(self, t_us):
+    def brake_t(self, t_us: int) -> float:
+        """t [s since the controller's start] of a brake_link.log time stamp [us]."""
         from firmware.ticks import ticks_diff
 
         if "t0_ticks_us" in self.start:
             return ticks_diff(t_us & ((1 << 30) - 1), self.start["t0_ticks_us"]) * 1e-6
         return t_us * 1e-6 - self.start.get("t0_s", 0.0)
 
-    def brake_frames(self):
+    def brake_frames(self) -> tuple[list[dict[str, Any]], dict[str, dict[str, int]]]:
+        """decode_brake_log of the folder's brake_link.log (none: no frames)."""
         path = os.path.join(self.ctl_path, "brake_link.log")
         if not os.path.exists(path):
             return [], {}
         return decode_brake_log(path, self.brake_t)
 
-    def can_frames(self):
+    def can_frames(self) -> list[tuple[float, Any, int, bytes, bool]]:
         """can.log read with python-can's own reader: (t_s, channel, can_id, data, is_rx)."""
         path = os.path.join(self.ctl_path, "can.log")
         if not os.path.exists(path):
@@ -219,7 +229,7 @@ class RunFolder:
             pass  # a last line cut short by a crash: keep what was read
         return out
 
-    def transferred_impulses(self):
+    def transferred_impulses(self) -> list[float]:
         """The plant's impulse per hop [Nms] (HIL only: a lab robot's is not observed)."""
         path = os.path.join(self.path, "hops.csv")
         if not os.path.exists(path):
@@ -227,12 +237,14 @@ class RunFolder:
         with open(path, newline="") as f:
             return [float(r["impulse_Nms"]) for r in csv.DictReader(f) if r.get("impulse_Nms")]
 
-    def faults(self):
+    def faults(self) -> list[dict[str, Any]]:
+        """The run's fault rows (summary, timing or events, whichever has them)."""
         return self.summary.get("faults") or self.timing.get("faults") or [
             e for e in self.events if e.get("kind") == "fault"]
 
 
-def text_report(run, brake_frames, counters, max_brake_lines=40):
+def text_report(run: RunFolder, brake_frames: Sequence[Mapping[str, Any]],
+                counters: Mapping[str, Mapping[str, int]], max_brake_lines: int = 40) -> list[str]:
     """The report as lines of text (what ``robbit report`` prints)."""
     s, lines = run.summary, []
     lines.append("run folder   %s (%s)" % (run.path, run.kind))
@@ -270,7 +282,7 @@ def text_report(run, brake_frames, counters, max_brake_lines=40):
             lines.append("  hop %3d at %8.3f s  %.5f%s" % (i + 1, t, e, "  | %.5f" % moved[i] if i < len(moved) else ""))
     frames = run.can_frames()
     if frames:
-        ids = {}
+        ids: dict[int, int] = {}
         for fr in frames:
             ids[fr[2]] = ids.get(fr[2], 0) + 1
         lines.append("can.log: %d frames on %s, t %.3f .. %.3f s; by COB-ID: %s" % (
@@ -288,9 +300,9 @@ def text_report(run, brake_frames, counters, max_brake_lines=40):
     return lines
 
 
-def read_pose_csv(path):
+def read_pose_csv(path: str) -> dict[str, list[float]]:
     """t_s, x_m, y_m, phi_rad columns of a tracking CSV or a plant.csv, as lists."""
-    cols = {"t_s": [], "x_m": [], "y_m": [], "phi_rad": []}
+    cols: dict[str, list[float]] = {"t_s": [], "x_m": [], "y_m": [], "phi_rad": []}
     with open(path, newline="", encoding="utf-8") as f:
         for r in csv.DictReader(f):
             try:
@@ -302,7 +314,7 @@ def read_pose_csv(path):
     return cols
 
 
-def read_tracking(path):
+def read_tracking(path: str) -> dict[str, Any]:
     """A tracking CSV (header t_s,x_m,y_m,phi_rad; t in s since the controller's start,
     x, y in m, phi in rad): the distance travelled in x [m] (the converged speed is taken
     from it with the run's cycles, ``experiment_point``). ReportError naming the problem
@@ -327,7 +339,7 @@ def read_tracking(path):
     return {"distance_m": round(x[-1] - x[0], 6), "source": "tracking %s" % os.path.basename(path)}
 
 
-def experiment_point(run):
+def experiment_point(run: RunFolder) -> dict[str, Any] | None:
     """The run as a point of the Fig. 12 analogue, from a measured distance: converged
     speed [m/s] and impulse per travelled distance [Ns], with the controller's impulse
     estimate per hop (the transferred impulse of a real robot is not observed).

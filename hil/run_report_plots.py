@@ -1,12 +1,19 @@
 """The report's figure: flywheel speed, current, impulse per hop, brake commands and
 acknowledgements, all against t = seconds since the controller's start."""
 
+from __future__ import annotations
+
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 from atomic_io import savefig_atomic
 
+if TYPE_CHECKING:
+    from hil.run_report import RunFolder
 
-def plot_report(run, brake_frames, path, gear_ratio=2.4):
+
+def plot_report(run: RunFolder, brake_frames: Sequence[dict[str, Any]], path: str, gear_ratio: float = 2.4) -> None:
     """Write the four-panel PNG to ``path``."""
     import matplotlib
 
@@ -64,7 +71,8 @@ def _cycles(t, cols, starts):
     return out
 
 
-def plot_fig11(track, starts, path, sim=None, sim_starts=(), title=""):
+def plot_fig11(track: dict[str, Any], starts: Sequence[float], path: str, sim: dict[str, Any] | None = None,
+               sim_starts: Sequence[float] = (), title: str = "") -> int:
     """The Fig. 11 analogue: CoM x (from each cycle's start), y and phi over one control
     cycle (brake command to brake command), experiment in black, simulation in red.
     ``track`` and ``sim``: dicts of t_s, x_m, y_m, phi_rad lists. Returns the cycle count."""

@@ -1,7 +1,13 @@
 """What one HIL run is: control, duration, shape, runtime, clock, seed, faults."""
 
+from __future__ import annotations
+
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from sim_plant.physics import Shape
 
 # cpython: the lab-PC firmware (clients driven by hil/lockstep.py); board: the board's
 # whole firmware (firmware/board/main.py) on CPython; micropython: the same inside
@@ -38,12 +44,13 @@ class Scenario:
     plant_dt_s: float = 2e-4
     brake_board: str = "python"  # python (the twin) | avr (the sketch's image, simavr)
     can_interface: str = "lockstep"  # lockstep (in-process pair) | virtual (python-can's)
-    faults: tuple = ()  # fault injections: names from hil.faults
+    faults: tuple[str, ...] = ()  # fault injections: names from hil.faults
     fault_at_s: float = 1.5  # when the faults start, into the hopping phase
     recover: bool = True  # after a transient fault clears: explicit reset, run on
-    controller: dict = field(default_factory=dict)  # further ControllerConfig overrides
+    controller: dict[str, Any] = field(default_factory=dict)  # further ControllerConfig overrides
 
-    def validate(self):
+    def validate(self) -> Scenario:
+        """This scenario, checked; ScenarioError naming the first value refused."""
         if self.runtime not in RUNTIMES:
             raise ScenarioError("runtime must be one of %s, got %r" % (", ".join(RUNTIMES), self.runtime))
         if self.clock not in CLOCKS:
@@ -79,7 +86,8 @@ class Scenario:
                                                                           self.fault_at_s))
         return self
 
-    def label(self):
+    def label(self) -> str:
+        """The run folder's name for this scenario."""
         # the AVR image says so in the folder's name; the python twin, the default, does not
         return "Tm%.3f_D%.4f_%s_%s_s%d%s" % (self.motor_torque_Nm, self.impulse_limit_Nms, self.shape.split(":")[0],
                                            self.runtime, self.seed, "_avr" if self.brake_board == "avr" else "")
@@ -92,7 +100,7 @@ def _in(name, value, lo, hi, unit):
         raise ScenarioError("%s = %s %s is out of range [%s, %s] %s" % (name, value, unit, lo, hi, unit))
 
 
-def make_shape(spec):
+def make_shape(spec: str) -> Shape:
     """The plant foot for a shape spec: 'disc' (Table I) or 'ellipse:A,B[,OX,OY]' in m."""
     from sim_plant.physics import Disc, Ellipse, ShapeError
 
@@ -111,7 +119,7 @@ def make_shape(spec):
             vals = _floats(spec, args)
             if len(vals) not in (2, 4):
                 raise ScenarioError("shape ellipse takes SEMI_X_M,SEMI_Y_M[,OFFSET_X_M,OFFSET_Y_M], got %r" % spec)
-            off = tuple(vals[2:4]) if len(vals) == 4 else (0.0, 0.0)
+            off = (vals[2], vals[3]) if len(vals) == 4 else (0.0, 0.0)
             return Ellipse(vals[0], vals[1], offset_m=off)
     except ScenarioError:
         raise
@@ -122,7 +130,7 @@ def make_shape(spec):
     raise ScenarioError("shape must be 'disc' or 'ellipse:A,B[,OX,OY]', got %r" % spec)
 
 
-def _floats(spec, args):
+def _floats(spec: str, args: str) -> list[float]:
     """The comma-separated lengths after the colon, finite numbers in m."""
     import math
 
