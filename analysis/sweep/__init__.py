@@ -1,8 +1,5 @@
 """Full-model sweep engine (chunks, local pool or Dask, resumable) and the
 performance-from-rest analysis (Figs. 3 and 7)."""
-
-from __future__ import annotations
-
 from .options import OUT_KEYS, SweepError, SweepOptions
 from .chunk import run_chunk
 from .backends import make_backend

@@ -1,5 +1,2 @@
 """Host-side implementations of the firmware ports (firmware/ports.py) and the
 adapters the harness uses to stand in for real hardware."""
-
-from __future__ import annotations
-

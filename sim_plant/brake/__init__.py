@@ -1,4 +1,1 @@
 """Brake-link helpers for the plant side (the emulator itself is sim_plant/brake_emulator.py)."""
-
-from __future__ import annotations
-
