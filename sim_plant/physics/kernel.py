@@ -25,7 +25,7 @@ All arrays are float64; state layout is given by the S_* indices.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -35,9 +35,14 @@ from .contact import solve_contact, MODE_OPEN, MODE_STICK, MODE_FALLBACK
 
 if TYPE_CHECKING:
     from .params import RobotParams
-    from .shapes import Shape
 
 Vec = npt.NDArray[np.float64]  # a state s (N_STATE), parameters p (N_PARAM), a shape table
+
+
+class KernelShape(Protocol):
+    """What the kernels take of a foot (sim_plant.physics.shapes, which imports this module)."""
+
+    def kernel_params(self) -> tuple[int, float, float]: ...
 
 TWO_PI = 2.0 * math.pi
 
@@ -295,7 +300,7 @@ def advance(s: Vec, p: Vec, tab: Vec, tau: float, nsteps: int, eng: Vec) -> int:
     return ne
 
 
-def pack_params(params: RobotParams, shape: Shape, dt_s: float) -> Vec:
+def pack_params(params: RobotParams, shape: KernelShape, dt_s: float) -> Vec:
     """Parameter vector for the kernels from RobotParams, a shape and dt (s)."""
     kind, R, a = shape.kernel_params()
     p = np.zeros(N_PARAM)
