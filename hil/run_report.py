@@ -167,21 +167,22 @@ class RunFolder:
             raise ReportError("%s is not a folder; give a run folder (robbit run / hil print its name)" % path)
         self.path = path
         ctl = os.path.join(path, "controller")
-        self.kind: str | None = "hil-realtime" if os.path.isdir(ctl) else None
-        self.ctl_path = ctl if self.kind else path
+        kind = "hil-realtime" if os.path.isdir(ctl) else None
+        self.ctl_path = ctl if kind else path
         if not os.path.exists(os.path.join(self.ctl_path, "ticks.csv")):
             raise ReportError("%s has no ticks.csv: not a run folder (or the run never started)" % path)
         self.summary: dict[str, Any] = _json(os.path.join(path, "summary.json")) or {}
         self.timing: dict[str, Any] = _json(os.path.join(self.ctl_path, "timing.json")) or {}
         self.events = read_events(os.path.join(self.ctl_path, "events.jsonl"))
         self.start = next((e for e in self.events if e.get("kind") == "start"), {})
-        if self.kind is None:
+        if kind is None:
             if self.summary.get("kind") == "lab" or "t0_monotonic_s" in self.start:
                 channel = str(self.summary.get("can", {}).get("channel", ""))
                 # the rig's adapter is a pseudo-terminal; a real one is not
-                self.kind = "rehearsal (rig)" if channel.startswith("/dev/pts/") else "lab"
+                kind = "rehearsal (rig)" if channel.startswith("/dev/pts/") else "lab"
             else:
-                self.kind = "hil-%s" % self.summary.get("clock", "lockstep")
+                kind = "hil-%s" % self.summary.get("clock", "lockstep")
+        self.kind = kind  # hil-lockstep, hil-realtime, lab or rehearsal (rig)
         self.ticks = read_ticks(os.path.join(self.ctl_path, "ticks.csv"))
         measured = _json(os.path.join(path, "measured.json"))
         if measured:  # a tape or tracking measurement stored by an earlier report

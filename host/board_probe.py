@@ -58,7 +58,7 @@ class BoardInfo(NamedTuple):
     system bytes (``fs_free`` -1 when unknown), the bytes a deploy replaces, ``machine``."""
 
     name: str
-    version: tuple[int, ...]
+    version: tuple[int, int, int]
     mpy: int
     heap_total: int
     heap_free: int
@@ -81,7 +81,7 @@ def parse_probe(text: str) -> BoardInfo | None:
                 n = [int(v) for v in parts[2:11]]
             except ValueError:
                 return None
-            return BoardInfo(parts[1], tuple(n[0:3]), n[3], n[4], n[5], n[6], n[7], n[8], " ".join(parts[11:]))
+            return BoardInfo(parts[1], (n[0], n[1], n[2]), n[3], n[4], n[5], n[6], n[7], n[8], " ".join(parts[11:]))
     return None
 
 

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from atomic_io import write_json_atomic  # noqa: F401  (the recording's JSON files; re-exported)
 
-if TYPE_CHECKING:  # for the type checker only: the compiled copy defines no classes of its own for them
+if TYPE_CHECKING:  # the shapes this module takes, for the type checker only (host imports nothing of hil)
     class TickRecord(Protocol):
         """One controller tick as RunRecorder.tick reads it (ints; units in the names)."""
 
