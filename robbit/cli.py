@@ -10,10 +10,14 @@ configuration refused; 3 a device could not be opened; 4 pre-flight refused the
 start-up; 5 not armed; 6 the run ended in a fault; 130 interrupted (Ctrl-C, SIGTERM).
 """
 
+from __future__ import annotations
+
 import argparse
 import importlib
 import re
 import sys
+from collections.abc import Sequence
+from typing import Any
 
 from robbit.commands.exits import (EXIT_CODES_TEXT, EXIT_DEVICE, EXIT_FAULT, EXIT_INTERRUPTED,  # noqa: F401
                                    EXIT_NOT_ARMED, EXIT_OK, EXIT_PREFLIGHT, EXIT_USAGE)
@@ -40,7 +44,7 @@ COMMAND_MODULES = (
 class Formatter(argparse.ArgumentDefaultsHelpFormatter):
     """Shows each option's default; keeps help texts that already name it unchanged."""
 
-    def _get_help_string(self, action):
+    def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         d = action.default
         if (d is None or d is argparse.SUPPRESS or d == [] or d == () or action.nargs == 0  # flags: no default
@@ -53,14 +57,14 @@ class Formatter(argparse.ArgumentDefaultsHelpFormatter):
 class _SubParsers(argparse._SubParsersAction):
     """Every subcommand (and their subcommands) gets the Formatter."""
 
-    def add_parser(self, name, **kwargs):
+    def add_parser(self, name: str, **kwargs: Any) -> argparse.ArgumentParser:
         kwargs.setdefault("formatter_class", Formatter)
         parser = super().add_parser(name, **kwargs)
         parser.register("action", "parsers", _SubParsers)
         return parser
 
 
-def _version():
+def _version() -> str:
     try:
         from importlib.metadata import version
 
@@ -69,7 +73,8 @@ def _version():
         return "0.1.0 (not installed)"
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
+    """The whole command line: every module of COMMAND_MODULES adds its commands."""
     parser = argparse.ArgumentParser(
         prog="robbit", formatter_class=Formatter, epilog=EXIT_CODES_TEXT,
         description="Robbit: hop controller, hardware-in-the-loop harness and locomotion analysis.",
@@ -82,7 +87,7 @@ def build_parser():
     return parser
 
 
-def known_error_line(exc):
+def known_error_line(exc: BaseException) -> str | None:
     """The one line for a user error, or None for a bug (which keeps its traceback)."""
     from firmware.config import ConfigError
 
@@ -110,7 +115,8 @@ def known_error_line(exc):
     return None
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line (``argv``: the words after ``robbit``; default sys.argv); the exit status."""
     # a path from the command line may hold bytes that are not UTF-8 (surrogate escapes):
     # printing it must not end the run with a traceback
     for stream in (sys.stdout, sys.stderr):

@@ -1,10 +1,18 @@
 """`robbit accel build|status`: the compiled copies of the simulation's per-tick modules
 (``sim_plant.accel``). ``scripts/setup`` runs ``build``."""
 
+from __future__ import annotations
+
+import argparse
 import sys
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from robbit.commands.args import SubParsers
 
 
-def add_parsers(subparsers):
+def add_parsers(subparsers: SubParsers) -> None:
     """Register `accel` on an argparse subparsers object."""
     p = subparsers.add_parser(
         "accel", help="compile the simulation's per-tick modules (Cython), or show which load compiled",
@@ -15,7 +23,7 @@ def add_parsers(subparsers):
     p.set_defaults(func=_run)
 
 
-def _run(args):
+def _run(args: argparse.Namespace) -> int:
     from robbit.commands.next_step import say
     from sim_plant import accel
 
@@ -40,7 +48,7 @@ def _run(args):
     return 0
 
 
-def status_table(states):
+def status_table(states: Mapping[str, str]) -> str:
     """One line per module, the states in one column whatever the longest name."""
     width = max((len(n) for n in states), default=0)
     return "\n".join("%-*s  %s" % (width, name, state) for name, state in states.items())

@@ -1,11 +1,21 @@
 """Argument converters shared by the commands: each names the quantity, its unit and range."""
 
+from __future__ import annotations
+
 import argparse
 import math
 import sys
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
 
-def positive_float(name, hi=None):
-    def conv(text):
+if TYPE_CHECKING:
+    # what each command module's add_parsers(subparsers) registers its parser on
+    SubParsers = argparse._SubParsersAction[argparse.ArgumentParser]
+
+
+def positive_float(name: str, hi: float | None = None) -> Callable[[str], float]:
+    """A converter for a finite number in (0, hi] (no bound: any > 0), ``name`` in its message."""
+    def conv(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
@@ -16,7 +26,8 @@ def positive_float(name, hi=None):
     return conv
 
 
-def grid_int(text):
+def grid_int(text: str) -> int:
+    """Points per axis of a grid: a whole number in [2, 1000]."""
     try:
         v = int(text)
     except ValueError:
@@ -26,20 +37,22 @@ def grid_int(text):
     return v
 
 
-def number(text):
+def number(text: str) -> float:
     try:
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError("expected a number, got %r" % text)
 
 
-def grid_or_zero(text):
+def grid_or_zero(text: str) -> int:
+    """A grid_int, or 0 (skip)."""
     if text.strip() == "0":
         return 0
     return grid_int(text)
 
 
-def jsonable(d):
+def jsonable(d: Mapping[str, Any]) -> dict[str, Any]:
+    """``d`` with arrays as lists and non-finite floats as None (JSON has neither)."""
     out = {}
     for k, v in d.items():
         if hasattr(v, "tolist"):
@@ -50,17 +63,18 @@ def jsonable(d):
     return out
 
 
-def fail(msg):
+def fail(msg: str) -> int:
+    """Print ``error: msg`` on stderr; the usage exit status, 2."""
     sys.stderr.write("error: %s\n" % msg)
     return 2
 
 
-def bounded_float(name, lo, hi, unit=""):
+def bounded_float(name: str, lo: float, hi: float, unit: str = "") -> Callable[[str], float]:
     """A converter for a finite number in [lo, hi] (``unit`` for the message): bounds
     every timeout and wait a user can type."""
     u = (" " + unit) if unit else ""
 
-    def conv(text):
+    def conv(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
@@ -71,11 +85,11 @@ def bounded_float(name, lo, hi, unit=""):
     return conv
 
 
-def bounded_int(name, lo, hi, unit=""):
+def bounded_int(name: str, lo: int, hi: int, unit: str = "") -> Callable[[str], int]:
     """A converter for a whole number in [lo, hi] (refuses thousands of digits at once)."""
     u = (" " + unit) if unit else ""
 
-    def conv(text):
+    def conv(text: str) -> int:
         t = text.strip()
         if len(t) > 20:
             raise argparse.ArgumentTypeError("%s must be in [%s, %s]%s, got a %d-character number"
@@ -90,7 +104,7 @@ def bounded_int(name, lo, hi, unit=""):
     return conv
 
 
-def out_place_problem(path):
+def out_place_problem(path: str) -> str | None:
     """Why ``path`` cannot be an output folder (None if it can): checked before anything
     is computed, so that no work is lost to a file in the way or a read-only place."""
     import os
@@ -111,7 +125,7 @@ def out_place_problem(path):
     return None
 
 
-def _writable(folder):
+def _writable(folder: str) -> bool:
     """True if a file can be made in ``folder`` (tried, not guessed from mode bits: root
     passes every permission check yet cannot write to /proc or a read-only mount)."""
     import os

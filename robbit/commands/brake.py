@@ -1,16 +1,23 @@
 """`robbit brake build|flash`: the brake board's firmware image for the Arduino Uno
 (host/brake_build.py: avr-gcc and the Arduino AVR core, no IDE) and its upload with avrdude."""
 
+from __future__ import annotations
+
+import argparse
 import os
 import shlex
 import shutil
 import subprocess
 import sys
+from typing import TYPE_CHECKING
 
 from robbit.commands.next_step import say
 
+if TYPE_CHECKING:
+    from robbit.commands.args import SubParsers
 
-def add_parsers(subparsers):
+
+def add_parsers(subparsers: SubParsers) -> None:
     """Register `brake` on an argparse subparsers object."""
     p = subparsers.add_parser(
         "brake", help="build the brake board's firmware for the Arduino Uno, or flash it",
@@ -30,13 +37,13 @@ def add_parsers(subparsers):
     p.set_defaults(func=lambda args: _usage(p))
 
 
-def _usage(p):
+def _usage(p: argparse.ArgumentParser) -> int:
     p.print_usage(sys.stderr)
     print("robbit brake: say what to do: build or flash", file=sys.stderr)
     return 2
 
 
-def _build(args):
+def _build(args: argparse.Namespace) -> int:
     from host import brake_build
 
     try:
@@ -51,7 +58,7 @@ def _build(args):
     return 0
 
 
-def _flash(args):
+def _flash(args: argparse.Namespace) -> int:
     from host import brake_build
 
     hexfile = args.hex or str(brake_build.BUILD_DIR / "arduino_brake.hex")

@@ -1,15 +1,22 @@
 """``robbit deploy --port PORT [--dry-run] [--config FILE] [--no-compile]``: compile the
 firmware with mpy-cross and copy it to a MicroPython board with mpremote."""
 
+from __future__ import annotations
+
+import argparse
 import sys
 import tempfile
+from typing import IO, TYPE_CHECKING
 
 from host import board_probe as B
 from host import deploy as D
 from robbit.commands.next_step import say
 
+if TYPE_CHECKING:
+    from robbit.commands.args import SubParsers
 
-def add_parsers(sub):
+
+def add_parsers(sub: SubParsers) -> None:
     p = sub.add_parser("deploy", help="compile firmware/ with mpy-cross and copy it to a MicroPython board")
     p.add_argument("--port", help="the board's serial port (e.g. /dev/ttyACM0; mpremote's connect argument)")
     p.add_argument("--dry-run", action="store_true",
@@ -23,7 +30,7 @@ def add_parsers(sub):
     p.set_defaults(func=cmd_deploy)
 
 
-def cmd_deploy(args, out=None, err=None):
+def cmd_deploy(args: argparse.Namespace, out: IO[str] | None = None, err: IO[str] | None = None) -> int:
     """The deploy command; returns an exit status (0 ok, 1 deploy failed, 2 usage)."""
     out = out or sys.stdout
     err = err or sys.stderr
@@ -40,7 +47,7 @@ def cmd_deploy(args, out=None, err=None):
         return 1
 
 
-def _run(args, staging, out):
+def _run(args: argparse.Namespace, staging: str, out: IO[str]) -> int:
     compile_ = not args.no_compile
     mpremote = None if args.dry_run else D.find_mpremote()  # fail before compiling
     mpy_cross = D.find_mpy_cross() if compile_ else None
@@ -54,6 +61,7 @@ def _run(args, staging, out):
         say(["deploy", "--port", args.port or "/dev/ttyACM0"] + _same(args), stream=out,
             why="writes it, after asking the board%s" % ("" if args.port else "; the board's port may differ"))
         return 0
+    assert mpremote is not None  # found above for every run but a dry one
     # the board is asked first: a missing board, another MicroPython or too little
     # memory is refused before anything is written
     info = B.check_board(B.probe_board(args.port, mpremote), entries, compiled=compile_)
@@ -69,7 +77,7 @@ def _run(args, staging, out):
     return 0
 
 
-def _same(args):
+def _same(args: argparse.Namespace) -> list[str]:
     """The options of this call that the real deploy must repeat."""
     words = []
     for opt, value in (("--config", args.config), ("--staging", args.staging)):

@@ -1,12 +1,20 @@
 """`robbit figures`: regenerate the paper's figures and the HIL's Fig. 12 analogue."""
 
+from __future__ import annotations
+
+import argparse
 import os
 import sys
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 from robbit.commands.args import fail, grid_int, grid_or_zero, positive_float
 
+if TYPE_CHECKING:
+    from robbit.commands.args import SubParsers
 
-def add_parsers(subparsers):
+
+def add_parsers(subparsers: SubParsers) -> None:
     p = subparsers.add_parser(
         "figures", help="regenerate Figs. 3, 4a/4b, 5a, 5b, 7 (reduced and full model) and a Fig. 12 analogue from HIL runs",
         description="Fig. 4a/4b and 5a from the fixed-point grid; Fig. 7 from rest in the reduced model "
@@ -30,8 +38,9 @@ def add_parsers(subparsers):
     p.set_defaults(func=cmd_figures)
 
 
-def _experiments(dirs):
-    """The measured points of the lab runs in ``dirs``; an error line for one without."""
+def _experiments(dirs: Sequence[str]) -> tuple[list[dict[str, Any]], str | None]:
+    """(the measured points of the lab runs in ``dirs``, None), or ([], an error line)
+    for a run without one."""
     from hil.run_report import ReportError, RunFolder, experiment_point
 
     points = []
@@ -39,15 +48,15 @@ def _experiments(dirs):
         try:
             point = experiment_point(RunFolder(d))
         except ReportError as e:
-            return None, "--experiment: %s" % e
+            return [], "--experiment: %s" % e
         if point is None:
-            return None, ("--experiment %s has no measured distance; first: robbit report %s --distance-m M "
-                          "(or --tracking-csv FILE)" % (d, d))
+            return [], ("--experiment %s has no measured distance; first: robbit report %s --distance-m M "
+                        "(or --tracking-csv FILE)" % (d, d))
         points.append(point)
     return points, None
 
 
-def cmd_figures(args):
+def cmd_figures(args: argparse.Namespace) -> int:
     from analysis import figures, fixed_points
     experiments, problem = _experiments(args.experiment)
     if problem:  # before hours of computing

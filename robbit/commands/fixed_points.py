@@ -1,13 +1,21 @@
 """`robbit fixed-points`: the fixed-point controls beta* on the angle-energy grid (Fig. 4)."""
 
+from __future__ import annotations
+
+import argparse
 import json
 import os
 import sys
+from collections.abc import Iterator, Sequence
+from typing import TYPE_CHECKING, Any
 
 from robbit.commands.args import fail, grid_int, number
 
+if TYPE_CHECKING:
+    from robbit.commands.args import SubParsers
 
-def add_parsers(subparsers):
+
+def add_parsers(subparsers: SubParsers) -> None:
     p = subparsers.add_parser("fixed-points", help="fixed-point controls beta* on the angle-energy grid (Fig. 4)")
     p.add_argument("--grid", type=grid_int, default=150, help="points per axis")
     p.add_argument("--out", required=True, help="output folder (writes fixed_points.npz)")
@@ -21,7 +29,7 @@ def add_parsers(subparsers):
     p.set_defaults(func=cmd_fixed_points)
 
 
-def _summary(res):
+def _summary(res: dict[str, Any]) -> dict[str, Any]:
     from analysis import fixed_points, stability
     import numpy as np
     ok = res["reason"] == 0
@@ -38,7 +46,7 @@ def _summary(res):
     return s
 
 
-def _print_summary(s, as_json):
+def _print_summary(s: dict[str, Any], as_json: bool) -> None:
     if as_json:
         sys.stdout.write(json.dumps(s, sort_keys=True) + "\n")
         return
@@ -46,7 +54,7 @@ def _print_summary(s, as_json):
         sys.stdout.write("%-44s %s\n" % (k, v))
 
 
-def _lines(s, prefix=""):
+def _lines(s: dict[str, Any], prefix: str = "") -> Iterator[tuple[str, Any]]:
     """(dotted key, text) of a nested summary, floats to 4 significant digits."""
     for k, v in s.items():
         if isinstance(v, dict):
@@ -55,9 +63,9 @@ def _lines(s, prefix=""):
             yield prefix + k, ("%.4g" % v) if isinstance(v, float) else v
 
 
-def cmd_fixed_points(args):
+def cmd_fixed_points(args: argparse.Namespace) -> int:
     from analysis import fixed_points, stability
-    kw = {}
+    kw: dict[str, Any] = {}
     if args.phi_range:
         kw["phi_range_rad"] = tuple(args.phi_range)
     if args.energy_range:
@@ -79,7 +87,7 @@ def cmd_fixed_points(args):
                            else None)
 
 
-def save_and_report(res, path, as_json, next_hint=None):
+def save_and_report(res: dict[str, Any], path: str, as_json: bool, next_hint: Sequence[str] | None = None) -> int:
     """Write the grid to ``path`` and print its summary (and, on stderr, what to do
     next: ``next_hint``, the words of a robbit command); the command's exit status."""
     from analysis import fixed_points

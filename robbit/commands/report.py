@@ -2,12 +2,21 @@
 rig or lab): state and fault names, statusword in hex, impulse per hop, the brake link
 decoded frame by frame and a figure, all in one time base (hil.run_report)."""
 
+from __future__ import annotations
+
+import argparse
 import json
 import os
 import sys
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from hil.run_report import RunFolder
+    from robbit.commands.args import SubParsers
 
 
-def add_parsers(sub):
+def add_parsers(sub: SubParsers) -> None:
     p = sub.add_parser("report", help="look at a run afterwards: states, faults, hops, brake link, figure",
                        description="Read a run folder written by robbit run, robbit hil or a rehearsal on "
                                    "robbit rig and print what happened; writes report.txt, report.json, "
@@ -30,17 +39,18 @@ def add_parsers(sub):
     p.set_defaults(func=run)
 
 
-def _conv(name, lo, hi, unit, integer=False):
+def _conv(name: str, lo: float, hi: float, unit: str, integer: bool = False) -> Callable[[str], float]:
     from robbit.commands.args import bounded_float, bounded_int
 
-    return bounded_int(name, lo, hi, unit) if integer else bounded_float(name, lo, hi, unit)
+    return bounded_int(name, int(lo), int(hi), unit) if integer else bounded_float(name, lo, hi, unit)
 
 
 _distance = _conv("--distance-m", 0.0, 1000.0, "m")
 _lines = _conv("--brake-lines", 0, 100000, "", integer=True)
 
 
-def run(args):
+def run(args: argparse.Namespace) -> int:
+    """The report command: print and write the report of ``args.run_dir``; the exit status."""
     from hil.run_report import ReportError, RunFolder, text_report
     from robbit.commands.args import out_place_problem
 
@@ -122,7 +132,7 @@ def run(args):
     return 0
 
 
-def _next(folder, point, look):
+def _next(folder: RunFolder, point: dict[str, Any] | None, look: str) -> None:
     """A measured run goes into the Fig. 12 analogue; a lab or rig run without a
     measurement first gets one; a HIL run (the plant knows its distance) is compared
     with the model's prediction of the same control."""
@@ -144,7 +154,7 @@ def _next(folder, point, look):
         say(words, before=before, why="the model's speed and impulse per distance for this control")
 
 
-def _fig11(folder, compare_dir, out, lines):
+def _fig11(folder: RunFolder, compare_dir: str | None, out: str, lines: list[str]) -> None:
     """fig11_cycles.png when the run has a tracking.csv (and a HIL folder to compare)."""
     from hil.run_report import RunFolder, hop_estimates, read_pose_csv
     from hil.run_report_plots import plot_fig11
@@ -152,7 +162,7 @@ def _fig11(folder, compare_dir, out, lines):
     track_path = os.path.join(folder.path, "tracking.csv")
     if not os.path.exists(track_path):
         return
-    def late_cycles(run):  # as Fig. 11: without the transient, the second half's cycles
+    def late_cycles(run: RunFolder) -> list[float]:  # as Fig. 11: without the transient, the second half's cycles
         t_end = run.ticks["t_s"][-1] if run.ticks.get("t_s") else 0.0
         return [t for t, _ in hop_estimates(run.ticks) if t >= 0.5 * t_end]
 
@@ -168,7 +178,7 @@ def _fig11(folder, compare_dir, out, lines):
         n, " beside %s" % compare_dir if compare_dir else ""))
 
 
-def _as_json(folder, frames, counters):
+def _as_json(folder: RunFolder, frames: list[dict[str, Any]], counters: dict[str, dict[str, int]]) -> dict[str, Any]:
     from hil.run_report import experiment_point, hop_estimates, transitions
 
     return {

@@ -1,12 +1,20 @@
 """`robbit simulate`: one simulation from rest in the reduced or the full model."""
 
+from __future__ import annotations
+
+import argparse
 import json
 import sys
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 from robbit.commands.args import fail, jsonable, positive_float
 
+if TYPE_CHECKING:
+    from robbit.commands.args import SubParsers
 
-def add_parsers(subparsers):
+
+def add_parsers(subparsers: SubParsers) -> None:
     p = subparsers.add_parser("simulate", help="simulate the hopper from rest (reduced or full model)")
     p.add_argument("--model", choices=("reduced", "full"), default="reduced")
     p.add_argument("--flywheel-torque-Nm", type=positive_float("flywheel torque [Nm]", 10.0), default=0.384,
@@ -23,7 +31,7 @@ def add_parsers(subparsers):
     p.set_defaults(func=cmd_simulate)
 
 
-def cmd_simulate(args):
+def cmd_simulate(args: argparse.Namespace) -> int:
     from analysis.reduced.simulate import simulate
     try:
         r = simulate(model=args.model, flywheel_torque_Nm=args.flywheel_torque_Nm, impulse_limit_Nms=args.impulse_limit,
@@ -42,7 +50,7 @@ def cmd_simulate(args):
     return 0
 
 
-def json_keys(r):
+def json_keys(r: Mapping[str, Any]) -> dict[str, Any]:
     """The result under the keys summary.json of a HIL run uses for the same quantities:
     the speed window as ``speed_window_s`` [start, end]."""
     out = dict(r)
@@ -51,7 +59,7 @@ def json_keys(r):
     return out
 
 
-def _next(args):
+def _next(args: argparse.Namespace) -> None:
     """The reduced model's control next in the full model; the full model's on the HIL
     robot (motor torque = flywheel torque / gear ratio) when its drive can give it."""
     from firmware.config import field, motor_torque_Nm

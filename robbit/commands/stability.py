@@ -1,13 +1,20 @@
 """`robbit stability`: eigenvalues and classification of the fixed points (Fig. 5a)."""
 
+from __future__ import annotations
+
+import argparse
 import os
 import sys
+from typing import TYPE_CHECKING
 
 from robbit.commands.args import fail, grid_int
 from robbit.commands.fixed_points import save_and_report
 
+if TYPE_CHECKING:
+    from robbit.commands.args import SubParsers
 
-def add_parsers(subparsers):
+
+def add_parsers(subparsers: SubParsers) -> None:
     p = subparsers.add_parser("stability", help="eigenvalues and classification of the fixed points (Fig. 5a)")
     p.add_argument("--in", dest="in_dir", required=True, help="folder with fixed_points.npz")
     p.add_argument("--cycles", type=grid_int, default=150, help="cycles simulated per unstable point")
@@ -16,7 +23,7 @@ def add_parsers(subparsers):
     p.set_defaults(func=cmd_stability)
 
 
-def cmd_stability(args):
+def cmd_stability(args: argparse.Namespace) -> int:
     from analysis import fixed_points, stability
     path = os.path.join(args.in_dir, "fixed_points.npz")
     if not os.path.isfile(path):

@@ -3,14 +3,22 @@
 Wired in with `add_parsers(subparsers)`; the parser sets `func`. Also runnable
 alone: `python -m robbit.commands.sweep --grid 2 --duration 0.5 --out /tmp/s`.
 """
+
+from __future__ import annotations
+
 import argparse
 import json
 import sys
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 from robbit.commands.args import bounded_float, bounded_int, positive_float
 
+if TYPE_CHECKING:
+    from robbit.commands.args import SubParsers
 
-def add_parsers(subparsers):
+
+def add_parsers(subparsers: SubParsers) -> argparse.ArgumentParser:
     """Register `sweep` on an argparse subparsers object."""
     p = subparsers.add_parser(
         "sweep", help="full-model sweep from rest over fixed-point or box controls (Figs. 7, 3)",
@@ -50,12 +58,12 @@ def add_parsers(subparsers):
     return p
 
 
-def _fail(msg):
+def _fail(msg: str) -> int:
     sys.stderr.write("robbit sweep: error: %s\n" % msg)
     return 2
 
 
-def cmd_sweep(args):
+def cmd_sweep(args: argparse.Namespace) -> int:
     from analysis.sweep import ControlsUnavailableError, SweepError, SweepStoreError
     from analysis.sweep.performance import run_performance
     try:
@@ -81,7 +89,7 @@ def cmd_sweep(args):
     return 0
 
 
-def _print(s):
+def _print(s: dict[str, Any]) -> None:
     w = sys.stdout.write
     w("controls            %s (%d run, %d grid points without a fixed point skipped)\n"
       % (s["controls"], s["n_controls"], s["skipped_no_fixed_point"]))
@@ -119,11 +127,12 @@ def _print(s):
         w("%-19s %s\n" % ("file " + k, v))
 
 
-def _g(v):
+def _g(v: float | None) -> str:
     return "n/a" if v is None else "%.3g" % v
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m robbit.commands.sweep ARGS``: the sweep command alone."""
     ap = argparse.ArgumentParser(prog="robbit")
     add_parsers(ap.add_subparsers(dest="command"))
     args = ap.parse_args(["sweep"] + list(sys.argv[1:] if argv is None else argv))
