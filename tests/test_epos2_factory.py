@@ -319,7 +319,7 @@ def _client_objects():
                                                     output_current_mA=2000, required_output_current_mA=1))
     client.start_up(0)
     out = set()
-    for step in client._script:
+    for step in client.startup.script:
         if step[0] in (startup._WRITE, startup._READ_EXPECT, startup._READ_AT_LEAST):
             out.add((step[1], step[2], step[0] == startup._WRITE))
     out |= {(0x6041, 0, False), (0x6040, 0, True)}  # the enable sequence

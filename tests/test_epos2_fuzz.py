@@ -39,7 +39,7 @@ def test_client_decode_never_raises_and_stays_in_its_fields(fs, running):
     client = Epos2Client(port, Epos2Config(node_id=NODE))
     if running:
         client.start_up(0)
-        client._step = len(client._script) - 1  # straight to FINISH: as if commissioned
+        client.startup.step = len(client.startup.script) - 1  # straight to FINISH: as if commissioned
         client.start_up_step(0, Measurement())
         assert client.phase == RUNNING
     m = Measurement()

@@ -49,7 +49,7 @@ port = RingPort(frames)
 client = Epos2Client(port, Epos2Config())
 meas = Measurement()
 client.start_up(0)
-client._step = len(client._script) - 1   # as if commissioned
+client.startup.step = len(client.startup.script) - 1   # as if commissioned
 client.start_up_step(0, meas)
 assert client.phase == RUNNING
 

@@ -17,13 +17,13 @@ Any fault (EMCY, statusword FAULT, heartbeat or TPDO silence, boot-up while runn
 lost link) is latched in ``fault`` and ``meas.drive_fault``; from then on ``write``
 sends the safe frames only, until ``start_up`` commissions the drive again.
 
-The commissioning script lives in ``firmware.epos2.startup`` (a mixin sharing the
-node's state); its names (DONE, BUSY, FAILED, phases, ERR_*, ``commission``) are
-importable from here too.
+The commissioning script lives in ``firmware.epos2.startup``: a ``StartUp`` object the
+client holds (``client.startup``) and drives from ``start_up``/``start_up_step``; its
+names (DONE, BUSY, FAILED, phases, ERR_*, ``commission``) are importable from here too.
 """
 
 from firmware.compat import const
-from firmware.ticks import ticks_diff
+from firmware.ticks import ticks_add, ticks_diff
 from firmware.epos2 import cob, nmt, sdo, pdo, cia402, emcy
 from firmware.epos2.heartbeat import HeartbeatConsumer
 from firmware.epos2.startup import (  # noqa: F401 (re-exported)
@@ -42,7 +42,7 @@ from firmware.epos2.startup import (  # noqa: F401 (re-exported)
     RUNNING,
     START_FAILED,
     STARTING,
-    StartUpMixin,
+    StartUp,
     commission,
 )
 
@@ -95,22 +95,6 @@ class Epos2Config:
         required_output_current_mA=0,
         abort_connection_option=1,
     ):
-        if not 1 <= node_id <= 127:
-            raise ValueError("node_id must be 1..127, got %d" % node_id)
-        if not 0 < current_limit_mA <= _INT16_MAX:
-            raise ValueError("current_limit_mA must be 1..32767, got %d" % current_limit_mA)
-        if gear <= 0 or kt_Nm_per_A <= 0:
-            raise ValueError("gear and kt_Nm_per_A must be positive")
-        if velocity_index not in (pdo.VELOCITY_ACTUAL, pdo.VELOCITY_AVERAGED):
-            raise ValueError("velocity_index must be 0x606C or 0x2028")
-        if heartbeat_ms > 0 and 0 < heartbeat_timeout_us <= heartbeat_ms * 1000:
-            raise ValueError("heartbeat_timeout_us (%d) must exceed one heartbeat period (%d ms)"
-                             % (heartbeat_timeout_us, heartbeat_ms))
-        if master_heartbeat_ms > 0 and master_heartbeat_timeout_ms <= master_heartbeat_ms:
-            raise ValueError("master_heartbeat_timeout_ms (%d) must exceed master_heartbeat_ms (%d)"
-                             % (master_heartbeat_timeout_ms, master_heartbeat_ms))
-        if abort_connection_option not in (1, 2, 3):
-            raise ValueError("abort_connection_option (0x6007) must be 1 fault, 2 disable voltage or 3 quick stop")
         self.node_id = node_id
         self.gear = gear
         self.kt_Nm_per_A = kt_Nm_per_A
@@ -138,9 +122,29 @@ class Epos2Config:
         # (current off, EMCY 0x8130 in the error history, a fault reset needed), 2
         # disable voltage, 3 quick stop; "no action" is never written
         self.abort_connection_option = abort_connection_option
+        self._check()
+
+    def _check(self):
+        # the settings a drive link cannot work with (ValueError naming the field)
+        if not 1 <= self.node_id <= 127:
+            raise ValueError("node_id must be 1..127, got %d" % self.node_id)
+        if not 0 < self.current_limit_mA <= _INT16_MAX:
+            raise ValueError("current_limit_mA must be 1..32767, got %d" % self.current_limit_mA)
+        if self.gear <= 0 or self.kt_Nm_per_A <= 0:
+            raise ValueError("gear and kt_Nm_per_A must be positive")
+        if self.velocity_index not in (pdo.VELOCITY_ACTUAL, pdo.VELOCITY_AVERAGED):
+            raise ValueError("velocity_index must be 0x606C or 0x2028")
+        if self.heartbeat_ms > 0 and 0 < self.heartbeat_timeout_us <= self.heartbeat_ms * 1000:
+            raise ValueError("heartbeat_timeout_us (%d) must exceed one heartbeat period (%d ms)"
+                             % (self.heartbeat_timeout_us, self.heartbeat_ms))
+        if self.master_heartbeat_ms > 0 and self.master_heartbeat_timeout_ms <= self.master_heartbeat_ms:
+            raise ValueError("master_heartbeat_timeout_ms (%d) must exceed master_heartbeat_ms (%d)"
+                             % (self.master_heartbeat_timeout_ms, self.master_heartbeat_ms))
+        if self.abort_connection_option not in (1, 2, 3):
+            raise ValueError("abort_connection_option (0x6007) must be 1 fault, 2 disable voltage or 3 quick stop")
 
 
-class Epos2Client(StartUpMixin):
+class Epos2Client:
     """CANopen master for one EPOS2 on ``port`` (see module docstring)."""
 
     def __init__(self, port, config=None):
@@ -148,12 +152,18 @@ class Epos2Client(StartUpMixin):
             config = Epos2Config()
         self.port = port
         self.config = config
-        self._running_us = 0  # when commissioning finished (grace for the NMT start)
-        self._op_seen = 0  # an OPERATIONAL heartbeat was seen since then
         nid = config.node_id
         self.node_id = nid
         self.sdo = sdo.SdoClient(port, nid, config.sdo_timeout_us)
         self.heartbeat = HeartbeatConsumer(config.heartbeat_timeout_us)
+        self._init_frames(nid, config)
+        self._init_state()
+        self._init_torque_scale()
+        self.startup = StartUp(self)
+
+    def _init_frames(self, nid, config):
+        # the COB-IDs this node answers on and the buffers of every frame the tick
+        # sends or receives (allocated once: the tick allocates nothing)
         self._id_tpdo1 = cob.TPDO1 + nid
         self._id_tpdo2 = cob.TPDO2 + nid
         self._id_rpdo1 = cob.RPDO1 + nid
@@ -164,36 +174,35 @@ class Epos2Client(StartUpMixin):
         self._msg = [0, 0, bytearray(8)]
         self._rpdo = bytearray(8)
         self._sync = bytearray(1)
-        self._nmt = bytearray(2)
         self._mhb = bytearray(1)
         self._mhb[0] = nmt.STATE_OPERATIONAL
         self._master_hb_us = config.master_heartbeat_ms * 1000
-        self._last_master_hb_us = 0
-        self._last_tpdo_us = 0
-        self._tpdo_armed = False
+
+    def _init_state(self):
         self.phase = OFF
         self.fault = 0
         self.last_emcy = 0  # last EMCY code seen (also during commissioning)
-        self.error = ERR_NONE
-        self._error_detail = ""
-        self.controlword = cia402.CW_DISABLE_VOLTAGE
+        self._running_us = 0  # when commissioning finished (grace for the NMT start)
+        self._op_seen = 0  # an OPERATIONAL heartbeat was seen since then
+        self._last_master_hb_us = 0
+        self._last_tpdo_us = 0
+        self._tpdo_armed = False
+        self.tpdo_statusword = 0  # statusword of the last TPDO1 (start-up confirms from it)
         # counters for diagnostics (never reset in the tick)
         self.bad_frames = 0
         self.unknown_frames = 0
         self.send_errors = 0
         self.tpdo_count = 0
-        self._tpdo_sw = 0  # statusword of the last TPDO1 (start-up confirms from it)
-        self._confirm_count = 0
-        self._confirm_sync_us = 0
-        self._script = []
-        self._step = 0
-        self._step_started = False
-        self._step_t0_us = 0
-        self._start_t0_us = 0
-        self._bootups_before = 0
-        self._enable_last_cw = 0
-        self._enable_reading = True
-        self._init_torque_scale()
+
+    @property
+    def error(self):
+        """Why commissioning failed (ERR_*; ERR_NONE while it did not)."""
+        return self.startup.error
+
+    @property
+    def controlword(self):
+        """The controlword commissioning last brought the drive to."""
+        return self.startup.controlword
 
     # -- torque conversion -------------------------------------------------------
     def _init_torque_scale(self):
@@ -277,6 +286,13 @@ class Epos2Client(StartUpMixin):
         pdo.encode_rpdo1(self._rpdo, self.config.disable_controlword, 0)
         return self._send_cycle(now_us)
 
+    def hold_enabled(self, now_us):
+        """The enable controlword with zero current, then SYNC, while not yet running
+        (start-up's confirmation: what the tick will send). Returns 0 or the first
+        negative port status."""
+        pdo.encode_rpdo1(self._rpdo, cia402.CW_ENABLE_OPERATION, 0)
+        return self._send_cycle(now_us)
+
     def _send_cycle(self, now_us):
         s = self.port.send(self._id_rpdo1, self._rpdo, pdo.RPDO1_LEN)
         s2 = self.port.send(cob.SYNC, self._sync, 0)
@@ -312,7 +328,7 @@ class Epos2Client(StartUpMixin):
                 return
             meas.stamp_us = now_us
             meas.valid = 1
-            self._tpdo_sw = meas.statusword
+            self.tpdo_statusword = meas.statusword
             self.tpdo_count += 1
             self._last_tpdo_us = now_us
             if self.phase == RUNNING:
@@ -352,3 +368,49 @@ class Epos2Client(StartUpMixin):
             self.unknown_frames += 1
 
     # -- commissioning -----------------------------------------------------------
+    def start_up(self, now_us):
+        """Begin commissioning (clears a latched fault); then call ``start_up_step``."""
+        self.phase = STARTING
+        self.fault = 0
+        self.last_emcy = 0
+        self.heartbeat.disarm()
+        return self.startup.begin(now_us)
+
+    def start_up_step(self, now_us, meas):
+        """Advance commissioning; returns BUSY, DONE or FAILED (see ``error_text``)."""
+        if self.phase == RUNNING:
+            return DONE
+        if self.phase != STARTING:
+            return FAILED
+        self.read(now_us, meas)
+        r = self.startup.run(now_us)
+        if r == DONE:
+            self._enter_running(now_us)
+        elif r == FAILED:
+            self.phase = START_FAILED
+        return r
+
+    def _enter_running(self, now_us):
+        # commissioning confirmed the drive enabled: the tick takes over
+        self.phase = RUNNING
+        self._running_us = now_us
+        self._op_seen = 0
+        self.fault = 0
+        self._tpdo_armed = False
+        # the first write sends our heartbeat: the drive's consumer (0x1016) only starts
+        # watching at the first one it hears, so it must come before any torque
+        self._last_master_hb_us = ticks_add(now_us, -self._master_hb_us)
+        if self.config.heartbeat_ms > 0 and self.config.heartbeat_timeout_us > 0:
+            self.heartbeat.arm(now_us)
+
+    def reset_fault(self):
+        """Forget a latched fault; the drive stays safe until ``start_up`` again."""
+        self.fault = 0
+        if self.phase == FAULTED:
+            self.phase = OFF
+
+    def error_text(self):
+        """Why commissioning failed (or the latched fault), for logs and the CLI."""
+        if self.phase == FAULTED or (self.fault and self.phase != START_FAILED):
+            return "fault %s (0x%X)" % (emcy.fault_name(self.fault), self.fault)
+        return self.startup.error_text()

@@ -193,7 +193,7 @@ def gen_epos2(rng):
 def _running_client(port):
     client = Epos2Client(port, Epos2Config(node_id=NODE))
     client.start_up(0)
-    client._step = len(client._script) - 1  # straight to FINISH: as if commissioned
+    client.startup.step = len(client.startup.script) - 1  # straight to FINISH: as if commissioned
     client.start_up_step(0, Measurement())
     assert client.phase == RUNNING
     return client
