@@ -370,7 +370,7 @@ class LockstepRig:
         """The robot's safe state as the devices see it: drive torque zero and not
         enabled (or unpowered); brake released, unless its link is gone."""
         emu = self.drive_emu
-        drive_safe = emu.silent or (emu.state != cia402.OPERATION_ENABLED and abs(emu._current_mA) < 1.0)
+        drive_safe = emu.silent or (emu.state != cia402.OPERATION_ENABLED and abs(emu.current_mA) < 1.0)
         b = self.brake_emu
         brake_safe = b.vanished or b.release_commanded
         return drive_safe and brake_safe

@@ -185,7 +185,7 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
                                    # from the kill to the safe drive: the measurement's own
                                    # stall (a host that stops this process), not the controller's
                                    "harness_poll_gap_ms": 0.0,
-                                   "current_at_kill_mA": round(drive_emu._current_mA, 1),
+                                   "current_at_kill_mA": round(drive_emu.current_mA, 1),
                                    "drive_enabled_at_kill": drive_emu.state == cia402.OPERATION_ENABLED}
                     rec.event(killed_at, "controller_killed")
             next_step += step_s
@@ -217,7 +217,7 @@ def run_realtime_hil(sc, out_root="runs", folder=None, plots=True, progress=True
                 rec.hops.append((seen, e.t_s, e.ideal_impulse_Nms, sc.impulse_limit_Nms, e.rel_speed_before_rad_s))
             if (killed_at is not None and kill_report["drive_safe_after_ms"] is None
                     and (drive_emu.silent or (drive_emu.state != cia402.OPERATION_ENABLED
-                                              and abs(drive_emu._current_mA) < 1.0))):
+                                              and abs(drive_emu.current_mA) < 1.0))):
                 kill_report["drive_safe_after_ms"] = round((now - killed_at) * 1e3, 1)
                 kill_report["drive_error"] = "0x%04X" % drive_emu.fault_code
                 rec.event(now, "drive_safe", after_ms=kill_report["drive_safe_after_ms"])

@@ -265,7 +265,7 @@ class EmulatedRobot:
         """One line: rig time, drive state, flywheel speed, hops, distance."""
         return ("rig t %7.2f s  drive %-18s  current %6.0f mA  flywheel %6.1f rad/s  hops %3d  x %.3f m" % (
             now, cia402.state_name(self.drive_emu.state),
-            self.drive_emu._current_mA, self.plant.rel_speed_rad_s, self._seen_hops, self.plant.x))
+            self.drive_emu.current_mA, self.plant.rel_speed_rad_s, self._seen_hops, self.plant.x))
 
     def serve(self, should_stop, on_event=None, on_status=None, status_every_s=1.0):
         """Step the plant to the wall clock until ``should_stop()``; returns rig time [s]."""

@@ -192,7 +192,7 @@ def assert_safe(plant):
     assert plant.drive.state in (cia402.SWITCH_ON_DISABLED, cia402.FAULT)
     if plant.drive.state == cia402.FAULT:
         assert plant.drive.emcy_sent == [EMCY_HEARTBEAT], plant.drive.emcy_sent
-    assert plant.drive.setpoint_mA == 0 and plant.drive._current_mA == 0
+    assert plant.drive.setpoint_mA == 0 and plant.drive.current_mA == 0
     assert not plant.brake.block_inserted
     assert plant.brake.servo_angle_deg == plant.brake.servo.released_deg
 
@@ -272,16 +272,16 @@ class _DeadBoardPlant(Plant):
         self.current = []  # (elapsed_us, drive current, mA) after the death
 
     def exchange(self, frames, data, deadline_us):
-        self.dead = self.dead or abs(self.drive._current_mA) >= self.die_at_mA
+        self.dead = self.dead or abs(self.drive.current_mA) >= self.die_at_mA
         if not self.dead:
             return Plant.exchange(self, frames, data, deadline_us)
         if not self.current:
-            self.current.append((self.elapsed_us, self.drive._current_mA))
+            self.current.append((self.elapsed_us, self.drive.current_mA))
         while ticks_diff(deadline_us, self.t_us) > 1000:  # watch the drive every 1 ms
             Plant.exchange(self, [], b"", ticks_add(self.t_us, 1000))
-            self.current.append((self.elapsed_us, self.drive._current_mA))
+            self.current.append((self.elapsed_us, self.drive.current_mA))
         out = Plant.exchange(self, [], b"", deadline_us)
-        self.current.append((self.elapsed_us, self.drive._current_mA))
+        self.current.append((self.elapsed_us, self.drive.current_mA))
         return out
 
 

@@ -102,7 +102,7 @@ def test_armed_run_hops_the_flywheel_and_ends_safe(tmp_path, capsys, drive):
         assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "rec")]) == 0
     out = capsys.readouterr().out
     assert "recording:" in out
-    assert emu.state != 4 and abs(emu._current_mA) < 1.0  # disabled, no current at the end
+    assert emu.state != 4 and abs(emu.current_mA) < 1.0  # disabled, no current at the end
     with open(tmp_path / "rec" / "ticks.csv") as f:
         rows = f.read().splitlines()
     assert len(rows) > 500
@@ -152,7 +152,7 @@ def test_armed_run_with_the_hold_probes_for_the_pins_first(tmp_path, capsys, dri
                       control={"stall_check_ms": 0.0, "stale_after_us": 50000, "speed_hold": 1,
                                "pin_probe_ms": 200.0, "brake_stop_ms": 0.0})
         assert main(["run", "--config", cfg, "--yes", "--folder", str(tmp_path / "rec")]) == 0
-    assert emu.state != 4 and abs(emu._current_mA) < 1.0
+    assert emu.state != 4 and abs(emu.current_mA) < 1.0
     with open(tmp_path / "rec" / "events.jsonl") as f:
         events = [json.loads(line) for line in f]
     kinds = [e["kind"] for e in events]
