@@ -31,6 +31,7 @@ import tempfile
 ACCELERATED = {
     "sim_plant.epos2_emulator.dictionary",
     "sim_plant.epos2_emulator.drive",
+    "sim_plant.epos2_emulator.heartbeat",
     "sim_plant.epos2_emulator.motor",
     "sim_plant.epos2_emulator.pdo_engine",
     "sim_plant.epos2_emulator.state_machine",

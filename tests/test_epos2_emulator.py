@@ -76,18 +76,18 @@ def test_cia402_transitions_use_epos2_statuswords():
     emu = Epos2Emulator()
     seen = []
     for cw in (0x06, 0x07, 0x0F, 0x07, 0x0F, 0x02, 0x00, 0x06, 0x0F):
-        emu._apply_controlword(cw)
+        emu.state_machine.apply_controlword(cw)
         seen.append(emu.statusword)
     assert seen == [0x0121, 0x0123, 0x0137, 0x0123, 0x0137, 0x0117, 0x0140, 0x0121, 0x0137]
     emu.raise_fault(0x3220)
     assert emu.statusword == 0x011F
     emu.advance(0.001)
     assert emu.statusword == 0x0108
-    emu._apply_controlword(0x0F)
+    emu.state_machine.apply_controlword(0x0F)
     assert emu.state == cia402.FAULT  # only a fault reset leaves FAULT
-    emu._apply_controlword(0x80)
+    emu.state_machine.apply_controlword(0x80)
     assert emu.statusword == 0x0140 and emu.fault_code == 0
-    emu._apply_controlword(0x80)  # no edge, nothing happens
+    emu.state_machine.apply_controlword(0x80)  # no edge, nothing happens
     assert emu.statusword == 0x0140
 
 
@@ -95,12 +95,12 @@ def test_current_loop_is_first_order_with_the_configured_time_constant():
     tau = 0.5e-3
     emu = Epos2Emulator(config=EmulatorConfig(current_tau_s=tau, substep_s=1e-5))
     _operational_current_mode(emu)
-    emu.setpoint_mA = 1000
+    emu.motor.setpoint_mA = 1000
     t0 = emu.now_s
     emu.advance(t0 + tau)
-    assert emu._current_mA == pytest.approx(1000 * (1 - math.exp(-1)), rel=0.01)
+    assert emu.current_mA == pytest.approx(1000 * (1 - math.exp(-1)), rel=0.01)
     emu.advance(t0 + 10 * tau)
-    assert emu._current_mA == pytest.approx(1000, abs=1)
+    assert emu.current_mA == pytest.approx(1000, abs=1)
     assert emu.shaft.motor_torque_Nm == pytest.approx(0.0534, rel=1e-3)
     assert emu.shaft.flywheel_torque_Nm == pytest.approx(2.4 * 0.0534, rel=1e-3)
 
@@ -124,12 +124,12 @@ def test_encoder_quantisation_and_velocity_averaging():
         emu.advance(t)
     motor_rpm = w * 2.4 * 60 / (2 * math.pi)
     quantum = 60.0 / (cpr * 1e-3)
-    v = emu._on_read(0x606C, 0, None)
-    v_avg = emu._on_read(0x2028, 0, None)
+    v = emu.dictionary.on_read(0x606C, 0, None)
+    v_avg = emu.dictionary.on_read(0x2028, 0, None)
     assert abs(v - motor_rpm) <= quantum  # one-period difference of whole counts
     assert any(v == round(k * quantum) for k in range(1, 20))  # whole counts per period
     assert abs(v_avg - motor_rpm) < quantum / 2  # the average resolves below a count
-    assert emu._on_read(0x6064, 0, None) == math.floor(2.4 * w * t * cpr / (2 * math.pi))
+    assert emu.dictionary.on_read(0x6064, 0, None) == math.floor(2.4 * w * t * cpr / (2 * math.pi))
 
 
 def test_sync_tpdo_carries_the_sample_of_that_instant():
@@ -139,7 +139,7 @@ def test_sync_tpdo_carries_the_sample_of_that_instant():
         assert _sdo_write(emu, *step, 0.0)[0] == 0x60, step
     _operational_current_mode(emu)
     emu.take_frames()
-    emu.setpoint_mA = -400
+    emu.motor.setpoint_mA = -400
     out = []
     for k in range(1, 5):
         emu.notify(0x080, b"", 0.01 * k)

@@ -125,19 +125,19 @@ def test_cli_on_factory_and_set_up_drive_reads_the_lab_file(drive, tmp_path, cap
     assert "no errors in history" in capsys.readouterr().out
     assert _cli("write-motor", "--config", str(lab), "--motor-type", "10", "--pole-pairs", "7",
                 "--continuous-mA", "4000", "--output-mA", "8000", "--encoder-pulses", "1024") == 0
-    assert [emu._od(0x6410, s) for s in (1, 2, 3)] == [4000, 8000, 7] and emu._od(0x2210, 1) == 1024
+    assert [emu.dictionary.value(0x6410, s) for s in (1, 2, 3)] == [4000, 8000, 7] and emu.dictionary.value(0x2210, 1) == 1024
     capsys.readouterr()
     assert _cli("write-motor", "--config", str(lab), "--pole-pairs", "8", "--thermal-ds", "6000") == 1
     err = capsys.readouterr().err
     assert "0x6410:05" in err and "6000" in err and "VALUE_TOO_HIGH" in err and "0x6410:03 = 8" in err
     assert _cli("configure-pdo", "--config", str(lab)) == 0
-    assert emu._mapping(0x1600) == [(0x6040, 0, 16), (0x2030, 0, 16)]
-    assert emu._od(0x1400, 2) == 255 and emu._od(0x1801, 2) == 1
-    assert all(emu._od(i, 1) & 0x80000000 for i in (0x1401, 0x1402, 0x1403, 0x1802, 0x1803))
+    assert emu.dictionary.mapping(0x1600) == [(0x6040, 0, 16), (0x2030, 0, 16)]
+    assert emu.dictionary.value(0x1400, 2) == 255 and emu.dictionary.value(0x1801, 2) == 1
+    assert all(emu.dictionary.value(i, 1) & 0x80000000 for i in (0x1401, 0x1402, 0x1403, 0x1802, 0x1803))
     assert _cli("store", "--config", str(lab)) == 0
     emu.reboot()
     time.sleep(0.02)
-    assert emu._od(0x6410, 3) == 8 and emu._od(0x1400, 2) == 255  # stored over the power cycle
+    assert emu.dictionary.value(0x6410, 3) == 8 and emu.dictionary.value(0x1400, 2) == 255  # stored over the power cycle
     # the interface named on the command line wins over the file
     assert _cli("info", "--config", str(lab), "--interface", "no-such-interface") == 2
     assert "cannot open no-such-interface" in capsys.readouterr().err
@@ -179,8 +179,8 @@ def test_client_commissions_a_factory_drive_and_silences_its_spare_pdos():
             seen.add(r.meas.statusword)
         frames = [cid for _, cid, _ in r.emu._outbox]
         assert r.meas.drive_fault == 0 and r.emu.state == cia402.OPERATION_ENABLED
-        assert r.emu._od(0x6007, 0) == 1 and r.emu._od(0x1016, 1) >> 16 == 0x7F
-        assert r.emu._od(0x1802, 1) & 0x80000000 and r.emu._od(0x1803, 1) & 0x80000000
+        assert r.emu.dictionary.value(0x6007, 0) == 1 and r.emu.dictionary.value(0x1016, 1) >> 16 == 0x7F
+        assert r.emu.dictionary.value(0x1802, 1) & 0x80000000 and r.emu.dictionary.value(0x1803, 1) & 0x80000000
         assert 0x381 not in frames and 0x481 not in frames
     finally:
         r.close()
@@ -199,14 +199,14 @@ def test_heartbeat_loss_reaction_follows_0x6007(option, state, current_kept):
     try:
         if option == 0:  # never written by the client: a drive set so by someone else
             r.emu.node.set_data(0x6007, 0, (0).to_bytes(2, "little"))
-            r.emu._od_cache.clear()
+            r.emu.dictionary.invalidate()
         r.run(50, 1500)
-        assert abs(r.emu._current_mA - 1500) < 20
+        assert abs(r.emu.current_mA - 1500) < 20
         r.emu.advance(r.elapsed_us * 1e-6 + 0.1)  # the controller falls silent for 100 ms
         assert EMCY_HEARTBEAT in r.emu.emcy_sent
         assert r.emu.error_history[0] == EMCY_HEARTBEAT
         assert r.emu.state == state
-        assert (abs(r.emu._current_mA - 1500) < 20) if current_kept else abs(r.emu._current_mA) < 1.0
+        assert (abs(r.emu.current_mA - 1500) < 20) if current_kept else abs(r.emu.current_mA) < 1.0
     finally:
         r.close()
 
@@ -220,7 +220,7 @@ def test_a_sync_overtakes_the_rpdo_queued_before_it():
         emu.notify(0, b"\x80\x01", 0.5)  # pre-operational to remap
         emu.deliver()
         emu.node.set_data(0x1400, 2, b"\x01")  # RPDO1 synchronous (what the client used to install)
-        emu._od_cache.clear()
+        emu.dictionary.invalidate()
         emu.notify(0, b"\x01\x01", 0.5)
         t = 0.501
         emu.notify(0x201, bytes([0x0F, 0, 0xE8, 0x03]), t)  # 1000 mA, queued first
@@ -291,7 +291,7 @@ def test_velocity_is_scaled_with_the_pulse_number_the_drive_was_given(setup, sca
     shaft.advance = lambda dt: setattr(shaft, "rel_angle_rad", shaft.rel_angle_rad + shaft.rel_speed_rad_s * dt)
     emu.advance(0.05)
     true_rpm = 20.0 * 2.4 * 60 / (2 * 3.141592653589793)
-    assert emu._read_velocity() == pytest.approx(true_rpm * scale, rel=0.01)
+    assert emu.motor.read_velocity() == pytest.approx(true_rpm * scale, rel=0.01)
 
 
 def test_a_refused_start_up_names_the_object_the_value_and_what_was_written():

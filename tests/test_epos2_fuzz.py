@@ -86,8 +86,8 @@ def test_emulator_survives_arbitrary_frames_and_still_answers(fs, nmt_state, ena
     emu = Epos2Emulator()
     emu.nmt_state = nmt_state
     if enabled:
-        emu.mode = -3
-        emu.state = cia402.OPERATION_ENABLED
+        emu.state_machine.mode = -3
+        emu.state_machine.state = cia402.OPERATION_ENABLED
     t = 0.0
     for can_id, data in fs:
         t += 1e-4

@@ -31,10 +31,10 @@ def test_commissioning_clears_powerup_fault_and_enables_current_mode(rig):
     assert rig.meas.statusword == 0x0137
     assert rig.client.phase == RUNNING and rig.meas.drive_fault == 0
     # the PDO layout the firmware asked for is what the drive now holds
-    assert emu._mapping(0x1600) == [(0x6040, 0, 16), (0x2030, 0, 16)]
-    assert emu._mapping(0x1A00) == [(0x6041, 0, 16), (0x606C, 0, 32)]
-    assert emu._mapping(0x1A01) == [(0x6064, 0, 32), (0x6078, 0, 16)]
-    assert emu._od(0x1800, 2) == 1 and emu._od(0x1801, 2) == 1 and emu._od(0x1400, 2) == 255
+    assert emu.dictionary.mapping(0x1600) == [(0x6040, 0, 16), (0x2030, 0, 16)]
+    assert emu.dictionary.mapping(0x1A00) == [(0x6041, 0, 16), (0x606C, 0, 32)]
+    assert emu.dictionary.mapping(0x1A01) == [(0x6064, 0, 32), (0x6078, 0, 16)]
+    assert emu.dictionary.value(0x1800, 2) == 1 and emu.dictionary.value(0x1801, 2) == 1 and emu.dictionary.value(0x1400, 2) == 255
 
 
 def test_current_setpoint_spins_the_shaft_and_tpdo_reports_it(rig):
@@ -43,7 +43,7 @@ def test_current_setpoint_spins_the_shaft_and_tpdo_reports_it(rig):
     n = 200
     rig.run(n, current)
     emu, meas = rig.emu, rig.meas
-    assert abs(emu._current_mA - current) < 2
+    assert abs(emu.current_mA - current) < 2
     # 0.16 Nm on 1.5e-3 kg m^2 for ~0.2 s
     assert emu.shaft.rel_speed_rad_s == pytest.approx(0.16 / 1.5e-3 * n * 1e-3, rel=0.05)
     motor_rpm = emu.shaft.rel_speed_rad_s * 2.4 * 60 / (2 * math.pi)
@@ -77,7 +77,7 @@ def test_safe_disables_the_drive_at_once(rig):
     rig.client.safe(rig.clock.ticks_us())
     rig.pump()
     assert rig.emu.state == cia402.SWITCH_ON_DISABLED
-    assert rig.emu.setpoint_mA == 0 and rig.emu._current_mA == 0
+    assert rig.emu.setpoint_mA == 0 and rig.emu.current_mA == 0
 
 
 def test_silent_drive_faults_within_the_heartbeat_bound(rig):
@@ -96,7 +96,7 @@ def test_silent_drive_faults_within_the_heartbeat_bound(rig):
     rig.emu.cfg.powerup_fault = 0
     rig.emu.power_on(rig.elapsed_us * 1e-6)
     rig.emu.nmt_state = OPERATIONAL
-    rig.emu.state = cia402.OPERATION_ENABLED
+    rig.emu.state_machine.state = cia402.OPERATION_ENABLED
     rig.tick(500)
     assert rig.emu.state == cia402.SWITCH_ON_DISABLED
 
@@ -239,11 +239,11 @@ def test_averaged_velocity_can_be_mapped_instead():
 
     r = started_rig(client_config=Epos2Config(velocity_index=VELOCITY_AVERAGED))
     try:
-        assert r.emu._mapping(0x1A00)[1] == (0x2028, 0, 32)
+        assert r.emu.dictionary.mapping(0x1A00)[1] == (0x2028, 0, 32)
         r.run(100, 1200)
         r.advance(1000)
         r.client.read(r.clock.ticks_us(), r.meas)  # the TPDO answering the last SYNC
-        assert r.meas.velocity_rpm == r.emu._on_read(0x2028, 0, None)
+        assert r.meas.velocity_rpm == r.emu.dictionary.on_read(0x2028, 0, None)
         # the average lags the true speed while the flywheel accelerates. Not checked
         # against 0x606C: one encoder count in its 1 ms window is 30 rpm, so the sampled
         # value sits up to 30 rpm either side of the true one depending on the window's

@@ -65,8 +65,8 @@ def test_remote_node_commissions_the_emulator(node):
     cmd.write_motor(node, continuous_mA=3000, output_mA=6000, pole_pairs=7)
     assert node.sdo[0x6410][2].raw == 6000
     cmd.configure_pdo(node)
-    assert emu._mapping(0x1A00) == [(0x6041, 0, 16), (0x606C, 0, 32)]
-    assert emu._mapping(0x1600) == [(0x6040, 0, 16), (0x2030, 0, 16)]
+    assert emu.dictionary.mapping(0x1A00) == [(0x6041, 0, 16), (0x606C, 0, 32)]
+    assert emu.dictionary.mapping(0x1600) == [(0x6040, 0, 16), (0x2030, 0, 16)]
     node.nmt.state = "OPERATIONAL"
     sw = cmd.enable_current_mode(node)
     assert sw == 0x0137 and node.sdo[0x6061].raw == -3
@@ -146,13 +146,13 @@ def test_cli_commands_against_the_emulator(drive, capsys):
     assert _cli(channel, "clear-faults") == 0
     assert "SWITCH_ON_DISABLED" in capsys.readouterr().out
     assert _cli(channel, "write-motor", "--continuous-mA", "2000", "--output-mA", "4000") == 0
-    assert emu._od(0x6410, 2) == 4000
+    assert emu.dictionary.value(0x6410, 2) == 4000
     assert _cli(channel, "write-motor", "--output-mA", "26000") == 1  # the 70/10 allows 25000 mA
     err = capsys.readouterr().err
     assert "VALUE_TOO_HIGH" in err and "0x6410:02" in err and "26000" in err
     assert _cli(channel, "write-motor") == 2
     assert _cli(channel, "configure-pdo", "--velocity", "averaged") == 0
-    assert emu._mapping(0x1A00) == [(0x6041, 0, 16), (0x2028, 0, 32)]
+    assert emu.dictionary.mapping(0x1A00) == [(0x6041, 0, 16), (0x2028, 0, 32)]
     assert _cli(channel, "store") == 0
     assert _cli(channel, "info") == 0
     out = capsys.readouterr().out

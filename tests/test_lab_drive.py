@@ -78,7 +78,7 @@ def test_default_lab_file_makes_the_drive_watch_the_pc(tmp_path, capsys, monkeyp
         assert main(["run", "--config", cfg, "--folder", str(tmp_path / "rec")]) == 5
         err = capsys.readouterr().err
         assert "[ok] drive-side supervision" in err and "[ok] drive motor and sensor setup" in err
-        assert emu._od(0x1016, 1) == (0x7F << 16) | 50 and emu._od(0x6007, 0) == 1
+        assert emu.dictionary.value(0x1016, 1) == (0x7F << 16) | 50 and emu.dictionary.value(0x6007, 0) == 1
     # the PC has gone quiet: the drive notices by itself and ends in FAULT with EMCY 0x8130
     deadline = time.monotonic() + 2.0
     while EMCY_HEARTBEAT not in emu.emcy_sent and time.monotonic() < deadline:

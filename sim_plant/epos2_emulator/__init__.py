@@ -23,10 +23,14 @@ to the body); the emulator writes ``motor_torque_Nm`` (motor side) and
 the emulator integrates it in its substeps (``FreeShaft``); otherwise the harness owns
 the physics and the emulator only samples it.
 
-The package, one job per module: ``dictionary`` (objects, factory values, the drive's
-refusals), ``state_machine`` (CiA 402), ``pdo_engine`` (RPDO/TPDO/SYNC), ``motor``
-(current loop, encoder, shaft), ``drive`` (power, NMT, dispatch), ``transport`` (bus
-transport, ``pump``, ``RealTimeRunner``).
+The package, one job per module; the drive is composed of one object of each part:
+``dictionary`` (``DriveDictionary``: objects, factory values, stored parameters, the
+registries of what each part serves and takes), ``state_machine`` (``StateMachine``,
+CiA 402), ``pdo_engine`` (``PdoEngine``, RPDO/TPDO/SYNC), ``motor`` (``MotorModel``,
+current loop, encoder, shaft), ``heartbeat`` (``Heartbeat``, produced and consumed),
+``network`` (the bus-less canopen Network, the SDO gate), ``drive`` (``Epos2Emulator``:
+the parts, power, NMT, dispatch, time), ``transport`` (bus transport, ``pump``,
+``RealTimeRunner``).
 """
 
 from sim_plant.epos2_emulator.dictionary import (  # noqa: F401
@@ -52,8 +56,12 @@ from sim_plant.epos2_emulator.dictionary import (  # noqa: F401
     STOPPED,
     STORE_SIGNATURE,
     SUPPORTED_MODES,
+    DriveDictionary,
     EmulatorConfig,
 )
 from sim_plant.epos2_emulator.drive import Epos2Emulator  # noqa: F401
-from sim_plant.epos2_emulator.motor import FreeShaft  # noqa: F401
+from sim_plant.epos2_emulator.heartbeat import Heartbeat  # noqa: F401
+from sim_plant.epos2_emulator.motor import FreeShaft, MotorModel  # noqa: F401
+from sim_plant.epos2_emulator.pdo_engine import PdoEngine  # noqa: F401
+from sim_plant.epos2_emulator.state_machine import StateMachine  # noqa: F401
 from sim_plant.epos2_emulator.transport import BusTransport, RealTimeRunner, pump  # noqa: F401

@@ -1,23 +1,37 @@
-"""The emulated EPOS2's object dictionary: constants, drive model parameters, and the
-dictionary hooks (cached reads, computed objects, the drive's refusals on write).
+# cython: annotation_typing=False
+"""The emulated EPOS2's object dictionary: constants, drive model parameters, and
+``DriveDictionary``, the part of ``Epos2Emulator`` that serves the objects.
 
 A canopen ``LocalNode`` serves SDO from the EPOS2 70/10's factory dictionary
 (``factory.py``, from the drive's reference, not from our client's EDS): an object or
 sub-index the drive lacks aborts 0x06020000 / 0x06090011 (canopen's own lookup), a
 value outside the drive's limits 0x06090031 / 0x06090032, an unsupported option
-0x06090030. The mixin below adds the values the drive computes on every read and the
-drive's other refusals.
+0x06090030. ``DriveDictionary`` adds a cache of decoded values, the parameters saved
+with 0x1010, and three registries through which the other parts serve what they own:
+``readers`` (objects computed on every read, the TPDO contents among them),
+``writers`` (what an SDO download of an object does in the drive, or the drive's
+refusal) and ``direct_writers`` (objects an RPDO sets in the drive at once, without
+the store).
+
+(``annotation_typing=False``: the compiled copy, sim_plant/accel.py, keeps Python
+semantics for the annotated arguments, as the source has.)
 """
+
+from __future__ import annotations
 
 import os
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import canopen
 from canopen.sdo import SdoAbortedError
 
 import firmware.epos2
 from firmware.epos2 import cia402
+
+from sim_plant.epos2_emulator import factory
 
 EDS_PATH = os.path.join(os.path.dirname(firmware.epos2.__file__), "epos2.eds")
 
@@ -59,7 +73,7 @@ EMCY_HEARTBEAT = 0x8130
 EMCY_CAN_ERROR = 0x8120  # what a spurious power-up CAN error is reported as here
 
 # little-endian packers of the CANopen integer types a TPDO may carry
-_PACKERS = {
+PACKERS = {
     canopen.objectdictionary.datatypes.INTEGER8: struct.Struct("<b"),
     canopen.objectdictionary.datatypes.INTEGER16: struct.Struct("<h"),
     canopen.objectdictionary.datatypes.INTEGER32: struct.Struct("<i"),
@@ -67,10 +81,6 @@ _PACKERS = {
     canopen.objectdictionary.datatypes.UNSIGNED16: struct.Struct("<H"),
     canopen.objectdictionary.datatypes.UNSIGNED32: struct.Struct("<I"),
 }
-
-# index -> the Epos2Emulator method computing the object on every read (filled after the
-# class); 0x1003, the error history, is read by subindex in _on_read
-_READERS = {}
 
 
 @dataclass
@@ -97,26 +107,61 @@ class EmulatorConfig:
     fault_reaction_s: float = 0.5e-3  # FAULT REACTION ACTIVE before FAULT
     powerup_fault: int = 0  # EMCY code raised at boot (EPOS's spurious CAN error), 0 = none
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.setup not in ("studio", "factory"):
             raise ValueError("EmulatorConfig.setup must be 'studio' or 'factory', got %r" % (self.setup,))
 
 
-def _i32(v):
-    v = int(v)
-    return ((v + 0x80000000) & 0xFFFFFFFF) - 0x80000000
+class DriveDictionary:
+    """The objects of one emulated drive (see module docstring).
 
+    ``node``: the canopen LocalNode; ``cache``: decoded values by ``index << 8 | sub``,
+    and under negative keys what the parts derive from them (PDO layouts, routes),
+    dropped whenever the store can change; ``stored``: index -> {sub: raw bytes}
+    saved with 0x1010, loaded at power-on; ``readers``: index -> a function of no
+    argument computing the object's value; ``array_readers``: index -> a function of
+    the sub-index (0x1003); ``writers``: index -> ``f(index, sub, value)`` run before
+    an SDO download is stored (raising SdoAbortedError refuses it); ``direct_writers``:
+    index -> ``f(raw)`` for the objects an RPDO sets without the store; ``packers``:
+    CANopen integer type -> its little-endian struct.
+    """
 
-class DictionaryMixin:
-    """Object dictionary hooks of ``Epos2Emulator`` (see module docstring)."""
+    def __init__(self, node_id: int, eds_path: str | None = None, setup: str = "studio",
+                 encoder_lines: int = 500) -> None:
+        """``eds_path`` None: the EPOS2 70/10's factory dictionary; ``setup`` "studio"
+        stores the lab's EPOS Studio parameters (``encoder_lines`` into 0x2210:01)."""
+        od = factory.build_dictionary(node_id) if eds_path is None else canopen.import_od(eds_path, node_id)
+        self.node = canopen.LocalNode(node_id, od)
+        self.cache: dict[int, Any] = {}
+        self.readers: dict[int, Callable[[], int]] = {}
+        self.array_readers: dict[int, Callable[[int], int]] = {}
+        self.writers: dict[int, Callable[[int, int, int], None]] = {0x1010: self._store, 0x1011: self._restore}
+        self.direct_writers: dict[int, Callable[[bytes], None]] = {}
+        self.packers: dict[int, struct.Struct] = PACKERS
+        self.stored: dict[int, dict[int, bytes]] = {}
+        if setup == "studio":
+            self.stored = self._studio_setup(encoder_lines)
+        self.node.add_read_callback(self.on_read)
+        self.node.add_write_callback(self.on_write)
 
-    # -- object dictionary hooks -----------------------------------------------------
-    def _od(self, index, sub):
+    def _studio_setup(self, encoder_lines):
+        """The stored parameters of a drive the lab set up with EPOS Studio."""
+        values = dict(factory.STUDIO_SETUP)
+        values[(0x2210, 1)] = encoder_lines
+        stored = {}
+        for (index, sub), value in values.items():
+            obj = self.node._find_object(index, sub)
+            stored.setdefault(index, {})[sub] = obj.encode_raw(value)
+        return stored
+
+    # -- values ----------------------------------------------------------------------
+    def value(self, index: int, sub: int) -> Any:
+        """The decoded value of ``index:sub`` in the store (its default if never written)."""
         # The model reads configuration objects every substep; decoding them through
         # canopen each time dominated the lock-step HIL. The cache is dropped whenever
         # the store can change (SDO, NMT, RPDO application, reset, power cycle).
         key = (index << 8) | sub
-        cache = self._od_cache
+        cache = self.cache
         if key in cache:
             return cache[key]
         obj = self.node._find_object(index, sub)
@@ -129,110 +174,68 @@ class DictionaryMixin:
         cache[key] = value
         return value
 
-    def _on_read(self, index, subindex, od):
-        if index == 0x1003:
-            if subindex == 0:
-                return len(self.error_history)
-            return self.error_history[subindex - 1] if subindex <= len(self.error_history) else 0
-        reader = _READERS.get(index)
-        return None if reader is None else reader(self)
+    def invalidate(self) -> None:
+        """Drop the cache (the store changed behind ``value``)."""
+        self.cache.clear()
 
-    # the objects the drive computes on every read (the TPDO contents among them;
-    # the statusword is the ``statusword`` property)
-    def _read_mode(self):
-        return self.mode
+    def find(self, index: int, sub: int) -> Any:
+        """The ODVariable of ``index:sub`` (SdoAbortedError when the drive lacks it)."""
+        return self.node._find_object(index, sub)
 
-    def _read_position(self):
-        return _i32(self._raw_counts() - self._counts_offset)
+    def mapping(self, index: int) -> list[tuple[int, int, int]]:
+        """(index, sub, bits) of the objects PDO mapping object ``index`` maps."""
+        count = self.value(index, 0)
+        out = []
+        for sub in range(1, min(count, 8) + 1):
+            v = self.value(index, sub)
+            out.append((v >> 16, (v >> 8) & 0xFF, v & 0xFF))
+        return out
 
-    def _read_velocity(self):
-        return _i32(self._vel_rpm)
+    # -- the store -------------------------------------------------------------------
+    def load_stored(self) -> None:
+        """Power-on / reset node: the store becomes what 0x1010 saved."""
+        self.node.data_store = {i: dict(s) for i, s in self.stored.items()}
 
-    def _read_velocity_avg(self):
-        return _i32(round(sum(self._vel_hist) / len(self._vel_hist)))
+    def reset_communication(self) -> None:
+        """NMT reset communication: only 0x1000-0x1FFF come back from the saved values."""
+        data_store = self.node.data_store
+        for index in [i for i in data_store if i < 0x2000]:
+            del data_store[index]
+        for index, subs in self.stored.items():
+            if index < 0x2000:
+                data_store[index] = dict(subs)
 
-    def _read_current(self):
-        return max(-32768, min(32767, int(round(self._current_mA))))
+    def _store(self, index, subindex, value):
+        if value != STORE_SIGNATURE:
+            raise SdoAbortedError(ABORT_STORE)
+        self.stored = {i: dict(s) for i, s in self.node.data_store.items() if i not in (0x1010, 0x1011)}
 
-    def _read_current_avg(self):
-        return max(-32768, min(32767, int(round(sum(self._cur_hist) / len(self._cur_hist)))))
+    def _restore(self, index, subindex, value):
+        if value != RESTORE_SIGNATURE:
+            raise SdoAbortedError(ABORT_STORE)
+        if subindex == 5:  # default PDO COB-IDs only
+            for i in list(range(0x1400, 0x1404)) + list(range(0x1800, 0x1804)):
+                self.stored.get(i, {}).pop(1, None)
+        else:
+            self.stored = {}
 
-    def _read_error_register(self):
-        return self.error_register
+    # -- LocalNode hooks -------------------------------------------------------------
+    def on_read(self, index: int, subindex: int, od: Any) -> int | None:
+        """The value the drive computes for ``index:subindex`` now, or None (the store's)."""
+        reader = self.readers.get(index)
+        if reader is not None:
+            return reader()
+        reader = self.array_readers.get(index)
+        return None if reader is None else reader(subindex)
 
-    def _on_write(self, index, subindex, od, data):
+    def on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        """Before an SDO download is stored: the drive's limits, then its ``writers``."""
         value = od.decode_raw(data)
         # the drive's own limits (factory dictionary), before any other rule
         if od.min is not None and value < od.min:
             raise SdoAbortedError(ABORT_VALUE_TOO_LOW)
         if od.max is not None and value > od.max:
             raise SdoAbortedError(ABORT_VALUE_TOO_HIGH)
-        if 0x1400 <= index <= 0x1403 or 0x1800 <= index <= 0x1803 or 0x1600 <= index <= 0x1603 or 0x1A00 <= index <= 0x1A03:
-            self._check_pdo_write(index, subindex, value)
-        elif index == 0x6040:
-            self._apply_controlword(value)
-        elif index == 0x6060:
-            if value not in SUPPORTED_MODES:
-                raise SdoAbortedError(ABORT_VALUE_RANGE)
-            self.mode = value
-        elif index == 0x2030:
-            self.setpoint_mA = value
-        elif index in (0x6410, 0x6402, 0x2210):
-            if self.state == cia402.OPERATION_ENABLED:
-                raise SdoAbortedError(ABORT_DEVICE_STATE)  # motor/sensor data with the stage enabled
-        elif index == 0x1010:
-            if value != STORE_SIGNATURE:
-                raise SdoAbortedError(ABORT_STORE)
-            self._stored = {i: dict(s) for i, s in self.node.data_store.items() if i not in (0x1010, 0x1011)}
-        elif index == 0x1011:
-            if value != RESTORE_SIGNATURE:
-                raise SdoAbortedError(ABORT_STORE)
-            if subindex == 5:  # default PDO COB-IDs only
-                for i in list(range(0x1400, 0x1404)) + list(range(0x1800, 0x1804)):
-                    self._stored.get(i, {}).pop(1, None)
-            else:
-                self._stored = {}
-        elif index == 0x1003:
-            if value != 0:
-                raise SdoAbortedError(ABORT_VALUE_RANGE)
-            self.error_history = []
-        elif index == 0x1017:
-            self._next_hb_s = self.now_s + value / 1000.0 if value else None
-        elif index == 0x1016:
-            self._consumers = {}  # monitoring starts at each producer's first heartbeat
-
-    def _check_pdo_write(self, index, sub, value):
-        if self.nmt_state == OPERATIONAL:
-            raise SdoAbortedError(ABORT_NMT_STATE)
-        is_mapping = 0x1600 <= index <= 0x1603 or 0x1A00 <= index <= 0x1A03
-        is_tx = index >= 0x1800
-        if not is_mapping:
-            if sub == 2 and not (value <= 240 or value >= (252 if is_tx else 254)):
-                raise SdoAbortedError(ABORT_VALUE_RANGE)
-            if sub == 1:
-                current = self._od(index, 1)
-                # CiA 301: the COB-ID of a valid PDO cannot change; disable it first
-                if not current & 0x80000000 and not value & 0x80000000 and (value & 0x7FF) != (current & 0x7FF):
-                    raise SdoAbortedError(ABORT_VALUE_RANGE)
-            return
-        comm = (0x1800 if is_tx else 0x1400) + (index & 0x3)
-        if not self._od(comm, 1) & 0x80000000:
-            raise SdoAbortedError(ABORT_DEVICE_STATE)  # mapping a valid PDO
-        if sub == 0:
-            if value > 8:
-                raise SdoAbortedError(ABORT_VALUE_TOO_HIGH)
-            total = 0
-            for s in range(1, value + 1):
-                entry = self._od(index, s)
-                m_index, m_sub, bits = entry >> 16, (entry >> 8) & 0xFF, entry & 0xFF
-                try:
-                    obj = self.node._find_object(m_index, m_sub)
-                except SdoAbortedError:
-                    raise SdoAbortedError(ABORT_NOT_MAPPABLE)
-                if not obj.pdo_mappable or len(obj) != bits:
-                    raise SdoAbortedError(ABORT_NOT_MAPPABLE)
-                if is_tx and not obj.readable or not is_tx and not obj.writable:
-                    raise SdoAbortedError(ABORT_NOT_MAPPABLE)
-                total += bits
-            if total > 64:
-                raise SdoAbortedError(ABORT_PDO_LENGTH)
+        writer = self.writers.get(index)
+        if writer is not None:
+            writer(index, subindex, value)
