@@ -17,6 +17,8 @@ Sources (neither is our client's EDS, firmware/epos2/epos2.eds):
 Marked (unconfirmed): values no source here gives; plausible, never relied upon.
 """
 
+from __future__ import annotations
+
 import canopen
 from canopen.objectdictionary import ODRecord, ODVariable
 from canopen.objectdictionary import datatypes as dt
@@ -166,7 +168,7 @@ STUDIO_SETUP = {
 }
 
 
-def build_dictionary(node_id):
+def build_dictionary(node_id: int) -> canopen.ObjectDictionary:
     """The factory dictionary of a drive with ``node_id`` (a canopen ObjectDictionary)."""
     od = canopen.ObjectDictionary()
     od.node_id = node_id
