@@ -81,7 +81,7 @@ def test_armed_run_hops_the_flywheel_and_ends_safe(tmp_path, capsys, drive, brak
     assert main(["run", "--config", cfg, "--yes", "--folder", str(run_folder)]) == 0
     out = capsys.readouterr().out
     assert "recording:" in out
-    assert emu.state != 4 and abs(emu._current_mA) < 1.0  # disabled, no current at the end
+    assert emu.state != 4 and abs(emu.current_mA) < 1.0  # disabled, no current at the end
     rows = run_folder.lines("ticks.csv")
     assert len(rows) > 500
     # a free flywheel (no body) charges: the torque was applied, then removed
@@ -127,7 +127,7 @@ def test_armed_run_with_the_hold_probes_for_the_pins_first(tmp_path, capsys, dri
                      control={"stall_check_ms": 0.0, "stale_after_us": 50000, "speed_hold": 1,
                               "pin_probe_ms": 200.0, "brake_stop_ms": 0.0})
     assert main(["run", "--config", cfg, "--yes", "--folder", str(run_folder)]) == 0
-    assert emu.state != 4 and abs(emu._current_mA) < 1.0
+    assert emu.state != 4 and abs(emu.current_mA) < 1.0
     events = run_folder.events()
     kinds = [e["kind"] for e in events]
     assert "pin_probe" in kinds and kinds.index("pin_probe") < kinds.index("start")

@@ -17,14 +17,16 @@ Any fault (EMCY, statusword FAULT, heartbeat or TPDO silence, boot-up while runn
 lost link) is latched in ``fault`` and ``meas.drive_fault``; from then on ``write``
 sends the safe frames only, until ``start_up`` commissions the drive again.
 
-The commissioning script lives in ``firmware.epos2.startup`` (a mixin sharing the
-node's state); its names (DONE, BUSY, FAILED, phases, ERR_*, ``commission``) are
-importable from here too.
+The link settings are ``Epos2Config`` (``firmware.epos2.config``, importable from here
+too). The commissioning script lives in ``firmware.epos2.startup``: a ``StartUp`` object the
+client holds (``client.startup``) and drives from ``start_up``/``start_up_step``; its
+names (DONE, BUSY, FAILED, phases, ERR_*, ``commission``) are importable from here too.
 """
 
 from firmware.compat import const
-from firmware.ticks import ticks_diff
+from firmware.ticks import ticks_add, ticks_diff
 from firmware.epos2 import cob, nmt, sdo, pdo, cia402, emcy
+from firmware.epos2.config import Epos2Config
 from firmware.epos2.heartbeat import HeartbeatConsumer
 from firmware.epos2.startup import (  # noqa: F401 (re-exported)
     BUSY,
@@ -42,105 +44,15 @@ from firmware.epos2.startup import (  # noqa: F401 (re-exported)
     RUNNING,
     START_FAILED,
     STARTING,
-    StartUpMixin,
+    StartUp,
     commission,
 )
 
 
-_INT16_MAX = const(32767)
 _MAX_FRAMES = const(32)  # frames drained per read(): bounds the tick's work
 
 
-class Epos2Config:
-    """Drive link settings (units in names; floats only used at construction).
-
-    ``current_limit_mA`` clamps every setpoint the client sends; ``output_current_mA``
-    and ``continuous_current_mA`` (0x6410 sub2/sub1, 0 = leave the drive's value) are
-    written at commissioning. ``heartbeat_ms`` is the drive's producer time (0x1017)
-    and ``heartbeat_timeout_us`` the loss bound (0 = no heartbeat supervision);
-    ``tpdo_timeout_us`` bounds the gap between TPDO1 frames while running, counted
-    from the first ``write`` after commissioning (0 = off).
-    ``master_heartbeat_ms`` > 0 makes the client produce its own heartbeat (node
-    ``master_node_id``) and configures the drive to consume it (0x1016) with
-    ``master_heartbeat_timeout_ms`` and to react by ``abort_connection_option`` (0x6007);
-    0 leaves a drive that outlives a dead controller at its last current, so it is on
-    by default (10 ms, lost after 50 ms), as in the lab configuration (host/lab_config.py);
-    ``robbit run`` refuses to arm without it unless told otherwise. A controller that
-    stops cleanly leaves the drive disabled, and the drive then reports the loss
-    (EMCY 0x8130, FAULT): the next start-up resets the node.
-    """
-
-    def __init__(
-        self,
-        node_id=1,
-        gear=2.4,
-        kt_Nm_per_A=0.0534,
-        current_limit_mA=4000,
-        output_current_mA=0,
-        continuous_current_mA=0,
-        heartbeat_ms=10,
-        heartbeat_timeout_us=35000,
-        tpdo_timeout_us=20000,
-        velocity_index=pdo.VELOCITY_ACTUAL,
-        master_node_id=0x7F,
-        master_heartbeat_ms=10,
-        master_heartbeat_timeout_ms=50,
-        sdo_timeout_us=100000,
-        reset_node=True,
-        bootup_timeout_us=5000000,
-        enable_timeout_us=500000,
-        start_up_timeout_us=10000000,
-        vendor_id=0x000000FB,
-        disable_controlword=cia402.CW_DISABLE_VOLTAGE,
-        required_output_current_mA=0,
-        abort_connection_option=1,
-    ):
-        if not 1 <= node_id <= 127:
-            raise ValueError("node_id must be 1..127, got %d" % node_id)
-        if not 0 < current_limit_mA <= _INT16_MAX:
-            raise ValueError("current_limit_mA must be 1..32767, got %d" % current_limit_mA)
-        if gear <= 0 or kt_Nm_per_A <= 0:
-            raise ValueError("gear and kt_Nm_per_A must be positive")
-        if velocity_index not in (pdo.VELOCITY_ACTUAL, pdo.VELOCITY_AVERAGED):
-            raise ValueError("velocity_index must be 0x606C or 0x2028")
-        if heartbeat_ms > 0 and 0 < heartbeat_timeout_us <= heartbeat_ms * 1000:
-            raise ValueError("heartbeat_timeout_us (%d) must exceed one heartbeat period (%d ms)"
-                             % (heartbeat_timeout_us, heartbeat_ms))
-        if master_heartbeat_ms > 0 and master_heartbeat_timeout_ms <= master_heartbeat_ms:
-            raise ValueError("master_heartbeat_timeout_ms (%d) must exceed master_heartbeat_ms (%d)"
-                             % (master_heartbeat_timeout_ms, master_heartbeat_ms))
-        if abort_connection_option not in (1, 2, 3):
-            raise ValueError("abort_connection_option (0x6007) must be 1 fault, 2 disable voltage or 3 quick stop")
-        self.node_id = node_id
-        self.gear = gear
-        self.kt_Nm_per_A = kt_Nm_per_A
-        self.current_limit_mA = current_limit_mA
-        self.output_current_mA = output_current_mA
-        self.continuous_current_mA = continuous_current_mA
-        self.heartbeat_ms = heartbeat_ms
-        self.heartbeat_timeout_us = heartbeat_timeout_us
-        self.tpdo_timeout_us = tpdo_timeout_us
-        self.velocity_index = velocity_index
-        self.master_node_id = master_node_id
-        self.master_heartbeat_ms = master_heartbeat_ms
-        self.master_heartbeat_timeout_ms = master_heartbeat_timeout_ms
-        self.sdo_timeout_us = sdo_timeout_us
-        self.reset_node = reset_node
-        self.bootup_timeout_us = bootup_timeout_us
-        self.enable_timeout_us = enable_timeout_us
-        self.start_up_timeout_us = start_up_timeout_us
-        self.vendor_id = vendor_id
-        self.disable_controlword = disable_controlword
-        # commissioning fails when the drive's output current limit (0x6410:02) is below
-        # this (0: not checked), so that a configured torque is never silently clipped
-        self.required_output_current_mA = required_output_current_mA
-        # 0x6007, what the drive does when it loses our heartbeat (CiA 402): 1 fault
-        # (current off, EMCY 0x8130 in the error history, a fault reset needed), 2
-        # disable voltage, 3 quick stop; "no action" is never written
-        self.abort_connection_option = abort_connection_option
-
-
-class Epos2Client(StartUpMixin):
+class Epos2Client:
     """CANopen master for one EPOS2 on ``port`` (see module docstring)."""
 
     def __init__(self, port, config=None):
@@ -148,12 +60,18 @@ class Epos2Client(StartUpMixin):
             config = Epos2Config()
         self.port = port
         self.config = config
-        self._running_us = 0  # when commissioning finished (grace for the NMT start)
-        self._op_seen = 0  # an OPERATIONAL heartbeat was seen since then
         nid = config.node_id
         self.node_id = nid
         self.sdo = sdo.SdoClient(port, nid, config.sdo_timeout_us)
         self.heartbeat = HeartbeatConsumer(config.heartbeat_timeout_us)
+        self._init_frames(nid, config)
+        self._init_state()
+        self._init_torque_scale()
+        self.startup = StartUp(self)
+
+    def _init_frames(self, nid, config):
+        # the COB-IDs this node answers on and the buffers of every frame the tick
+        # sends or receives (allocated once: the tick allocates nothing)
         self._id_tpdo1 = cob.TPDO1 + nid
         self._id_tpdo2 = cob.TPDO2 + nid
         self._id_rpdo1 = cob.RPDO1 + nid
@@ -164,36 +82,35 @@ class Epos2Client(StartUpMixin):
         self._msg = [0, 0, bytearray(8)]
         self._rpdo = bytearray(8)
         self._sync = bytearray(1)
-        self._nmt = bytearray(2)
         self._mhb = bytearray(1)
         self._mhb[0] = nmt.STATE_OPERATIONAL
         self._master_hb_us = config.master_heartbeat_ms * 1000
-        self._last_master_hb_us = 0
-        self._last_tpdo_us = 0
-        self._tpdo_armed = False
+
+    def _init_state(self):
         self.phase = OFF
         self.fault = 0
         self.last_emcy = 0  # last EMCY code seen (also during commissioning)
-        self.error = ERR_NONE
-        self._error_detail = ""
-        self.controlword = cia402.CW_DISABLE_VOLTAGE
+        self._running_us = 0  # when commissioning finished (grace for the NMT start)
+        self._op_seen = 0  # an OPERATIONAL heartbeat was seen since then
+        self._last_master_hb_us = 0
+        self._last_tpdo_us = 0
+        self._tpdo_armed = False
+        self.tpdo_statusword = 0  # statusword of the last TPDO1 (start-up confirms from it)
         # counters for diagnostics (never reset in the tick)
         self.bad_frames = 0
         self.unknown_frames = 0
         self.send_errors = 0
         self.tpdo_count = 0
-        self._tpdo_sw = 0  # statusword of the last TPDO1 (start-up confirms from it)
-        self._confirm_count = 0
-        self._confirm_sync_us = 0
-        self._script = []
-        self._step = 0
-        self._step_started = False
-        self._step_t0_us = 0
-        self._start_t0_us = 0
-        self._bootups_before = 0
-        self._enable_last_cw = 0
-        self._enable_reading = True
-        self._init_torque_scale()
+
+    @property
+    def error(self):
+        """Why commissioning failed (ERR_*; ERR_NONE while it did not)."""
+        return self.startup.error
+
+    @property
+    def controlword(self):
+        """The controlword commissioning last brought the drive to."""
+        return self.startup.controlword
 
     # -- torque conversion -------------------------------------------------------
     def _init_torque_scale(self):
@@ -277,6 +194,13 @@ class Epos2Client(StartUpMixin):
         pdo.encode_rpdo1(self._rpdo, self.config.disable_controlword, 0)
         return self._send_cycle(now_us)
 
+    def hold_enabled(self, now_us):
+        """The enable controlword with zero current, then SYNC, while not yet running
+        (start-up's confirmation: what the tick will send). Returns 0 or the first
+        negative port status."""
+        pdo.encode_rpdo1(self._rpdo, cia402.CW_ENABLE_OPERATION, 0)
+        return self._send_cycle(now_us)
+
     def _send_cycle(self, now_us):
         s = self.port.send(self._id_rpdo1, self._rpdo, pdo.RPDO1_LEN)
         s2 = self.port.send(cob.SYNC, self._sync, 0)
@@ -312,7 +236,7 @@ class Epos2Client(StartUpMixin):
                 return
             meas.stamp_us = now_us
             meas.valid = 1
-            self._tpdo_sw = meas.statusword
+            self.tpdo_statusword = meas.statusword
             self.tpdo_count += 1
             self._last_tpdo_us = now_us
             if self.phase == RUNNING:
@@ -352,3 +276,49 @@ class Epos2Client(StartUpMixin):
             self.unknown_frames += 1
 
     # -- commissioning -----------------------------------------------------------
+    def start_up(self, now_us):
+        """Begin commissioning (clears a latched fault); then call ``start_up_step``."""
+        self.phase = STARTING
+        self.fault = 0
+        self.last_emcy = 0
+        self.heartbeat.disarm()
+        return self.startup.begin(now_us)
+
+    def start_up_step(self, now_us, meas):
+        """Advance commissioning; returns BUSY, DONE or FAILED (see ``error_text``)."""
+        if self.phase == RUNNING:
+            return DONE
+        if self.phase != STARTING:
+            return FAILED
+        self.read(now_us, meas)
+        r = self.startup.run(now_us)
+        if r == DONE:
+            self._enter_running(now_us)
+        elif r == FAILED:
+            self.phase = START_FAILED
+        return r
+
+    def _enter_running(self, now_us):
+        # commissioning confirmed the drive enabled: the tick takes over
+        self.phase = RUNNING
+        self._running_us = now_us
+        self._op_seen = 0
+        self.fault = 0
+        self._tpdo_armed = False
+        # the first write sends our heartbeat: the drive's consumer (0x1016) only starts
+        # watching at the first one it hears, so it must come before any torque
+        self._last_master_hb_us = ticks_add(now_us, -self._master_hb_us)
+        if self.config.heartbeat_ms > 0 and self.config.heartbeat_timeout_us > 0:
+            self.heartbeat.arm(now_us)
+
+    def reset_fault(self):
+        """Forget a latched fault; the drive stays safe until ``start_up`` again."""
+        self.fault = 0
+        if self.phase == FAULTED:
+            self.phase = OFF
+
+    def error_text(self):
+        """Why commissioning failed (or the latched fault), for logs and the CLI."""
+        if self.phase == FAULTED or (self.fault and self.phase != START_FAILED):
+            return "fault %s (0x%X)" % (emcy.fault_name(self.fault), self.fault)
+        return self.startup.error_text()
