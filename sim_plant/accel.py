@@ -148,8 +148,12 @@ def build(names=None, log=None, root=ROOT):
             log("accel: compiling %s" % name)
         with tempfile.TemporaryDirectory(prefix="robbit-accel-") as tmp:
             try:
+                # annotation_typing off: a type hint must not turn a Python int or float
+                # into a C one (Cython would truncate 2.5 passed as "int"), the copies
+                # compute what the source does
                 exts = cythonize([Extension(name, [src])], build_dir=os.path.join(tmp, "c"), quiet=True,
-                                 compiler_directives={"language_level": 3, "binding": True})
+                                 compiler_directives={"language_level": 3, "binding": True,
+                                                      "annotation_typing": False})
                 dist = Distribution({"ext_modules": exts, "script_name": "accel", "script_args": []})
                 cmd = dist.get_command_obj("build_ext")
                 cmd.build_lib = os.path.join(tmp, "lib")
