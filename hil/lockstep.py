@@ -40,100 +40,17 @@ from hil.lockstep_bus import lockstep_pair
 from hil.log_writer import make_log_writer
 from host.fault_event import fault_event
 from host.recording import RunRecorder, close_all, new_run_folder, write_json_atomic
+# PlantShaft, controller_config, make_brake_board, StartUpError: also imported from here by
+# the wall-clock harness (hil.rig, hil.realtime, hil.realtime_brake) and the benchmarks
+from hil.robot import (ENCODER_LINES, PlantShaft, StartUpError, controller_config,  # noqa: F401
+                       make_brake_board)
 from hil.scenario import Scenario, make_shape
 from hil.summary import hop_count, summarize
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort
-from sim_plant.brake_emulator import BrakeEmulator, EmulatorBytePort, ServoParams
+from sim_plant.brake_emulator import EmulatorBytePort
 from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
 from sim_plant.physics import Plant, RobotParams
-
-
-ENCODER_LINES = 1024  # the emulated drive's encoder (the controller is told its counts)
-
-
-class StartUpError(RuntimeError):
-    """The devices could not be brought up (commissioning failed, brake never ready)."""
-
-
-def make_brake_board(sc, start_us, avr_class=None):
-    """The brake board of ``sc``: the Python twin, or the sketch's real image in simavr,
-    built (once per servo travel) with the scenario's geometry. ``avr_class``: the
-    AvrBoard (sub)class to run it in (the real-time harness paces one to the wall clock)."""
-    servo = ServoParams(engage_travel_deg=sc.servo_travel_deg, us_per_deg=sc.servo_us_per_deg)
-    if sc.brake_board == "python":
-        return BrakeEmulator(servo=servo, boot_delay_us=sc.brake_boot_ms * 1000, start_us=start_us)
-    from host import brake_build
-    from sim_plant.avr_board import AvrBoard, AvrBoardError, missing_runner
-
-    why = brake_build.missing_toolchain() or missing_runner()
-    if why:
-        raise StartUpError("--brake-board avr: %s" % why)
-    try:
-        # the servo speed too, where it is not the sketch's default (bench_impulse varies it)
-        speed = "" if servo.us_per_deg == 3167 else "_us%d" % servo.us_per_deg
-        image = brake_build.build(out_dir=brake_build.BUILD_DIR.parent / ("arduino_brake_travel%d%s"
-                                                                          % (servo.engage_travel_deg, speed)),
-                                  defines=("BRAKE_ENGAGE_TRAVEL_DEG=%d" % servo.engage_travel_deg,
-                                           "BRAKE_US_PER_DEG=%d" % servo.us_per_deg))
-        return (avr_class or AvrBoard)(image=image.elf, servo=servo, boot_delay_us=sc.brake_boot_ms * 1000,
-                                       start_us=start_us)
-    except (brake_build.BrakeBuildError, AvrBoardError) as e:
-        raise StartUpError("--brake-board avr: %s" % e) from None
-
-
-class PlantShaft:
-    """The drive emulator's view of the flywheel: it samples the relative angle and
-    speed and steps the plant with the torque its current loop produces. Encoder faults
-    are injected here: a frozen reading or an offset."""
-
-    # a flywheel torque above this while a pin rests on the block is "driven against it"
-    DRIVEN_NM = 0.005
-
-    def __init__(self, plant):
-        self.plant = plant
-        self.motor_torque_Nm = 0.0
-        self.flywheel_torque_Nm = 0.0
-        self.frozen_angle_rad = None
-        self.angle_offset_rad = 0.0
-        self.driven_s = 0.0  # the current stretch of torque against the engaged block
-        self.driven_max_s = 0.0
-        self.driven_stretches = 0
-
-    @property
-    def rel_angle_rad(self):
-        if self.frozen_angle_rad is not None:
-            return self.frozen_angle_rad
-        return self.plant.rel_angle_rad + self.angle_offset_rad
-
-    @property
-    def rel_speed_rad_s(self):
-        return self.plant.rel_speed_rad_s
-
-    def freeze_encoder(self):
-        """Fault injection: the encoder reads the present angle from now on."""
-        self.frozen_angle_rad = self.plant.rel_angle_rad
-
-    def release_encoder(self):
-        """The encoder follows the shaft again (after ``freeze_encoder``)."""
-        self.frozen_angle_rad = None
-
-    def shift_encoder(self, offset_rad):
-        """Fault injection: the encoder's reading jumps by ``offset_rad`` [rad, at the flywheel]."""
-        self.angle_offset_rad += offset_rad
-
-    def advance(self, dt_s):
-        plant = self.plant
-        locked = plant.brake_locked
-        plant.advance(dt_s, self.flywheel_torque_Nm)
-        if (locked or plant.brake_locked) and abs(self.flywheel_torque_Nm) > self.DRIVEN_NM:
-            if self.driven_s == 0.0:
-                self.driven_stretches += 1
-            self.driven_s += dt_s
-            if self.driven_s > self.driven_max_s:
-                self.driven_max_s = self.driven_s
-        else:
-            self.driven_s = 0.0
 
 
 class _Unwrapped:
@@ -146,13 +63,6 @@ class _Unwrapped:
     def advance(self, dt_us):
         self.us += dt_us
         self.clock.advance_us(dt_us)
-
-
-def controller_config(sc):
-    kw = dict(motor_torque_Nm=sc.motor_torque_Nm, impulse_limit_Nms=sc.impulse_limit_Nms, brake_latency_ms=sc.brake_latency_ms,
-              encoder_counts_per_rev=4 * ENCODER_LINES)
-    kw.update(sc.controller)
-    return kw
 
 
 class LockstepRig:

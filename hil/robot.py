@@ -1,5 +1,6 @@
 """The simulated robot, assembled in one place: the rigid-body plant, the flywheel shaft
-that the drive's encoder reads, the emulated EPOS2 and the brake board.
+that the drive's encoder reads, the emulated EPOS2 and the brake board (``make_brake_board``:
+the Python twin or the sketch's AVR image), and the controller settings that match them.
 
 Every driver of the simulation -- the lock-step rig (virtual clock, in-process ports),
 the board runs, the real-time HIL and the rehearsal rig (wall clock, ptys) -- builds
@@ -15,6 +16,7 @@ from typing import Any, Iterator
 
 from firmware.epos2 import cia402
 from hil.scenario import Scenario, make_shape
+from sim_plant.brake_emulator import BrakeEmulator, ServoParams
 from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
 from sim_plant.physics import Plant, RobotParams
 
@@ -87,11 +89,52 @@ class PlantShaft:
             self.driven_s = 0.0
 
 
+def controller_config(sc: Scenario) -> dict[str, Any]:
+    """The controller's keyword arguments (``firmware.config.ControllerConfig``) for
+    ``sc``: its torque, impulse limit and latency compensation, the robot's encoder
+    counts, and the scenario's own controller settings over them."""
+    kw: dict[str, Any] = dict(motor_torque_Nm=sc.motor_torque_Nm, impulse_limit_Nms=sc.impulse_limit_Nms,
+                              brake_latency_ms=sc.brake_latency_ms, encoder_counts_per_rev=4 * ENCODER_LINES)
+    kw.update(sc.controller)
+    return kw
+
+
 def drive_config(sc: Scenario, gear: float, kt_Nm_per_A: float) -> EmulatorConfig:
     """The emulated EPOS2 of ``sc``: the controller's gear and torque constant, the
     scenario's current-loop substep, the robot's 1024-line encoder."""
     return EmulatorConfig(gear=gear, kt_Nm_per_A=kt_Nm_per_A, substep_s=sc.drive_substep_s,
                           encoder_lines=ENCODER_LINES)
+
+
+class StartUpError(RuntimeError):
+    """The devices could not be brought up (commissioning failed, brake never ready)."""
+
+
+def make_brake_board(sc: Scenario, start_us: int, avr_class: type | None = None) -> Any:
+    """The brake board of ``sc``: the Python twin, or the sketch's real image in simavr,
+    built (once per servo travel) with the scenario's geometry. ``avr_class``: the
+    AvrBoard (sub)class to run it in (the real-time harness paces one to the wall clock).
+    ``start_us``: the clock's ticks now [us]. StartUpError when the image cannot run."""
+    servo = ServoParams(engage_travel_deg=sc.servo_travel_deg, us_per_deg=sc.servo_us_per_deg)
+    if sc.brake_board == "python":
+        return BrakeEmulator(servo=servo, boot_delay_us=sc.brake_boot_ms * 1000, start_us=start_us)
+    from host import brake_build
+    from sim_plant.avr_board import AvrBoard, AvrBoardError, missing_runner
+
+    why = brake_build.missing_toolchain() or missing_runner()
+    if why:
+        raise StartUpError("--brake-board avr: %s" % why)
+    try:
+        # the servo speed too, where it is not the sketch's default (bench_impulse varies it)
+        speed = "" if servo.us_per_deg == 3167 else "_us%d" % servo.us_per_deg
+        image = brake_build.build(out_dir=brake_build.BUILD_DIR.parent / ("arduino_brake_travel%d%s"
+                                                                          % (servo.engage_travel_deg, speed)),
+                                  defines=("BRAKE_ENGAGE_TRAVEL_DEG=%d" % servo.engage_travel_deg,
+                                           "BRAKE_US_PER_DEG=%d" % servo.us_per_deg))
+        return (avr_class or AvrBoard)(image=image.elf, servo=servo, boot_delay_us=sc.brake_boot_ms * 1000,
+                                       start_us=start_us)
+    except (brake_build.BrakeBuildError, AvrBoardError) as e:
+        raise StartUpError("--brake-board avr: %s" % e) from None
 
 
 class SimulatedRobot:
@@ -143,6 +186,10 @@ class SimulatedRobot:
     def skip_engagements(self) -> None:
         """Count the engagements so far as seen (a run's hops start after them)."""
         self._engagements_seen = len(self.plant.engagement_details)
+
+    def engagements_since(self, t0_s: float) -> list[Any]:
+        """The plant's brake engagements at or after ``t0_s`` [s] (a run's own hops)."""
+        return [e for e in self.plant.engagement_details if e.t_s >= t0_s]
 
     def new_engagements(self) -> Iterator[tuple[int, Any]]:
         """(number, engagement) of each brake engagement not yet seen, numbered from 1."""
