@@ -3,7 +3,9 @@ EPOS2 commissioning, the control loop with controller, clients and recorder) run
 on the board, on CPython (``--runtime board``) or inside MicroPython (``--runtime
 micropython``), and this harness relays what crosses its ports at their virtual times.
 
-Per board wait at virtual time t (one control period):
+The devices are the lock-step run's own: a ``hil.lockstep.LockstepRig`` (the robot of
+hil.robot, the CAN bus pair, the brake link) whose controller and clients stay idle;
+the harness relays instead. Per board wait at virtual time t (one control period):
   1. the frames the drive sent before t (from the controller's end of the python-can
      bus pair) and the bytes the brake board sent (through the recording byte port)
      go to the board, which runs to its next wait (a control tick once it is running);
@@ -18,22 +20,28 @@ operator's retry after a start-up refusal. Ticks are stamped from the first cont
 tick of the first boot.
 """
 
+from __future__ import annotations
+
+import os
 import time
+from typing import Any
 
 import can
 
 from firmware.board.main import PHASE_CONTROL, REASON_NAMES
 from firmware.brake.codes import fault_name as brake_fault_name
-from firmware.epos2 import cia402
-from firmware.states import FAULT, fault_name, state_name
+from firmware.states import FAULT, state_name
 from firmware.ticks import ticks_diff
-from hil.fault_schedule import FaultSchedule
-from hil.summary import hop_count, summarize
-from host.fault_event import fault_event
+from hil.fault_schedule import FaultWatch
+from hil.lockstep import LockstepRig, Progress, record_run, run_timing
+from hil.scenario import Scenario
 from host.board_relay import FLAG_BUS_OFF, INTERRUPT_CLOSE, LocalBoard, MicroPythonBoard
+from host.fault_event import fault_event
+from host.recording import new_run_folder
 
 START_UP_LIMIT_S = 20.0  # virtual time a boot may take before the harness gives up
 _RX_BUF = 512
+_BOARD_RUNTIMES = {"board": "cpython", "micropython": "micropython"}  # scenario runtime -> interpreter
 
 
 class BoardStartUpError(RuntimeError):
@@ -46,13 +54,13 @@ class _Record:
     __slots__ = ("t_us", "state", "velocity_rpm", "statusword", "motor_torque_uNm", "current_mA", "brake",
                  "impulse_uNms", "fault")
 
-    def set(self, row):
+    def set(self, row: tuple[int, ...]) -> _Record:
         (self.t_us, self.state, self.velocity_rpm, self.statusword, self.motor_torque_uNm, self.current_mA,
          self.brake, self.impulse_uNms, self.fault) = row
         return self
 
 
-def board_config(rig):
+def board_config(rig: LockstepRig) -> dict[str, Any]:
     """The board file configuration of the scenario: the controller's keyword arguments
     and the drive's heartbeat consumer as the lock-step run sets it up."""
     d = rig.drive.config
@@ -66,23 +74,25 @@ class BoardHarness:
 
     ``session``: a MicroPythonSession for ``runtime == 'micropython'``, else None."""
 
-    def __init__(self, rig, session=None, trace_heap=False):
+    def __init__(self, rig: LockstepRig, session: Any = None, trace_heap: bool = False) -> None:
         self.rig = rig
         self.session = session
         self.trace_heap = trace_heap
-        self.heap = []  # MicroPython heap figures of each boot (trace_heap)
+        self.heap: list[Any] = []  # MicroPython heap figures of each boot (trace_heap)
         self.config = board_config(rig)
-        self.board = None
+        self.board: LocalBoard | MicroPythonBoard | None = None
         self.boots = 0
         self.last = None  # the latest BoardReply
         self.steps = 0
-        self.cost_us = []  # per control tick inside the firmware (the runtime's clock)
-        self.alloc_bytes = []  # per control tick, heap allocated by the firmware (MicroPython)
+        self.cost_us: list[int] = []  # per control tick inside the firmware (the runtime's clock)
+        self.alloc_bytes: list[int] = []  # per control tick, heap allocated by the firmware (MicroPython)
+        self.total_hops = 0  # brake commands of all boots so far
+        self._last_state: int | None = None  # the controller state of the latest tick record
         self._rx = bytearray(_RX_BUF)
         self._rec = _Record()
 
     # -- the board -------------------------------------------------------------------
-    def boot(self, ticks=None):
+    def boot(self, ticks: int | None = None) -> None:
         """A new board run at the current virtual time (power-up or operator reset)."""
         self.shutdown()
         rig = self.rig
@@ -93,7 +103,7 @@ class BoardHarness:
         self.boots += 1
         self.last = None
 
-    def shutdown(self):
+    def shutdown(self) -> None:
         """End a board run still going (its safe frames are relayed) and forget it."""
         if self.board is not None and self.last is not None and self.last.alive:
             self._step(INTERRUPT_CLOSE)
@@ -103,14 +113,14 @@ class BoardHarness:
             self.board.close()
         self.board = None
 
-    def runtime_label(self):
+    def runtime_label(self) -> str:
         """'micropython', or 'board' for the board firmware on CPython."""
         return "micropython" if self.session is not None else "board"
 
-    def alive(self):
+    def alive(self) -> bool:
         return self.board is not None and (self.last is None or self.last.alive)
 
-    def _step(self, interrupt=0):
+    def _step(self, interrupt: int = 0) -> Any:
         rig = self.rig
         frames = []
         recv = rig.ctl_bus.recv
@@ -135,16 +145,16 @@ class BoardHarness:
         self.last = r
         return r
 
-    def _advance(self, r):
+    def _advance(self, r: Any) -> None:
         """Devices to the board's next wait (one period in lock-step)."""
         rig = self.rig
-        rig._pump_devices()
+        rig.pump_devices()
         dt = ticks_diff(r.deadline, rig.clock.now) if r.alive else rig.period_us
         if dt != rig.period_us:
             raise RuntimeError("board waited %d us, not one period (%d us)" % (dt, rig.period_us))
         rig.time.advance(dt)
 
-    def start_up(self, ticks=None):
+    def start_up(self, ticks: int | None = None) -> None:
         """Boot and relay until the first control tick is due; BoardStartUpError if the
         board ends its start-up (the outcome says why) or takes too long."""
         rig = self.rig
@@ -163,138 +173,110 @@ class BoardHarness:
             self._advance(r)
         raise BoardStartUpError("board not in its control loop after %.1f s" % START_UP_LIMIT_S)
 
-    def _start_up_with_faults(self, ticks):
-        rig = self.rig
-        startup = [f for f in rig.faults_in if f.expect == "startup"]
-        for f in startup:
-            f.arm(rig)
-        try:
-            self.start_up(ticks)
-        except BoardStartUpError as e:
-            if not startup:
-                raise
-            rig.fault_report.append({"fault": startup[0].name, "startup_error": str(e),
-                                     "torque_applied": rig.drive_emu.state == cia402.OPERATION_ENABLED})
-            rig.rec.event(0.0, "startup_failed", error=str(e))
-            if not all(f.transient for f in startup):
-                raise
-            self.start_up(ticks)  # the operator retries: the refusal was transient
-            rig.fault_report[-1]["recovered"] = True
-
     # -- the run -----------------------------------------------------------------------
-    def run(self, progress=None):
+    def run(self, progress: Progress | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Start-up (its faults armed; a retry is a reboot), the hopping phase, the
+        board's end; returns (summary, timing) as ``LockstepRig.run`` does."""
         rig, sc = self.rig, self.rig.sc
         wall0 = time.perf_counter()
         n_ticks = int(round(sc.duration_s * 1e6 / rig.period_us))
-        self._start_up_with_faults(n_ticks + 1)
-        rig.t0_us = rig.time.us
-        rig._eng_seen = len(rig.plant.engagement_details)
+        self.total_hops, self._last_state = 0, None
+        rig.start_up_with_faults(lambda: self.start_up(n_ticks + 1), BoardStartUpError)
+        rig.begin_hopping()
         rig.rec.event(0.0, "start", state=state_name(0), runtime=self.runtime_label())
-        at_us = int(round(sc.fault_at_s * 1e6))
-        running = [f for f in rig.faults_in if f.expect != "startup"]
-        schedule = FaultSchedule(running, at_us)
-        injected_us = safe_us = first_fault = None
-        stopped = False
-        rig.recovered_at_us = None
-        hops_at_recovery = None
-        last_state = None
-        rec = self._rec
-        total_hops = 0
-        wall_hop0 = time.perf_counter()
+        watch = rig.fault_watch()
+        wall = self._hop(watch, n_ticks, progress)
+        final_state = self._end()  # first: the board's last hops count too
+        watch.report(rig, self.total_hops, final_state)
+        summary = rig.summary(self.runtime_label(), self.total_hops, firmware="board", boots=self.boots)
+        return summary, self._timing(wall, wall0)
+
+    def _hop(self, watch: FaultWatch, n_ticks: int, progress: Progress | None) -> float:
+        """``n_ticks`` + 1 board waits from t0 (a board that ended waits no more), each
+        but the last followed by the devices' exchange; returns the wall time [s]."""
+        rig, sc = self.rig, self.rig.sc
+        schedule = watch.schedule
+        wall0 = time.perf_counter()
         for k in range(n_ticks + 1):
             t_rel_us = rig.time.us - rig.t0_us
             schedule.step(rig, t_rel_us)
-            injected_us, stopped = schedule.injected_us, schedule.stopped
-            r = None
             if self.alive():
-                r = self._step()
-                for row in r.ticks:
-                    out = rec.set(row)
-                    rig.rec.tick(t_rel_us * 1e-6, out)
-                    if out.state != last_state:
-                        if out.state == FAULT:
-                            o = r.outcome or {}
-                            fault = fault_event(t_rel_us * 1e-6, out.fault, o.get("detail", 0),
-                                                brake_fault_name(o.get("brake_fault", 0)))
-                            rig.faults.append(fault)
-                            rig.rec.event(t_rel_us * 1e-6, "fault", **fault)
-                            if first_fault is None and injected_us is not None:
-                                first_fault = (t_rel_us, fault["fault"])
-                        last_state = out.state
-                if not r.alive:
-                    o = r.outcome
-                    total_hops += o["hops"]
-                    rig.rec.event(t_rel_us * 1e-6, "board_ended", reason=REASON_NAMES[o["reason"]],
-                                  ticks=o["ticks"], safe_state_sent=bool(o["safed"]))
-            rig._record_plant(t_rel_us)
+                self._control_step(watch, t_rel_us)
+            rig.record_plant(t_rel_us)
             if k == n_ticks:
                 break
-            rig._pump_devices()
+            rig.pump_devices()
             rig.time.advance(rig.period_us)
-            if injected_us is not None and safe_us is None and first_fault is not None and rig.safe_now():
-                safe_us = rig.time.us - rig.t0_us
-            if (sc.recover and stopped and first_fault is not None and rig.recovered_at_us is None
-                    and safe_us is not None and not self.alive() and rig.time.us - rig.t0_us >= injected_us + max(
-                        f.duration_s for f in running) * 1e6 + 0.2e6):
-                rig.rec.event((rig.time.us - rig.t0_us) * 1e-6, "reset")
-                hops_at_recovery = total_hops
-                self.start_up(None)  # the operator's reset: the board boots again
-                last_state = None
-                rig.recovered_at_us = rig.time.us - rig.t0_us
+            if (schedule.injected_us is not None and watch.reset_due(rig, rig.time.us - rig.t0_us)
+                    and not self.alive()):
+                self._reset(watch)
             if k % 100 == 0:
-                rig.log_writer.flush()
-                rig.rec.hops.flush()
+                rig.flush_logs()
             if progress is not None and k % 1000 == 0:
-                progress(t_rel_us * 1e-6, sc.duration_s, rig.plant.x, total_hops)
-        wall = time.perf_counter() - wall_hop0
-        if self.alive():  # a rebooted board runs on until the harness ends it
+                progress(t_rel_us * 1e-6, sc.duration_s, rig.plant.x, self.total_hops)
+        return time.perf_counter() - wall0
+
+    def _control_step(self, watch: FaultWatch, t_rel_us: int) -> None:
+        """One board wait at ``t_rel_us``: its tick records, the controller's faults in
+        them, and the board's end if it ended its run."""
+        rig = self.rig
+        r = self._step()
+        for row in r.ticks:
+            out = self._rec.set(row)
+            rig.rec.tick(t_rel_us * 1e-6, out)
+            if out.state != self._last_state:
+                self._last_state = out.state
+                if out.state == FAULT:
+                    o = r.outcome or {}
+                    watch.fault(rig, t_rel_us, fault_event(t_rel_us * 1e-6, out.fault, o.get("detail", 0),
+                                                           brake_fault_name(o.get("brake_fault", 0))))
+        if not r.alive:
+            o = r.outcome
+            self.total_hops += o["hops"]
+            rig.rec.event(t_rel_us * 1e-6, "board_ended", reason=REASON_NAMES[o["reason"]],
+                          ticks=o["ticks"], safe_state_sent=bool(o["safed"]))
+
+    def _reset(self, watch: FaultWatch) -> None:
+        """The operator's reset: the board boots again."""
+        rig = self.rig
+        rig.rec.event((rig.time.us - rig.t0_us) * 1e-6, "reset")
+        hops = self.total_hops
+        self.start_up(None)
+        self._last_state = None
+        watch.reset_done(hops, rig.time.us - rig.t0_us)
+
+    def _end(self) -> int | None:
+        """End the board's run (a rebooted board runs on until the harness ends it);
+        returns the controller's final state."""
+        if self.alive():
             r = self._step(INTERRUPT_CLOSE)
-            total_hops += r.outcome["hops"]
+            self.total_hops += r.outcome["hops"]
         self.shutdown()
-        final_state = self.last.ticks[-1][1] if self.last is not None and self.last.ticks else last_state
-        schedule.report(rig, first_fault, safe_us, rig.recovered_at_us is not None and hops_at_recovery is not None
-                        and total_hops > hops_at_recovery and final_state != FAULT)
-        eng = [(e.t_s - rig.t0_us * 1e-6, e.ideal_impulse_Nms, e.rel_speed_before_rad_s)
-               for e in rig.plant.engagement_details if e.t_s >= rig.t0_us * 1e-6]
-        hops = hop_count([e for e in rig.plant.engagement_details if e.t_s >= rig.t0_us * 1e-6],
-                         rig.plant.flew_since_engagement)
-        summary = summarize(rig.samples_t, rig.samples_x, eng, sc.impulse_limit_Nms, rig.faults, hops=hops, extra={
-            "motor_torque_Nm": sc.motor_torque_Nm, "flywheel_torque_Nm": rig.cfg.flywheel_torque_Nm,
-            "shape": sc.shape, "clock": sc.clock,
-            "brake_board": getattr(sc, "brake_board", "python"),
-            "seed": sc.seed, "brake_commands": total_hops, "runtime": self.runtime_label(),
-            "brake_latency_compensation_ms": sc.brake_latency_ms,
-            "can_frames": rig.tap.frames, "firmware": "board", "boots": self.boots,
-        })
-        if rig.fault_report:
-            summary["fault_injection"] = rig.fault_report
-        timing = {"wall_s": round(wall, 3), "realtime_factor": round(sc.duration_s / wall, 2) if wall > 0 else None,
-                  "total_wall_s": round(time.perf_counter() - wall0, 3), "board_steps": self.steps}
+        last = self.last
+        return last.ticks[-1][1] if last is not None and last.ticks else self._last_state
+
+    def _timing(self, wall: float, wall0: float) -> dict[str, Any]:
+        extra: dict[str, Any] = {"board_steps": self.steps}
         if self.cost_us:
             c = sorted(self.cost_us)
-            timing.update(tick_cost_median_us=c[len(c) // 2], tick_cost_p99_us=c[(len(c) * 99) // 100])
-        return summary, timing
+            extra.update(tick_cost_median_us=c[len(c) // 2], tick_cost_p99_us=c[(len(c) * 99) // 100])
+        return run_timing(self.rig.sc.duration_s, wall, wall0, **extra)
 
 
-def run_board_lockstep(sc, runtime=None, out_root="runs", folder=None, progress=False, plots=False,
-                       log_writer="auto", harness_out=None, trace_heap=False):
+def run_board_lockstep(sc: Scenario, runtime: str | None = None, out_root: str = "runs", folder: str | None = None,
+                       progress: bool = False, plots: bool = False, log_writer: str = "auto",
+                       harness_out: list[BoardHarness] | None = None,
+                       trace_heap: bool = False) -> tuple[str, dict[str, Any]]:
     """Run scenario ``sc`` with the board firmware on ``runtime`` ('cpython' or
     'micropython'; None: from ``sc.runtime``, 'board' or 'micropython'); returns
     (folder, summary). The folder is written like
     ``hil.lockstep.run_lockstep``'s (summary.json, timing.json, the logs).
     ``harness_out``: a list that gets the BoardHarness (for its per-tick figures)."""
-    import dataclasses
-    import os
-
-    from hil.lockstep import LockstepRig, record_run
-    from host.recording import new_run_folder
-
     if runtime is None:
-        runtime = {"board": "cpython", "micropython": "micropython"}.get(sc.runtime, sc.runtime)
+        runtime = _BOARD_RUNTIMES.get(sc.runtime, sc.runtime)
     if runtime not in ("cpython", "micropython"):
         raise ValueError("board runtime must be cpython or micropython, got %r" % (runtime,))
     sc = sc.validate()
-    wiring = dataclasses.replace(sc, runtime="cpython").validate()  # the rig's own clients stay idle
     session = None
     if runtime == "micropython":  # first: a missing interpreter leaves no empty run folder
         from host.micropython_runtime import MicroPythonSession
@@ -305,12 +287,11 @@ def run_board_lockstep(sc, runtime=None, out_root="runs", folder=None, progress=
     else:
         os.makedirs(folder, exist_ok=True)
     try:
-        rig = LockstepRig(wiring, folder, log_writer=log_writer)
+        rig = LockstepRig(sc, folder, log_writer=log_writer)  # its own controller and clients stay idle
     except BaseException:
         if session is not None:
             session.close()
         raise
-    rig.sc = sc
     harness = BoardHarness(rig, session, trace_heap=trace_heap)
     if harness_out is not None:
         harness_out.append(harness)

@@ -1,26 +1,30 @@
-"""Lock-step HIL: the unchanged controller hops the simulated Robbit through the
-emulated EPOS2 (CANopen over a python-can virtual bus) and the emulated Arduino brake
+"""Lock-step HIL: the unchanged controller hops the simulated Robbit (hil.robot) through
+the emulated EPOS2 (CANopen over a python-can bus pair) and the emulated Arduino brake
 (our serial protocol over an in-process byte port), in virtual time.
 
 Per control tick at virtual time t:
   1. the control loop ticks: read (the TPDO sampled at t - period) -> update -> write
      (RPDO1 current setpoint, SYNC; brake command bytes);
   2. the drive emulator takes the frames at t and answers the SYNC with a TPDO sampled
-     at t; the brake emulator runs to t, its servo moves the block in the plant;
+     at t; the brake board runs to t, its servo moves the block in the plant;
   3. the drive emulator runs its current loop to t + period, stepping the plant's
      shaft (the physics runs in its own substeps of plant_dt_s inside).
 Nothing runs on a thread and nothing reads the wall clock except the progress line, so
-the same scenario and seed give the same recording byte for byte.
+the same scenario and seed give the same recording byte for byte. The tick loop is
+one compiled module (sim_plant.accel) with the devices' exchange: few cross-module
+calls in the hot path.
 
-Long module: the rig's wiring, start-up, fault-injection hooks and tick loop share the
-rig's state, and the tick loop is one compiled module (sim_plant.accel) with no
-cross-module calls in the hot path.
+Long module: the rig's wiring, start-up, pin probe, tick loop and summary share the
+rig's state; the robot, the faults' bookkeeping and the bus are modules of their own.
 """
 
+from __future__ import annotations
+
+import logging
 import os
-import random
 import sys
 import time
+from typing import Any, Callable
 
 import can
 
@@ -34,41 +38,60 @@ from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
 from firmware.states import FAULT, IDLE, fault_name, state_name
 from hil.can_tap import CanTap
-from hil.fault_schedule import FaultSchedule
+from hil.fault_schedule import FaultSchedule, FaultWatch, FrameRouter
 from hil.faults import make_fault
 from hil.lockstep_bus import lockstep_pair
 from hil.log_writer import make_log_writer
-from host.fault_event import fault_event
-from host.recording import RunRecorder, close_all, new_run_folder, write_json_atomic
 # PlantShaft, controller_config, make_brake_board, StartUpError: also imported from here by
 # the wall-clock harness (hil.rig, hil.realtime, hil.realtime_brake) and the benchmarks
-from hil.robot import (ENCODER_LINES, PlantShaft, StartUpError, controller_config,  # noqa: F401
+from hil.robot import (PlantShaft, SimulatedRobot, StartUpError, controller_config, drive_config,  # noqa: F401
                        make_brake_board)
-from hil.scenario import Scenario, make_shape
+from hil.scenario import Scenario
 from hil.summary import hop_count, summarize
+from host.fault_event import fault_event
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort
+from host.recording import RunRecorder, close_all, new_run_folder, write_json_atomic
 from sim_plant.brake_emulator import EmulatorBytePort
-from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
-from sim_plant.physics import Plant, RobotParams
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[float, float, float, int], None]  # (t_s, total_s, x_m, hops)
 
 
 class _Unwrapped:
     """Virtual elapsed microseconds (never wraps) beside the wrapping tick clock."""
 
-    def __init__(self, clock):
+    def __init__(self, clock: VirtualClock) -> None:
         self.clock = clock
         self.us = 0
 
-    def advance(self, dt_us):
+    def advance(self, dt_us: int) -> None:
         self.us += dt_us
         self.clock.advance_us(dt_us)
 
 
-class LockstepRig:
-    """Everything of one lock-step run, wired; ``run()`` executes the scenario."""
+def run_timing(duration_s: float, wall_s: float, wall0: float, **extra: Any) -> dict[str, Any]:
+    """timing.json: the hopping phase's wall time ``wall_s`` and its real-time factor,
+    the whole run's wall time since ``wall0`` (time.perf_counter), and ``extra``."""
+    out = {"wall_s": round(wall_s, 3), "realtime_factor": round(duration_s / wall_s, 2) if wall_s > 0 else None,
+           "total_wall_s": round(time.perf_counter() - wall0, 3)}
+    out.update(extra)
+    return out
 
-    def __init__(self, sc, folder, session=None, log_writer="auto"):
+
+class LockstepRig:
+    """One lock-step run, wired: the simulated robot (``robot``), the controller on a
+    virtual clock, the CAN bus pair and the brake link in between; ``run()`` executes
+    the scenario, ``close()`` (or the ``with`` block) closes every file and bus.
+
+    The faults read the rig through the names the rehearsal rig (hil.rig) offers too:
+    ``drive_emu``, ``brake_emu``, ``shaft``, ``plant`` (the robot's parts), ``ctl_bus``,
+    ``drive`` and ``brake`` (the controller's clients), ``cfg``, ``period_us``, ``time``
+    (``.us``: virtual us since the start), ``t0_us`` (the hopping phase's start),
+    ``rec``, ``sc``."""
+
+    def __init__(self, sc: Scenario, folder: str, log_writer: str = "auto") -> None:
         sc.validate()
         self.sc = sc
         self.folder = folder
@@ -82,32 +105,51 @@ class LockstepRig:
         except BaseException:
             self.log_writer.close()
             raise
-        self.tap = None
+        self.tap: CanTap | None = None
         self._brake_log = None
+        self._board = None  # the brake board, to close even if the robot never came together
         self.ctl_bus = self.emu_bus = None
         try:
-            self._wire(sc, folder, session)
+            self._wire(sc, folder)
         except BaseException as exc:
             self.rec.event(0.0, "aborted", error="%s: %s" % (type(exc).__name__, exc))
             self.close()
             raise
 
-    def _wire(self, sc, folder, session):
+    # -- the fault view: the robot's parts -----------------------------------------------
+    @property
+    def drive_emu(self) -> Any:
+        return self.robot.drive
+
+    @property
+    def brake_emu(self) -> Any:
+        return self.robot.brake
+
+    @property
+    def shaft(self) -> PlantShaft:
+        return self.robot.shaft
+
+    @property
+    def plant(self) -> Any:
+        return self.robot.plant
+
+    # -- wiring --------------------------------------------------------------------------
+    def _wire(self, sc: Scenario, folder: str) -> None:
         self.cfg_kwargs = controller_config(sc)
         self.cfg = ControllerConfig(**self.cfg_kwargs)
-        rng = random.Random(sc.seed)
         self.clock = VirtualClock(0)
         self.time = _Unwrapped(self.clock)
         self.period_us = self.cfg.tick_period_us
+        self._board = make_brake_board(sc, self.clock.now)
+        self.robot = SimulatedRobot(sc, self._board,
+                                    drive_config(sc, self.cfg.gear_ratio, self.cfg.torque_constant_Nm_per_A))
+        self._wire_can(sc, folder)
+        self._wire_brake_link(folder)
+        self._wire_run(sc)
 
-        params = RobotParams()
-        self.plant = Plant(params=params, shape=make_shape(sc.shape), dt_s=sc.plant_dt_s)
-        st = self.plant.state_dict()
-        st["phi_R"] = st["phi"] + rng.uniform(0.0, 6.283185307179586)  # where the pins start
-        self.plant.set_state(st)
-        self.shaft = PlantShaft(self.plant)
-
-        # CAN: two python-can buses joined in-process (python-can's "virtual" interface
+    def _wire_can(self, sc: Scenario, folder: str) -> None:
+        """The bus pair (the controller's end, the drive's end), its tap, the drive client."""
+        # two python-can buses joined in-process (python-can's "virtual" interface
         # works too, with threads-safe queues that cost ~3x more per frame)
         if sc.can_interface == "virtual":
             chan = "robbit-hil-%d-%d" % (os.getpid(), id(self))
@@ -116,12 +158,6 @@ class LockstepRig:
         else:
             self.ctl_bus, self.emu_bus = lockstep_pair("robbit-hil")
         self.tap = CanTap(os.path.join(folder, "can.log"), writer=self.log_writer)
-        self.drive_emu = Epos2Emulator(
-            shaft=self.shaft,
-            config=EmulatorConfig(gear=self.cfg.gear_ratio, kt_Nm_per_A=self.cfg.torque_constant_Nm_per_A,
-                                  substep_s=sc.drive_substep_s, encoder_lines=ENCODER_LINES),
-            start_s=0.0,
-        )
         # one empty read ends a drain here (slcan needs two: its acknowledgement lines)
         # the controller produces a heartbeat that the drive consumes: a controller that
         # stops talking (bus-off, killed) makes the drive end the torque by itself
@@ -130,74 +166,43 @@ class LockstepRig:
             current_limit_mA=self.cfg.current_limit_mA, master_heartbeat_ms=10,
             master_heartbeat_timeout_ms=50))
 
-        # brake: the Arduino emulator behind an in-process byte port, traffic recorded
-        self.brake_emu = make_brake_board(sc, self.clock.now)
+    def _wire_brake_link(self, folder: str) -> None:
+        """The brake board behind an in-process byte port, its traffic recorded, and the
+        brake client on it."""
         self._brake_log = open(os.path.join(folder, "brake_link.log"), "w", buffering=1, encoding="utf-8")
-        self.brake_port = RecordingBytePort(EmulatorBytePort(self.brake_emu), clock=self.clock,
+        self.brake_port = RecordingBytePort(EmulatorBytePort(self._board), clock=self.clock,
                                             max_records=0, stream=self._brake_log)
         self.brake = BrakeClient(self.brake_port, BrakeConfig())
 
+    def _wire_run(self, sc: Scenario) -> None:
+        """The controller, the faults and the run's records."""
         self.meas = Measurement()
         # the lab-PC firmware on CPython; the board's firmware (runtimes board and
         # micropython) runs in hil.board_run, which wires the devices with this rig
         self.controller = HopController(self.cfg)
-        self.loop = None
-        self.faults = []
+        self.loop: ControlLoop | None = None
+        self.faults: list[dict[str, Any]] = []  # the controller's faults (host.fault_event rows)
         self._plant_every_us = max(1, int(round(1e6 / sc.plant_rate_hz)))
         self._next_plant_us = 0
-        self._eng_seen = 0
         self.t0_us = 0
-        self.samples_t, self.samples_x = [], []
+        self.samples_t: list[float] = []
+        self.samples_x: list[float] = []
         self.faults_in = [make_fault(name, sc.seed) for name in sc.faults]
-        self._block = None  # the brake block state last given to the plant
-        self._delayed = []  # (release_us, to_drive, can_id, data)
-        self.fault_report = []
+        self.router = FrameRouter(self.faults_in) if self.faults_in else None
+        self.fault_report: list[dict[str, Any]] = []
 
-    # -- the bus between the controller's adapter and the drive, with injected faults
-    def _route(self, to_drive, can_id, data):
-        out = [(0.0, can_id, data)]
-        for f in self.faults_in:
-            if f.active:
-                nxt = []
-                for d, cid, dat in out:
-                    for d2, cid2, dat2 in (f.to_drive(self.time.us * 1e-6, cid, dat) if to_drive
-                                           else f.to_controller(self.time.us * 1e-6, cid, dat)):
-                        nxt.append((d + d2, cid2, dat2))
-                out = nxt
-        now = self.time.us
-        ready = []
-        for d, cid, dat in out:
-            if d <= 0.0:
-                ready.append((cid, dat))
-            else:
-                self._delayed.append((now + int(round(d * 1e6)), to_drive, cid, dat))
-        return ready
-
-    def _release_delayed(self, to_drive):
-        if not self._delayed:
-            return []
-        now = self.time.us
-        due = [x for x in self._delayed if x[0] <= now and x[1] == to_drive]
-        if due:
-            self._delayed = [x for x in self._delayed if not (x[0] <= now and x[1] == to_drive)]
-        return [(cid, dat) for _, _, cid, dat in due]
-
-    # -- one exchange with the devices ---------------------------------------------
-    def _pump_devices(self):
+    # -- one exchange with the devices ---------------------------------------------------
+    def pump_devices(self) -> None:
+        """The devices' side of the tick at t (``time.us``): the controller's frames to
+        the drive (through the faults, if any), the brake board to t and its block to the
+        plant, the drive's current loop to t + period and what it sent meanwhile back."""
         t_s = self.time.us * 1e-6
-        emu, tap, recv = self.drive_emu, self.tap, self.emu_bus.recv
-        if self.faults_in:
-            frames = self._release_delayed(True)
-            msg = recv(0)
-            while msg is not None:
-                data = bytes(msg.data)
-                tap.frame(t_s, msg.arbitration_id, data, True)
-                frames.extend(self._route(True, msg.arbitration_id, data))
-                msg = recv(0)
-            for can_id, data in frames:
-                emu.notify(can_id, data, t_s)
+        robot = self.robot
+        emu = robot.drive
+        if self.router is not None:
+            self._route_to_drive(t_s)
         else:
-            tap_frame, notify = tap.frame, emu.notify
+            tap_frame, notify, recv = self.tap.frame, emu.notify, self.emu_bus.recv
             msg = recv(0)
             while msg is not None:
                 can_id, data = msg.arbitration_id, msg.data
@@ -207,32 +212,45 @@ class LockstepRig:
         # the drive's answers (TPDOs at t_s) go out with what it sends while it runs
         # to the next tick (heartbeats), in order and stamped with their own times: the
         # controller reads nothing before the next tick either way
-        brake_emu = self.brake_emu
-        brake_emu.advance(self.clock.now)
-        block = brake_emu.block_inserted
-        if block != self._block:  # the plant only needs the changes
-            self._block = block
-            self.plant.set_block(block)
+        brake = robot.brake
+        brake.advance(self.clock.now)
+        robot.set_block(brake.block_inserted)
         emu.advance(t_s + self.period_us * 1e-6)
         self._send_drive_frames()
 
-    def _send_drive_frames(self):
-        out = self.drive_emu.take_frames()
-        if not out and not self._delayed:
-            return
-        if self.faults_in:
-            routed = [(self.time.us * 1e-6, cid, dat) for cid, dat in self._release_delayed(False)]
+    def _route_to_drive(self, t_s: float) -> None:
+        router, tap, recv, now_us = self.router, self.tap, self.emu_bus.recv, self.time.us
+        frames = router.release(True, now_us)
+        msg = recv(0)
+        while msg is not None:
+            data = bytes(msg.data)
+            tap.frame(t_s, msg.arbitration_id, data, True)
+            frames.extend(router.route(True, msg.arbitration_id, data, now_us))
+            msg = recv(0)
+        notify = self.robot.drive.notify
+        for can_id, data in frames:
+            notify(can_id, data, t_s)
+
+    def _send_drive_frames(self) -> None:
+        out = self.robot.drive.take_frames()
+        router = self.router
+        if router is not None:
+            now_us = self.time.us
+            routed = [(now_us * 1e-6, cid, dat) for cid, dat in router.release(False, now_us)]
             for t_s, can_id, data in out:
-                routed.extend((t_s, cid, dat) for cid, dat in self._route(False, can_id, data))
+                routed.extend((t_s, cid, dat) for cid, dat in router.route(False, can_id, data, now_us))
             out = routed
+        if not out:
+            return
         tap_frame, send, message = self.tap.frame, self.emu_bus.send, can.Message
         for t_s, can_id, data in out:
             tap_frame(t_s, can_id, data, False)
             send(message(arbitration_id=can_id, data=bytearray(data), is_extended_id=False))
 
-    # -- phases ---------------------------------------------------------------------
-    def start_up(self, timeout_s=15.0):
-        """Commission the drive and wait for the brake's READY, in virtual time."""
+    # -- start-up ------------------------------------------------------------------------
+    def start_up(self, timeout_s: float = 15.0) -> None:
+        """Commission the drive and wait for the brake's READY, in virtual time;
+        StartUpError if either fails or ``timeout_s`` [s] passes."""
         self.meas.reset()  # a sample from before (e.g. a fault statusword) must not count
         self.drive.start_up(self.clock.now)
         self.brake.begin(self.clock.now)
@@ -255,44 +273,34 @@ class LockstepRig:
             if drive_done and self.brake.ready and self.meas.valid:
                 self.rec.event(self.time.us * 1e-6, "devices_ready", drive=self.drive.error_text())
                 return
-            self._pump_devices()
+            self.pump_devices()
             self.time.advance(self.period_us)
         raise StartUpError("devices not ready after %.1f s (drive done: %s, brake ready: %s)"
                            % (timeout_s, drive_done, self.brake.ready))
 
-    def _record_plant(self, t_rel_us):
-        p = self.plant
-        if t_rel_us >= self._next_plant_us:
-            self._next_plant_us += self._plant_every_us
-            t = t_rel_us * 1e-6
-            self.rec.plant.append((t, p.x, p.y, p.phi, p.dx, p.rel_speed_rad_s, self.shaft.flywheel_torque_Nm,
-                                   p.normal_force_N, p.tangential_force_N, p.phase, int(self.brake_emu.block_inserted)))
-            self.samples_t.append(t)
-            self.samples_x.append(p.x)
-        details = p.engagement_details
-        while self._eng_seen < len(details):
-            e = details[self._eng_seen]
-            self._eng_seen += 1
-            self.rec.hops.append((self._eng_seen, e.t_s - self.t0_us * 1e-6, e.ideal_impulse_Nms,
-                                  self.sc.impulse_limit_Nms, e.rel_speed_before_rad_s))
+    def start_up_with_faults(self, start_up: Callable[[], None], refused: type[Exception]) -> None:
+        """``start_up()`` with the scenario's start-up faults armed. A refusal
+        (``refused``) goes into the fault report; the operator retries once where each
+        of those faults is transient. Raised: a refusal without a start-up fault, or
+        one that a retry cannot clear."""
+        startup = [f for f in self.faults_in if f.expect == "startup"]
+        for f in startup:
+            f.arm(self)
+        try:
+            start_up()
+        except refused as e:
+            if not startup:
+                raise
+            self.fault_report.append({"fault": startup[0].name, "startup_error": str(e),
+                                      "torque_applied": self.drive_emu.state == cia402.OPERATION_ENABLED})
+            self.rec.event(0.0, "startup_failed", error=str(e))
+            if not all(f.transient for f in startup):
+                raise
+            log.info("start-up refused (%s); the operator retries", e)
+            start_up()  # the refusal was transient
+            self.fault_report[-1]["recovered"] = True
 
-    def safe_now(self):
-        """The robot's safe state as the devices see it: drive torque zero and not
-        enabled (or unpowered); brake released, unless its link is gone."""
-        emu = self.drive_emu
-        drive_safe = emu.silent or (emu.state != cia402.OPERATION_ENABLED and abs(emu._current_mA) < 1.0)
-        b = self.brake_emu
-        brake_safe = b.vanished or b.release_commanded
-        return drive_safe and brake_safe
-
-    def _start_controller(self):
-        self._eng_seen = len(self.plant.engagement_details)
-        if self.loop is None:
-            self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas)
-        self.loop.begin()
-        self.controller.start()
-
-    def find_pins(self, timeout_s=5.0):
+    def find_pins(self, timeout_s: float = 5.0) -> dict[str, Any]:
         """The speed hold's pin probe (``HopController.find_pins``) before the run, as
         the lab's pre-flight does: returns what it did, for the summary."""
         self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas)
@@ -305,7 +313,7 @@ class LockstepRig:
             self.loop.tick()
             if self.controller.state == FAULT:
                 break
-            self._pump_devices()
+            self.pump_devices()
             self.time.advance(self.period_us)
             n += 1
         hold = getattr(self.controller, "hold", None)  # not visible through the MicroPython relay
@@ -313,12 +321,30 @@ class LockstepRig:
                "elapsed_ms": round((self.time.us - t_start) * 1e-3, 1), "state": state_name(self.controller.state),
                "driven_against_block_max_ms": round(self.shaft.driven_max_s * 1e3, 3)}
         self.rec.event(0.0, "pin_probe", **res)
-        # the run's own figures start here
-        self.shaft.driven_s = self.shaft.driven_max_s = 0.0
-        self.shaft.driven_stretches = 0
+        self.shaft.reset_driven()  # the run's own figures start here
         return res
 
-    def recover(self):
+    def _probe_pins(self) -> dict[str, Any] | None:
+        """The pin probe where the scenario and the speed hold ask for it (else None)."""
+        if not (self.sc.find_pins and self.cfg.speed_hold):
+            return None
+        probe = self.find_pins()
+        if self.controller.state == FAULT:
+            raise StartUpError("pin probe ended in FAULT: %s" % fault_name(self.controller.fault_code))
+        return probe
+
+    def begin_hopping(self) -> None:
+        """The hopping phase starts now: ``t0_us``; engagements so far are no hops."""
+        self.t0_us = self.time.us
+        self.robot.skip_engagements()
+
+    def _start_controller(self) -> None:
+        if self.loop is None:
+            self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas)
+        self.loop.begin()
+        self.controller.start()
+
+    def recover(self) -> None:
         """The operator's explicit reset after a transient fault: re-commission the drive,
         clear the brake link, reset and restart the controller."""
         self.rec.event((self.time.us - self.t0_us) * 1e-6, "reset")
@@ -327,121 +353,128 @@ class LockstepRig:
         self.start_up()
         self.loop.begin()
         self.controller.start()
-        self.recovered_at_us = self.time.us - self.t0_us
 
-    def _start_up_with_faults(self):
-        startup = [f for f in self.faults_in if f.expect == "startup"]
-        for f in startup:
-            f.arm(self)
-        try:
-            self.start_up()
-        except StartUpError as e:
-            if not startup:
-                raise
-            self.fault_report.append({"fault": startup[0].name, "startup_error": str(e),
-                                      "torque_applied": self.drive_emu.state == cia402.OPERATION_ENABLED})
-            self.rec.event(0.0, "startup_failed", error=str(e))
-            if not all(f.transient for f in startup):
-                raise
-            self.start_up()  # the operator retries: the refusal was transient
-            self.fault_report[-1]["recovered"] = True
+    # -- the run -------------------------------------------------------------------------
+    def safe_now(self) -> bool:
+        """The robot's safe state as the devices see it (``SimulatedRobot.safe_now``)."""
+        return self.robot.safe_now()
 
-    def run(self, progress=None):
-        sc = self.sc
+    def fault_watch(self) -> FaultWatch:
+        """The schedule of the scenario's running faults, and the watch over them."""
+        running = [f for f in self.faults_in if f.expect != "startup"]
+        return FaultWatch(FaultSchedule(running, int(round(self.sc.fault_at_s * 1e6))), self.sc.recover)
+
+    def record_plant(self, t_rel_us: int) -> None:
+        """At ``t_rel_us`` [us from t0]: plant.csv's row when one is due (plant_rate_hz),
+        and a hops.csv row for each brake engagement since the last call."""
+        robot = self.robot
+        if t_rel_us >= self._next_plant_us:
+            self._next_plant_us += self._plant_every_us
+            t = t_rel_us * 1e-6
+            self.rec.plant.append(robot.plant_row(t))
+            self.samples_t.append(t)
+            self.samples_x.append(robot.plant.x)
+        for n, e in robot.new_engagements():
+            self.rec.hops.append((n, e.t_s - self.t0_us * 1e-6, e.ideal_impulse_Nms, self.sc.impulse_limit_Nms,
+                                  e.rel_speed_before_rad_s))
+
+    def flush_logs(self) -> None:
+        """Hand the per-tick logs to the writer (a killed run keeps all but the rest)."""
+        self.log_writer.flush()
+        self.rec.hops.flush()
+
+    def run(self, progress: Progress | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Start-up (its faults armed), the pin probe where asked, the hopping phase;
+        returns (summary, timing)."""
         wall0 = time.perf_counter()
-        self._start_up_with_faults()
-        probe = None
-        if sc.find_pins and self.cfg.speed_hold:
-            probe = self.find_pins()
-            if self.controller.state == FAULT:
-                raise StartUpError("pin probe ended in FAULT: %s" % fault_name(self.controller.fault_code))
-        self.t0_us = self.time.us
+        self.start_up_with_faults(self.start_up, StartUpError)
+        probe = self._probe_pins()
+        self.begin_hopping()
         self._start_controller()
         self.rec.event(0.0, "start", state=state_name(self.controller.state), t0_s=self.t0_us * 1e-6)
-        n_ticks = int(round(sc.duration_s * 1e6 / self.period_us))
-        at_us = int(round(sc.fault_at_s * 1e6))
-        running = [f for f in self.faults_in if f.expect != "startup"]
-        schedule = FaultSchedule(running, at_us)
-        injected_us = None
-        stopped = False
-        safe_us = None
-        first_fault = None
-        self.recovered_at_us = None
-        hops_at_recovery = None
+        watch = self.fault_watch()
+        wall = self._hop(watch, progress)
+        self.loop.safe()
+        watch.report(self, self.controller.hops, self.controller.state)
+        shaft = self.shaft
+        summary = self.summary(self.sc.runtime, self.controller.hops, speed_hold=int(self.cfg.speed_hold),
+                               servo_us_per_deg=self.sc.servo_us_per_deg,
+                               # torque at the flywheel while a pin rests on the block: longest stretch, count
+                               driven_against_block_max_ms=round(shaft.driven_max_s * 1e3, 3),
+                               driven_against_block_stretches=shaft.driven_stretches)
+        if probe is not None:
+            summary["pin_probe"] = probe
+        return summary, run_timing(self.sc.duration_s, wall, wall0)
+
+    def _hop(self, watch: FaultWatch, progress: Progress | None) -> float:
+        """The hopping phase: duration / period + 1 control ticks from t0, each but the
+        last followed by the devices' exchange; returns its wall time [s]."""
+        sc, period_us, t0_us, vt = self.sc, self.period_us, self.t0_us, self.time
+        n_ticks = int(round(sc.duration_s * 1e6 / period_us))
+        schedule, controller = watch.schedule, self.controller
+        loop_tick, rec_tick, pump, advance_time = self.loop.tick, self.rec.tick, self.pump_devices, vt.advance
+        record_plant = self.record_plant
         last_state = None
-        loop_tick, rec_tick, pump, advance_time = self.loop.tick, self.rec.tick, self._pump_devices, self.time.advance
-        period_us = self.period_us
-        wall_hop0 = time.perf_counter()
+        wall0 = time.perf_counter()
         for k in range(n_ticks + 1):
-            t_rel_us = self.time.us - self.t0_us
+            t_rel_us = vt.us - t0_us
             schedule.step(self, t_rel_us)
-            injected_us, stopped = schedule.injected_us, schedule.stopped
             out = loop_tick()
             rec_tick(t_rel_us * 1e-6, out)
             if out.state != last_state:
-                if out.state == FAULT:
-                    fault = fault_event(t_rel_us * 1e-6, out.fault, self.controller.fault_detail,
-                                        self.brake.fault_name(), drive=self.drive.error_text())
-                    self.faults.append(fault)
-                    self.rec.event(t_rel_us * 1e-6, "fault", **fault)
-                    if first_fault is None and injected_us is not None:
-                        first_fault = (t_rel_us, fault["fault"])
                 last_state = out.state
-            self._record_plant(t_rel_us)
+                if last_state == FAULT:
+                    watch.fault(self, t_rel_us, fault_event(t_rel_us * 1e-6, out.fault, controller.fault_detail,
+                                                            self.brake.fault_name(), drive=self.drive.error_text()))
+            record_plant(t_rel_us)
             if k == n_ticks:
                 break
             pump()
             advance_time(period_us)
-            if injected_us is not None and safe_us is None and first_fault is not None and self.safe_now():
-                safe_us = self.time.us - self.t0_us
-            if (sc.recover and stopped and first_fault is not None and self.recovered_at_us is None
-                    and safe_us is not None and self.time.us - self.t0_us >= injected_us + max(
-                        f.duration_s for f in running) * 1e6 + 0.2e6):
-                hops_at_recovery = self.controller.hops
+            if schedule.injected_us is not None and watch.reset_due(self, vt.us - t0_us):
+                hops = controller.hops
                 self.recover()
+                watch.reset_done(hops, vt.us - t0_us)
             if k % 100 == 0:
-                self.log_writer.flush()  # ticks, plant and CAN: a killed run keeps all but its last 100 ms
-                self.rec.hops.flush()
+                self.flush_logs()
             if progress is not None and k % 1000 == 0:
-                progress(t_rel_us * 1e-6, sc.duration_s, self.plant.x, self.controller.hops)
-        wall = time.perf_counter() - wall_hop0
-        self.loop.safe()
-        schedule.report(self, first_fault, safe_us, self.recovered_at_us is not None and hops_at_recovery is not None
-                        and self.controller.hops > hops_at_recovery and self.controller.state != FAULT)
-        eng = [(e.t_s - self.t0_us * 1e-6, e.ideal_impulse_Nms, e.rel_speed_before_rad_s)
-               for e in self.plant.engagement_details if e.t_s >= self.t0_us * 1e-6]
-        hops = hop_count([e for e in self.plant.engagement_details if e.t_s >= self.t0_us * 1e-6],
-                         self.plant.flew_since_engagement)
-        summary = summarize(self.samples_t, self.samples_x, eng, sc.impulse_limit_Nms, self.faults, hops=hops, extra={
-            "motor_torque_Nm": sc.motor_torque_Nm, "flywheel_torque_Nm": self.cfg.flywheel_torque_Nm,
-            "shape": sc.shape, "runtime": sc.runtime, "clock": sc.clock, "brake_board": sc.brake_board,
-            "seed": sc.seed, "brake_commands": self.controller.hops,
-            "brake_latency_compensation_ms": sc.brake_latency_ms,
-            "can_frames": self.tap.frames,
-            "speed_hold": int(self.cfg.speed_hold),
-            "servo_us_per_deg": sc.servo_us_per_deg,
-            # torque at the flywheel while a pin rests on the block: longest stretch, count
-            "driven_against_block_max_ms": round(self.shaft.driven_max_s * 1e3, 3),
-            "driven_against_block_stretches": self.shaft.driven_stretches,
-        })
-        if self.fault_report:
-            summary["fault_injection"] = self.fault_report
-        if probe is not None:
-            summary["pin_probe"] = probe
-        timing = {"wall_s": round(wall, 3), "realtime_factor": round(sc.duration_s / wall, 2) if wall > 0 else None,
-                  "total_wall_s": round(time.perf_counter() - wall0, 3)}
-        return summary, timing
+                progress(t_rel_us * 1e-6, sc.duration_s, self.robot.plant.x, controller.hops)
+        return time.perf_counter() - wall0
 
-    def close(self):
+    def summary(self, runtime: str, brake_commands: int, **extra: Any) -> dict[str, Any]:
+        """summary.json of the run so far: the hops from t0 (hil.summary), the
+        scenario's figures, ``runtime``, the ``brake_commands`` sent, ``extra``."""
+        sc, t0_s = self.sc, self.t0_us * 1e-6
+        details = self.robot.engagements_since(t0_s)
+        eng = [(e.t_s - t0_s, e.ideal_impulse_Nms, e.rel_speed_before_rad_s) for e in details]
+        hops = hop_count(details, self.plant.flew_since_engagement)
+        fields = {"motor_torque_Nm": sc.motor_torque_Nm, "flywheel_torque_Nm": self.cfg.flywheel_torque_Nm,
+                  "shape": sc.shape, "runtime": runtime, "clock": sc.clock, "brake_board": sc.brake_board,
+                  "seed": sc.seed, "brake_commands": brake_commands,
+                  "brake_latency_compensation_ms": sc.brake_latency_ms, "can_frames": self.tap.frames}
+        fields.update(extra)
+        out = summarize(self.samples_t, self.samples_x, eng, sc.impulse_limit_Nms, self.faults, hops=hops,
+                        extra=fields)
+        if self.fault_report:
+            out["fault_injection"] = self.fault_report
+        return out
+
+    def close(self) -> None:
         """Close every file and bus that was opened (also after a failed wiring), each
         even if another fails; the log writer last, once it has everything."""
         close_all([self.rec.close]
-                  + [f.close for f in (self.tap, self._brake_log, getattr(self, "brake_emu", None)) if f is not None]
+                  + [f.close for f in (self.tap, self._brake_log, self._board) if f is not None]
                   + [bus.shutdown for bus in (self.ctl_bus, self.emu_bus) if bus is not None]
                   + [self.log_writer.close])
 
+    def __enter__(self) -> LockstepRig:
+        return self
 
-def _progress_line(t_s, total_s, x_m, hops):
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _progress_line(t_s: float, total_s: float, x_m: float, hops: int) -> None:
     # a terminal gets one line updated in place; a pipe or a log file plain lines
     tty = sys.stderr.isatty()
     sys.stderr.write("%s  t = %5.2f / %.2f s   x = %+.3f m   hops = %d%s" % (
@@ -449,7 +482,8 @@ def _progress_line(t_s, total_s, x_m, hops):
     sys.stderr.flush()
 
 
-def run_lockstep(sc, out_root="runs", folder=None, progress=True, plots=True, log_writer="auto"):
+def run_lockstep(sc: Scenario, out_root: str = "runs", folder: str | None = None, progress: bool = True,
+                 plots: bool = True, log_writer: str = "auto") -> tuple[str, dict[str, Any]]:
     """Run ``sc`` in lock-step; returns (folder, summary). Everything recorded so far
     stays readable in ``folder`` if the run fails; the failure is re-raised.
     ``log_writer``: "process" (the logs are formatted in a second process), "inline",
@@ -462,12 +496,12 @@ def run_lockstep(sc, out_root="runs", folder=None, progress=True, plots=True, lo
         folder = new_run_folder(out_root, sc.label())
     else:
         os.makedirs(folder, exist_ok=True)
-    session = None
-    rig = LockstepRig(sc, folder, session=session, log_writer=log_writer)
-    return record_run(rig, rig.run, folder, session, progress, plots)
+    rig = LockstepRig(sc, folder, log_writer=log_writer)
+    return record_run(rig, rig.run, folder, None, progress, plots)
 
 
-def record_run(rig, run, folder, session=None, progress=True, plots=True):
+def record_run(rig: LockstepRig, run: Callable[..., tuple[dict, dict]], folder: str, session: Any = None,
+               progress: bool = True, plots: bool = True) -> tuple[str, dict[str, Any]]:
     """``run(progress=...)`` to its end, then summary.json and timing.json; a failure
     leaves an ``aborted`` event and is re-raised; the rig (and the MicroPython session)
     is closed on every way out. Returns (folder, summary)."""

@@ -37,6 +37,7 @@ ACCELERATED = {
     "sim_plant.epos2_emulator.transport",
     "sim_plant.brake_emulator",
     "hil.lockstep",
+    "hil.robot",  # PlantShaft.advance runs at every drive substep
     "hil.fault_schedule",
     "hil.lockstep_bus",
     "hil.can_tap",

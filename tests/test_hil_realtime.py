@@ -134,7 +134,7 @@ def test_heartbeat_in_flight_during_nmt_start_is_not_a_fault(tmp_path):
             r = drive.start_up_step(rig.clock.now, meas)
             if r != BUSY:
                 break
-            rig._pump_devices()
+            rig.pump_devices()
             rig.time.advance(rig.period_us)
         assert r == DONE, drive.error_text()
         # the heartbeat the drive sent before it received our NMT START arrives now
@@ -142,7 +142,7 @@ def test_heartbeat_in_flight_during_nmt_start_is_not_a_fault(tmp_path):
         for _ in range(50):  # then the drive runs on, operational
             drive.read(rig.clock.now, meas)
             drive.write(rig.clock.now, 0)
-            rig._pump_devices()
+            rig.pump_devices()
             rig.time.advance(rig.period_us)
         drive.read(rig.clock.now, meas)
         assert drive.fault == 0 and meas.drive_fault == 0, drive.error_text()
