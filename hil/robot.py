@@ -12,7 +12,7 @@ parts' own methods (``robot.drive.run_away``, ``robot.brake.stop_acknowledging``
 from __future__ import annotations
 
 import random
-from typing import Any, Iterator
+from typing import Any
 
 from firmware.epos2 import cia402
 from hil.scenario import Scenario, make_shape
@@ -191,9 +191,13 @@ class SimulatedRobot:
         """The plant's brake engagements at or after ``t0_s`` [s] (a run's own hops)."""
         return [e for e in self.plant.engagement_details if e.t_s >= t0_s]
 
-    def new_engagements(self) -> Iterator[tuple[int, Any]]:
-        """(number, engagement) of each brake engagement not yet seen, numbered from 1."""
+    def new_engagements(self) -> list[tuple[int, Any]]:
+        """(number, engagement) of each brake engagement not yet seen, numbered from 1.
+        (A list, not a generator: the lock-step rig asks at every tick, and mostly
+        there is none.)"""
         details = self.plant.engagement_details
-        while self._engagements_seen < len(details):
-            self._engagements_seen += 1
-            yield self._engagements_seen, details[self._engagements_seen - 1]
+        seen = self._engagements_seen
+        if seen == len(details):
+            return []
+        self._engagements_seen = len(details)
+        return [(n + 1, details[n]) for n in range(seen, len(details))]
