@@ -22,16 +22,22 @@ Long module: the board's protocol state machine, its output queue, the servo mod
 the pty and in-process ports of one device.
 """
 
+from __future__ import annotations
+
+import logging
 import os
 import select
 import threading
 import time
+from typing import Any, Iterable
 
 from firmware.brake import protocol as P
 from firmware.brake.codes import NAK_BAD_LENGTH, NAK_BAD_VALUE, NAK_BUSY, NAK_STALE, NAK_UNKNOWN_TYPE
 from firmware.ports import ERR_LINK
 from firmware.ticks import ticks_diff
 from sim_plant.serial_line import BYTE_NS, SerialLine
+
+log = logging.getLogger(__name__)
 
 FW_VERSION = 1
 _U32 = 0xFFFFFFFF
@@ -42,7 +48,7 @@ SETUP_US = 402
 REPLY_US = 110
 
 
-def seq_is_newer(seq, ref):
+def seq_is_newer(seq: int, ref: int) -> bool:
     """True when ``seq`` is 1..SEQ_WINDOW ahead of ``ref`` in the cyclic space 1..255
     (or nothing was accepted yet, ``ref`` < 0); 0 is READY's and never new."""
     if seq == 0:
@@ -52,7 +58,7 @@ def seq_is_newer(seq, ref):
     return 1 <= (seq - ref) % 255 <= P.SEQ_WINDOW
 
 
-def _u32_diff(a, b):
+def _u32_diff(a: int, b: int) -> int:
     """Signed a - b of two u32 board times (as int32_t(a - b) in C)."""
     d = (a - b) & _U32
     return d - (1 << 32) if d >= (1 << 31) else d
@@ -61,8 +67,8 @@ def _u32_diff(a, b):
 class ServoParams:
     """Brake servo geometry and speed: angles in degrees (0..180), times in us."""
 
-    def __init__(self, released_deg=90, engaged_deg=150, engage_travel_deg=40,
-                 us_per_deg=3167, pulse_period_us=20000):
+    def __init__(self, released_deg: int = 90, engaged_deg: int = 150, engage_travel_deg: int = 40,
+                 us_per_deg: int = 3167, pulse_period_us: int = 20000) -> None:
         for name, v, lo, hi in (("released_deg", released_deg, 0, 180),
                                 ("engaged_deg", engaged_deg, 0, 180),
                                 ("engage_travel_deg", engage_travel_deg, 1, 180),
@@ -83,7 +89,8 @@ class ServoParams:
 class BoardCore:
     """The sketch's logic on u32 board microseconds; output frames accumulate in ``out``."""
 
-    def __init__(self, servo=None, fw_version=FW_VERSION, host_timeout_us=500000):
+    def __init__(self, servo: ServoParams | None = None, fw_version: int = FW_VERSION,
+                 host_timeout_us: int = 500000) -> None:
         s = servo or ServoParams()
         self.host_timeout_us = host_timeout_us  # silent host while engaged: release (0: never)
         self.released_deg = s.released_deg
@@ -102,7 +109,7 @@ class BoardCore:
 
     # -- the sketch's entry points ---------------------------------------------------
 
-    def begin(self, now):
+    def begin(self, now: int) -> None:
         """setup(): servo attached at the released angle, READY sent."""
         self._init_state(now)
         self.servo_writes.append((now, self.released_deg))
@@ -112,7 +119,7 @@ class BoardCore:
         P.put_u32(pl, 2, now)
         self._emit(P.T_READY, 0, pl)
 
-    def _init_state(self, now):
+    def _init_state(self, now: int) -> None:
         self.t_ref = now  # a pulse starts at t_ref + k * period
         self.p0 = self.released_deg * 1000
         self.t0 = now
@@ -132,13 +139,14 @@ class BoardCore:
         self.host_lost = False
         self.parser = P.FrameParser()
 
-    def receive(self, data, now):
+    def receive(self, data: Iterable[int], now: int) -> None:
+        """Bytes from the host at board time ``now`` [us]; each whole frame is handled."""
         for b in data:
             self.parser.push(b)
             while self.parser.next_frame():
                 self._handle(now)
 
-    def update(self, now):
+    def update(self, now: int) -> None:
         """loop(): re-base the pulse phase, send ACK / IN_PLACE that are due."""
         elapsed = (now - self.t_ref) & _U32
         if elapsed < (1 << 31):
@@ -165,7 +173,8 @@ class BoardCore:
 
     # -- servo model -------------------------------------------------------------------
 
-    def position_mdeg(self, now):
+    def position_mdeg(self, now: int) -> int:
+        """The horn's angle at board time ``now`` [us], in millidegrees."""
         if self.stalled:
             return self._stall_pos
         dt = _u32_diff(now, self.t0)
@@ -175,98 +184,105 @@ class BoardCore:
         moved = min(dt * 1000 // self.us_per_deg, dist)
         return self.p0 + moved if self.target >= self.p0 else self.p0 - moved
 
-    def inserted(self, pos_mdeg):
+    def inserted(self, pos_mdeg: int) -> bool:
+        """Whether the block is in the gap with the horn at ``pos_mdeg``."""
         sgn = 1 if self.engaged_deg > self.released_deg else -1
         return (pos_mdeg - self.released_deg * 1000) * sgn >= self.travel_deg * 1000
 
-    def stall(self, now):
+    def stall(self, now: int) -> None:
         """Fault injection: the horn stops where it is and never reports in place."""
         self._stall_pos = self.position_mdeg(now)
         self.stalled = True
 
     # -- frames ----------------------------------------------------------------------
 
-    def _emit(self, msg_type, seq, payload):
+    def _emit(self, msg_type: int, seq: int, payload: bytes | bytearray) -> None:
         self.out += P.encode(msg_type, seq, bytes(payload))
 
-    def _emit_time(self, msg_type, seq, cmd, t):
+    def _emit_time(self, msg_type: int, seq: int, cmd: int, t: int) -> None:
         pl = bytearray(5)
         pl[0] = cmd
         P.put_u32(pl, 1, t)
         self._emit(msg_type, seq, pl)
 
-    def _nak(self, seq, reason, msg_type):
+    def _nak(self, seq: int, reason: int, msg_type: int) -> None:
         self._emit(P.T_NAK, seq, bytes((reason, msg_type)))
 
-    def _start_move(self, angle, now):
+    def _start_move(self, angle: int, now: int) -> int:
         """Servo towards ``angle``: the new width goes out with the next pulse."""
         elapsed = (now - self.t_ref) & _U32
         t_act = (self.t_ref + (elapsed // self.period_us + 1) * self.period_us) & _U32
         self.p0, self.t0, self.target = self.position_mdeg(t_act), t_act, angle * 1000
         return t_act
 
-    def _handle(self, now):
+    def _handle(self, now: int) -> None:
+        """The frame the parser holds, received at board time ``now`` [us]: answered,
+        refused or applied as the sketch's BrakeBoard::handle does."""
         pr = self.parser
         t, seq, n = pr.msg_type, pr.seq, pr.length
         if t not in (P.T_ENGAGE, P.T_RELEASE, P.T_PING, P.T_CONFIG):
             self._nak(seq, NAK_UNKNOWN_TYPE, t)
-            return
-        if n != P.expected_length(t):
+        elif n != P.expected_length(t):
             self._nak(seq, NAK_BAD_LENGTH, t)
+        elif t == P.T_PING:
+            self._answer_ping(seq, now)
+        elif self.drop_commands and t != P.T_CONFIG:
+            pass  # fault injection: the command is lost unanswered
+        elif seq == self.last_seq and t == self.last_type:
+            self._repeat_answers(seq, t, now)
+        elif not seq_is_newer(seq, self.cmd_ref):
+            self._refuse_stale(seq, t, now)
+        else:
+            self._apply(seq, t, now)
+
+    def _answer_ping(self, seq: int, now: int) -> None:
+        """HEARTBEAT: board time, parser errors, engaged / inserted / moving / host lost."""
+        if not seq_is_newer(seq, self.ping_seq):
+            self.stale_frames += 1  # replayed or delayed: no answer
             return
-        if t == P.T_PING:
-            if not seq_is_newer(seq, self.ping_seq):
-                self.stale_frames += 1  # replayed or delayed: no answer
-                return
-            self.ping_seq = seq
-            self.last_rx = now
-            pl = bytearray(P.LEN_HEARTBEAT)
-            P.put_u32(pl, 0, now)
-            P.put_u16(pl, 4, min(pr.errors, 0xFFFF))
-            pos = self.position_mdeg(now)
-            state = P.STATE_ENGAGED if self.commanded else 0
-            if self.inserted(pos):
-                state |= P.STATE_INSERTED
-            if pos != self.target:
-                state |= P.STATE_MOVING
-            if self.host_lost:
-                state |= P.STATE_HOST_LOST
-            pl[6] = state
-            self._emit(P.T_HEARTBEAT, seq, pl)
-            return
-        if self.drop_commands and t != P.T_CONFIG:
-            return
-        if seq == self.last_seq and t == self.last_type:
-            # a retry of what we already have: repeat the answers, do not re-actuate
-            self.last_rx = now
-            if self.ack_sent:
-                self._emit_time(P.T_ACK, seq, t, self.t_act)
-            if self.ip_sent:
-                self._emit_time(P.T_IN_PLACE, seq, t, self.t_ip)
-            return
-        if not seq_is_newer(seq, self.cmd_ref):
-            # replayed, delayed or forged: refused. Releasing is the safe direction, so a
-            # stale RELEASE still releases (without moving the window or answering ACK)
-            self.stale_frames += 1
-            self._nak(seq, NAK_STALE, t)
-            if t == P.T_RELEASE and self.commanded:
-                self.commanded = 0
-                self.ack_due = self.ip_due = False
-                self.servo_writes.append((now, self.released_deg))
-                self._start_move(self.released_deg, now)
-            return
+        self.ping_seq = seq
         self.last_rx = now
-        pos_now = self.position_mdeg(now)
+        pl = bytearray(P.LEN_HEARTBEAT)
+        P.put_u32(pl, 0, now)
+        P.put_u16(pl, 4, min(self.parser.errors, 0xFFFF))
+        pos = self.position_mdeg(now)
+        state = P.STATE_ENGAGED if self.commanded else 0
+        if self.inserted(pos):
+            state |= P.STATE_INSERTED
+        if pos != self.target:
+            state |= P.STATE_MOVING
+        if self.host_lost:
+            state |= P.STATE_HOST_LOST
+        pl[6] = state
+        self._emit(P.T_HEARTBEAT, seq, pl)
+
+    def _repeat_answers(self, seq: int, t: int, now: int) -> None:
+        """A retry of what we already have: repeat the answers, do not re-actuate."""
+        self.last_rx = now
+        if self.ack_sent:
+            self._emit_time(P.T_ACK, seq, t, self.t_act)
+        if self.ip_sent:
+            self._emit_time(P.T_IN_PLACE, seq, t, self.t_ip)
+
+    def _refuse_stale(self, seq: int, t: int, now: int) -> None:
+        """Replayed, delayed or forged: refused. Releasing is the safe direction, so a
+        stale RELEASE still releases (without moving the window or answering ACK)."""
+        self.stale_frames += 1
+        self._nak(seq, NAK_STALE, t)
+        if t == P.T_RELEASE and self.commanded:
+            self.commanded = 0
+            self.ack_due = self.ip_due = False
+            self.servo_writes.append((now, self.released_deg))
+            self._start_move(self.released_deg, now)
+
+    def _apply(self, seq: int, t: int, now: int) -> None:
+        """A new ENGAGE, RELEASE or CONFIG: the servo's new angle from the next pulse,
+        ACK due then, IN_PLACE (not for CONFIG) once the block has crossed the gap's edge."""
+        self.last_rx = now
         if t == P.T_CONFIG:
-            rel, eng, trav = pr.payload[0], pr.payload[1], pr.payload[2]
-            if rel > 180 or eng > 180 or rel == eng or trav == 0 or trav > abs(eng - rel):
-                self._nak(seq, NAK_BAD_VALUE, t)
+            angle = self._configure(seq, now)
+            if angle is None:
                 return
-            if self.commanded or pos_now != self.target:
-                self._nak(seq, NAK_BUSY, t)
-                return
-            self.released_deg, self.engaged_deg, self.travel_deg = rel, eng, trav
-            angle = rel
         else:
             self.commanded = 1 if t == P.T_ENGAGE else 0
             angle = self.engaged_deg if self.commanded else self.released_deg
@@ -276,18 +292,36 @@ class BoardCore:
         self.host_lost = False
         self.servo_writes.append((now, angle))
         t_act = self._start_move(angle, now)
-        p_act = self.p0
         self.t_act = t_act
         self.ack_due = True
         self.ip_due = t != P.T_CONFIG
         if self.ip_due:
-            sgn = 1 if self.engaged_deg > self.released_deg else -1
-            into = (p_act - self.released_deg * 1000) * sgn - self.travel_deg * 1000
-            if t == P.T_ENGAGE:
-                dist = -into if into < 0 else 0
-            else:
-                dist = into + 1 if into >= 0 else 0
-            self.t_ip = (t_act + (dist * self.us_per_deg + 999) // 1000) & _U32
+            self.t_ip = self._in_place_time(t, t_act, self.p0)
+
+    def _configure(self, seq: int, now: int) -> int | None:
+        """CONFIG's geometry (released, engaged, travel [deg]) taken while the servo is
+        released and still; returns the released angle, or None after a NAK."""
+        payload = self.parser.payload
+        rel, eng, trav = payload[0], payload[1], payload[2]
+        if rel > 180 or eng > 180 or rel == eng or trav == 0 or trav > abs(eng - rel):
+            self._nak(seq, NAK_BAD_VALUE, P.T_CONFIG)
+            return None
+        if self.commanded or self.position_mdeg(now) != self.target:
+            self._nak(seq, NAK_BUSY, P.T_CONFIG)
+            return None
+        self.released_deg, self.engaged_deg, self.travel_deg = rel, eng, trav
+        return rel
+
+    def _in_place_time(self, t: int, t_act: int, p_act: int) -> int:
+        """Board time [us, u32] at which the horn, leaving ``p_act`` [mdeg] at ``t_act``,
+        has the block in the gap (ENGAGE) or out of it (RELEASE)."""
+        sgn = 1 if self.engaged_deg > self.released_deg else -1
+        into = (p_act - self.released_deg * 1000) * sgn - self.travel_deg * 1000
+        if t == P.T_ENGAGE:
+            dist = -into if into < 0 else 0
+        else:
+            dist = into + 1 if into >= 0 else 0
+        return (t_act + (dist * self.us_per_deg + 999) // 1000) & _U32
 
 
 class BrakeEmulator:
@@ -301,8 +335,9 @@ class BrakeEmulator:
     reports ERR_LINK).
     """
 
-    def __init__(self, servo=None, boot_delay_us=1000000, start_us=0, fw_version=FW_VERSION, byte_ns=BYTE_NS,
-                 setup_us=SETUP_US, reply_us=REPLY_US):
+    def __init__(self, servo: ServoParams | None = None, boot_delay_us: int = 1000000, start_us: int = 0,
+                 fw_version: int = FW_VERSION, byte_ns: int = BYTE_NS, setup_us: int = SETUP_US,
+                 reply_us: int = REPLY_US) -> None:
         if not isinstance(boot_delay_us, int) or boot_delay_us < 0:
             raise ValueError("boot_delay_us must be an int >= 0, got %r" % (boot_delay_us,))
         for name, v in (("setup_us", setup_us), ("reply_us", reply_us)):
@@ -328,10 +363,10 @@ class BrakeEmulator:
 
     # -- host time -----------------------------------------------------------------
 
-    def _board_us(self, t_us):
+    def _board_us(self, t_us: int) -> int:
         return (t_us - self._reset_t) & _U32
 
-    def advance(self, now_us):
+    def advance(self, now_us: int) -> None:
         """Run the board up to host time ``now_us`` (ticks or plain us; never backwards).
 
         Inside the step the board runs event by event, as the sketch's loop does: each
@@ -363,7 +398,7 @@ class BrakeEmulator:
         self.t_us += d
         self._out += self._tx.take(end_ns)
 
-    def _due_ns(self):
+    def _due_ns(self) -> int | None:
         """When the board next has something to do on its own (READY, a reply that is
         due, the host watchdog's release), in host ns after now; None if nothing."""
         if self.booting:
@@ -382,7 +417,7 @@ class BrakeEmulator:
             return None  # (what is due now, the last update has done)
         return (self._t_ns // 1000 + due) * 1000
 
-    def _run_to(self, t_ns):
+    def _run_to(self, t_ns: int) -> None:
         if self.booting and t_ns >= self._ready_ns:
             self.booting = False
             self.core.begin(self._board_us(self._ready_ns // 1000))
@@ -397,19 +432,19 @@ class BrakeEmulator:
             self.core.update(self._board_us(self._t_ns // 1000))
             self._send()
 
-    def _send(self):
+    def _send(self) -> None:
         if self.core.out:
             if not self.hung:
                 self._tx.send(self._t_ns + self.reply_ns, self.core.out)
             self.core.out.clear()
 
-    def feed(self, data):
+    def feed(self, data: bytes) -> None:
         """Bytes from the host, sent now (at the last ``advance`` time); each reaches
         the board one byte time after the one before."""
         if not self.vanished and not self.host_silent and data:
             self._rx.send(self.t_us * 1000, data)
 
-    def drain(self):
+    def drain(self) -> bytes:
         """Bytes that have reached the host since the last drain."""
         out = bytes(self._out)
         self._out.clear()
@@ -417,7 +452,7 @@ class BrakeEmulator:
 
     # -- reset and faults ----------------------------------------------------------
 
-    def reset(self):
+    def reset(self) -> None:
         """DTR toggle / power-up: everything lost, the sketch's setup() after
         ``boot_delay_us`` (the bootloader) and ``setup_us``, READY then.
 
@@ -435,59 +470,59 @@ class BrakeEmulator:
         self._run_to(self.t_us * 1000)
 
     @property
-    def never_ack(self):
+    def never_ack(self) -> bool:
         return self.core.drop_commands
 
     @never_ack.setter
-    def never_ack(self, value):
+    def never_ack(self, value: bool) -> None:
         self.core.drop_commands = bool(value)
 
-    def stop_acknowledging(self):
+    def stop_acknowledging(self) -> None:
         """Fault injection: ENGAGE/RELEASE are dropped unanswered (pings still are)."""
         self.never_ack = True
 
-    def resume_acknowledging(self):
+    def resume_acknowledging(self) -> None:
         self.never_ack = False
 
-    def cut_host_link(self):
+    def cut_host_link(self) -> None:
         """Fault injection: nothing from the host reaches the board any more."""
         self.host_silent = True
 
-    def stall_servo(self):
+    def stall_servo(self) -> None:
         self.core.stall(self._board_us(self.t_us))
 
-    def unstall_servo(self):
+    def unstall_servo(self) -> None:
         self.core.stalled = False
 
-    def inject_garbage(self, data):
+    def inject_garbage(self, data: bytes) -> None:
         """Garbage from the board's side: it takes its line time, between the board's
         frames (the UART sends whole bytes in order)."""
         self._tx.send(self._t_ns, bytes(data))
 
-    def vanish(self):
+    def vanish(self) -> None:
         self.vanished = True
 
     @property
-    def host_timeout_us(self):
+    def host_timeout_us(self) -> int:
         """The board's host watchdog (us; 0: none)."""
         return self.core.host_timeout_us
 
-    def close(self):
+    def close(self) -> None:
         """Nothing to release (the AVR board closes its simulator here)."""
 
     # -- what the plant sees ---------------------------------------------------------
 
     @property
-    def servo_angle_deg(self):
+    def servo_angle_deg(self) -> float:
         return self.core.position_mdeg(self._board_us(self.t_us)) / 1000.0
 
     @property
-    def release_commanded(self):
+    def release_commanded(self) -> bool:
         """True while the servo's target is the released angle."""
         return self.core.target == self.core.released_deg * 1000
 
     @property
-    def block_inserted(self):
+    def block_inserted(self) -> bool:
         """True while the block is in the gap (the plant stops the pins then)."""
         if self.booting:
             return False
@@ -497,17 +532,17 @@ class BrakeEmulator:
 class EmulatorBytePort:
     """Firmware byte port on a lock-step BrakeEmulator (the in-process pipe)."""
 
-    def __init__(self, emulator):
+    def __init__(self, emulator: BrakeEmulator) -> None:
         self.emu = emulator
         self._pending = bytearray()
 
-    def write(self, buf, n):
+    def write(self, buf: bytes | bytearray | memoryview, n: int) -> int:
         if self.emu.vanished:
             return ERR_LINK
         self.emu.feed(bytes(buf[:n]))
         return n
 
-    def readinto(self, buf):
+    def readinto(self, buf: bytearray | memoryview) -> int:
         if self.emu.vanished:
             return ERR_LINK
         if not self._pending and not self.emu._out:
@@ -534,7 +569,7 @@ class PtyBrakeEmulator:
     ``error`` keeps it.
     """
 
-    def __init__(self, emulator=None, tick_s=0.0005):
+    def __init__(self, emulator: Any = None, tick_s: float = 0.0005) -> None:
         import tty
 
         self.emu = emulator or BrakeEmulator()
@@ -555,24 +590,25 @@ class PtyBrakeEmulator:
         self._thread = threading.Thread(target=self._serve_until_gone, name="brake-pty", daemon=True)
         self._thread.start()
 
-    def _now_us(self):
+    def _now_us(self) -> int:
         return (time.monotonic_ns() - self._t0) // 1000
 
-    def _serve_until_gone(self):
+    def _serve_until_gone(self) -> None:
         try:
             self._serve()
         except Exception as e:  # noqa: BLE001 -- kept for the owner; the host sees the port go
+            log.debug("brake pty service ended by the board's error", exc_info=True)
             self.error = e
         finally:
             with self.lock:
                 self._close_master()
 
-    def _close_master(self):
+    def _close_master(self) -> None:
         if not self._closed:
             self._closed = True
             os.close(self._master)
 
-    def _serve(self):
+    def _serve(self) -> None:
         while not self._stop.is_set() and not getattr(self.emu, "vanished", False):
             data = b""
             try:
@@ -597,23 +633,25 @@ class PtyBrakeEmulator:
             if out and is_open:
                 try:
                     os.write(self._master, out)
-                except OSError:
-                    pass
+                except OSError as e:  # the host closed its end meanwhile: the bytes are lost, as on a USB port
+                    log.debug("brake pty: %d bytes to the host lost: %s", len(out), e)
             if is_open:
                 select.select([self._master], [], [], self.tick_s)
             else:
                 time.sleep(self.tick_s)
 
-    def reset(self):
+    def reset(self) -> None:
+        """Reset the board now (as a DTR toggle does)."""
         with self.lock:
             self.emu.advance(self._now_us())
             self.emu.reset()
 
-    def vanish(self):
+    def vanish(self) -> None:
         """The board disappears: the pty is closed under the host's feet."""
         self.close()
 
-    def close(self):
+    def close(self) -> None:
+        """Stop the service thread, close the pty and the board (idempotent)."""
         if self._stop.is_set():
             return
         self._stop.set()
@@ -623,8 +661,8 @@ class PtyBrakeEmulator:
         if hasattr(self.emu, "close"):
             self.emu.close()
 
-    def __enter__(self):
+    def __enter__(self) -> PtyBrakeEmulator:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
