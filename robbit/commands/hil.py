@@ -1,12 +1,25 @@
 """``robbit hil``: the unchanged controller hops a simulated Robbit over virtual buses."""
 
+from __future__ import annotations
+
+import argparse
 import json
+import logging
+import os
 import sys
+from typing import TYPE_CHECKING, Any, Callable
 
 from firmware.config import ConfigError
+from robbit.commands.exits import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
+
+if TYPE_CHECKING:
+    from hil.scenario import Scenario
+
+log = logging.getLogger(__name__)
+Runner = Callable[..., tuple[str, dict[str, Any]]]  # hil.lockstep.run_lockstep and its kin
 
 
-def add_parsers(sub):
+def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "hil", help="run the controller against the simulated robot (default: the paper's experiment, lock-step)",
         description="Hardware-in-the-loop run: the controller drives the emulated EPOS2 (CANopen on a "
@@ -50,14 +63,14 @@ _FLAGS = {"duration_s": "--duration", "motor_torque_Nm": "--motor-torque-Nm", "i
           "clock": "--clock", "unknown fault": "--fault", "brake_board": "--brake-board"}
 
 
-def _with_flag(message):
+def _with_flag(message: str) -> str:
     for field, flag in _FLAGS.items():
         if message.startswith(field):
             return "%s: %s" % (flag, message)
     return message
 
 
-def _scenario(args):
+def _scenario(args: argparse.Namespace) -> Scenario:
     from hil.scenario import Scenario
 
     return Scenario(motor_torque_Nm=args.motor_torque_Nm, impulse_limit_Nms=args.impulse_limit, duration_s=args.duration,
@@ -67,7 +80,8 @@ def _scenario(args):
                     controller={"speed_hold": 1} if args.speed_hold else {}).validate()
 
 
-def print_summary(folder, summary, timing=None):
+def print_summary(folder: str, summary: dict[str, Any], timing: dict[str, Any] | None = None) -> None:
+    """The summary's figures as a table on stdout (``timing``: timing.json, if any)."""
     rows = [
         ("run folder", folder),
         ("mean speed (2nd half)", "%.3f m/s" % summary["mean_speed_m_per_s"]),
@@ -98,42 +112,82 @@ def print_summary(folder, summary, timing=None):
         print("%-24s %s" % (k, v))
 
 
-def run(args):
+def run(args: argparse.Namespace) -> int:
+    """``robbit hil``: the scenario of ``args`` run and summarised. Exit 0 (done), 2 (the
+    options refused), 1 (the run could not start), 130 (interrupted), 6 (ended in a fault)."""
     if args.list_faults:
-        from hil.faults import FAULTS
+        return _list_faults()
+    sc = _checked_scenario(args)
+    if sc is None:
+        return EXIT_USAGE
+    refusal = _realtime_refusal(sc)
+    if refusal:
+        print("robbit hil: %s" % refusal, file=sys.stderr)
+        return EXIT_USAGE
+    outcome = _run(args, sc, _runner(sc))
+    if isinstance(outcome, int):
+        return outcome
+    folder, summary = outcome
+    _report(args, folder, summary)
+    rows = summary.get("fault_injection") or []
+    recovered = bool(rows) and all(r.get("recovered") for r in rows)
+    return EXIT_FAULT if summary["faults"] and not recovered else EXIT_OK
 
-        for name, f in sorted(FAULTS.items()):
-            print("%-22s %s" % (name, f.doc))
-        return 0
+
+def _list_faults() -> int:
+    from hil.faults import FAULTS
+
+    for name, f in sorted(FAULTS.items()):
+        print("%-22s %s" % (name, f.doc))
+    return EXIT_OK
+
+
+def _checked_scenario(args: argparse.Namespace) -> Scenario | None:
+    """The validated scenario, its controller settings checked too; None (after the
+    one-line error naming the option) if either is refused."""
+    from firmware.config import ControllerConfig
+    from hil.robot import controller_config
     from hil.scenario import ScenarioError
 
     try:
         sc = _scenario(args)
-        from firmware.config import ControllerConfig
-        from hil.lockstep import controller_config
-
         ControllerConfig(**controller_config(sc))
     except (ScenarioError, ConfigError) as e:
         print("robbit hil: %s" % _with_flag(str(e)), file=sys.stderr)
-        return 2
+        return None
+    return sc
+
+
+def _realtime_refusal(sc: Scenario) -> str | None:
+    """Why ``sc`` cannot run on the wall clock (a sentence), or None."""
+    if sc.clock != "realtime":
+        return None
+    # the real-time harness runs the unchanged `robbit run` (CPython) against the
+    # emulated devices; it has no injection points: the rehearsal rig has
+    if sc.faults:
+        return ("--fault is not injected with --clock realtime; use --clock lockstep, or inject it into the "
+                "rehearsal rig: robbit rig%s --fault %s (then robbit run --config ...)"
+                % (" --brake-board avr" if sc.brake_board == "avr" else "", sc.faults[0]))
+    if sc.runtime != "cpython":
+        return ("--runtime %s cannot run with --clock realtime: the real-time controller is robbit run on "
+                "CPython, as on the lab PC; use --clock lockstep for MicroPython" % sc.runtime)
+    return None
+
+
+def _runner(sc: Scenario) -> Runner:
+    """The harness of ``sc``: real time, the board's whole firmware (on CPython or in
+    MicroPython), or the lab-PC firmware in lock-step (looked up now: tests patch it)."""
     if sc.clock == "realtime":
-        # the real-time harness runs the unchanged `robbit run` (CPython) against the
-        # emulated devices; it has no injection points: the rehearsal rig has
-        if sc.faults:
-            print("robbit hil: --fault is not injected with --clock realtime; use --clock lockstep, or inject "
-                  "it into the rehearsal rig: robbit rig%s --fault %s (then robbit run --config ...)"
-                  % (" --brake-board avr" if sc.brake_board == "avr" else "", sc.faults[0]), file=sys.stderr)
-            return 2
-        if sc.runtime != "cpython":
-            print("robbit hil: --runtime %s cannot run with --clock realtime: the real-time controller is "
-                  "robbit run on CPython, as on the lab PC; use --clock lockstep for MicroPython" % sc.runtime,
-                  file=sys.stderr)
-            return 2
         from hil.realtime import run_realtime_hil as runner
-    elif sc.runtime != "cpython":  # the board's whole firmware, on CPython or in MicroPython
+    elif sc.runtime != "cpython":
         from hil.board_run import run_board_lockstep as runner
     else:
         from hil.lockstep import run_lockstep as runner
+    return runner
+
+
+def _run(args: argparse.Namespace, sc: Scenario, runner: Runner) -> tuple[str, dict[str, Any]] | int:
+    """(folder, summary) of the run, or the exit status after a one-line error."""
     from hil.board_run import BoardStartUpError
     from hil.lockstep import StartUpError
     from host.micropython_runtime import MicroPythonUnavailable
@@ -146,35 +200,33 @@ def run(args):
     if runner.__name__ != "run_board_lockstep":
         folder = new_run_folder(args.out, sc.label() + ("_rt" if sc.clock == "realtime" else ""))
     try:
-        folder, summary = runner(sc, out_root=args.out, folder=folder, plots=not args.no_plots)
-    except MicroPythonUnavailable as e:
-        print("robbit hil: --runtime micropython needs the pinned MicroPython: %s" % e, file=sys.stderr)
-        return 1
-    except BoardStartUpError as e:
-        print("robbit hil: %s (the run folder keeps the logs)" % e, file=sys.stderr)
-        return 1
-    except (StartUpError, AvrBoardError) as e:
-        # the run folder keeps what was recorded, with the reason in events.jsonl
-        print("robbit hil: %s" % e, file=sys.stderr)
-        return 1
+        return runner(sc, out_root=args.out, folder=folder, plots=not args.no_plots)
     except KeyboardInterrupt:
         print("\nrobbit hil: interrupted; what was recorded is in %s" % (folder or "a folder under " + args.out),
               file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except (MicroPythonUnavailable, BoardStartUpError, StartUpError, AvrBoardError) as e:
+        log.debug("the run did not start", exc_info=True)
+        if isinstance(e, MicroPythonUnavailable):
+            print("robbit hil: --runtime micropython needs the pinned MicroPython: %s" % e, file=sys.stderr)
+        elif isinstance(e, BoardStartUpError):
+            print("robbit hil: %s (the run folder keeps the logs)" % e, file=sys.stderr)
+        else:  # the run folder keeps what was recorded, with the reason in events.jsonl
+            print("robbit hil: %s" % e, file=sys.stderr)
+        return 1
+
+
+def _report(args: argparse.Namespace, folder: str, summary: dict[str, Any]) -> None:
+    """The summary as JSON, or as the table with the wall time and the next step."""
     if args.json:
         print(json.dumps({"folder": folder, "summary": summary}, indent=2, sort_keys=True))
-    else:
-        import os
+        return
+    from robbit.commands.next_step import say
 
-        timing = None
-        tpath = os.path.join(folder, "timing.json")
-        if os.path.exists(tpath):
-            with open(tpath) as f:
-                timing = json.load(f)
-        print_summary(folder, summary, timing)
-        from robbit.commands.next_step import say
-
-        say(["report", folder])
-    rows = summary.get("fault_injection") or []
-    recovered = bool(rows) and all(r.get("recovered") for r in rows)
-    return 6 if summary["faults"] and not recovered else 0  # 6: the run ended in a fault
+    timing = None
+    tpath = os.path.join(folder, "timing.json")
+    if os.path.exists(tpath):
+        with open(tpath) as f:
+            timing = json.load(f)
+    print_summary(folder, summary, timing)
+    say(["report", folder])
