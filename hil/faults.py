@@ -14,12 +14,33 @@ run unchanged.
 Long module: one small class per fault of the matrix; the matrix reads best in one place.
 """
 
+from __future__ import annotations
+
 import random
+from typing import Any, Protocol
 
 from firmware.brake.protocol import MAX_FRAME
 from firmware.epos2 import cob
 from sim_plant.serial_line import BYTE_NS
 from sim_plant.epos2_emulator import EMCY_OVERCURRENT
+
+
+class FaultView(Protocol):
+    """What a fault reads and acts on: the lock-step rig (hil.lockstep.LockstepRig) or
+    the rehearsal rig's view (hil.rig). ``t0_us`` (the run's start) and ``rec`` (its
+    recorder) may be missing: read them with getattr."""
+
+    drive_emu: Any  # the emulated EPOS2 (sim_plant.epos2_emulator.Epos2Emulator)
+    brake_emu: Any  # the brake board (BrakeEmulator or AvrBoard)
+    shaft: Any  # hil.robot.PlantShaft
+    plant: Any  # sim_plant.physics.Plant
+    ctl_bus: Any  # the controller's end of the CAN bus (take_off / put_on)
+    drive: Any  # the controller's EPOS2 client (.config)
+    brake: Any  # the controller's brake client (.config)
+    cfg: Any  # firmware.config.ControllerConfig
+    period_us: int  # the control period
+    time: Any  # .us: virtual (or elapsed) us since the start
+    sc: Any  # hil.scenario.Scenario
 
 
 class Fault:
@@ -33,40 +54,40 @@ class Fault:
     detect_names = ()  # controller fault names that count as the right detection
     board_releases = False  # the brake board must release on its own (hil.fault_matrix checks)
 
-    def __init__(self, seed=0):
+    def __init__(self, seed: int = 0) -> None:
         self.rng = random.Random(seed)
         self.active = False
-        self.rig = None  # the rig it is injected into, set before start()
+        self.rig: FaultView | None = None  # the rig it is injected into, set before start()
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         """Latest time after injection by which the safe state must hold."""
         return 0.01
 
-    def start(self, rig):
+    def start(self, rig: FaultView) -> None:
         pass
 
-    def stop(self, rig):
+    def stop(self, rig: FaultView) -> None:
         pass
 
-    def to_drive(self, t_s, can_id, data):
+    def to_drive(self, t_s: float, can_id: int, data: bytes) -> list[tuple[float, int, bytes]]:
         """Frames from the controller towards the drive: a list of (delay_s, id, data)."""
         return [(0.0, can_id, data)]
 
-    def to_controller(self, t_s, can_id, data):
+    def to_controller(self, t_s: float, can_id: int, data: bytes) -> list[tuple[float, int, bytes]]:
         """Frames from the drive towards the controller: a list of (delay_s, id, data)."""
         return [(0.0, can_id, data)]
 
 
-def _period(rig):
+def _period(rig: FaultView) -> float:
     return rig.period_us * 1e-6
 
 
-def _stale_bound(rig):
+def _stale_bound(rig: FaultView) -> float:
     """Detection by the staleness check: its bound plus a few ticks."""
     return rig.cfg.stale_after_us * 1e-6 + 3 * _period(rig)
 
 
-def _tpdo(can_id, rig):
+def _tpdo(can_id: int, rig: FaultView) -> bool:
     nid = rig.drive.config.node_id
     return can_id in (cob.TPDO1 + nid, cob.TPDO2 + nid)
 
@@ -77,10 +98,10 @@ class DropTpdo(Fault):
     duration_s = 0.05
     detect_names = ("stale measurement",)
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         return _stale_bound(rig)
 
-    def to_controller(self, t_s, can_id, data):
+    def to_controller(self, t_s: float, can_id: int, data: bytes) -> list[tuple[float, int, bytes]]:
         return [] if _tpdo(can_id, self.rig) else [(0.0, can_id, data)]
 
 
@@ -90,13 +111,13 @@ class DropRandom(Fault):
     expect = "tolerated"
     duration_s = 1.0
 
-    def _keep(self, can_id, data):
+    def _keep(self, can_id: int, data: bytes) -> list[tuple[float, int, bytes]]:
         return [] if self.rng.random() < 0.01 else [(0.0, can_id, data)]
 
-    def to_drive(self, t_s, can_id, data):
+    def to_drive(self, t_s: float, can_id: int, data: bytes) -> list[tuple[float, int, bytes]]:
         return self._keep(can_id, data)
 
-    def to_controller(self, t_s, can_id, data):
+    def to_controller(self, t_s: float, can_id: int, data: bytes) -> list[tuple[float, int, bytes]]:
         return self._keep(can_id, data)
 
 
@@ -106,10 +127,10 @@ class Delay(Fault):
     duration_s = 0.1
     detect_names = ("stale measurement",)
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         return _stale_bound(rig)
 
-    def to_controller(self, t_s, can_id, data):
+    def to_controller(self, t_s: float, can_id: int, data: bytes) -> list[tuple[float, int, bytes]]:
         return [(0.015, can_id, data)]
 
 
@@ -119,10 +140,10 @@ class Duplicate(Fault):
     expect = "tolerated"
     duration_s = 0.5
 
-    def to_drive(self, t_s, can_id, data):
+    def to_drive(self, t_s: float, can_id: int, data: bytes) -> list[tuple[float, int, bytes]]:
         return [(0.0, can_id, data), (0.0, can_id, data)]
 
-    def to_controller(self, t_s, can_id, data):
+    def to_controller(self, t_s: float, can_id: int, data: bytes) -> list[tuple[float, int, bytes]]:
         return [(0.0, can_id, data), (0.0, can_id, data)]
 
 
@@ -133,10 +154,10 @@ class Corrupt(Fault):
     detect_names = ("stale measurement", "drive fault", "implausible speed (encoder stuck or jumping)",
                     "measurement out of bounds", "flywheel overspeed")
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         return _stale_bound(rig)
 
-    def to_controller(self, t_s, can_id, data):
+    def to_controller(self, t_s: float, can_id: int, data: bytes) -> list[tuple[float, int, bytes]]:
         if not _tpdo(can_id, self.rig):
             return [(0.0, can_id, data)]
         b = bytearray(data)
@@ -154,16 +175,16 @@ class BusOff(Fault):
     duration_s = 0.15
     detect_names = ("drive fault", "stale measurement")
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         # the controller cannot reach the drive: the drive's own heartbeat consumer ends
         # the torque when the controller's heartbeat stops
         c = rig.drive.config
         return (c.master_heartbeat_timeout_ms + 2 * c.master_heartbeat_ms) * 1e-3 + 3 * _period(rig)
 
-    def start(self, rig):
+    def start(self, rig: FaultView) -> None:
         rig.ctl_bus.take_off()
 
-    def stop(self, rig):
+    def stop(self, rig: FaultView) -> None:
         rig.ctl_bus.put_on()
 
 
@@ -172,10 +193,10 @@ class DriveEmcy(Fault):
     doc = "the drive raises EMCY 0x2310 (overcurrent) and enters FAULT"
     detect_names = ("drive fault",)
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         return 3 * _period(rig)
 
-    def start(self, rig):
+    def start(self, rig: FaultView) -> None:
         rig.drive_emu.inject_fault(EMCY_OVERCURRENT)
 
 
@@ -184,10 +205,10 @@ class DriveReboot(Fault):
     doc = "the drive reboots mid-run (boot-up message, pre-operational, disabled)"
     detect_names = ("drive fault", "stale measurement")
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         return 3 * _period(rig)
 
-    def start(self, rig):
+    def start(self, rig: FaultView) -> None:
         rig.drive_emu.reboot(rig.time.us * 1e-6)
 
 
@@ -197,13 +218,13 @@ class HeartbeatLoss(Fault):
     duration_s = 0.2
     detect_names = ("stale measurement", "drive fault")
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         return _stale_bound(rig)
 
-    def start(self, rig):
+    def start(self, rig: FaultView) -> None:
         rig.drive_emu.power_off()
 
-    def stop(self, rig):
+    def stop(self, rig: FaultView) -> None:
         rig.drive_emu.power_on(rig.time.us * 1e-6)
 
 
@@ -213,12 +234,12 @@ class SdoAbortAtStartup(Fault):
     expect = "startup"
     transient = True
 
-    def arm(self, rig):
+    def arm(self, rig: FaultView) -> None:
         from canopen.sdo import SdoAbortedError
 
         self.left = 1
 
-        def refuse(index, subindex, od, data):
+        def refuse(index: int, subindex: int, od: Any, data: bytes) -> None:
             if index == 0x6060 and self.left > 0:
                 self.left -= 1
                 raise SdoAbortedError(0x06090030)
@@ -232,7 +253,7 @@ class SerialGarbage(Fault):
     expect = "tolerated"
     duration_s = 0.3
 
-    def tick(self, rig):
+    def tick(self, rig: FaultView) -> None:
         n = self.rng.randrange(1, 12)
         rig.brake_emu.inject_garbage(bytes(self.rng.randrange(256) for _ in range(n)))
 
@@ -243,10 +264,10 @@ class SerialVanish(Fault):
     transient = False
     detect_names = ("brake link",)
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         return 3 * _period(rig)
 
-    def start(self, rig):
+    def start(self, rig: FaultView) -> None:
         rig.brake_emu.vanish()
 
 
@@ -256,15 +277,15 @@ class BrakeNoAck(Fault):
     duration_s = 0.8
     detect_names = ("brake link",)
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         # detected at the next brake command: up to one charge, then the retries
         b = rig.brake.config
         return 0.8 + (b.max_retries + 1) * b.ack_timeout_us * 1e-6 + 3 * _period(rig)
 
-    def start(self, rig):
+    def start(self, rig: FaultView) -> None:
         rig.brake_emu.stop_acknowledging()
 
-    def stop(self, rig):
+    def stop(self, rig: FaultView) -> None:
         rig.brake_emu.resume_acknowledging()
 
 
@@ -276,14 +297,14 @@ class ServoStall(Fault):
     # image cannot know and reports it: the flywheel that does not stop tells
     detect_names = ("brake link", "brake not stopping the flywheel")
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         # up to one charge, then whichever comes first
         return 0.8 + min(rig.brake.config.engage_deadline_us, rig.cfg.brake_stop_us) * 1e-6 + 3 * _period(rig)
 
-    def start(self, rig):
+    def start(self, rig: FaultView) -> None:
         rig.brake_emu.stall_servo()
 
-    def stop(self, rig):
+    def stop(self, rig: FaultView) -> None:
         rig.brake_emu.unstall_servo()
 
 
@@ -295,11 +316,11 @@ class BrakeHostSilent(Fault):
     detect_names = ("brake link",)
     board_releases = True
 
-    def __init__(self, seed=0):
+    def __init__(self, seed: int = 0) -> None:
         super().__init__(seed)
         self.cut_s = None  # when the cut took effect, from the run's start
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         # the cut waits for the next engage (up to one charge); then the controller's
         # unanswered brake command or ping (its retries, its heartbeat timeout) and the
         # board's watchdog (its timeout, the next servo pulse) end it, the later of them
@@ -308,7 +329,7 @@ class BrakeHostSilent(Fault):
         board = rig.brake_emu.host_timeout_us + rig.brake_emu.servo.pulse_period_us
         return 0.8 + max(ctl, board) * 1e-6 + 3 * _period(rig)
 
-    def release_bound_s(self, rig):
+    def release_bound_s(self, rig: FaultView) -> float:
         """From the host's last byte sent to the block out of the gap: that frame's line
         time, the board's watchdog, the next pulse, the horn's travel from the engaged
         angle out of the gap, one plant record and one tick."""
@@ -318,7 +339,7 @@ class BrakeHostSilent(Fault):
         return ((line_us + rig.brake_emu.host_timeout_us + s.pulse_period_us + travel_us) * 1e-6
                 + 1.0 / rig.sc.plant_rate_hz + _period(rig))
 
-    def tick(self, rig):
+    def tick(self, rig: FaultView) -> None:
         # cut once the board holds the brake: only then has its watchdog something to do
         if self.cut_s is None and rig.brake_emu.block_inserted:
             rig.brake_emu.cut_host_link()
@@ -335,14 +356,14 @@ class EncoderStuck(Fault):
     duration_s = 0.8
     detect_names = ("implausible speed (encoder stuck or jumping)",)
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         c = rig.cfg
         return (c.flight_pause_us + c.brake_hold_us + c.stall_check_us) * 1e-6 + 3 * _period(rig)
 
-    def start(self, rig):
+    def start(self, rig: FaultView) -> None:
         rig.shaft.freeze_encoder()
 
-    def stop(self, rig):
+    def stop(self, rig: FaultView) -> None:
         rig.shaft.release_encoder()
 
 
@@ -353,10 +374,10 @@ class EncoderJump(Fault):
     detect_names = ("implausible speed (encoder stuck or jumping)", "measurement out of bounds",
                     "flywheel overspeed")
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         return 3 * _period(rig)
 
-    def start(self, rig):
+    def start(self, rig: FaultView) -> None:
         cpr = 4 * rig.drive_emu.cfg.encoder_lines
         rig.shaft.shift_encoder(300 * 2 * 3.141592653589793 / (cpr * rig.drive_emu.cfg.gear))
 
@@ -367,10 +388,10 @@ class DriveRunaway(Fault):
     transient = False
     detect_names = ("motor current beyond command",)
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         return (rig.cfg.current_fault_ticks + 4) * _period(rig)
 
-    def start(self, rig):
+    def start(self, rig: FaultView) -> None:
         rig.drive_emu.run_away(rig.cfg.current_limit_mA)
 
 
@@ -382,11 +403,11 @@ class Overspeed(Fault):
     detect_names = ("flywheel overspeed",)
     rise_rpm_per_tick = 40  # below the jump check: a fast but physical spin-up
 
-    def bound_s(self, rig):
+    def bound_s(self, rig: FaultView) -> float:
         cfg = rig.cfg
         return (cfg.overspeed_rpm / self.rise_rpm_per_tick + 5) * _period(rig)
 
-    def tick(self, rig):
+    def tick(self, rig: FaultView) -> None:
         import math
 
         st = rig.plant.state_dict()
@@ -399,7 +420,7 @@ FAULTS = {f.name: f for f in (DropTpdo, DropRandom, Delay, Duplicate, Corrupt, B
                               BrakeHostSilent, ServoStall, EncoderStuck, EncoderJump, DriveRunaway, Overspeed)}
 
 
-def make_fault(name, seed=0):
+def make_fault(name: str, seed: int = 0) -> Fault:
     """The fault called ``name``; ValueError listing the names otherwise."""
     try:
         return FAULTS[name](seed)

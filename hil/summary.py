@@ -1,12 +1,15 @@
 """The figures of merit of one run, from the plant's own record of what happened."""
 
+from __future__ import annotations
+
 import bisect
 import statistics
+from typing import Any, Iterable, Sequence
 
 from sim_plant.physics.metrics import window_dict
 
 
-def hop_count(engagement_details, flew_since_last):
+def hop_count(engagement_details: Sequence[Any], flew_since_last: bool) -> int:
     """Hops as sim_plant.physics.metrics defines them: engagements followed by a flight
     of >= 1 ms (each detail's previous_flew says it of the one before; the plant's
     flew_since_engagement of the last)."""
@@ -16,7 +19,9 @@ def hop_count(engagement_details, flew_since_last):
     return sum(flags)
 
 
-def summarize(t_s, x_m, engagements, impulse_limit_Nms, faults=(), extra=None, hops=None):
+def summarize(t_s: Sequence[float], x_m: Sequence[float], engagements: Sequence[tuple[float, float, float]],
+              impulse_limit_Nms: float, faults: Iterable[dict[str, Any]] = (), extra: dict[str, Any] | None = None,
+              hops: int | None = None) -> dict[str, Any]:
     """Summary of a run from rest.
 
     ``t_s``, ``x_m``: plant time and CoM x samples; ``engagements``: (t_s, impulse_Nms,
@@ -57,7 +62,7 @@ def summarize(t_s, x_m, engagements, impulse_limit_Nms, faults=(), extra=None, h
     return out
 
 
-def interpolate(t_s, x_m, t):
+def interpolate(t_s: Sequence[float], x_m: Sequence[float], t: float) -> float:
     """x at time t, linear between the samples (t_s ascending); held at either end."""
     i = bisect.bisect_left(t_s, t)
     if i <= 0:
@@ -69,7 +74,7 @@ def interpolate(t_s, x_m, t):
     return x_m[i - 1] + w * (x_m[i] - x_m[i - 1])
 
 
-def percentile(values, q):
+def percentile(values: Iterable[float], q: float) -> float | None:
     """The q-th percentile (0..100) of ``values``, linearly interpolated; None if empty."""
     s = sorted(values)
     if not s:
