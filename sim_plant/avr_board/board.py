@@ -16,11 +16,14 @@ Long module: the board's lock-step face (time, bytes, fault switches) and the ru
 pipe share one cycle count and its bookkeeping.
 """
 
+from __future__ import annotations
+
 import os
 import pathlib
 import select
 import subprocess
 import tempfile
+from typing import NoReturn
 
 from firmware.brake import protocol as P
 from firmware.ticks import ticks_diff
@@ -41,7 +44,7 @@ class AvrBoardError(RuntimeError):
     """The simulated board cannot run: no runner, a bad image, a crashed simulation."""
 
 
-def missing_runner():
+def missing_runner() -> str | None:
     """Why the runner cannot be used here (a sentence), or None."""
     if not RUNNER.exists():
         return ("%s is not built (scripts/setup builds it: it needs Debian's simavr libsimavr-dev "
@@ -49,7 +52,7 @@ def missing_runner():
     return None
 
 
-def check_image(path):
+def check_image(path: str | os.PathLike[str]) -> pathlib.Path:
     """Refuse anything but an AVR ELF for the ATmega328P family, with the reason."""
     path = pathlib.Path(path)
     try:
@@ -72,7 +75,7 @@ def check_image(path):
 class _Runner:
     """One simavr process from reset; speaks the line protocol of runner.c."""
 
-    def __init__(self, runner, image):
+    def __init__(self, runner: str | os.PathLike[str], image: str | os.PathLike[str]) -> None:
         # simavr's own messages go to stderr: a file, so that they can never block it
         self._err = tempfile.TemporaryFile()
         try:
@@ -90,7 +93,7 @@ class _Runner:
                 break  # simavr prints a "Loaded ..." line of its own before
         self.cycle = 0
 
-    def _line(self):
+    def _line(self) -> bytes:
         while b"\n" not in self._buf:
             r, _, _ = select.select([self.proc.stdout], [], [], REPLY_TIMEOUT_S)
             chunk = os.read(self.proc.stdout.fileno(), 65536) if r else b""
@@ -102,21 +105,22 @@ class _Runner:
             self._failed(line[2:].decode("ascii", "replace"))
         return line
 
-    def _failed(self, what):
+    def _failed(self, what: str) -> NoReturn:
         self.close()
         err = self._err_text
         raise AvrBoardError("the simulated brake board failed (%s)%s" % (what, ": " + err if err else ""))
 
-    def send(self, cycle, data):
+    def send(self, cycle: int, data: bytes) -> None:
+        """``data`` into UART0, arriving from ``cycle`` on."""
         self._write(b"I %d %s\n" % (cycle, data.hex().encode()))
 
-    def _write(self, b):
+    def _write(self, b: bytes) -> None:
         try:
             self.proc.stdin.write(b)
         except (BrokenPipeError, ValueError):
             self._failed("its input closed")
 
-    def run(self, cycle):
+    def run(self, cycle: int) -> tuple[list[tuple[int, int]], list[tuple[int, int, int]]]:
         """Run to ``cycle``; returns (uart bytes [(cycle, byte)], pwm [(cycle, ocr, start)])."""
         self._write(b"R %d\n" % cycle)
         uart, pwm = [], []
@@ -132,7 +136,8 @@ class _Runner:
             elif k == b"P":
                 pwm.append((int(f[1]), int(f[2]), int(f[3])))
 
-    def close(self):
+    def close(self) -> None:
+        """End the simulator (Q, then a kill if it lingers) and keep its error lines."""
         if self.proc.poll() is None:
             try:
                 self.proc.stdin.write(b"Q\n")
@@ -166,7 +171,8 @@ class AvrBoard:
     # test reads it there): engaged and no frame for this long, it releases on its own
     host_timeout_us = 500000
 
-    def __init__(self, image=IMAGE, servo=None, boot_delay_us=1000000, start_us=0, runner=RUNNER):
+    def __init__(self, image: str | os.PathLike[str] = IMAGE, servo: ServoParams | None = None,
+                 boot_delay_us: int = 1000000, start_us: int = 0, runner: str | os.PathLike[str] = RUNNER) -> None:
         if not isinstance(boot_delay_us, int) or boot_delay_us < 0:
             raise ValueError("boot_delay_us must be an int >= 0, got %r" % (boot_delay_us,))
         if not pathlib.Path(runner).exists():
@@ -195,10 +201,10 @@ class AvrBoard:
 
     # -- time ------------------------------------------------------------------------
 
-    def _cycle(self, t_us):
+    def _cycle(self, t_us: int) -> int:
         return (t_us - self._run_t) * CYCLES_PER_US
 
-    def advance(self, now_us):
+    def advance(self, now_us: int) -> None:
         """Run the board up to host time ``now_us`` (ticks; never backwards)."""
         d = ticks_diff(now_us, self._ticks)
         if d < 0:
@@ -231,7 +237,7 @@ class AvrBoard:
                         self._frame_byte(b)
                 del self._flight[:k]
 
-    def _frame_byte(self, b):
+    def _frame_byte(self, b: int) -> None:
         # where the board's own stream is: between frames (None), at the length byte
         # (-1) or inside a frame (bytes left); injected garbage waits for a boundary
         r = self._in_frame
@@ -245,13 +251,13 @@ class AvrBoard:
             self._out += self._garbage
             self._garbage.clear()
 
-    def _boot(self):
+    def _boot(self) -> None:
         self.booting = False
         self._proc = _Runner(self.runner_path, self.image)
         self.cycles_per_byte = self._proc.cycles_per_byte
         self._cycle_at_run = 0
 
-    def feed(self, data):
+    def feed(self, data: bytes) -> None:
         """Bytes from the host, arriving now (at the last ``advance`` time)."""
         if self.vanished or self.host_silent or not data:
             return
@@ -266,7 +272,7 @@ class AvrBoard:
             self.rx_log.append((c, data))
             self._proc.send(c, data)
 
-    def _drop_commands(self, data):
+    def _drop_commands(self, data: bytes) -> bytes:
         # whole frames only: the filter sees the host's stream frame by frame
         kept = bytearray()
         p = self._filter
@@ -277,14 +283,15 @@ class AvrBoard:
                     kept += P.encode(p.msg_type, p.seq, bytes(p.payload[:p.length]))
         return bytes(kept)
 
-    def drain(self):
+    def drain(self) -> bytes:
+        """Bytes that have reached the host since the last drain."""
         out = bytes(self._out)
         self._out.clear()
         return out
 
     # -- reset and faults ------------------------------------------------------------
 
-    def reset(self):
+    def reset(self) -> None:
         """DTR toggle / power-up: the AVR restarts from its reset vector after the boot
         delay; what it had not delivered is lost."""
         self.resets += 1
@@ -305,23 +312,24 @@ class AvrBoard:
         if self.boot_delay_us == 0:
             self._boot()
 
-    def stop_acknowledging(self, on=True):
+    def stop_acknowledging(self, on: bool = True) -> None:
         """Fault injection: ENGAGE/RELEASE frames lost before the board (pings pass)."""
         self.never_ack = on
 
-    def resume_acknowledging(self):
+    def resume_acknowledging(self) -> None:
         self.stop_acknowledging(False)
 
-    def cut_host_link(self):
+    def cut_host_link(self) -> None:
+        """Fault injection: nothing from the host reaches the board any more."""
         self.host_silent = True
 
-    def stall_servo(self):
+    def stall_servo(self) -> None:
         self.model.stall(self._cycle(self.t_us))
 
-    def unstall_servo(self):
+    def unstall_servo(self) -> None:
         self.model.unstall(self._cycle(self.t_us))
 
-    def inject_garbage(self, data):
+    def inject_garbage(self, data: bytes) -> None:
         """Garbage on the line between the board's frames (as the Python twin's lands):
         bytes that split a frame would be a corrupted frame, another fault."""
         if self._in_frame is None:
@@ -329,10 +337,11 @@ class AvrBoard:
         else:
             self._garbage += bytes(data)
 
-    def vanish(self):
+    def vanish(self) -> None:
         self.vanished = True
 
-    def close(self):
+    def close(self) -> None:
+        """End the simulator of this boot, if one runs."""
         if self._proc is not None:
             self._proc.close()
             self._proc = None
@@ -340,17 +349,17 @@ class AvrBoard:
     # -- what the plant sees ---------------------------------------------------------
 
     @property
-    def servo_angle_deg(self):
+    def servo_angle_deg(self) -> float:
         return self.model.position_mdeg(self._cycle(self.t_us)) / 1000.0
 
     @property
-    def block_inserted(self):
+    def block_inserted(self) -> bool:
         if self.booting:
             return False
         return self.model.inserted(self._cycle(self.t_us))
 
     @property
-    def release_commanded(self):
+    def release_commanded(self) -> bool:
         """True while the latest pulse width asks for the released angle."""
         return self.model.target == self.servo.released_deg * 1000
 
@@ -361,7 +370,8 @@ class PtyAvrBoard:
     ``boot_ms`` in its bootloader. ``pulses`` collects (cycle, OCR1A) of the servo writes
     as the runner reports them, ``resets`` counts the opens it saw."""
 
-    def __init__(self, image=IMAGE, runner=RUNNER, boot_ms=200):
+    def __init__(self, image: str | os.PathLike[str] = IMAGE, runner: str | os.PathLike[str] = RUNNER,
+                 boot_ms: int = 200) -> None:
         import threading
 
         if not pathlib.Path(runner).exists():
@@ -383,7 +393,7 @@ class PtyAvrBoard:
         self._thread = threading.Thread(target=self._read, name="avr-pty-pwm", daemon=True)
         self._thread.start()
 
-    def _read(self):
+    def _read(self) -> None:
         for line in self.proc.stdout:
             f = line.split()
             if f and f[0] == "P":
@@ -391,7 +401,8 @@ class PtyAvrBoard:
             elif f and f[0] == "RESET":
                 self.resets += 1
 
-    def close(self):
+    def close(self) -> None:
+        """End the runner (EOF on its input, a kill if it lingers)."""
         if self.proc.poll() is None:
             try:
                 self.proc.stdin.close()  # EOF ends the runner
@@ -400,8 +411,8 @@ class PtyAvrBoard:
                 self.proc.kill()
                 self.proc.wait()
 
-    def __enter__(self):
+    def __enter__(self) -> PtyAvrBoard:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()

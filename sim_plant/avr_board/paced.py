@@ -23,8 +23,11 @@ commands, garbage, an unplugged port) and read the servo model at the plant's ti
 here they are Python's, as in lock-step, and the pty mode stays the standalone check.
 """
 
+from __future__ import annotations
+
 import collections
 import time
+from typing import Any
 
 from sim_plant.avr_board.board import CYCLES_PER_US, F_CPU, AvrBoard, AvrBoardError
 
@@ -32,7 +35,7 @@ from sim_plant.avr_board.board import CYCLES_PER_US, F_CPU, AvrBoard, AvrBoardEr
 class PacedAvrBoard(AvrBoard):
     """``AvrBoard`` for a wall-clock caller; ``pacing()`` reports how simavr kept up."""
 
-    def __init__(self, *args, window_us=250000, max_busy=1.0, **kw):
+    def __init__(self, *args: Any, window_us: int = 250000, max_busy: float = 1.0, **kw: Any) -> None:
         if not isinstance(window_us, int) or window_us <= 0:
             raise ValueError("window_us must be an int > 0, got %r" % (window_us,))
         if not 0.0 < max_busy:
@@ -54,7 +57,8 @@ class PacedAvrBoard(AvrBoard):
         self._last = None  # (wall ns, host us) at the end of the latest step
         super().__init__(*args, **kw)
 
-    def advance(self, now_us):
+    def advance(self, now_us: int) -> None:
+        """``AvrBoard.advance``, timed: AvrBoardError once simavr falls behind the wall clock."""
         was_running = self._proc is not None and not self.booting
         c0 = self._proc.cycle if was_running else 0
         t0 = time.monotonic_ns()
@@ -92,17 +96,17 @@ class PacedAvrBoard(AvrBoard):
                                                            self._win_span * CYCLES_PER_US / max(self._win_took, 1),
                                                            F_CPU / 1e6))
 
-    def reset(self):
+    def reset(self) -> None:
         super().reset()
         self._window = collections.deque()
         self._win_span = self._win_took = 0
 
-    def pacing(self):
+    def pacing(self) -> dict[str, Any]:
         """How simavr kept up with the wall clock (for timing.json)."""
         bins = sorted(self.behind_bins.items())
         n = sum(c for _, c in bins)
 
-        def pct(q):  # upper edge of the bin that holds the q-th percentile [ms]
+        def pct(q: float) -> float | None:  # upper edge of the bin that holds the q-th percentile [ms]
             if not n:
                 return None
             rank, seen = q / 100.0 * (n - 1), 0
