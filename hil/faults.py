@@ -51,7 +51,7 @@ class Fault:
     expect = "fault"
     transient = True
     duration_s = 0.2
-    detect_names = ()  # controller fault names that count as the right detection
+    detect_names: tuple[str, ...] = ()  # controller fault names that count as the right detection
     board_releases = False  # the brake board must release on its own (hil.fault_matrix checks)
 
     def __init__(self, seed: int = 0) -> None:
