@@ -379,7 +379,8 @@ class LockstepRig:
                                   e.rel_speed_before_rad_s))
 
     def flush_logs(self) -> None:
-        """Hand the per-tick logs to the writer (a killed run keeps all but the rest)."""
+        """Hand the per-tick logs kept so far to the writer, and flush hops.csv: a run
+        killed after this loses only what came later."""
         self.log_writer.flush()
         self.rec.hops.flush()
 
