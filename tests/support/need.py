@@ -43,3 +43,13 @@ def need_avr() -> None:
 
     why = brake_build.missing_toolchain() or missing_runner()
     need(not why, "AVR image tests need the toolchain and the simavr runner: %s" % why)
+
+
+def need_mcu(machine: str = "mps2-an385") -> None:
+    """qemu-system-arm and the MicroPython image for ``machine`` (shared/mcu beside the
+    checkout), or skip / fail naming what is missing."""
+    __tracebackhide__ = True
+    from host.mcu_runtime import missing
+
+    why = missing(machine)
+    need(not why, "the emulated MCU: %s" % why)
