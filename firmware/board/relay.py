@@ -15,7 +15,7 @@ from firmware.board.main import Outcome, steps
 from firmware.clock import VirtualClock
 from firmware.ports import ERR_ARG, ERR_FULL, ERR_LINK, OK
 from firmware.tick_log import TickLog
-from firmware.ticks import ticks_us
+from firmware.ticks import ticks_diff, ticks_us
 
 try:
     from gc import mem_alloc
@@ -208,7 +208,7 @@ class BoardSession:
             except StopIteration:
                 self.alive = False
         alloc = (mem_alloc() - a) if mem_alloc is not None else -1
-        cost = self.cost_clock() - t0
+        cost = ticks_diff(self.cost_clock(), t0)  # a board's ticks_us wraps
         self.last_alloc = alloc
         parts = ["%d %d %d %d %d %d" % (1 if self.alive else 0, deadline, alloc, cost, self.outcome.phase,
                                         self.can.tx_n)]
