@@ -39,7 +39,7 @@ def test_client_decode_never_raises_and_stays_in_its_fields(fs, running):
     client = Epos2Client(port, Epos2Config(node_id=NODE))
     if running:
         client.start_up(0)
-        client._step = len(client._script) - 1  # straight to FINISH: as if commissioned
+        client.startup.step = len(client.startup.script) - 1  # straight to FINISH: as if commissioned
         client.start_up_step(0, Measurement())
         assert client.phase == RUNNING
     m = Measurement()
@@ -86,8 +86,8 @@ def test_emulator_survives_arbitrary_frames_and_still_answers(fs, nmt_state, ena
     emu = Epos2Emulator()
     emu.nmt_state = nmt_state
     if enabled:
-        emu.mode = -3
-        emu.state = cia402.OPERATION_ENABLED
+        emu.state_machine.mode = -3
+        emu.state_machine.state = cia402.OPERATION_ENABLED
     t = 0.0
     for can_id, data in fs:
         t += 1e-4
