@@ -31,7 +31,7 @@ import termios
 import time
 import tty
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 from host.mcu_image import (DEFAULT_MACHINE, MACHINES, PSRAM, FirmwareFiles, McuUnavailable, find_image,
                             find_qemu, missing, qemu_command)
@@ -61,13 +61,13 @@ class McuSession:
                  trees: Sequence[str] = ("firmware",), compile: bool = True):
         self.machine = machine
         self.timeout_s = timeout_s
-        self.printed = []
-        self.request_cost_us = []
+        self.printed: list[str] = []
+        self.request_cost_us: list[int] = []
         self._buf = b""
         self._serving = False
-        self._fd = None
-        self._rfd = None
-        self._wfd = None
+        self._fd = -1  # the UART's pty; -1: closed
+        self._rfd = -1  # the call loop's FIFOs
+        self._wfd = -1
         self._rbuf = b""
         image = find_image(machine)
         self.files = FirmwareFiles(trees, compile)
@@ -75,7 +75,7 @@ class McuSession:
         cmd = qemu_command(machine, image) + [
             "-device", "loader,file=%s,addr=0x%x,force-raw=on" % (self.files.path, addr)]
         t0 = time.perf_counter()
-        self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+        self._proc: Any = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                       stderr=subprocess.STDOUT)
         try:
             self._fd = self._open_pty()
@@ -95,6 +95,7 @@ class McuSession:
         """Read QEMU's 'char device redirected to /dev/pts/N' and open that pty raw."""
         line = b""
         deadline = time.monotonic() + 10.0
+        assert self._proc.stdout is not None
         out = self._proc.stdout.fileno()
         while b"\n" not in line:
             left = deadline - time.monotonic()
@@ -196,7 +197,7 @@ class McuSession:
         self._write(("_hin = _open_host(%r, 0)\n_hout = _open_host(%r, 4)\n\x04"
                      % (str(to_guest).encode(), str(from_guest).encode())).encode())
         deadline = time.monotonic() + self.timeout_s
-        while self._wfd is None:
+        while self._wfd < 0:
             try:
                 self._wfd = os.open(to_guest, os.O_WRONLY | os.O_NONBLOCK)
             except OSError:  # ENXIO until the guest opens its end
@@ -246,7 +247,7 @@ class McuSession:
         the guest's call loop; returns ``R <text>`` (the run.mjs reply format)."""
         if self._proc is None or self._proc.poll() is not None:
             raise MicroPythonError("QEMU is not running")
-        if self._wfd is None:
+        if self._wfd < 0:
             self._open_fifos()
         if not self._serving:
             self._write(b"_serve(_hin, _hout)\x04")
@@ -291,10 +292,10 @@ class McuSession:
             return
         self._kill()
         for name in ("_fd", "_rfd", "_wfd"):
-            fd = getattr(self, name, None)
-            if fd is not None:
+            fd = getattr(self, name, -1)
+            if fd >= 0:
                 os.close(fd)
-                setattr(self, name, None)
+                setattr(self, name, -1)
         if proc.stdout is not None:
             proc.stdout.close()
         files = getattr(self, "files", None)
