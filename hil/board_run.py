@@ -1,7 +1,8 @@
 """Lock-step HIL with the board's whole firmware: ``firmware.board.main`` (brake READY,
 EPOS2 commissioning, the control loop with controller, clients and recorder) runs as
-on the board, on CPython (``--runtime board``) or inside MicroPython (``--runtime
-micropython``), and this harness relays what crosses its ports at their virtual times.
+on the board, on CPython (``--runtime board``), inside MicroPython (``--runtime
+micropython``) or inside MicroPython on an emulated Cortex-M (``--runtime mcu``, QEMU:
+host/mcu_runtime.py), and this harness relays what crosses its ports at their virtual times.
 
 The devices are the lock-step run's own: a ``hil.lockstep.LockstepRig`` (the robot of
 hil.robot, the CAN bus pair, the brake link) whose controller and clients stay idle;
@@ -41,7 +42,7 @@ from host.recording import new_run_folder
 
 START_UP_LIMIT_S = 20.0  # virtual time a boot may take before the harness gives up
 _RX_BUF = 512
-_BOARD_RUNTIMES = {"board": "cpython", "micropython": "micropython"}  # scenario runtime -> interpreter
+_BOARD_RUNTIMES = {"board": "cpython", "micropython": "micropython", "mcu": "mcu"}  # scenario runtime -> interpreter
 
 
 class BoardStartUpError(RuntimeError):
@@ -72,7 +73,8 @@ def board_config(rig: LockstepRig) -> dict[str, Any]:
 class BoardHarness:
     """Runs a LockstepRig's scenario with the board firmware instead of its clients.
 
-    ``session``: a MicroPythonSession for ``runtime == 'micropython'``, else None."""
+    ``session``: a MicroPythonSession for ``runtime == 'micropython'``, an McuSession
+    for 'mcu', else None."""
 
     def __init__(self, rig: LockstepRig, session: Any = None, trace_heap: bool = False) -> None:
         self.rig = rig
@@ -86,6 +88,7 @@ class BoardHarness:
         self.steps = 0
         self.cost_us: list[int] = []  # per control tick inside the firmware (the runtime's clock)
         self.alloc_bytes: list[int] = []  # per control tick, heap allocated by the firmware (MicroPython)
+        self.heap_after_start: list[int] = []  # per boot on the emulated board: live heap once started [bytes]
         self.total_hops = 0  # brake commands of all boots so far
         self._last_state: int | None = None  # the controller state of the latest tick record
         self._rx = bytearray(_RX_BUF)
@@ -111,11 +114,31 @@ class BoardHarness:
             if self.trace_heap:
                 self.heap.append(self.board.heap())
             self.board.close()
+            if self.runtime_label() == "mcu":
+                # a reboot resets a board's heap; here the old run's objects may still be
+                # held by stale words on the guest's C stack (MicroPython's GC scans it
+                # conservatively) until a collection outside the call loop
+                self.session.heap_in_use()
         self.board = None
 
     def runtime_label(self) -> str:
-        """'micropython', or 'board' for the board firmware on CPython."""
-        return "micropython" if self.session is not None else "board"
+        """'micropython', 'mcu' (the emulated Cortex-M), or 'board' for the board
+        firmware on CPython."""
+        if self.session is None:
+            return "board"
+        return getattr(self.session, "runtime", "micropython")
+
+    def mcu_figures(self) -> dict[str, Any]:
+        """summary.json's tick and heap figures on the emulated board (host/mcu_budget)."""
+        from host.mcu_budget import summary_figures
+
+        heap = None
+        if self.heap:  # traced before every step (trace_heap), one entry per boot: the largest
+            heap = {k: max(h[k] for h in self.heap) for k in ("live_max_bytes", "peak_bytes")}
+        elif self.heap_after_start:  # once per boot: the live heap, plus the most one tick allocated
+            live = max(self.heap_after_start)
+            heap = {"live_max_bytes": live, "peak_bytes": live + max([0] + self.alloc_bytes)}
+        return summary_figures(self.cost_us, self.session.heap_free_at_boot, heap)
 
     def alive(self) -> bool:
         return self.board is not None and (self.last is None or self.last.alive)
@@ -167,6 +190,8 @@ class BoardHarness:
                     REASON_NAMES[o["reason"]],
                     ", brake: %s" % brake_fault_name(o["brake_fault"]) if o["brake_fault"] else ""))
             if r.phase == PHASE_CONTROL:
+                if self.runtime_label() == "mcu" and not self.trace_heap:  # one collection, between ticks
+                    self.heap_after_start.append(self.session.heap_in_use())
                 rig.rec.event(rig.time.us * 1e-6, "devices_ready", boot=self.boots)
                 self._advance(r)
                 return
@@ -189,6 +214,8 @@ class BoardHarness:
         final_state = self._end()  # first: the board's last hops count too
         watch.report(rig, self.total_hops, final_state)
         summary = rig.summary(self.runtime_label(), self.total_hops, firmware="board", boots=self.boots)
+        if self.runtime_label() == "mcu":
+            summary.update(self.mcu_figures())
         return summary, self._timing(wall, wall0)
 
     def _hop(self, watch: FaultWatch, n_ticks: int, progress: Progress | None) -> float:
@@ -266,22 +293,27 @@ class BoardHarness:
 def run_board_lockstep(sc: Scenario, runtime: str | None = None, out_root: str = "runs", folder: str | None = None,
                        progress: bool = False, plots: bool = False, log_writer: str = "auto",
                        harness_out: list[BoardHarness] | None = None,
-                       trace_heap: bool = False) -> tuple[str, dict[str, Any]]:
-    """Run scenario ``sc`` with the board firmware on ``runtime`` ('cpython' or
-    'micropython'; None: from ``sc.runtime``, 'board' or 'micropython'); returns
-    (folder, summary). The folder is written like
+                       trace_heap: bool = False, mcu: str | None = None) -> tuple[str, dict[str, Any]]:
+    """Run scenario ``sc`` with the board firmware on ``runtime`` ('cpython',
+    'micropython' or 'mcu'; None: from ``sc.runtime``, 'board', 'micropython' or
+    'mcu'); returns (folder, summary). The folder is written like
     ``hil.lockstep.run_lockstep``'s (summary.json, timing.json, the logs).
-    ``harness_out``: a list that gets the BoardHarness (for its per-tick figures)."""
+    ``harness_out``: a list that gets the BoardHarness (for its per-tick figures).
+    ``mcu``: the QEMU machine for 'mcu' (host.mcu_image.MACHINES; None: its default)."""
     if runtime is None:
         runtime = _BOARD_RUNTIMES.get(sc.runtime, sc.runtime)
-    if runtime not in ("cpython", "micropython"):
-        raise ValueError("board runtime must be cpython or micropython, got %r" % (runtime,))
+    if runtime not in ("cpython", "micropython", "mcu"):
+        raise ValueError("board runtime must be cpython, micropython or mcu, got %r" % (runtime,))
     sc = sc.validate()
     session = None
     if runtime == "micropython":  # first: a missing interpreter leaves no empty run folder
         from host.micropython_runtime import MicroPythonSession
 
         session = MicroPythonSession(timeout_s=30.0)
+    elif runtime == "mcu":
+        from host.mcu_runtime import DEFAULT_MACHINE, McuSession
+
+        session = McuSession(mcu or DEFAULT_MACHINE, timeout_s=60.0)
     if folder is None:
         folder = new_run_folder(out_root, sc.label())
     else:

@@ -12,7 +12,7 @@ if TYPE_CHECKING:
 # cpython: the lab-PC firmware (clients driven by hil/lockstep.py); board: the board's
 # whole firmware (firmware/board/main.py) on CPython; micropython: the same inside
 # MicroPython (hil/board_run.py). board and micropython give identical logs.
-RUNTIMES = ("cpython", "board", "micropython")
+RUNTIMES = ("cpython", "board", "micropython", "mcu")
 CLOCKS = ("lockstep", "realtime")
 BRAKE_BOARDS = ("python", "avr")  # the Python twin, or the real AVR image in simavr
 

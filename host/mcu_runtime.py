@@ -57,6 +57,8 @@ class McuSession:
     (virtual us = 1000 instructions), from the call's parse to its reply's formatting.
     """
 
+    runtime = "mcu"  # the run's label (hil/board_run.BoardHarness.runtime_label)
+
     def __init__(self, machine: str = DEFAULT_MACHINE, timeout_s: float = 30.0,
                  trees: Sequence[str] = ("firmware",), compile: bool = True):
         self.machine = machine
@@ -278,6 +280,10 @@ class McuSession:
         """``name(i0, i1, ...)`` with int arguments; the ints of its space-separated str."""
         reply = self.request("I %s %s\n" % (name, " ".join(["%d" % v for v in ints])))
         return [int(v) for v in reply[2:].split()]
+
+    def heap_in_use(self) -> int:
+        """The live heap [bytes]: ``gc.mem_alloc()`` after a collection (between calls)."""
+        return int(self.exec("import gc\ngc.collect()\nprint(gc.mem_alloc())\n"))
 
     def take_printed(self) -> str:
         """Text printed during calls since the last take, and forget it."""
