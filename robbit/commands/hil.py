@@ -33,10 +33,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="impulse limit dzeta_lim [Nms] (0.059)")
     p.add_argument("--duration", type=float, default=6.0, metavar="S", help="hopping time from rest [s] (6)")
     p.add_argument("--shape", default="disc", help="foot: disc, disc:R,A or ellipse:SEMI_X,SEMI_Y[,OX,OY] in m (disc)")
-    p.add_argument("--runtime", choices=("cpython", "board", "micropython"), default="cpython",
+    p.add_argument("--runtime", choices=("cpython", "board", "micropython", "mcu"), default="cpython",
                    help="cpython: the lab PC's firmware; board: the board's whole firmware (brake, EPOS2 "
                         "commissioning, control loop) on CPython; micropython: the same inside MicroPython "
-                        "1.29, frames and bytes relayed at their virtual times, logs identical to board's (cpython)")
+                        "1.29, frames and bytes relayed at their virtual times, logs identical to board's; mcu: "
+                        "the same inside MicroPython on an emulated Cortex-M (QEMU), the tick counted in "
+                        "instructions (cpython)")
+    p.add_argument("--mcu", choices=("mps2-an385", "mps2-an500"), default=None,
+                   help="with --runtime mcu: the QEMU machine, Cortex-M3 or Cortex-M7 (mps2-an385)")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: virtual time, deterministic; realtime: wall clock, controller in its own "
                         "process on slcan and pty ports (lockstep)")
@@ -199,8 +203,9 @@ def _run(args: argparse.Namespace, sc: Scenario, runner: Runner) -> tuple[str, d
     folder = None
     if runner.__name__ != "run_board_lockstep":
         folder = new_run_folder(args.out, sc.label() + ("_rt" if sc.clock == "realtime" else ""))
+    extra = {"mcu": getattr(args, "mcu", None)} if sc.runtime == "mcu" else {}  # the emulated board's machine
     try:
-        return runner(sc, out_root=args.out, folder=folder, plots=not args.no_plots)
+        return runner(sc, out_root=args.out, folder=folder, plots=not args.no_plots, **extra)
     except KeyboardInterrupt:
         print("\nrobbit hil: interrupted; what was recorded is in %s" % (folder or "a folder under " + args.out),
               file=sys.stderr)
@@ -208,7 +213,8 @@ def _run(args: argparse.Namespace, sc: Scenario, runner: Runner) -> tuple[str, d
     except (MicroPythonUnavailable, BoardStartUpError, StartUpError, AvrBoardError) as e:
         log.debug("the run did not start", exc_info=True)
         if isinstance(e, MicroPythonUnavailable):
-            print("robbit hil: --runtime micropython needs the pinned MicroPython: %s" % e, file=sys.stderr)
+            print("robbit hil: --runtime %s needs %s: %s" % (sc.runtime, "qemu-system-arm and the MicroPython "
+                  "image" if sc.runtime == "mcu" else "the pinned MicroPython", e), file=sys.stderr)
         elif isinstance(e, BoardStartUpError):
             print("robbit hil: %s (the run folder keeps the logs)" % e, file=sys.stderr)
         else:  # the run folder keeps what was recorded, with the reason in events.jsonl
