@@ -46,6 +46,8 @@ def cases(quick: bool) -> dict[str, list[str]]:
         "avr": ["--brake-board", "avr"],
         "board": ["--runtime", "board"],
         "micropython": ["--runtime", "micropython"],
+        "mcu": ["--runtime", "mcu"],  # the emulated Cortex-M: the board's files but for the label
+        "mcu_fault_drive_emcy": ["--runtime", "mcu", "--fault", "drive_emcy"],
     })
     for name in fault_names():
         out["fault_" + name] = ["--fault", name]

@@ -16,7 +16,7 @@ import pytest
 
 from robbit.cli import main
 
-UNIT = re.compile(r"_(s|ms|us|ns|Nm|Nms|Ns|m|m_per_s|rpm|mA|J|rad|rad_s|deg|N|Hz|MHz|bit_per_s|us_per_deg|kgm2)$")
+UNIT = re.compile(r"_(s|ms|us|ns|Nm|Nms|Ns|m|m_per_s|rpm|mA|J|rad|rad_s|deg|N|Hz|MHz|bit_per_s|bytes|us_per_deg|kgm2)$")
 
 # keys that are no physical quantity, each for a reason
 UNITLESS = {
@@ -50,6 +50,9 @@ UNITLESS = {
     # one CPU, flags, CPU numbers and the sections that hold them
     "missed_deadlines", "gc_in_slack", "cpu_share", "spin_share", "rt_share_limit", "learned",
     "wake_late_beyond_cap", "cpus", "loop", "rt_throttle",
+    # the emulated board's tick (--runtime mcu): instruction counts and their cycle factor
+    "board_tick_instructions_p50", "board_tick_instructions_p99", "board_tick_instructions_max",
+    "board_cycles_per_instruction",
 }
 # maps whose keys are labels (reason names, class names, file names, link directions)
 LABEL_MAPS = {"reasons", "unstable_converge_to", "files", "brake_link_errors", "touchdown_friction_demand",
