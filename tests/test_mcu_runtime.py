@@ -87,10 +87,10 @@ def test_instruction_counts_are_deterministic():
     """Two boots, the same steps: the same counts to the clock's resolution. The guest
     reads whole microseconds (1000 instructions) and where a step starts within one
     depends on how long the guest idled waiting for the host, so a reading may differ
-    by that one unit (0.2 % of these steps), never more."""
+    by that one unit, never more."""
     first, first_requests = _board_costs()
     second, second_requests = _board_costs()
-    assert min(first) > 100  # hundreds of thousands of instructions per step
+    assert min(first) > 5  # thousands of instructions per step (the allocation count outside)
     assert max(abs(a - b) for a, b in zip(first, second)) <= 1
     assert max(abs(a - b) for a, b in zip(first_requests, second_requests)) <= 1
     assert abs(sum(first) - sum(second)) <= len(first) // 4

@@ -151,11 +151,13 @@ class BoardSession:
 
     ``config``: a dict in the board file format; ``start_us``: the first clock value;
     ``cost_clock()``: microseconds (int) to time each step with (default the runtime's
-    ``ticks_us``, whose resolution is 1 ms under the WebAssembly port).
+    ``ticks_us``, whose resolution is 1 ms under the WebAssembly port); with the
+    default, the step's time leaves out the allocation count around it.
     """
 
     def __init__(self, config, start_us=0, ticks=None, can_capacity=64, byte_capacity=512, cost_clock=None):
         self.cost_clock = cost_clock if cost_clock is not None else ticks_us
+        self._tight = cost_clock is None  # the step timed without the allocation count
         self.clock = VirtualClock(start_us)
         self.can = RelayCanPort(can_capacity)
         self.uart = RelayBytePort(byte_capacity)
@@ -194,8 +196,16 @@ class BoardSession:
         self.uart.clear_tx()
         self.ticks.clear()
         deadline = v[0]
-        t0 = self.cost_clock()  # outside the allocation window: a cost clock may allocate
+        # gc.mem_alloc() walks the whole heap (hundreds of thousands of instructions on
+        # a board): with ticks_us, which allocates nothing, it stays out of the timed
+        # window; a given cost clock may allocate, so there the allocation window is
+        # inside the timed one
+        tight = self._tight
+        if not tight:
+            t0 = self.cost_clock()
         a = mem_alloc() if mem_alloc is not None else 0
+        if tight:
+            t0 = ticks_us()
         if self.alive:
             try:
                 if v[2] == 1:
@@ -207,8 +217,11 @@ class BoardSession:
                     deadline = next(self._gen)
             except StopIteration:
                 self.alive = False
+        if tight:
+            cost = ticks_diff(ticks_us(), t0)  # a board's ticks_us wraps
         alloc = (mem_alloc() - a) if mem_alloc is not None else -1
-        cost = ticks_diff(self.cost_clock(), t0)  # a board's ticks_us wraps
+        if not tight:
+            cost = ticks_diff(self.cost_clock(), t0)
         self.last_alloc = alloc
         parts = ["%d %d %d %d %d %d" % (1 if self.alive else 0, deadline, alloc, cost, self.outcome.phase,
                                         self.can.tx_n)]
