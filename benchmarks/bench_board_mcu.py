@@ -35,18 +35,14 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-PYBOARD_HZ = 168_000_000  # STM32F405 on a PYBv1.1
-# Cycles per instruction of MicroPython's interpreter on a Cortex-M4 running from flash
-# behind the ART accelerator: 1.1-1.5 (shared/mcu/README.md, from the Cortex-M4's
-# pipeline timings: loads and taken branches take 2-3 cycles, flash wait states hidden
-# by the ART's prefetch except on branches out of its cache). The upper end is used:
-# a budget is checked against the slow case.
-CYCLES_PER_INSTRUCTION = 1.5
-CYCLES_PER_INSTRUCTION_RANGE = (1.1, 1.5)
+from host.mcu_budget import (CYCLES_PER_INSTRUCTION, CYCLES_PER_INSTRUCTION_RANGE,  # noqa: E402
+                              HEAP_BUDGET, PYBOARD_HZ, TICK_BUDGET)
+
+# Cycles per instruction: host/mcu_budget.py (the upper end of 1.1-1.5, shared/mcu/README.md:
+# MicroPython's interpreter on a Cortex-M4 from flash behind the ART accelerator); a
+# budget is checked against the slow case.
 TICK_PERIOD_MS = 1.0
-TICK_BUDGET = 0.5  # the tick at p99 within 50 % of the period
 PYBOARD_HEAP_BYTES = 100 * 1024  # MicroPython's heap on a PYBv1.1 (of its 192 KB RAM)
-HEAP_BUDGET = 0.6  # the heap after start-up within 60 % of it
 # The WebAssembly port under Node (benchmarks/bench_board_micropython.py --duration 3
 # --repeat 3, issue 27): median, p99, max of the same tick, in us of the host PC.
 WASM_TICK_US = {"median": 774, "p99": 1685, "max": 2160}

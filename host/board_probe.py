@@ -3,11 +3,15 @@ writes anything.
 
 ``PROBE_CODE`` runs on the board through ``mpremote connect PORT exec`` and prints one
 line: ``ROBBIT-PROBE name major minor patch mpy heap_total heap_free fs_free
-fs_block firmware_bytes machine`` (``sys.implementation``, ``gc`` after a collection,
-``os.statvfs`` of the working directory, the bytes of the firmware tree and main.py /
-robbit.json a deploy replaces). ``check_board`` refuses, with the fix in the message:
-another MicroPython release or .mpy format (the board firmware to install is named),
-a heap smaller than the firmware needs, a file system without room for the files.
+fs_block firmware_bytes machine freq_hz`` (``sys.implementation``, ``gc`` after a
+collection, ``os.statvfs`` of the working directory, the bytes of the firmware tree and
+main.py / robbit.json a deploy replaces, ``machine.freq()``: 0 where the port has
+none). ``check_board`` refuses, with the fix in the message: another MicroPython
+release or .mpy format (the board firmware to install is named), a heap smaller than
+the firmware needs, a board too small for the control tick (host/mcu_budget: its
+free heap under the heap after start-up measured on an emulated Cortex-M / 60 %, or
+its clock, where the board reports one, under what the measured tick needs at p99), a
+file system without room for the files.
 
 The heap the firmware needs: its .mpy image imported and started took 89,440 bytes
 in MicroPython 1.29 (``benchmarks/bench_board_micropython.py``: 71,792 import + 17,600
@@ -21,6 +25,7 @@ import subprocess
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, NamedTuple
 
+from host import mcu_budget as MB
 from host import micropython_version as V
 
 if TYPE_CHECKING:
@@ -48,14 +53,24 @@ PROBE_CODE = (
     "print('" + PROBE_TAG + "', sys.implementation.name, _v[0], _v[1], _v[2],"
     " getattr(sys.implementation, '_mpy', 0), gc.mem_free() + gc.mem_alloc(), gc.mem_free(), _free, _blk,"
     " _size('firmware') + _size('main.py') + _size('robbit.json'),"
-    " getattr(sys.implementation, '_machine', sys.platform).replace(' ', '_'))\n"
+    " getattr(sys.implementation, '_machine', sys.platform).replace(' ', '_'), _freq())\n"
 )
+PROBE_CODE = PROBE_CODE.replace("_v = sys.implementation.version\n", (
+    "def _freq():\n"
+    " try:\n"
+    "  import machine\n"
+    "  f = machine.freq()\n"
+    " except Exception:\n"
+    "  return 0\n"
+    " return f[0] if isinstance(f, tuple) else f\n"  # stm32: (sysclk, hclk, pclk1, pclk2)
+    "_v = sys.implementation.version\n"))
 
 
 class BoardInfo(NamedTuple):
     """What the probe found: ``name`` ('micropython'), ``version``
     (major, minor, patch), ``mpy`` (sys.implementation._mpy, 0 if absent), heap and file
-    system bytes (``fs_free`` -1 when unknown), the bytes a deploy replaces, ``machine``."""
+    system bytes (``fs_free`` -1 when unknown), the bytes a deploy replaces, ``machine``,
+    the CPU clock ``freq_hz`` (0: the board does not say)."""
 
     name: str
     version: tuple[int, int, int]
@@ -66,6 +81,7 @@ class BoardInfo(NamedTuple):
     fs_block: int
     firmware_bytes: int
     machine: str
+    freq_hz: int = 0
 
 
 class BoardCheckError(RuntimeError):
@@ -81,7 +97,8 @@ def parse_probe(text: str) -> BoardInfo | None:
                 n = [int(v) for v in parts[2:11]]
             except ValueError:
                 return None
-            return BoardInfo(parts[1], (n[0], n[1], n[2]), n[3], n[4], n[5], n[6], n[7], n[8], " ".join(parts[11:]))
+            freq = int(parts[12]) if len(parts) > 12 and parts[12].isdigit() else 0
+            return BoardInfo(parts[1], (n[0], n[1], n[2]), n[3], n[4], n[5], n[6], n[7], n[8], parts[11], freq)
     return None
 
 
@@ -127,7 +144,34 @@ def requirements(entries: Sequence[Entry]) -> list[str]:
     return ["board firmware needed: MicroPython %s.x (sys.implementation), .mpy %s; %s"
             % (V.release_text(), V.mpy_abi_text(), V.board_firmware_hint()),
             "board memory needed: heap >= %d bytes (%d KiB), file system >= %d bytes free for %d files"
-            % (MIN_HEAP_BYTES, MIN_HEAP_BYTES // 1024, total, len(entries))]
+            % (MIN_HEAP_BYTES, MIN_HEAP_BYTES // 1024, total, len(entries)),
+            "board needed for the 1 kHz tick: free heap >= %d bytes, CPU >= %d MHz (at %.1f cycles per "
+            "instruction; measured on an emulated Cortex-M, issue 27)"
+            % (MB.heap_needed_bytes(), -(-MB.clock_needed_hz(MB.MEASURED_TICK_INSTRUCTIONS_P99) // 1_000_000),
+               MB.CYCLES_PER_INSTRUCTION)]
+
+
+def tick_budget_refusal(info: BoardInfo) -> str | None:
+    """Why the board cannot hold the 1 kHz tick (a sentence), or None: its free heap
+    against the heap after start-up measured on the emulated Cortex-M (within 60 %),
+    its clock (where it reports one) against what the measured tick needs at p99
+    (within 50 % of the period at ``MB.CYCLES_PER_INSTRUCTION``)."""
+    heap = MB.heap_needed_bytes()
+    if info.heap_free < heap:
+        return ("the board has %d bytes of free heap; the firmware's heap after start-up is %d bytes (measured on an "
+                "emulated Cortex-M, issue 27) and must stay within %d %% of it: %d bytes needed. Use a board with "
+                "more RAM (README: the smallest board that holds the tick)"
+                % (info.heap_free, MB.MEASURED_HEAP_AFTER_START_BYTES, MB.HEAP_BUDGET * 100, heap))
+    clock = MB.clock_needed_hz(MB.MEASURED_TICK_INSTRUCTIONS_P99)
+    if 0 < info.freq_hz < clock:
+        return ("the board's CPU runs at %d MHz; the control tick takes %d instructions at p99 (measured on an "
+                "emulated Cortex-M, issue 27), %.2f ms at %.1f cycles per instruction there, over the %.1f ms budget "
+                "(%d %% of the 1 ms period): %d MHz needed. Use a faster board (README: the smallest board that "
+                "holds the tick)" % (info.freq_hz // 1_000_000, MB.MEASURED_TICK_INSTRUCTIONS_P99,
+                                     MB.projected_ms(MB.MEASURED_TICK_INSTRUCTIONS_P99, info.freq_hz),
+                                     MB.CYCLES_PER_INSTRUCTION, MB.TICK_BUDGET * MB.TICK_PERIOD_S * 1e3,
+                                     MB.TICK_BUDGET * 100, -(-clock // 1_000_000)))
+    return None
 
 
 def check_board(info: BoardInfo, entries: Sequence[Entry], compiled: bool = True) -> BoardInfo:
@@ -143,6 +187,9 @@ def check_board(info: BoardInfo, entries: Sequence[Entry], compiled: bool = True
         raise BoardCheckError("the board has a %d-byte heap; the firmware needs at least %d bytes (%d KiB): use a "
                               "board with more RAM (a pyboard v1.1 has 192 KB)" % (
                                   info.heap_total, MIN_HEAP_BYTES, MIN_HEAP_BYTES // 1024))
+    budget_refusal = tick_budget_refusal(info)
+    if budget_refusal:
+        raise BoardCheckError(budget_refusal)
     if info.fs_free >= 0:
         need = needed_bytes(entries, info.fs_block)
         have = info.fs_free + info.firmware_bytes  # the old firmware tree is removed first

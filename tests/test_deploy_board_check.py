@@ -54,8 +54,33 @@ def test_too_little_heap_is_refused(fake_mpremote, tmp_path, monkeypatch):
              ["65536-byte heap", "at least %d bytes" % B.MIN_HEAP_BYTES])
 
 
+def test_a_pyboard_is_refused_for_the_tick_with_the_measured_figures(fake_mpremote, tmp_path, monkeypatch):
+    """A pyboard v1.1 (~100 KB heap, 168 MHz): its heap cannot hold the firmware's heap
+    after start-up within 60 %; with the heap of a bigger board, its clock is too slow."""
+    from host import mcu_budget as MB
+
+    probe = "ROBBIT-PROBE micropython 1 29 0 774 102400 90000 2000000 512 0 pyboard_stm32f405 168000000"
+    _refused(fake_mpremote, tmp_path, monkeypatch, {"FAKE_BOARD_PROBE": probe},
+             ["90000 bytes of free heap", "%d bytes (measured on an emulated Cortex-M" % MB.MEASURED_HEAP_AFTER_START_BYTES,
+              "%d bytes needed" % MB.heap_needed_bytes()])
+    fake_mpremote.log.write_text("")
+    probe = "ROBBIT-PROBE micropython 1 29 0 774 1048576 1000000 2000000 512 0 slow_big 168000000"
+    err = _refused(fake_mpremote, tmp_path, monkeypatch, {"FAKE_BOARD_PROBE": probe},
+                   ["CPU runs at 168 MHz", "%d instructions at p99" % MB.MEASURED_TICK_INSTRUCTIONS_P99,
+                    "at 1.5 cycles per instruction"])
+    need = int(err.split("): ")[1].split(" MHz needed")[0])
+    assert 168 < need == -(-MB.clock_needed_hz(MB.MEASURED_TICK_INSTRUCTIONS_P99) // 1_000_000)
+
+
+def test_a_board_that_does_not_report_its_clock_is_checked_on_its_heap_only():
+    info = B.parse_probe("ROBBIT-PROBE micropython 1 29 0 774 1048576 1000000 2000000 512 0 no_freq")
+    assert info is not None and info.freq_hz == 0 and info.machine == "no_freq"
+    assert B.tick_budget_refusal(info) is None
+    assert "free heap" in B.tick_budget_refusal(info._replace(heap_free=100_000))
+
+
 def test_too_little_flash_is_refused(fake_mpremote, tmp_path, monkeypatch):
-    probe = "ROBBIT-PROBE micropython 1 29 0 774 102400 90000 20000 512 1000 full"
+    probe = "ROBBIT-PROBE micropython 1 29 0 774 1048576 1000000 20000 512 1000 full"
     err = _refused(fake_mpremote, tmp_path, monkeypatch, {"FAKE_BOARD_PROBE": probe},
                    ["20000 bytes free (1000 more once the old firmware is removed)", "mpremote fs rm"])
     need = int(err.split("the firmware needs ")[1].split(":")[0])
@@ -64,7 +89,7 @@ def test_too_little_flash_is_refused(fake_mpremote, tmp_path, monkeypatch):
 
 def test_arch_bits_of_the_board_mpy_value_do_not_matter(fake_mpremote, tmp_path, monkeypatch):
     board, log = fake_mpremote
-    monkeypatch.setenv("FAKE_BOARD_PROBE", "ROBBIT-PROBE micropython 1 29 1 %d 102400 90000 2000000 512 0 pyb"
+    monkeypatch.setenv("FAKE_BOARD_PROBE", "ROBBIT-PROBE micropython 1 29 1 %d 1048576 1000000 2000000 512 0 big"
                        % (774 | (6 << 10)))  # _mpy of an armv7emsp build: native arch in bits 10+
     assert run_cli(["deploy", "--port", "p", "--staging", str(tmp_path / "s")])[0] == 0
 
@@ -74,6 +99,7 @@ def test_dry_run_names_the_board_firmware_and_memory_needed(tmp_path):
     assert status == 0, err
     assert "board firmware needed: MicroPython 1.29.x (sys.implementation), .mpy v6.3" in out
     assert "PYBV11" in out and "heap >= %d bytes" % B.MIN_HEAP_BYTES in out
+    assert "board needed for the 1 kHz tick: free heap >= " in out and " MHz (at 1.5 cycles per instruction" in out
     total = sum(r[2] for r in plan_rows(out))
     assert "file system >= %d bytes free" % total in out
 
