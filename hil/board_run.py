@@ -305,7 +305,7 @@ def run_board_lockstep(sc: Scenario, runtime: str | None = None, out_root: str =
     if runtime not in ("cpython", "micropython", "mcu"):
         raise ValueError("board runtime must be cpython, micropython or mcu, got %r" % (runtime,))
     sc = sc.validate()
-    session = None
+    session: Any = None  # a MicroPythonSession or an McuSession
     if runtime == "micropython":  # first: a missing interpreter leaves no empty run folder
         from host.micropython_runtime import MicroPythonSession
 
