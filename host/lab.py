@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import logging
 import os
-import sys
 import time
 from typing import Callable, TextIO
 
@@ -28,20 +27,21 @@ from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
 from firmware.ticks import ticks_diff
 from host.drive_setup import read_drive_setup, setup_detail, setup_mismatches
+from host.drive_supervision import disarm_consumer, supervision_check
 from host.keep_alive import KeepAlive
-from host.lab_run import LabRun, lab_summary
+from host.lab_run import HARNESS_PID_ENV, LabRun, harness_pid, lab_summary, realtime_grant
 from host.recording import RunRecorder, write_json_atomic
 from host.ports.can_open import StampedRecorder, open_bus
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort, SerialBytePort
 from host.realtime import StopRequested, StopSignals, run_realtime, safe_uninterruptibly
-from host.sched import drop_realtime, end_with_parent, parent_gone, request_realtime, with_locked_memory
+from host.sched import drop_realtime, end_with_parent, parent_gone, request_realtime
 
 log = logging.getLogger(__name__)
 
-# set by a harness that starts this controller (hil/realtime.py): its pid, so that the
-# controller ends when the harness dies (parent-death signal plus a pid check)
-HARNESS_PID_ENV = "ROBBIT_HARNESS_PID"
+# HARNESS_PID_ENV is re-exported: hil/realtime.py reads it from here
+__all__ = ["HARNESS_PID_ENV", "LINK_GONE_ERRORS", "Check", "DeviceOpenError", "LabSession", "PreflightError"]
+
 # consecutive CAN link failures (port gone, adapter unplugged, pty closed) that end a
 # run: the drive's own heartbeat consumer has made it safe long before
 LINK_GONE_ERRORS = 100
@@ -96,6 +96,8 @@ class LabSession:
         self.loop: ControlLoop | None = None
         self.rec: RunRecorder | None = None
         self._locked: dict | None = None  # what open() was granted of real-time scheduling and locked memory
+        self._consumer_armed = False  # commissioning may have armed the drive's watch of our heartbeat
+        self.disarm_error: str | None = None  # why close() could not switch that watch off
 
     # --- open and close -----------------------------------------------------------
     def __enter__(self) -> LabSession:
@@ -158,8 +160,10 @@ class LabSession:
     def close(self) -> None:
         """Make the robot safe, leave real-time scheduling and close every part that was
         opened: each one even if another fails (a failure is logged), the CAN bus last
-        (its failure is raised). Idempotent."""
+        (its failure is raised); the drive's watch of this PC switched off in between,
+        while our heartbeat still goes out. Idempotent."""
         self.safe()
+        self.end_supervision()
         self.loop = None  # closed devices are not driven again
         drop_realtime()
         for what, close in (("the recording", None if self.rec is None else self.rec.close),
@@ -175,6 +179,23 @@ class LabSession:
         bus, self.bus = self.bus, None
         if bus is not None:
             bus.shutdown()
+
+    def end_supervision(self) -> None:
+        """After the safe state, before our heartbeat stops: the drive's consumer of it
+        off (host.drive_supervision), so an orderly end leaves no heartbeat fault; only
+        when commissioning may have armed it. Never raises: a failure is recorded,
+        logged and kept in ``disarm_error`` (the drive then faults as for a dead PC)."""
+        if not self._consumer_armed or self.bus is None or self.drive is None:
+            return
+        self._consumer_armed = False
+        try:
+            self.disarm_error = disarm_consumer(self.drive, self.clock, self.meas)
+        except Exception as e:  # the ports must still be closed
+            self.disarm_error = "%s: %s" % (type(e).__name__, e)
+        if self.disarm_error is not None:
+            log.warning("switching off the drive's watch of this PC failed: %s", self.disarm_error)
+        if self.rec is not None:
+            self.rec.event(0.0, "supervision_off", ok=self.disarm_error is None, error=self.disarm_error)
 
     def safe(self) -> None:
         """Torque zero, drive disabled, brake released; never raises (a failure is
@@ -197,7 +218,7 @@ class LabSession:
         then the drive is commissioned while the brake link is kept polled, and from
         then on the drive link is serviced in every wait, so that the drive's heartbeat
         consumer never sees the controller fall silent."""
-        report = [self._supervision_check()]
+        report = [supervision_check(self.lab.drive, self.allow_unsupervised, self.rec)]
         ready = wait_ready(self.brake, self.clock, self.meas, idle=self._sleep)
         report.append(("brake READY", ready, self.brake.fault_name()))
         report.append(self._setup_check())
@@ -207,25 +228,9 @@ class LabSession:
         self.rec.event(0.0, "preflight", report=[list(x) for x in report])
         if not all(x[1] for x in report):
             self.safe()
+            self.end_supervision()
             raise PreflightError(report)
         return report
-
-    def _supervision_check(self) -> Check:
-        """Is the drive told to watch this PC's heartbeat (or the override given)?"""
-        d = self.lab.drive
-        if d["master_heartbeat_ms"] > 0:
-            return ("drive-side supervision", True, "the drive consumes this PC's heartbeat every %d ms, "
-                    "timeout %d ms, reaction 0x6007 = %d" % (d["master_heartbeat_ms"],
-                                                              d["master_heartbeat_timeout_ms"],
-                                                              d["abort_connection_option"]))
-        if self.allow_unsupervised:
-            warning = ("WARNING: drive-side supervision OFF by explicit override (drive.master_heartbeat_ms = 0): "
-                       "if this PC dies the drive keeps its last current")
-            sys.stderr.write(warning + "\n")
-            self.rec.event(0.0, "unsupervised_override", warning=warning)
-            return ("drive-side supervision", True, "OVERRIDDEN: " + warning)
-        return ("drive-side supervision", False, "drive.master_heartbeat_ms = 0: the drive would not notice "
-                "a dead PC; set it > 0 (default 10) or pass --allow-unsupervised-drive")
 
     def _setup_check(self) -> Check:
         """The drive's motor and sensor setup against [drive] (host.drive_setup)."""
@@ -240,7 +245,10 @@ class LabSession:
         """Commission the drive when every check in ``report`` passed (nothing is
         enabled on a drive that fails them) and append its row and, once commissioned,
         whether its TPDO1 arrives. True when the drive is commissioned."""
-        r = commission(self.drive, self.clock, self.meas, poll=self._poll_brake) if all(x[1] for x in report) else None
+        r = None
+        if all(x[1] for x in report):
+            self._consumer_armed = self.lab.drive["master_heartbeat_ms"] > 0
+            r = commission(self.drive, self.clock, self.meas, poll=self._poll_brake)
         report.append((COMMISSIONING_CHECK, r == DONE, self.drive.error_text() if r is not None else "not attempted"))
         if r != DONE:
             return False
@@ -326,7 +334,7 @@ class LabSession:
         # trip the drive-silence watch; the collector is simply off during the run
         with StopSignals() as signals:
             harness = self._harness_still_there(signals)
-            rt = self._realtime_grant()
+            rt = realtime_grant(self.rec, self.lab.run["rt_priority"], self._locked)
             run = LabRun(self.clock, self.controller, self.drive, self.brake, self.rec, on_tick)
             stats, stopped_by = self._tick_safely(run, duration_s, signals, harness)
             timing = run.finish(stats, stopped_by, signals.received, rt)
@@ -338,22 +346,12 @@ class LabSession:
     def _harness_still_there(self, signals: StopSignals) -> int | None:
         """The pid of the harness that started us (HARNESS_PID_ENV), or None; a harness
         gone before the run makes it safe and raises RuntimeError."""
-        harness = _harness_pid()
+        harness = harness_pid()
         if harness is not None and not end_with_parent(harness):
             self.rec.event(0.0, "stop", reason="harness %d gone before the run" % harness)
             safe_uninterruptibly(signals, self.safe)
             raise RuntimeError("the harness (pid %d) that started this run is gone" % harness)
         return harness
-
-    def _realtime_grant(self) -> dict:
-        """Real-time scheduling for the run's thread, with what open() got of locked
-        memory; recorded, and said on stderr when anything was refused."""
-        rt = with_locked_memory(request_realtime(self.lab.run["rt_priority"], lock_memory=False), self._locked)
-        self.rec.event(0.0, "realtime", **rt)
-        if rt["errors"]:
-            sys.stderr.write("robbit run: running without real-time scheduling (%s); %s\n"
-                             % ("; ".join(rt["errors"]), rt["how_to_grant"]))
-        return rt
 
     def _tick_safely(self, run: LabRun, duration_s: float | None, signals: StopSignals,
                      harness: int | None) -> tuple:
@@ -374,6 +372,8 @@ class LabSession:
             return None, str(stop)
         finally:
             safe_uninterruptibly(signals, self.safe)
+            # at once, before the recording is written: our heartbeat pauses from here on
+            safe_uninterruptibly(signals, self.end_supervision)
             drop_realtime()
 
     def _watch(self, harness: int | None) -> str | None:
@@ -385,8 +385,3 @@ class LabSession:
             return "CAN link gone: %s" % (port.last_error,)
         return None
 
-
-def _harness_pid() -> int | None:
-    """The pid of the harness that started this controller (see HARNESS_PID_ENV), or None."""
-    text = os.environ.get(HARNESS_PID_ENV, "")
-    return int(text) if text.isdigit() else None

@@ -8,12 +8,19 @@ starts the hops once the pin probe is back in IDLE.
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from typing import Callable
 
 from firmware.states import FAULT, IDLE, state_name
 from firmware.ticks import ticks_diff
 from host.fault_event import fault_event
+from host.sched import request_realtime, with_locked_memory
+
+# set by a harness that starts this controller (hil/realtime.py): its pid, so that the
+# controller ends when the harness dies (parent-death signal plus a pid check)
+HARNESS_PID_ENV = "ROBBIT_HARNESS_PID"
 
 
 class LabRun:
@@ -111,3 +118,21 @@ def lab_summary(lab, timing: dict, duration_s: float | None) -> dict:
             "can": {"interface": lab.can["interface"], "channel": lab.can["channel"],
                     "bitrate_bit_per_s": lab.can["bitrate"]},
             "brake_port": lab.brake["port"]}
+
+
+def harness_pid() -> int | None:
+    """The pid of the harness that started this controller (see HARNESS_PID_ENV), or None."""
+    text = os.environ.get(HARNESS_PID_ENV, "")
+    return int(text) if text.isdigit() else None
+
+
+def realtime_grant(rec, rt_priority: int, locked: dict | None) -> dict:
+    """Real-time scheduling (SCHED_FIFO ``rt_priority``) for the run's thread, with what
+    the session's open() got of locked memory (``locked``); recorded in ``rec``, and
+    said on stderr when anything was refused."""
+    rt = with_locked_memory(request_realtime(rt_priority, lock_memory=False), locked)
+    rec.event(0.0, "realtime", **rt)
+    if rt["errors"]:
+        sys.stderr.write("robbit run: running without real-time scheduling (%s); %s\n"
+                         % ("; ".join(rt["errors"]), rt["how_to_grant"]))
+    return rt

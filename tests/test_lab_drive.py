@@ -56,16 +56,18 @@ def test_drive_ranges_follow_the_drives_limits(bad, words):
 def test_default_lab_file_makes_the_drive_watch_the_pc(tmp_path, capsys, monkeypatch, drive, brake, run_folder):
     channel, emu = drive.channel, drive.emu
     cfg = lab_config(tmp_path, channel, brake.path)  # no [drive] section: the defaults
-    monkeypatch.setattr("builtins.input", lambda prompt: "no")
+    watched = []
+    monkeypatch.setattr("builtins.input", lambda prompt: watched.append((emu._od(0x1016, 1), emu._od(0x6007, 0)))
+                        or "no")
     assert main(["run", "--config", cfg, "--folder", str(run_folder)]) == 5
     err = capsys.readouterr().err
     assert "[ok] drive-side supervision" in err and "[ok] drive motor and sensor setup" in err
-    assert emu._od(0x1016, 1) == (0x7F << 16) | 50 and emu._od(0x6007, 0) == 1
-    # the PC has gone quiet: the drive notices by itself and ends in FAULT with EMCY 0x8130
-    deadline = time.monotonic() + 2.0
-    while EMCY_HEARTBEAT not in emu.emcy_sent and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert EMCY_HEARTBEAT in emu.emcy_sent and emu.state in (cia402.FAULT, cia402.FAULT_REACTION_ACTIVE)
+    assert watched == [((0x7F << 16) | 50, 1)]  # armed while the operator decides
+    # an orderly end switched the watch off before the PC went quiet (issue 23): no
+    # heartbeat fault; a PC that dies mid-run is test_realtime_stop's SIGKILL case
+    assert emu._od(0x1016, 1) == 0
+    time.sleep(0.3)
+    assert EMCY_HEARTBEAT not in emu.emcy_sent and emu.state == cia402.SWITCH_ON_DISABLED
 
 
 def test_preflight_names_every_setup_mismatch_of_a_factory_drive(tmp_path, capsys, factory_drive, brake, run_folder):

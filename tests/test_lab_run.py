@@ -142,3 +142,75 @@ def test_armed_run_with_the_hold_probes_for_the_pins_first(tmp_path, capsys, dri
     probe = [c for s, c in zip(states, currents) if s == 2][:150]
     assert probe and max(abs(c) for c in probe) <= 300  # the probe's current limit
     assert 1 in states[states.index(2):]  # CHARGE after the probe
+
+
+# -- an orderly end leaves the drive clean (issue 23) -------------------------------------------
+
+def _assert_drive_clean_after(emu, history_before):
+    """The drive's watch of the PC is off, and stays quiet after our heartbeat stopped
+    (well past the consumer's 50 ms): switch-on disabled, no new error history entry."""
+    import time
+
+    from firmware.epos2 import cia402
+    from sim_plant.epos2_emulator.dictionary import EMCY_HEARTBEAT
+
+    assert emu._od(0x1016, 1) == 0
+    time.sleep(0.3)
+    assert EMCY_HEARTBEAT not in emu.emcy_sent
+    assert emu.state == cia402.SWITCH_ON_DISABLED
+    assert emu.error_history == history_before
+
+
+def test_not_armed_leaves_the_drive_clean(tmp_path, capsys, monkeypatch, drive, brake, run_folder):
+    emu = drive.emu
+    before = list(emu.error_history)
+    armed_at_prompt = []
+    cfg = lab_config(tmp_path, drive.channel, brake.path)
+
+    def answer(prompt):
+        armed_at_prompt.append(emu._od(0x1016, 1))  # the drive watches the PC while the operator decides
+        return "no"
+
+    monkeypatch.setattr("builtins.input", answer)
+    assert main(["run", "--config", cfg, "--folder", str(run_folder)]) == 5
+    assert armed_at_prompt == [(0x7F << 16) | 50]
+    _assert_drive_clean_after(emu, before)
+    assert any(e["kind"] == "supervision_off" and e["ok"] for e in run_folder.events())
+
+
+def test_a_run_that_ends_leaves_the_drive_clean(tmp_path, capsys, drive, brake, run_folder):
+    emu = drive.emu
+    before = list(emu.error_history)
+    cfg = lab_config(tmp_path, drive.channel, brake.path, run={"duration_s": 0.5, "overrun_ms": 50.0},
+                     control={"stall_check_ms": 0.0, "stale_after_us": 50000, "brake_stop_ms": 0.0})
+    assert main(["run", "--config", cfg, "--yes", "--folder", str(run_folder)]) in (0, 6)
+    _assert_drive_clean_after(emu, before)
+
+
+def test_ctrl_c_mid_run_leaves_the_drive_clean(tmp_path, capsys, drive, brake, run_folder):
+    import signal
+    import threading
+
+    emu = drive.emu
+    before = list(emu.error_history)
+    cfg = lab_config(tmp_path, drive.channel, brake.path, run={"duration_s": 10.0, "overrun_ms": 50.0},
+                     control={"stall_check_ms": 0.0, "stale_after_us": 50000, "brake_stop_ms": 0.0})
+    pid = os.getpid()
+
+    def interrupt_once_running():
+        import time
+
+        deadline = time.monotonic() + 30
+        while not (run_folder.path / "events.jsonl").exists() or '"start"' not in \
+                (run_folder.path / "events.jsonl").read_text():
+            if time.monotonic() > deadline:
+                return
+            time.sleep(0.05)
+        time.sleep(0.3)
+        os.kill(pid, signal.SIGINT)
+
+    t = threading.Thread(target=interrupt_once_running, daemon=True)
+    t.start()
+    assert main(["run", "--config", cfg, "--yes", "--folder", str(run_folder)]) == 130
+    t.join()
+    _assert_drive_clean_after(emu, before)

@@ -197,7 +197,7 @@ def _session(args, lab, duration, folder, speed_estimate):
     from robbit.commands.exits import EXIT_DEVICE, EXIT_INTERRUPTED
     from host.lab import DeviceOpenError, LabSession
 
-    status = None
+    status = session = None
     try:
         with LabSession(lab, folder, allow_unsupervised=args.allow_unsupervised_drive) as session:
             status = _preflight(session, args, lab, folder)
@@ -211,6 +211,10 @@ def _session(args, lab, duration, folder, speed_estimate):
     except KeyboardInterrupt:
         print("robbit run: interrupted; the robot was made safe; recording: %s" % folder, file=sys.stderr)
         status = EXIT_INTERRUPTED
+    if session is not None and session.disarm_error:
+        print("robbit run: the drive's watch of this PC could not be switched off (%s): it will report a "
+              "heartbeat error (EMCY 0x8130, in its error history); the next pre-flight resets the fault"
+              % session.disarm_error, file=sys.stderr)
     if status == EXIT_DEVICE and not args.folder:
         _remove_if_empty(folder)
     return status
@@ -255,11 +259,13 @@ def _arm(session, args, lab, folder):
         except EOFError:
             answer = ""
     if answer.strip().lower() != "arm":
+        session.end_supervision()  # before anything else: our heartbeat pauses from here on
         print("robbit run: not armed; nothing was driven", file=sys.stderr)
         say(["run", "--config", args.config], stream=sys.stderr, why="again, and type 'arm' to start")
         return EXIT_NOT_ARMED
     lost = session.link_problem()
     if lost:  # e.g. the drive's heartbeat stopped while the operator decided
+        session.end_supervision()
         print("robbit run: %s while waiting to arm; nothing was driven; run again (pre-flight "
               "commissions the drive afresh); recording: %s" % (lost, folder), file=sys.stderr)
         return EXIT_PREFLIGHT
