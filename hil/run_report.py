@@ -20,6 +20,7 @@ import os
 
 from firmware.brake import protocol as bp
 from firmware.states import fault_name, state_name
+from host.fault_event import fault_cause, fault_words
 from hil.summary import interpolate
 
 BRAKE_TYPES = {bp.T_ENGAGE: "ENGAGE", bp.T_RELEASE: "RELEASE", bp.T_PING: "PING", bp.T_CONFIG: "CONFIG",
@@ -250,10 +251,13 @@ def text_report(run, brake_frames, counters, max_brake_lines=40):
         if s.get(key) is not None:
             lines.append(label % s[key])
     faults = run.faults()
-    lines.append("faults       %s" % (", ".join("%s at %.3f s (%s)" % (f["fault"], f["t_s"], f.get("drive", ""))
+    lines.append("faults       %s" % ("; ".join("%s at %.3f s%s" % (f["fault"], f["t_s"], " (%s)" % fault_cause(f)
+                                                                     if fault_cause(f) else "")
                                                for f in faults) or "none"))
     if run.timing.get("stopped_by"):
         lines.append("stopped by   %s" % run.timing["stopped_by"])
+    lines.append("ended        %s" % ("faulted (%s)" % fault_words(faults[0]) if faults else
+                                      "interrupted" if run.timing.get("stopped_by") else "as planned"))
     for k in ("period_error_p50_us", "period_error_p99_us", "period_error_max_us"):
         if run.timing.get(k) is not None:
             lines.append("%-12s %.1f us" % (k.replace("period_error_", "period err ").replace("_us", ""),

@@ -326,16 +326,18 @@ class LabSession:
         self.brake.poll(now, self.meas)
 
     # --- the armed run ------------------------------------------------------------
-    def run(self, duration_s: float | None = None, on_tick: Callable[[float, object], None] | None = None) -> dict:
+    def run(self, duration_s: float | None = None, on_tick: Callable[[float, object], None] | None = None,
+            on_fault: Callable[[dict], None] | None = None) -> dict:
         """Armed run: start the controller and tick it in real time until the duration
-        passes, a stop arrives or anything fails; always ends safe. ``on_tick(t_s,
-        record)`` after each tick. Returns timing (timing.json's content)."""
+        passes, a stop arrives, the controller faults or anything fails; always ends
+        safe. ``on_tick(t_s, record)`` after each tick; ``on_fault(row)`` when the
+        controller faults (host.lab_run.LabRun). Returns timing (timing.json's content)."""
         # no gc.collect() here: a collection pause without servicing the link would
         # trip the drive-silence watch; the collector is simply off during the run
         with StopSignals() as signals:
             harness = self._harness_still_there(signals)
             rt = realtime_grant(self.rec, self.lab.run["rt_priority"], self._locked)
-            run = LabRun(self.clock, self.controller, self.drive, self.brake, self.rec, on_tick)
+            run = LabRun(self.clock, self.controller, self.drive, self.brake, self.rec, on_tick, on_fault)
             stats, stopped_by = self._tick_safely(run, duration_s, signals, harness)
             timing = run.finish(stats, stopped_by, signals.received, rt)
             write_json_atomic(os.path.join(self.folder, "timing.json"), timing)
@@ -366,7 +368,7 @@ class LabSession:
                 self.rec.event(0.0, "no_fresh_sample")
             run.begin()
             return run_realtime(self.loop, self.lab.control.tick_period_us, duration_s,
-                                on_tick=run.tick, signals=signals, watch=lambda: self._watch(harness)), None
+                                on_tick=run.tick, signals=signals, watch=lambda: self._watch(harness, run), watch_every=10), None
         except StopRequested as stop:
             run.t0_monotonic_s = time.monotonic()
             return None, str(stop)
@@ -376,8 +378,11 @@ class LabSession:
             safe_uninterruptibly(signals, self.end_supervision)
             drop_realtime()
 
-    def _watch(self, harness: int | None) -> str | None:
+    def _watch(self, harness: int | None, run: LabRun | None = None) -> str | None:
         """Reason to end the run now, or None (see run_realtime's ``watch``)."""
+        reason = run.end_reason() if run is not None else None
+        if reason:
+            return reason
         if harness is not None and parent_gone(harness):
             return "harness %d gone" % harness
         port = self.drive.port

@@ -15,7 +15,7 @@ from typing import Callable
 
 from firmware.states import FAULT, IDLE, state_name
 from firmware.ticks import ticks_diff
-from host.fault_event import fault_event
+from host.fault_event import fault_event, fault_words
 from host.sched import request_realtime, with_locked_memory
 
 # set by a harness that starts this controller (hil/realtime.py): its pid, so that the
@@ -27,16 +27,19 @@ class LabRun:
     """One armed run of ``controller`` (a firmware.controller.HopController), recorded by
     ``rec`` (a host.recording.RunRecorder); ``drive`` and ``brake`` are the clients whose
     error texts a fault row names. ``on_tick(t_s, record)``: the caller's per-tick hook
-    (the live status line), ``t_s`` in s from the run's start."""
+    (the live status line), ``t_s`` in s from the run's start; ``on_fault(row)``: told
+    the fault row (host.fault_event) the moment the controller faults."""
 
     def __init__(self, clock, controller, drive, brake, rec,
-                 on_tick: Callable[[float, object], None] | None = None):
+                 on_tick: Callable[[float, object], None] | None = None,
+                 on_fault: Callable[[dict], None] | None = None):
         self.clock = clock
         self.controller = controller
         self.drive = drive
         self.brake = brake
         self.rec = rec
         self.on_tick = on_tick
+        self.on_fault = on_fault
         self.faults: list[dict] = []  # the fault rows, as events.jsonl has them
         self.last_state: int | None = None
         self.probing = False  # the pin probe runs; the hops start when it is back in IDLE
@@ -78,6 +81,13 @@ class LabRun:
                           drive=self.drive.error_text())
         self.faults.append(row)
         self.rec.event(t_s, "fault", **row)
+        if self.on_fault is not None:
+            self.on_fault(row)
+
+    def end_reason(self) -> str | None:
+        """Why the run must end now (a fault ends it: the controller has made the
+        outputs safe), or None."""
+        return "fault: %s" % fault_words(self.faults[0]) if self.faults else None
 
     def _start_after_probe(self, t_s: float) -> None:
         """The probe is back in IDLE: the hops start, between two ticks."""

@@ -102,11 +102,82 @@ def test_status_line_shows_state_flywheel_impulse_and_model_speed(capsys):
     line = StatusLine(cfg, 10.0, stream=out, speed_estimate_m_per_s=est)
     rec = TickRecord()
     rec.state, rec.velocity_rpm, rec.brake, rec.impulse_uNms = 2, 1353, 1, 59140
+    line(0.2, rec)
+    rec.brake = 0
+    line(0.35, rec)
+    rec.brake = 1
     line(0.5, rec)
-    text = out.getvalue()
-    assert "BRAKE" in text and "impulse/hop 0.0591 Nms" in text and "hops   1" in text
+    text = out.getvalue().split("\r")[-1]
+    assert "BRAKE" in text and "impulse/hop 0.0591 Nms" in text and "hops   2" in text
     assert "flywheel   59.0 rad/s" in text  # 1353 rpm at the motor / 2.4
-    assert "(model)" in text
+    assert "3.33 Hz" in text and "(model)" in text
+
+
+def test_status_line_names_a_fault_and_drops_the_stale_rate_and_speed():
+    import io
+
+    from firmware.config import ControllerConfig
+    from firmware.controller import TickRecord
+    from firmware.states import FAULT
+    from robbit.commands.run import StatusLine
+
+    out = io.StringIO()
+    line = StatusLine(ControllerConfig(), 10.0, stream=out, speed_estimate_m_per_s=0.52)
+    rec = TickRecord()
+    for t in (0.1, 0.4, 0.7):
+        rec.state, rec.brake = 2, 1
+        line(t, rec)
+        rec.brake = 0
+        line(t + 0.05, rec)
+    assert "Hz" in out.getvalue().split("\r")[-1] and "(model)" in out.getvalue()
+    line.fault({"t_s": 0.76, "fault": "brake link", "detail": "0x2", "drive": "ok", "brake": "missed brake deadline"})
+    rec.state = FAULT
+    line(0.76, rec)  # at once, not at the next display period
+    text = out.getvalue().split("\r")[-1]
+    assert "FAULT brake link: missed brake deadline" in text
+    assert "Hz" not in text and "speed" not in text
+    # one hop, long ago: no rate either
+    line2 = StatusLine(ControllerConfig(), 10.0, stream=io.StringIO(), speed_estimate_m_per_s=0.52)
+    rec.state, rec.brake = 2, 1
+    line2(0.1, rec)
+    assert "Hz" not in line2.text(5.0, rec) and "speed" not in line2.text(5.0, rec)
+
+
+def test_a_fault_ends_the_run_at_once_and_is_named_with_its_cause(tmp_path, capsys, drive, brake, run_folder):
+    import threading
+    import time
+
+    emu = drive.emu
+    cfg = lab_config(tmp_path, drive.channel, brake.path, run={"duration_s": 20.0, "overrun_ms": 50.0,
+                                                                 "display_hz": 20.0},
+                     control={"stall_check_ms": 0.0, "stale_after_us": 50000, "brake_stop_ms": 0.0})
+
+    def stop_acknowledging_once_running():
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            path = run_folder.path / "events.jsonl"
+            if path.exists() and '"start"' in path.read_text():
+                break
+            time.sleep(0.05)
+        brake.emu.stop_acknowledging()  # the next brake command goes unanswered
+
+    threading.Thread(target=stop_acknowledging_once_running, daemon=True).start()
+    t0 = time.monotonic()
+    assert main(["run", "--config", cfg, "--yes", "--folder", str(run_folder)]) == 6
+    assert time.monotonic() - t0 < 15.0  # not the 20 s duration
+    out, err = capsys.readouterr()
+    fault = run_folder.events()
+    row = [e for e in fault if e["kind"] == "fault"][0]
+    words = "brake link: %s" % row["brake"]
+    assert row["brake"] != "none"
+    assert "FAULT " + words in err  # on the live line
+    assert "faults: " + words in out and "the run ended in a fault at" in err
+    stop = [e for e in fault if e["kind"] == "stop"][0]
+    assert stop["reason"] == "fault: " + words and stop["t_s"] - row["t_s"] < 0.1
+    assert emu.state != 4 and abs(emu._current_mA) < 1.0
+    assert main(["report", str(run_folder), "--no-plots"]) == 0
+    report = capsys.readouterr().out
+    assert "ended        faulted (%s)" % words in report and "brake link at " in report
 
 
 def test_preflight_gives_the_measured_servo_travel_to_the_speed_hold(tmp_path, capsys, monkeypatch, drive, brake,

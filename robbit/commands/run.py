@@ -95,23 +95,34 @@ def model_speed_estimate(cfg: ControllerConfig, duration_s: float = 10.0) -> flo
 
 
 class StatusLine:
-    """Live terminal display: state, flywheel speed, impulse per hop, hop rate, and the
-    model's speed estimate for the control."""
+    """Live terminal display: state, flywheel speed, impulse per hop, hop count, and
+    while the robot hops the hop rate and the model's speed estimate for the control
+    (dropped once stale: fewer than two hops in the last RATE_WINDOW_S, or a fault). A
+    fault (``fault(row)``) is named at once, in words with its cause."""
 
-    def __init__(self, cfg: ControllerConfig, hz: float, stream: TextIO = sys.stderr,
+    RATE_WINDOW_S = 3.0
+
+    def __init__(self, cfg: ControllerConfig, hz: float, stream: TextIO | None = None,
                  speed_estimate_m_per_s: float | None = None):
         self.cfg = cfg
         self.speed_estimate = speed_estimate_m_per_s
         self.every_s = 1.0 / hz if hz > 0 else None
         self.next_s = 0.0
-        self.stream = stream
+        self.stream = stream or sys.stderr  # the stream of now, not of when this module was imported
         self.hop_times = []
         self.last_brake = 0
         self.last_impulse = 0
+        self.fault_text: str | None = None
+        self._width = 0  # of the last line written: a shorter one is padded over it
+
+    def fault(self, row: dict) -> None:
+        """The controller faulted (``row``: host.fault_event's): named from the next tick on."""
+        from host.fault_event import fault_words
+
+        self.fault_text = fault_words(row)
+        self.next_s = 0.0  # at once, not at the next display period
 
     def __call__(self, t_s: float, rec) -> None:
-        from firmware.states import state_name
-
         if rec.brake and not self.last_brake:
             self.hop_times.append(t_s)
             self.last_impulse = rec.impulse_uNms
@@ -119,14 +130,27 @@ class StatusLine:
         if self.every_s is None or t_s < self.next_s:
             return
         self.next_s = t_s + self.every_s
-        w = rec.velocity_rpm * 2 * math.pi / 60.0 / self.cfg.gear_ratio
-        recent = [t for t in self.hop_times if t > t_s - 3.0]
-        rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 1 else 0.0
-        speed = "-" if self.speed_estimate is None else "%.2f m/s (model)" % self.speed_estimate
-        self.stream.write("\r t %6.2f s  %-6s  flywheel %6.1f rad/s  impulse/hop %.4f Nms  hops %3d  %.2f Hz  "
-                          "speed %s " % (t_s, state_name(rec.state), w, self.last_impulse * 1e-6,
-                                         len(self.hop_times), rate, speed))
+        text = self.text(t_s, rec)
+        self.stream.write("\r" + text.ljust(self._width))
+        self._width = len(text)
         self.stream.flush()
+
+    def text(self, t_s: float, rec) -> str:
+        """The line for the tick record ``rec`` at ``t_s`` [s]."""
+        from firmware.states import FAULT, state_name
+
+        w = rec.velocity_rpm * 2 * math.pi / 60.0 / self.cfg.gear_ratio
+        state = state_name(rec.state)
+        if self.fault_text is not None or rec.state == FAULT:
+            state = "FAULT %s" % (self.fault_text or "")
+        parts = [" t %6.2f s  %-6s" % (t_s, state.strip()), "flywheel %6.1f rad/s" % w,
+                 "impulse/hop %.4f Nms" % (self.last_impulse * 1e-6), "hops %3d" % len(self.hop_times)]
+        recent = [t for t in self.hop_times if t > t_s - self.RATE_WINDOW_S]
+        if len(recent) > 1 and rec.state != FAULT and self.fault_text is None:
+            parts.append("%.2f Hz" % ((len(recent) - 1) / (recent[-1] - recent[0])))
+            if self.speed_estimate is not None:
+                parts.append("speed %.2f m/s (model)" % self.speed_estimate)
+        return "  ".join(parts) + " "
 
 
 def run(args: argparse.Namespace) -> int:
@@ -282,14 +306,20 @@ def _armed_run(session, args, lab, duration, folder, speed_estimate):
     if not args.no_display:
         display = StatusLine(lab.control, lab.run["display_hz"], speed_estimate_m_per_s=speed_estimate)
         print("running %.1f s; Ctrl-C stops safely" % duration, file=sys.stderr)
+    from host.fault_event import fault_words
+
     wall0 = time.monotonic()
-    timing = session.run(duration, on_tick=display)
+    timing = session.run(duration, on_tick=display, on_fault=None if display is None else display.fault)
     if display is not None:
         sys.stderr.write("\n")
     print("recording: %s" % folder)
     print("hops: %d, faults: %s, ran %.2f s; period error p50 %s us, p99 %s us" % (
-        timing["hops"], ", ".join(f["fault"] for f in timing["faults"]) or "none", time.monotonic() - wall0,
+        timing["hops"], "; ".join(fault_words(f) for f in timing["faults"]) or "none", time.monotonic() - wall0,
         timing.get("period_error_p50_us"), timing.get("period_error_p99_us")))
+    if timing["faults"]:
+        first = timing["faults"][0]
+        print("robbit run: the run ended in a fault at %.2f s: %s; the robot was made safe"
+              % (first["t_s"], fault_words(first)), file=sys.stderr)
     say(["report", folder])
     if timing.get("stopped_by"):
         print("robbit run: interrupted (%s); the robot was made safe" % timing["stopped_by"], file=sys.stderr)
