@@ -31,6 +31,7 @@ from host.drive_supervision import disarm_consumer, supervision_check
 from host.keep_alive import KeepAlive
 from host.lab_run import HARNESS_PID_ENV, LabRun, harness_pid, lab_summary, realtime_grant
 from host.recording import RunRecorder, write_json_atomic
+from host.ports.adapter_probe import probe_adapter
 from host.ports.can_open import StampedRecorder, open_bus
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort, SerialBytePort
@@ -96,6 +97,7 @@ class LabSession:
         self.loop: ControlLoop | None = None
         self.rec: RunRecorder | None = None
         self._locked: dict | None = None  # what open() was granted of real-time scheduling and locked memory
+        self.adapter_version: str | None = None  # the CAN adapter's answer to open()'s probe
         self._consumer_armed = False  # commissioning may have armed the drive's watch of our heartbeat
         self.disarm_error: str | None = None  # why close() could not switch that watch off
 
@@ -117,8 +119,10 @@ class LabSession:
         return False
 
     def open(self) -> LabSession:
-        """Lock the memory, open the CAN bus (with can.log) and the brake port (with
-        brake_link.log), the recorder and the control loop; raises what a port raises."""
+        """Ask the CAN adapter who it is (host.ports.adapter_probe: nothing else is
+        touched when it does not answer), lock the memory, open the CAN bus (with
+        can.log) and the brake port (with brake_link.log), the recorder and the control
+        loop; raises what a port raises."""
         # lock the memory before any link has a deadline: mlockall faults in every page
         # of the process at once, which takes long enough (tens of ms in a big process)
         # to trip the drive's consumer of our heartbeat if it ran after commissioning.
@@ -126,6 +130,8 @@ class LabSession:
         # deadlines (SDO answers, the brake's heartbeat, the drive's watch of ours), and
         # a loaded host let them pass (issue 16: SDO timeouts, "brake heartbeat lost");
         # every wait there sleeps, so it takes little of the real-time budget
+        # before anything else: a stale file may name other people's terminals
+        self.adapter_version = probe_adapter(self.lab.can)
         self._locked = request_realtime(self.lab.run["rt_priority"], self.lab.run["lock_memory"])
         c = self.lab.can
         os.makedirs(self.folder, exist_ok=True)

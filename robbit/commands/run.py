@@ -230,7 +230,10 @@ def _session(args, lab, duration, folder, speed_estimate):
             if status is None:
                 status = _armed_run(session, args, lab, duration, folder, speed_estimate)
     except DeviceOpenError as e:
-        print("robbit run: cannot open the devices: %s" % e, file=sys.stderr)
+        from host.ports.adapter_probe import AdapterAbsentError
+
+        print("robbit run: %s%s" % ("" if isinstance(e.cause, AdapterAbsentError) else "cannot open the devices: ", e),
+              file=sys.stderr)
         status = EXIT_DEVICE
     except KeyboardInterrupt:
         print("robbit run: interrupted; the robot was made safe; recording: %s" % folder, file=sys.stderr)

@@ -1,0 +1,142 @@
+"""Is the configured CAN adapter there, and is it one? Asked before any other device is
+touched (``probe_adapter``).
+
+A stale lab file (the rig stopped, its ptys gone or reused) names serial devices that
+may now be other people's terminals. So, for a serial adapter (slcan):
+1. the path must exist;
+2. it must not be anybody's controlling terminal (a shell's pty, a console): found in
+   /proc without writing a byte to it;
+3. only then the LAWICEL version query ``V\\r`` is sent, and the port must answer
+   ``Vhhhh\\r`` within PROBE_TIMEOUT_S.
+Each refusal is one AdapterAbsentError line. Interfaces that are not serial ports are
+left to python-can's own open, which names what is missing.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import select
+import stat
+import time
+
+from host.ports.can_open import CanOpenError
+
+# a LAWICEL adapter answers at once (the emulated one within a plant step, 1 ms); a
+# USB CDC adapter within a few USB frames
+PROBE_TIMEOUT_S = 0.5
+_VERSION = re.compile(rb"V[0-9A-Fa-f]{4}\r")
+
+
+class AdapterAbsentError(CanOpenError):
+    """No CAN adapter answers on the configured port (the message is the one line)."""
+
+
+def absent_line(channel: str, why: str = "") -> str:
+    """The one line for ``channel`` [a path] where no adapter answers."""
+    hint = ("is the rig running? robbit rig" if _looks_like_rig(channel)
+            else "is the adapter plugged in? ls /dev/ttyACM* /dev/ttyUSB*")
+    return "no CAN adapter answers on %s%s: %s" % (channel, " (%s)" % why if why else "", hint)
+
+
+def _looks_like_rig(channel: str) -> bool:
+    """A pseudo-terminal or a link in a run-time folder: what the rehearsal rig writes."""
+    return channel.startswith("/dev/pts/") or "/robbit" in channel
+
+
+def terminal_users(path: str, proc: str = "/proc") -> list[tuple[int, str]]:
+    """(pid, command) of every process whose controlling terminal is the tty ``path``
+    (a shell in a terminal window, a login): that port is someone's terminal, not an
+    adapter. Reads /proc only; [] where /proc is not there."""
+    try:
+        rdev = os.stat(path).st_rdev
+    except OSError:
+        return []
+    users = []
+    try:
+        pids = [p for p in os.listdir(proc) if p.isdigit()]
+    except OSError:
+        return []
+    for pid in pids:
+        try:
+            with open(os.path.join(proc, pid, "stat"), "rb") as f:
+                text = f.read()
+        except OSError:
+            continue  # gone meanwhile
+        head, _, rest = text.rpartition(b")")
+        fields = rest.split()
+        if len(fields) > 4 and _same_device(int(fields[4]), rdev):
+            users.append((int(pid), head.split(b"(", 1)[-1].decode(errors="replace")))
+    return users
+
+
+def _same_device(tty_nr: int, rdev: int) -> bool:
+    """/proc's tty_nr (the kernel's encoding of major and minor) is the device ``rdev``."""
+    if tty_nr == 0:
+        return False  # no controlling terminal
+    major, minor = (tty_nr >> 8) & 0xFFF, (tty_nr & 0xFF) | ((tty_nr >> 12) & 0xFFF00)
+    return (major, minor) == (os.major(rdev), os.minor(rdev))
+
+
+def probe_adapter(section: dict, timeout_s: float = PROBE_TIMEOUT_S) -> str | None:
+    """Ask the ``[can]`` section's adapter who it is; its version answer (e.g.
+    "V1013"), or None for an interface this does not probe (not a serial port). Raises
+    AdapterAbsentError (one line) when the port is missing, is somebody's terminal, or
+    does not answer."""
+    if section["interface"] != "slcan":
+        return None
+    channel = str(section["channel"]).split("@")[0]  # python-can's "port@baud" form
+    if not os.path.exists(channel):
+        raise AdapterAbsentError(absent_line(channel, "no such device"))
+    if not stat.S_ISCHR(os.stat(channel).st_mode):
+        raise AdapterAbsentError(absent_line(channel, "not a serial device"))
+    users = terminal_users(channel)
+    if users:
+        pid, name = users[0]
+        raise AdapterAbsentError(absent_line(channel, "it is a terminal, of %s pid %d; nothing was written to it"
+                                             % (name, pid)))
+    return _ask_version(channel, timeout_s)
+
+
+def _ask_version(channel: str, timeout_s: float) -> str:
+    """Send ``V\\r`` and wait for ``Vhhhh\\r`` (other lines, e.g. frames of a channel
+    left open, are skipped)."""
+    try:
+        fd = os.open(channel, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except OSError as e:
+        raise AdapterAbsentError(absent_line(channel, e.strerror or str(e))) from None
+    try:
+        _raw(fd)
+        os.write(fd, b"V\r")
+        got = b""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            ready, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
+            if not ready:
+                break
+            try:
+                chunk = os.read(fd, 256)
+            except BlockingIOError:
+                continue
+            except OSError as e:  # the other side went away
+                raise AdapterAbsentError(absent_line(channel, e.strerror or str(e))) from None
+            if not chunk:
+                break
+            got += chunk
+            m = _VERSION.search(got)
+            if m:
+                return m.group(0)[:-1].decode()
+        raise AdapterAbsentError(absent_line(channel, "no answer to the version query within %.1f s" % timeout_s))
+    finally:
+        os.close(fd)
+
+
+def _raw(fd: int) -> None:
+    """A tty that carries bytes (no echo, no line editing), as pyserial sets it."""
+    import termios
+    import tty
+
+    try:
+        tty.setraw(fd)
+    except termios.error:  # not a tty (a FIFO, a socket's device): bytes as they are
+        pass
