@@ -14,6 +14,8 @@ the lock-step harness; transient ones clear after their duration.
 from __future__ import annotations
 
 import os
+import stat
+import tempfile
 from typing import Any, Callable, Sequence
 
 from hil.faults import make_fault
@@ -55,6 +57,48 @@ def make_fault_or_error(name: str, seed: int = 0) -> Any:
         raise ScenarioError(str(e)) from None
 
 
+def runtime_folder() -> str:
+    """Where the rig's port links live: $XDG_RUNTIME_DIR/robbit (a per-user folder the
+    OS empties at logout and boot), else /tmp/robbit-UID."""
+    base = os.environ.get("XDG_RUNTIME_DIR")
+    if base and os.path.isdir(base) and os.access(base, os.W_OK):
+        return os.path.join(base, "robbit")
+    return os.path.join(tempfile.gettempdir(), "robbit-%d" % os.getuid())
+
+
+class PortLinks:
+    """Stable names for the rig's ptys that exist only while the rig runs: symbolic
+    links ``name`` -> target in a folder of their own under runtime_folder(), removed
+    by ``close()``. A lab file written while the rig ran names these, so once it has
+    stopped the file names nothing (and robbit run says the rig is not running) rather
+    than pty numbers that other terminals may have taken."""
+
+    def __init__(self, targets: dict[str, str]) -> None:
+        base = runtime_folder()
+        os.makedirs(base, mode=0o700, exist_ok=True)
+        st = os.lstat(base)
+        if stat.S_ISLNK(st.st_mode) or st.st_uid != os.getuid():  # not ours (a shared /tmp)
+            base = tempfile.gettempdir()
+        self.folder = tempfile.mkdtemp(prefix="rig-%d-" % os.getpid(), dir=base)
+        self.paths: dict[str, str] = {}
+        for name, target in targets.items():
+            link = os.path.join(self.folder, name)
+            os.symlink(target, link)
+            self.paths[name] = link
+
+    def close(self) -> None:
+        """Remove the links and their folder (idempotent; what is gone already is fine)."""
+        for link in self.paths.values():
+            try:
+                os.unlink(link)
+            except FileNotFoundError:
+                pass
+        try:
+            os.rmdir(self.folder)
+        except OSError:
+            pass
+
+
 class EmulatedRobot:
     """The rig: the wall-clock robot (``devices``, hil/wall_devices.py) with the
     faults ``faults`` (names) injected ``fault_at_s`` [s] after the first torque,
@@ -72,6 +116,7 @@ class EmulatedRobot:
         self.devices = WallDevices(sc, [make_fault_or_error(n, sc.seed) for n in faults], fault_at_s)
         self.adapter = self.devices.adapter
         self.brake = self.devices.brake
+        self.links = PortLinks({"can": self.adapter.path, "brake": self.brake.path})
 
     @property
     def torque_at_s(self) -> float | None:
@@ -89,10 +134,11 @@ class EmulatedRobot:
         return self.devices.brake_failed
 
     def lab_sections(self, record: str = "runs", display_hz: float = 5.0) -> dict[str, dict[str, Any]]:
-        """The lab configuration (sections of lab.toml) that points at this rig."""
+        """The lab configuration (sections of lab.toml) that points at this rig, by the
+        port links that exist only while it runs (PortLinks)."""
         return {
-            "can": {"interface": "slcan", "channel": self.adapter.path, "bitrate": 1000000, "node_id": 1},
-            "brake": {"port": self.brake.path, "baudrate": 115200},
+            "can": {"interface": "slcan", "channel": self.links.paths["can"], "bitrate": 1000000, "node_id": 1},
+            "brake": {"port": self.links.paths["brake"], "baudrate": 115200},
             # heartbeat supervision on, both ways, as on the robot; the rig shares a PC that
             # is no real-time host, where a 35 ms gap in the drive's heartbeat is load, not a
             # lost drive: the consumers wait 100 ms here, the drive 200 ms for ours (lab
@@ -135,5 +181,6 @@ class EmulatedRobot:
         return now
 
     def close(self) -> None:
-        """Close the rig's ptys."""
+        """Remove the port links, then close the rig's ptys."""
+        self.links.close()
         self.devices.close()

@@ -173,8 +173,10 @@ class RunFolder:
         if self.kind is None:
             if self.summary.get("kind") == "lab" or "t0_monotonic_s" in self.start:
                 channel = str(self.summary.get("can", {}).get("channel", ""))
-                # the rig's adapter is a pseudo-terminal; a real one is not
-                self.kind = "rehearsal (rig)" if channel.startswith("/dev/pts/") else "lab"
+                # the rig's adapter is a pseudo-terminal, named by a link of the rig's
+                # (hil.rig.PortLinks: .../robbit.../rig-PID-.../can); a real one is not
+                rig = channel.startswith("/dev/pts/") or ("/robbit" in channel and "/rig-" in channel)
+                self.kind = "rehearsal (rig)" if rig else "lab"
             else:
                 self.kind = "hil-%s" % self.summary.get("clock", "lockstep")
         self.ticks = read_ticks(os.path.join(self.ctl_path, "ticks.csv"))

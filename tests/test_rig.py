@@ -20,9 +20,32 @@ def test_rig_prints_the_lab_configuration_it_writes(tmp_path):
     printed = tomllib.loads(out)
     assert printed == tomllib.loads(cfg.read_text())
     lab = LabConfig(printed)  # what robbit run loads
-    assert lab.can["interface"] == "slcan" and lab.can["channel"].startswith("/dev/pts/")
+    assert lab.can["interface"] == "slcan"
     assert lab.drive["master_heartbeat_ms"] > 0  # heartbeat supervision on
     assert "rig stopped (Ctrl-C)" in err
+    # the ports by names that existed only while the rig ran (links to its ptys)
+    for path in (lab.can["channel"], lab.brake["port"]):
+        assert "/robbit" in path and "/rig-" in path and not path.startswith("/dev/")
+        assert not os.path.lexists(path)
+
+
+def test_a_stale_rig_configuration_fails_with_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    from tests.support.runs import ROOT
+
+    proc, cfg = start_rig(tmp_path)
+    import tomllib
+
+    channel = tomllib.loads(cfg.read_text())["can"]["channel"]
+    assert os.path.realpath(channel).startswith("/dev/pts/")  # while the rig runs
+    stop_rig(proc, tmp_path)
+    r = subprocess.run([sys.executable, "-m", "robbit", "run", "--config", str(cfg), "--yes"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 3
+    assert r.stderr.strip().splitlines() == [
+        "robbit run: no CAN adapter answers on %s (no such device): is the rig running? robbit rig" % channel]
 
 
 @pytest.mark.parametrize("fault, names", [

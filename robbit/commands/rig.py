@@ -126,7 +126,8 @@ def _announce(args: argparse.Namespace, sc, scheduling: str, rig) -> None:
     sys.stdout.flush()
     err = sys.stderr
     err.write("rig ready (%s): drive behind slcan %s, brake on %s (%s)%s\n" % (
-        scheduling, rig.adapter.path, rig.brake.path,
+        scheduling, "%s (%s)" % (rig.links.paths["can"], rig.adapter.path),
+        "%s (%s)" % (rig.links.paths["brake"], rig.brake.path),
         "the AVR image under simavr" if sc.brake_board == "avr" else "the python board",
         "; faults %s at %.2f s after the first torque"
         % (", ".join(args.fault), args.fault_at_s) if args.fault else ""))
