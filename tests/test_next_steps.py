@@ -32,11 +32,30 @@ def _next(text):
     return words
 
 
+# every next line a test of this module saw printed: the last test pastes them into bash
+PRINTED: list[str] = []
+
+
+@pytest.fixture(autouse=True)
+def _collect_next_lines(monkeypatch):
+    from robbit.commands import next_step
+
+    real = next_step.line
+
+    def recording(*a, **k):
+        text = real(*a, **k)
+        PRINTED.append(text)
+        return text
+
+    monkeypatch.setattr(next_step, "line", recording)
+
+
 def test_the_line_quotes_what_a_shell_needs_and_reads_back():
-    text = line(["report", "/tmp/a b"], why="why; with a robbit word") + "\n"
-    assert text == "next: robbit report '/tmp/a b'  (why; with a robbit word)\n"
+    text = line(["report", "/tmp/a b"], why="why; with a robbit word (and brackets)") + "\n"
+    assert text == "next: robbit report '/tmp/a b'  # why; with a robbit word (and brackets)\n"
     assert commands_in(text) == [["report", "/tmp/a b"]]
     assert commands_in("# " + line(["run", "--config", "x"], before="first this")) == [["run", "--config", "x"]]
+    assert line(["run"], why="again", before="in another terminal") == "next: robbit run  # in another terminal; again"
     assert commands_in("no next line here: robbit hil") == []
 
 
@@ -184,3 +203,77 @@ def test_every_command_has_a_next_step():
             missing.append(name)
     assert not missing, missing
 
+
+
+def test_robbit_run_says_what_next_when_not_armed_or_refused(capsys, monkeypatch, tmp_path, drive, brake):
+    from tests.support.runs import lab_config
+
+    cfg = lab_config(tmp_path, drive.channel, brake.path)
+    monkeypatch.setattr("builtins.input", lambda prompt: "no")
+    rc, out, err = _run(capsys, ["run", "--config", cfg, "--folder", tmp_path / "a"])
+    assert rc == 5 and _next(err) == ["run", "--config", cfg]
+    master, slave = os.openpty()  # a brake port where nothing answers: pre-flight refuses
+    try:
+        cfg = lab_config(tmp_path, drive.channel, os.ttyname(slave))
+        rc, out, err = _run(capsys, ["run", "--config", cfg, "--yes", "--folder", tmp_path / "b"])
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert rc == 4 and _next(err) == ["epos2", "--config", cfg, "faults"]
+
+
+def _paste_into_bash(tmp_path, lines):
+    """Each of ``lines`` pasted into bash (one line each, as a person pastes), with a
+    ``robbit`` on PATH that records its words; [(exit status, words or None)]."""
+    import subprocess
+
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir(exist_ok=True)
+    stub = bin_dir / "robbit"
+    stub.write_text('#!/bin/sh\nfor w in "$@"; do printf "%s\\037" "$w"; done > "$ROBBIT_WORDS"\n')
+    stub.chmod(0o755)
+    out = []
+    for i, text in enumerate(lines):
+        words_file = tmp_path / ("words%d" % i)
+        env = dict(os.environ, PATH="%s:%s" % (bin_dir, os.environ["PATH"]), ROBBIT_WORDS=str(words_file))
+        r = subprocess.run(["bash", "--norc", "--noprofile"], input=text + "\n", env=env, capture_output=True,
+                           text=True, timeout=10)
+        words = words_file.read_text().split("\037")[:-1] if words_file.exists() else None
+        out.append((r.returncode, r.stderr, words))
+    return out
+
+
+def test_the_lines_printed_here_paste_into_bash_and_run_as_printed(tmp_path):
+    """Every next line the tests above saw printed, pasted into bash as it is after
+    ``next: ``: bash runs it (no prose outside a comment), and ``robbit`` gets exactly
+    the words the line suggests."""
+    from robbit.commands.next_step import pasted
+
+    texts = sorted(set(PRINTED))
+    if not texts:
+        pytest.skip("run with the tests above: they print the next lines pasted here")
+    commands = [pasted(t)[0] for t in texts]
+    for (rc, err, words), text in zip(_paste_into_bash(tmp_path, commands), texts):
+        assert rc == 0 and not err, (text, err)
+        assert [words] == commands_in(text), text
+
+
+def test_the_hard_coded_next_lines_paste_too(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("ROBBIT_ACCEL", "0")
+    rc, out, _ = _run(capsys, ["accel", "status"])
+    from robbit.commands.next_step import pasted
+
+    (cmd,) = pasted(out)
+    ((rc, err, words),) = _paste_into_bash(tmp_path, [cmd])
+    assert rc == 0 and not err and cmd.startswith("unset ROBBIT_ACCEL  # ")
+
+
+def test_the_readme_says_once_how_robbit_gets_on_path_and_then_types_robbit():
+    import re
+
+    from tests.support.runs import ROOT
+
+    text = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+    assert text.count("source .venv/bin/activate") >= 1
+    assert ".venv/bin/robbit" not in text  # every command as `robbit ...`, as the next lines say
+    assert re.search(r"`source \.venv/bin/activate` puts `robbit` on PATH", text)

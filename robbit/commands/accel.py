@@ -34,7 +34,7 @@ def _run(args):
     if any(v == "source" for v in states.values()):
         say(["accel", "build"], why="compiles the modules marked source")
     elif any(v == "off" for v in states.values()):
-        print("next: unset ROBBIT_ACCEL (it is 0) to load the compiled modules")
+        print("next: unset ROBBIT_ACCEL  # it is 0: unset, the compiled modules load")
     else:
         say(["hil"], why="the lock-step run loads them")
     return 0

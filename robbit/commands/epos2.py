@@ -314,8 +314,8 @@ def _cmd_scan(args):
         ids = scan(network, args.wait)
         print(" ".join(str(i) for i in ids) if ids else "no nodes found")
         if not ids:
-            print("next: check the drive's power, the CAN wiring and its 120 ohm terminations and the bitrate, "
-                  "then scan again", file=sys.stderr)
+            _next(args, ["scan"], why="after checking the drive's power, the CAN wiring and its 120 ohm "
+                                       "terminations and the bitrate")
             return 1
         mine = getattr(args, "node_id", DEFAULTS["node_id"])
         _next(args, ["info"], node_id=None if mine in ids else ids[0],

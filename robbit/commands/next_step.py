@@ -1,8 +1,9 @@
 """What to do next: the line each command's human output ends with (never in --json
-output). ``next: robbit WORDS  (why)``, the command quoted as a shell would need it, so
-that it can be pasted, and parsed back (tests/test_next_steps.py runs them)."""
+output). ``next: robbit WORDS  # why``: the command exactly as the README's user types
+it (``robbit`` on PATH after ``source .venv/bin/activate``), quoted as a shell needs it,
+prose only after ``#``, so that the part after ``next: `` pastes into bash and runs
+(tests/test_next_steps.py pastes them), and parses back (``commands_in``)."""
 
-import re
 import shlex
 import sys
 
@@ -10,12 +11,12 @@ PREFIX = "next: "
 
 
 def line(argv, why=None, before=None):
-    """``next: [before; ]robbit ARGV[  (why)]``; ``argv`` the words after ``robbit``."""
+    """``next: robbit ARGV[  # before; why]``; ``argv`` the words after ``robbit``;
+    ``before`` and ``why`` are prose for the person (a comment to bash)."""
     text = "robbit " + shlex.join(str(a) for a in argv)
-    if before:
-        text = before + "; " + text
-    if why:
-        text += "  (" + why + ")"
+    notes = "; ".join(" ".join(str(n).split()) for n in (before, why) if n)
+    if notes:
+        text += "  # " + notes
     return PREFIX + text
 
 
@@ -26,15 +27,24 @@ def say(argv, why=None, before=None, stream=None):
     stream.flush()
 
 
-def commands_in(text):
-    """The robbit command lines (lists of words after ``robbit``) that the next lines of
-    ``text`` suggest: the reader side of ``line``, for the tests. The why in brackets is
-    not read; a command runs to a semicolon or the end."""
-    found = []
+def pasted(text):
+    """What a person pastes of each next line of ``text``: the part after ``next: ``
+    (a next line printed as a comment, ``# next: ...``, too)."""
+    out = []
     for ln in text.splitlines():
         ln = ln.lstrip("# ")
         if ln.startswith(PREFIX):
-            head = ln[len(PREFIX):].split("  (", 1)[0]
-            for m in re.finditer(r"(?:^|\s)robbit ([^;]+)", head):
-                found.append(shlex.split(m.group(1)))
+            out.append(ln[len(PREFIX):])
+    return out
+
+
+def commands_in(text):
+    """The robbit command lines (lists of words after ``robbit``) that the next lines of
+    ``text`` suggest, read as bash reads them (the comment dropped): the reader side of
+    ``line``, for the tests."""
+    found = []
+    for cmd in pasted(text):
+        words = shlex.split(cmd, comments=True)
+        if words and words[0] == "robbit":
+            found.append(words[1:])
     return found

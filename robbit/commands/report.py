@@ -128,7 +128,7 @@ def _next(folder, point, look):
     with the model's prediction of the same control."""
     from robbit.commands.next_step import say
 
-    before = "open %s" % look
+    before = ("the figure: %s" if look.endswith(".png") else "the report: %s") % look
     if point is not None:
         say(["figures", "--out", "FIGURES_DIR", "--experiment", folder.path], before=before,
             why="this run's measured point beside the HIL runs of the Fig. 12 analogue")
