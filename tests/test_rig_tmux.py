@@ -126,3 +126,57 @@ def test_rehearsal_rig_with_the_interactive_run_in_a_terminal(term, tmp_path):
     term.keys("rig", "C-c")
     _, text = term.wait_for("rig", r"rig stopped \(Ctrl-C\)", 20)
     assert "torque: the controller commands torque" in text
+
+
+def _drive_faults(cfg):
+    """`robbit epos2 --config rig.toml faults`, as the person types it after a run."""
+    r = subprocess.run([sys.executable, "-m", "robbit", "epos2", "--config", str(cfg), "faults"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    return r.returncode, r.stdout + r.stderr
+
+
+def test_three_runs_in_a_row_leave_the_drive_clean_and_a_fault_is_named_on_screen(term, tmp_path):
+    """Not armed, ended by an injected fault, ended by Ctrl-C: the drive's error history
+    read after each has no heartbeat error (issue 23); the fault is named, with its
+    cause, on the live line while it happens; then the stopped rig's configuration fails
+    with one line."""
+    cfg = tmp_path / "rig.toml"
+    term.start("rig", "cd %s && %s" % (ROOT, _robbit("rig", "--write-config", str(cfg), "--duration-s", "3",
+                                                        "--record", str(tmp_path / "runs"), "--fault",
+                                                        "brake_no_ack", "--fault-at-s", "0.4")))
+    term.wait_for("rig", r"rig ready", 120)
+    run = _robbit("run", "--config", str(cfg))
+
+    def after(status_pattern, keys=None, wait=None):
+        term.keys("ctl", "clear", "Enter")
+        term.keys("ctl", "%s; echo EXIT=$?" % run, "Enter")
+        term.wait_for("ctl", r"Type 'arm'", 120)
+        term.keys("ctl", keys or "arm", "Enter")
+        if wait:
+            term.wait_for("ctl", wait[0], 30)
+            time.sleep(wait[1])
+            term.keys("ctl", "C-c")
+        m, text = term.wait_for("ctl", r"EXIT=(\d+)", 60)
+        rc, faults = _drive_faults(cfg)
+        assert rc == 0, faults
+        assert "0x8130" not in faults and "HEARTBEAT" not in faults.upper(), faults
+        return m.group(1), text
+
+    term.start("ctl", "cd %s" % ROOT)
+    status, text = after(None, keys="no")
+    assert status == "5" and "not armed" in text
+    status, text = after(None)  # the brake stops acknowledging 0.4 s after the first torque
+    assert status == "6", text
+    live = re.search(r"FAULT brake link: ([a-z]+(?: [a-z]+)*)", text)
+    assert live, text
+    assert "the run ended in a fault at" in text and "faults: brake link: %s" % live.group(1) in text
+    status, text = after(None, wait=(r"running 3\.0 s", 1.0))
+    assert status == "130" and "interrupted (SIGINT)" in text, text
+
+    term.keys("rig", "C-c")
+    term.wait_for("rig", r"rig stopped \(Ctrl-C\)", 20)
+    term.keys("ctl", "clear", "Enter")
+    term.keys("ctl", "%s; echo EXIT=$?" % run, "Enter")
+    _, text = term.wait_for("ctl", r"EXIT=(\d+)", 60)
+    assert "EXIT=3" in text and re.search(r"robbit run: no CAN adapter answers on \S+ \(no such device\): "
+                                          r"is the rig running\? robbit rig", text), text
