@@ -45,8 +45,8 @@ def test_the_drive_confirms_the_write(drive, node):
         client = Epos2Client(CanBusPort(bus), Epos2Config())
         assert disarm_consumer(client, MonotonicClock(), Measurement()) is None
         deadline = time.monotonic() + 1.0  # the emulator's pump thread applies it
-        while drive.emu._od(0x1016, 1) != 0 and time.monotonic() < deadline:
+        while drive.emu.dictionary.value(0x1016, 1) != 0 and time.monotonic() < deadline:
             time.sleep(0.01)
-        assert drive.emu._od(0x1016, 1) == 0
+        assert drive.emu.dictionary.value(0x1016, 1) == 0
     finally:
         bus.shutdown()

@@ -57,7 +57,8 @@ def test_default_lab_file_makes_the_drive_watch_the_pc(tmp_path, capsys, monkeyp
     channel, emu = drive.channel, drive.emu
     cfg = lab_config(tmp_path, channel, brake.path)  # no [drive] section: the defaults
     watched = []
-    monkeypatch.setattr("builtins.input", lambda prompt: watched.append((emu._od(0x1016, 1), emu._od(0x6007, 0)))
+    od = emu.dictionary
+    monkeypatch.setattr("builtins.input", lambda prompt: watched.append((od.value(0x1016, 1), od.value(0x6007, 0)))
                         or "no")
     assert main(["run", "--config", cfg, "--folder", str(run_folder)]) == 5
     err = capsys.readouterr().err
@@ -65,7 +66,7 @@ def test_default_lab_file_makes_the_drive_watch_the_pc(tmp_path, capsys, monkeyp
     assert watched == [((0x7F << 16) | 50, 1)]  # armed while the operator decides
     # an orderly end switched the watch off before the PC went quiet (issue 23): no
     # heartbeat fault; a PC that dies mid-run is test_realtime_stop's SIGKILL case
-    assert emu._od(0x1016, 1) == 0
+    assert emu.dictionary.value(0x1016, 1) == 0
     time.sleep(0.3)
     assert EMCY_HEARTBEAT not in emu.emcy_sent and emu.state == cia402.SWITCH_ON_DISABLED
 

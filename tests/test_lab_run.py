@@ -81,7 +81,7 @@ def test_armed_run_hops_the_flywheel_and_ends_safe(tmp_path, capsys, drive, brak
     assert main(["run", "--config", cfg, "--yes", "--folder", str(run_folder)]) == 0
     out = capsys.readouterr().out
     assert "recording:" in out
-    assert emu.state != 4 and abs(emu._current_mA) < 1.0  # disabled, no current at the end
+    assert emu.state != 4 and abs(emu.current_mA) < 1.0  # disabled, no current at the end
     rows = run_folder.lines("ticks.csv")
     assert len(rows) > 500
     # a free flywheel (no body) charges: the torque was applied, then removed
@@ -174,7 +174,7 @@ def test_a_fault_ends_the_run_at_once_and_is_named_with_its_cause(tmp_path, caps
     assert "faults: " + words in out and "the run ended in a fault at" in err
     stop = [e for e in fault if e["kind"] == "stop"][0]
     assert stop["reason"] == "fault: " + words and stop["t_s"] - row["t_s"] < 0.1
-    assert emu.state != 4 and abs(emu._current_mA) < 1.0
+    assert emu.state != 4 and abs(emu.current_mA) < 1.0
     assert main(["report", str(run_folder), "--no-plots"]) == 0
     report = capsys.readouterr().out
     assert "ended        faulted (%s)" % words in report and "brake link at " in report
@@ -198,7 +198,7 @@ def test_armed_run_with_the_hold_probes_for_the_pins_first(tmp_path, capsys, dri
                      control={"stall_check_ms": 0.0, "stale_after_us": 50000, "speed_hold": 1,
                               "pin_probe_ms": 200.0, "brake_stop_ms": 0.0})
     assert main(["run", "--config", cfg, "--yes", "--folder", str(run_folder)]) == 0
-    assert emu.state != 4 and abs(emu._current_mA) < 1.0
+    assert emu.state != 4 and abs(emu.current_mA) < 1.0
     events = run_folder.events()
     kinds = [e["kind"] for e in events]
     assert "pin_probe" in kinds and kinds.index("pin_probe") < kinds.index("start")
@@ -225,7 +225,7 @@ def _assert_drive_clean_after(emu, history_before):
     from firmware.epos2 import cia402
     from sim_plant.epos2_emulator.dictionary import EMCY_HEARTBEAT
 
-    assert emu._od(0x1016, 1) == 0
+    assert emu.dictionary.value(0x1016, 1) == 0
     time.sleep(0.3)
     assert EMCY_HEARTBEAT not in emu.emcy_sent
     assert emu.state == cia402.SWITCH_ON_DISABLED
@@ -239,7 +239,7 @@ def test_not_armed_leaves_the_drive_clean(tmp_path, capsys, monkeypatch, drive, 
     cfg = lab_config(tmp_path, drive.channel, brake.path)
 
     def answer(prompt):
-        armed_at_prompt.append(emu._od(0x1016, 1))  # the drive watches the PC while the operator decides
+        armed_at_prompt.append(emu.dictionary.value(0x1016, 1))  # the drive watches the PC while the operator decides
         return "no"
 
     monkeypatch.setattr("builtins.input", answer)
