@@ -8,28 +8,38 @@ starts the hops once the pin probe is back in IDLE.
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from typing import Callable
 
 from firmware.states import FAULT, IDLE, state_name
 from firmware.ticks import ticks_diff
-from host.fault_event import fault_event
+from host.fault_event import fault_event, fault_words
+from host.sched import request_realtime, with_locked_memory
+
+# set by a harness that starts this controller (hil/realtime.py): its pid, so that the
+# controller ends when the harness dies (parent-death signal plus a pid check)
+HARNESS_PID_ENV = "ROBBIT_HARNESS_PID"
 
 
 class LabRun:
     """One armed run of ``controller`` (a firmware.controller.HopController), recorded by
     ``rec`` (a host.recording.RunRecorder); ``drive`` and ``brake`` are the clients whose
     error texts a fault row names. ``on_tick(t_s, record)``: the caller's per-tick hook
-    (the live status line), ``t_s`` in s from the run's start."""
+    (the live status line), ``t_s`` in s from the run's start; ``on_fault(row)``: told
+    the fault row (host.fault_event) the moment the controller faults."""
 
     def __init__(self, clock, controller, drive, brake, rec,
-                 on_tick: Callable[[float, object], None] | None = None):
+                 on_tick: Callable[[float, object], None] | None = None,
+                 on_fault: Callable[[dict], None] | None = None):
         self.clock = clock
         self.controller = controller
         self.drive = drive
         self.brake = brake
         self.rec = rec
         self.on_tick = on_tick
+        self.on_fault = on_fault
         self.faults: list[dict] = []  # the fault rows, as events.jsonl has them
         self.last_state: int | None = None
         self.probing = False  # the pin probe runs; the hops start when it is back in IDLE
@@ -71,6 +81,13 @@ class LabRun:
                           drive=self.drive.error_text())
         self.faults.append(row)
         self.rec.event(t_s, "fault", **row)
+        if self.on_fault is not None:
+            self.on_fault(row)
+
+    def end_reason(self) -> str | None:
+        """Why the run must end now (a fault ends it: the controller has made the
+        outputs safe), or None."""
+        return "fault: %s" % fault_words(self.faults[0]) if self.faults else None
 
     def _start_after_probe(self, t_s: float) -> None:
         """The probe is back in IDLE: the hops start, between two ticks."""
@@ -111,3 +128,21 @@ def lab_summary(lab, timing: dict, duration_s: float | None) -> dict:
             "can": {"interface": lab.can["interface"], "channel": lab.can["channel"],
                     "bitrate_bit_per_s": lab.can["bitrate"]},
             "brake_port": lab.brake["port"]}
+
+
+def harness_pid() -> int | None:
+    """The pid of the harness that started this controller (see HARNESS_PID_ENV), or None."""
+    text = os.environ.get(HARNESS_PID_ENV, "")
+    return int(text) if text.isdigit() else None
+
+
+def realtime_grant(rec, rt_priority: int, locked: dict | None) -> dict:
+    """Real-time scheduling (SCHED_FIFO ``rt_priority``) for the run's thread, with what
+    the session's open() got of locked memory (``locked``); recorded in ``rec``, and
+    said on stderr when anything was refused."""
+    rt = with_locked_memory(request_realtime(rt_priority, lock_memory=False), locked)
+    rec.event(0.0, "realtime", **rt)
+    if rt["errors"]:
+        sys.stderr.write("robbit run: running without real-time scheduling (%s); %s\n"
+                         % ("; ".join(rt["errors"]), rt["how_to_grant"]))
+    return rt
