@@ -50,6 +50,8 @@ UNITLESS = {
     # one CPU, flags, CPU numbers and the sections that hold them
     "missed_deadlines", "gc_in_slack", "cpu_share", "spin_share", "rt_share_limit", "learned",
     "wake_late_beyond_cap", "cpus", "loop", "rt_throttle",
+    # the board firmware's runs (hil/board_run.py): its boots and the firmware's name
+    "boots", "firmware",
     # the emulated board's tick (--runtime mcu): instruction counts and their cycle factor
     "board_tick_instructions_p50", "board_tick_instructions_p99", "board_tick_instructions_max",
     "board_cycles_per_instruction",
