@@ -99,6 +99,10 @@ class BoardHarness:
         """A new board run at the current virtual time (power-up or operator reset)."""
         self.shutdown()
         rig = self.rig
+        if self.runtime_label() == "mcu":
+            # the firmware imported on its own, between collections: compiled with the
+            # relay's code, its import's transient copies leave no room in the ~140 KB heap
+            self.session.exec("import gc\ngc.collect()\nimport firmware.board.relay\ngc.collect()\n")
         if self.session is not None:
             self.board = MicroPythonBoard(self.session, self.config, rig.clock.now, ticks, trace_heap=self.trace_heap)
         else:
@@ -115,10 +119,9 @@ class BoardHarness:
                 self.heap.append(self.board.heap())
             self.board.close()
             if self.runtime_label() == "mcu":
-                # a reboot resets a board's heap; here the old run's objects may still be
-                # held by stale words on the guest's C stack (MicroPython's GC scans it
-                # conservatively) until a collection outside the call loop
-                self.session.heap_in_use()
+                # a reboot resets a board's heap: so does the emulated board (a heap
+                # fragmented by the old run may not hold a second start-up)
+                self.session.soft_reset()
         self.board = None
 
     def runtime_label(self) -> str:

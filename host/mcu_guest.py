@@ -60,6 +60,29 @@ def _mk():
     mv = memoryview(buf)
     rb = array('I', [0, addressof(buf), len(buf)])
     wb = array('I', [0, 0, 0])
+    def _ints(m, i, n):
+        # the ints of m[i:n] (ASCII, space-separated) without a str per number: a
+        # request of tens of frames would otherwise take most of the free heap
+        a = []
+        x = 0
+        neg = False
+        digit = False
+        while i < n:
+            c = m[i]
+            if 48 <= c <= 57:
+                x = x * 10 + c - 48
+                digit = True
+            elif c == 45:
+                neg = True
+            elif digit:
+                a.append(-x if neg else x)
+                x = 0
+                neg = False
+                digit = False
+            i += 1
+        if digit:
+            a.append(-x if neg else x)
+        return a
     def serve(hin, hout):
         # semihosting (BKPT 0xAB): SYS_READ 6 / SYS_WRITE 5 on host FIFOs opened by the host
         g = globals()
@@ -82,8 +105,11 @@ def _mk():
             t0 = tu()
             try:
                 if k == 'I':
-                    v = line.split()
-                    r = g[v[1]](*[int(x) for x in v[2:]])
+                    sp = line.find(' ', 2)
+                    if sp < 0:
+                        r = g[line[2:].strip()]()
+                    else:
+                        r = g[line[2:sp]](*_ints(mv, sp + 1, n))
                 else:
                     sp = line.find(' ', 2)
                     if sp < 0:

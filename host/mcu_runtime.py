@@ -84,13 +84,32 @@ class McuSession:
             self._enter_raw_repl()
             self.heap_free_at_boot = int(self.exec("import gc\ngc.collect()\nprint(gc.mem_free())\n"))
             self.version = self.exec("import sys\nprint('%d.%d.%d' % sys.implementation.version[:3])\n").strip()
-            self.exec(GUEST_CODE)
-            self.exec("vfs.mount(_HostFS(%r, %r, 0x%x, %d), '/fw')\nsys.path.insert(0, '/fw')\n"
-                      % (sorted(self.files.dirs), self.files.index, addr, len(self.files.blob)))
+            self._set_up()
         except BaseException:
             self.close()
             raise
         self.startup_s = time.perf_counter() - t0
+
+    def _set_up(self) -> None:
+        """The guest's call loop and the firmware files' VFS (after boot and each reset)."""
+        self.exec(GUEST_CODE)
+        self.exec("vfs.mount(_HostFS(%r, %r, 0x%x, %d), '/fw')\nsys.path.insert(0, '/fw')\n"
+                  % (sorted(self.files.dirs), self.files.index, PSRAM[self.machine], len(self.files.blob)))
+
+    def soft_reset(self) -> None:
+        """A board's reset: MicroPython's soft reboot (the heap cleared, every module
+        and object gone), then the call loop and the files' VFS set up again."""
+        self._stop_serving()
+        for name in ("_rfd", "_wfd"):
+            fd = getattr(self, name)
+            if fd >= 0:
+                os.close(fd)
+                setattr(self, name, -1)
+        self._rbuf = b""
+        self._write(b"\x04")  # Ctrl-D at the raw REPL's prompt: soft reboot, back in the raw REPL
+        self._read_until(b"soft reboot")
+        self._read_until(b"raw REPL; CTRL-B to exit\r\n>")
+        self._set_up()
 
     # --- transport --------------------------------------------------------------------
     def _open_pty(self) -> int:
@@ -193,8 +212,10 @@ class McuSession:
         UART costs ~0.13 ms of wall time per byte to the guest, a FIFO nothing."""
         d = Path(self.files._tmp.name)
         to_guest, from_guest = d / "to_guest", d / "from_guest"
-        os.mkfifo(to_guest)
-        os.mkfifo(from_guest)
+        for fifo in (to_guest, from_guest):
+            if fifo.exists():  # a reset's: the guest's old handles go with it
+                fifo.unlink()
+            os.mkfifo(fifo)
         self._rfd = os.open(from_guest, os.O_RDONLY | os.O_NONBLOCK)
         self._write(("_hin = _open_host(%r, 0)\n_hout = _open_host(%r, 4)\n\x04"
                      % (str(to_guest).encode(), str(from_guest).encode())).encode())
