@@ -147,7 +147,7 @@ def test_after_a_drive_fault_the_rebooted_board_commissions_and_hops_again(tmp_p
 
 
 def test_bad_runtime_is_refused(tmp_path):
-    with pytest.raises(ValueError, match="cpython or micropython"):
+    with pytest.raises(ValueError, match="cpython, micropython or mcu"):
         run_board_lockstep(Scenario(duration_s=0.1), "pypy", folder=str(tmp_path / "x"))
 
 
