@@ -159,7 +159,7 @@ def test_deploy_runs_the_mpremote_commands(fake_mpremote, tmp_path):
     assert "firmware/board/relay.mpy" not in board_files(board)
     assert json.loads((board / "robbit.json").read_text()) == BOOT_CONFIG
     assert "deployed %d files to /dev/ttyACM7" % len(rows) in out
-    assert "board on /dev/ttyACM7: MicroPython 1.29.0 (.mpy v6.3), MIMXRT1170_EVK, heap 1048576 bytes" in out
+    assert "board on /dev/ttyACM7: MicroPython 1.29.0 (.mpy v6.3), big_board, heap 1048576 bytes" in out
 
 
 def test_hard_reset_and_no_reset(fake_mpremote, tmp_path):

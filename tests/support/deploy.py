@@ -59,7 +59,7 @@ def board(path):
     return os.path.join(root, path[1:])
 if cmd[0] == "exec" and "ROBBIT-PROBE" in cmd[1]:
     print(os.environ.get("FAKE_BOARD_PROBE",
-                         "ROBBIT-PROBE micropython 1 29 0 774 1048576 1000000 2000000 512 0 MIMXRT1170_EVK 996000000"))
+                         "ROBBIT-PROBE micropython 1 29 0 774 1048576 1000000 2000000 512 0 big_board 1300000000"))
 elif cmd[0] == "exec":
     if "_rm('firmware')" in cmd[1]:
         shutil.rmtree(os.path.join(root, "firmware"), ignore_errors=True)
