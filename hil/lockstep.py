@@ -28,14 +28,12 @@ from typing import Any, Callable
 
 import can
 
-from firmware.brake.client import BrakeClient, BrakeConfig
+from firmware.brake.client import BrakeConfig
 from firmware.clock import VirtualClock
 from firmware.config import ControllerConfig
 from firmware.controller import HopController
 from firmware.epos2 import cia402
-from firmware.epos2.client import BUSY, DONE, Epos2Client, Epos2Config
-from firmware.loop import ControlLoop
-from firmware.measurement import Measurement
+from firmware.epos2.client import BUSY, DONE, Epos2Config
 from firmware.states import FAULT, IDLE, fault_name, state_name
 from hil.can_tap import CanTap
 from hil.fault_schedule import FaultSchedule, FaultWatch, FrameRouter
@@ -48,7 +46,7 @@ from hil.robot import (PlantShaft, SimulatedRobot, StartUpError, controller_conf
                        make_brake_board)
 from hil.scenario import Scenario
 from hil.summary import hop_count, summarize
-from host.fault_event import fault_event
+from host.controller_side import ControllerSide
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort
 from host.recording import RunRecorder, close_all, new_run_folder, write_json_atomic
@@ -148,7 +146,8 @@ class LockstepRig:
         self._wire_run(sc)
 
     def _wire_can(self, sc: Scenario, folder: str) -> None:
-        """The bus pair (the controller's end, the drive's end), its tap, the drive client."""
+        """The bus pair (the controller's end, the drive's end), its tap, the controller's
+        CAN port on its end."""
         # two python-can buses joined in-process (python-can's "virtual" interface
         # works too, with threads-safe queues that cost ~3x more per frame)
         if sc.can_interface == "virtual":
@@ -161,26 +160,27 @@ class LockstepRig:
         # one empty read ends a drain here (slcan needs two: its acknowledgement lines)
         # the controller produces a heartbeat that the drive consumes: a controller that
         # stops talking (bus-off, killed) makes the drive end the torque by itself
-        self.drive = Epos2Client(CanBusPort(self.ctl_bus, reads_per_poll=1), Epos2Config(
+        self._can_port = CanBusPort(self.ctl_bus, reads_per_poll=1)
+        self._drive_config = Epos2Config(
             gear=self.cfg.gear_ratio, kt_Nm_per_A=self.cfg.torque_constant_Nm_per_A,
             current_limit_mA=self.cfg.current_limit_mA, master_heartbeat_ms=10,
-            master_heartbeat_timeout_ms=50))
+            master_heartbeat_timeout_ms=50)
 
     def _wire_brake_link(self, folder: str) -> None:
-        """The brake board behind an in-process byte port, its traffic recorded, and the
-        brake client on it."""
+        """The brake board behind an in-process byte port, its traffic recorded."""
         self._brake_log = open(os.path.join(folder, "brake_link.log"), "w", buffering=1, encoding="utf-8")
         self.brake_port = RecordingBytePort(EmulatorBytePort(self._board), clock=self.clock,
                                             max_records=0, stream=self._brake_log)
-        self.brake = BrakeClient(self.brake_port, BrakeConfig())
 
     def _wire_run(self, sc: Scenario) -> None:
-        """The controller, the faults and the run's records."""
-        self.meas = Measurement()
+        """The controller's side on the rig's ports, the faults and the run's records."""
         # the lab-PC firmware on CPython; the board's firmware (runtimes board and
         # micropython) runs in hil.board_run, which wires the devices with this rig
-        self.controller = HopController(self.cfg)
-        self.loop: ControlLoop | None = None
+        self.side = ControllerSide(self.clock, HopController(self.cfg), self._can_port, self._drive_config,
+                                   self.brake_port, BrakeConfig())
+        side = self.side
+        self.meas, self.drive, self.brake, self.controller, self.loop = (side.meas, side.drive, side.brake,
+                                                                         side.controller, side.loop)
         self.faults: list[dict[str, Any]] = []  # the controller's faults (host.fault_event rows)
         self._plant_every_us = max(1, int(round(1e6 / sc.plant_rate_hz)))
         self._next_plant_us = 0
@@ -303,7 +303,6 @@ class LockstepRig:
     def find_pins(self, timeout_s: float = 5.0) -> dict[str, Any]:
         """The speed hold's pin probe (``HopController.find_pins``) before the run, as
         the lab's pre-flight does: returns what it did, for the summary."""
-        self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas)
         t_start = self.time.us
         if not self.controller.find_pins():
             return {"ran": False}
@@ -339,8 +338,6 @@ class LockstepRig:
         self.robot.skip_engagements()
 
     def _start_controller(self) -> None:
-        if self.loop is None:
-            self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas)
         self.loop.begin()
         self.controller.start()
 
@@ -425,8 +422,7 @@ class LockstepRig:
             if out.state != last_state:
                 last_state = out.state
                 if last_state == FAULT:
-                    watch.fault(self, t_rel_us, fault_event(t_rel_us * 1e-6, out.fault, controller.fault_detail,
-                                                            self.brake.fault_name(), drive=self.drive.error_text()))
+                    watch.fault(self, t_rel_us, self.side.fault_row(t_rel_us * 1e-6, out.fault))
             record_plant(t_rel_us)
             if k == n_ticks:
                 break

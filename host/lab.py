@@ -26,6 +26,7 @@ from firmware.epos2.client import DONE, Epos2Client, Epos2Config, commission
 from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
 from firmware.ticks import ticks_diff
+from host.controller_side import ControllerSide
 from host.drive_setup import read_drive_setup, setup_detail, setup_mismatches
 from host.drive_supervision import disarm_consumer, supervision_check
 from host.keep_alive import KeepAlive
@@ -95,6 +96,7 @@ class LabSession:
         self.controller = HopController(lab.control)
         self.servo_travel_us: int | None = None  # measured by the pre-flight engage test
         self.loop: ControlLoop | None = None
+        self.side: ControllerSide | None = None  # the clients and the loop, made by open()
         self.rec: RunRecorder | None = None
         self._locked: dict | None = None  # what open() was granted of real-time scheduling and locked memory
         self.adapter_version: str | None = None  # the CAN adapter's answer to open()'s probe
@@ -137,16 +139,16 @@ class LabSession:
         os.makedirs(self.folder, exist_ok=True)
         self.bus = open_bus(dict(c, options=self.lab.can_options))
         self.can_log = StampedRecorder(can.Logger(os.path.join(self.folder, "can.log")), c["channel"])
-        self.drive = Epos2Client(CanBusPort(self.bus, recorder=self.can_log), self._drive_config())
         b = self.lab.brake
         self._brake_log = open(os.path.join(self.folder, "brake_link.log"), "w", buffering=1, encoding="utf-8")
         self.brake_port = SerialBytePort(b["port"], baudrate=b["baudrate"])
-        self.brake = BrakeClient(RecordingBytePort(self.brake_port, clock=self.clock, max_records=0,
-                                                   stream=self._brake_log),
-                                 BrakeConfig(ready_timeout_us=int(b["ready_timeout_s"] * 1e6)))
+        self.side = side = ControllerSide(self.clock, self.controller, CanBusPort(self.bus, recorder=self.can_log),
+                              self._drive_config(),
+                              RecordingBytePort(self.brake_port, clock=self.clock, max_records=0, stream=self._brake_log),
+                              BrakeConfig(ready_timeout_us=int(b["ready_timeout_s"] * 1e6)),
+                              overrun_us=int(self.lab.run["overrun_ms"] * 1000))
+        self.meas, self.drive, self.brake, self.loop = side.meas, side.drive, side.brake, side.loop
         self.rec = RunRecorder(self.folder, with_plant=False)
-        self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas,
-                                overrun_us=int(self.lab.run["overrun_ms"] * 1000))
         return self
 
     def _drive_config(self) -> Epos2Config:
@@ -326,10 +328,8 @@ class LabSession:
     def service_links(self) -> None:
         """One service of both links outside the run: read the drive, command zero
         current (with SYNC and the master heartbeat), poll the brake."""
-        now = self.clock.ticks_us()
-        self.drive.read(now, self.meas)
-        self.drive.write(now, 0)
-        self.brake.poll(now, self.meas)
+        assert self.side is not None, "service_links() before open()"
+        self.side.service_links(self.clock.ticks_us())
 
     # --- the armed run ------------------------------------------------------------
     def run(self, duration_s: float | None = None, on_tick: Callable[[float, object], None] | None = None,
@@ -340,10 +340,11 @@ class LabSession:
         controller faults (host.lab_run.LabRun). Returns timing (timing.json's content)."""
         # no gc.collect() here: a collection pause without servicing the link would
         # trip the drive-silence watch; the collector is simply off during the run
+        assert self.side is not None, "LabSession.run() before open()"
         with StopSignals() as signals:
             harness = self._harness_still_there(signals)
             rt = realtime_grant(self.rec, self.lab.run["rt_priority"], self._locked)
-            run = LabRun(self.clock, self.controller, self.drive, self.brake, self.rec, on_tick, on_fault)
+            run = LabRun(self.clock, self.controller, self.side.fault_row, self.rec, on_tick, on_fault)
             stats, stopped_by = self._tick_safely(run, duration_s, signals, harness)
             timing = run.finish(stats, stopped_by, signals.received, rt)
             write_json_atomic(os.path.join(self.folder, "timing.json"), timing)

@@ -15,7 +15,7 @@ from typing import Callable
 
 from firmware.states import FAULT, IDLE, state_name
 from firmware.ticks import ticks_diff
-from host.fault_event import fault_event, fault_words
+from host.fault_event import fault_words
 from host.sched import request_realtime, with_locked_memory
 
 # set by a harness that starts this controller (hil/realtime.py): its pid, so that the
@@ -25,18 +25,17 @@ HARNESS_PID_ENV = "ROBBIT_HARNESS_PID"
 
 class LabRun:
     """One armed run of ``controller`` (a firmware.controller.HopController), recorded by
-    ``rec`` (a host.recording.RunRecorder); ``drive`` and ``brake`` are the clients whose
-    error texts a fault row names. ``on_tick(t_s, record)``: the caller's per-tick hook
-    (the live status line), ``t_s`` in s from the run's start; ``on_fault(row)``: told
-    the fault row (host.fault_event) the moment the controller faults."""
+    ``rec`` (a host.recording.RunRecorder); ``fault_row(t_s, code)`` builds the fault
+    row (host.controller_side.ControllerSide.fault_row). ``on_tick(t_s, record)``: the
+    caller's per-tick hook (the live status line), ``t_s`` in s from the run's start;
+    ``on_fault(row)``: told the fault row the moment the controller faults."""
 
-    def __init__(self, clock, controller, drive, brake, rec,
+    def __init__(self, clock, controller, fault_row: Callable[[float, int], dict], rec,
                  on_tick: Callable[[float, object], None] | None = None,
                  on_fault: Callable[[dict], None] | None = None):
         self.clock = clock
         self.controller = controller
-        self.drive = drive
-        self.brake = brake
+        self.fault_row = fault_row
         self.rec = rec
         self.on_tick = on_tick
         self.on_fault = on_fault
@@ -77,8 +76,7 @@ class LabRun:
             self._start_after_probe(t_s)
 
     def _fault(self, t_s: float, record) -> None:
-        row = fault_event(t_s, record.fault, self.controller.fault_detail, self.brake.fault_name(),
-                          drive=self.drive.error_text())
+        row = self.fault_row(t_s, record.fault)
         self.faults.append(row)
         self.rec.event(t_s, "fault", **row)
         if self.on_fault is not None:
