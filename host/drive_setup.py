@@ -23,7 +23,10 @@ class DriveObject(NamedTuple):
     sub: int
     what: str
     unit: str
-    lo: int  # the object's type range; the drive refuses what is beyond its own limits
+    lo: int  # the object's type range on the EPOS2 70/10 (REFERENCE.md: 0x6410 sub 1-5
+    # UNSIGNED16/16/8/32/16, 0x2210:01 UNSIGNED32, 0x2210:02 UNSIGNED16; 0x6402 UNSIGNED16 as
+    # maxon's EPOS EDS gives it, unconfirmed for the EPOS2); the drive refuses what is
+    # beyond its own limits
     hi: int
     lab_field: str | None  # the [drive] field pre-flight compares it with
 
@@ -37,7 +40,8 @@ DRIVE_SETUP: tuple[DriveObject, ...] = (
     DriveObject("pole_pairs", 0x6410, 3, "pole pairs", "", 0, 0xFF, "pole_pairs"),
     DriveObject("max_rpm", 0x6410, 4, "maximal speed", "rpm", 0, 0xFFFFFFFF, None),
     DriveObject("thermal_ds", 0x6410, 5, "winding thermal time constant", "0.1 s", 0, 0xFFFF, None),
-    DriveObject("encoder_pulses", 0x2210, 1, "encoder pulses per turn", "", 0, 0xFFFF, "encoder_pulses"),
+    # UNSIGNED32 on the EPOS2 (16..2,500,000; REFERENCE.md third round), not the EPOS's UNSIGNED16
+    DriveObject("encoder_pulses", 0x2210, 1, "encoder pulses per turn", "", 0, 0xFFFFFFFF, "encoder_pulses"),
     DriveObject("sensor_type", 0x2210, 2, "position sensor type (1 encoder with index, 2 without, 3 hall)", "", 0,
                 0xFFFF, "sensor_type"),
 )

@@ -61,7 +61,8 @@ SCHEMA = {
     # (0x1017) and TPDOs, the drive watches the PC's (0x1016) and reacts by 0x6007
     # (1 fault, 2 disable voltage, 3 quick stop). Ranges are the EPOS2 70/10's own
     # (sim_plant/epos2_emulator/factory.py): 0x6410:01 <= 10000 mA, 0x6410:02 <=
-    # 25000 mA, 0x2210:01 16..7500 pulses; 0 for a current means "leave the drive's".
+    # 25000 mA, 0x2210:01 16..2500000 pulses (UNSIGNED32 on the EPOS2, REFERENCE.md third
+    # round; 16..7500 was the older EPOS's); 0 for a current means "leave the drive's".
     # motor_type, pole_pairs, encoder_pulses, sensor_type: what pre-flight expects the
     # drive to be set up for (EPOS Studio or `robbit epos2 write-motor`).
     "drive": {
@@ -77,7 +78,7 @@ SCHEMA = {
         "sdo_timeout_ms": ("int", "ms", 10, 5000, 100),
         "motor_type": ("int", "", 1, 11, 10),
         "pole_pairs": ("int", "", 1, 255, 7),
-        "encoder_pulses": ("int", "", 16, 7500, 500),
+        "encoder_pulses": ("int", "", 16, 2500000, 500),
         "sensor_type": ("int", "", 1, 3, 1),
     },
     "run": {

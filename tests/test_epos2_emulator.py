@@ -62,10 +62,10 @@ def test_stopped_answers_no_sdo_and_pdos_need_operational():
     emu.notify(0x080, b"", 0.006)  # default TPDO1 is event-driven (255), not on SYNC
     emu.advance(0.007)
     out = [(i, d) for _, i, d in emu.take_frames()]
-    # the factory TPDO1-4 ([6041], [6041 6061], [6041 6064], [6041 606C]) are valid and
-    # event-driven: each is sent once on entering operational
-    assert [i for i, _ in out] == [0x181, 0x281, 0x381, 0x481] and out[0] == (0x181, b"\x40\x01")
-    assert all(d[:2] == b"\x40\x01" for _, d in out) and [len(d) for _, d in out] == [2, 3, 6, 6]
+    # of the factory TPDO1-4 ([6041], [6041 6061], [6041 6064], [6041 606C]) only TPDO1 is
+    # valid on the EPOS2 (TPDO2-4 0xC0000280/380/480 + node): event-driven, it is sent once
+    # on entering operational
+    assert out == [(0x181, b"\x40\x01")]
     emu.notify(0x201, b"\x06\x00", 0.008)  # default RPDO1 [6040], type 255: applies at once
     emu.advance(0.009)
     assert emu.state == cia402.READY_TO_SWITCH_ON

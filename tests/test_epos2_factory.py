@@ -60,9 +60,10 @@ def test_factory_pdos_and_motor_data(node):
         [0x6040], [0x6040, 0x6060], [0x6040, 0x607A], [0x6040, 0x60FF]]
     assert [[v.index for v in node.tpdo[n].map] for n in (1, 2, 3, 4)] == [
         [0x6041], [0x6041, 0x6061], [0x6041, 0x6064], [0x6041, 0x606C]]
-    assert all(node.rpdo[n].enabled and node.tpdo[n].enabled for n in (1, 2, 3, 4))
-    for n in range(4):  # TPDO COB-IDs with bit 30 set (no RTR)
-        assert node.sdo[0x1800 + n][1].raw == 0x40000181 + 0x100 * n
+    assert all(node.rpdo[n].enabled for n in (1, 2, 3, 4))
+    # TPDO COB-IDs with bit 30 set (no RTR); TPDO2-4 with bit 31 too: not valid on the EPOS2
+    assert node.tpdo[1].enabled and not any(node.tpdo[n].enabled for n in (2, 3, 4))
+    assert [node.sdo[0x1800 + n][1].raw for n in range(4)] == [0x40000181, 0xC0000281, 0xC0000381, 0xC0000481]
     for index in (0x6040, 0x6060, 0x2030):  # rww: written by SDO and by RPDO
         assert emu.node.object_dictionary[index].access_type == "rww"
         assert emu.node.object_dictionary[index].pdo_mappable
@@ -148,21 +149,90 @@ def test_cli_names_a_bad_lab_file(tmp_path, capsys):
     assert "--eds" in capsys.readouterr().err
 
 
-def test_client_commissions_a_factory_drive_and_silences_its_spare_pdos():
-    r = started_rig(emu_config=EmulatorConfig(setup="factory"),
-                    client_config=Epos2Config(master_heartbeat_ms=10, master_heartbeat_timeout_ms=50))
+@pytest.mark.parametrize("spare_tpdo_cob", [None, 0x40000000])
+def test_client_commissions_a_factory_drive_and_silences_its_spare_pdos(spare_tpdo_cob):
+    """Whether TPDO2-4 come valid (a drive set up elsewhere) or not (the EPOS2's factory
+    0xC0000280/380/480 + node), the client ends with TPDO1-2 on and TPDO3-4 off."""
+    r = Rig(emu_config=EmulatorConfig(setup="factory"),
+            client_config=Epos2Config(master_heartbeat_ms=10, master_heartbeat_timeout_ms=50))
     try:
-        seen = set()
+        if spare_tpdo_cob is not None:
+            for n, base in ((1, 0x280), (2, 0x380), (3, 0x480)):
+                r.emu.dictionary.stored.setdefault(0x1800 + n, {})[1] = (spare_tpdo_cob | (base + 1)).to_bytes(4, "little")
+            r.emu.reboot()
+        assert r.commission() == DONE
+        frames = []  # what the drive puts on the bus from here (pump drains its outbox)
+        send = r.transport.send_frame
+        r.transport.send_frame = lambda cid, data: (frames.append(cid), send(cid, data))[1]
         for _ in range(20):
             r.tick(0)
-            seen.add(r.meas.statusword)
-        frames = [cid for _, cid, _ in r.emu._outbox]
         assert r.meas.drive_fault == 0 and r.emu.state == cia402.OPERATION_ENABLED
         assert r.emu.dictionary.value(0x6007, 0) == 1 and r.emu.dictionary.value(0x1016, 1) >> 16 == 0x7F
         assert r.emu.dictionary.value(0x1802, 1) & 0x80000000 and r.emu.dictionary.value(0x1803, 1) & 0x80000000
         assert 0x381 not in frames and 0x481 not in frames
+        assert 0x181 in frames and 0x281 in frames  # TPDO2 on, whatever the drive came with
     finally:
         r.close()
+
+
+# The EPOS2 70/10's types of the objects our side uses (REFERENCE.md: "Maxon EPOS2 over
+# CANopen" and "Added facts"), as literals: neither our EDS nor the emulator's table.
+U8, U16, U32, I8, I16, I32 = 5, 6, 7, 2, 3, 4
+EPOS2_TYPES = {
+    (0x6040, 0): U16, (0x6041, 0): U16, (0x6060, 0): I8, (0x6061, 0): I8, (0x2030, 0): I16,
+    (0x6078, 0): I16, (0x2027, 0): I16, (0x606C, 0): I32, (0x2028, 0): I32, (0x6064, 0): I32,
+    (0x6410, 1): U16, (0x6410, 2): U16, (0x6410, 3): U8, (0x6410, 4): U32, (0x6410, 5): U16,
+    (0x1017, 0): U16, (0x2210, 1): U32, (0x2210, 2): U16,
+}
+
+
+def test_our_eds_and_the_emulator_have_the_epos2s_types():
+    """Regression (issue 28, item 1): 0x2210:01 was the older EPOS's UNSIGNED16 16..7500."""
+    from sim_plant.epos2_emulator import factory
+
+    for od in (canopen.import_od(EDS_PATH, 1), factory.build_dictionary(1)):
+        for (index, sub), typ in EPOS2_TYPES.items():
+            obj = od[index] if sub == 0 else od[index][sub]
+            assert obj.data_type == typ, "0x%04X:%02X" % (index, sub)
+        pulses = od[0x2210][1]
+        assert (pulses.min, pulses.max, pulses.default) == (16, 2500000, 500)
+
+
+def test_every_sdo_write_of_the_client_has_the_drives_length():
+    """The drive aborts a download of the wrong length (0x06070010): every write of the
+    start-up script and of mapping_script has its object's size on the EPOS2."""
+    from firmware.epos2 import startup
+    from sim_plant.epos2_emulator import factory
+
+    drive_od = factory.build_dictionary(1)
+    for step in startup.build_script(Epos2Config(master_heartbeat_ms=10), 1):
+        if step[0] == startup._WRITE:
+            _, index, sub, _, size = step
+            obj = drive_od[index] if sub == 0 and not hasattr(drive_od[index], "subindices") else drive_od[index][sub]
+            assert 8 * size == len(obj), "0x%04X:%02X: %d bytes, the drive's is %d bits" % (index, sub, size, len(obj))
+
+
+@pytest.mark.parametrize("drive_options", [DriveOptions(config=EmulatorConfig(setup="factory"))])
+def test_the_emulator_refuses_a_download_of_the_wrong_length(node):
+    """As the EPOS2 does (REFERENCE.md third round): 0x06070010, nothing stored."""
+    emu, remote = node.drive.emu, node.remote
+    assert _abort(lambda: remote.sdo.download(0x2210, 1, (1024).to_bytes(2, "little"))) == 0x06070010
+    assert _abort(lambda: remote.sdo.download(0x6040, 0, (6).to_bytes(4, "little"))) == 0x06070010
+    assert emu.dictionary.value(0x2210, 1) == 500
+    remote.sdo.download(0x2210, 1, (1024).to_bytes(4, "little"))
+    assert emu.dictionary.value(0x2210, 1) == 1024
+    assert _abort(lambda: remote.sdo.download(0x2210, 1, (2500001).to_bytes(4, "little"))) == 0x06090031
+    assert _abort(lambda: remote.sdo.download(0x2210, 1, (15).to_bytes(4, "little"))) == 0x06090032
+
+
+@pytest.mark.parametrize("drive_options", [DriveOptions(config=EmulatorConfig(setup="factory"))])
+@pytest.mark.parametrize("pulses", [1024, 100000, 2500000])
+def test_write_motor_sets_the_encoder_pulses_an_epos2_takes(drive, pulses, capsys):
+    """Regression (issue 28, item 1): `write-motor --encoder-pulses 1024` must reach an
+    EPOS2 as the 4-byte download it takes (beyond 7500 too)."""
+    assert _cli("write-motor", "--interface", "virtual", "--channel", drive.channel,
+                "--encoder-pulses", str(pulses)) == 0, capsys.readouterr().err
+    assert drive.emu.dictionary.value(0x2210, 1) == pulses
 
 
 @pytest.mark.parametrize("option, state, current_kept", [

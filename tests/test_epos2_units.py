@@ -38,7 +38,7 @@ def test_eds_parses_with_the_objects_we_use():
         for base in (0x1400, 0x1600, 0x1800, 0x1A00):
             assert base + n in od
     assert od[0x1400][1].default == 0x205  # $NODEID resolved
-    assert od[0x1801][1].default == 0x80000285  # TPDO2 disabled by default
+    assert od[0x1801][1].default == 0xC0000285  # TPDO2 not valid by default (bit 31), no RTR (bit 30)
     assert od[0x1A00][1].default == 0x60410010  # default TxPDO1 [6041]
     assert od[0x6041].pdo_mappable and not od[0x6041].writable
     assert od[0x2030].data_type == canopen.objectdictionary.INTEGER16

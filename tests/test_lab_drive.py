@@ -39,7 +39,7 @@ def test_the_default_lab_file_supervises_both_ways():
 @pytest.mark.parametrize("bad, words", [
     ({"output_current_mA": 25001}, ["drive.output_current_mA", "[0, 25000]"]),  # 0x6410:02's limit
     ({"continuous_current_mA": 10001}, ["drive.continuous_current_mA", "[0, 10000]"]),  # 0x6410:01's
-    ({"encoder_pulses": 7501}, ["drive.encoder_pulses", "[16, 7500]"]),  # 0x2210:01's
+    ({"encoder_pulses": 2500001}, ["drive.encoder_pulses", "[16, 2500000]"]),  # 0x2210:01's (EPOS2)
     ({"heartbeat_ms": 10, "heartbeat_timeout_us": 10000}, ["drive.heartbeat_timeout_us", "must exceed"]),
     ({"master_heartbeat_ms": 20, "master_heartbeat_timeout_ms": 20}, ["drive.master_heartbeat_timeout_ms",
                                                                      "must exceed"]),

@@ -12,8 +12,10 @@ confirmed for it): with the heartbeats 4.2 frames per millisecond, 33 % of a 1 M
 bus before bit stuffing (measured in the lock-step HIL's can.log; 28 % with TPDO2 on
 every second SYNC).
 (0x6041+0x606C+0x6064 would be 10 bytes, more than one CAN frame, hence the split.)
-The factory drive also has RPDO2-4 and TPDO2-4 valid (TPDO3/4 asynchronous: they would
-send on every position/velocity change); the script disables the ones we do not use.
+The factory drive has RPDO2-4 valid and TPDO2-4 not valid (COB-IDs 0xC0000280/380/480 +
+node, REFERENCE.md), but a drive someone set up may have them on (TPDO3/4 asynchronous:
+they would send on every position/velocity change): the script relies on neither; it
+writes every COB-ID, enabling the PDOs we use and disabling the others.
 """
 
 from firmware.compat import const

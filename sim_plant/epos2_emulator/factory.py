@@ -7,11 +7,15 @@ Sources (neither is our client's EDS, firmware/epos2/epos2.eds):
   maxon ships it with EPOS Studio (identity, no 0x1009/0x100A, versions in 0x2003, two
   0x1016 entries, node guarding 0x100C/0x100D = 0, factory PDOs, TPDO COB-IDs with bit
   30 set, 0x6410 factory values and limits, rww access of 0x6040/0x6060/0x2030, 0x6007,
-  0x605E, 0x6402, 0x2210:01 = 500, 0x2210:02).
+  0x605E, 0x6402, 0x2210:01 = 500, 0x2210:02); "Added facts (third round)": maxon's EPOS2
+  70/10 EDS, not the older EPOS's: 0x2210:01 UNSIGNED32 16..2,500,000 (factory 500),
+  0x2210:02 UNSIGNED16, factory TPDO1 COB-ID 0x40000180 + node, TPDO2-4 0xC0000280/380/480
+  + node (bit 31 set: not valid).
 * maxon's EDS of the EPOS 70/10 ("maxon-70_10.eds", FileRevision 16, as published in
   github.com/brtiberio/EPOS_Canopen) for the layout the reference does not spell out:
   the sub-indices of 0x1010 (1), 0x1011 (1, 5), 0x1200, 0x1800:03 inhibit time,
-  0x2003:01-04, 0x2210:01-04 (types, 0x2210:01 limits 16..7500), 0x6402 type.
+  0x2003:01-04, 0x2210:03-04 (types), 0x6402 type. (Its 0x2210:01, UNSIGNED16 16..7500,
+  is the EPOS's, not the EPOS2's: an EPOS2 aborts a 2-byte download of it 0x06070010.)
 * CiA 301/402 for 0x6007's option codes (0 no action, 1 fault, 2 disable voltage,
   3 quick stop) and 0x605E's.
 Marked (unconfirmed): values no source here gives; plausible, never relied upon.
@@ -113,9 +117,10 @@ OBJECTS = (
     _pdo_map(0x1602, "Receive PDO 3 mapping", (0x60400010, 0x607A0020)),
     _pdo_map(0x1603, "Receive PDO 4 mapping", (0x60400010, 0x60FF0020)),
     _pdo_comm(0x1800, "Transmit PDO 1 parameter", (NODEID, 0x40000180), tx=True),
-    _pdo_comm(0x1801, "Transmit PDO 2 parameter", (NODEID, 0x40000280), tx=True),
-    _pdo_comm(0x1802, "Transmit PDO 3 parameter", (NODEID, 0x40000380), tx=True),
-    _pdo_comm(0x1803, "Transmit PDO 4 parameter", (NODEID, 0x40000480), tx=True),
+    # TPDO2-4 leave the factory not valid (bit 31), TPDO1 valid (REFERENCE.md, third round)
+    _pdo_comm(0x1801, "Transmit PDO 2 parameter", (NODEID, 0xC0000280), tx=True),
+    _pdo_comm(0x1802, "Transmit PDO 3 parameter", (NODEID, 0xC0000380), tx=True),
+    _pdo_comm(0x1803, "Transmit PDO 4 parameter", (NODEID, 0xC0000480), tx=True),
     _pdo_map(0x1A00, "Transmit PDO 1 mapping", (0x60410010,)),
     _pdo_map(0x1A01, "Transmit PDO 2 mapping", (0x60410010, 0x60610008)),
     _pdo_map(0x1A02, "Transmit PDO 3 mapping", (0x60410010, 0x60640020)),
@@ -129,7 +134,8 @@ OBJECTS = (
     _var(0x2028, "Velocity actual value averaged", I32, "ro", 0, pdo=True),
     _var(0x2030, "Current mode setting value", I16, "rww", 0, pdo=True),
     (0x2210, "Sensor configuration", [(0, "Number of entries", U8, "ro", 4, None, None, False),
-                                      (1, "Encoder pulse number", U16, "rw", 500, 16, 7500, False),
+                                      # UNSIGNED32 16..2,500,000 (EPOS2; REFERENCE.md, third round)
+                                      (1, "Encoder pulse number", U32, "rw", 500, 16, 2500000, False),
                                       (2, "Position sensor type", U16, "rw", SENSOR_ENCODER_INDEX, 1, 3, False),
                                       (3, "Internal use", U16, "rw", 0, None, None, False),
                                       (4, "Position sensor polarity", U16, "rw", 0, 0, 3, False)]),
