@@ -122,10 +122,15 @@ class SlcanAdapter:
         ext = line[:1] in (b"T", b"R")
         remote = line[:1] in (b"r", b"R")
         n_id = 8 if ext else 3
+        digits = line[1 : 1 + n_id]
+        # hex digits only (int(.., 16) would take "-7F" and "0x1"), within 11 or 29 bits:
+        # a LAWICEL adapter answers anything else with BEL
+        if len(digits) != n_id or digits.strip(b"0123456789abcdefABCDEF"):
+            return None
         try:
-            can_id = int(line[1 : 1 + n_id], 16)
+            can_id = int(digits, 16)
             dlc = int(line[1 + n_id : 2 + n_id], 16)
-            if dlc > 8 or len(line[1:1 + n_id]) != n_id:
+            if dlc > 8 or can_id > (0x1FFFFFFF if ext else 0x7FF):
                 return None
             hexdata = line[2 + n_id :]
             if remote:

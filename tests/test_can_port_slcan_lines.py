@@ -65,6 +65,27 @@ def test_short_or_malformed_lines_are_dropped_and_counted(slcan_pty, line):
     assert port.rx_bad_lines == 1
 
 
+@pytest.mark.parametrize("line", [b"tFFF0", b"t-7F0", b"t8001AA"])
+def test_a_standard_id_beyond_11_bits_is_a_bad_line(slcan_pty, line):
+    """Regression (issue 28, item 7): python-can parses ``tFFF`` as id 0xFFF and
+    ``t-7F`` as -127; the firmware must never see such an id."""
+    master, port = slcan_pty
+    os.write(master, line + b"\rt2810\r")
+    assert _frames(port, 2) == [(0x281, b"")]
+    assert port.rx_bad_lines == 1
+
+
+def test_an_out_of_range_id_from_any_interface_is_dropped():
+    bus = can.Bus(interface="virtual", channel="fix28-bad-id", receive_own_messages=True)
+    port = CanBusPort(bus)
+    try:
+        bus.send(can.Message(arbitration_id=0xFFF, data=b"\x01", is_extended_id=False, check=False))
+        bus.send(can.Message(arbitration_id=0x181, data=b"\x02", is_extended_id=False))
+        assert _frames(port, 2, 0.2) == [(0x181, b"\x02")] and port.rx_bad_lines == 1
+    finally:
+        bus.shutdown()
+
+
 def test_bytes_without_a_line_end_do_not_grow_forever(slcan_pty):
     master, port = slcan_pty
     os.write(master, b"7" * 3000)

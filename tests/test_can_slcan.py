@@ -58,6 +58,18 @@ def test_adapter_refuses_garbage_with_bel_and_keeps_going():
             os.close(fd)
 
 
+def test_adapter_refuses_ids_no_standard_or_extended_frame_has():
+    """Regression (issue 28, item 7): ``int(.., 16)`` took ``tFFF``, ``t-7F``, ``t0x1``."""
+    with SlcanAdapter() as ad:
+        fd = os.open(ad.path, os.O_RDWR | os.O_NOCTTY)
+        try:
+            os.write(fd, b"O\rtFFF0\rt-7F0\rt0x11AB\rt 7F0\rT200000000\rT-12345670\rt7FF0\rT1FFFFFFF0\r")
+            assert _wait_frames(ad, 2, 0.2) == [(0x7FF, b"")]  # (extended frames reach no drive)
+            assert ad.bad_commands == 6
+        finally:
+            os.close(fd)
+
+
 def test_frames_before_open_are_refused():
     with SlcanAdapter() as ad:
         fd = os.open(ad.path, os.O_RDWR | os.O_NOCTTY)

@@ -56,7 +56,8 @@ class CanBusPort:
     ``recv`` for a short line (``t12``), ValueError for bad hex, and after a non-UTF-8
     byte keeps the undecodable line in its buffer, so that every later read fails on it
     (docs/upstream/python-can-slcan.md). A frame whose data is shorter than its DLC is
-    a bad line too.
+    a bad line too, and so is one whose standard id is outside 0..0x7FF: python-can's
+    slcan parser takes ``tFFF`` as id 0xFFF and ``t-7F`` as -127 (``int(.., 16)``).
     """
 
     def __init__(self, bus: can.BusABC, recorder: can.Listener | None = None, reads_per_poll: int = 2,
@@ -144,7 +145,8 @@ class CanBusPort:
                 skipped += 1
                 continue
             n = len(m.data)
-            if n != m.dlc or n > 8:  # a truncated line parsed into a short frame
+            # a truncated line parsed into a short frame, or an id no 11-bit frame has
+            if n != m.dlc or n > 8 or not 0 <= m.arbitration_id <= 0x7FF:
                 self.rx_bad_lines += 1
                 skipped += 1
                 continue
