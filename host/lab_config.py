@@ -133,6 +133,7 @@ class LabConfig:
         except ConfigError as e:
             raise ConfigError("control.%s" % e) from None
         self.control_fields = dict(control)
+        _check_tpdo_timeout(self.drive, self.control.tick_period_us)
 
     def as_dict(self) -> dict:
         """The configuration as the tables of a lab file (what was written of [control])."""
@@ -155,6 +156,17 @@ def _check_drive(d):
     if d["output_current_mA"] and d["continuous_current_mA"] > d["output_current_mA"]:
         raise ConfigError("drive.continuous_current_mA = %d mA is above drive.output_current_mA = %d mA"
                           % (d["continuous_current_mA"], d["output_current_mA"]))
+
+
+def _check_tpdo_timeout(d: dict, tick_period_us: int) -> None:
+    """drive.tpdo_timeout_us [us] must exceed the control tick [us] (0: no check): the
+    drive sends TPDO1 once a tick (on each SYNC), so a timeout of one tick or less
+    fires on the first late frame, and every run ended drive silent."""
+    t = d["tpdo_timeout_us"]
+    if 0 < t <= tick_period_us:
+        raise ConfigError("drive.tpdo_timeout_us = %d us must exceed control.tick_period_us = %d us (TPDO1 comes "
+                          "once a tick); use more than %d us (default %d us), or 0 for no TPDO timeout"
+                          % (t, tick_period_us, tick_period_us, SCHEMA["drive"]["tpdo_timeout_us"][4]))
 
 
 def _check(path, value, spec):

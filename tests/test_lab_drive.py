@@ -36,6 +36,23 @@ def test_the_default_lab_file_supervises_both_ways():
     assert d["abort_connection_option"] in (1, 2, 3)
 
 
+@pytest.mark.parametrize("timeout_us, tick_us, ok", [
+    (1000, 1000, False), (500, 1000, False), (2000, 2000, False), (1001, 1000, True), (0, 1000, True),
+])
+def test_tpdo_timeout_must_exceed_the_tick(timeout_us, tick_us, ok):
+    """Regression (issue 28, item 9): a TPDO timeout of one tick or less was accepted and
+    every run then ended drive silent."""
+    data = {"drive": {"tpdo_timeout_us": timeout_us}, "control": {"tick_period_us": tick_us}}
+    if ok:
+        assert LabConfig(data).drive["tpdo_timeout_us"] == timeout_us
+        return
+    with pytest.raises(ConfigError) as e:
+        LabConfig(data)
+    msg = str(e.value)
+    assert "drive.tpdo_timeout_us = %d us" % timeout_us in msg
+    assert "control.tick_period_us = %d us" % tick_us in msg and "more than %d us" % tick_us in msg
+
+
 @pytest.mark.parametrize("bad, words", [
     ({"output_current_mA": 25001}, ["drive.output_current_mA", "[0, 25000]"]),  # 0x6410:02's limit
     ({"continuous_current_mA": 10001}, ["drive.continuous_current_mA", "[0, 10000]"]),  # 0x6410:01's
