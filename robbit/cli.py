@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import re
 import sys
 from collections.abc import Sequence
@@ -115,8 +116,33 @@ def known_error_line(exc: BaseException) -> str | None:
     return None
 
 
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, as a shell reports a writer that a pipe's reader left
+
+
+def _reader_gone() -> int:
+    """stdout's reader went away (``robbit report RUN | head``): quietly, as the Python
+    docs' recipe for SIGPIPE does: point stdout at devnull so that the flush at exit
+    cannot raise again, and exit 141."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout replaced by an object without a descriptor
+        pass
+    finally:
+        os.close(devnull)
+    return EXIT_BROKEN_PIPE
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line (``argv``: the words after ``robbit``; default sys.argv); the exit status."""
+    """Run the command line (``argv``: the words after ``robbit``; default sys.argv); the exit
+    status (141, quietly, when stdout's reader went away: ``robbit report RUN | head``)."""
+    try:
+        return _main(argv)
+    except BrokenPipeError:  # --help and the usage errors print before a command runs
+        return _reader_gone()
+
+
+def _main(argv: Sequence[str] | None) -> int:
     # a path from the command line may hold bytes that are not UTF-8 (surrogate escapes):
     # printing it must not end the run with a traceback
     for stream in (sys.stdout, sys.stderr):
@@ -137,7 +163,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print("robbit %s: --%s %s" % (args.command, option, problem), file=sys.stderr)
                 return EXIT_USAGE
     try:
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
+        sys.stdout.flush()  # inside the try: a reader gone ends here, not at exit
+        return status
+    except BrokenPipeError:
+        return _reader_gone()
     except KeyboardInterrupt:
         print("robbit: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
