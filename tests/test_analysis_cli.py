@@ -69,6 +69,24 @@ def test_stability_without_input_is_a_clear_error(tmp_path, capsys):
     assert rc == 2 and "fixed_points.npz" in err
 
 
+_CORRUPT = [b"PK\x03\x04 truncated", b"", b"not an archive at all\n"]
+
+
+@pytest.mark.parametrize("command, content", [(["stability", "--in"], c) for c in _CORRUPT + ["npz-without-eig"]]
+                         + [(["figures", "--out", "OUT", "--in"], c) for c in _CORRUPT])
+def test_a_corrupt_fixed_points_file_is_one_clear_line(tmp_path, capsys, content, command):
+    """Regression (issue 28, item 11): a corrupt fixed_points.npz printed a BadZipFile traceback."""
+    path = tmp_path / "fixed_points.npz"
+    if content == "npz-without-eig":
+        np.savez(path, other=np.zeros(2))
+    else:
+        path.write_bytes(content)
+    argv = [str(tmp_path / "out") if w == "OUT" else w for w in command] + [str(tmp_path)]
+    rc, out, err = _run(argv, capsys)
+    assert rc == 2 and out == ""
+    assert err.count("\n") == 1 and "fixed_points.npz" in err and "robbit fixed-points --out" in err, err
+
+
 def test_each_analysis_command_has_its_own_module():
     import importlib
 

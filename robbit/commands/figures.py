@@ -57,7 +57,7 @@ def _experiments(dirs: Sequence[str]) -> tuple[list[dict[str, Any]], str | None]
 
 
 def cmd_figures(args: argparse.Namespace) -> int:
-    from analysis import figures, fixed_points
+    from analysis import figures
     experiments, problem = _experiments(args.experiment)
     if problem:  # before hours of computing
         return fail(problem)
@@ -65,10 +65,11 @@ def cmd_figures(args: argparse.Namespace) -> int:
         return fail("--experiment points go into the Fig. 12 analogue: give --fig12-grid N > 0")
     res = None
     if args.in_dir:
-        path = os.path.join(args.in_dir, "fixed_points.npz")
-        if not os.path.isfile(path):
-            return fail("no fixed_points.npz in %s" % args.in_dir)
-        res = fixed_points.load_npz(path)
+        from robbit.commands.stability import read_fixed_points
+
+        res, problem = read_fixed_points(args.in_dir)
+        if res is None:
+            return fail(problem or "")
     paths = figures.make_all(args.out, grid=args.grid, n_sub=args.sub, duration_s=args.duration, res=res)
     eps_fit = None
     if args.sweep_grid:

@@ -23,12 +23,36 @@ def add_parsers(subparsers: SubParsers) -> None:
     p.set_defaults(func=cmd_stability)
 
 
-def cmd_stability(args: argparse.Namespace) -> int:
-    from analysis import fixed_points, stability
-    path = os.path.join(args.in_dir, "fixed_points.npz")
+def read_fixed_points(in_dir: str, needs: tuple[str, ...] = ()) -> tuple[dict | None, str | None]:
+    """(the result in ``in_dir``/fixed_points.npz, None) or (None, the one line saying what
+    is wrong with it and how to make it again): missing, not an .npz (truncated, another
+    file), or without the arrays ``needs``."""
+    import zipfile
+
+    from analysis import fixed_points
+
+    path = os.path.join(in_dir, "fixed_points.npz")
+    again = "run `robbit fixed-points --out %s` to make it again" % in_dir
     if not os.path.isfile(path):
-        return fail("no fixed_points.npz in %s (run `robbit fixed-points --out %s` first)" % (args.in_dir, args.in_dir))
-    res = fixed_points.load_npz(path)
+        return None, "no fixed_points.npz in %s (run `robbit fixed-points --out %s` first)" % (in_dir, in_dir)
+    try:
+        res = fixed_points.load_npz(path)
+    except (zipfile.BadZipFile, EOFError, ValueError, KeyError, OSError) as e:
+        # np.load: BadZipFile for a truncated or foreign file, ValueError for one that is
+        # no array at all (or needs pickle), EOFError for an empty one
+        return None, "%s cannot be read as a fixed-points result (%s: %s); %s" % (
+            path, type(e).__name__, e, again)
+    missing = [k for k in needs if k not in res]
+    if missing:
+        return None, "%s has no %s (not a fixed-points result?); %s" % (path, ", ".join(missing), again)
+    return res, None
+
+
+def cmd_stability(args: argparse.Namespace) -> int:
+    from analysis import stability
+    res, problem = read_fixed_points(args.in_dir, needs=("max_abs_eig",))
+    if res is None:
+        return fail(problem or "")
     sys.stderr.write("stability: classifying %d unstable points ...\n" % int((res["max_abs_eig"] > 1.0).sum()))
     res["unstable_class"] = stability.classify_unstable(res, n_cycles=args.cycles,
                                                       progress=not args.no_progress)
