@@ -88,19 +88,22 @@ def parse_probe(text: str) -> BoardInfo | None:
 def probe_board(port: str, mpremote: str, runner: Callable[..., subprocess.CompletedProcess[Any]] = subprocess.run,
                 timeout_s: float = 60.0) -> BoardInfo:
     """Run the probe on the board at ``port``; BoardCheckError when no board answers."""
+    from host.deploy import command_text
+
     argv = [mpremote, "connect", port, "exec", PROBE_CODE]
+    devs = "`%s devs`" % command_text(mpremote)  # as the user can type it (mpremote may not be on PATH)
     try:
         r = runner(argv, capture_output=True, text=True, timeout=timeout_s)
     except subprocess.TimeoutExpired:
         raise BoardCheckError("no answer from a board on %s within %.0f s (is a MicroPython board plugged in "
-                              "and not busy? `mpremote devs` lists the ports)" % (port, timeout_s)) from None
+                              "and not busy? %s lists the ports)" % (port, timeout_s, devs)) from None
     except OSError as e:
         raise BoardCheckError("cannot run %s: %s" % (mpremote, e)) from None
     text = (r.stdout or "") + (r.stderr or "")
     if r.returncode != 0:
-        raise BoardCheckError("no MicroPython board on %s: %s (check the cable and the port; `mpremote devs` "
+        raise BoardCheckError("no MicroPython board on %s: %s (check the cable and the port; %s "
                               "lists the boards)" % (port, text.strip().splitlines()[-1] if text.strip() else
-                                                     "mpremote exit status %d" % r.returncode))
+                                                     "mpremote exit status %d" % r.returncode, devs))
     info = parse_probe(text)
     if info is None:
         raise BoardCheckError("the device on %s did not answer the probe like a MicroPython board: %r"

@@ -96,6 +96,18 @@ def find_tool(name: str, env_var: str, hint: str, search_path: str | None = None
     raise DeployError("%s not found (looked at $%s, PATH and %s); %s" % (name, env_var, ", ".join(dirs) or "-", hint))
 
 
+def command_text(tool: str) -> str:
+    """How a user types the found ``tool`` in a shell: its bare name when PATH finds
+    that very file, else its path (relative to the working directory when inside it,
+    e.g. ``.venv/bin/mpremote``: the README runs the venv's tools without activating it)."""
+    name = os.path.basename(tool)
+    found = shutil.which(name)
+    if found and os.path.realpath(found) == os.path.realpath(tool):
+        return name
+    rel = os.path.relpath(tool)
+    return rel if not rel.startswith("..") else tool
+
+
 def find_mpy_cross(**kw: Any) -> str:
     """The ``mpy-cross`` compiler ($ROBBIT_MPY_CROSS, PATH, the venv)."""
     return find_tool("mpy-cross", "ROBBIT_MPY_CROSS", MPY_CROSS_HINT, **kw)

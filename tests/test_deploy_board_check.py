@@ -12,13 +12,15 @@ from tests.support.deploy import FIRMWARE, board_files, calls, plan_rows, run_cl
 from tests.support.need import need_micropython
 
 
-def _refused(fake_mpremote, tmp_path, monkeypatch, env, words):
+def _refused(fake_mpremote, tmp_path, monkeypatch, env, words, status_wanted=1):
     board, log = fake_mpremote
     for k, v in env.items():
         monkeypatch.setenv(k, v)
     before = board_files(board)
     status, out, err = run_cli(["deploy", "--port", "/dev/ttyACM7", "--staging", str(tmp_path / "s")])
-    assert status == 1, out + err
+    assert status == status_wanted, out + err
+    if status_wanted == 3:  # no board: one line, not the file table first
+        assert out == "", out
     assert err.startswith("robbit deploy: ") and err.count("\n") == 1, err  # one line, no traceback
     for w in words:
         assert w in err, err
@@ -29,7 +31,28 @@ def _refused(fake_mpremote, tmp_path, monkeypatch, env, words):
 
 def test_missing_board_is_refused_before_writing(fake_mpremote, tmp_path, monkeypatch):
     _refused(fake_mpremote, tmp_path, monkeypatch, {"FAKE_MPREMOTE_NO_BOARD": "1"},
-             ["no MicroPython board on /dev/ttyACM7", "failed to access /dev/ttyACM7", "mpremote devs"])
+             ["no MicroPython board on /dev/ttyACM7", "failed to access /dev/ttyACM7", "`mpremote devs`"],
+             status_wanted=3)  # README: 3, a device could not be opened (issue 28, item 13)
+
+
+def test_the_devs_hint_is_what_the_user_can_type(tmp_path, monkeypatch):
+    """Regression (issue 28, item 13): the hint said `mpremote devs`, not on PATH when the
+    README's .venv/bin/robbit runs without an activated venv."""
+    tool = tmp_path / "venv" / "bin" / "mpremote"
+    tool.parent.mkdir(parents=True)
+    tool.write_text("#!/bin/sh\nexit 1\n")
+    tool.chmod(0o755)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PATH", "/nonexistent")
+    assert D.command_text(str(tool)) == "venv/bin/mpremote"
+    try:
+        B.probe_board("/dev/ttyACM7", str(tool))
+    except B.BoardCheckError as e:
+        assert "`venv/bin/mpremote devs`" in str(e)
+    else:
+        raise AssertionError("no board must be refused")
+    monkeypatch.setenv("PATH", str(tool.parent))
+    assert D.command_text(str(tool)) == "mpremote"
 
 
 def test_another_micropython_is_refused_and_the_firmware_to_install_named(fake_mpremote, tmp_path, monkeypatch):

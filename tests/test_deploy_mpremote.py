@@ -77,7 +77,9 @@ def test_deploy_through_the_real_mpremote_writes_every_file_and_the_image_boots(
 def test_the_real_mpremote_on_a_port_without_a_board_is_one_line():
     exe = mpremote()
     r = robbit("deploy", "--port", "/dev/robbit-no-such-port", "--no-compile")
-    assert r.returncode == 1
+    assert r.returncode == 3  # a device that could not be opened (README's exit statuses)
+    assert "no-such-port" not in r.stdout and "main.py" not in r.stdout  # not the file table first
+    assert "mpremote devs`" in r.stderr
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
     assert r.stderr.startswith("robbit deploy: no MicroPython board on /dev/robbit-no-such-port: mpremote: "
                                "failed to access /dev/robbit-no-such-port"), r.stderr

@@ -10,6 +10,7 @@ from typing import IO, TYPE_CHECKING
 
 from host import board_probe as B
 from host import deploy as D
+from robbit.commands.exits import EXIT_DEVICE
 from robbit.commands.next_step import say
 
 if TYPE_CHECKING:
@@ -30,8 +31,13 @@ def add_parsers(sub: SubParsers) -> None:
     p.set_defaults(func=cmd_deploy)
 
 
+class NoBoard(Exception):
+    """No MicroPython board answered on --port (the README's exit status 3)."""
+
+
 def cmd_deploy(args: argparse.Namespace, out: IO[str] | None = None, err: IO[str] | None = None) -> int:
-    """The deploy command; returns an exit status (0 ok, 1 deploy failed, 2 usage)."""
+    """The deploy command; returns an exit status (0 ok, 1 deploy failed or the board
+    refused, 2 usage, 3 no board on --port: a device that could not be opened)."""
     out = out or sys.stdout
     err = err or sys.stderr
     if not args.dry_run and not args.port:
@@ -42,6 +48,9 @@ def cmd_deploy(args: argparse.Namespace, out: IO[str] | None = None, err: IO[str
             return _run(args, args.staging, out)
         with tempfile.TemporaryDirectory(prefix="robbit-deploy-") as staging:
             return _run(args, staging, out)
+    except NoBoard as e:
+        err.write("robbit deploy: %s\n" % e)
+        return EXIT_DEVICE
     except (D.DeployError, B.BoardCheckError) as e:
         err.write("robbit deploy: %s\n" % e)
         return 1
@@ -52,6 +61,15 @@ def _run(args: argparse.Namespace, staging: str, out: IO[str]) -> int:
     mpremote = None if args.dry_run else D.find_mpremote()  # fail before compiling
     mpy_cross = D.find_mpy_cross() if compile_ else None
     entries = D.stage(staging, compile=compile_, config=args.config, mpy_cross=mpy_cross)
+    probed = None
+    if not args.dry_run:
+        assert mpremote is not None  # found above for every run but a dry one
+        # the board is asked first, before the plan is printed: a missing board is one
+        # line, not the file table and then the failure
+        try:
+            probed = B.probe_board(args.port, mpremote)
+        except B.BoardCheckError as e:
+            raise NoBoard(str(e)) from None
     if compile_:
         out.write("compiled with %s\n" % D.mpy_cross_version(mpy_cross))
     out.write(D.format_plan(entries) + "\n")
@@ -61,10 +79,9 @@ def _run(args: argparse.Namespace, staging: str, out: IO[str]) -> int:
         say(["deploy", "--port", args.port or "/dev/ttyACM0"] + _same(args), stream=out,
             why="writes it, after asking the board%s" % ("" if args.port else "; the board's port may differ"))
         return 0
-    assert mpremote is not None  # found above for every run but a dry one
-    # the board is asked first: a missing board, another MicroPython or too little
-    # memory is refused before anything is written
-    info = B.check_board(B.probe_board(args.port, mpremote), entries, compiled=compile_)
+    assert mpremote is not None and probed is not None
+    # another MicroPython or too little memory is refused before anything is written
+    info = B.check_board(probed, entries, compiled=compile_)
     out.write("board on %s: MicroPython %d.%d.%d (.mpy %s), %s, heap %d bytes, file system %s\n" % (
         args.port, info.version[0], info.version[1], info.version[2], B.V.mpy_abi_text(info.mpy), info.machine,
         info.heap_total, "%d bytes free" % info.fs_free if info.fs_free >= 0 else "free space unknown"))
