@@ -56,5 +56,5 @@ def cmd_stability(args: argparse.Namespace) -> int:
     sys.stderr.write("stability: classifying %d unstable points ...\n" % int((res["max_abs_eig"] > 1.0).sum()))
     res["unstable_class"] = stability.classify_unstable(res, n_cycles=args.cycles,
                                                       progress=not args.no_progress)
-    return save_and_report(res, path, args.json,
+    return save_and_report(res, os.path.join(args.in_dir, "fixed_points.npz"), args.json,
                            next_hint=["figures", "--in", args.in_dir, "--out", "FIGURES_DIR"])
