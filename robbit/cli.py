@@ -143,6 +143,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str] | None) -> int:
+    from sim_plant.numba_cache import ensure_cache_dir
+
+    ensure_cache_dir()  # before a command defines numba's cached kernels (analysis/ first, too)
     # a path from the command line may hold bytes that are not UTF-8 (surrogate escapes):
     # printing it must not end the run with a traceback
     for stream in (sys.stdout, sys.stderr):
