@@ -95,9 +95,14 @@ def test_cli_on_factory_and_set_up_drive_reads_the_lab_file(drive, tmp_path, cap
     lab = tmp_path / "lab.toml"
     lab.write_text('[can]\ninterface = "virtual"\nchannel = "%s"\nnode_id = 1\n' % channel)
     assert _cli("scan", "--config", str(lab), "--wait", "0.1") == 0  # options after the action
-    assert capsys.readouterr().out.split() == ["1"]
+    assert capsys.readouterr().out == "node id 1 answers (0x1000 read)\n"
     assert _cli("info", "--config", str(lab)) == 0
     out = capsys.readouterr().out
+    # every number says what it is (issue 28, item 3)
+    assert "thermal_ds           %d x 0.1 s = " % (40 if setup == "factory" else 400) in out
+    assert "continuous_mA" in out and " mA, 0x6410:01 continuous current limit" in out
+    assert "max_rpm" in out and " rpm, 0x6410:04" in out and "heartbeat_ms" in out and " ms, 0x1017" in out
+    assert "0x6007, on heartbeat loss: fault" in out
     assert "0x64200000" in out and "0x21220000" in out and "EPOS2" in out
     assert "software_version" in out and "absent" not in out
     assert ("encoder_pulses       %d" % (500 if setup == "factory" else 1024)) in out

@@ -132,6 +132,29 @@ INFO = (
     ("motor_type", 0x6402, None), ("continuous_mA", 0x6410, 1), ("output_mA", 0x6410, 2), ("pole_pairs", 0x6410, 3),
     ("max_rpm", 0x6410, 4), ("thermal_ds", 0x6410, 5), ("encoder_pulses", 0x2210, 1), ("sensor_type", 0x2210, 2),
 )
+# what each info number is, after it (as the lab file's comments say it)
+ABORT_OPTIONS = {0: "no action", 1: "fault", 2: "disable voltage", 3: "quick stop"}
+MODES = {-6: "", -5: "", -3: "current mode", -2: "velocity mode", -1: "position mode", 1: "profile position",
+         3: "profile velocity", 6: "homing", 7: "interpolated position", 0: "none"}
+
+
+def _consumer(v):
+    return "watches node %d, timeout %d ms%s" % ((v >> 16) & 0xFF, v & 0xFFFF, "" if v & 0xFFFF else " (off)")
+
+
+INFO_TEXT = {
+    "device_type": lambda v: "0x1000 (CiA %d device profile)" % (v & 0xFFFF),
+    "heartbeat_ms": lambda v: "ms, 0x1017 heartbeat period%s" % (" (0 = off)" if not v else ""),
+    "heartbeat_consumer_1": lambda v: "0x1016:01, " + _consumer(v),
+    "heartbeat_consumer_2": lambda v: "0x1016:02, " + _consumer(v),
+    "abort_connection": lambda v: "0x6007, on heartbeat loss: %s" % ABORT_OPTIONS.get(v, "?"),
+    "statusword": lambda v: "(0x6041; its CiA 402 state on the next line)",
+    "mode_display": lambda v: "0x6061 (%s)" % (MODES.get(v) or "mode %d" % v),
+}
+for _o in DRIVE_SETUP:
+    INFO_TEXT[_o.option] = (lambda o: lambda v: "%s0x%04X:%02X %s" % (
+        (o.unit + ", ") if o.unit else "", o.index, o.sub, o.what))(_o)
+INFO_TEXT["thermal_ds"] = lambda v: "x 0.1 s = %.1f s, 0x6410:05 winding thermal time constant" % (v / 10.0)
 HEX32 = ("device_type", "vendor_id", "product_code", "revision", "heartbeat_consumer_1", "heartbeat_consumer_2")
 HEX16 = ("software_version", "hardware_version", "statusword")
 
@@ -312,7 +335,10 @@ def _next(args, action, why=None, node_id=None):
 def _cmd_scan(args):
     def action(network, node):
         ids = scan(network, args.wait)
-        print(" ".join(str(i) for i in ids) if ids else "no nodes found")
+        for i in ids:  # one line per node, what the number is beside it
+            print("node id %d answers (0x1000 read)" % i)
+        if not ids:
+            print("no nodes found")
         if not ids:
             print("next: check the drive's power, the CAN wiring and its 120 ohm terminations and the bitrate, "
                   "then scan again", file=sys.stderr)
@@ -336,6 +362,9 @@ def _cmd_info(args):
                 text = "0x%04X" % value
             else:
                 text = str(value)
+            what = INFO_TEXT.get(key)
+            if value is not None and what is not None:
+                text += " " + what(value)
             print("%-20s %s" % (key, text))
         _next(args, ["faults"], why="a drive in FAULT will not enable")
 
