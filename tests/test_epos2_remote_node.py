@@ -113,7 +113,7 @@ def _cli(channel, *argv):
 def test_cli_commands_against_the_emulator(drive, capsys):
     emu, channel = drive.emu, drive.channel
     assert _cli(channel, "scan", "--wait", "0.1") == 0
-    assert capsys.readouterr().out.split() == ["1"]
+    assert capsys.readouterr().out == "node id 1 answers (0x1000 read)\n"
     assert _cli(channel, "faults") == 0
     assert "0x8120" in capsys.readouterr().out
     assert _cli(channel, "clear-faults") == 0

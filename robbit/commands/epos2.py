@@ -195,7 +195,7 @@ def write_motor(node: canopen.RemoteNode, **values: int | None) -> list[str]:
     value, the abort and what was written before it; the drive is disabled first
     (0x6040 = 0)."""
     node.sdo[0x6040].raw = cia402.CW_DISABLE_VOLTAGE  # the drive refuses motor data with the stage enabled
-    done = []
+    done: list[str] = []
     for o in DRIVE_SETUP:
         value = values.get(o.option)
         if value is None:
