@@ -125,7 +125,7 @@ def test_epos2_commissioning_in_the_order_of_the_runbook(capsys, tmp_path):
         lab = tmp_path / "lab.toml"
         lab.write_text('[can]\ninterface = "virtual"\nchannel = "%s"\nnode_id = 1\n' % drive.channel)
         rc, out, err = _run(capsys, ["epos2", "--config", lab, "scan", "--wait", "0.2"])
-        assert rc == 0 and out.split() == ["1"]
+        assert rc == 0 and out == "node id 1 answers (0x1000 read)\n"
         steps = []
         words = _next(err)
         for _ in range(6):
