@@ -61,7 +61,8 @@ SCHEMA = {
     # (0x1017) and TPDOs, the drive watches the PC's (0x1016) and reacts by 0x6007
     # (1 fault, 2 disable voltage, 3 quick stop). Ranges are the EPOS2 70/10's own
     # (sim_plant/epos2_emulator/factory.py): 0x6410:01 <= 10000 mA, 0x6410:02 <=
-    # 25000 mA, 0x2210:01 16..7500 pulses; 0 for a current means "leave the drive's".
+    # 25000 mA, 0x2210:01 16..2500000 pulses (UNSIGNED32 on the EPOS2, REFERENCE.md third
+    # round; 16..7500 was the older EPOS's); 0 for a current means "leave the drive's".
     # motor_type, pole_pairs, encoder_pulses, sensor_type: what pre-flight expects the
     # drive to be set up for (EPOS Studio or `robbit epos2 write-motor`).
     "drive": {
@@ -77,7 +78,7 @@ SCHEMA = {
         "sdo_timeout_ms": ("int", "ms", 10, 5000, 100),
         "motor_type": ("int", "", 1, 11, 10),
         "pole_pairs": ("int", "", 1, 255, 7),
-        "encoder_pulses": ("int", "", 16, 7500, 500),
+        "encoder_pulses": ("int", "", 16, 2500000, 500),
         "sensor_type": ("int", "", 1, 3, 1),
     },
     "run": {
@@ -132,6 +133,7 @@ class LabConfig:
         except ConfigError as e:
             raise ConfigError("control.%s" % e) from None
         self.control_fields = dict(control)
+        _check_tpdo_timeout(self.drive, self.control.tick_period_us)
 
     def as_dict(self) -> dict:
         """The configuration as the tables of a lab file (what was written of [control])."""
@@ -154,6 +156,17 @@ def _check_drive(d):
     if d["output_current_mA"] and d["continuous_current_mA"] > d["output_current_mA"]:
         raise ConfigError("drive.continuous_current_mA = %d mA is above drive.output_current_mA = %d mA"
                           % (d["continuous_current_mA"], d["output_current_mA"]))
+
+
+def _check_tpdo_timeout(d: dict, tick_period_us: int) -> None:
+    """drive.tpdo_timeout_us [us] must exceed the control tick [us] (0: no check): the
+    drive sends TPDO1 once a tick (on each SYNC), so a timeout of one tick or less
+    fires on the first late frame, and every run ended drive silent."""
+    t = d["tpdo_timeout_us"]
+    if 0 < t <= tick_period_us:
+        raise ConfigError("drive.tpdo_timeout_us = %d us must exceed control.tick_period_us = %d us (TPDO1 comes "
+                          "once a tick); use more than %d us (default %d us), or 0 for no TPDO timeout"
+                          % (t, tick_period_us, tick_period_us, SCHEMA["drive"]["tpdo_timeout_us"][4]))
 
 
 def _check(path, value, spec):
