@@ -9,6 +9,7 @@ always commands the release.
 
 from firmware.brake import codes
 from firmware.brake import protocol as P
+from firmware.ticks import ticks_diff
 from sim_plant.brake_emulator import BoardCore
 from tests.support.brake import Rig, frames_of
 
@@ -177,3 +178,51 @@ def test_random_channel_faults_never_leave_the_board_engaged_behind_a_quiet_clie
         if quiet and rig.emu.core.commanded:
             silent.append(seed)
     assert silent == []
+
+
+class PingsHeldBack:
+    """Host -> board link that holds each PING back ``delay_us`` and lets the other
+    frames pass at once: a command sent after a PING overtakes it (reordering)."""
+
+    def __init__(self, rig, delay_us):
+        self.rig, self.delay_us = rig, delay_us
+        self.port = rig.port
+        self.held = []  # (due us, frame)
+        self.parser = P.FrameParser()
+
+    def write(self, buf, n):
+        for b in bytes(buf[:n]):
+            self.parser.push(b)
+            while self.parser.next_frame():
+                p = self.parser
+                frame = P.encode(p.msg_type, p.seq, bytes(p.payload[:p.length]))
+                if p.msg_type == P.T_PING:
+                    self.held.append((self.rig.now + self.delay_us, frame))
+                else:
+                    self.port.write(frame, len(frame))
+        return n
+
+    def readinto(self, buf):
+        due = [f for t, f in self.held if ticks_diff(self.rig.now, t) >= 0]
+        self.held = [(t, f) for t, f in self.held if ticks_diff(self.rig.now, t) < 0]
+        for f in due:
+            self.port.write(f, len(f))
+        return self.port.readinto(buf)
+
+
+def test_a_ping_overtaken_by_the_next_command_is_no_desync():
+    """Issue 28.4: a PING sent while engaged (nothing in flight), then a RELEASE that
+    overtakes it: the heartbeat reports the new state, which is no mismatch."""
+    rig = Rig(heartbeat_period_us=100000).ready()
+    rig.client.command(rig.now, True)
+    rig.until(lambda: rig.client.in_place)
+    link = PingsHeldBack(rig, 5000)
+    rig.client.port = link
+    rig.until(lambda: link.held, limit_us=200000)  # a ping goes out, held back
+    rig.client.command(rig.now, False)  # overtakes it
+    rig.until(lambda: not link.held, limit_us=20000)
+    rig.until(lambda: rig.client.in_place, limit_us=400000)
+    rig.tick(20)
+    assert not rig.emu.core.commanded
+    assert rig.meas.brake_fault == 0, rig.client.fault_name()
+    assert rig.meas.brake_engaged == 0

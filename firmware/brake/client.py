@@ -212,7 +212,7 @@ class BrakeClient:
         self._last_ping_us = now_us
         self._ping_seq = self._ping_seq + 1 if self._ping_seq < 255 else 1
         # what this ping's heartbeat must report: the acknowledged state once no command
-        # is in flight (frames arrive in order, so a later command cannot overtake it)
+        # is in flight (a later command clears it: it may overtake the ping)
         if self._cmd_type == 0:
             self._ping_expect = 0
         elif self._cmd_acked:
@@ -229,6 +229,9 @@ class BrakeClient:
         # a full queue or short write loses the frame: the ack timeout re-sends it
 
     def _start_command(self, now_us):
+        # a PING still on its way may be overtaken by this command (a reordering link):
+        # its heartbeat could carry the new state, so it is checked against nothing
+        self._ping_expect = -1
         self._cmd_type = P.T_ENGAGE if self._want else P.T_RELEASE
         self._cmd_seq = self._next_seq()
         self._cmd_first_us = now_us
