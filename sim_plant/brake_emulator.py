@@ -162,6 +162,11 @@ class BoardCore:
                 self._start_move(self.released_deg, now)
             # a host that comes back (or a new one) may count from anywhere
             self.cmd_ref = self.ping_seq = -1
+        self._flush_due(now)
+
+    def _flush_due(self, now: int) -> None:
+        """Send the ACK and then the IN_PLACE that are due at board time ``now`` [us]
+        (the sketch's flush_due; its output is bounded, this one is not)."""
         if self.ack_due and _u32_diff(now, self.t_act) >= 0:
             self.ack_due = False
             self.ack_sent = True
@@ -257,12 +262,16 @@ class BoardCore:
         self._emit(P.T_HEARTBEAT, seq, pl)
 
     def _repeat_answers(self, seq: int, t: int, now: int) -> None:
-        """A retry of what we already have: repeat the answers, do not re-actuate."""
+        """A retry of what we already have: repeat the answers, do not re-actuate. As
+        the sketch does, the answers are made due again and flushed with what else is
+        due now, in one order: ACK, then IN_PLACE (a due IN_PLACE goes out here, before
+        any later frame, and not at the next update)."""
         self.last_rx = now
         if self.ack_sent:
-            self._emit_time(P.T_ACK, seq, t, self.t_act)
+            self.ack_due = True
         if self.ip_sent:
-            self._emit_time(P.T_IN_PLACE, seq, t, self.t_ip)
+            self.ip_due = True
+        self._flush_due(now)
 
     def _refuse_stale(self, seq: int, t: int, now: int) -> None:
         """Replayed, delayed or forged: refused. Releasing is the safe direction, so a

@@ -84,7 +84,8 @@ def test_board_scenarios_python_core(v):
     core.begin(v["boot_us"])
     for step in v["steps"]:
         t = step["t_us"]
-        core.update(t)
+        if not step.get("receive_first"):
+            core.update(t)
         core.receive(bytes.fromhex(step["rx_hex"]), t)
         core.update(t)
     assert bytes(core.out).hex() == v["expected_hex"]
@@ -137,3 +138,14 @@ def test_valid_frame_in_garbage_is_found(before, msg_type, seq, payload, after, 
         more, _ = parse_all(stream[i:i + chunk], parser)
         frames += more
     assert (msg_type, seq, payload) in frames
+
+
+def test_a_retry_is_answered_in_the_sketchs_order():
+    """Issue 28.8: the retry branch flushes what is due as the sketch's does: a retry
+    that meets an IN_PLACE due but unsent gets ACK, IN_PLACE, and only then the
+    HEARTBEAT of the PING behind it (the C++ core runs the same vector)."""
+    v = next(b for b in VECTORS["boards"] if b["name"] == "retry_answers_in_order")
+    frames, _ = parse_all(bytes.fromhex(v["expected_hex"]))
+    assert [(t, s) for t, s, _ in frames] == [
+        (P.T_READY, 0), (P.T_ACK, 1), (P.T_ACK, 1), (P.T_IN_PLACE, 1), (P.T_HEARTBEAT, 1),
+        (P.T_ACK, 1), (P.T_IN_PLACE, 1), (P.T_HEARTBEAT, 2)]

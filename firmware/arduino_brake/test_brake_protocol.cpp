@@ -194,7 +194,7 @@ static void test_boards(const Json& doc) {
     uint8_t buf[32];
     for (const Json& st : v["steps"].arr) {
       uint32_t t = (uint32_t)st["t_us"].num;
-      board.update(t);
+      if (!st["receive_first"].num) board.update(t);  // 1: bytes before the update, as loop() can
       for (uint8_t b : unhex(st["rx_hex"].str)) board.receive_byte(b, t);
       board.update(t);
       size_t n;

@@ -66,13 +66,20 @@ st("start_bytes_only", b"\xa5" * 5 + eng, [(1, 6)])
 st("flipped_type", eng[:2] + bytes([eng[2] ^ 4]) + eng[3:] + ping, [(3, 5)])
 
 # board scenarios: BoardCore output for inputs at board times (run by the C++ BrakeBoard too)
-def scenario(name: str, cfg: dict[str, int], boot_us: int, steps: list[tuple[int, bytes]]) -> dict[str, Any]:
+# a step is (t_us, rx) or (t_us, rx, 1): 1 receives before the update, as the sketch's
+# loop does when bytes and a due reply meet in one pass (else update, receive, update)
+def scenario(name: str, cfg: dict[str, int], boot_us: int, steps: list[tuple[int, bytes] | tuple[int, bytes, int]]
+             ) -> dict[str, Any]:
     core = BoardCore(ServoParams(**cfg)); core.out.clear(); core.servo_writes.clear()
     core.begin(boot_us)
-    for t, rx in steps:
-        core.update(t); core.receive(rx, t); core.update(t)
+    rows = []
+    for t, rx, *first in steps:
+        if not first:
+            core.update(t)
+        core.receive(rx, t); core.update(t)
+        rows.append(dict({"t_us": t, "rx_hex": rx.hex()}, **({"receive_first": 1} if first else {})))
     return {"name": name, "config": cfg, "boot_us": boot_us,
-            "steps": [{"t_us": t, "rx_hex": rx.hex()} for t, rx in steps],
+            "steps": rows,
             "expected_hex": bytes(core.out).hex(),
             "servo_writes": [[t, a] for t, a in core.servo_writes]}
 cfg = dict(released_deg=90, engaged_deg=150, engage_travel_deg=40, us_per_deg=3167, pulse_period_us=20000)
@@ -83,6 +90,11 @@ boards.append(scenario("engage_release", cfg, 1000, [
 boards.append(scenario("retry_deduplicated", cfg, 0, [
     (10000, E(P.T_ENGAGE, 9)), (15000, E(P.T_ENGAGE, 9)), (25000, E(P.T_ENGAGE, 9)),
     (200000, b""), (210000, E(P.T_ENGAGE, 9))]))
+# issue 28.8: a retry arriving with the IN_PLACE due but not sent yet, a PING behind it:
+# the answers in the sketch's order, ACK, IN_PLACE, then HEARTBEAT
+boards.append(scenario("retry_answers_in_order", cfg, 0, [
+    (10000, E(P.T_ENGAGE, 1)), (15000, E(P.T_ENGAGE, 1), 1), (20000, b""),
+    (150000, E(P.T_ENGAGE, 1) + E(P.T_PING, 1), 1), (160000, E(P.T_ENGAGE, 1) + E(P.T_PING, 2), 1)]))
 boards.append(scenario("bad_input", dict(cfg, released_deg=120, engaged_deg=60, engage_travel_deg=30), 0, [
     (1000, b"\x00\xa5\x01" + E(P.T_PING, 4)), (2000, E(0x42, 5)), (3000, E(P.T_ENGAGE, 6, b"\x01")),
     (4000, E(P.T_ACK, 7, bytes(5))), (5000, E(P.T_CONFIG, 8, bytes([200, 60, 30]))),
