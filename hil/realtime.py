@@ -187,6 +187,7 @@ class RealtimeHil:
         self.pacer: WallPacer | None = None
         self.proc: subprocess.Popen | None = None
         self.failed: str | None = None  # what ended the brake board early
+        self.aborted: str | None = None  # what ended serve() early (Ctrl-C), for events.jsonl
         self._log: Any = None
 
     def start(self) -> None:
@@ -261,7 +262,8 @@ class RealtimeHil:
 
     def stop(self) -> None:
         """End the controller (if it still runs) and close the recorder and the devices;
-        ``failed`` says whether the brake board ended early."""
+        ``failed`` says whether the brake board ended early. Either that or ``aborted``
+        (the run was interrupted) goes into events.jsonl as an ``aborted`` event."""
         try:
             if self.proc is not None:
                 if self.proc.poll() is None:
@@ -276,8 +278,10 @@ class RealtimeHil:
                 self._log.close()
             self.failed = brake_board_failure(self.devices.brake)
             if self.rec is not None:
-                if self.failed:  # the pty closed with it: the controller saw its port vanish
-                    self.rec.event(self.pacer.elapsed() if self.pacer else 0.0, "aborted", error=self.failed)
+                # a failed board: the pty closed with it, the controller saw its port vanish
+                error = self.failed or self.aborted
+                if error:
+                    self.rec.event(self.pacer.elapsed() if self.pacer else 0.0, "aborted", error=error)
                 self.rec.close()
         finally:
             self.devices.close()
@@ -382,6 +386,9 @@ def run_realtime_hil(sc: Scenario, out_root: str = "runs", folder: str | None = 
     hil.start()
     try:
         hil.serve()
+    except BaseException as exc:  # Ctrl-C above all: no summary.json, so say why beside it
+        hil.aborted = "%s: %s" % (type(exc).__name__, str(exc) or "interrupted (Ctrl-C)")
+        raise
     finally:
         hil.stop()
     return hil.finish(plots)
