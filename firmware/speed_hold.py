@@ -15,7 +15,8 @@ unknown and the torque goes off once the block may be in.
 
 When the block may be in: the board's IN_PLACE report; earlier, the board's ACK plus
 the servo travel time (ACK to IN_PLACE, learned at every engagement, first guess
-``servo_travel_ms``), less a margin.
+``servo_travel_ms``), less a margin; with the travel unknown (0), from the brake
+command on.
 
 Everything in the tick is small-int arithmetic on preallocated state (MicroPython).
 """
@@ -158,7 +159,11 @@ class SpeedHold:
                 if d > 0:
                     self.travel_us = d
         maybe_in = self._in
-        if not maybe_in and self._ack and self.travel_us > 0:
+        if not maybe_in and self.travel_us <= 0:
+            # the travel is unknown (no engage test, none learned yet): the block may be
+            # in from the command on; IN_PLACE comes a link's crossing after it is
+            maybe_in = 1
+        elif not maybe_in and self._ack:
             margin = (self.travel_us >> 3) + 2 * cfg.tick_period_us
             maybe_in = ticks_diff(now_us, self._ack_t) >= self.travel_us - margin
         if maybe_in and (not self.pin_known or self._pin_near(now_us, rpm)):

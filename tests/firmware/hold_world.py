@@ -49,6 +49,8 @@ class HoldWorld:
         self.lock_rpm16 = 0  # speed as the last pin met the block
         self.s_rpm16 = 0  # the drive's sample: the state at the previous tick
         self.s_pos16 = self.pos16
+        self.report_lag = 0  # ticks from the board's ACK / block in to the host seeing it (the link)
+        self.driven_in = 0  # ticks with current while the block was in the gap
 
     def rand(self):
         self.lcg = (self.lcg * 75 + 74) % 65537
@@ -72,13 +74,17 @@ class HoldWorld:
             self.in_place = 0
         else:
             self.cmd_age += 1
-        if self.cmd_age == self.ack_delay:
+        lag = self.report_lag
+        if self.cmd_age == self.ack_delay + lag:
             self.engaged = self.want
         if self.cmd_age == self.ack_delay + self.travel_ticks:
             self.block_in = self.want
-            self.in_place = 1
             if not self.want:
                 self.locked = 0
+        if self.cmd_age == self.ack_delay + self.travel_ticks + lag:
+            self.in_place = 1
+        if self.block_in and current_mA != 0:
+            self.driven_in += 1
         if self.locked:
             if current_mA != 0:
                 self.driven_locked += 1

@@ -198,3 +198,23 @@ def test_the_check_sees_torque_against_the_block():
     rig.ctl.start()
     _hops(rig, 3000)
     assert rig.world.driven_locked_max >= 1
+
+
+def test_unknown_travel_stops_the_torque_at_the_brake_command():
+    """Issue 28.6: no pre-flight engage test (servo_travel_ms 0) and no probe: the travel
+    is unknown, so the block may be in from the brake command on; the torque stops
+    there and not once IN_PLACE has crossed the link (here 2 ticks after the block)."""
+    rig = _Rig(_cfg(), drift16=2)
+    rig.world.report_lag = 2
+    assert rig.ctl.hold.travel_us == 0
+    rig.ctl.start()
+    k = 0
+    while k < 3000 and rig.ctl.hops == 0:
+        rig.tick()
+        k += 1
+    assert rig.ctl.hops == 1
+    while k < 3000 and rig.ctl.hold.travel_us == 0:
+        out = rig.tick()
+        assert out.current_mA == 0, "torque with the travel unknown"
+        k += 1
+    assert rig.world.driven_in == 0
