@@ -27,8 +27,8 @@ from firmware.states import fault_name, state_name
 from hil.summary import interpolate
 
 BRAKE_TYPES = {bp.T_ENGAGE: "ENGAGE", bp.T_RELEASE: "RELEASE", bp.T_PING: "PING", bp.T_CONFIG: "CONFIG",
-               bp.T_READY: "READY", bp.T_ACK: "ACK", bp.T_IN_PLACE: "IN_PLACE", bp.T_HEARTBEAT: "HEARTBEAT",
-               bp.T_NAK: "NAK"}
+               bp.T_RESYNC: "RESYNC", bp.T_READY: "READY", bp.T_ACK: "ACK", bp.T_IN_PLACE: "IN_PLACE",
+               bp.T_HEARTBEAT: "HEARTBEAT", bp.T_NAK: "NAK", bp.T_SYNCED: "SYNCED"}
 BRAKE_STATE_BITS = ((bp.STATE_ENGAGED, "engaged"), (bp.STATE_INSERTED, "inserted"), (bp.STATE_MOVING, "moving"),
                     (bp.STATE_HOST_LOST, "host-lost"))
 

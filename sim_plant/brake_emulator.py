@@ -96,6 +96,7 @@ class BoardCore:
         self.released_deg = s.released_deg
         self.engaged_deg = s.engaged_deg
         self.travel_deg = s.engage_travel_deg
+        self._built_in = (s.released_deg, s.engaged_deg, s.engage_travel_deg)  # what RESYNC restores
         self.us_per_deg = s.us_per_deg
         self.period_us = s.pulse_period_us
         self.fw_version = fw_version
@@ -225,12 +226,14 @@ class BoardCore:
         refused or applied as the sketch's BrakeBoard::handle does."""
         pr = self.parser
         t, seq, n = pr.msg_type, pr.seq, pr.length
-        if t not in (P.T_ENGAGE, P.T_RELEASE, P.T_PING, P.T_CONFIG):
+        if t not in (P.T_ENGAGE, P.T_RELEASE, P.T_PING, P.T_CONFIG, P.T_RESYNC):
             self._nak(seq, NAK_UNKNOWN_TYPE, t)
         elif n != P.expected_length(t):
             self._nak(seq, NAK_BAD_LENGTH, t)
         elif t == P.T_PING:
             self._answer_ping(seq, now)
+        elif t == P.T_RESYNC:
+            self._resync(seq, now)
         elif self.drop_commands and t != P.T_CONFIG:
             pass  # fault injection: the command is lost unanswered
         elif seq == self.last_seq and t == self.last_type:
@@ -250,6 +253,11 @@ class BoardCore:
         pl = bytearray(P.LEN_HEARTBEAT)
         P.put_u32(pl, 0, now)
         P.put_u16(pl, 4, min(self.parser.errors, 0xFFFF))
+        pl[6] = self._state_bits(now)
+        self._emit(P.T_HEARTBEAT, seq, pl)
+
+    def _state_bits(self, now: int) -> int:
+        """HEARTBEAT's state byte at board time ``now`` [us]."""
         pos = self.position_mdeg(now)
         state = P.STATE_ENGAGED if self.commanded else 0
         if self.inserted(pos):
@@ -258,8 +266,28 @@ class BoardCore:
             state |= P.STATE_MOVING
         if self.host_lost:
             state |= P.STATE_HOST_LOST
-        pl[6] = state
-        self._emit(P.T_HEARTBEAT, seq, pl)
+        return state
+
+    def _resync(self, seq: int, now: int) -> None:
+        """RESYNC, taken in any state: as a reset of the link, the brake released and
+        the built-in geometry back (a forged CONFIG undone), both sequence windows
+        start over; SYNCED answers with the state and the last command's SEQ before."""
+        self.last_rx = now
+        before = self.cmd_ref if self.cmd_ref > 0 else 0
+        moved = (self.released_deg, self.engaged_deg, self.travel_deg) != self._built_in
+        self.released_deg, self.engaged_deg, self.travel_deg = self._built_in
+        if self.commanded or moved:
+            self.commanded = 0
+            self.servo_writes.append((now, self.released_deg))
+            self._start_move(self.released_deg, now)
+        self.last_seq, self.last_type = -1, 0
+        self.ack_due = self.ip_due = self.ack_sent = self.ip_sent = False
+        self.cmd_ref = self.ping_seq = -1
+        pl = bytearray(P.LEN_SYNCED)
+        P.put_u32(pl, 0, now)
+        pl[4] = self._state_bits(now)
+        pl[5] = before
+        self._emit(P.T_SYNCED, seq, pl)
 
     def _repeat_answers(self, seq: int, t: int, now: int) -> None:
         """A retry of what we already have: repeat the answers, do not re-actuate. As

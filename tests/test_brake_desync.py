@@ -226,3 +226,85 @@ def test_a_ping_overtaken_by_the_next_command_is_no_desync():
     assert not rig.emu.core.commanded
     assert rig.meas.brake_fault == 0, rig.client.fault_name()
     assert rig.meas.brake_engaged == 0
+
+
+def _forged_engage_ahead(rig, ahead=100):
+    seq = (last_seq(rig, P.T_RELEASE) + ahead) % 255 or 1
+    rig.emu.feed(P.encode(P.T_ENGAGE, seq))
+    rig.until(lambda: rig.meas.brake_fault != 0, limit_us=250000)
+    assert rig.meas.brake_fault == codes.FAULT_DESYNC
+
+
+def test_a_forged_in_window_command_no_longer_locks_the_host_out():
+    """Issue 28.5: a forged ENGAGE far ahead moved the board's window; the host's later
+    commands were all stale (NAK 5) even after safe() and a fault reset. The fault
+    reset now resynchronises the link (RESYNC / SYNCED) and commands work again."""
+    rig = Rig(heartbeat_period_us=100000).ready()
+    engage_then_release(rig)
+    _forged_engage_ahead(rig)
+    rig.client.safe(rig.now)
+    rig.tick(300)
+    assert not rig.emu.core.commanded  # a stale RELEASE still releases
+    rig.client.clear_fault(rig.now)
+    rig.tick(60)
+    assert rig.client.resyncs == 1 and rig.meas.brake_fault == 0
+    for want in (True, False, True, False):
+        rig.client.command(rig.now, want)
+        rig.until(lambda: rig.client.in_place, limit_us=400000)
+        assert rig.meas.brake_fault == 0, rig.client.fault_name()
+        assert rig.emu.core.commanded == int(want) and rig.meas.brake_engaged == int(want)
+    assert P.T_RESYNC in [t for t, _ in rig.port.sent()]
+
+
+def test_a_fault_reset_while_engaged_releases_then_commands_what_is_wanted():
+    rig = Rig().ready()
+    rig.client.command(rig.now, True)
+    rig.until(lambda: rig.client.in_place)
+    rig.client.clear_fault(rig.now)  # the board's RESYNC releases, the ENGAGE goes out anew
+    rig.until(lambda: rig.client.resyncs == 1, limit_us=100000)
+    rig.until(lambda: rig.client.in_place, limit_us=400000)
+    assert rig.emu.core.commanded and rig.meas.brake_engaged == 1 and rig.meas.brake_fault == 0
+    assert rig.port.sent(P.T_ENGAGE)[-1][1] == rig.port.sent(P.T_ENGAGE)[0][1] + 1
+
+
+def test_a_forged_config_is_undone_by_the_resync():
+    rig = Rig().ready()
+    rig.tick(50)
+    rig.emu.feed(P.encode(P.T_CONFIG, 77, bytes([30, 60, 10])))  # in window: taken
+    rig.tick(100)
+    assert rig.emu.core.released_deg == 30
+    rig.client.clear_fault(rig.now)
+    rig.tick(100)
+    assert rig.client.resyncs == 1
+    assert (rig.emu.core.released_deg, rig.emu.core.engaged_deg) == (90, 150)
+    rig.tick(300)
+    assert rig.emu.servo_angle_deg == 90.0
+
+
+def test_a_lost_resync_is_sent_again_and_commands_wait_for_its_answer():
+    rig = Rig().ready()
+    rig.port.drop_rx = True
+    rig.client.clear_fault(rig.now)
+    rig.client.command(rig.now, True)
+    rig.tick(45)
+    assert rig.port.sent(P.T_ENGAGE) == [] and len(rig.port.sent(P.T_RESYNC)) == 2
+    rig.port.drop_rx = False
+    rig.until(lambda: rig.client.in_place, limit_us=400000)
+    assert rig.emu.core.commanded and rig.meas.brake_fault == 0
+
+
+def test_a_board_without_resync_gets_the_command_re_sent():
+    rig = Rig().ready()
+    rig.client.command(rig.now, True)
+    rig.tick(2)
+    real = rig.emu.core._handle
+
+    def old_board(now):  # the version-1 sketch: RESYNC is an unknown type
+        if rig.emu.core.parser.msg_type == P.T_RESYNC:
+            rig.emu.core._nak(rig.emu.core.parser.seq, codes.NAK_UNKNOWN_TYPE, P.T_RESYNC)
+        else:
+            real(now)
+    rig.emu.core._handle = old_board
+    rig.client.clear_fault(rig.now)
+    rig.until(lambda: rig.client.in_place, limit_us=400000)
+    assert rig.emu.core.commanded and rig.meas.brake_fault == 0 and rig.client.resyncs == 0

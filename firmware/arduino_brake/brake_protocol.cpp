@@ -7,12 +7,13 @@ namespace brake {
 
 int expected_length(uint8_t type) {
   switch (type) {
-    case T_ENGAGE: case T_RELEASE: case T_PING: return 0;
+    case T_ENGAGE: case T_RELEASE: case T_PING: case T_RESYNC: return 0;
     case T_CONFIG: return 3;
     case T_READY: return 6;
     case T_ACK: case T_IN_PLACE: return 5;
     case T_HEARTBEAT: return 7;
     case T_NAK: return 2;
+    case T_SYNCED: return 6;
     default: return -1;
   }
 }
@@ -105,7 +106,7 @@ void FrameParser::shift(uint8_t k) {
 static int32_t diff_u32(uint32_t a, uint32_t b) { return (int32_t)(a - b); }
 
 BrakeBoard::BrakeBoard(const BoardConfig& cfg, ServoWriteFn servo, void* ctx)
-    : cfg_(cfg), servo_(servo), ctx_(ctx) {}
+    : cfg_(cfg), built_in_(cfg), servo_(servo), ctx_(ctx) {}
 
 void BrakeBoard::begin(uint32_t now) {
   t_ref_ = now;
@@ -234,29 +235,63 @@ uint32_t BrakeBoard::start_move(uint8_t angle, uint32_t now) {
   return t_act;
 }
 
+uint8_t BrakeBoard::state_bits(uint32_t now) const {
+  int32_t pos = position_mdeg(now);
+  uint8_t state = commanded_ ? STATE_ENGAGED : 0;
+  if (inserted(pos)) state |= STATE_INSERTED;
+  if (pos != target_) state |= STATE_MOVING;
+  if (host_lost_) state |= STATE_HOST_LOST;
+  return state;
+}
+
+void BrakeBoard::answer_ping(uint8_t seq, uint32_t now) {
+  if (!seq_is_newer(seq, ping_seq_)) { ++stale_frames; return; }  // replayed or delayed: no answer
+  ping_seq_ = seq;
+  last_rx_ = now;
+  uint8_t pl[7];
+  put_u32(pl, now);
+  uint32_t e = parser_.errors();
+  if (e > 0xFFFF) e = 0xFFFF;
+  pl[4] = (uint8_t)e;
+  pl[5] = (uint8_t)(e >> 8);
+  pl[6] = state_bits(now);
+  emit(T_HEARTBEAT, seq, pl, 7, false);
+}
+
+void BrakeBoard::resync(uint8_t seq, uint32_t now) {
+  // a reset of the link, in any state: released, the built-in geometry back (a forged
+  // CONFIG undone), both windows start over; the answer says what the window was
+  last_rx_ = now;
+  uint8_t before = cmd_ref_ > 0 ? (uint8_t)cmd_ref_ : 0;
+  bool moved = cfg_.released_deg != built_in_.released_deg || cfg_.engaged_deg != built_in_.engaged_deg ||
+               cfg_.engage_travel_deg != built_in_.engage_travel_deg;
+  cfg_.released_deg = built_in_.released_deg;
+  cfg_.engaged_deg = built_in_.engaged_deg;
+  cfg_.engage_travel_deg = built_in_.engage_travel_deg;
+  if (commanded_ || moved) {
+    commanded_ = 0;
+    if (servo_) servo_(cfg_.released_deg, ctx_);
+    start_move(cfg_.released_deg, now);
+  }
+  last_seq_ = cmd_ref_ = ping_seq_ = -1;
+  last_type_ = 0;
+  ack_due_ = ip_due_ = ack_sent_ = ip_sent_ = false;
+  uint8_t pl[6];
+  put_u32(pl, now);
+  pl[4] = state_bits(now);
+  pl[5] = before;
+  emit(T_SYNCED, seq, pl, 6, true);
+}
+
 void BrakeBoard::handle(uint32_t now) {
   const uint8_t t = parser_.type, seq = parser_.seq, n = parser_.length;
-  if (t != T_ENGAGE && t != T_RELEASE && t != T_PING && t != T_CONFIG) { nak(seq, NAK_UNKNOWN_TYPE, t); return; }
-  if ((int)n != expected_length(t)) { nak(seq, NAK_BAD_LENGTH, t); return; }
-  if (t == T_PING) {
-    if (!seq_is_newer(seq, ping_seq_)) { ++stale_frames; return; }  // replayed or delayed: no answer
-    ping_seq_ = seq;
-    last_rx_ = now;
-    uint8_t pl[7];
-    put_u32(pl, now);
-    uint32_t e = parser_.errors();
-    if (e > 0xFFFF) e = 0xFFFF;
-    pl[4] = (uint8_t)e;
-    pl[5] = (uint8_t)(e >> 8);
-    int32_t pos = position_mdeg(now);
-    uint8_t state = commanded_ ? STATE_ENGAGED : 0;
-    if (inserted(pos)) state |= STATE_INSERTED;
-    if (pos != target_) state |= STATE_MOVING;
-    if (host_lost_) state |= STATE_HOST_LOST;
-    pl[6] = state;
-    emit(T_HEARTBEAT, seq, pl, 7, false);
+  if (t != T_ENGAGE && t != T_RELEASE && t != T_PING && t != T_CONFIG && t != T_RESYNC) {
+    nak(seq, NAK_UNKNOWN_TYPE, t);
     return;
   }
+  if ((int)n != expected_length(t)) { nak(seq, NAK_BAD_LENGTH, t); return; }
+  if (t == T_PING) { answer_ping(seq, now); return; }
+  if (t == T_RESYNC) { resync(seq, now); return; }
   if ((int16_t)seq == last_seq_ && t == last_type_) {
     // a retry of what we already have: repeat the answers, do not re-actuate
     last_rx_ = now;

@@ -19,8 +19,8 @@ const uint8_t MAX_FRAME = OVERHEAD + MAX_PAYLOAD;
 const uint8_t PROTOCOL_VERSION = 1;
 
 enum MsgType : uint8_t {
-  T_ENGAGE = 0x01, T_RELEASE = 0x02, T_PING = 0x03, T_CONFIG = 0x04,
-  T_READY = 0x81, T_ACK = 0x82, T_IN_PLACE = 0x83, T_HEARTBEAT = 0x84, T_NAK = 0x85
+  T_ENGAGE = 0x01, T_RELEASE = 0x02, T_PING = 0x03, T_CONFIG = 0x04, T_RESYNC = 0x05,
+  T_READY = 0x81, T_ACK = 0x82, T_IN_PLACE = 0x83, T_HEARTBEAT = 0x84, T_NAK = 0x85, T_SYNCED = 0x86
 };
 
 enum NakReason : uint8_t { NAK_UNKNOWN_TYPE = 1, NAK_BAD_LENGTH = 2, NAK_BAD_VALUE = 3, NAK_BUSY = 4, NAK_STALE = 5 };
@@ -29,6 +29,9 @@ enum NakReason : uint8_t { NAK_UNKNOWN_TYPE = 1, NAK_BAD_LENGTH = 2, NAK_BAD_VAL
 // separate spaces. A SEQ 1..SEQ_WINDOW ahead of the last accepted one of its space is
 // new; the same SEQ and type as the last command is a retry; anything else is stale
 // (replayed, delayed, forged) and rejected. A stale RELEASE still releases.
+// RESYNC (any SEQ, any state) is a reset of the link: brake released, the built-in
+// geometry back, both windows start over; SYNCED (board_us u32, state u8, the last
+// command's SEQ before u8, 0: none) answers it with the same SEQ.
 const uint8_t SEQ_WINDOW = 127;
 // 1: seq is ahead of ref within the window (or ref < 0: nothing accepted yet); 0: not
 int seq_is_newer(uint8_t seq, int16_t ref);
@@ -102,6 +105,9 @@ class BrakeBoard {
 
  private:
   void handle(uint32_t now_us);
+  void answer_ping(uint8_t seq, uint32_t now_us);
+  void resync(uint8_t seq, uint32_t now_us);
+  uint8_t state_bits(uint32_t now_us) const;
   bool emit(uint8_t type, uint8_t seq, const uint8_t* payload, uint8_t n, bool critical);
   bool emit_time(uint8_t type, uint8_t seq, uint8_t cmd, uint32_t t, bool critical);
   void flush_due(uint32_t now_us);
@@ -109,6 +115,7 @@ class BrakeBoard {
   uint32_t start_move(uint8_t angle, uint32_t now_us);
 
   BoardConfig cfg_;
+  BoardConfig built_in_;  // the geometry RESYNC restores (a CONFIG may have changed cfg_)
   ServoWriteFn servo_;
   void* ctx_;
   FrameParser parser_;

@@ -23,6 +23,14 @@ Timing rules (all via ``ticks_diff``, all in BrakeConfig):
   ``seq_errors`` and refreshes nothing.
 The first fault is kept (sticky) until ``clear_fault``; commands are still sent
 best-effort while faulted so that the safe state can release the brake.
+``clear_fault`` resynchronises the link: a RESYNC (re-sent like a command, SYNCED
+within ``ack_timeout_us``) makes the board release, take its built-in geometry back
+and start its sequence windows over, so that a forged frame that moved the board's
+window ahead cannot refuse our commands for good; the wanted command then goes out
+anew. A board without RESYNC (NAK unknown type) gets the old re-send of the command.
+
+Long module: one link's state machine (commands, pings, resync and their timers) and
+its configuration, which split apart would share every field.
 """
 
 from firmware.brake import codes
@@ -106,6 +114,10 @@ class BrakeClient:
         self._last_rx_us = 0
         self._last_ping_us = 0
         self._pinged = False
+        self._sync_seq = 0  # RESYNC's own space
+        self._syncing = False  # a RESYNC waits for its SYNCED: no command goes out
+        self._sync_sent_us = 0
+        self._sync_attempts = 0
         # the one command transaction in flight (or the last one)
         self._cmd_type = 0  # 0: none yet, else T_ENGAGE / T_RELEASE
         self._cmd_seq = 0
@@ -128,6 +140,7 @@ class BrakeClient:
         self.board_version = 0
         self.ack_board_us = 0
         self.in_place_board_us = 0
+        self.resyncs = 0  # SYNCED answers taken
 
     # -- public API -----------------------------------------------------------------
 
@@ -146,7 +159,7 @@ class BrakeClient:
             return
         self._want = want
         self._safe_sent = False
-        if self.ready:
+        if self.ready and not self._syncing:
             self._start_command(now_us)
 
     def safe(self, now_us):
@@ -157,7 +170,7 @@ class BrakeClient:
         if self._safe_sent and self._cmd_type == P.T_RELEASE:
             return
         self._safe_sent = True
-        if self.ready:
+        if self.ready and not self._syncing:  # (a RESYNC releases by itself)
             self._start_command(now_us)
 
     def poll(self, now_us, meas):
@@ -182,16 +195,17 @@ class BrakeClient:
         meas.brake_fault = self.fault
 
     def clear_fault(self, now_us):
-        """Forget the fault and restart the link timers (the board state is unknown)."""
+        """Forget the fault and restart the link timers. The board's state is unknown:
+        once ready, the link is resynchronised (RESYNC), then the wanted command is sent."""
         self.fault = codes.FAULT_NONE
         self._last_rx_us = now_us
         self._last_ping_us = now_us
-        if self._cmd_type and self.ready and not self.in_place:
-            # same sequence number: the board de-duplicates if it already has it
-            self._cmd_first_us = now_us
-            self._cmd_attempts = 0
-            self._cmd_acked = False
-            self._send_command(now_us, True)
+        if self.ready:
+            self._sync_seq = self._sync_seq + 1 if self._sync_seq < 255 else 1
+            self._syncing = True
+            self._sync_attempts = 0
+            self._ping_expect = -1
+            self._send_resync(now_us)
 
     def fault_name(self):
         return codes.fault_name(self.fault)
@@ -239,6 +253,33 @@ class BrakeClient:
         self._cmd_acked = False
         self.in_place = 0
         self._send_command(now_us, False)
+
+    def _send_resync(self, now_us):
+        self._sync_attempts += 1
+        self._sync_sent_us = now_us
+        self._write(P.T_RESYNC, self._sync_seq)
+
+    def _synced(self, now_us, pl):
+        """SYNCED: the board is released with new windows; the wanted command anew."""
+        self._syncing = False
+        self.resyncs += 1
+        self.board_state = pl[4]
+        self.engaged = 1 if pl[4] & P.STATE_ENGAGED else 0
+        self._cmd_acked = False
+        if self._want >= 0:
+            self._start_command(now_us)
+
+    def _no_resync(self, now_us):
+        """A board without RESYNC refused it: re-send the command in flight as before
+        (same sequence number: the board de-duplicates if it already has it)."""
+        self._syncing = False
+        if self._cmd_type and not self.in_place:
+            self._cmd_first_us = now_us
+            self._cmd_attempts = 0
+            self._cmd_acked = False
+            self._send_command(now_us, True)
+        elif self._want >= 0 and self._cmd_type == 0:
+            self._start_command(now_us)
 
     def _send_command(self, now_us, retry):
         if retry:
@@ -300,10 +341,18 @@ class BrakeClient:
             if t == P.T_IN_PLACE:
                 self.in_place = 1
                 self.in_place_board_us = P.get_u30(pl, 1)
+        elif t == P.T_SYNCED:
+            if not self._syncing or parser.seq != self._sync_seq:
+                self.seq_errors += 1  # answers no RESYNC in flight: replayed or foreign
+                self._last_rx_us = last_rx
+                return
+            self._synced(now_us, pl)
         elif t == P.T_NAK:
             self.naks += 1
             self.last_nak_reason = pl[0]
-            if parser.seq == self._cmd_seq and pl[1] == self._cmd_type and not self._cmd_acked:
+            if self._syncing and pl[1] == P.T_RESYNC and parser.seq == self._sync_seq:
+                self._no_resync(now_us)
+            elif parser.seq == self._cmd_seq and pl[1] == self._cmd_type and not self._cmd_acked:
                 self._set_fault(codes.FAULT_NAK)
         else:
             self.bad_replies += 1  # a host->board type echoed back: not for us
@@ -324,6 +373,12 @@ class BrakeClient:
             self._ping(now_us)
         if ticks_diff(now_us, self._last_rx_us) >= cfg.heartbeat_timeout_us:
             self._set_fault(codes.FAULT_HEARTBEAT)
+        if self._syncing:
+            if ticks_diff(now_us, self._sync_sent_us) >= cfg.ack_timeout_us:
+                if self._sync_attempts > cfg.max_retries:
+                    self._set_fault(codes.FAULT_NO_ACK)  # and keep offering it: it releases
+                self._send_resync(now_us)
+            return
         if self._cmd_type == 0 or self.in_place:
             return
         if not self._cmd_acked and ticks_diff(now_us, self._cmd_sent_us) >= cfg.ack_timeout_us:

@@ -29,23 +29,27 @@ T_ENGAGE = const(0x01)
 T_RELEASE = const(0x02)
 T_PING = const(0x03)
 T_CONFIG = const(0x04)
+T_RESYNC = const(0x05)  # start the sequence windows over (any state, any SEQ)
 # board -> host
 T_READY = const(0x81)
 T_ACK = const(0x82)
 T_IN_PLACE = const(0x83)
 T_HEARTBEAT = const(0x84)
 T_NAK = const(0x85)
+T_SYNCED = const(0x86)  # RESYNC's answer
 
 # payload lengths per type (a frame with another length is refused)
 LEN_ENGAGE = const(0)
 LEN_RELEASE = const(0)
 LEN_PING = const(0)
 LEN_CONFIG = const(3)  # released_deg u8, engaged_deg u8, engage_travel_deg u8
+LEN_RESYNC = const(0)
 LEN_READY = const(6)  # proto_version u8, fw_version u8, board_us u32
 LEN_ACK = const(5)  # command type u8, actuation board_us u32
 LEN_IN_PLACE = const(5)  # command type u8, in-place board_us u32
 LEN_HEARTBEAT = const(7)  # board_us u32, rx_errors u16, state u8
 LEN_NAK = const(2)  # reason u8, offending type u8
+LEN_SYNCED = const(6)  # board_us u32, state u8 (HEARTBEAT's bits), last command's SEQ u8 before (0: none)
 
 # HEARTBEAT state bits
 STATE_ENGAGED = const(0x01)  # commanded engaged
@@ -56,6 +60,8 @@ STATE_HOST_LOST = const(0x08)  # the board released on its own: the host fell si
 # Sequence numbers 1..255 (0 is READY's), in two spaces: commands (ENGAGE, RELEASE,
 # CONFIG) and PINGs. A SEQ 1..SEQ_WINDOW ahead of the last accepted one of its space is
 # new, anything else stale (replayed, delayed, forged) and rejected; see the README.
+# A RESYNC (any SEQ, answered SYNCED with the same SEQ) releases the brake, restores the
+# board's built-in geometry and starts both windows over: the next SEQ of each is new.
 SEQ_WINDOW = const(127)
 
 _MASK30 = const(0x3FFFFFFF)
@@ -68,7 +74,7 @@ def seq_ahead(seq, ref):
 
 def expected_length(msg_type):
     """Payload length in bytes required for ``msg_type``, or -1 for an unknown type."""
-    if msg_type == T_ENGAGE or msg_type == T_RELEASE or msg_type == T_PING:
+    if msg_type == T_ENGAGE or msg_type == T_RELEASE or msg_type == T_PING or msg_type == T_RESYNC:
         return 0
     if msg_type == T_CONFIG:
         return LEN_CONFIG
@@ -80,6 +86,8 @@ def expected_length(msg_type):
         return LEN_HEARTBEAT
     if msg_type == T_NAK:
         return LEN_NAK
+    if msg_type == T_SYNCED:
+        return LEN_SYNCED
     return -1
 
 

@@ -36,6 +36,8 @@ fr("ack", P.T_ACK, 1, bytes([1]) + (0xFFFFFFF0).to_bytes(4, "little"))
 fr("in_place", P.T_IN_PLACE, 1, bytes([1]) + (123456).to_bytes(4, "little"))
 fr("heartbeat", P.T_HEARTBEAT, 3, (5000).to_bytes(4, "little") + (2).to_bytes(2, "little") + bytes([3]))
 fr("nak", P.T_NAK, 9, bytes([1, 0x42]))
+fr("resync", P.T_RESYNC, 4, b"")
+fr("synced", P.T_SYNCED, 4, (777777).to_bytes(4, "little") + bytes([0, 130]))
 fr("max_payload", 0x42, 0xA5, bytes([0xA5] * 8))
 
 def parse(stream: bytes) -> tuple[list[dict[str, Any]], Any]:
@@ -114,6 +116,15 @@ boards.append(scenario("stale_and_replayed_rejected", cfg, 0, [
     (290000, E(P.T_ENGAGE, 3)), (300000, E(P.T_ENGAGE, 130)), (420000, E(P.T_ENGAGE, 131)),
     (440000, E(P.T_RELEASE, 100)), (460000, E(P.T_PING, 3)), (470000, E(P.T_RELEASE, 0)),
     (1200000, b""), (1210000, E(P.T_ENGAGE, 1)), (1400000, E(P.T_PING, 200))]))
+# issue 28.5: a forged ENGAGE far ahead moves the window, the host's commands are stale
+# (a stale RELEASE still releases); a forged CONFIG is taken; RESYNC (any SEQ, even with
+# a command pending) releases, restores the built-in geometry and starts both windows over
+boards.append(scenario("forged_then_resync", cfg, 0, [
+    (5000, E(P.T_PING, 1)), (30000, E(P.T_ENGAGE, 2)), (200000, E(P.T_ENGAGE, 120)),
+    (230000, E(P.T_RELEASE, 3)), (400000, E(P.T_ENGAGE, 4)), (450000, E(P.T_CONFIG, 121, bytes([80, 20, 30]))),
+    (460000, E(P.T_PING, 2)), (600000, E(P.T_RESYNC, 1, b"\x00")), (610000, E(P.T_RESYNC, 1)),
+    (620000, E(P.T_ENGAGE, 4)), (630000, E(P.T_RESYNC, 2)), (640000, E(P.T_PING, 2)),
+    (900000, E(P.T_ENGAGE, 5)), (1100000, E(P.T_PING, 3))]))
 boards.append(scenario("board_time_wraps", cfg, 0xFFFF0000, [
     (0xFFFFF000, E(P.T_ENGAGE, 1)), (0x00030000, b""), (0x00040000, E(P.T_PING, 2))]))
 
