@@ -24,6 +24,7 @@ from typing import Any
 
 from firmware.brake import protocol as bp
 from firmware.states import fault_name, state_name
+from host.fault_event import fault_cause, fault_words
 from hil.summary import interpolate
 
 BRAKE_TYPES = {bp.T_ENGAGE: "ENGAGE", bp.T_RELEASE: "RELEASE", bp.T_PING: "PING", bp.T_CONFIG: "CONFIG",
@@ -178,8 +179,10 @@ class RunFolder:
         if kind is None:
             if self.summary.get("kind") == "lab" or "t0_monotonic_s" in self.start:
                 channel = str(self.summary.get("can", {}).get("channel", ""))
-                # the rig's adapter is a pseudo-terminal; a real one is not
-                kind = "rehearsal (rig)" if channel.startswith("/dev/pts/") else "lab"
+                # the rig's adapter is a pseudo-terminal, named by a link of the rig's
+                # (hil.rig.PortLinks: .../robbit.../rig-PID-.../can); a real one is not
+                rig = channel.startswith("/dev/pts/") or ("/robbit" in channel and "/rig-" in channel)
+                kind = "rehearsal (rig)" if rig else "lab"
             else:
                 kind = "hil-%s" % self.summary.get("clock", "lockstep")
         self.kind = kind  # hil-lockstep, hil-realtime, lab or rehearsal (rig)
@@ -263,10 +266,13 @@ def text_report(run: RunFolder, brake_frames: Sequence[Mapping[str, Any]],
         if s.get(key) is not None:
             lines.append(label % s[key])
     faults = run.faults()
-    lines.append("faults       %s" % (", ".join("%s at %.3f s (%s)" % (f["fault"], f["t_s"], f.get("drive", ""))
+    lines.append("faults       %s" % ("; ".join("%s at %.3f s%s" % (f["fault"], f["t_s"], " (%s)" % fault_cause(f)
+                                                                     if fault_cause(f) else "")
                                                for f in faults) or "none"))
     if run.timing.get("stopped_by"):
         lines.append("stopped by   %s" % run.timing["stopped_by"])
+    lines.append("ended        %s" % ("faulted (%s)" % fault_words(faults[0]) if faults else
+                                      "interrupted" if run.timing.get("stopped_by") else "as planned"))
     for k in ("period_error_p50_us", "period_error_p99_us", "period_error_max_us"):
         if run.timing.get(k) is not None:
             lines.append("%-12s %.1f us" % (k.replace("period_error_", "period err ").replace("_us", ""),
