@@ -9,6 +9,7 @@ always commands the release.
 
 from firmware.brake import codes
 from firmware.brake import protocol as P
+from firmware.ticks import ticks_diff
 from sim_plant.brake_emulator import BoardCore
 from tests.support.brake import Rig, frames_of
 
@@ -177,3 +178,133 @@ def test_random_channel_faults_never_leave_the_board_engaged_behind_a_quiet_clie
         if quiet and rig.emu.core.commanded:
             silent.append(seed)
     assert silent == []
+
+
+class PingsHeldBack:
+    """Host -> board link that holds each PING back ``delay_us`` and lets the other
+    frames pass at once: a command sent after a PING overtakes it (reordering)."""
+
+    def __init__(self, rig, delay_us):
+        self.rig, self.delay_us = rig, delay_us
+        self.port = rig.port
+        self.held = []  # (due us, frame)
+        self.parser = P.FrameParser()
+
+    def write(self, buf, n):
+        for b in bytes(buf[:n]):
+            self.parser.push(b)
+            while self.parser.next_frame():
+                p = self.parser
+                frame = P.encode(p.msg_type, p.seq, bytes(p.payload[:p.length]))
+                if p.msg_type == P.T_PING:
+                    self.held.append((self.rig.now + self.delay_us, frame))
+                else:
+                    self.port.write(frame, len(frame))
+        return n
+
+    def readinto(self, buf):
+        due = [f for t, f in self.held if ticks_diff(self.rig.now, t) >= 0]
+        self.held = [(t, f) for t, f in self.held if ticks_diff(self.rig.now, t) < 0]
+        for f in due:
+            self.port.write(f, len(f))
+        return self.port.readinto(buf)
+
+
+def test_a_ping_overtaken_by_the_next_command_is_no_desync():
+    """Issue 28.4: a PING sent while engaged (nothing in flight), then a RELEASE that
+    overtakes it: the heartbeat reports the new state, which is no mismatch."""
+    rig = Rig(heartbeat_period_us=100000).ready()
+    rig.client.command(rig.now, True)
+    rig.until(lambda: rig.client.in_place)
+    link = PingsHeldBack(rig, 5000)
+    rig.client.port = link
+    rig.until(lambda: link.held, limit_us=200000)  # a ping goes out, held back
+    rig.client.command(rig.now, False)  # overtakes it
+    rig.until(lambda: not link.held, limit_us=20000)
+    rig.until(lambda: rig.client.in_place, limit_us=400000)
+    rig.tick(20)
+    assert not rig.emu.core.commanded
+    assert rig.meas.brake_fault == 0, rig.client.fault_name()
+    assert rig.meas.brake_engaged == 0
+
+
+def _forged_engage_ahead(rig, ahead=100):
+    seq = (last_seq(rig, P.T_RELEASE) + ahead) % 255 or 1
+    rig.emu.feed(P.encode(P.T_ENGAGE, seq))
+    rig.until(lambda: rig.meas.brake_fault != 0, limit_us=250000)
+    assert rig.meas.brake_fault == codes.FAULT_DESYNC
+
+
+def test_a_forged_in_window_command_no_longer_locks_the_host_out():
+    """Issue 28.5: a forged ENGAGE far ahead moved the board's window; the host's later
+    commands were all stale (NAK 5) even after safe() and a fault reset. The fault
+    reset now resynchronises the link (RESYNC / SYNCED) and commands work again."""
+    rig = Rig(heartbeat_period_us=100000).ready()
+    engage_then_release(rig)
+    _forged_engage_ahead(rig)
+    rig.client.safe(rig.now)
+    rig.tick(300)
+    assert not rig.emu.core.commanded  # a stale RELEASE still releases
+    rig.client.clear_fault(rig.now)
+    rig.tick(60)
+    assert rig.client.resyncs == 1 and rig.meas.brake_fault == 0
+    for want in (True, False, True, False):
+        rig.client.command(rig.now, want)
+        rig.until(lambda: rig.client.in_place, limit_us=400000)
+        assert rig.meas.brake_fault == 0, rig.client.fault_name()
+        assert rig.emu.core.commanded == int(want) and rig.meas.brake_engaged == int(want)
+    assert P.T_RESYNC in [t for t, _ in rig.port.sent()]
+
+
+def test_a_fault_reset_while_engaged_releases_then_commands_what_is_wanted():
+    rig = Rig().ready()
+    rig.client.command(rig.now, True)
+    rig.until(lambda: rig.client.in_place)
+    rig.client.clear_fault(rig.now)  # the board's RESYNC releases, the ENGAGE goes out anew
+    rig.until(lambda: rig.client.resyncs == 1, limit_us=100000)
+    rig.until(lambda: rig.client.in_place, limit_us=400000)
+    assert rig.emu.core.commanded and rig.meas.brake_engaged == 1 and rig.meas.brake_fault == 0
+    assert rig.port.sent(P.T_ENGAGE)[-1][1] == rig.port.sent(P.T_ENGAGE)[0][1] + 1
+
+
+def test_a_forged_config_is_undone_by_the_resync():
+    rig = Rig().ready()
+    rig.tick(50)
+    rig.emu.feed(P.encode(P.T_CONFIG, 77, bytes([30, 60, 10])))  # in window: taken
+    rig.tick(100)
+    assert rig.emu.core.released_deg == 30
+    rig.client.clear_fault(rig.now)
+    rig.tick(100)
+    assert rig.client.resyncs == 1
+    assert (rig.emu.core.released_deg, rig.emu.core.engaged_deg) == (90, 150)
+    rig.tick(300)
+    assert rig.emu.servo_angle_deg == 90.0
+
+
+def test_a_lost_resync_is_sent_again_and_commands_wait_for_its_answer():
+    rig = Rig().ready()
+    rig.port.drop_rx = True
+    rig.client.clear_fault(rig.now)
+    rig.client.command(rig.now, True)
+    rig.tick(45)
+    assert rig.port.sent(P.T_ENGAGE) == [] and len(rig.port.sent(P.T_RESYNC)) == 2
+    rig.port.drop_rx = False
+    rig.until(lambda: rig.client.in_place, limit_us=400000)
+    assert rig.emu.core.commanded and rig.meas.brake_fault == 0
+
+
+def test_a_board_without_resync_gets_the_command_re_sent():
+    rig = Rig().ready()
+    rig.client.command(rig.now, True)
+    rig.tick(2)
+    real = rig.emu.core._handle
+
+    def old_board(now):  # the version-1 sketch: RESYNC is an unknown type
+        if rig.emu.core.parser.msg_type == P.T_RESYNC:
+            rig.emu.core._nak(rig.emu.core.parser.seq, codes.NAK_UNKNOWN_TYPE, P.T_RESYNC)
+        else:
+            real(now)
+    rig.emu.core._handle = old_board
+    rig.client.clear_fault(rig.now)
+    rig.until(lambda: rig.client.in_place, limit_us=400000)
+    assert rig.emu.core.commanded and rig.meas.brake_fault == 0 and rig.client.resyncs == 0
