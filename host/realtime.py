@@ -14,7 +14,8 @@ import logging
 import os
 import signal
 import time
-from typing import Callable
+from types import FrameType
+from typing import Any, Callable, Literal, Protocol
 
 from host.pacing import FixedSpin, SlackCollector, SpinLearner
 # the OS's grant, here for the callers that import it with the runner (host/sched.py)
@@ -22,6 +23,20 @@ from host.sched import (children_without_realtime, drop_realtime, end_with_paren
                         request_realtime, rt_throttle, with_locked_memory)
 
 log = logging.getLogger(__name__)
+
+
+class RealtimeLoop(Protocol):
+    """What ``run_realtime`` ticks: the controller's loop (firmware.control_loop) or a
+    test's stand-in."""
+
+    def begin(self) -> object:
+        """Before the first tick."""
+
+    def tick(self) -> object:
+        """One control tick; returns its record (for ``on_tick``)."""
+
+    def safe(self) -> object:
+        """Torque zero, drive disabled, brake released; idempotent."""
 
 
 class StopRequested(BaseException):
@@ -35,25 +50,25 @@ class StopRequested(BaseException):
 class PeriodStats:
     """Tick-to-tick period error in microseconds (p50, p99, max)."""
 
-    def __init__(self, capacity: int = 1_000_000):
+    def __init__(self, capacity: int = 1_000_000) -> None:
         self.errors_us: list[float] = []
         self.capacity = capacity
         self.stopped_by: str | None = None  # the signal's name when a stop ended the run early
         self.stop_reason: str | None = None  # why the run ended early (None: its duration passed)
-        self.loop: dict = {}  # how the run was paced (run_realtime)
+        self.loop: dict[str, Any] = {}  # how the run was paced (run_realtime)
 
     def add(self, error_us: float) -> None:
         """One tick-to-tick period error [us] (beyond ``capacity`` dropped)."""
         if len(self.errors_us) < self.capacity:
             self.errors_us.append(error_us)
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
         """timing.json's figures: ticks, period error p50/p99/max [us], stopped_by."""
         e = sorted(abs(x) for x in self.errors_us)
         if not e:
             return {"ticks": 0, "stopped_by": self.stopped_by}
 
-        def pct(q):
+        def pct(q: float) -> float:
             return e[min(len(e) - 1, int(q / 100.0 * (len(e) - 1) + 0.5))]
 
         return {"ticks": len(e) + 1, "period_error_p50_us": pct(50), "period_error_p99_us": pct(99),
@@ -89,12 +104,12 @@ class StopSignals:
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.received: list[str] = []  # signal names, in order of arrival
         self.armed = False
-        self.previous: dict = {}
+        self.previous: dict[int, Any] = {}  # signal -> the handler it had
 
-    def _handler(self, signum, frame):
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
         self.received.append(signal.Signals(signum).name)
         if self.armed:
             self.armed = False  # before the raise: nothing after this one raises
@@ -113,7 +128,7 @@ class StopSignals:
         self.armed = bool(self.previous)
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc: object) -> Literal[False]:
         self.armed = False
         for sig, handler in self.previous.items():
             signal.signal(sig, handler)
@@ -132,7 +147,8 @@ def safe_uninterruptibly(signals: StopSignals, safe: Callable[[], object]) -> ob
             continue
 
 
-def run_realtime(loop, period_us: int, duration_s: float | None = None, on_tick: Callable | None = None,
+def run_realtime(loop: RealtimeLoop, period_us: int, duration_s: float | None = None,
+                 on_tick: Callable[[Any], object] | None = None,
                  spin_us: int | None = None, signals: StopSignals | None = None,
                  watch: Callable[[], str | None] | None = None, watch_every: int = 50) -> PeriodStats:
     """Tick ``loop`` every ``period_us`` until ``duration_s`` passes or a stop arrives.
@@ -169,7 +185,7 @@ def run_realtime(loop, period_us: int, duration_s: float | None = None, on_tick:
     return stats
 
 
-def _pacer(spin_us: int | None, period_us: int):
+def _pacer(spin_us: int | None, period_us: int) -> FixedSpin | SpinLearner:
     """The spin before each deadline: ``spin_us`` when given, else learned on a
     real-time thread, else a fixed short one (host/pacing.py)."""
     if spin_us is not None:
@@ -181,7 +197,8 @@ def _pacer(spin_us: int | None, period_us: int):
     return FixedSpin(NORMAL_THREAD_SPIN_US)
 
 
-def _tick_until_done(loop, schedule: _Schedule, stats: PeriodStats, collector: SlackCollector, on_tick, watch,
+def _tick_until_done(loop: RealtimeLoop, schedule: _Schedule, stats: PeriodStats, collector: SlackCollector,
+                     on_tick: Callable[[Any], object] | None, watch: Callable[[], str | None] | None,
                      watch_every: int) -> str | None:
     """Tick on the schedule until its end (returns None) or ``watch()`` gives a reason
     to end (returns it); the collector runs in the slack after each tick."""
@@ -205,7 +222,7 @@ class _Schedule:
     (host/pacing.py): sleep to just before each deadline, then spin to it. A tick that
     starts more than 1/REANCHOR_FRACTION of a period late moves the schedule to itself."""
 
-    def __init__(self, period_us: int, duration_s: float | None, pacer):
+    def __init__(self, period_us: int, duration_s: float | None, pacer: FixedSpin | SpinLearner) -> None:
         self.pacer = pacer
         self.period_ns = period_us * 1000
         self.reanchor_ns = self.period_ns // REANCHOR_FRACTION
@@ -213,7 +230,7 @@ class _Schedule:
         self.cpu0 = time.thread_time_ns()
         self.deadline = self.start
         self.end = None if duration_s is None else self.start + int(duration_s * 1e9)
-        self.last = None  # the previous tick's start [ns]
+        self.last: int | None = None  # the previous tick's start [ns]
         self.missed = 0  # deadlines passed over after a stall
         self.spun_ns = 0
 
@@ -256,7 +273,7 @@ class _Schedule:
         self.pacer.note_work(done - now)
         collector.maybe_collect(self.deadline + self.period_ns - self.pacer.spin_ns - done)
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
         """How the run was paced: the pacer's figures, CPU and spin shares of the wall
         time, deadlines missed."""
         wall = max(1, time.monotonic_ns() - self.start)

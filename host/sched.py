@@ -11,7 +11,7 @@ import contextlib
 import logging
 import os
 import signal
-from typing import Iterator
+from typing import Any, Iterator
 
 log = logging.getLogger(__name__)
 
@@ -48,30 +48,31 @@ GRANT_HINT = ("real-time scheduling was refused: allow it for the lab user with 
               "(uname -v shows PREEMPT_RT) bounds the latency further")
 
 
-def request_realtime(priority: int, lock_memory: bool = True) -> dict:
+def request_realtime(priority: int, lock_memory: bool = True) -> dict[str, Any]:
     """Ask for SCHED_FIFO at ``priority`` (1-99; 0: do not ask) for the calling thread
     (and the threads it starts later) and, with ``lock_memory``, mlockall so that no page
     of the run is paged out under memory pressure. Never raises: returns what was
     granted, for timing.json -- ``{"policy", "priority", "memory_locked", "errors",
     "how_to_grant"}`` (the last only when something was refused)."""
-    got = {"requested_priority": priority, "policy": "SCHED_OTHER", "priority": 0, "memory_locked": False,
-           "errors": []}
+    errors: list[str] = []
+    got: dict[str, Any] = {"requested_priority": priority, "policy": "SCHED_OTHER", "priority": 0,
+                           "memory_locked": False, "errors": errors}
     if priority:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         except (OSError, AttributeError, ValueError) as e:
-            got["errors"].append("SCHED_FIFO %d: %s" % (priority, e))
+            errors.append("SCHED_FIFO %d: %s" % (priority, e))
     if lock_memory:
         try:
             import ctypes
 
             libc = ctypes.CDLL(None, use_errno=True)
             if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
-                got["errors"].append("mlockall: %s" % os.strerror(ctypes.get_errno()))
+                errors.append("mlockall: %s" % os.strerror(ctypes.get_errno()))
             else:
                 got["memory_locked"] = True
         except (OSError, AttributeError) as e:
-            got["errors"].append("mlockall: %s" % e)
+            errors.append("mlockall: %s" % e)
     try:
         policy = os.sched_getscheduler(0)
         got["policy"] = {getattr(os, "SCHED_FIFO", -1): "SCHED_FIFO", getattr(os, "SCHED_RR", -2): "SCHED_RR"}.get(
@@ -89,12 +90,12 @@ def request_realtime(priority: int, lock_memory: bool = True) -> dict:
         got["cpus"] = sorted(os.sched_getaffinity(0))
     except (OSError, AttributeError) as e:
         log.debug("CPU affinity unknown (%s)", e)
-    if got["errors"]:
+    if errors:
         got["how_to_grant"] = GRANT_HINT
     return got
 
 
-def with_locked_memory(granted: dict, locked: dict | None) -> dict:
+def with_locked_memory(granted: dict[str, Any], locked: dict[str, Any] | None) -> dict[str, Any]:
     """``granted`` (request_realtime for a run's thread, without locking) completed by
     ``locked`` (an earlier request_realtime that locked the memory, or None): its
     memory lock, its errors and its hint how to grant what was refused."""
@@ -124,11 +125,11 @@ def _least_timer_slack() -> int | None:
         return None
 
 
-def rt_throttle(root: str = "/proc/sys/kernel") -> dict:
+def rt_throttle(root: str = "/proc/sys/kernel") -> dict[str, int | float | None]:
     """The kernel's real-time throttling: real-time threads of a CPU together may run
     ``sched_rt_runtime_us`` of every ``sched_rt_period_us`` (-1: no limit), then are
     stopped for the rest; ``rt_share_limit`` is that fraction (None: unlimited/unknown)."""
-    out = {}
+    out: dict[str, int | float | None] = {}
     for name in ("sched_rt_runtime_us", "sched_rt_period_us"):
         try:
             with open(os.path.join(root, name)) as f:
@@ -163,12 +164,13 @@ def children_without_realtime() -> Iterator[None]:
     its interpreter start-up (about 175 ms of CPU) at the harness's, where ftrace saw it
     hold a CPU that the harness's brake thread waited 174 ms for."""
     flag = getattr(os, "SCHED_RESET_ON_FORK", 0)
+    policy: int | None
     try:
         policy = os.sched_getscheduler(0) & ~flag
         param = os.sched_getparam(0)
     except (OSError, AttributeError):
         policy = None
-    if not flag or policy not in (getattr(os, "SCHED_FIFO", None), getattr(os, "SCHED_RR", None)):
+    if not flag or policy is None or policy not in (getattr(os, "SCHED_FIFO", None), getattr(os, "SCHED_RR", None)):
         yield
         return
     os.sched_setscheduler(0, policy | flag, param)
