@@ -137,15 +137,15 @@ def run_script(path_or_source: str | Path, timeout_s: float = 60.0, heap_bytes: 
     than ``timeout_s`` seconds is killed and raises MicroPythonTimeout.
     """
     cmd = _command(heap_bytes, mounts)
-    if _is_path(path_or_source):
+    if isinstance(path_or_source, str) and not _is_path(path_or_source):
+        cmd.append("-")
+        source = path_or_source
+    else:
         path = Path(path_or_source)
         if not path.is_file():
             raise FileNotFoundError("no such script: %s" % path)
         cmd.append(str(path))
         source = ""  # the script is read from its file; stdin stays empty
-    else:
-        cmd.append("-")
-        source = path_or_source
     cmd += [str(a) for a in args]
     t0 = time.perf_counter()
     try:
@@ -178,7 +178,7 @@ class MicroPythonSession:
     def __init__(self, heap_bytes: int = DEFAULT_HEAP_BYTES, mounts: Sequence[tuple[str, str]] = DEFAULT_MOUNTS,
                  timeout_s: float = 10.0):
         self.timeout_s = timeout_s
-        self.printed = []
+        self.printed: list[str] = []
         self._buf = b""
         self._stderr = tempfile.TemporaryFile()
         t0 = time.perf_counter()
@@ -186,8 +186,10 @@ class MicroPythonSession:
             _command(heap_bytes, mounts) + ["--session"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, bufsize=0,
         )
-        self._in = self._proc.stdin.fileno()
-        self._out = self._proc.stdout.fileno()
+        stdin, stdout = self._proc.stdin, self._proc.stdout
+        assert stdin is not None and stdout is not None  # both are PIPEs
+        self._in = stdin.fileno()
+        self._out = stdout.fileno()
         ready = self._readline()
         if not ready.startswith("READY "):
             self.close()
@@ -307,7 +309,7 @@ class MicroPythonSession:
                 f.close()
             except OSError as e:
                 log.debug("closing a MicroPython session pipe failed: %s", e)
-        self._proc = None
+        del self._proc  # closed: a second close() (or __del__) finds no process
 
     def __enter__(self) -> MicroPythonSession:
         return self
