@@ -84,6 +84,9 @@ class _Runner:
         except OSError as e:
             self._err.close()
             raise AvrBoardError("cannot start %s: %s" % (runner, e.strerror)) from None
+        stdin, stdout = self.proc.stdin, self.proc.stdout
+        assert stdin is not None and stdout is not None  # both are PIPEs
+        self._stdin, self._stdout = stdin, stdout
         self._buf = b""
         self._err_text = ""
         while True:
@@ -95,8 +98,8 @@ class _Runner:
 
     def _line(self) -> bytes:
         while b"\n" not in self._buf:
-            r, _, _ = select.select([self.proc.stdout], [], [], REPLY_TIMEOUT_S)
-            chunk = os.read(self.proc.stdout.fileno(), 65536) if r else b""
+            r, _, _ = select.select([self._stdout], [], [], REPLY_TIMEOUT_S)
+            chunk = os.read(self._stdout.fileno(), 65536) if r else b""
             if not chunk:
                 self._failed("no answer" if not r else "it ended")
             self._buf += chunk
@@ -116,14 +119,15 @@ class _Runner:
 
     def _write(self, b: bytes) -> None:
         try:
-            self.proc.stdin.write(b)
+            self._stdin.write(b)
         except (BrokenPipeError, ValueError):
             self._failed("its input closed")
 
     def run(self, cycle: int) -> tuple[list[tuple[int, int]], list[tuple[int, int, int]]]:
         """Run to ``cycle``; returns (uart bytes [(cycle, byte)], pwm [(cycle, ocr, start)])."""
         self._write(b"R %d\n" % cycle)
-        uart, pwm = [], []
+        uart: list[tuple[int, int]] = []
+        pwm: list[tuple[int, int, int]] = []
         while True:
             line = self._line()
             k = line[:1]
@@ -140,8 +144,8 @@ class _Runner:
         """End the simulator (Q, then a kill if it lingers) and keep its error lines."""
         if self.proc.poll() is None:
             try:
-                self.proc.stdin.write(b"Q\n")
-                self.proc.stdin.close()
+                self._stdin.write(b"Q\n")
+                self._stdin.close()
             except (BrokenPipeError, ValueError, OSError):
                 pass
             try:
@@ -149,8 +153,8 @@ class _Runner:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-        if not self.proc.stdout.closed:
-            self.proc.stdout.close()
+        if not self._stdout.closed:
+            self._stdout.close()
         if not self._err.closed:
             self._err.seek(0)
             lines = self._err.read().decode("utf-8", "replace").strip().splitlines()
@@ -171,6 +175,15 @@ class AvrBoard:
     # test reads it there): engaged and no frame for this long, it releases on its own
     host_timeout_us = 500000
 
+    # the state of one boot, set by reset() (and _boot() once the bootloader is done)
+    booting: bool
+    _run_t: int  # host us at which the bootloader hands over
+    _cycle_at_run: int  # the runner's cycle when cycles_run was last counted
+    _in_frame: int | None  # see _frame_byte
+    _garbage: bytearray
+    ocr_writes: list[int]
+    model: ServoModel
+
     def __init__(self, image: str | os.PathLike[str] = IMAGE, servo: ServoParams | None = None,
                  boot_delay_us: int = 1000000, start_us: int = 0, runner: str | os.PathLike[str] = RUNNER) -> None:
         if not isinstance(boot_delay_us, int) or boot_delay_us < 0:
@@ -184,7 +197,7 @@ class AvrBoard:
         self._ticks = start_us
         self.t_us = 0  # unwrapped host time since construction
         self._out = bytearray()  # delivered to the host, not yet drained
-        self._flight = []  # (host delivery us, byte) on the wire towards the host
+        self._flight: list[tuple[int, int]] = []  # (host delivery us, byte) on the wire towards the host
         self._filter = P.FrameParser()
         self.vanished = False
         self.hung = False
@@ -193,10 +206,10 @@ class AvrBoard:
         self.resets = 0
         self.bytes_lost_in_boot = 0
         self.cycles_run = 0  # simulated cycles over all boots
-        self.uart_log = []  # (cycle, byte) of this boot, for measurements
-        self.rx_log = []  # (cycle, bytes) given to the board's UART in this boot
+        self.uart_log: list[tuple[int, int]] = []  # (cycle, byte) of this boot, for measurements
+        self.rx_log: list[tuple[int, bytes]] = []  # (cycle, bytes) given to the board's UART in this boot
         self.cycles_per_byte = 0  # one 8N1 byte on the line, from the runner
-        self._proc = None
+        self._proc: _Runner | None = None
         self.reset()
 
     # -- time ------------------------------------------------------------------------
@@ -380,21 +393,24 @@ class PtyAvrBoard:
         self.proc = subprocess.Popen([str(runner), str(image), "--pty", "--boot-ms", str(int(boot_ms))],
                                      stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        self.path = None
-        for line in self.proc.stdout:
+        stdin, stdout = self.proc.stdin, self.proc.stdout
+        assert stdin is not None and stdout is not None  # both are PIPEs
+        self._stdin, self._stdout = stdin, stdout
+        self.path: str | None = None
+        for line in stdout:
             if line.startswith("PTY "):
                 self.path = line.split()[1]
                 break
         if self.path is None:
             self.close()
             raise AvrBoardError("the simavr runner gave no pty (exit %s)" % self.proc.poll())
-        self.pulses = []
+        self.pulses: list[tuple[int, int]] = []
         self.resets = 0
         self._thread = threading.Thread(target=self._read, name="avr-pty-pwm", daemon=True)
         self._thread.start()
 
     def _read(self) -> None:
-        for line in self.proc.stdout:
+        for line in self._stdout:
             f = line.split()
             if f and f[0] == "P":
                 self.pulses.append((int(f[1]), int(f[2])))
@@ -405,7 +421,7 @@ class PtyAvrBoard:
         """End the runner (EOF on its input, a kill if it lingers)."""
         if self.proc.poll() is None:
             try:
-                self.proc.stdin.close()  # EOF ends the runner
+                self._stdin.close()  # EOF ends the runner
                 self.proc.wait(timeout=2.0)
             except (OSError, subprocess.TimeoutExpired):
                 self.proc.kill()

@@ -42,7 +42,7 @@ class PacedAvrBoard(AvrBoard):
             raise ValueError("max_busy must be > 0, got %r" % (max_busy,))
         self.window_us = window_us
         self.max_busy = max_busy
-        self._window = collections.deque()  # (span us, took us) of the latest steps
+        self._window: collections.deque[tuple[int, int]] = collections.deque()  # (span us, took us) of the latest steps
         self._win_span = 0
         self._win_took = 0
         self.steps = 0
@@ -51,16 +51,16 @@ class PacedAvrBoard(AvrBoard):
         self.busy_max = 0.0  # worst window: wall time needed per simulated time
         # per step, the wall clock's lead over the AVR when the step ended, counted in
         # 10 us bins (a rig runs for hours: no list of every step)
-        self.behind_bins = collections.Counter()
-        self._wall0_ns = None  # wall clock at the first simulated step
+        self.behind_bins: collections.Counter[int] = collections.Counter()
+        self._wall0_ns: int | None = None  # wall clock at the first simulated step
         self._sim0_us = 0  # and the host time the AVR reached in it
-        self._last = None  # (wall ns, host us) at the end of the latest step
+        self._last: tuple[int, int] | None = None  # (wall ns, host us) at the end of the latest step
         super().__init__(*args, **kw)
 
     def advance(self, now_us: int) -> None:
         """``AvrBoard.advance``, timed: AvrBoardError once simavr falls behind the wall clock."""
         was_running = self._proc is not None and not self.booting
-        c0 = self._proc.cycle if was_running else 0
+        c0 = self._proc.cycle if self._proc is not None and was_running else 0
         t0 = time.monotonic_ns()
         super().advance(now_us)
         t1 = time.monotonic_ns()
@@ -117,15 +117,16 @@ class PacedAvrBoard(AvrBoard):
             return round((bins[-1][0] + 1) * 10 / 1e3, 2)
 
         mhz = self.simulated_us * CYCLES_PER_US / self.took_us if self.took_us else None
-        wall_s = sim_s = None
-        if self._last is not None:
+        wall_s: float | None = None
+        sim_s: float | None = None
+        if self._last is not None and self._wall0_ns is not None:  # both set by the first step
             wall_s = (self._last[0] - self._wall0_ns) / 1e9
             sim_s = (self._last[1] - self._sim0_us) / 1e6
         return {
             # host time the AVR covered (its bootloader included) against the wall clock
             "wall_s": None if wall_s is None else round(wall_s, 3),
             "avr_s": None if sim_s is None else round(sim_s, 3),
-            "avr_over_wall": round(sim_s / wall_s, 4) if wall_s else None,
+            "avr_over_wall": round(sim_s / wall_s, 4) if wall_s and sim_s is not None else None,
             "behind_ms": {"p50": pct(50), "p99": pct(99), "max": pct(100)},
             "simulated_s": round(self.simulated_us / 1e6, 3),
             "simavr_wall_s": round(self.took_us / 1e6, 3),

@@ -34,7 +34,7 @@ class ServoModel:
         self.target = self.p0
         self.stalled = False
         self._stall_pos = 0
-        self.pulses = []  # (start cycle, width ticks) of each new width
+        self.pulses: list[tuple[int, int]] = []  # (start cycle, width ticks) of each new width
 
     @staticmethod
     def angle_mdeg(width_ticks: int) -> int:
