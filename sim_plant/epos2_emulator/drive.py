@@ -59,7 +59,7 @@ class Epos2Emulator:
         self._assemble(eds_path)
         # frames of the current bus instant, delivered in arbitration order
         self._bus: list[tuple[int, int, bytes]] = []
-        self._bus_t: float | None = None
+        self._bus_t = 0.0  # the instant of the frames in _bus [s] (read only while there are some)
         self.frames_in = 0
         self._ignored = 0
         self.internal_errors = 0

@@ -49,9 +49,11 @@ class Heartbeat:
 
     def produce(self, nmt_state: int) -> None:
         """Send the heartbeat due at ``next_s`` with ``nmt_state``; schedule the next one."""
+        due_s = self.next_s
+        assert due_s is not None, "produce() sends a heartbeat that is due: next_s is set"
         self._emit(0x700 + self.node_id, bytes([nmt_state]))
         period = self.period_s()
-        self.next_s = self.next_s + period if period else None
+        self.next_s = due_s + period if period else None
 
     def on_frame(self, can_id: int, data: bytes, now_s: float) -> bool:
         """A heartbeat frame (0x701..0x77F) at ``now_s`` [s]; False when no entry consumes it."""

@@ -10,10 +10,12 @@ import canopen
 
 
 class _NoTask:
-    def stop(self):
+    """What canopen's PDO maps use of a periodic task (``stop``, ``update``), doing nothing."""
+
+    def stop(self) -> None:
         pass
 
-    def update(self, data):
+    def update(self, data: bytes) -> None:
         pass
 
 
@@ -27,7 +29,10 @@ class LockstepNetwork(canopen.Network):
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         self._emit(can_id, bytes(data))
 
-    def send_periodic(self, can_id: int, data: bytes, period: float, remote: bool = False) -> _NoTask:
+    # canopen types the task as the PeriodicMessageTask it starts on a bus; with no bus
+    # there is none, and canopen only calls stop() and update() on what it gets back
+    def send_periodic(self, can_id: int, data: bytes, period: float,  # type: ignore[override]
+                      remote: bool = False) -> _NoTask:
         return _NoTask()  # the heartbeat is produced by the emulator's Heartbeat part
 
 
@@ -41,7 +46,9 @@ def serve_sdo_request(node: canopen.LocalNode, emit: Callable[[int, bytes], None
         # abort (no index yet); the drive answers "invalid command specifier"
         index = server._index if server._index is not None else 0
         sub = server._subindex if server._subindex is not None else 0
-        emit(0x580 + node.id, struct.pack("<BHBL", 0x80, index, sub, 0x05040001))
+        node_id = node.id
+        assert node_id is not None  # the drive's node is made with its id
+        emit(0x580 + node_id, struct.pack("<BHBL", 0x80, index, sub, 0x05040001))
         return
     if server._index is None:  # canopen builds every abort from the last index
         server._index = data[1] | (data[2] << 8)

@@ -27,7 +27,7 @@ class BusTransport:
 
     def recv_frames(self) -> list[tuple[int, bytes]]:
         """The standard data frames waiting on the bus, as ``(can_id, data)``."""
-        out = []
+        out: list[tuple[int, bytes]] = []
         while True:
             msg = self.bus.recv(timeout=0)
             if msg is None:
