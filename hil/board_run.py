@@ -35,7 +35,7 @@ from firmware.ticks import ticks_diff
 from hil.fault_schedule import FaultWatch
 from hil.lockstep import LockstepRig, Progress, record_run, run_timing
 from hil.scenario import Scenario
-from host.board_relay import FLAG_BUS_OFF, INTERRUPT_CLOSE, LocalBoard, MicroPythonBoard
+from host.board_relay import FLAG_BUS_OFF, INTERRUPT_CLOSE, BoardReply, LocalBoard, MicroPythonBoard
 from host.fault_event import fault_event
 from host.recording import new_run_folder
 
@@ -82,7 +82,7 @@ class BoardHarness:
         self.config = board_config(rig)
         self.board: LocalBoard | MicroPythonBoard | None = None
         self.boots = 0
-        self.last = None  # the latest BoardReply
+        self.last: BoardReply | None = None  # the latest reply
         self.steps = 0
         self.cost_us: list[int] = []  # per control tick inside the firmware (the runtime's clock)
         self.alloc_bytes: list[int] = []  # per control tick, heap allocated by the firmware (MicroPython)
@@ -120,21 +120,22 @@ class BoardHarness:
     def alive(self) -> bool:
         return self.board is not None and (self.last is None or self.last.alive)
 
-    def _step(self, interrupt: int = 0) -> Any:
-        rig = self.rig
+    def _step(self, interrupt: int = 0) -> BoardReply:
+        rig, board, bus = self.rig, self.board, self.rig.ctl_bus
+        assert board is not None and bus is not None  # a booted board, the rig's bus pair open
         frames = []
-        recv = rig.ctl_bus.recv
+        recv = bus.recv
         msg = recv(0)
         while msg is not None:
             frames.append((msg.arbitration_id, bytes(msg.data)))
             msg = recv(0)
         n = rig.brake_port.readinto(self._rx)
         data = bytes(self._rx[:n]) if n > 0 else b""  # a vanished port: the board hears silence
-        flags = FLAG_BUS_OFF if getattr(rig.ctl_bus, "off", False) else 0
-        r = self.board.step(rig.clock.now, flags, interrupt, frames, data)
+        flags = FLAG_BUS_OFF if getattr(bus, "off", False) else 0
+        r = board.step(rig.clock.now, flags, interrupt, frames, data)
         self.steps += 1
         if r.frames and not (flags & FLAG_BUS_OFF):
-            send, message = rig.ctl_bus.send, can.Message
+            send, message = bus.send, can.Message
             for can_id, payload in r.frames:
                 send(message(arbitration_id=can_id, data=bytearray(payload), is_extended_id=False))
         if r.data:
@@ -145,7 +146,7 @@ class BoardHarness:
         self.last = r
         return r
 
-    def _advance(self, r: Any) -> None:
+    def _advance(self, r: BoardReply) -> None:
         """Devices to the board's next wait (one period in lock-step)."""
         rig = self.rig
         rig.pump_devices()

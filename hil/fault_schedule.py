@@ -14,6 +14,13 @@ from typing import Any
 from firmware.states import FAULT
 
 
+def _ms_since(t_us: int, injected_us: int | None) -> float:
+    """``t_us`` as ms since the injection [us in, ms out, 0.1 ms]; a detection or a safe
+    state is only noted after the injection."""
+    assert injected_us is not None, "noted before the faults were injected"
+    return round((t_us - injected_us) * 1e-3, 1)
+
+
 class FaultSchedule:
     """``step(rig, t_rel_us)`` once per control tick, before the loop ticks; afterwards
     ``injected_us`` (None until the injection) and ``stopped`` (cleared) say where it is."""
@@ -55,10 +62,10 @@ class FaultSchedule:
             row = {"fault": f.name, "expect": f.expect, "injected_s": None if injected_us is None
                    else round(injected_us * 1e-6, 6), "bound_ms": round(f.bound_s(rig) * 1e3, 1)}
             if first_fault is not None:
-                row.update(detected=first_fault[1], detection_ms=round((first_fault[0] - injected_us) * 1e-3, 1))
+                row.update(detected=first_fault[1], detection_ms=_ms_since(first_fault[0], injected_us))
             else:
                 row.update(detected=None, detection_ms=None)
-            row["safe_ms"] = None if safe_us is None else round((safe_us - injected_us) * 1e-3, 1)
+            row["safe_ms"] = None if safe_us is None else _ms_since(safe_us, injected_us)
             row["recovered"] = recovered
             rig.fault_report.append(row)
 
@@ -103,9 +110,10 @@ class FaultWatch:
         self.hops_at_recovery = hops_before
         self.recovered_at_us = t_rel_us
 
-    def report(self, rig: Any, hops: int, final_state: int) -> None:
+    def report(self, rig: Any, hops: int, final_state: int | None) -> None:
         """The fault rows (``FaultSchedule.report``): recovered when the run was reset
-        and hopped on (``hops`` brake commands in all) without ending in FAULT."""
+        and hopped on (``hops`` brake commands in all) without ending in FAULT
+        (``final_state``: the controller's last state; None: it recorded no tick)."""
         recovered = (self.recovered_at_us is not None and self.hops_at_recovery is not None
                      and hops > self.hops_at_recovery and final_state != FAULT)
         self.schedule.report(rig, self.first_fault, self.safe_us, recovered)

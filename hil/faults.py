@@ -102,7 +102,9 @@ class DropTpdo(Fault):
         return _stale_bound(rig)
 
     def to_controller(self, t_s: float, can_id: int, data: bytes) -> list[tuple[float, int, bytes]]:
-        return [] if _tpdo(can_id, self.rig) else [(0.0, can_id, data)]
+        rig = self.rig
+        assert rig is not None  # FaultSchedule sets it before the fault acts
+        return [] if _tpdo(can_id, rig) else [(0.0, can_id, data)]
 
 
 class DropRandom(Fault):
@@ -158,7 +160,9 @@ class Corrupt(Fault):
         return _stale_bound(rig)
 
     def to_controller(self, t_s: float, can_id: int, data: bytes) -> list[tuple[float, int, bytes]]:
-        if not _tpdo(can_id, self.rig):
+        rig = self.rig
+        assert rig is not None  # FaultSchedule sets it before the fault acts
+        if not _tpdo(can_id, rig):
             return [(0.0, can_id, data)]
         b = bytearray(data)
         if self.rng.random() < 0.5 and len(b) > 1:

@@ -41,11 +41,15 @@ def brake_board_failure(brake: PtyBrakeEmulator) -> str | None:
 
 def brake_timing(sc: Scenario, brake: PtyBrakeEmulator) -> dict[str, Any]:
     """timing.json's fields of the board: which, and for the AVR how simavr kept up."""
-    out = {"brake_board": sc.brake_board}
+    out: dict[str, Any] = {"brake_board": sc.brake_board}
     if sc.brake_board == "avr":
+        from sim_plant.avr_board.paced import PacedAvrBoard
+
         with brake.lock:
-            out["avr_pacing"] = brake.emu.pacing()
-            pulses = list(brake.emu.model.pulses)  # (period start cycle, high ticks), this boot
+            board = brake.emu
+            assert isinstance(board, PacedAvrBoard)  # realtime_brake_board's board for "avr"
+            out["avr_pacing"] = board.pacing()
+            pulses = list(board.model.pulses)  # (period start cycle, high ticks), this boot
         # the servo as the image drove it on pin 9: each new width (0.5 us timer ticks)
         out["avr_servo"] = {"new_widths": len(pulses),
                             "pulse_widths_us": sorted({w / 2.0 for _, w in pulses})}

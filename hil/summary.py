@@ -40,6 +40,7 @@ def summarize(t_s: Sequence[float], x_m: Sequence[float], engagements: Sequence[
                     t_s[i_half], x_m[i_half], t_end, x_m[-1])
     impulses = [e[1] for e in engagements]
     errors = [imp - impulse_limit_Nms for imp in impulses]
+    p95_abs = percentile([abs(e) for e in errors], 95)  # None when there are none
     out = {
         "duration_s": round(t_end - t_s[0], 6),
         "distance_m": round(x_m[-1] - x_m[0], 6),
@@ -54,7 +55,7 @@ def summarize(t_s: Sequence[float], x_m: Sequence[float], engagements: Sequence[
         "impulse_limit_Nms": impulse_limit_Nms,
         "hop_impulses_Nms": [round(v, 6) for v in impulses],
         "impulse_error_median_Nms": round(statistics.median(errors), 6) if errors else None,
-        "impulse_error_p95_abs_Nms": round(percentile([abs(e) for e in errors], 95), 6) if errors else None,
+        "impulse_error_p95_abs_Nms": None if p95_abs is None else round(p95_abs, 6),
         "faults": list(faults),
     }
     if extra:
