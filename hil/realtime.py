@@ -115,14 +115,16 @@ class KillMeasurement:
             self._kill(proc, pacer, devices, rec)
 
     def _kill(self, proc: subprocess.Popen, pacer: WallPacer, devices: WallDevices, rec: RunRecorder) -> None:
+        started_at = self.run_started_at
+        assert started_at is not None  # poll() kills only once the controller's run has started
         proc.send_signal(self.sig)
-        self.killed_at = pacer.elapsed()
+        self.killed_at = killed_at = pacer.elapsed()
         for _ in range(self.repeat):  # more of the same, during the controller's shutdown
             time.sleep(self.repeat_every_s)
             proc.send_signal(self.sig)
         drive = devices.drive_emu
-        self.report = {"signal": signal.Signals(self.sig).name, "killed_at_s": round(self.killed_at, 4),
-                       "run_started_at_s": round(self.run_started_at, 4),
+        self.report = {"signal": signal.Signals(self.sig).name, "killed_at_s": round(killed_at, 4),
+                       "run_started_at_s": round(started_at, 4),
                        "drive_safe_after_ms": None,
                        # the longest gap between two of the plant loop's 1 ms polls from
                        # the kill to the safe drive: the measurement's own stall (a host
@@ -130,23 +132,32 @@ class KillMeasurement:
                        "harness_poll_gap_ms": 0.0,
                        "current_at_kill_mA": round(drive.current_mA, 1),
                        "drive_enabled_at_kill": drive.state == cia402.OPERATION_ENABLED}
-        rec.event(self.killed_at, "controller_killed")
+        rec.event(killed_at, "controller_killed")
 
-    def _measuring(self) -> bool:
-        return self.report is not None and self.report["drive_safe_after_ms"] is None
+    def _measuring(self) -> tuple[dict[str, Any], float] | None:
+        """(the report, when the controller was killed [s]) from the kill until the drive
+        is safe; None before the kill and after the safe drive."""
+        report, killed_at = self.report, self.killed_at
+        if report is None or killed_at is None or report["drive_safe_after_ms"] is not None:
+            return None
+        return report, killed_at
 
     def note_poll(self, prev_now: float | None, now: float) -> None:
         """A plant step at ``now`` [s] after one at ``prev_now``: the gap since the kill."""
-        if self._measuring() and prev_now is not None:
-            gap_ms = round((now - max(prev_now, self.killed_at)) * 1e3, 1)
-            self.report["harness_poll_gap_ms"] = max(self.report["harness_poll_gap_ms"], gap_ms)
+        measuring = self._measuring()
+        if measuring is not None and prev_now is not None:
+            report, killed_at = measuring
+            gap_ms = round((now - max(prev_now, killed_at)) * 1e3, 1)
+            report["harness_poll_gap_ms"] = max(report["harness_poll_gap_ms"], gap_ms)
 
     def check_safe(self, now: float, devices: WallDevices, rec: RunRecorder) -> None:
         """After a step at ``now`` [s]: note the first safe drive after the kill."""
-        if self._measuring() and devices.robot.drive_safe():
-            self.report["drive_safe_after_ms"] = round((now - self.killed_at) * 1e3, 1)
-            self.report["drive_error"] = "0x%04X" % devices.drive_emu.fault_code
-            rec.event(now, "drive_safe", after_ms=self.report["drive_safe_after_ms"])
+        measuring = self._measuring()
+        if measuring is not None and devices.robot.drive_safe():
+            report, killed_at = measuring
+            report["drive_safe_after_ms"] = round((now - killed_at) * 1e3, 1)
+            report["drive_error"] = "0x%04X" % devices.drive_emu.fault_code
+            rec.event(now, "drive_safe", after_ms=report["drive_safe_after_ms"])
 
     def finish(self, devices: WallDevices, returncode: int | None, folder: str) -> dict[str, Any]:
         """kill.json in ``folder``, with the brake's end state; returns the report.
@@ -185,7 +196,7 @@ class RealtimeHil:
         self.devices: WallDevices | None = None
         self.rec: RunRecorder | None = None
         self.pacer: WallPacer | None = None
-        self.proc: subprocess.Popen | None = None
+        self.proc: subprocess.Popen[bytes] | None = None
         self.failed: str | None = None  # what ended the brake board early
         self._log: Any = None
 
@@ -216,6 +227,7 @@ class RealtimeHil:
 
     def _lab_sections(self) -> dict[str, dict[str, Any]]:
         d = self.devices
+        assert d is not None  # start() builds them first
         return {
             "can": {"interface": "slcan", "channel": d.adapter.path, "bitrate": 1000000, "node_id": 1},
             "brake": {"port": d.brake.path, "baudrate": 115200},
@@ -245,7 +257,8 @@ class RealtimeHil:
         """Step the devices to the wall clock until the controller has ended (and, after
         a kill, the plant has run on ``after_kill_s``)."""
         proc, pacer, devices, rec, kill = self.proc, self.pacer, self.devices, self.rec, self.kill
-        prev_now = None  # the previous step's time: the harness's own stalls are measured too
+        assert proc is not None and pacer is not None and devices is not None and rec is not None, "start() first"
+        prev_now: float | None = None  # the previous step's time: the harness's own stalls are measured too
         while proc.poll() is None or (kill is not None and kill.keeps_running(pacer.elapsed())):
             if kill is not None:
                 kill.poll(proc, pacer, devices, rec)
@@ -262,6 +275,8 @@ class RealtimeHil:
     def stop(self) -> None:
         """End the controller (if it still runs) and close the recorder and the devices;
         ``failed`` says whether the brake board ended early."""
+        devices = self.devices
+        assert devices is not None  # start() builds them before anything can need stopping
         try:
             if self.proc is not None:
                 if self.proc.poll() is None:
@@ -274,30 +289,32 @@ class RealtimeHil:
                     self.proc.wait()
             if self._log is not None:
                 self._log.close()
-            self.failed = brake_board_failure(self.devices.brake)
+            self.failed = brake_board_failure(devices.brake)
             if self.rec is not None:
                 if self.failed:  # the pty closed with it: the controller saw its port vanish
                     self.rec.event(self.pacer.elapsed() if self.pacer else 0.0, "aborted", error=self.failed)
                 self.rec.close()
         finally:
-            self.devices.close()
+            devices.close()
             if self.rt_priority:
                 drop_realtime()
 
     def finish(self, plots: bool = True) -> tuple[str, dict[str, Any]]:
         """The outcome after ``stop()``: (folder, kill report) with a kill, else (folder,
         summary) with summary.json and timing.json written (and the plots)."""
-        returncode = self.proc.returncode
+        proc, pacer, devices = self.proc, self.pacer, self.devices
+        assert proc is not None and pacer is not None and devices is not None, "start() first"
+        returncode = proc.returncode
         if self.failed:
             from sim_plant.avr_board import AvrBoardError
 
             write_json_atomic(os.path.join(self.folder, "timing.json"),
-                              dict(brake_timing(self.sc, self.devices.brake), error=self.failed,
+                              dict(brake_timing(self.sc, devices.brake), error=self.failed,
                                    controller_exit=returncode))
             raise AvrBoardError("%s; the controller (exit %s) saw its brake port vanish, its recording is in %s"
-                                % (self.devices.brake.error, returncode, self.ctl_folder))
+                                % (devices.brake.error, returncode, self.ctl_folder))
         if self.kill is not None:
-            return self.folder, self.kill.finish(self.devices, returncode, self.folder)
+            return self.folder, self.kill.finish(devices, returncode, self.folder)
         if returncode not in (0, 6):  # 6: the run ended in a fault; its folder tells which
             with open(os.path.join(self.folder, "controller.log")) as f:
                 tail = f.read()[-2000:]
@@ -305,22 +322,22 @@ class RealtimeHil:
         with open(os.path.join(self.ctl_folder, "timing.json")) as f:
             ctl_timing = json.load(f)
         # hops of the hopping phase only: the controller started at its t0 (absolute monotonic)
-        start_s = ctl_timing["t0_monotonic_s"] - self.pacer.t0
-        summary = self._summary(ctl_timing, start_s)
+        start_s = ctl_timing["t0_monotonic_s"] - pacer.t0
+        summary = self._summary(devices, ctl_timing, start_s)
         write_json_atomic(os.path.join(self.folder, "summary.json"), summary)
-        write_json_atomic(os.path.join(self.folder, "timing.json"), self._timing(ctl_timing))
+        write_json_atomic(os.path.join(self.folder, "timing.json"), self._timing(devices, pacer, ctl_timing))
         if plots:
             from hil.plots import plot_run
 
             plot_run(self.folder)
         return self.folder, summary
 
-    def _summary(self, ctl_timing: dict[str, Any], start_s: float) -> dict[str, Any]:
+    def _summary(self, devices: WallDevices, ctl_timing: dict[str, Any], start_s: float) -> dict[str, Any]:
         """summary.json: the hopping phase from ``start_s`` [s since launch] on."""
-        sc, plant = self.sc, self.devices.plant
+        sc, plant = self.sc, devices.plant
         eng = [(e.t_s - start_s, e.ideal_impulse_Nms, e.rel_speed_before_rad_s)
                for e in plant.engagement_details if e.t_s >= start_s]
-        samples = self.devices.samples
+        samples = devices.samples
         i0 = next((i for i, (t, _) in enumerate(samples) if t >= start_s), 0)
         ts = [t - start_s for t, _ in samples[i0:]]
         xs = [x for _, x in samples[i0:]]
@@ -331,12 +348,12 @@ class RealtimeHil:
             "brake_latency_compensation_ms": sc.brake_latency_ms,
         })
 
-    def _timing(self, ctl_timing: dict[str, Any]) -> dict[str, Any]:
+    def _timing(self, devices: WallDevices, pacer: WallPacer, ctl_timing: dict[str, Any]) -> dict[str, Any]:
         """timing.json: the controller's period errors, brake command to engagement,
         the scheduling both sides got, the brake board's pacing."""
-        t0 = self.pacer.t0
+        t0 = pacer.t0
         delays = brake_delays(os.path.join(self.ctl_folder, "ticks.csv"), ctl_timing["t0_monotonic_s"],
-                              [e.t_s + t0 for e in self.devices.plant.engagement_details])
+                              [e.t_s + t0 for e in devices.plant.engagement_details])
         delays_ms = sorted(d * 1e3 for d in delays)
         timing = {k: ctl_timing[k] for k in ctl_timing if k.startswith("period_error") or k == "ticks"}
         timing["brake_command_to_engagement_ms"] = {
@@ -346,7 +363,7 @@ class RealtimeHil:
         }
         timing["realtime"] = {"harness": self.harness_rt, "controller": ctl_timing.get("realtime")}
         timing["realtime_factor"] = 1.0
-        timing.update(brake_timing(self.sc, self.devices.brake))
+        timing.update(brake_timing(self.sc, devices.brake))
         timing["wall_s"] = round(time.monotonic() - t0, 3)
         return timing
 
