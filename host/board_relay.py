@@ -85,7 +85,7 @@ class LocalBoard:
 
     runtime = "cpython"
 
-    def __init__(self, config: dict, start_us: int = 0, ticks: int | None = None):
+    def __init__(self, config: dict, start_us: int = 0, ticks: int | None = None) -> None:
         from firmware.board.relay import BoardSession
 
         self.session = BoardSession(json.loads(board_config_text(config)), start_us, ticks,
@@ -147,7 +147,7 @@ class MicroPythonBoard:
     _count = 0
 
     def __init__(self, session: MicroPythonSession, config: dict, start_us: int = 0, ticks: int | None = None,
-                 trace_heap: bool = False):
+                 trace_heap: bool = False) -> None:
         from firmware.board import board_config
 
         text = board_config_text(config)

@@ -15,10 +15,16 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from firmware.epos2 import sdo
 from firmware.ticks import ticks_diff
+
+if TYPE_CHECKING:
+    from firmware.epos2.client import Epos2Client
+    from firmware.measurement import Measurement
+    from host.ports.serial_port import MicrosecondClock
+    from host.recording import RunRecorder
 
 CONSUMER_INDEX = 0x1016
 CONSUMER_SUB = 1  # the entry commissioning writes (firmware/epos2/startup.py)
@@ -27,7 +33,7 @@ CONSUMER_SUB = 1  # the entry commissioning writes (firmware/epos2/startup.py)
 SAFE_FRAME_EVERY_US = 1000
 
 
-def supervision_check(drive_cfg: dict, allow_unsupervised: bool, rec) -> tuple[str, bool, str]:
+def supervision_check(drive_cfg: dict, allow_unsupervised: bool, rec: RunRecorder) -> tuple[str, bool, str]:
     """The pre-flight row (name, passed, detail): is the drive told to watch this PC's
     heartbeat ([drive] ``drive_cfg``), or the override given (``allow_unsupervised``:
     then said on stderr and recorded in ``rec``, a host.recording.RunRecorder)?"""
@@ -46,7 +52,8 @@ def supervision_check(drive_cfg: dict, allow_unsupervised: bool, rec) -> tuple[s
             "a dead PC; set it > 0 (default 10) or pass --allow-unsupervised-drive")
 
 
-def disarm_consumer(client, clock, meas, poll: Callable[[int], None] | None = None) -> str | None:
+def disarm_consumer(client: Epos2Client, clock: MicrosecondClock, meas: Measurement,
+                    poll: Callable[[int], None] | None = None) -> str | None:
     """Switch the drive's consumer of our heartbeat off (0x1016:01 = 0) by one blocking
     SDO download through the ``firmware.epos2.client.Epos2Client`` ``client``, its safe
     frames (and with them our heartbeat) sent every SAFE_FRAME_EVERY_US meanwhile, so

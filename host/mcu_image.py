@@ -103,7 +103,7 @@ class FirmwareFiles:
     over the slow emulated UART. ``index``: guest path (``/firmware/board/main.mpy``) ->
     (offset, size) in the blob; ``dirs``: the guest directories."""
 
-    def __init__(self, trees: Sequence[str] = ("firmware",), compile: bool = True):
+    def __init__(self, trees: Sequence[str] = ("firmware",), compile: bool = True) -> None:
         from host.deploy import DeployError, find_mpy_cross
 
         mpy_cross = None

@@ -58,7 +58,7 @@ class McuSession:
     """
 
     def __init__(self, machine: str = DEFAULT_MACHINE, timeout_s: float = 30.0,
-                 trees: Sequence[str] = ("firmware",), compile: bool = True):
+                 trees: Sequence[str] = ("firmware",), compile: bool = True) -> None:
         self.machine = machine
         self.timeout_s = timeout_s
         self.printed: list[str] = []

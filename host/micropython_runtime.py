@@ -31,7 +31,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
 if TYPE_CHECKING:
+    from firmware.config import ControllerConfig
     from firmware.controller import TickRecord
+    from firmware.measurement import Measurement
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 TOOL_DIR = REPO_ROOT / "tools" / "micropython"
@@ -55,7 +57,7 @@ class MicroPythonError(RuntimeError):
 
     ``text`` holds the MicroPython traceback (or the interpreter's stderr)."""
 
-    def __init__(self, message: str, text: str = ""):
+    def __init__(self, message: str, text: str = "") -> None:
         RuntimeError.__init__(self, message if not text else "%s\n%s" % (message, text.rstrip()))
         self.text = text
 
@@ -176,7 +178,7 @@ class MicroPythonSession:
     """
 
     def __init__(self, heap_bytes: int = DEFAULT_HEAP_BYTES, mounts: Sequence[tuple[str, str]] = DEFAULT_MOUNTS,
-                 timeout_s: float = 10.0):
+                 timeout_s: float = 10.0) -> None:
         self.timeout_s = timeout_s
         self.printed: list[str] = []
         self._buf = b""
@@ -377,7 +379,7 @@ _RELAY_WIRE = {"meas_args": ", ".join(MEAS_FIELDS),
                "record_values": ", ".join("out." + f for f in RECORD_FIELDS)}
 
 
-def check_derived(session: MicroPythonSession, function: str, config) -> None:
+def check_derived(session: MicroPythonSession, function: str, config: ControllerConfig) -> None:
     """Compare the DERIVED_FIELDS of ``config`` (a firmware.config.ControllerConfig
     built here) with what ``function`` (a ``derived`` function defined in the session)
     answers for the same fields; ControllerRelayMismatch naming every difference."""
@@ -402,7 +404,7 @@ class ControllerRelay:
 
     _count = 0
 
-    def __init__(self, session: MicroPythonSession, **config_kwargs: int | float):
+    def __init__(self, session: MicroPythonSession, **config_kwargs: int | float) -> None:
         from firmware.config import ControllerConfig
         from firmware.controller import TickRecord
 
@@ -424,7 +426,7 @@ class ControllerRelay:
         self.fault_detail = 0
         self.hops = 0
 
-    def step(self, now_us: int, meas) -> TickRecord:
+    def step(self, now_us: int, meas: Measurement) -> TickRecord:
         """One tick inside MicroPython; returns the reused TickRecord."""
         ints = [now_us] + [getattr(meas, f, 0) if f in MEAS_OPTIONAL else getattr(meas, f) for f in MEAS_FIELDS]
         reply = self.session.request("I %s %s\n" % (self._step, " ".join(["%d" % v for v in ints])))
