@@ -108,6 +108,15 @@ def test_delayed_engage_after_a_newer_release_is_refused_by_the_twin():
     assert len(frames_of(core.out, P.T_HEARTBEAT)) == 1
 
 
+def host_frames(parser, buf, n):
+    """(type, whole frame) of each frame the host's bytes ``buf[:n]`` complete in
+    ``parser``: what a test link re-sends, holds back or drops."""
+    for b in bytes(buf[:n]):
+        parser.push(b)
+        while parser.next_frame():
+            yield parser.msg_type, P.encode(parser.msg_type, parser.seq, bytes(parser.payload[:parser.length]))
+
+
 class FaultyChannel:
     """Host -> board bytes through a channel that replays old frames, delays frames past
     newer ones and drops some (seeded): the audit's channel faults."""
@@ -120,19 +129,15 @@ class FaultyChannel:
         self.parser = P.FrameParser()
 
     def write(self, buf, n):
-        for b in bytes(buf[:n]):
-            self.parser.push(b)
-            while self.parser.next_frame():
-                p = self.parser
-                frame = P.encode(p.msg_type, p.seq, bytes(p.payload[:p.length]))
-                self.history.append(frame)
-                r = self.rng.random()
-                if r < 0.05:
-                    continue  # lost
-                if r < 0.15:
-                    self.delayed.append((self.rig.now + self.rng.randrange(5000, 300000), frame))
-                    continue
-                self.port.write(frame, len(frame))
+        for _, frame in host_frames(self.parser, buf, n):
+            self.history.append(frame)
+            r = self.rng.random()
+            if r < 0.05:
+                continue  # lost
+            if r < 0.15:
+                self.delayed.append((self.rig.now + self.rng.randrange(5000, 300000), frame))
+                continue
+            self.port.write(frame, len(frame))
         return n
 
     def readinto(self, buf):
@@ -191,15 +196,11 @@ class PingsHeldBack:
         self.parser = P.FrameParser()
 
     def write(self, buf, n):
-        for b in bytes(buf[:n]):
-            self.parser.push(b)
-            while self.parser.next_frame():
-                p = self.parser
-                frame = P.encode(p.msg_type, p.seq, bytes(p.payload[:p.length]))
-                if p.msg_type == P.T_PING:
-                    self.held.append((self.rig.now + self.delay_us, frame))
-                else:
-                    self.port.write(frame, len(frame))
+        for msg_type, frame in host_frames(self.parser, buf, n):
+            if msg_type == P.T_PING:
+                self.held.append((self.rig.now + self.delay_us, frame))
+            else:
+                self.port.write(frame, len(frame))
         return n
 
     def readinto(self, buf):
