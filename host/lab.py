@@ -32,7 +32,7 @@ from host.drive_supervision import disarm_consumer, supervision_check
 from host.keep_alive import KeepAlive
 from host.lab_run import HARNESS_PID_ENV, LabRun, harness_pid, lab_summary, realtime_grant
 from host.recording import RunRecorder, write_json_atomic
-from host.ports.adapter_probe import probe_adapter
+from host.ports.adapter_probe import check_serial_port, probe_adapter
 from host.ports.can_open import StampedRecorder, open_bus
 from host.ports.can_port import CanBusPort
 from host.ports.serial_port import RecordingBytePort, SerialBytePort
@@ -134,6 +134,7 @@ class LabSession:
         # every wait there sleeps, so it takes little of the real-time budget
         # before anything else: a stale file may name other people's terminals
         self.adapter_version = probe_adapter(self.lab.can)
+        check_serial_port(self.lab.brake["port"])  # nor may the brake port be a terminal
         self._locked = request_realtime(self.lab.run["rt_priority"], self.lab.run["lock_memory"])
         c = self.lab.can
         os.makedirs(self.folder, exist_ok=True)

@@ -10,7 +10,8 @@ import time
 
 import pytest
 
-from host.ports.adapter_probe import AdapterAbsentError, probe_adapter, terminal_users
+from host.ports.adapter_probe import (AdapterAbsentError, BrakePortAbsentError, check_serial_port,
+                                      probe_adapter, terminal_users)
 from sim_plant.slcan_adapter import SlcanAdapter
 
 
@@ -96,8 +97,73 @@ def _drain(fd):
     return got
 
 
-def test_other_interfaces_are_left_to_python_can():
+def test_a_virtual_bus_is_not_probed():
     assert probe_adapter({"interface": "virtual", "channel": "x", "bitrate": 1000000}) is None
+
+
+def test_a_socketcan_channel_that_is_no_network_interface_is_one_line():
+    t0 = time.monotonic()
+    with pytest.raises(AdapterAbsentError) as e:
+        probe_adapter({"interface": "socketcan", "channel": "robbitnocan0", "bitrate": 1000000})
+    assert time.monotonic() - t0 < 1.0
+    assert str(e.value) == ("no CAN adapter answers on robbitnocan0 (no such network interface; ip link show): "
+                            "is the adapter plugged in? ls /dev/ttyACM* /dev/ttyUSB*")
+    assert probe_adapter({"interface": "socketcan", "channel": "lo", "bitrate": 1000000}) is None  # it exists
+
+
+def test_a_channel_python_can_does_not_find_is_refused_and_an_empty_scan_is_no_proof(monkeypatch):
+    import can
+
+    found = [{"interface": "pcan", "channel": "PCAN_USBBUS1"}]
+    monkeypatch.setattr(can, "detect_available_configs", lambda interfaces: found)
+    assert probe_adapter({"interface": "pcan", "channel": "PCAN_USBBUS1"}) is None
+    with pytest.raises(AdapterAbsentError, match="on PCAN_USBBUS2 \\(python-can's pcan finds only PCAN_USBBUS1\\)"):
+        probe_adapter({"interface": "pcan", "channel": "PCAN_USBBUS2"})
+    found = []
+    assert probe_adapter({"interface": "pcan", "channel": "PCAN_USBBUS2"}) is None
+
+
+def test_a_missing_brake_port_is_one_line_naming_the_rig():
+    with pytest.raises(BrakePortAbsentError) as e:
+        check_serial_port("/dev/pts/999999")
+    assert str(e.value) == "no brake board on /dev/pts/999999 (no such device): is the rig running? robbit rig"
+    check_serial_port("loop://")  # a pyserial URL: left to its open
+
+
+def test_a_brake_port_that_is_a_shells_terminal_is_refused_without_a_byte_written_into_it():
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    shell = subprocess.Popen(["bash", "--norc", "--noprofile", "-i"], stdin=slave, stdout=slave, stderr=slave,
+                             start_new_session=True, preexec_fn=lambda: __import__("fcntl").ioctl(
+                                 0, __import__("termios").TIOCSCTTY, 0))
+    try:
+        deadline = time.monotonic() + 10
+        while not terminal_users(path) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        _drain(master)
+        with pytest.raises(BrakePortAbsentError) as e:
+            check_serial_port(path)
+        assert str(e.value) == ("no brake board on %s (it is a terminal, of bash pid %d; nothing was written "
+                                "to it): is the rig running? robbit rig" % (path, shell.pid))
+        time.sleep(0.2)
+        assert _drain(master) == b""
+    finally:
+        shell.kill()
+        shell.wait()
+        os.close(master)
+        os.close(slave)
+
+
+def test_run_with_a_stale_brake_port_says_one_line_and_opens_no_port(tmp_path):
+    """The CAN adapter is there (virtual); the brake port is gone: refused by its line."""
+    from tests.support.runs import ROOT, lab_config
+
+    cfg = lab_config(tmp_path, "stale-brake-%d" % os.getpid(), "/dev/pts/999999")
+    r = subprocess.run([sys.executable, "-m", "robbit", "run", "--config", cfg, "--yes"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120, env=dict(os.environ, PYTHONPATH=ROOT))
+    assert r.returncode == 3, r.stderr
+    assert r.stderr.strip().splitlines() == [
+        "robbit run: no brake board on /dev/pts/999999 (no such device): is the rig running? robbit rig"]
 
 
 def test_run_on_a_stale_configuration_says_one_line_and_touches_no_port(tmp_path):

@@ -20,7 +20,8 @@ def _lab(tmp_path, brake_port="loop://"):
 
 
 def test_a_port_that_fails_to_open_closes_what_was_opened_before_it(tmp_path):
-    session = LabSession(_lab(tmp_path, brake_port=str(tmp_path / "no-such-tty")), str(tmp_path / "rec"))
+    # a port that passes the probe (a URL) but refuses the connection: opened after the bus
+    session = LabSession(_lab(tmp_path, brake_port="socket://127.0.0.1:1"), str(tmp_path / "rec"))
     with pytest.raises(DeviceOpenError, match="cannot open brake port") as e:
         with session:
             pytest.fail("the body must not run")  # pragma: no cover
@@ -60,7 +61,7 @@ def test_robbit_run_says_which_device_did_not_open_and_leaves_no_empty_folder(tm
 
     path = str(tmp_path / "lab.toml")
     write_lab_toml(path, {"can": {"interface": "virtual", "channel": "lab-session-run-%d" % os.getpid()},
-                          "brake": {"port": str(tmp_path / "no-such-tty")}, "run": {"record": str(tmp_path / "runs")}})
+                          "brake": {"port": "socket://127.0.0.1:1"}, "run": {"record": str(tmp_path / "runs")}})
     assert main(["run", "--config", path, "--yes", "--no-display"]) == 3
     assert "robbit run: cannot open the devices: cannot open brake port" in capsys.readouterr().err
     assert os.listdir(tmp_path / "runs") == []  # the run's folder of empty files is gone

@@ -8,8 +8,13 @@ may now be other people's terminals. So, for a serial adapter (slcan):
    /proc without writing a byte to it;
 3. only then the LAWICEL version query ``V\\r`` is sent, and the port must answer
    ``Vhhhh\\r`` within PROBE_TIMEOUT_S.
-Each refusal is one AdapterAbsentError line. Interfaces that are not serial ports are
-left to python-can's own open, which names what is missing.
+Each refusal is one AdapterAbsentError line. The other interfaces: socketcan's channel
+must be a network interface (/sys/class/net); python-can's serial-port interfaces get
+checks 1 and 2; the rest are asked what python-can detects, and a channel it does not
+list among those it found is refused (a scan that finds none, or takes seconds, is left
+to python-can's own open, which names what is missing). Virtual buses: nothing.
+
+The brake port gets checks 1 and 2 too (``check_serial_port``), before it is opened.
 """
 
 from __future__ import annotations
@@ -32,11 +37,24 @@ class AdapterAbsentError(CanOpenError):
     """No CAN adapter answers on the configured port (the message is the one line)."""
 
 
-def absent_line(channel: str, why: str = "") -> str:
-    """The one line for ``channel`` [a path] where no adapter answers."""
+class BrakePortAbsentError(AdapterAbsentError):
+    """The brake port is missing or is somebody's terminal (the message is the one
+    line). An AdapterAbsentError so that callers refuse it with its line alone."""
+
+
+# python-can interfaces whose channel is a serial port path (slcan also gets the query)
+SERIAL_INTERFACES = ("slcan", "serial", "robotell", "seeedstudio")
+# channels that are not devices (virtual) or whose scan is not worth its time
+# (socketcand listens 4 s for beacons; udp_multicast's are addresses, not devices)
+UNPROBED_INTERFACES = ("virtual", "socketcand", "udp_multicast")
+
+
+def absent_line(channel: str, why: str = "", lead: str = "no CAN adapter answers on",
+                device: str = "adapter") -> str:
+    """The one line for ``channel`` [a path or name] where no ``device`` answers."""
     hint = ("is the rig running? robbit rig" if _looks_like_rig(channel)
-            else "is the adapter plugged in? ls /dev/ttyACM* /dev/ttyUSB*")
-    return "no CAN adapter answers on %s%s: %s" % (channel, " (%s)" % why if why else "", hint)
+            else "is the %s plugged in? ls /dev/ttyACM* /dev/ttyUSB*" % device)
+    return "%s %s%s: %s" % (lead, channel, " (%s)" % why if why else "", hint)
 
 
 def _looks_like_rig(channel: str) -> bool:
@@ -79,23 +97,61 @@ def _same_device(tty_nr: int, rdev: int) -> bool:
 
 
 def probe_adapter(section: dict, timeout_s: float = PROBE_TIMEOUT_S) -> str | None:
-    """Ask the ``[can]`` section's adapter who it is; its version answer (e.g.
-    "V1013"), or None for an interface this does not probe (not a serial port). Raises
-    AdapterAbsentError (one line) when the port is missing, is somebody's terminal, or
-    does not answer."""
-    if section["interface"] != "slcan":
+    """Ask the ``[can]`` section's adapter who it is: its version answer (slcan, e.g.
+    "V1013"), or None where the interface has no such question (the checks above
+    passed, or it is not probed). Raises AdapterAbsentError (one line) when the port
+    is missing, is somebody's terminal, does not answer, or is not among the channels
+    python-can finds."""
+    interface = section["interface"]
+    channel = str(section["channel"])
+    if interface in SERIAL_INTERFACES:
+        if "://" in channel:
+            return None  # a pyserial URL (socket://, loop://): no device file to check
+        channel = channel.split("@")[0]  # python-can's "port@baud" form
+        _check_path(channel, AdapterAbsentError, "no CAN adapter answers on")
+        return _ask_version(channel, timeout_s) if interface == "slcan" else None
+    if interface == "socketcan":
+        if not os.path.exists(os.path.join("/sys/class/net", channel)):
+            raise AdapterAbsentError(absent_line(channel, "no such network interface; ip link show"))
         return None
-    channel = str(section["channel"]).split("@")[0]  # python-can's "port@baud" form
-    if not os.path.exists(channel):
-        raise AdapterAbsentError(absent_line(channel, "no such device"))
-    if not stat.S_ISCHR(os.stat(channel).st_mode):
-        raise AdapterAbsentError(absent_line(channel, "not a serial device"))
-    users = terminal_users(channel)
-    if users:
-        pid, name = users[0]
-        raise AdapterAbsentError(absent_line(channel, "it is a terminal, of %s pid %d; nothing was written to it"
-                                             % (name, pid)))
-    return _ask_version(channel, timeout_s)
+    if interface not in UNPROBED_INTERFACES:
+        _check_detected(interface, channel)
+    return None
+
+
+def check_serial_port(port: str) -> None:
+    """Refuse the brake ``port`` [a device path] before a byte is written to it: it
+    must exist, be a character device and be nobody's controlling terminal; raises
+    BrakePortAbsentError (one line). A pyserial URL (loop://, socket://) is left to
+    its open."""
+    if "://" not in port:
+        _check_path(port, BrakePortAbsentError, "no brake board on", "brake board")
+
+
+def _check_path(path: str, error: type[AdapterAbsentError], lead: str, device: str = "adapter") -> None:
+    """The serial port ``path`` exists, is a character device and is nobody's terminal."""
+    why = None
+    if not os.path.exists(path):
+        why = "no such device"
+    elif not stat.S_ISCHR(os.stat(path).st_mode):
+        why = "not a serial device"
+    else:
+        users = terminal_users(path)
+        if users:
+            why = "it is a terminal, of %s pid %d; nothing was written to it" % (users[0][1], users[0][0])
+    if why:
+        raise error(absent_line(path, why, lead, device))
+
+
+def _check_detected(interface: str, channel: str) -> None:
+    """Refuse ``channel`` when python-can's scan of ``interface`` finds channels and it
+    is not one of them. A scan that finds none is no proof (the interface may not scan,
+    or its library is missing): python-can's open then says what is wrong."""
+    import can
+
+    found = [str(c.get("channel")) for c in can.detect_available_configs(interfaces=[interface])]
+    if found and channel not in found:
+        raise AdapterAbsentError(absent_line(channel, "python-can's %s finds only %s" % (interface, ", ".join(found))))
 
 
 def _ask_version(channel: str, timeout_s: float) -> str:
