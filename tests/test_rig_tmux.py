@@ -31,11 +31,19 @@ class Tmux:
         return subprocess.run(["tmux", "-L", self.socket] + list(args), capture_output=True, text=True,
                               timeout=20)
 
-    def start(self, name, command):
+    def shell(self, name):
+        """A new terminal window with bash in it, at its prompt."""
         r = self.tmux("new-session", "-d", "-s", name, "-x", "220", "-y", "60", "-c", self.cwd,
                       "bash --norc --noprofile")
         assert r.returncode == 0, r.stderr
+
+    def start(self, name, command):
+        self.shell(name)
         self.keys(name, command, "Enter")
+
+    def tty(self, name):
+        """The pty of ``name``'s window (/dev/pts/N)."""
+        return self.tmux("display", "-p", "-t", name, "#{pane_tty}").stdout.strip()
 
     def keys(self, name, *keys):
         self.tmux("send-keys", "-t", name, *keys)
@@ -180,3 +188,57 @@ def test_three_runs_in_a_row_leave_the_drive_clean_and_a_fault_is_named_on_scree
     _, text = term.wait_for("ctl", r"EXIT=(\d+)", 60)
     assert "EXIT=3" in text and re.search(r"robbit run: no CAN adapter answers on \S+ \(no such device\): "
                                           r"is the rig running\? robbit rig", text), text
+
+
+def test_a_stale_rig_configuration_writes_nothing_into_the_terminals_that_got_its_ptys(term, tmp_path):
+    """The rig stopped; two terminal windows opened since hold ptys its rig.toml could
+    name (the copy names them: the kernel need not hand out the same numbers again).
+    `robbit run` on it says one line and exits 3; neither window gets a byte."""
+    import tomllib
+
+    from hil.wall_devices import write_lab_toml
+
+    cfg = tmp_path / "rig.toml"
+    term.start("rig", "cd %s && %s" % (ROOT, _robbit("rig", "--write-config", str(cfg), "--duration-s", "1",
+                                                        "--record", str(tmp_path / "runs"))))
+    term.wait_for("rig", r"rig ready", 120)
+    with open(cfg, "rb") as f:
+        stale = tomllib.load(f)
+    term.keys("rig", "C-c")
+    term.wait_for("rig", r"rig stopped \(Ctrl-C\)", 20)
+
+    for name in ("win1", "win2"):
+        term.shell(name)
+        term.wait_for(name, r"(?m)^\S+[$#] *$", 20)
+    can_tty, brake_tty = term.tty("win1"), term.tty("win2")
+    assert can_tty.startswith("/dev/pts/") and brake_tty.startswith("/dev/pts/"), (can_tty, brake_tty)
+    before = {name: term.screen(name) for name in ("win1", "win2")}
+    assert all(len(text.split()) == 1 for text in before.values()), before  # a prompt and nothing else
+
+    def run(name, can_section):
+        path = tmp_path / name
+        write_lab_toml(str(path), dict(stale, can=dict(stale["can"], **can_section),
+                                       brake=dict(stale["brake"], port=brake_tty)))
+        term.keys("ctl", "clear", "Enter")
+        term.keys("ctl", "%s --yes; echo EXIT=$?" % _robbit("run", "--config", str(path)), "Enter")
+        _, text = term.wait_for("ctl", r"EXIT=(\d+)", 60)
+        return [line for line in text.splitlines() if line.strip()], text
+
+    term.start("ctl", "cd %s" % ROOT)
+    # the CAN adapter's pty is asked first: refused, the brake's not even looked at
+    lines, text = run("stale.toml", {"channel": can_tty})
+    assert "EXIT=3" in text, text
+    said = [line for line in lines if line.startswith("robbit run:")]
+    assert len(said) == 1 and re.fullmatch(r"robbit run: no CAN adapter answers on %s \(it is a terminal, of bash "
+                                           r"pid \d+; nothing was written to it\): is the rig running\? robbit rig"
+                                           % re.escape(can_tty), said[0]), text
+    # a CAN bus that is there (virtual): then the brake's pty is refused
+    lines, text = run("stale-brake.toml", {"interface": "virtual", "channel": "stale-%d" % os.getpid()})
+    assert "EXIT=3" in text, text
+    said = [line for line in lines if line.startswith("robbit run:")]
+    assert len(said) == 1 and said[0].startswith("robbit run: no brake board on %s (it is a terminal" % brake_tty)
+    assert said[0].endswith("is the rig running? robbit rig"), text
+
+    time.sleep(0.5)
+    after = {name: term.screen(name) for name in ("win1", "win2")}
+    assert after == before  # nothing was written into either terminal
