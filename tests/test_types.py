@@ -155,3 +155,24 @@ def test_public_functions_of_covered_modules_are_annotated(entry):
         with open(path, encoding="utf-8") as f:
             gaps += ["%s:%d %s" % (os.path.relpath(path, ROOT), line, what) for line, what in unannotated(f.read())]
     assert not gaps, "unannotated public functions:\n" + "\n".join(gaps)
+
+
+def _stub_attributes(path, class_name):
+    """{name: annotation text} of the annotated attributes of ``class_name`` in a stub."""
+    with open(path, encoding="utf-8") as f:
+        tree = ast.parse(f.read())
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == class_name)
+    return {n.target.id: ast.unparse(n.annotation) for n in cls.body
+            if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
+
+
+@pytest.mark.parametrize("speed_hold", [0, 1])
+def test_controller_config_stub_lists_every_attribute(speed_hold):
+    """firmware/config.pyi declares what ControllerConfig sets with setattr from FIELDS
+    and what derive() computes: the same names, each with the type it has at run time."""
+    from firmware.config import FIELDS, ControllerConfig
+    declared = _stub_attributes(os.path.join(ROOT, "firmware", "config.pyi"), "ControllerConfig")
+    actual = {n: type(v).__name__ for n, v in vars(ControllerConfig(speed_hold=speed_hold)).items()
+              if not n.startswith("_")}
+    assert declared == actual
+    assert all(declared[r[0]] == {"f": "float", "i": "int"}[r[2]] for r in FIELDS)
