@@ -9,13 +9,19 @@ pre-flight compares it with (None: pre-flight does not look at it).
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from dataclasses import dataclass
+from typing import Callable
 
 from firmware.epos2 import sdo
+from firmware.epos2.client import Epos2Client
+from firmware.measurement import Measurement
 from firmware.ticks import ticks_diff
+from host.ports.serial_port import MicrosecondClock
 
 
-class DriveObject(NamedTuple):
+# a frozen dataclass, not a NamedTuple: a tuple's field ``index`` would shadow tuple.index
+@dataclass(frozen=True)
+class DriveObject:
     """One motor or sensor object of the drive (see the module docstring)."""
 
     option: str  # robbit epos2 write-motor's option key (--motor-type, --continuous-mA ...)
@@ -56,14 +62,16 @@ PREFLIGHT_OBJECTS: tuple[DriveObject, ...] = tuple(
 FIX_HINT = " (set the drive up with EPOS Studio or `robbit epos2 write-motor`, or fix [drive])"
 
 
-def read_drive_setup(client, clock, meas, poll: Callable[[int], None] | None = None) -> dict[str, int]:
+def read_drive_setup(client: Epos2Client, clock: MicrosecondClock, meas: Measurement,
+                     poll: Callable[[int], None] | None = None) -> dict[str, int]:
     """Blocking SDO reads of the motor and sensor setup (before commissioning; never in
     the loop) through the ``firmware.epos2.client.Epos2Client`` ``client``:
     {lab field: value}, or raises RuntimeError naming the object that failed.
     ``poll(now_us)`` runs while an answer is awaited (the brake link's service)."""
-    out = {}
+    out: dict[str, int] = {}
     t0 = clock.ticks_us()
     for obj in PREFLIGHT_OBJECTS:
+        assert obj.lab_field is not None, "PREFLIGHT_OBJECTS are the rows with a lab field"
         st = _upload(client, clock, meas, obj, t0, poll)
         if st != sdo.DONE:
             raise RuntimeError("reading 0x%04X:%02X: %s" % (obj.index, obj.sub, client.sdo.describe()))
@@ -71,7 +79,8 @@ def read_drive_setup(client, clock, meas, poll: Callable[[int], None] | None = N
     return out
 
 
-def _upload(client, clock, meas, obj: DriveObject, t0: int, poll) -> int:
+def _upload(client: Epos2Client, clock: MicrosecondClock, meas: Measurement, obj: DriveObject, t0: int,
+            poll: Callable[[int], None] | None) -> int:
     """One object's SDO upload to its end (firmware.epos2.sdo status). A drive still
     booting (or an adapter still opening) does not answer yet: asked again within the
     boot-up bound from ``t0`` [ticks us]; an abort is an answer and final."""
@@ -87,14 +96,16 @@ def _upload(client, clock, meas, obj: DriveObject, t0: int, poll) -> int:
             return st
 
 
-def setup_mismatches(values: dict[str, int], drive_cfg: dict, command_mA: int = 0) -> list[tuple]:
+def setup_mismatches(values: dict[str, int], drive_cfg: dict[str, int], command_mA: int = 0
+                     ) -> list[tuple[str, int, int | str]]:
     """Every (field, drive value, expected) where the drive is not set up as the lab file
     says. A current of 0 in the lab file means "leave the drive's": then the drive's
     output limit must admit the controller's command ``command_mA`` (else the torque
     would be clipped); a non-zero one is written at commissioning."""
-    out = []
+    out: list[tuple[str, int, int | str]] = []
     for obj in PREFLIGHT_OBJECTS:
         field = obj.lab_field
+        assert field is not None, "PREFLIGHT_OBJECTS are the rows with a lab field"
         expected = drive_cfg[field]
         got = values[field]
         if field == "output_current_mA":
