@@ -20,7 +20,7 @@ class KeepAlive:
     failure of that service stops it, makes the session safe and is raised as
     RuntimeError on exit."""
 
-    def __init__(self, session: Links):
+    def __init__(self, session: Links) -> None:
         self.session = session
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="lab-keep-alive", daemon=True)
@@ -38,10 +38,9 @@ class KeepAlive:
         self._thread.start()
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc: object) -> None:
         self._stop.set()
         self._thread.join(timeout=1.0)
         if self.error is not None:
             self.session.safe()
             raise RuntimeError("link service failed while waiting to arm: %s" % self.error)
-        return False
