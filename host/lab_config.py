@@ -39,13 +39,16 @@ from __future__ import annotations
 import math
 import os
 import tomllib
+from typing import Any
 
 from firmware.config import ConfigError, ControllerConfig, short_repr
 
 BITRATES = (10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000, 1000000)
 
 # section -> field -> (kind, unit, lo, hi, default); kind: 'str', 'int', 'float', 'bool'
-SCHEMA = {
+# ('channel': text or a number); lo and hi are None where the kind has no range
+Spec = tuple[str, str, float | None, float | None, object]
+SCHEMA: dict[str, dict[str, Spec]] = {
     "can": {
         "interface": ("str", "", None, None, "socketcan"),
         "channel": ("channel", "", None, None, "can0"),  # text, or a number (kvaser: 0)
@@ -98,7 +101,13 @@ class LabConfig:
     """Validated lab configuration: ``can``, ``brake``, ``drive``, ``run`` dicts and
     ``control`` (a ControllerConfig)."""
 
-    def __init__(self, data: dict):
+    # the SCHEMA sections, set with setattr: {field: value of the field's kind}
+    can: dict[str, Any]
+    brake: dict[str, Any]
+    drive: dict[str, Any]
+    run: dict[str, Any]
+
+    def __init__(self, data: dict[str, Any]) -> None:
         if not isinstance(data, dict):
             raise ConfigError("lab configuration must be a table of sections, got %r" % type(data).__name__)
         self.given = {k: dict(v) for k, v in data.items() if isinstance(v, dict)}  # as written, for --check
@@ -116,7 +125,7 @@ class LabConfig:
             for name in given:
                 if name not in fields:
                     raise ConfigError("unknown field %s.%s; known fields: %s" % (section, name, ", ".join(fields)))
-            values = {}
+            values: dict[str, Any] = {}
             for name, spec in fields.items():
                 values[name] = _check("%s.%s" % (section, name), given.get(name, spec[4]), spec)
             setattr(self, section, values)
@@ -135,7 +144,7 @@ class LabConfig:
         self.control_fields = dict(control)
         _check_tpdo_timeout(self.drive, self.control.tick_period_us)
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, dict[str, Any]]:
         """The configuration as the tables of a lab file (what was written of [control])."""
         out = {s: dict(getattr(self, s)) for s in SCHEMA}
         out["can"]["options"] = dict(self.can_options)
@@ -143,7 +152,7 @@ class LabConfig:
         return out
 
 
-def _check_drive(d):
+def _check_drive(d: dict[str, Any]) -> None:
     """Cross-field rules of [drive]: a timeout must exceed its period."""
     if d["heartbeat_timeout_us"] <= d["heartbeat_ms"] * 1000:
         raise ConfigError("drive.heartbeat_timeout_us = %d us must exceed drive.heartbeat_ms = %d ms (one period); "
@@ -158,18 +167,18 @@ def _check_drive(d):
                           % (d["continuous_current_mA"], d["output_current_mA"]))
 
 
-def _check_tpdo_timeout(d: dict, tick_period_us: int) -> None:
+def _check_tpdo_timeout(d: dict[str, Any], tick_period_us: int) -> None:
     """drive.tpdo_timeout_us [us] must exceed the control tick [us] (0: no check): the
     drive sends TPDO1 once a tick (on each SYNC), so a timeout of one tick or less
     fires on the first late frame, and every run ended drive silent."""
     t = d["tpdo_timeout_us"]
     if 0 < t <= tick_period_us:
         raise ConfigError("drive.tpdo_timeout_us = %d us must exceed control.tick_period_us = %d us (TPDO1 comes "
-                          "once a tick); use more than %d us (default %d us), or 0 for no TPDO timeout"
+                          "once a tick); use more than %d us (default %s us), or 0 for no TPDO timeout"
                           % (t, tick_period_us, tick_period_us, SCHEMA["drive"]["tpdo_timeout_us"][4]))
 
 
-def _check(path, value, spec):
+def _check(path: str, value: object, spec: Spec) -> Any:
     kind, unit, lo, hi, _ = spec
     unit_s = (" " + unit) if unit else ""
     if kind == "str":
@@ -200,12 +209,13 @@ def _check(path, value, spec):
             raise ConfigError("%s = %s%s is out of range [%s, %s]%s" % (path, short_repr(value), unit_s, lo, hi, unit_s))
         if not math.isfinite(value):
             raise ConfigError("%s must be finite, got %r" % (path, value))
+    assert lo is not None and hi is not None, "SCHEMA gives every number kind a range"
     if not lo <= value <= hi:
         raise ConfigError("%s = %s%s is out of range [%s, %s]%s" % (path, short_repr(value), unit_s, lo, hi, unit_s))
     return value
 
 
-def _can_options(options):
+def _can_options(options: object) -> dict[str, Any]:
     """``[can.options]``: further can.Bus keyword arguments (names and plain values)."""
     if not isinstance(options, dict):
         raise ConfigError("can.options must be a table of python-can keyword arguments, got %r" % (options,))
@@ -220,7 +230,7 @@ def _can_options(options):
     return dict(options)
 
 
-def _check_relations(cfg):
+def _check_relations(cfg: LabConfig) -> None:
     """Checks across fields of [can]: the interface is one python-can has (the [drive]
     timeouts against their periods: _check_drive)."""
     from host.ports.can_open import check_interface
