@@ -8,6 +8,9 @@ heartbeat by commissioning; the brake's READY and a test engage/release), then
 ``run()`` (explicitly armed by the caller). Every way out of ``run`` ends in the safe
 state with the recording flushed; every way out of the ``with`` block makes the robot
 safe and closes everything (``open()``/``close()`` do the same by hand).
+
+Long module: opening, pre-flight and the armed run all work on the parts ``open()``
+makes; the pre-flight (``preflight`` to ``_servo_latency``) is the part to split out next.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from __future__ import annotations
 import logging
 import os
 import time
-from typing import Callable, TextIO
+from typing import Callable, TextIO, TypeVar
 
 import can
 
@@ -30,12 +33,13 @@ from host.controller_side import ControllerSide
 from host.drive_setup import read_drive_setup, setup_detail, setup_mismatches
 from host.drive_supervision import disarm_consumer, supervision_check
 from host.keep_alive import KeepAlive
+from host.lab_config import LabConfig
 from host.lab_run import HARNESS_PID_ENV, LabRun, harness_pid, lab_summary, realtime_grant
 from host.recording import RunRecorder, write_json_atomic
 from host.ports.adapter_probe import probe_adapter
 from host.ports.can_open import StampedRecorder, open_bus
 from host.ports.can_port import CanBusPort
-from host.ports.serial_port import RecordingBytePort, SerialBytePort
+from host.ports.serial_port import MicrosecondClock, RecordingBytePort, SerialBytePort
 from host.realtime import StopRequested, StopSignals, run_realtime, safe_uninterruptibly
 from host.sched import drop_realtime, end_with_parent, parent_gone, request_realtime
 
@@ -54,11 +58,19 @@ COMMISSIONING_CHECK = ("drive commissioning (identity, NMT, current mode -3, out
 
 Check = tuple[str, bool, str]  # (name, passed, detail): one row of the pre-flight report
 
+_Part = TypeVar("_Part")
+
+
+def _made(part: _Part | None, what: str) -> _Part:
+    """``part`` of the session, which open() makes (None before): AssertionError naming it."""
+    assert part is not None, "%s is made by LabSession.open()" % what
+    return part
+
 
 class PreflightError(RuntimeError):
     """A pre-flight check failed; ``report`` lists every check with its result."""
 
-    def __init__(self, report: list[Check]):
+    def __init__(self, report: list[Check]) -> None:
         self.report = report
         failed = [r for r in report if not r[1]]
         super().__init__("; ".join("%s: %s" % (r[0], r[2]) for r in failed))
@@ -68,7 +80,7 @@ class DeviceOpenError(RuntimeError):
     """A port or adapter of the session could not be opened (``cause``: what the port
     raised; its text is this error's). What was opened before it is closed again."""
 
-    def __init__(self, cause: BaseException):
+    def __init__(self, cause: BaseException) -> None:
         super().__init__(str(cause))
         self.cause = cause
 
@@ -80,7 +92,8 @@ class LabSession:
     (drive.master_heartbeat_ms = 0): a dead PC then leaves the drive at its last
     current. Only by explicit request; logged loudly (events.jsonl, stderr)."""
 
-    def __init__(self, lab, folder: str, clock=None, allow_unsupervised: bool = False):
+    def __init__(self, lab: LabConfig, folder: str, clock: MicrosecondClock | None = None,
+                 allow_unsupervised: bool = False) -> None:
         self.allow_unsupervised = allow_unsupervised
         self.lab = lab
         self.folder = folder
@@ -116,9 +129,8 @@ class LabSession:
             raise
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc: object) -> None:
         self.close()
-        return False
 
     def open(self) -> LabSession:
         """Ask the CAN adapter who it is (host.ports.adapter_probe: nothing else is
@@ -226,14 +238,15 @@ class LabSession:
         then the drive is commissioned while the brake link is kept polled, and from
         then on the drive link is serviced in every wait, so that the drive's heartbeat
         consumer never sees the controller fall silent."""
-        report = [supervision_check(self.lab.drive, self.allow_unsupervised, self.rec)]
-        ready = wait_ready(self.brake, self.clock, self.meas, idle=self._sleep)
-        report.append(("brake READY", ready, self.brake.fault_name()))
+        rec, brake = _made(self.rec, "the recorder"), _made(self.brake, "the brake client")
+        report = [supervision_check(self.lab.drive, self.allow_unsupervised, rec)]
+        ready = wait_ready(brake, self.clock, self.meas, idle=self._sleep)
+        report.append(("brake READY", ready, brake.fault_name()))
         report.append(self._setup_check())
         commissioned = self._commission(report)
         if ready and test_brake:
             report += self._brake_test(drive=commissioned)
-        self.rec.event(0.0, "preflight", report=[list(x) for x in report])
+        rec.event(0.0, "preflight", report=[list(x) for x in report])
         if not all(x[1] for x in report):
             self.safe()
             self.end_supervision()
@@ -243,7 +256,7 @@ class LabSession:
     def _setup_check(self) -> Check:
         """The drive's motor and sensor setup against [drive] (host.drive_setup)."""
         try:
-            values = read_drive_setup(self.drive, self.clock, self.meas, poll=self._poll_brake)
+            values = read_drive_setup(_made(self.drive, "the drive client"), self.clock, self.meas, poll=self._poll_brake)
         except RuntimeError as e:
             return (SETUP_CHECK, False, str(e))
         bad = setup_mismatches(values, self.lab.drive, abs(self.lab.control.current_mA))
@@ -253,11 +266,12 @@ class LabSession:
         """Commission the drive when every check in ``report`` passed (nothing is
         enabled on a drive that fails them) and append its row and, once commissioned,
         whether its TPDO1 arrives. True when the drive is commissioned."""
+        drive = _made(self.drive, "the drive client")
         r = None
         if all(x[1] for x in report):
             self._consumer_armed = self.lab.drive["master_heartbeat_ms"] > 0
-            r = commission(self.drive, self.clock, self.meas, poll=self._poll_brake)
-        report.append((COMMISSIONING_CHECK, r == DONE, self.drive.error_text() if r is not None else "not attempted"))
+            r = commission(drive, self.clock, self.meas, poll=self._poll_brake)
+        report.append((COMMISSIONING_CHECK, r == DONE, drive.error_text() if r is not None else "not attempted"))
         if r != DONE:
             return False
         self.meas.reset()  # only a TPDO sent after commissioning counts
@@ -268,11 +282,12 @@ class LabSession:
     def _brake_test(self, drive: bool) -> list[Check]:
         """Engage, then release, each within 1 s (``drive``: service the commissioned
         drive meanwhile); the engagement's servo travel goes to the speed hold."""
+        brake = _made(self.brake, "the brake client")
         rows = []
         for engage in (1, 0):
-            self.brake.command(self.clock.ticks_us(), engage)
-            ok = self._wait(lambda: self.brake.in_place and not self.brake.fault, 1.0, drive=drive)
-            rows.append(("brake test %s" % ("engage" if engage else "release"), ok, self.brake.fault_name()))
+            brake.command(self.clock.ticks_us(), engage)
+            ok = self._wait(lambda: brake.in_place and not brake.fault, 1.0, drive=drive)
+            rows.append(("brake test %s" % ("engage" if engage else "release"), ok, brake.fault_name()))
             if engage and ok:
                 rows.append(self._servo_latency())
         return rows
@@ -281,7 +296,8 @@ class LabSession:
         """The servo's travel, from the board's own times of the engage test (ACK: the
         pulse that starts the move; IN_PLACE: the block in the gap): the speed hold's
         first estimate of when the block may be in (it learns it again every hop)."""
-        travel_us = ticks_diff(self.brake.in_place_board_us, self.brake.ack_board_us)
+        brake = _made(self.brake, "the brake client")
+        travel_us = ticks_diff(brake.in_place_board_us, brake.ack_board_us)
         ok = 0 < travel_us < 1000000
         if ok:
             self.controller.set_servo_travel(travel_us)
@@ -295,7 +311,7 @@ class LabSession:
 
     def _poll_brake(self, now: int) -> None:
         """The brake link's service while the drive's SDO answers are awaited."""
-        self.brake.poll(now, self.meas)
+        _made(self.brake, "the brake client").poll(now, self.meas)
         self._sleep()
 
     def _wait(self, cond: Callable[[], bool], timeout_s: float, drive: bool) -> bool:
@@ -306,7 +322,7 @@ class LabSession:
             if drive:
                 self.service_links()
             else:
-                self.brake.poll(self.clock.ticks_us(), self.meas)
+                _made(self.brake, "the brake client").poll(self.clock.ticks_us(), self.meas)
             if cond():
                 return True
             time.sleep(0.001)
@@ -319,10 +335,11 @@ class LabSession:
 
     def link_problem(self) -> str | None:
         """What went wrong on a link since pre-flight (e.g. while waiting to arm), or None."""
-        if self.drive.fault:
-            return "the drive link faulted (%s)" % self.drive.error_text()
-        if self.brake.fault:
-            return "the brake link faulted (%s)" % self.brake.fault_name()
+        drive, brake = _made(self.drive, "the drive client"), _made(self.brake, "the brake client")
+        if drive.fault:
+            return "the drive link faulted (%s)" % drive.error_text()
+        if brake.fault:
+            return "the brake link faulted (%s)" % brake.fault_name()
         return None
 
     def service_links(self) -> None:
@@ -341,15 +358,16 @@ class LabSession:
         # no gc.collect() here: a collection pause without servicing the link would
         # trip the drive-silence watch; the collector is simply off during the run
         assert self.side is not None, "LabSession.run() before open()"
+        rec = _made(self.rec, "the recorder")
         with StopSignals() as signals:
             harness = self._harness_still_there(signals)
-            rt = realtime_grant(self.rec, self.lab.run["rt_priority"], self._locked)
-            run = LabRun(self.clock, self.controller, self.side.fault_row, self.rec, on_tick, on_fault)
+            rt = realtime_grant(rec, self.lab.run["rt_priority"], self._locked)
+            run = LabRun(self.clock, self.controller, self.side.fault_row, rec, on_tick, on_fault)
             stats, stopped_by = self._tick_safely(run, duration_s, signals, harness)
             timing = run.finish(stats, stopped_by, signals.received, rt)
             write_json_atomic(os.path.join(self.folder, "timing.json"), timing)
             write_json_atomic(os.path.join(self.folder, "summary.json"), lab_summary(self.lab, timing, duration_s))
-            self.rec.flush()
+            rec.flush()
         return timing
 
     def _harness_still_there(self, signals: StopSignals) -> int | None:
@@ -357,7 +375,7 @@ class LabSession:
         gone before the run makes it safe and raises RuntimeError."""
         harness = harness_pid()
         if harness is not None and not end_with_parent(harness):
-            self.rec.event(0.0, "stop", reason="harness %d gone before the run" % harness)
+            _made(self.rec, "the recorder").event(0.0, "stop", reason="harness %d gone before the run" % harness)
             safe_uninterruptibly(signals, self.safe)
             raise RuntimeError("the harness (pid %d) that started this run is gone" % harness)
         return harness
@@ -372,9 +390,9 @@ class LabSession:
             fresh = self._wait(lambda: self.meas.valid
                                and ticks_diff(self.clock.ticks_us(), self.meas.stamp_us) < 2000, 0.2, drive=True)
             if not fresh:
-                self.rec.event(0.0, "no_fresh_sample")
+                _made(self.rec, "the recorder").event(0.0, "no_fresh_sample")
             run.begin()
-            return run_realtime(self.loop, self.lab.control.tick_period_us, duration_s,
+            return run_realtime(_made(self.loop, "the control loop"), self.lab.control.tick_period_us, duration_s,
                                 on_tick=run.tick, signals=signals, watch=lambda: self._watch(harness, run), watch_every=10), None
         except StopRequested as stop:
             run.t0_monotonic_s = time.monotonic()
@@ -392,7 +410,7 @@ class LabSession:
             return reason
         if harness is not None and parent_gone(harness):
             return "harness %d gone" % harness
-        port = self.drive.port
+        port = _made(self.drive, "the drive client").port
         if getattr(port, "link_errors_in_row", 0) >= LINK_GONE_ERRORS:
             return "CAN link gone: %s" % (port.last_error,)
         return None
