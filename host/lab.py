@@ -256,7 +256,8 @@ class LabSession:
     def _setup_check(self) -> Check:
         """The drive's motor and sensor setup against [drive] (host.drive_setup)."""
         try:
-            values = read_drive_setup(_made(self.drive, "the drive client"), self.clock, self.meas, poll=self._poll_brake)
+            drive = _made(self.drive, "the drive client")
+            values = read_drive_setup(drive, self.clock, self.meas, poll=self._poll_brake)
         except RuntimeError as e:
             return (SETUP_CHECK, False, str(e))
         bad = setup_mismatches(values, self.lab.drive, abs(self.lab.control.current_mA))
