@@ -184,7 +184,8 @@ def _serve(args: argparse.Namespace, rig) -> tuple[float, int | None]:
 def _report_end(sc, rig, t: float, by: int | None) -> int:
     """The closing lines on stderr (and simavr's pacing); the exit status."""
     err = sys.stderr
-    how = {signal.SIGINT: " (Ctrl-C)", signal.SIGTERM: " (SIGTERM)"}.get(by, "")
+    hows: dict[int | None, str] = {signal.SIGINT: " (Ctrl-C)", signal.SIGTERM: " (SIGTERM)"}
+    how = hows.get(by, "")
     err.write("\nrig stopped%s after %.1f s\n" % (how, t))
     if sc.brake_board == "avr":
         from hil.realtime_brake import brake_timing
