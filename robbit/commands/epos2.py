@@ -21,6 +21,7 @@ import argparse
 import os
 import sys
 import time
+from typing import Any
 
 import canopen
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
@@ -32,8 +33,9 @@ from host.drive_setup import DRIVE_SETUP
 from robbit.commands.args import bounded_float, bounded_int
 
 BITRATES = (10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000, 1000000)
-DEFAULTS = {"interface": "socketcan", "channel": "can0", "bitrate": 1000000, "node_id": 1, "eds": None,
-            "sdo_timeout": 0.5}
+# bus settings: text, numbers and the EDS path (None: the bundled one)
+DEFAULTS: dict[str, Any] = {"interface": "socketcan", "channel": "can0", "bitrate": 1000000, "node_id": 1, "eds": None,
+                             "sdo_timeout": 0.5}
 
 
 class DriveError(RuntimeError):
@@ -255,7 +257,7 @@ def store(node: canopen.RemoteNode) -> None:
 
 
 # -- command wrappers ----------------------------------------------------------------
-def settings(args: argparse.Namespace) -> dict:
+def settings(args: argparse.Namespace) -> dict[str, Any]:
     """Bus settings: defaults < lab file [can] (``--config``) < options given."""
     out = dict(DEFAULTS)
     path = getattr(args, "config", None)
