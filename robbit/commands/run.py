@@ -11,12 +11,13 @@ import argparse
 import math
 import sys
 import time
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from firmware.config import ConfigError, ControllerConfig
 
 if TYPE_CHECKING:
     from host.lab_config import LabConfig
+    from host.recording import TickRecord
 
 
 EPILOG = ("Exit status: 0 the run ended as planned; 2 the configuration or an option is refused; 3 a device "
@@ -71,7 +72,7 @@ def print_resolved(lab: LabConfig, path: str, stream: TextIO | None = None) -> N
                      else "%-28s = %s\n" % (name, _toml(getattr(lab.control, name))))
 
 
-def _toml(v):
+def _toml(v: Any) -> str:
     import json
 
     if isinstance(v, bool):
@@ -103,13 +104,13 @@ class StatusLine:
     RATE_WINDOW_S = 3.0
 
     def __init__(self, cfg: ControllerConfig, hz: float, stream: TextIO | None = None,
-                 speed_estimate_m_per_s: float | None = None):
+                 speed_estimate_m_per_s: float | None = None) -> None:
         self.cfg = cfg
         self.speed_estimate = speed_estimate_m_per_s
         self.every_s = 1.0 / hz if hz > 0 else None
         self.next_s = 0.0
         self.stream = stream or sys.stderr  # the stream of now, not of when this module was imported
-        self.hop_times = []
+        self.hop_times: list[float] = []  # [s] of the brake commands
         self.last_brake = 0
         self.last_impulse = 0
         self.fault_text: str | None = None
@@ -122,7 +123,7 @@ class StatusLine:
         self.fault_text = fault_words(row)
         self.next_s = 0.0  # at once, not at the next display period
 
-    def __call__(self, t_s: float, rec) -> None:
+    def __call__(self, t_s: float, rec: TickRecord) -> None:
         if rec.brake and not self.last_brake:
             self.hop_times.append(t_s)
             self.last_impulse = rec.impulse_uNms
@@ -135,7 +136,7 @@ class StatusLine:
         self._width = len(text)
         self.stream.flush()
 
-    def text(self, t_s: float, rec) -> str:
+    def text(self, t_s: float, rec: TickRecord) -> str:
         """The line for the tick record ``rec`` at ``t_s`` [s]."""
         from firmware.states import FAULT, state_name
 
