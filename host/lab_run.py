@@ -11,12 +11,19 @@ from __future__ import annotations
 import os
 import sys
 import time
-from typing import Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from firmware.states import FAULT, IDLE, state_name
 from firmware.ticks import ticks_diff
 from host.fault_event import fault_words
 from host.sched import request_realtime, with_locked_memory
+
+if TYPE_CHECKING:  # parameter types only: importing this module stays as light as it was
+    from firmware.controller import HopController, TickRecord
+    from host.lab_config import LabConfig
+    from host.ports.serial_port import MicrosecondClock
+    from host.realtime import PeriodStats
+    from host.recording import RunRecorder
 
 # set by a harness that starts this controller (hil/realtime.py): its pid, so that the
 # controller ends when the harness dies (parent-death signal plus a pid check)
@@ -30,9 +37,10 @@ class LabRun:
     caller's per-tick hook (the live status line), ``t_s`` in s from the run's start;
     ``on_fault(row)``: told the fault row the moment the controller faults."""
 
-    def __init__(self, clock, controller, fault_row: Callable[[float, int], dict], rec,
+    def __init__(self, clock: MicrosecondClock, controller: HopController, fault_row: Callable[[float, int], dict],
+                 rec: RunRecorder,
                  on_tick: Callable[[float, object], None] | None = None,
-                 on_fault: Callable[[dict], None] | None = None):
+                 on_fault: Callable[[dict], None] | None = None) -> None:
         self.clock = clock
         self.controller = controller
         self.fault_row = fault_row
@@ -62,7 +70,7 @@ class LabRun:
             self.rec.event(0.0, "start", state=state_name(self.controller.state), t0_ticks_us=self.t0,
                            t0_monotonic_s=self.t0_monotonic_s)
 
-    def tick(self, record) -> None:
+    def tick(self, record: TickRecord) -> None:
         """After each control tick (``record``: the controller's TickRecord)."""
         t_s = self.t_s(record.t_us)
         self.rec.tick(t_s, record)
@@ -95,7 +103,7 @@ class LabRun:
         self.rec.event(t_s, "start", state=state_name(self.controller.state), pins_known=bool(hold.pin_known),
                        servo_travel_ms=hold.travel_us * 1e-3)
 
-    def finish(self, stats, stopped_by: str | None, signals: list[str], realtime: dict) -> dict:
+    def finish(self, stats: PeriodStats | None, stopped_by: str | None, signals: list[str], realtime: dict) -> dict:
         """Record the stop and return timing.json's content. ``stats``: the runner's
         PeriodStats, or None when a stop (``stopped_by``, a signal's name) came before
         the runner's own guard was up; ``signals``: every stop signal received;
@@ -103,7 +111,7 @@ class LabRun:
         runner's pacing figures."""
         reason = (stats.stop_reason if stats is not None else stopped_by) or "duration"
         self.rec.event(self.t_s(self.clock.ticks_us()), "stop", reason=reason, signals=list(signals))
-        timing = stats.summary() if stats is not None else {"ticks": 0, "stopped_by": stopped_by}
+        timing: dict[str, Any] = stats.summary() if stats is not None else {"ticks": 0, "stopped_by": stopped_by}
         timing["t0_monotonic_s"] = self.t0_monotonic_s
         timing["t0_ticks_us"] = self.t0
         timing["faults"] = self.faults
@@ -115,7 +123,7 @@ class LabRun:
         return timing
 
 
-def lab_summary(lab, timing: dict, duration_s: float | None) -> dict:
+def lab_summary(lab: LabConfig, timing: dict, duration_s: float | None) -> dict:
     """summary.json of a lab run of ``lab`` (a host.lab_config.LabConfig) from its
     ``timing`` (LabRun.finish): what ran and how it ended (the robot's own position is
     not observed; a measured distance is added by ``robbit report --distance-m``)."""
@@ -134,7 +142,7 @@ def harness_pid() -> int | None:
     return int(text) if text.isdigit() else None
 
 
-def realtime_grant(rec, rt_priority: int, locked: dict | None) -> dict:
+def realtime_grant(rec: RunRecorder, rt_priority: int, locked: dict | None) -> dict:
     """Real-time scheduling (SCHED_FIFO ``rt_priority``) for the run's thread, with what
     the session's open() got of locked memory (``locked``); recorded in ``rec``, and
     said on stderr when anything was refused."""
