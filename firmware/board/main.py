@@ -114,6 +114,105 @@ def _make_safe(clock, drive, brake, out):
             kbd_intr(3)
 
 
+def _stop_requested(stop, out):
+    """True (and the outcome says so) when the operator asked to stop (``stop()``)."""
+    if stop is not None and stop():
+        out.reason = END_STOP
+        return True
+    return False
+
+
+def _await_brake(clock, brake, meas, period, stop, out):
+    """Start-up, phase 1: poll the brake board until it is READY, yielding a tick
+    deadline (ticks, µs) every ``period`` µs. Returns the last deadline (ticks, µs),
+    or None when the run must end (the brake link faulted or the operator stopped:
+    ``out.reason`` says which)."""
+    out.phase = PHASE_BRAKE
+    deadline = clock.ticks_us()
+    brake.begin(deadline)
+    while True:
+        now = clock.ticks_us()
+        brake.poll(now, meas)
+        if brake.ready:
+            return deadline
+        if _brake_failed(brake, out) or _stop_requested(stop, out):
+            return None
+        deadline = ticks_add(deadline, period)
+        yield deadline
+
+
+def _commission_drive(clock, drive, brake, meas, period, deadline, stop, out):
+    """Start-up, phase 2: commission the EPOS2 (the brake kept polled so its
+    heartbeat runs), yielding a tick deadline (ticks, µs) every ``period`` µs from
+    ``deadline`` on. Returns the last deadline (ticks, µs), or None when the run must
+    end (brake fault, commissioning failed, operator stop: ``out.reason`` says which)."""
+    out.phase = PHASE_DRIVE
+    drive.start_up(clock.ticks_us())
+    while True:
+        now = clock.ticks_us()
+        brake.poll(now, meas)
+        if _brake_failed(brake, out):
+            return None
+        r = drive.start_up_step(now, meas)
+        if r == epos2.DONE:
+            # only what the drive sends once commissioned counts: a fault statusword
+            # read before commissioning's fault reset must not fault the first tick
+            meas.reset()
+            return deadline
+        if r == epos2.FAILED:
+            out.reason = END_START_FAILED
+            out.drive_error = drive.error_text()
+            return None
+        if _stop_requested(stop, out):
+            return None
+        deadline = ticks_add(deadline, period)
+        yield deadline
+
+
+def _control(clock, ctl, drive, brake, meas, recorder, period, ticks, stop, out):
+    """The control loop: one ``ControlLoop.tick`` per tick deadline (ticks, µs) yielded
+    every ``period`` µs, until ``ticks`` control ticks ran (None: never), the operator
+    stops or the controller latches FAULT; ``out.reason`` and ``out.ticks`` say which
+    and how many. The controller is started once the first drive sample is in."""
+    out.phase = PHASE_CONTROL
+    loop = ControlLoop(clock, ctl, drive, brake, meas, recorder)
+    deadline = loop.last_us
+    n = 0
+    while ticks is None or n < ticks:
+        deadline = ticks_add(deadline, period)
+        yield deadline
+        if stop is not None and stop():
+            ctl.stop()
+            out.reason = END_STOP
+            break
+        rec = loop.tick()
+        n += 1
+        out.ticks = n
+        if rec.state == FAULT:
+            out.reason = END_FAULT
+            break
+        if ctl.state == IDLE and meas.valid:
+            ctl.start()  # the first drive sample is in: charging may begin
+        if ticks_diff(loop.last_us, deadline) > period:
+            deadline = loop.last_us  # a whole period late: re-anchor, do not burst
+    if out.reason == RUNNING:
+        out.reason = END_TICKS
+
+
+def _finish(clock, ctl, drive, brake, out):
+    """Every run's end: a run closed from outside counts as interrupted, the
+    controller's and the brake's last word go into ``out``, then the safe state."""
+    if out.reason == RUNNING:  # closed from outside (GeneratorExit)
+        out.reason = END_INTERRUPT
+    out.hops = ctl.hops
+    out.state = ctl.state
+    out.fault = ctl.fault_code
+    out.detail = ctl.fault_detail
+    if brake.fault and not out.brake_fault:
+        out.brake_fault = brake.fault
+    _make_safe(clock, drive, brake, out)
+
+
 def steps(can_port, byte_port, clock, config=None, ticks=None, stop=None, outcome=None, recorder=None):
     """The run as a generator of tick deadlines (see the module docstring).
 
@@ -130,84 +229,21 @@ def steps(can_port, byte_port, clock, config=None, ticks=None, stop=None, outcom
     brake = BrakeClient(byte_port, cfg.brake)
     ctl = HopController(cfg.controller)
     try:
-        # -- brake board READY ------------------------------------------------------
-        out.phase = PHASE_BRAKE
-        deadline = clock.ticks_us()
-        brake.begin(deadline)
-        while True:
-            now = clock.ticks_us()
-            brake.poll(now, meas)
-            if brake.ready:
-                break
-            if _brake_failed(brake, out):
-                return
-            if stop is not None and stop():
-                out.reason = END_STOP
-                return
-            deadline = ticks_add(deadline, period)
-            yield deadline
-        # -- drive commissioning ----------------------------------------------------
-        out.phase = PHASE_DRIVE
-        drive.start_up(clock.ticks_us())
-        while True:
-            now = clock.ticks_us()
-            brake.poll(now, meas)
-            if _brake_failed(brake, out):
-                return
-            r = drive.start_up_step(now, meas)
-            if r == epos2.DONE:
-                # only what the drive sends once commissioned counts: a fault statusword
-                # read before commissioning's fault reset must not fault the first tick
-                meas.reset()
-                break
-            if r == epos2.FAILED:
-                out.reason = END_START_FAILED
-                out.drive_error = drive.error_text()
-                return
-            if stop is not None and stop():
-                out.reason = END_STOP
-                return
-            deadline = ticks_add(deadline, period)
-            yield deadline
-        # -- control loop -----------------------------------------------------------
-        out.phase = PHASE_CONTROL
-        loop = ControlLoop(clock, ctl, drive, brake, meas, recorder)
-        deadline = loop.last_us
-        n = 0
-        while ticks is None or n < ticks:
-            deadline = ticks_add(deadline, period)
-            yield deadline
-            if stop is not None and stop():
-                ctl.stop()
-                out.reason = END_STOP
-                break
-            rec = loop.tick()
-            n += 1
-            out.ticks = n
-            if rec.state == FAULT:
-                out.reason = END_FAULT
-                break
-            if ctl.state == IDLE and meas.valid:
-                ctl.start()  # the first drive sample is in: charging may begin
-            if ticks_diff(loop.last_us, deadline) > period:
-                deadline = loop.last_us  # a whole period late: re-anchor, do not burst
-        if out.reason == RUNNING:
-            out.reason = END_TICKS
+        deadline = yield from _await_brake(clock, brake, meas, period, stop, out)
+        if deadline is None:
+            return
+        deadline = yield from _commission_drive(clock, drive, brake, meas, period, deadline,
+                                                stop, out)
+        if deadline is None:
+            return
+        yield from _control(clock, ctl, drive, brake, meas, recorder, period, ticks, stop, out)
     except KeyboardInterrupt:
         out.reason = END_INTERRUPT
     except Exception as e:  # noqa: BLE001 - every exception must end in the safe state
         out.reason = END_ERROR
         out.error = e
     finally:
-        if out.reason == RUNNING:  # closed from outside (GeneratorExit)
-            out.reason = END_INTERRUPT
-        out.hops = ctl.hops
-        out.state = ctl.state
-        out.fault = ctl.fault_code
-        out.detail = ctl.fault_detail
-        if brake.fault and not out.brake_fault:
-            out.brake_fault = brake.fault
-        _make_safe(clock, drive, brake, out)
+        _finish(clock, ctl, drive, brake, out)
 
 
 def busy_wait(clock):
