@@ -294,6 +294,10 @@ class BrakeClient:
             self._start_command(now_us)
 
     def _handle(self, now_us):
+        """Act on the complete frame in the parser, received at ``now_us`` (ticks, µs).
+        A frame of the wrong length, or of a host->board type, is a bad reply; one that
+        answers nothing of ours is a sequence error and does not count as heard from
+        the board (the last-received time stays as it was)."""
         parser = self.parser
         t = parser.msg_type
         if parser.length != P.expected_length(t):
@@ -303,59 +307,94 @@ class BrakeClient:
         self._last_rx_us = now_us
         pl = parser.payload
         if t == P.T_READY:
-            self.board_version = pl[1]
-            if self.ready:
-                # the board rebooted behind our back: it is released and knows nothing
-                self.engaged = 0
-                self.in_place = 0
-                self._cmd_acked = False
-                self._set_fault(codes.FAULT_BOARD_RESET)
-            else:
-                self._on_ready_sign(now_us)
+            ok = self._on_ready_frame(now_us, pl)
         elif t == P.T_HEARTBEAT:
-            if self._ping_seq == 0 or P.seq_ahead(self._ping_seq, parser.seq) >= PING_WINDOW:
-                self.seq_errors += 1  # answers no ping of ours: replayed or foreign
-                self._last_rx_us = last_rx
-                return
-            self.board_rx_errors = P.get_u16(pl, 4)
-            self.board_state = pl[6]
-            if not self.ready:
-                self._on_ready_sign(now_us)
-            elif parser.seq == self._ping_seq and self._ping_expect >= 0:
-                if (pl[6] & P.STATE_ENGAGED) != self._ping_expect:
-                    # the board holds another state than it acknowledged: fault, and
-                    # let the next safe() command the release again
-                    self._set_fault(codes.FAULT_DESYNC)
-                    self._safe_sent = False
-                self._ping_expect = -1
+            ok = self._on_heartbeat(now_us, pl)
         elif t == P.T_ACK or t == P.T_IN_PLACE:
-            if parser.seq != self._cmd_seq or pl[0] != self._cmd_type or self._cmd_type == 0:
-                self.seq_errors += 1  # stale (superseded) or foreign reply
-                self._last_rx_us = last_rx
-                return
-            if not self._cmd_acked:
-                self._cmd_acked = True
-                self.engaged = 1 if self._cmd_type == P.T_ENGAGE else 0
-                if t == P.T_ACK:
-                    self.ack_board_us = P.get_u30(pl, 1)
-            if t == P.T_IN_PLACE:
-                self.in_place = 1
-                self.in_place_board_us = P.get_u30(pl, 1)
+            ok = self._on_command_reply(t, pl)
         elif t == P.T_SYNCED:
-            if not self._syncing or parser.seq != self._sync_seq:
-                self.seq_errors += 1  # answers no RESYNC in flight: replayed or foreign
-                self._last_rx_us = last_rx
-                return
-            self._synced(now_us, pl)
+            ok = self._on_synced_frame(now_us, pl)
         elif t == P.T_NAK:
-            self.naks += 1
-            self.last_nak_reason = pl[0]
-            if self._syncing and pl[1] == P.T_RESYNC and parser.seq == self._sync_seq:
-                self._no_resync(now_us)
-            elif parser.seq == self._cmd_seq and pl[1] == self._cmd_type and not self._cmd_acked:
-                self._set_fault(codes.FAULT_NAK)
+            ok = self._on_nak(now_us, pl)
         else:
             self.bad_replies += 1  # a host->board type echoed back: not for us
+            ok = True
+        if not ok:
+            self._last_rx_us = last_rx
+
+    def _on_ready_frame(self, now_us, pl):
+        """READY (payload ``pl``, at ``now_us`` ticks µs): the board's first sign, or,
+        once ready, its reboot (a fault). Returns True (always accepted)."""
+        self.board_version = pl[1]
+        if self.ready:
+            # the board rebooted behind our back: it is released and knows nothing
+            self.engaged = 0
+            self.in_place = 0
+            self._cmd_acked = False
+            self._set_fault(codes.FAULT_BOARD_RESET)
+        else:
+            self._on_ready_sign(now_us)
+        return True
+
+    def _on_heartbeat(self, now_us, pl):
+        """HEARTBEAT (payload ``pl``, at ``now_us`` ticks µs) answering one of our
+        pings: the board's error count and state; a state other than the one it
+        acknowledged is a DESYNC fault. Returns False (a sequence error) when it
+        answers no ping of ours."""
+        parser = self.parser
+        if self._ping_seq == 0 or P.seq_ahead(self._ping_seq, parser.seq) >= PING_WINDOW:
+            self.seq_errors += 1  # answers no ping of ours: replayed or foreign
+            return False
+        self.board_rx_errors = P.get_u16(pl, 4)
+        self.board_state = pl[6]
+        if not self.ready:
+            self._on_ready_sign(now_us)
+        elif parser.seq == self._ping_seq and self._ping_expect >= 0:
+            if (pl[6] & P.STATE_ENGAGED) != self._ping_expect:
+                # the board holds another state than it acknowledged: fault, and
+                # let the next safe() command the release again
+                self._set_fault(codes.FAULT_DESYNC)
+                self._safe_sent = False
+            self._ping_expect = -1
+        return True
+
+    def _on_command_reply(self, t, pl):
+        """ACK or IN_PLACE (type ``t``, payload ``pl``) to the command in flight: the
+        command's state and the board's times (µs, board clock). Returns False (a
+        sequence error) when it answers no command in flight."""
+        if self.parser.seq != self._cmd_seq or pl[0] != self._cmd_type or self._cmd_type == 0:
+            self.seq_errors += 1  # stale (superseded) or foreign reply
+            return False
+        if not self._cmd_acked:
+            self._cmd_acked = True
+            self.engaged = 1 if self._cmd_type == P.T_ENGAGE else 0
+            if t == P.T_ACK:
+                self.ack_board_us = P.get_u30(pl, 1)
+        if t == P.T_IN_PLACE:
+            self.in_place = 1
+            self.in_place_board_us = P.get_u30(pl, 1)
+        return True
+
+    def _on_synced_frame(self, now_us, pl):
+        """SYNCED (payload ``pl``, at ``now_us`` ticks µs) answering the RESYNC in
+        flight. Returns False (a sequence error) when no RESYNC of ours is in flight."""
+        if not self._syncing or self.parser.seq != self._sync_seq:
+            self.seq_errors += 1  # answers no RESYNC in flight: replayed or foreign
+            return False
+        self._synced(now_us, pl)
+        return True
+
+    def _on_nak(self, now_us, pl):
+        """NAK (payload ``pl``, at ``now_us`` ticks µs): counted; it refuses the RESYNC
+        in flight, or faults the command in flight. Returns True (always accepted)."""
+        seq = self.parser.seq
+        self.naks += 1
+        self.last_nak_reason = pl[0]
+        if self._syncing and pl[1] == P.T_RESYNC and seq == self._sync_seq:
+            self._no_resync(now_us)
+        elif seq == self._cmd_seq and pl[1] == self._cmd_type and not self._cmd_acked:
+            self._set_fault(codes.FAULT_NAK)
+        return True
 
     def _timers(self, now_us):
         cfg = self.config
