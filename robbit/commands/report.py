@@ -51,77 +51,27 @@ _lines = _conv("--brake-lines", 0, 100000, "", integer=True)
 
 def run(args: argparse.Namespace) -> int:
     """The report command: print and write the report of ``args.run_dir``; the exit status."""
-    from hil.run_report import ReportError, RunFolder, text_report
-    from robbit.commands.args import out_place_problem
+    from hil.run_report import ReportError, RunFolder
 
     try:
         folder = RunFolder(args.run_dir)
     except ReportError as e:
-        print("robbit report: %s" % e, file=sys.stderr)
-        return 2
-    if args.compare_hil:
-        try:
-            RunFolder(args.compare_hil)
-        except ReportError as e:
-            print("robbit report: --compare-hil: %s" % e, file=sys.stderr)
-            return 2
-        if not os.path.exists(os.path.join(args.compare_hil, "plant.csv")):
-            print("robbit report: --compare-hil %s has no plant.csv: give a lock-step robbit hil folder"
-                  % args.compare_hil, file=sys.stderr)
-            return 2
+        return _refuse(str(e))
     out = args.out or os.path.join(args.run_dir, "report")
-    problem = out_place_problem(out)
+    problem = _args_problem(args, out)
     if problem:
-        print("robbit report: --out %s" % problem, file=sys.stderr)
-        return 2
-    if args.distance_m is not None and args.tracking_csv:
-        print("robbit report: give --distance-m or --tracking-csv, not both", file=sys.stderr)
-        return 2
+        return _refuse(problem)
     if args.distance_m is not None or args.tracking_csv:
-        from hil.run_report import read_tracking
-        from host.recording import write_json_atomic
-
-        try:
-            measured = (read_tracking(args.tracking_csv) if args.tracking_csv
-                        else {"distance_m": args.distance_m, "source": "tape"})
-        except ReportError as e:
-            print("robbit report: %s" % e, file=sys.stderr)
-            return 2
-        write_json_atomic(os.path.join(folder.path, "measured.json"), measured)
-        folder.add_measurement(measured)
-        if args.tracking_csv:  # kept with the run, in the report's time base (t_s since the start)
-            import shutil
-
-            shutil.copyfile(args.tracking_csv, os.path.join(folder.path, "tracking.csv"))
-        elif os.path.exists(os.path.join(folder.path, "tracking.csv")):
-            os.remove(os.path.join(folder.path, "tracking.csv"))  # a tape measurement replaces it
+        problem = _store_measurement(folder, args.distance_m, args.tracking_csv)
+        if problem:
+            return _refuse(problem)
     frames, counters = folder.brake_frames()
-    lines = text_report(folder, frames, counters, max_brake_lines=args.brake_lines)
-    data = _as_json(folder, frames, counters)
+    lines, data = _report(folder, frames, counters, args.brake_lines)
     point = data["experiment_point"]
-    if point is not None:
-        lines.append("Fig. 12 point  speed %.3f m/s at %.4f Ns per m (measured: %s)" % (
-            point["mean_speed_m_per_s"], point["impulse_per_distance_Ns"], point["source"]))
     os.makedirs(out, exist_ok=True)
     if not args.no_plots and folder.ticks.get("t_s"):
-        from hil.run_report_plots import plot_report
-
-        plot_report(folder, frames, os.path.join(out, "report.png"),
-                    gear_ratio=folder.summary.get("gear_ratio", 2.4))
-        _fig11(folder, args.compare_hil, out, lines)
-        if point is not None:
-            from hil.plots import plot_speed_vs_impulse
-
-            plot_speed_vs_impulse([point], os.path.join(out, "fig12_point.png"),
-                                  title="this run, measured (%s), beside the cube of eq. 21" % point["source"])
-    with open(os.path.join(out, "report.txt"), "w", encoding="utf-8") as f:
-        f.write("\n".join(lines) + "\n")
-    with open(os.path.join(out, "brake_link.txt"), "w", encoding="utf-8") as f:
-        f.write("# t_s (since the controller's start)  direction  type  seq  fields\n")
-        for fr in frames:
-            f.write("%.6f %s %s %d %s\n" % (fr["t_s"], fr["dir"], fr["type"], fr["seq"], fr["fields"]))
-    with open(os.path.join(out, "report.json"), "w", encoding="utf-8") as f:
-        json.dump(data, f, indent=2, sort_keys=True)
+        _plots(folder, frames, point, args.compare_hil, out, lines)
+    _write_files(out, lines, frames, data)
     if args.json:
         print(json.dumps(data, indent=2, sort_keys=True))
     else:
@@ -130,6 +80,100 @@ def run(args: argparse.Namespace) -> int:
         _next(folder, point, os.path.join(out, "report.png") if os.path.exists(os.path.join(out, "report.png"))
               else os.path.join(out, "report.txt"))
     return 0
+
+
+def _refuse(problem: str) -> int:
+    """Say on stderr why the command cannot run; the exit status (2)."""
+    print("robbit report: %s" % problem, file=sys.stderr)
+    return 2
+
+
+def _args_problem(args: argparse.Namespace, out: str) -> str | None:
+    """What is wrong with the options (``--compare-hil`` folder, the ``out`` folder,
+    both measurements given), or None."""
+    from hil.run_report import ReportError, RunFolder
+    from robbit.commands.args import out_place_problem
+
+    if args.compare_hil:
+        try:
+            RunFolder(args.compare_hil)
+        except ReportError as e:
+            return "--compare-hil: %s" % e
+        if not os.path.exists(os.path.join(args.compare_hil, "plant.csv")):
+            return "--compare-hil %s has no plant.csv: give a lock-step robbit hil folder" % args.compare_hil
+    problem = out_place_problem(out)
+    if problem:
+        return "--out %s" % problem
+    if args.distance_m is not None and args.tracking_csv:
+        return "give --distance-m or --tracking-csv, not both"
+    return None
+
+
+def _store_measurement(folder: RunFolder, distance_m: float | None, tracking_csv: str | None) -> str | None:
+    """Store the measured travel (a tape's ``distance_m`` [m], else the tracked pose
+    in ``tracking_csv``) with the run and add it to ``folder``; what is wrong with the
+    tracking file, or None."""
+    from hil.run_report import ReportError, read_tracking
+    from host.recording import write_json_atomic
+
+    try:
+        measured = (read_tracking(tracking_csv) if tracking_csv
+                    else {"distance_m": distance_m, "source": "tape"})
+    except ReportError as e:
+        return str(e)
+    write_json_atomic(os.path.join(folder.path, "measured.json"), measured)
+    folder.add_measurement(measured)
+    if tracking_csv:  # kept with the run, in the report's time base (t_s since the start)
+        import shutil
+
+        shutil.copyfile(tracking_csv, os.path.join(folder.path, "tracking.csv"))
+    elif os.path.exists(os.path.join(folder.path, "tracking.csv")):
+        os.remove(os.path.join(folder.path, "tracking.csv"))  # a tape measurement replaces it
+    return None
+
+
+def _report(folder: RunFolder, frames: list[dict[str, Any]], counters: dict[str, dict[str, int]],
+            brake_lines: int) -> tuple[list[str], dict[str, Any]]:
+    """The report's text lines (at most ``brake_lines`` brake frames) and its JSON
+    data, with the Fig. 12 point (speed m/s, impulse Ns per m) when the run was measured."""
+    from hil.run_report import text_report
+
+    lines = text_report(folder, frames, counters, max_brake_lines=brake_lines)
+    data = _as_json(folder, frames, counters)
+    point = data["experiment_point"]
+    if point is not None:
+        lines.append("Fig. 12 point  speed %.3f m/s at %.4f Ns per m (measured: %s)" % (
+            point["mean_speed_m_per_s"], point["impulse_per_distance_Ns"], point["source"]))
+    return lines, data
+
+
+def _plots(folder: RunFolder, frames: list[dict[str, Any]], point: dict[str, Any] | None,
+           compare_hil: str | None, out: str, lines: list[str]) -> None:
+    """report.png, the Fig. 11 cycles (beside ``compare_hil``'s, if given; may add to
+    ``lines``) and, for a measured run, the Fig. 12 point, into the folder ``out``."""
+    from hil.run_report_plots import plot_report
+
+    plot_report(folder, frames, os.path.join(out, "report.png"),
+                gear_ratio=folder.summary.get("gear_ratio", 2.4))
+    _fig11(folder, compare_hil, out, lines)
+    if point is not None:
+        from hil.plots import plot_speed_vs_impulse
+
+        plot_speed_vs_impulse([point], os.path.join(out, "fig12_point.png"),
+                              title="this run, measured (%s), beside the cube of eq. 21" % point["source"])
+
+
+def _write_files(out: str, lines: list[str], frames: list[dict[str, Any]], data: dict[str, Any]) -> None:
+    """report.txt, brake_link.txt (one frame a line, t_s since the controller's start)
+    and report.json into the folder ``out``."""
+    with open(os.path.join(out, "report.txt"), "w", encoding="utf-8") as f:
+        f.write("\n".join(lines) + "\n")
+    with open(os.path.join(out, "brake_link.txt"), "w", encoding="utf-8") as f:
+        f.write("# t_s (since the controller's start)  direction  type  seq  fields\n")
+        for fr in frames:
+            f.write("%.6f %s %s %d %s\n" % (fr["t_s"], fr["dir"], fr["type"], fr["seq"], fr["fields"]))
+    with open(os.path.join(out, "report.json"), "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=2, sort_keys=True)
 
 
 def _next(folder: RunFolder, point: dict[str, Any] | None, look: str) -> None:
