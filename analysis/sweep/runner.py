@@ -14,7 +14,7 @@ import hashlib
 import json
 import os
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -85,20 +85,10 @@ def run_sweep(T_Nm: npt.ArrayLike, dzeta_lim_Nms: npt.ArrayLike, options: SweepO
     opts = options if options is not None else SweepOptions()
     if not isinstance(opts, SweepOptions):
         raise SweepError("options must be a SweepOptions")
-    extra_cols = {k: np.asarray(v, dtype=float).ravel() for k, v in (extra or {}).items()}
-    for k, v in extra_cols.items():
-        if v.size != T.size:
-            raise SweepError("extra column %r has %d values for %d controls" % (k, v.size, T.size))
+    extra_cols = _extra_columns(extra, T.size)
     bounds = chunk_bounds(T.size, chunk_size)
     fp = fingerprint(T, dz, opts, chunk_size)
-    store = None
-    done: set[int] = set()
-    if out_dir is not None:
-        os.makedirs(out_dir, exist_ok=True)
-        store = ChunkStore(out_dir, fp, {"n_controls": int(T.size), "chunk_size": int(chunk_size),
-                                         "n_chunks": len(bounds), "options": opts.as_dict()},
-                           overwrite=overwrite)
-        done = store.done() & set(range(len(bounds)))
+    store, done = _open_store(out_dir, fp, T.size, chunk_size, len(bounds), opts, overwrite)
     parts: dict[int, ChunkResult] = {i: store.load(i) for i in sorted(done)} if store is not None else {}
     todo = [i for i in range(len(bounds)) if i not in done]
     od = opts.as_dict()
@@ -108,14 +98,7 @@ def run_sweep(T_Nm: npt.ArrayLike, dzeta_lim_Nms: npt.ArrayLike, options: SweepO
     try:
         if backend is not None:
             jobs = [(i, T[a:b], dz[a:b], od) for i, (a, b) in ((i, bounds[i]) for i in todo)]
-            for idx, res in backend.run(jobs):
-                if store is not None:
-                    store.save(idx, res)
-                parts[idx] = res
-                if bar is not None:
-                    bar.update(bounds[idx][1] - bounds[idx][0])
-                if on_chunk is not None:
-                    on_chunk(idx, len(parts), len(bounds))
+            _collect(backend.run(jobs), parts, store, bar, bounds, on_chunk)
     finally:
         if backend is not None:
             backend.close()
@@ -137,6 +120,43 @@ def run_sweep(T_Nm: npt.ArrayLike, dzeta_lim_Nms: npt.ArrayLike, options: SweepO
         write_outputs(out_dir, out, info)
     out["info"] = info
     return out
+
+
+def _extra_columns(extra: Mapping[str, npt.ArrayLike] | None, n: int) -> dict[str, np.ndarray]:
+    """The extra per-control columns as flat float arrays, each of ``n`` values."""
+    extra_cols = {k: np.asarray(v, dtype=float).ravel() for k, v in (extra or {}).items()}
+    for k, v in extra_cols.items():
+        if v.size != n:
+            raise SweepError("extra column %r has %d values for %d controls" % (k, v.size, n))
+    return extra_cols
+
+
+def _open_store(out_dir: str | None, fp: str, n_controls: int, chunk_size: int, n_chunks: int,
+                opts: SweepOptions, overwrite: bool) -> tuple[ChunkStore | None, set[int]]:
+    """The chunk store in ``out_dir`` (None: no folder, nothing stored) and the indices
+    of the chunks an earlier run of the same sweep (fingerprint ``fp``) already stored."""
+    if out_dir is None:
+        return None, set()
+    os.makedirs(out_dir, exist_ok=True)
+    store = ChunkStore(out_dir, fp, {"n_controls": int(n_controls), "chunk_size": int(chunk_size),
+                                     "n_chunks": n_chunks, "options": opts.as_dict()},
+                       overwrite=overwrite)
+    return store, store.done() & set(range(n_chunks))
+
+
+def _collect(results: Iterable[tuple[int, ChunkResult]], parts: dict[int, ChunkResult],
+             store: ChunkStore | None, bar: Any, bounds: Sequence[tuple[int, int]],
+             on_chunk: Callable[[int, int, int], object] | None) -> None:
+    """Take each finished chunk as it comes: store it, keep it in ``parts``, advance
+    the progress bar by its controls and tell ``on_chunk``."""
+    for idx, res in results:
+        if store is not None:
+            store.save(idx, res)
+        parts[idx] = res
+        if bar is not None:
+            bar.update(bounds[idx][1] - bounds[idx][0])
+        if on_chunk is not None:
+            on_chunk(idx, len(parts), len(bounds))
 
 
 def write_outputs(out_dir: str, arrays: Mapping[str, Any], info: Mapping[str, Any]) -> None:
