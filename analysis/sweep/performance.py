@@ -111,12 +111,33 @@ def run_performance(out_dir: str, controls: str = "fixed-points", grid: int = 30
                     workers=workers, threads=threads, scheduler=scheduler, progress=progress,
                     extra=ctl["extra"], overwrite=overwrite, meta={"controls": controls, "grid": grid})
     info = res.pop("info")
+    summary = _summary(res, info, controls, grid, n, ctl["skipped"], t_ctl, opts, out_dir)
+    if with_reduced and controls == "fixed-points":
+        ur, agr = compare_reduced(res, opts, reduced_dt_s)
+        summary["reduced_vs_full_speed"] = agr
+        if ur is not None:
+            res["reduced_mean_speed_m_per_s"] = ur
+            write_outputs(out_dir, res, info)
+    if make_figures:
+        _figures(summary, res, out_dir, controls, grid, opts, with_fig3, fig3_duration_s)
+    path = os.path.join(out_dir, "summary.json")
+    atomic_write_bytes(path, (json.dumps(summary, indent=1, sort_keys=True) + "\n").encode())
+    summary["files"]["summary"] = path
+    return summary
+
+
+def _summary(res: dict[str, Any], info: dict[str, Any], controls: str, grid: int, n: int, skipped: int,
+             t_ctl: float, opts: SweepOptions, out_dir: str) -> dict[str, Any]:
+    """The sweep's summary: its settings, ``t_ctl`` (s, building the controls), the
+    run's ``info`` (chunks, wall s, robot steps per s) and the statistics of the
+    results ``res`` (mean speed m/s, impulse per distance Ns over the forward controls)."""
     u = res["mean_speed_m_per_s"]
     y = res["impulse_per_distance_Ns"]
     fwd = usable(u, y)
     summary = {
-        "controls": controls, "grid": grid, "n_controls": n, "skipped_no_fixed_point": ctl["skipped"],
-        "controls_s": _f(t_ctl), "duration_s": duration_s, "dt_s": dt_s, "resume": resume, "pause_s": pause_s,
+        "controls": controls, "grid": grid, "n_controls": n, "skipped_no_fixed_point": skipped,
+        "controls_s": _f(t_ctl), "duration_s": opts.duration_s, "dt_s": opts.dt_s, "resume": opts.resume,
+        "pause_s": opts.pause_s,
         "backend": info["backend"], "chunks": info["chunks"], "ran_chunks": len(info["ran_chunks"]),
         "reused_chunks": len(info["reused_chunks"]), "sweep_wall_s": _f(info["wall_s"]),
         "robot_steps": info["robot_steps"],
@@ -128,32 +149,29 @@ def run_performance(out_dir: str, controls: str = "fixed-points", grid: int = 30
     }
     if "max_abs_eig" in res:
         summary["stable_fixed_points"] = int(np.sum(res["max_abs_eig"] < 1.0))
-    if with_reduced and controls == "fixed-points":
-        ur, agr = compare_reduced(res, opts, reduced_dt_s)
-        summary["reduced_vs_full_speed"] = agr
-        if ur is not None:
-            res["reduced_mean_speed_m_per_s"] = ur
-            write_outputs(out_dir, res, info)
-    if make_figures:
-        f7 = fig7(res, os.path.join(out_dir, "fig7_speed_vs_impulse.png"),
-                          "Full model from rest (%s controls), %g s, metrics over the last %g s"
-                          % (controls, duration_s, duration_s / 2))
-        summary["epsilon_fit"] = _f(f7["epsilon_fit"])
-        summary["epsilon_fit_points"] = f7["n_best"]
-        summary["epsilon_fit_most_stable"] = _f(f7["epsilon_fit_most_stable"])
-        summary["epsilon_fit_most_stable_points"] = f7["n_most_stable"]
-        summary["epsilon_fit_body_mass_only"] = _f(f7["epsilon_fit_body_mass_only"])
-        summary["files"]["fig7"] = f7["path"]
-        if controls == "box":
-            summary["files"]["box_maps"] = box_maps(res, grid, os.path.join(out_dir, "box_maps.png"))
-        if with_fig3:
-            p3, st3 = run_fig3(out_dir, opts, fig3_duration_s)
-            summary["files"]["fig3"] = p3
-            summary["fig3"] = st3
-    path = os.path.join(out_dir, "summary.json")
-    atomic_write_bytes(path, (json.dumps(summary, indent=1, sort_keys=True) + "\n").encode())
-    summary["files"]["summary"] = path
     return summary
+
+
+def _figures(summary: dict[str, Any], res: dict[str, Any], out_dir: str, controls: str, grid: int,
+             opts: SweepOptions, with_fig3: bool, fig3_duration_s: float) -> None:
+    """Fig. 7 with its epsilon fits, the box maps (box controls) and Fig. 3 (a run of
+    ``fig3_duration_s`` s) into ``out_dir``; their fits and files go into ``summary``."""
+    duration_s = opts.duration_s
+    f7 = fig7(res, os.path.join(out_dir, "fig7_speed_vs_impulse.png"),
+              "Full model from rest (%s controls), %g s, metrics over the last %g s"
+              % (controls, duration_s, duration_s / 2))
+    summary["epsilon_fit"] = _f(f7["epsilon_fit"])
+    summary["epsilon_fit_points"] = f7["n_best"]
+    summary["epsilon_fit_most_stable"] = _f(f7["epsilon_fit_most_stable"])
+    summary["epsilon_fit_most_stable_points"] = f7["n_most_stable"]
+    summary["epsilon_fit_body_mass_only"] = _f(f7["epsilon_fit_body_mass_only"])
+    summary["files"]["fig7"] = f7["path"]
+    if controls == "box":
+        summary["files"]["box_maps"] = box_maps(res, grid, os.path.join(out_dir, "box_maps.png"))
+    if with_fig3:
+        p3, st3 = run_fig3(out_dir, opts, fig3_duration_s)
+        summary["files"]["fig3"] = p3
+        summary["fig3"] = st3
 
 
 def _f(v):
