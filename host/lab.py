@@ -216,7 +216,7 @@ class LabSession:
         if self.disarm_error is not None:
             log.warning("switching off the drive's watch of this PC failed: %s", self.disarm_error)
         if self.rec is not None:
-            self.rec.event(0.0, "supervision_off", ok=self.disarm_error is None, error=self.disarm_error)
+            self.rec.event(0.0, "supervision_off", disarmed=self.disarm_error is None, error=self.disarm_error)
 
     def safe(self) -> None:
         """Torque zero, drive disabled, brake released; never raises (a failure is

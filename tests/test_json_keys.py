@@ -40,7 +40,7 @@ UNITLESS = {
     "states",
     "statusword", "experiment_point", "time_base", "stopped_by", "stop_reason", "reason", "signals",
     "error", "warning", "report", "realtime", "harness", "controller", "policy", "memory_locked",
-    "preempt_rt", "errors", "expect", "detected", "recovered", "startup_error", "torque_applied",
+    "preempt_rt", "errors", "expect", "detected", "recovered", "disarmed", "startup_error", "torque_applied",
     "fault_injection", "pin_probe", "ran", "pins_known", "brake_port", "can", "interface", "channel",
     "backend", "controls", "files", "fingerprint", "options", "params", "written", "reasons",
     "unstable_converge_to", "touchdown_friction_demand", "reduced_vs_full_speed", "available",

@@ -246,7 +246,7 @@ def test_not_armed_leaves_the_drive_clean(tmp_path, capsys, monkeypatch, drive, 
     assert main(["run", "--config", cfg, "--folder", str(run_folder)]) == 5
     assert armed_at_prompt == [(0x7F << 16) | 50]
     _assert_drive_clean_after(emu, before)
-    assert any(e["kind"] == "supervision_off" and e["ok"] for e in run_folder.events())
+    assert any(e["kind"] == "supervision_off" and e["disarmed"] for e in run_folder.events())
 
 
 def test_a_run_that_ends_leaves_the_drive_clean(tmp_path, capsys, drive, brake, run_folder):
