@@ -6,7 +6,7 @@ The emulated robot behind its ptys is hil/wall_devices.py's ``WallDevices`` (the
 rehearsal rig's too); this module is its driver for a measured run: it writes a lab
 configuration naming the ptys, starts ``robbit run`` on it, steps the devices to the
 wall clock until the controller ends, optionally stops the controller mid-run by a
-signal (``KillMeasurement``), and summarises the run from both sides' recordings.
+signal (``hil.kill_measurement.KillMeasurement``), and summarises the run from both sides' recordings.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import sys
 import time
 from typing import Any
 
-from firmware.epos2 import cia402
+from hil.kill_measurement import KillMeasurement
 from hil.realtime_brake import brake_board_failure, brake_timing
 from hil.scenario import Scenario
 from hil.summary import hop_count, summarize
@@ -63,105 +63,6 @@ def brake_delays(ticks_csv: str, t0_abs_s: float, engagements_abs_s: list[float]
     return delays
 
 
-def _controller_started(events_path: str) -> bool:
-    """True once the controller's events.jsonl has its ``start`` line (its run began)."""
-    try:
-        with open(events_path, encoding="utf-8") as f:
-            return any('"kind": "start"' in line for line in f)
-    except OSError:  # not written yet: the controller is still starting up
-        return False
-
-
-
-class KillMeasurement:
-    """The controller stopped mid-run by a signal, and how long the drive took to be safe.
-
-    ``at_s`` [s] into the controller's run (from the ``start`` line of its events,
-    ``events_path``: how long start-up and pre-flight take varies with the machine's
-    load), send ``sig``, then ``repeat`` more of it ``repeat_every_s`` [s] apart (a
-    second Ctrl-C during shutdown); the plant keeps running ``after_kill_s`` [s] after.
-    ``report`` (kill.json) says when, what the drive did and when it was safe.
-    """
-
-    START_CHECK_EVERY_S = 0.01  # a file read every 10 ms, not every step
-
-    def __init__(self, at_s: float, sig: int = signal.SIGKILL, repeat: int = 0, repeat_every_s: float = 0.0003,
-                 after_kill_s: float = 0.5, events_path: str = "") -> None:
-        self.at_s = at_s
-        self.sig = sig
-        self.repeat = repeat
-        self.repeat_every_s = repeat_every_s
-        self.after_kill_s = after_kill_s
-        self.events_path = events_path
-        self.run_started_at: float | None = None  # when the controller's events said "start" (s since launch)
-        self.killed_at: float | None = None
-        self.report: dict[str, Any] | None = None
-        self._next_start_check = 0.0
-
-    def keeps_running(self, elapsed_s: float) -> bool:
-        """True while the plant must run on after the kill (the controller is gone)."""
-        return self.killed_at is not None and elapsed_s < self.killed_at + self.after_kill_s
-
-    def poll(self, proc: subprocess.Popen, pacer: WallPacer, devices: WallDevices, rec: RunRecorder) -> None:
-        """Before a step: watch for the controller's start, and send the signal when due."""
-        if self.killed_at is not None:
-            return
-        elapsed = pacer.elapsed()
-        if self.run_started_at is None and elapsed >= self._next_start_check:
-            self._next_start_check = elapsed + self.START_CHECK_EVERY_S
-            if _controller_started(self.events_path):
-                self.run_started_at = elapsed
-        if self.run_started_at is not None and elapsed >= self.run_started_at + self.at_s:
-            self._kill(proc, pacer, devices, rec)
-
-    def _kill(self, proc: subprocess.Popen, pacer: WallPacer, devices: WallDevices, rec: RunRecorder) -> None:
-        proc.send_signal(self.sig)
-        self.killed_at = pacer.elapsed()
-        for _ in range(self.repeat):  # more of the same, during the controller's shutdown
-            time.sleep(self.repeat_every_s)
-            proc.send_signal(self.sig)
-        drive = devices.drive_emu
-        self.report = {"signal": signal.Signals(self.sig).name, "killed_at_s": round(self.killed_at, 4),
-                       "run_started_at_s": round(self.run_started_at, 4),
-                       "drive_safe_after_ms": None,
-                       # the longest gap between two of the plant loop's 1 ms polls from
-                       # the kill to the safe drive: the measurement's own stall (a host
-                       # that stops this process), not the controller's
-                       "harness_poll_gap_ms": 0.0,
-                       "current_at_kill_mA": round(drive.current_mA, 1),
-                       "drive_enabled_at_kill": drive.state == cia402.OPERATION_ENABLED}
-        rec.event(self.killed_at, "controller_killed")
-
-    def _measuring(self) -> bool:
-        return self.report is not None and self.report["drive_safe_after_ms"] is None
-
-    def note_poll(self, prev_now: float | None, now: float) -> None:
-        """A plant step at ``now`` [s] after one at ``prev_now``: the gap since the kill."""
-        if self._measuring() and prev_now is not None:
-            gap_ms = round((now - max(prev_now, self.killed_at)) * 1e3, 1)
-            self.report["harness_poll_gap_ms"] = max(self.report["harness_poll_gap_ms"], gap_ms)
-
-    def check_safe(self, now: float, devices: WallDevices, rec: RunRecorder) -> None:
-        """After a step at ``now`` [s]: note the first safe drive after the kill."""
-        if self._measuring() and devices.robot.drive_safe():
-            self.report["drive_safe_after_ms"] = round((now - self.killed_at) * 1e3, 1)
-            self.report["drive_error"] = "0x%04X" % devices.drive_emu.fault_code
-            rec.event(now, "drive_safe", after_ms=self.report["drive_safe_after_ms"])
-
-    def finish(self, devices: WallDevices, returncode: int | None, folder: str) -> dict[str, Any]:
-        """kill.json in ``folder``, with the brake's end state; returns the report.
-        RuntimeError when the controller ended before it could be killed."""
-        if self.report is None:
-            raise RuntimeError("the controller process ended (exit %s) before it had run %.2f s: nothing was "
-                               "killed; see %s" % (returncode, self.at_s, os.path.join(folder, "controller.log")))
-        brake = devices.brake
-        with brake.lock:
-            self.report["brake_block_inserted_at_end"] = bool(brake.emu.block_inserted)
-            self.report["brake_commanded_released"] = brake.emu.release_commanded
-        self.report["controller_exit"] = returncode
-        write_json_atomic(os.path.join(folder, "kill.json"), self.report)
-        return self.report
-
 
 class RealtimeHil:
     """One real-time run of ``sc`` into ``folder``, in phases: ``start()`` (the devices,
@@ -185,8 +86,9 @@ class RealtimeHil:
         self.devices: WallDevices | None = None
         self.rec: RunRecorder | None = None
         self.pacer: WallPacer | None = None
-        self.proc: subprocess.Popen | None = None
+        self.proc: subprocess.Popen[bytes] | None = None
         self.failed: str | None = None  # what ended the brake board early
+        self.aborted: str | None = None  # what ended serve() early (Ctrl-C), for events.jsonl
         self._log: Any = None
 
     def start(self) -> None:
@@ -216,6 +118,7 @@ class RealtimeHil:
 
     def _lab_sections(self) -> dict[str, dict[str, Any]]:
         d = self.devices
+        assert d is not None  # start() builds them first
         return {
             "can": {"interface": "slcan", "channel": d.adapter.path, "bitrate": 1000000, "node_id": 1},
             "brake": {"port": d.brake.path, "baudrate": 115200},
@@ -245,7 +148,8 @@ class RealtimeHil:
         """Step the devices to the wall clock until the controller has ended (and, after
         a kill, the plant has run on ``after_kill_s``)."""
         proc, pacer, devices, rec, kill = self.proc, self.pacer, self.devices, self.rec, self.kill
-        prev_now = None  # the previous step's time: the harness's own stalls are measured too
+        assert proc is not None and pacer is not None and devices is not None and rec is not None, "start() first"
+        prev_now: float | None = None  # the previous step's time: the harness's own stalls are measured too
         while proc.poll() is None or (kill is not None and kill.keeps_running(pacer.elapsed())):
             if kill is not None:
                 kill.poll(proc, pacer, devices, rec)
@@ -261,7 +165,10 @@ class RealtimeHil:
 
     def stop(self) -> None:
         """End the controller (if it still runs) and close the recorder and the devices;
-        ``failed`` says whether the brake board ended early."""
+        ``failed`` says whether the brake board ended early. Either that or ``aborted``
+        (the run was interrupted) goes into events.jsonl as an ``aborted`` event."""
+        devices = self.devices
+        assert devices is not None  # start() builds them before anything can need stopping
         try:
             if self.proc is not None:
                 if self.proc.poll() is None:
@@ -274,30 +181,34 @@ class RealtimeHil:
                     self.proc.wait()
             if self._log is not None:
                 self._log.close()
-            self.failed = brake_board_failure(self.devices.brake)
+            self.failed = brake_board_failure(devices.brake)
             if self.rec is not None:
-                if self.failed:  # the pty closed with it: the controller saw its port vanish
-                    self.rec.event(self.pacer.elapsed() if self.pacer else 0.0, "aborted", error=self.failed)
+                # a failed board: the pty closed with it, the controller saw its port vanish
+                error = self.failed or self.aborted
+                if error:
+                    self.rec.event(self.pacer.elapsed() if self.pacer else 0.0, "aborted", error=error)
                 self.rec.close()
         finally:
-            self.devices.close()
+            devices.close()
             if self.rt_priority:
                 drop_realtime()
 
     def finish(self, plots: bool = True) -> tuple[str, dict[str, Any]]:
         """The outcome after ``stop()``: (folder, kill report) with a kill, else (folder,
         summary) with summary.json and timing.json written (and the plots)."""
-        returncode = self.proc.returncode
+        proc, pacer, devices = self.proc, self.pacer, self.devices
+        assert proc is not None and pacer is not None and devices is not None, "start() first"
+        returncode = proc.returncode
         if self.failed:
             from sim_plant.avr_board import AvrBoardError
 
             write_json_atomic(os.path.join(self.folder, "timing.json"),
-                              dict(brake_timing(self.sc, self.devices.brake), error=self.failed,
+                              dict(brake_timing(self.sc, devices.brake), error=self.failed,
                                    controller_exit=returncode))
             raise AvrBoardError("%s; the controller (exit %s) saw its brake port vanish, its recording is in %s"
-                                % (self.devices.brake.error, returncode, self.ctl_folder))
+                                % (devices.brake.error, returncode, self.ctl_folder))
         if self.kill is not None:
-            return self.folder, self.kill.finish(self.devices, returncode, self.folder)
+            return self.folder, self.kill.finish(devices, returncode, self.folder)
         if returncode not in (0, 6):  # 6: the run ended in a fault; its folder tells which
             with open(os.path.join(self.folder, "controller.log")) as f:
                 tail = f.read()[-2000:]
@@ -305,22 +216,22 @@ class RealtimeHil:
         with open(os.path.join(self.ctl_folder, "timing.json")) as f:
             ctl_timing = json.load(f)
         # hops of the hopping phase only: the controller started at its t0 (absolute monotonic)
-        start_s = ctl_timing["t0_monotonic_s"] - self.pacer.t0
-        summary = self._summary(ctl_timing, start_s)
+        start_s = ctl_timing["t0_monotonic_s"] - pacer.t0
+        summary = self._summary(devices, ctl_timing, start_s)
         write_json_atomic(os.path.join(self.folder, "summary.json"), summary)
-        write_json_atomic(os.path.join(self.folder, "timing.json"), self._timing(ctl_timing))
+        write_json_atomic(os.path.join(self.folder, "timing.json"), self._timing(devices, pacer, ctl_timing))
         if plots:
             from hil.plots import plot_run
 
             plot_run(self.folder)
         return self.folder, summary
 
-    def _summary(self, ctl_timing: dict[str, Any], start_s: float) -> dict[str, Any]:
+    def _summary(self, devices: WallDevices, ctl_timing: dict[str, Any], start_s: float) -> dict[str, Any]:
         """summary.json: the hopping phase from ``start_s`` [s since launch] on."""
-        sc, plant = self.sc, self.devices.plant
+        sc, plant = self.sc, devices.plant
         eng = [(e.t_s - start_s, e.ideal_impulse_Nms, e.rel_speed_before_rad_s)
                for e in plant.engagement_details if e.t_s >= start_s]
-        samples = self.devices.samples
+        samples = devices.samples
         i0 = next((i for i, (t, _) in enumerate(samples) if t >= start_s), 0)
         ts = [t - start_s for t, _ in samples[i0:]]
         xs = [x for _, x in samples[i0:]]
@@ -331,12 +242,12 @@ class RealtimeHil:
             "brake_latency_compensation_ms": sc.brake_latency_ms,
         })
 
-    def _timing(self, ctl_timing: dict[str, Any]) -> dict[str, Any]:
+    def _timing(self, devices: WallDevices, pacer: WallPacer, ctl_timing: dict[str, Any]) -> dict[str, Any]:
         """timing.json: the controller's period errors, brake command to engagement,
         the scheduling both sides got, the brake board's pacing."""
-        t0 = self.pacer.t0
+        t0 = pacer.t0
         delays = brake_delays(os.path.join(self.ctl_folder, "ticks.csv"), ctl_timing["t0_monotonic_s"],
-                              [e.t_s + t0 for e in self.devices.plant.engagement_details])
+                              [e.t_s + t0 for e in devices.plant.engagement_details])
         delays_ms = sorted(d * 1e3 for d in delays)
         timing = {k: ctl_timing[k] for k in ctl_timing if k.startswith("period_error") or k == "ticks"}
         timing["brake_command_to_engagement_ms"] = {
@@ -346,7 +257,7 @@ class RealtimeHil:
         }
         timing["realtime"] = {"harness": self.harness_rt, "controller": ctl_timing.get("realtime")}
         timing["realtime_factor"] = 1.0
-        timing.update(brake_timing(self.sc, self.devices.brake))
+        timing.update(brake_timing(self.sc, devices.brake))
         timing["wall_s"] = round(time.monotonic() - t0, 3)
         return timing
 
@@ -382,6 +293,9 @@ def run_realtime_hil(sc: Scenario, out_root: str = "runs", folder: str | None = 
     hil.start()
     try:
         hil.serve()
+    except BaseException as exc:  # Ctrl-C above all: no summary.json, so say why beside it
+        hil.aborted = "%s: %s" % (type(exc).__name__, str(exc) or "interrupted (Ctrl-C)")
+        raise
     finally:
         hil.stop()
     return hil.finish(plots)

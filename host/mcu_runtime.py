@@ -60,7 +60,7 @@ class McuSession:
     runtime = "mcu"  # the run's label (hil/board_run.BoardHarness.runtime_label)
 
     def __init__(self, machine: str = DEFAULT_MACHINE, timeout_s: float = 30.0,
-                 trees: Sequence[str] = ("firmware",), compile: bool = True):
+                 trees: Sequence[str] = ("firmware",), compile: bool = True) -> None:
         self.machine = machine
         self.timeout_s = timeout_s
         self.printed: list[str] = []

@@ -31,7 +31,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
 if TYPE_CHECKING:
+    from firmware.config import ControllerConfig
     from firmware.controller import TickRecord
+    from firmware.measurement import Measurement
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 TOOL_DIR = REPO_ROOT / "tools" / "micropython"
@@ -55,7 +57,7 @@ class MicroPythonError(RuntimeError):
 
     ``text`` holds the MicroPython traceback (or the interpreter's stderr)."""
 
-    def __init__(self, message: str, text: str = ""):
+    def __init__(self, message: str, text: str = "") -> None:
         RuntimeError.__init__(self, message if not text else "%s\n%s" % (message, text.rstrip()))
         self.text = text
 
@@ -137,15 +139,15 @@ def run_script(path_or_source: str | Path, timeout_s: float = 60.0, heap_bytes: 
     than ``timeout_s`` seconds is killed and raises MicroPythonTimeout.
     """
     cmd = _command(heap_bytes, mounts)
-    if _is_path(path_or_source):
+    if isinstance(path_or_source, str) and not _is_path(path_or_source):
+        cmd.append("-")
+        source = path_or_source
+    else:
         path = Path(path_or_source)
         if not path.is_file():
             raise FileNotFoundError("no such script: %s" % path)
         cmd.append(str(path))
         source = ""  # the script is read from its file; stdin stays empty
-    else:
-        cmd.append("-")
-        source = path_or_source
     cmd += [str(a) for a in args]
     t0 = time.perf_counter()
     try:
@@ -176,9 +178,9 @@ class MicroPythonSession:
     """
 
     def __init__(self, heap_bytes: int = DEFAULT_HEAP_BYTES, mounts: Sequence[tuple[str, str]] = DEFAULT_MOUNTS,
-                 timeout_s: float = 10.0):
+                 timeout_s: float = 10.0) -> None:
         self.timeout_s = timeout_s
-        self.printed = []
+        self.printed: list[str] = []
         self._buf = b""
         self._stderr = tempfile.TemporaryFile()
         t0 = time.perf_counter()
@@ -186,8 +188,10 @@ class MicroPythonSession:
             _command(heap_bytes, mounts) + ["--session"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, bufsize=0,
         )
-        self._in = self._proc.stdin.fileno()
-        self._out = self._proc.stdout.fileno()
+        stdin, stdout = self._proc.stdin, self._proc.stdout
+        assert stdin is not None and stdout is not None  # both are PIPEs
+        self._in = stdin.fileno()
+        self._out = stdout.fileno()
         ready = self._readline()
         if not ready.startswith("READY "):
             self.close()
@@ -307,7 +311,7 @@ class MicroPythonSession:
                 f.close()
             except OSError as e:
                 log.debug("closing a MicroPython session pipe failed: %s", e)
-        self._proc = None
+        del self._proc  # closed: a second close() (or __del__) finds no process
 
     def __enter__(self) -> MicroPythonSession:
         return self
@@ -375,7 +379,7 @@ _RELAY_WIRE = {"meas_args": ", ".join(MEAS_FIELDS),
                "record_values": ", ".join("out." + f for f in RECORD_FIELDS)}
 
 
-def check_derived(session: MicroPythonSession, function: str, config) -> None:
+def check_derived(session: MicroPythonSession, function: str, config: ControllerConfig) -> None:
     """Compare the DERIVED_FIELDS of ``config`` (a firmware.config.ControllerConfig
     built here) with what ``function`` (a ``derived`` function defined in the session)
     answers for the same fields; ControllerRelayMismatch naming every difference."""
@@ -400,7 +404,7 @@ class ControllerRelay:
 
     _count = 0
 
-    def __init__(self, session: MicroPythonSession, **config_kwargs: int | float):
+    def __init__(self, session: MicroPythonSession, **config_kwargs: int | float) -> None:
         from firmware.config import ControllerConfig
         from firmware.controller import TickRecord
 
@@ -422,7 +426,7 @@ class ControllerRelay:
         self.fault_detail = 0
         self.hops = 0
 
-    def step(self, now_us: int, meas) -> TickRecord:
+    def step(self, now_us: int, meas: Measurement) -> TickRecord:
         """One tick inside MicroPython; returns the reused TickRecord."""
         ints = [now_us] + [getattr(meas, f, 0) if f in MEAS_OPTIONAL else getattr(meas, f) for f in MEAS_FIELDS]
         reply = self.session.request("I %s %s\n" % (self._step, " ".join(["%d" % v for v in ints])))
