@@ -73,6 +73,7 @@ def test_images_beside_the_checkout_or_its_main_checkout(tmp_path):
 def _board_costs():
     """Per-step cost (virtual us) of the board firmware waiting for the brake's READY."""
     with _session() as s:
+        s.exec("import gc\ngc.collect()\nimport firmware.board.relay\ngc.collect()\n")  # as hil/board_run.py
         s.exec("import json\nfrom firmware.board.relay import BoardSession\n"
                "bs = BoardSession(json.loads(%r), 0, None)\n"
                "def step(*v):\n    return bs.step(v)\n" % json.dumps(None))
