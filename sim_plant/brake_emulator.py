@@ -45,7 +45,7 @@ _U32 = 0xFFFFFFFF
 # checks them): Timer1, the pulse phase, starts SETUP_US after the reset vector (Arduino's
 # init(), Serial.begin), and a reply leaves about REPLY_US after it is due (the loop, CRC).
 SETUP_US = 402
-REPLY_US = 110
+REPLY_US = 150  # 110 before the RESYNC frame (issue 28.5) lengthened the loop; 150 measured
 
 
 def seq_is_newer(seq: int, ref: int) -> bool:

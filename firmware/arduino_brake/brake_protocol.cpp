@@ -106,7 +106,8 @@ void FrameParser::shift(uint8_t k) {
 static int32_t diff_u32(uint32_t a, uint32_t b) { return (int32_t)(a - b); }
 
 BrakeBoard::BrakeBoard(const BoardConfig& cfg, ServoWriteFn servo, void* ctx)
-    : cfg_(cfg), built_in_(cfg), servo_(servo), ctx_(ctx) {}
+    : cfg_(cfg), built_in_released_deg_(cfg.released_deg), built_in_engaged_deg_(cfg.engaged_deg),
+      built_in_travel_deg_(cfg.engage_travel_deg), servo_(servo), ctx_(ctx) {}
 
 void BrakeBoard::begin(uint32_t now) {
   t_ref_ = now;
@@ -263,11 +264,11 @@ void BrakeBoard::resync(uint8_t seq, uint32_t now) {
   // CONFIG undone), both windows start over; the answer says what the window was
   last_rx_ = now;
   uint8_t before = cmd_ref_ > 0 ? (uint8_t)cmd_ref_ : 0;
-  bool moved = cfg_.released_deg != built_in_.released_deg || cfg_.engaged_deg != built_in_.engaged_deg ||
-               cfg_.engage_travel_deg != built_in_.engage_travel_deg;
-  cfg_.released_deg = built_in_.released_deg;
-  cfg_.engaged_deg = built_in_.engaged_deg;
-  cfg_.engage_travel_deg = built_in_.engage_travel_deg;
+  bool moved = cfg_.released_deg != built_in_released_deg_ || cfg_.engaged_deg != built_in_engaged_deg_ ||
+               cfg_.engage_travel_deg != built_in_travel_deg_;
+  cfg_.released_deg = built_in_released_deg_;
+  cfg_.engaged_deg = built_in_engaged_deg_;
+  cfg_.engage_travel_deg = built_in_travel_deg_;
   if (commanded_ || moved) {
     commanded_ = 0;
     if (servo_) servo_(cfg_.released_deg, ctx_);

@@ -115,7 +115,9 @@ class BrakeBoard {
   uint32_t start_move(uint8_t angle, uint32_t now_us);
 
   BoardConfig cfg_;
-  BoardConfig built_in_;  // the geometry RESYNC restores (a CONFIG may have changed cfg_)
+  // the geometry RESYNC restores (a CONFIG may have changed cfg_): three bytes, not a
+  // second BoardConfig, whose copy at start-up moved the sketch's setup 13 us later
+  uint8_t built_in_released_deg_, built_in_engaged_deg_, built_in_travel_deg_;
   ServoWriteFn servo_;
   void* ctx_;
   FrameParser parser_;
