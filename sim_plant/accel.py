@@ -4,11 +4,16 @@ they match their source.
 The lock-step HIL spends most of each control tick in the drive and brake emulators and
 the harness around them: plain Python, interpreted. ``build()`` compiles those modules
 (``ACCELERATED``) with Cython, unchanged, into ``build/accel/<python>/`` under names that
-carry the SHA-256 of the source they came from. ``install_finder()`` (run by the
+carry the SHA-256 of the source they came from (with its ``.pxd``, where one declares
+the module's classes as extension types: the same Python semantics, attribute slots
+read as struct fields instead of dictionary look-ups). ``install_finder()`` (run by the
 ``sim_plant`` and ``hil`` packages) puts an import hook first on ``sys.meta_path``: a
 module in ``ACCELERATED`` is loaded from its compiled copy when one exists for its
 current source, and from the source otherwise. An edited module is therefore never
-shadowed by a stale build; it runs interpreted until the next ``build()``.
+shadowed by a stale build; it runs interpreted until the next ``build()``. A build removes the stale copies of
+its modules only from a cache directory inside its own checkout; a shared one (build/
+linked from the main checkout, or ``ROBBIT_ACCEL_DIR``) keeps the newest few per module,
+as other checkouts' sources may still load them.
 
 The firmware is never compiled: the controller under test runs as the source the board
 runs. ``ROBBIT_ACCEL=0`` turns the hook off (everything interpreted, e.g. to step through
@@ -65,8 +70,17 @@ def source_path(name, root=ROOT):
 
 
 def _digest(path):
+    """The first 20 hex digits of the SHA-256 of the module's source ``path`` and, when
+    there is one, of its ``.pxd`` beside it (Cython compiles the pair: an edited .pxd is
+    another copy)."""
+    h = hashlib.sha256()
     with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()[:20]
+        h.update(f.read())
+    pxd = path[:-3] + ".pxd"
+    if os.path.exists(pxd):
+        with open(pxd, "rb") as f:
+            h.update(b"\0pxd\0" + f.read())
+    return h.hexdigest()[:20]
 
 
 def artifact_path(name, digest):
@@ -171,11 +185,49 @@ def build(names=None, log=None, root=ROOT):
     return built
 
 
+# copies kept per module in a directory other checkouts share (newest first, by mtime)
+KEEP_SHARED = 6
+
+
+def _owned(root):
+    """True when the cache directory lies inside the checkout ``root`` itself (not a
+    symlink out of it, not ROBBIT_ACCEL_DIR elsewhere): nobody else builds there."""
+    real_root = os.path.realpath(root) + os.sep
+    return os.path.realpath(cache_dir()).startswith(real_root)
+
+
+def _copies(name, files):
+    """The file names among ``files`` that are compiled copies of module ``name``."""
+    # "<module>.<20 hex digits><EXT_SUFFIX>": the dot after the name tells
+    # hil.lockstep's copies from hil.lockstep_bus's
+    n = len(name)
+    return [f for f in files if f.startswith(name + ".") and f[n + 21:n + 22] == "."
+            and all(c in "0123456789abcdef" for c in f[n + 1:n + 21])]
+
+
 def _prune(names, root):
-    """Remove the copies of ``names`` built from sources that are gone."""
-    keep = {os.path.basename(artifact_path(n, _digest(source_path(n, root)))) for n in names}
-    for f in os.listdir(cache_dir()):
-        # "<module>.<20 hex digits><EXT_SUFFIX>": the dot after the name tells
-        # hil.lockstep's copies from hil.lockstep_bus's
-        if f not in keep and any(f.startswith(n + ".") and f[len(n) + 21:len(n) + 22] == "." for n in names):
-            os.remove(os.path.join(cache_dir(), f))
+    """Remove stale copies of ``names``. In a cache directory of this checkout's own,
+    every copy not built from the present sources goes; in a shared one (build/ linked
+    from another checkout, or ROBBIT_ACCEL_DIR) copies of other checkouts' sources may
+    be in use there, so only the oldest beyond the KEEP_SHARED newest per module go."""
+    d = cache_dir()
+    files = os.listdir(d)
+    owned = _owned(root)
+    for n in names:
+        keep = os.path.basename(artifact_path(n, _digest(source_path(n, root))))
+        stale = [f for f in _copies(n, files) if f != keep]
+        if not owned:
+            stale.sort(key=lambda f: _mtime(os.path.join(d, f)), reverse=True)
+            stale = stale[KEEP_SHARED - 1:]
+        for f in stale:
+            try:
+                os.remove(os.path.join(d, f))
+            except FileNotFoundError:
+                pass  # another checkout's build removed it first
+
+
+def _mtime(path):
+    try:
+        return os.path.getmtime(path)
+    except OSError:
+        return 0.0

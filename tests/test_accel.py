@@ -107,3 +107,62 @@ def test_the_switch_turns_the_hook_off(monkeypatch):
     out = _python("import hil.lockstep, json; from sim_plant import accel; print(json.dumps(accel.loaded()))",
                   {"ROBBIT_ACCEL": "0"})
     assert set(json.loads(out.splitlines()[-1]).values()) == {"source"}
+
+
+def _demo_pkg(tmp_path, body="VALUE = 1\n\n\ndef f():\n    return VALUE + 1\n"):
+    pkg = tmp_path / "accdemo"
+    pkg.mkdir(exist_ok=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "mod.py").write_text(body)
+    return pkg
+
+
+def test_a_shared_cache_keeps_the_copies_other_checkouts_built(tmp_path, monkeypatch):
+    """A cache outside the checkout (ROBBIT_ACCEL_DIR, or build/ linked from another
+    checkout) holds copies of other checkouts' sources: a build leaves them there."""
+    monkeypatch.setenv("ROBBIT_ACCEL_DIR", str(tmp_path / "shared"))
+    monkeypatch.setattr(accel, "ACCELERATED", accel.ACCELERATED | {"accdemo.mod"})
+    root = tmp_path / "checkout"
+    root.mkdir()
+    _demo_pkg(root)
+    os.makedirs(accel.cache_dir())
+    others = [accel.artifact_path("accdemo.mod", "%020x" % i) for i in range(1, 3)]
+    for path in others:
+        open(path, "wb").close()
+    assert accel.build(["accdemo.mod"], root=str(root)) == ["accdemo.mod"]
+    assert all(os.path.exists(p) for p in others)  # not ours to delete
+    for i in range(3, 3 + accel.KEEP_SHARED):  # but the directory does not grow without end
+        open(accel.artifact_path("accdemo.mod", "%020x" % i), "wb").close()
+    accel.build(["accdemo.mod"], root=str(root))
+    copies = accel._copies("accdemo.mod", os.listdir(accel.cache_dir()))
+    assert len(copies) == accel.KEEP_SHARED and os.path.basename(accel.artifact_path(
+        "accdemo.mod", accel._digest(accel.source_path("accdemo.mod", str(root))))) in copies
+
+
+def test_the_pxd_is_part_of_the_copy(tmp_path, monkeypatch):
+    """A .pxd beside the source (extension types) is compiled with it and names the copy:
+    an edited .pxd is never shadowed by the copy built from the old one."""
+    monkeypatch.setenv("ROBBIT_ACCEL_DIR", str(tmp_path / "cache"))
+    pkg = _demo_pkg(tmp_path, "class C:\n    def __init__(self):\n        self.a = 1\n        self.b = 2\n")
+    src = accel.source_path("accdemo.mod", str(tmp_path))
+    plain = accel._digest(src)
+    (pkg / "mod.pxd").write_text("cdef class C:\n    cdef public object a\n    cdef dict __dict__\n")
+    with_pxd = accel._digest(src)
+    assert with_pxd != plain
+    assert accel.build(["accdemo.mod"], root=str(tmp_path)) == ["accdemo.mod"]
+    assert os.path.exists(accel.artifact_path("accdemo.mod", with_pxd))
+    out = _python("""
+        import sys
+        sys.path.insert(0, %r)
+        from sim_plant import accel
+        accel.ACCELERATED.add("accdemo.mod")
+        accel.install_finder()
+        import accdemo.mod as m
+        c = m.C()
+        c.b = 3  # not a slot: the instance __dict__ (Python semantics kept)
+        print(m.__file__.endswith(tuple(__import__("importlib").machinery.EXTENSION_SUFFIXES)), c.a, c.b,
+              type(m.C.__dict__["a"]).__name__)
+    """ % str(tmp_path), {"ROBBIT_ACCEL_DIR": str(tmp_path / "cache")})
+    assert out.split() == ["True", "1", "3", "getset_descriptor"]
+    (pkg / "mod.pxd").write_text("cdef class C:\n    cdef public object a, b\n    cdef dict __dict__\n")
+    assert accel._digest(src) != with_pxd  # the edited .pxd: a new copy to build
