@@ -40,7 +40,7 @@ from firmware.states import FAULT, IDLE, fault_name, state_name
 from hil.can_tap import CanTap
 from hil.fault_schedule import FaultSchedule, FaultWatch, FrameRouter
 from hil.faults import make_fault
-from hil.lockstep_bus import lockstep_pair
+from hil.lockstep_bus import LockstepBus, LockstepCanPort, lockstep_pair
 from hil.log_writer import make_log_writer
 # PlantShaft, controller_config, make_brake_board, StartUpError: also imported from here by
 # the wall-clock harness (hil.rig, hil.realtime, hil.realtime_brake) and the benchmarks
@@ -157,11 +157,17 @@ class LockstepRig:
             self.emu_bus = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
         else:
             self.ctl_bus, self.emu_bus = lockstep_pair("robbit-hil")
+        raw = isinstance(self.emu_bus, LockstepBus)
+        self._recv = self.emu_bus.recv_raw if raw else self._recv_message
+        self._send = self.emu_bus.send_raw if raw else self._send_message
         self.tap = CanTap(os.path.join(folder, "can.log"), writer=self.log_writer)
         # one empty read ends a drain here (slcan needs two: its acknowledgement lines)
         # the controller produces a heartbeat that the drive consumes: a controller that
         # stops talking (bus-off, killed) makes the drive end the torque by itself
-        self.drive = Epos2Client(CanBusPort(self.ctl_bus, reads_per_poll=1), Epos2Config(
+        # on the lock-step pair the frames move as (id, bytes), no python-can message
+        port = (LockstepCanPort(self.ctl_bus) if isinstance(self.ctl_bus, LockstepBus)
+                else CanBusPort(self.ctl_bus, reads_per_poll=1))
+        self.drive = Epos2Client(port, Epos2Config(
             gear=self.cfg.gear_ratio, kt_Nm_per_A=self.cfg.torque_constant_Nm_per_A,
             current_limit_mA=self.cfg.current_limit_mA, master_heartbeat_ms=10,
             master_heartbeat_timeout_ms=50))
@@ -202,13 +208,13 @@ class LockstepRig:
         if self.router is not None:
             self._route_to_drive(t_s)
         else:
-            tap_frame, notify, recv = self.tap.frame, emu.notify, self.emu_bus.recv
-            msg = recv(0)
-            while msg is not None:
-                can_id, data = msg.arbitration_id, msg.data
+            tap_frame, notify, recv = self.tap.frame, emu.notify, self._recv
+            fr = recv()
+            while fr is not None:
+                can_id, data = fr
                 tap_frame(t_s, can_id, data, True)
                 notify(can_id, data, t_s)  # it takes its own copy
-                msg = recv(0)
+                fr = recv()
         # the drive's answers (TPDOs at t_s) go out with what it sends while it runs
         # to the next tick (heartbeats), in order and stamped with their own times: the
         # controller reads nothing before the next tick either way
@@ -218,15 +224,25 @@ class LockstepRig:
         emu.advance(t_s + self.period_us * 1e-6)
         self._send_drive_frames()
 
+    def _recv_message(self) -> tuple[int, bytes | bytearray] | None:
+        """The next frame from the controller as (can_id, data), or None (a python-can
+        bus other than the lock-step pair, e.g. ``virtual``)."""
+        msg = self.emu_bus.recv(0)
+        return None if msg is None else (msg.arbitration_id, msg.data)
+
+    def _send_message(self, can_id: int, data: bytes) -> None:
+        self.emu_bus.send(can.Message(arbitration_id=can_id, data=bytearray(data), is_extended_id=False))
+
     def _route_to_drive(self, t_s: float) -> None:
-        router, tap, recv, now_us = self.router, self.tap, self.emu_bus.recv, self.time.us
+        router, tap, recv, now_us = self.router, self.tap, self._recv, self.time.us
         frames = router.release(True, now_us)
-        msg = recv(0)
-        while msg is not None:
-            data = bytes(msg.data)
-            tap.frame(t_s, msg.arbitration_id, data, True)
-            frames.extend(router.route(True, msg.arbitration_id, data, now_us))
-            msg = recv(0)
+        fr = recv()
+        while fr is not None:
+            can_id, data = fr
+            data = bytes(data)
+            tap.frame(t_s, can_id, data, True)
+            frames.extend(router.route(True, can_id, data, now_us))
+            fr = recv()
         notify = self.robot.drive.notify
         for can_id, data in frames:
             notify(can_id, data, t_s)
@@ -242,10 +258,11 @@ class LockstepRig:
             out = routed
         if not out:
             return
-        tap_frame, send, message = self.tap.frame, self.emu_bus.send, can.Message
+        tap_frame, send = self.tap.frame, self._send
         for t_s, can_id, data in out:
             tap_frame(t_s, can_id, data, False)
-            send(message(arbitration_id=can_id, data=bytearray(data), is_extended_id=False))
+            # bytes of its own: the emulator's frames are; a fault's may be a bytearray
+            send(can_id, data if type(data) is bytes else bytes(data))
 
     # -- start-up ------------------------------------------------------------------------
     def start_up(self, timeout_s: float = 15.0) -> None:
