@@ -31,6 +31,12 @@ Engagement = namedtuple(
     "t_s impulse_Nms rel_speed_before_rad_s ideal_impulse_Nms brake_impulse_Nms previous_flew")
 
 STATE_KEYS = ("x", "y", "phi", "phi_R", "dx", "dy", "dphi", "dphi_R")
+# the state's indices as plain ints for the readings below: they go through a memoryview
+# of the state (a Python float per read, no numpy scalar to build and convert), as the
+# harness reads them at every tick
+_T, _X, _Y, _PHI, _PHIR = K.S_T, K.S_X, K.S_Y, K.S_PHI, K.S_PHIR
+_DX, _DY, _DPHI, _DPHIR = K.S_DX, K.S_DY, K.S_DPHI, K.S_DPHIR
+_FN, _FT, _LOCKED, _BLOCK, _PHASE = K.S_FN, K.S_FT, K.S_LOCKED, K.S_BLOCK, K.S_PHASE
 _STATE_IDX = (K.S_X, K.S_Y, K.S_PHI, K.S_PHIR, K.S_DX, K.S_DY, K.S_DPHI, K.S_DPHIR)
 
 
@@ -65,6 +71,7 @@ class Plant:
         self._p = K.pack_params(self.params, self.shape, self.dt_s)
         self._tab = self.shape.table
         self._s = np.zeros(K.N_STATE)
+        self._m = memoryview(self._s)  # the same memory: every kernel step shows in it
         self._eng = np.zeros((8, K.ENG_FIELDS))
         self._t_goal_s = 0.0
         self.engagements: list[tuple[float, float, float]] = []  # (t_s, impulse_Nms, rel_speed_before_rad_s)
@@ -120,7 +127,7 @@ class Plant:
             raise PlantInputError("motor_torque_Nm must be finite, got %r" % (motor_torque_Nm,))
         s = self._s
         self._t_goal_s += duration_s
-        n = int((self._t_goal_s - s[K.S_T]) / self.dt_s + 1e-6)
+        n = int((self._t_goal_s - self._m[_T]) / self.dt_s + 1e-6)
         if n <= 0:
             return
         ne = K.advance(s, self._p, self._tab, float(motor_torque_Nm), n, self._eng)
@@ -149,19 +156,19 @@ class Plant:
         self._s[K.S_FORCE] = 1.0
 
     # -- readings ------------------------------------------------------------------
-    t_s = property(lambda self: float(self._s[K.S_T]))
-    x = property(lambda self: float(self._s[K.S_X]))
-    y = property(lambda self: float(self._s[K.S_Y]))
-    phi = property(lambda self: float(self._s[K.S_PHI]))
-    phi_R = property(lambda self: float(self._s[K.S_PHIR]))
-    dx = property(lambda self: float(self._s[K.S_DX]))
-    dy = property(lambda self: float(self._s[K.S_DY]))
-    dphi = property(lambda self: float(self._s[K.S_DPHI]))
-    dphi_R = property(lambda self: float(self._s[K.S_DPHIR]))
-    normal_force_N = property(lambda self: float(self._s[K.S_FN]))
-    tangential_force_N = property(lambda self: float(self._s[K.S_FT]))
-    brake_locked = property(lambda self: bool(self._s[K.S_LOCKED] != 0.0))
-    block_inserted = property(lambda self: bool(self._s[K.S_BLOCK] != 0.0))
+    t_s = property(lambda self: self._m[_T])
+    x = property(lambda self: self._m[_X])
+    y = property(lambda self: self._m[_Y])
+    phi = property(lambda self: self._m[_PHI])
+    phi_R = property(lambda self: self._m[_PHIR])
+    dx = property(lambda self: self._m[_DX])
+    dy = property(lambda self: self._m[_DY])
+    dphi = property(lambda self: self._m[_DPHI])
+    dphi_R = property(lambda self: self._m[_DPHIR])
+    normal_force_N = property(lambda self: self._m[_FN])
+    tangential_force_N = property(lambda self: self._m[_FT])
+    brake_locked = property(lambda self: self._m[_LOCKED] != 0.0)
+    block_inserted = property(lambda self: self._m[_BLOCK] != 0.0)
     motor_work_J = property(lambda self: float(self._s[K.S_WORK]),
                             doc="Cumulative work of the motor torque on the relative angle (J).")
     flew_since_engagement = property(
@@ -173,15 +180,17 @@ class Plant:
     @property
     def rel_angle_rad(self) -> float:
         """Flywheel angle relative to the body (rad), + = positive motor torque direction."""
-        return float(self._s[K.S_PHIR] - self._s[K.S_PHI])
+        m = self._m
+        return m[_PHIR] - m[_PHI]
 
     @property
     def rel_speed_rad_s(self) -> float:
-        return float(self._s[K.S_DPHIR] - self._s[K.S_DPHI])
+        m = self._m
+        return m[_DPHIR] - m[_DPHI]
 
     @property
     def phase(self) -> str:
-        return PHASE_NAMES[int(self._s[K.S_PHASE])]
+        return PHASE_NAMES[int(self._m[_PHASE])]
 
     @property
     def phases_in_last_advance(self) -> set[str]:
