@@ -301,16 +301,24 @@ class Boom(RuntimeError):
     pass
 
 
-def _fail_after(monkeypatch, cls, name, t_of, t_fail_s, exc):
-    """Make ``cls.name`` raise ``exc`` once ``t_of(self, args)`` (virtual s) passes t_fail_s."""
-    real = getattr(cls, name)
+def _fail_after(monkeypatch, module, cls_name, name, t_of, t_fail_s, exc):
+    """Make ``name`` of the ``cls_name`` objects that ``module`` builds raise ``exc`` once
+    ``t_of(self, args)`` (virtual s) passes t_fail_s. A subclass put in the module's
+    name, not a patch of the class: a compiled copy (sim_plant/accel.py) may make the
+    class an extension type, whose methods cannot be replaced."""
+    real_cls = getattr(module, cls_name)
+    real = getattr(real_cls, name)
+
+    raised = []  # the objects whose method raised
 
     def failing(self, *a, **kw):
         if t_of(self, a) > t_fail_s:
+            raised.append(self)
             raise exc
         return real(self, *a, **kw)
 
-    monkeypatch.setattr(cls, name, failing)
+    monkeypatch.setattr(module, cls_name, type("Failing" + cls_name, (real_cls,), {name: failing}))
+    return raised
 
 
 @pytest.mark.parametrize("target, exc", [
@@ -318,14 +326,13 @@ def _fail_after(monkeypatch, cls, name, t_of, t_fail_s, exc):
     ("drive", KeyboardInterrupt()),
 ], ids=["plant-raises", "ctrl-c-in-drive-emulator"])
 def test_a_run_that_fails_midway_leaves_a_readable_folder(tmp_path, monkeypatch, target, exc):
-    from sim_plant.epos2_emulator import Epos2Emulator
-    from sim_plant.physics import Plant
+    import hil.robot
 
     # start-up takes ~0.2 s of virtual time: fail ~0.6 s into the run
     if target == "plant":
-        _fail_after(monkeypatch, Plant, "advance", lambda self, a: self.t_s, 0.8, exc)
+        raised = _fail_after(monkeypatch, hil.robot, "Plant", "advance", lambda self, a: self.t_s, 0.8, exc)
     else:
-        _fail_after(monkeypatch, Epos2Emulator, "advance", lambda self, a: a[0], 0.8, exc)
+        raised = _fail_after(monkeypatch, hil.robot, "Epos2Emulator", "advance", lambda self, a: a[0], 0.8, exc)
     folder = str(tmp_path / "crash")
     with pytest.raises(type(exc)):
         run_lockstep(Scenario(duration_s=2.0), folder=folder, progress=False, plots=False)
@@ -345,6 +352,7 @@ def test_a_run_that_fails_midway_leaves_a_readable_folder(tmp_path, monkeypatch,
     brake_frames(folder)  # parses
     assert not os.path.exists(os.path.join(folder, "summary.json"))  # absent, never half-written
     assert not os.path.exists(os.path.join(folder, "summary.json.tmp"))
+    assert len(raised) == 1  # the failure came from the part the test made fail, once
 
 
 # -- physics plausibility --------------------------------------------------------------
