@@ -22,23 +22,33 @@ from typing import Any
 from robbit.commands.exits import (EXIT_CODES_TEXT, EXIT_DEVICE, EXIT_FAULT, EXIT_INTERRUPTED,  # noqa: F401
                                    EXIT_NOT_ARMED, EXIT_OK, EXIT_PREFLIGHT, EXIT_USAGE)
 
-# Modules under robbit.commands that define add_parsers(subparsers); each parser sets
-# ``func`` to a callable taking the parsed arguments and returning an exit status.
-COMMAND_MODULES = (
-    "robbit.commands.hil",
-    "robbit.commands.simulate",
-    "robbit.commands.fixed_points",
-    "robbit.commands.stability",
-    "robbit.commands.figures",
-    "robbit.commands.run",
-    "robbit.commands.rig",
-    "robbit.commands.report",
-    "robbit.commands.epos2",
-    "robbit.commands.deploy",
-    "robbit.commands.sweep",
-    "robbit.commands.accel",
-    "robbit.commands.brake",
+# The commands and the modules under robbit.commands that define them: each module's
+# add_parsers(subparsers) registers its command, whose parser sets ``func`` to a callable
+# taking the parsed arguments and returning an exit status. The one-line help is here
+# too, so that ``robbit --help`` (and a mistyped command) imports no command module:
+# they pull in canopen, numpy, the firmware ... (tests/test_cli_lazy.py checks that
+# each line matches the module's own).
+COMMANDS = (
+    ("hil", "robbit.commands.hil",
+     "run the controller against the simulated robot (default: the paper's experiment, lock-step)"),
+    ("simulate", "robbit.commands.simulate", "simulate the hopper from rest (reduced or full model)"),
+    ("fixed-points", "robbit.commands.fixed_points",
+     "fixed-point controls beta* on the angle-energy grid (Fig. 4)"),
+    ("stability", "robbit.commands.stability", "eigenvalues and classification of the fixed points (Fig. 5a)"),
+    ("figures", "robbit.commands.figures",
+     "regenerate Figs. 3, 4a/4b, 5a, 5b, 7 (reduced and full model) and a Fig. 12 analogue from HIL runs"),
+    ("run", "robbit.commands.run", "run the real robot (EPOS2 over CAN, Arduino brake over serial)"),
+    ("rig", "robbit.commands.rig",
+     "rehearsal rig: the emulated robot on an slcan pty and a brake pty, for `robbit run`"),
+    ("report", "robbit.commands.report", "look at a run afterwards: states, faults, hops, brake link, figure"),
+    ("epos2", "robbit.commands.epos2", "Maxon EPOS2 over CANopen: scan, inspect, configure, store"),
+    ("deploy", "robbit.commands.deploy", "compile firmware/ with mpy-cross and copy it to a MicroPython board"),
+    ("sweep", "robbit.commands.sweep", "full-model sweep from rest over fixed-point or box controls (Figs. 7, 3)"),
+    ("accel", "robbit.commands.accel",
+     "compile the simulation's per-tick modules (Cython), or show which load compiled"),
+    ("brake", "robbit.commands.brake", "build the brake board's firmware for the Arduino Uno, or flash it"),
 )
+COMMAND_MODULES = tuple(module for _, module, _ in COMMANDS)
 
 
 class Formatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -66,24 +76,51 @@ class _SubParsers(argparse._SubParsersAction):
 
 def _version() -> str:
     try:
-        from importlib.metadata import version
+        from importlib.metadata import version  # ~0.1 s to import: only for --version
 
         return version("robbit")
     except Exception:  # not installed (run from a checkout): the source's own figure
         return "0.1.0 (not installed)"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The whole command line: every module of COMMAND_MODULES adds its commands."""
+class _VersionAction(argparse.Action):
+    """``--version``: the installed version, looked up only when asked for."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS,
+                 default: str = argparse.SUPPRESS, help: str = "show program's version number and exit") -> None:
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        parser._print_message("robbit %s\n" % _version(), sys.stdout)  # where argparse's own prints it
+        parser.exit()
+
+
+def _command_word(argv: Sequence[str]) -> str | None:
+    """The command named in ``argv`` (its first word that is not an option), or None."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word
+    return None
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The command line. With ``argv`` (the words to parse), only the module of the
+    command they name is imported, the others are listed by name and help; without,
+    every module of COMMANDS adds its commands (the whole tree, for tests and docs)."""
     parser = argparse.ArgumentParser(
         prog="robbit", formatter_class=Formatter, epilog=EXIT_CODES_TEXT,
         description="Robbit: hop controller, hardware-in-the-loop harness and locomotion analysis.",
     )
     parser.register("action", "parsers", _SubParsers)
-    parser.add_argument("--version", action="version", version="robbit %s" % _version())
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).add_parsers(sub)
+    wanted = None if argv is None else _command_word(argv)
+    for name, module, help_text in COMMANDS:
+        if argv is None or name == wanted:
+            importlib.import_module(module).add_parsers(sub)
+        else:
+            sub.add_parser(name, help=help_text)
     return parser
 
 
@@ -122,8 +159,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     for stream in (sys.stdout, sys.stderr):
         if hasattr(stream, "reconfigure"):
             stream.reconfigure(errors="backslashreplace")
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(words)
+    args = parser.parse_args(words)
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_USAGE
