@@ -129,6 +129,8 @@ def run(args: argparse.Namespace) -> int:
         return outcome
     folder, summary = outcome
     _report(args, folder, summary)
+    if not args.no_plots:
+        _draw_figures(folder)
     rows = summary.get("fault_injection") or []
     recovered = bool(rows) and all(r.get("recovered") for r in rows)
     return EXIT_FAULT if summary["faults"] and not recovered else EXIT_OK
@@ -200,7 +202,8 @@ def _run(args: argparse.Namespace, sc: Scenario, runner: Runner) -> tuple[str, d
     if runner.__name__ != "run_board_lockstep":
         folder = new_run_folder(args.out, sc.label() + ("_rt" if sc.clock == "realtime" else ""))
     try:
-        return runner(sc, out_root=args.out, folder=folder, plots=not args.no_plots)
+        # the figures come after the summary (_draw_figures): the result first
+        return runner(sc, out_root=args.out, folder=folder, plots=False)
     except KeyboardInterrupt:
         print("\nrobbit hil: interrupted; what was recorded is in %s" % (folder or "a folder under " + args.out),
               file=sys.stderr)
@@ -214,6 +217,15 @@ def _run(args: argparse.Namespace, sc: Scenario, runner: Runner) -> tuple[str, d
         else:  # the run folder keeps what was recorded, with the reason in events.jsonl
             print("robbit hil: %s" % e, file=sys.stderr)
         return 1
+
+
+def _draw_figures(folder: str) -> None:
+    """The run's PNG figures (hil.plots, matplotlib's Agg backend), drawn once the
+    summary is out: 1-2 s of matplotlib that the user need not wait for to read it."""
+    sys.stdout.flush()
+    from hil.plots import plot_run
+
+    plot_run(folder)
 
 
 def _report(args: argparse.Namespace, folder: str, summary: dict[str, Any]) -> None:
