@@ -377,6 +377,8 @@ class BrakeEmulator:
             raise ValueError("BrakeEmulator: time went backwards by %d us" % -d)
         self._ticks = now_us
         end_ns = (self.t_us + d) * 1000
+        if self._idle_until(end_ns):
+            return
         while True:
             t_rx = self._rx.next_ns()
             t_due = self._due_ns()
@@ -397,6 +399,23 @@ class BrakeEmulator:
         self._run_to(end_ns)
         self.t_us += d
         self._out += self._tx.take(end_ns)
+
+    def _idle_until(self, end_ns: int) -> bool:
+        """Run to ``end_ns`` [host ns] at once when nothing can happen before it: no byte
+        on either line, no ACK or IN_PLACE pending, no host watchdog armed, not booting
+        or hung; True then. Skipping the sketch's loop() there changes nothing: its only
+        work when idle is re-basing the pulse phase (and forgetting a silent host's
+        windows), which the next loop() that runs, before any byte is handled, does to
+        the same result as long as the phase is less than 2**30 us behind."""
+        c = self.core
+        if (self.booting or self.hung or c.ack_due or c.ip_due or (c.host_timeout_us and c.commanded)
+                or self._rx.next_ns() is not None or self._tx.next_ns() is not None
+                or (self._board_us(end_ns // 1000) - c.t_ref) & _U32 >= 1 << 30):
+            return False
+        if end_ns > self._t_ns:
+            self._t_ns = end_ns
+        self.t_us = end_ns // 1000
+        return True
 
     def _due_ns(self) -> int | None:
         """When the board next has something to do on its own (READY, a reply that is
