@@ -51,7 +51,13 @@ def _no_python_board(monkeypatch):
     def refuse(self, *a, **kw):
         raise AssertionError("the python brake board was built in an --brake-board avr run")
 
-    monkeypatch.setattr(be.BrakeEmulator, "__init__", refuse)
+    # in the modules that build it, not on the class: a compiled copy makes it an
+    # extension type, whose methods cannot be replaced (sim_plant/accel.py)
+    import hil.robot
+
+    refusing = type("RefusedBrakeEmulator", (be.BrakeEmulator,), {"__init__": refuse})
+    monkeypatch.setattr(be, "BrakeEmulator", refusing)
+    monkeypatch.setattr(hil.robot, "BrakeEmulator", refusing)
 
 
 @pytest.fixture(scope="module")
