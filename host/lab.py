@@ -8,15 +8,17 @@ heartbeat by commissioning; the brake's READY and a test engage/release), then
 ``run()`` (explicitly armed by the caller). Every way out of ``run`` ends in the safe
 state with the recording flushed; every way out of the ``with`` block makes the robot
 safe and closes everything (``open()``/``close()`` do the same by hand).
+
+Long module: opening, pre-flight and the armed run all work on the parts ``open()``
+makes; the pre-flight (``preflight`` to ``_servo_latency``) is the part to split out next.
 """
 
 from __future__ import annotations
 
 import logging
 import os
-import sys
 import time
-from typing import Callable, TextIO
+from typing import Callable, TextIO, TypeVar
 
 import can
 
@@ -27,21 +29,25 @@ from firmware.epos2.client import DONE, Epos2Client, Epos2Config, commission
 from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
 from firmware.ticks import ticks_diff
+from host.controller_side import ControllerSide
 from host.drive_setup import read_drive_setup, setup_detail, setup_mismatches
+from host.drive_supervision import disarm_consumer, supervision_check
 from host.keep_alive import KeepAlive
-from host.lab_run import LabRun, lab_summary
+from host.lab_config import LabConfig
+from host.lab_run import HARNESS_PID_ENV, LabRun, harness_pid, lab_summary, realtime_grant
 from host.recording import RunRecorder, write_json_atomic
+from host.ports.adapter_probe import check_serial_port, probe_adapter
 from host.ports.can_open import StampedRecorder, open_bus
 from host.ports.can_port import CanBusPort
-from host.ports.serial_port import RecordingBytePort, SerialBytePort
+from host.ports.serial_port import MicrosecondClock, RecordingBytePort, SerialBytePort
 from host.realtime import StopRequested, StopSignals, run_realtime, safe_uninterruptibly
-from host.sched import drop_realtime, end_with_parent, parent_gone, request_realtime, with_locked_memory
+from host.sched import drop_realtime, end_with_parent, parent_gone, request_realtime
 
 log = logging.getLogger(__name__)
 
-# set by a harness that starts this controller (hil/realtime.py): its pid, so that the
-# controller ends when the harness dies (parent-death signal plus a pid check)
-HARNESS_PID_ENV = "ROBBIT_HARNESS_PID"
+# HARNESS_PID_ENV is re-exported: hil/realtime.py reads it from here
+__all__ = ["HARNESS_PID_ENV", "LINK_GONE_ERRORS", "Check", "DeviceOpenError", "LabSession", "PreflightError"]
+
 # consecutive CAN link failures (port gone, adapter unplugged, pty closed) that end a
 # run: the drive's own heartbeat consumer has made it safe long before
 LINK_GONE_ERRORS = 100
@@ -52,11 +58,19 @@ COMMISSIONING_CHECK = ("drive commissioning (identity, NMT, current mode -3, out
 
 Check = tuple[str, bool, str]  # (name, passed, detail): one row of the pre-flight report
 
+_Part = TypeVar("_Part")
+
+
+def _made(part: _Part | None, what: str) -> _Part:
+    """``part`` of the session, which open() makes (None before): AssertionError naming it."""
+    assert part is not None, "%s is made by LabSession.open()" % what
+    return part
+
 
 class PreflightError(RuntimeError):
     """A pre-flight check failed; ``report`` lists every check with its result."""
 
-    def __init__(self, report: list[Check]):
+    def __init__(self, report: list[Check]) -> None:
         self.report = report
         failed = [r for r in report if not r[1]]
         super().__init__("; ".join("%s: %s" % (r[0], r[2]) for r in failed))
@@ -66,7 +80,7 @@ class DeviceOpenError(RuntimeError):
     """A port or adapter of the session could not be opened (``cause``: what the port
     raised; its text is this error's). What was opened before it is closed again."""
 
-    def __init__(self, cause: BaseException):
+    def __init__(self, cause: BaseException) -> None:
         super().__init__(str(cause))
         self.cause = cause
 
@@ -78,7 +92,8 @@ class LabSession:
     (drive.master_heartbeat_ms = 0): a dead PC then leaves the drive at its last
     current. Only by explicit request; logged loudly (events.jsonl, stderr)."""
 
-    def __init__(self, lab, folder: str, clock=None, allow_unsupervised: bool = False):
+    def __init__(self, lab: LabConfig, folder: str, clock: MicrosecondClock | None = None,
+                 allow_unsupervised: bool = False) -> None:
         self.allow_unsupervised = allow_unsupervised
         self.lab = lab
         self.folder = folder
@@ -94,8 +109,12 @@ class LabSession:
         self.controller = HopController(lab.control)
         self.servo_travel_us: int | None = None  # measured by the pre-flight engage test
         self.loop: ControlLoop | None = None
+        self.side: ControllerSide | None = None  # the clients and the loop, made by open()
         self.rec: RunRecorder | None = None
         self._locked: dict | None = None  # what open() was granted of real-time scheduling and locked memory
+        self.adapter_version: str | None = None  # the CAN adapter's answer to open()'s probe
+        self._consumer_armed = False  # commissioning may have armed the drive's watch of our heartbeat
+        self.disarm_error: str | None = None  # why close() could not switch that watch off
 
     # --- open and close -----------------------------------------------------------
     def __enter__(self) -> LabSession:
@@ -110,13 +129,14 @@ class LabSession:
             raise
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc: object) -> None:
         self.close()
-        return False
 
     def open(self) -> LabSession:
-        """Lock the memory, open the CAN bus (with can.log) and the brake port (with
-        brake_link.log), the recorder and the control loop; raises what a port raises."""
+        """Ask the CAN adapter who it is (host.ports.adapter_probe: nothing else is
+        touched when it does not answer), lock the memory, open the CAN bus (with
+        can.log) and the brake port (with brake_link.log), the recorder and the control
+        loop; raises what a port raises."""
         # lock the memory before any link has a deadline: mlockall faults in every page
         # of the process at once, which takes long enough (tens of ms in a big process)
         # to trip the drive's consumer of our heartbeat if it ran after commissioning.
@@ -124,21 +144,24 @@ class LabSession:
         # deadlines (SDO answers, the brake's heartbeat, the drive's watch of ours), and
         # a loaded host let them pass (issue 16: SDO timeouts, "brake heartbeat lost");
         # every wait there sleeps, so it takes little of the real-time budget
+        # before anything else: a stale file may name other people's terminals
+        self.adapter_version = probe_adapter(self.lab.can)
+        check_serial_port(self.lab.brake["port"])  # nor may the brake port be a terminal
         self._locked = request_realtime(self.lab.run["rt_priority"], self.lab.run["lock_memory"])
         c = self.lab.can
         os.makedirs(self.folder, exist_ok=True)
         self.bus = open_bus(dict(c, options=self.lab.can_options))
         self.can_log = StampedRecorder(can.Logger(os.path.join(self.folder, "can.log")), c["channel"])
-        self.drive = Epos2Client(CanBusPort(self.bus, recorder=self.can_log), self._drive_config())
         b = self.lab.brake
         self._brake_log = open(os.path.join(self.folder, "brake_link.log"), "w", buffering=1, encoding="utf-8")
         self.brake_port = SerialBytePort(b["port"], baudrate=b["baudrate"])
-        self.brake = BrakeClient(RecordingBytePort(self.brake_port, clock=self.clock, max_records=0,
-                                                   stream=self._brake_log),
-                                 BrakeConfig(ready_timeout_us=int(b["ready_timeout_s"] * 1e6)))
+        self.side = side = ControllerSide(self.clock, self.controller, CanBusPort(self.bus, recorder=self.can_log),
+                              self._drive_config(),
+                              RecordingBytePort(self.brake_port, clock=self.clock, max_records=0, stream=self._brake_log),
+                              BrakeConfig(ready_timeout_us=int(b["ready_timeout_s"] * 1e6)),
+                              overrun_us=int(self.lab.run["overrun_ms"] * 1000))
+        self.meas, self.drive, self.brake, self.loop = side.meas, side.drive, side.brake, side.loop
         self.rec = RunRecorder(self.folder, with_plant=False)
-        self.loop = ControlLoop(self.clock, self.controller, self.drive, self.brake, self.meas,
-                                overrun_us=int(self.lab.run["overrun_ms"] * 1000))
         return self
 
     def _drive_config(self) -> Epos2Config:
@@ -158,8 +181,10 @@ class LabSession:
     def close(self) -> None:
         """Make the robot safe, leave real-time scheduling and close every part that was
         opened: each one even if another fails (a failure is logged), the CAN bus last
-        (its failure is raised). Idempotent."""
+        (its failure is raised); the drive's watch of this PC switched off in between,
+        while our heartbeat still goes out. Idempotent."""
         self.safe()
+        self.end_supervision()
         self.loop = None  # closed devices are not driven again
         drop_realtime()
         for what, close in (("the recording", None if self.rec is None else self.rec.close),
@@ -175,6 +200,23 @@ class LabSession:
         bus, self.bus = self.bus, None
         if bus is not None:
             bus.shutdown()
+
+    def end_supervision(self) -> None:
+        """After the safe state, before our heartbeat stops: the drive's consumer of it
+        off (host.drive_supervision), so an orderly end leaves no heartbeat fault; only
+        when commissioning may have armed it. Never raises: a failure is recorded,
+        logged and kept in ``disarm_error`` (the drive then faults as for a dead PC)."""
+        if not self._consumer_armed or self.bus is None or self.drive is None:
+            return
+        self._consumer_armed = False
+        try:
+            self.disarm_error = disarm_consumer(self.drive, self.clock, self.meas)
+        except Exception as e:  # the ports must still be closed
+            self.disarm_error = "%s: %s" % (type(e).__name__, e)
+        if self.disarm_error is not None:
+            log.warning("switching off the drive's watch of this PC failed: %s", self.disarm_error)
+        if self.rec is not None:
+            self.rec.event(0.0, "supervision_off", disarmed=self.disarm_error is None, error=self.disarm_error)
 
     def safe(self) -> None:
         """Torque zero, drive disabled, brake released; never raises (a failure is
@@ -197,40 +239,26 @@ class LabSession:
         then the drive is commissioned while the brake link is kept polled, and from
         then on the drive link is serviced in every wait, so that the drive's heartbeat
         consumer never sees the controller fall silent."""
-        report = [self._supervision_check()]
-        ready = wait_ready(self.brake, self.clock, self.meas, idle=self._sleep)
-        report.append(("brake READY", ready, self.brake.fault_name()))
+        rec, brake = _made(self.rec, "the recorder"), _made(self.brake, "the brake client")
+        report = [supervision_check(self.lab.drive, self.allow_unsupervised, rec)]
+        ready = wait_ready(brake, self.clock, self.meas, idle=self._sleep)
+        report.append(("brake READY", ready, brake.fault_name()))
         report.append(self._setup_check())
         commissioned = self._commission(report)
         if ready and test_brake:
             report += self._brake_test(drive=commissioned)
-        self.rec.event(0.0, "preflight", report=[list(x) for x in report])
+        rec.event(0.0, "preflight", report=[list(x) for x in report])
         if not all(x[1] for x in report):
             self.safe()
+            self.end_supervision()
             raise PreflightError(report)
         return report
-
-    def _supervision_check(self) -> Check:
-        """Is the drive told to watch this PC's heartbeat (or the override given)?"""
-        d = self.lab.drive
-        if d["master_heartbeat_ms"] > 0:
-            return ("drive-side supervision", True, "the drive consumes this PC's heartbeat every %d ms, "
-                    "timeout %d ms, reaction 0x6007 = %d" % (d["master_heartbeat_ms"],
-                                                              d["master_heartbeat_timeout_ms"],
-                                                              d["abort_connection_option"]))
-        if self.allow_unsupervised:
-            warning = ("WARNING: drive-side supervision OFF by explicit override (drive.master_heartbeat_ms = 0): "
-                       "if this PC dies the drive keeps its last current")
-            sys.stderr.write(warning + "\n")
-            self.rec.event(0.0, "unsupervised_override", warning=warning)
-            return ("drive-side supervision", True, "OVERRIDDEN: " + warning)
-        return ("drive-side supervision", False, "drive.master_heartbeat_ms = 0: the drive would not notice "
-                "a dead PC; set it > 0 (default 10) or pass --allow-unsupervised-drive")
 
     def _setup_check(self) -> Check:
         """The drive's motor and sensor setup against [drive] (host.drive_setup)."""
         try:
-            values = read_drive_setup(self.drive, self.clock, self.meas, poll=self._poll_brake)
+            drive = _made(self.drive, "the drive client")
+            values = read_drive_setup(drive, self.clock, self.meas, poll=self._poll_brake)
         except RuntimeError as e:
             return (SETUP_CHECK, False, str(e))
         bad = setup_mismatches(values, self.lab.drive, abs(self.lab.control.current_mA))
@@ -240,8 +268,12 @@ class LabSession:
         """Commission the drive when every check in ``report`` passed (nothing is
         enabled on a drive that fails them) and append its row and, once commissioned,
         whether its TPDO1 arrives. True when the drive is commissioned."""
-        r = commission(self.drive, self.clock, self.meas, poll=self._poll_brake) if all(x[1] for x in report) else None
-        report.append((COMMISSIONING_CHECK, r == DONE, self.drive.error_text() if r is not None else "not attempted"))
+        drive = _made(self.drive, "the drive client")
+        r = None
+        if all(x[1] for x in report):
+            self._consumer_armed = self.lab.drive["master_heartbeat_ms"] > 0
+            r = commission(drive, self.clock, self.meas, poll=self._poll_brake)
+        report.append((COMMISSIONING_CHECK, r == DONE, drive.error_text() if r is not None else "not attempted"))
         if r != DONE:
             return False
         self.meas.reset()  # only a TPDO sent after commissioning counts
@@ -252,11 +284,12 @@ class LabSession:
     def _brake_test(self, drive: bool) -> list[Check]:
         """Engage, then release, each within 1 s (``drive``: service the commissioned
         drive meanwhile); the engagement's servo travel goes to the speed hold."""
+        brake = _made(self.brake, "the brake client")
         rows = []
         for engage in (1, 0):
-            self.brake.command(self.clock.ticks_us(), engage)
-            ok = self._wait(lambda: self.brake.in_place and not self.brake.fault, 1.0, drive=drive)
-            rows.append(("brake test %s" % ("engage" if engage else "release"), ok, self.brake.fault_name()))
+            brake.command(self.clock.ticks_us(), engage)
+            ok = self._wait(lambda: brake.in_place and not brake.fault, 1.0, drive=drive)
+            rows.append(("brake test %s" % ("engage" if engage else "release"), ok, brake.fault_name()))
             if engage and ok:
                 rows.append(self._servo_latency())
         return rows
@@ -265,7 +298,8 @@ class LabSession:
         """The servo's travel, from the board's own times of the engage test (ACK: the
         pulse that starts the move; IN_PLACE: the block in the gap): the speed hold's
         first estimate of when the block may be in (it learns it again every hop)."""
-        travel_us = ticks_diff(self.brake.in_place_board_us, self.brake.ack_board_us)
+        brake = _made(self.brake, "the brake client")
+        travel_us = ticks_diff(brake.in_place_board_us, brake.ack_board_us)
         ok = 0 < travel_us < 1000000
         if ok:
             self.controller.set_servo_travel(travel_us)
@@ -279,7 +313,7 @@ class LabSession:
 
     def _poll_brake(self, now: int) -> None:
         """The brake link's service while the drive's SDO answers are awaited."""
-        self.brake.poll(now, self.meas)
+        _made(self.brake, "the brake client").poll(now, self.meas)
         self._sleep()
 
     def _wait(self, cond: Callable[[], bool], timeout_s: float, drive: bool) -> bool:
@@ -290,7 +324,7 @@ class LabSession:
             if drive:
                 self.service_links()
             else:
-                self.brake.poll(self.clock.ticks_us(), self.meas)
+                _made(self.brake, "the brake client").poll(self.clock.ticks_us(), self.meas)
             if cond():
                 return True
             time.sleep(0.001)
@@ -303,57 +337,50 @@ class LabSession:
 
     def link_problem(self) -> str | None:
         """What went wrong on a link since pre-flight (e.g. while waiting to arm), or None."""
-        if self.drive.fault:
-            return "the drive link faulted (%s)" % self.drive.error_text()
-        if self.brake.fault:
-            return "the brake link faulted (%s)" % self.brake.fault_name()
+        drive, brake = _made(self.drive, "the drive client"), _made(self.brake, "the brake client")
+        if drive.fault:
+            return "the drive link faulted (%s)" % drive.error_text()
+        if brake.fault:
+            return "the brake link faulted (%s)" % brake.fault_name()
         return None
 
     def service_links(self) -> None:
         """One service of both links outside the run: read the drive, command zero
         current (with SYNC and the master heartbeat), poll the brake."""
-        now = self.clock.ticks_us()
-        self.drive.read(now, self.meas)
-        self.drive.write(now, 0)
-        self.brake.poll(now, self.meas)
+        assert self.side is not None, "service_links() before open()"
+        self.side.service_links(self.clock.ticks_us())
 
     # --- the armed run ------------------------------------------------------------
-    def run(self, duration_s: float | None = None, on_tick: Callable[[float, object], None] | None = None) -> dict:
+    def run(self, duration_s: float | None = None, on_tick: Callable[[float, object], None] | None = None,
+            on_fault: Callable[[dict], None] | None = None) -> dict:
         """Armed run: start the controller and tick it in real time until the duration
-        passes, a stop arrives or anything fails; always ends safe. ``on_tick(t_s,
-        record)`` after each tick. Returns timing (timing.json's content)."""
+        passes, a stop arrives, the controller faults or anything fails; always ends
+        safe. ``on_tick(t_s, record)`` after each tick; ``on_fault(row)`` when the
+        controller faults (host.lab_run.LabRun). Returns timing (timing.json's content)."""
         # no gc.collect() here: a collection pause without servicing the link would
         # trip the drive-silence watch; the collector is simply off during the run
+        assert self.side is not None, "LabSession.run() before open()"
+        rec = _made(self.rec, "the recorder")
         with StopSignals() as signals:
             harness = self._harness_still_there(signals)
-            rt = self._realtime_grant()
-            run = LabRun(self.clock, self.controller, self.drive, self.brake, self.rec, on_tick)
+            rt = realtime_grant(rec, self.lab.run["rt_priority"], self._locked)
+            run = LabRun(self.clock, self.controller, self.side.fault_row, rec, on_tick, on_fault)
             stats, stopped_by = self._tick_safely(run, duration_s, signals, harness)
             timing = run.finish(stats, stopped_by, signals.received, rt)
             write_json_atomic(os.path.join(self.folder, "timing.json"), timing)
             write_json_atomic(os.path.join(self.folder, "summary.json"), lab_summary(self.lab, timing, duration_s))
-            self.rec.flush()
+            rec.flush()
         return timing
 
     def _harness_still_there(self, signals: StopSignals) -> int | None:
         """The pid of the harness that started us (HARNESS_PID_ENV), or None; a harness
         gone before the run makes it safe and raises RuntimeError."""
-        harness = _harness_pid()
+        harness = harness_pid()
         if harness is not None and not end_with_parent(harness):
-            self.rec.event(0.0, "stop", reason="harness %d gone before the run" % harness)
+            _made(self.rec, "the recorder").event(0.0, "stop", reason="harness %d gone before the run" % harness)
             safe_uninterruptibly(signals, self.safe)
             raise RuntimeError("the harness (pid %d) that started this run is gone" % harness)
         return harness
-
-    def _realtime_grant(self) -> dict:
-        """Real-time scheduling for the run's thread, with what open() got of locked
-        memory; recorded, and said on stderr when anything was refused."""
-        rt = with_locked_memory(request_realtime(self.lab.run["rt_priority"], lock_memory=False), self._locked)
-        self.rec.event(0.0, "realtime", **rt)
-        if rt["errors"]:
-            sys.stderr.write("robbit run: running without real-time scheduling (%s); %s\n"
-                             % ("; ".join(rt["errors"]), rt["how_to_grant"]))
-        return rt
 
     def _tick_safely(self, run: LabRun, duration_s: float | None, signals: StopSignals,
                      harness: int | None) -> tuple:
@@ -365,28 +392,28 @@ class LabSession:
             fresh = self._wait(lambda: self.meas.valid
                                and ticks_diff(self.clock.ticks_us(), self.meas.stamp_us) < 2000, 0.2, drive=True)
             if not fresh:
-                self.rec.event(0.0, "no_fresh_sample")
+                _made(self.rec, "the recorder").event(0.0, "no_fresh_sample")
             run.begin()
-            return run_realtime(self.loop, self.lab.control.tick_period_us, duration_s,
-                                on_tick=run.tick, signals=signals, watch=lambda: self._watch(harness)), None
+            return run_realtime(_made(self.loop, "the control loop"), self.lab.control.tick_period_us, duration_s,
+                                on_tick=run.tick, signals=signals, watch=lambda: self._watch(harness, run), watch_every=10), None
         except StopRequested as stop:
             run.t0_monotonic_s = time.monotonic()
             return None, str(stop)
         finally:
             safe_uninterruptibly(signals, self.safe)
+            # at once, before the recording is written: our heartbeat pauses from here on
+            safe_uninterruptibly(signals, self.end_supervision)
             drop_realtime()
 
-    def _watch(self, harness: int | None) -> str | None:
+    def _watch(self, harness: int | None, run: LabRun | None = None) -> str | None:
         """Reason to end the run now, or None (see run_realtime's ``watch``)."""
+        reason = run.end_reason() if run is not None else None
+        if reason:
+            return reason
         if harness is not None and parent_gone(harness):
             return "harness %d gone" % harness
-        port = self.drive.port
+        port = _made(self.drive, "the drive client").port
         if getattr(port, "link_errors_in_row", 0) >= LINK_GONE_ERRORS:
             return "CAN link gone: %s" % (port.last_error,)
         return None
 
-
-def _harness_pid() -> int | None:
-    """The pid of the harness that started this controller (see HARNESS_PID_ENV), or None."""
-    text = os.environ.get(HARNESS_PID_ENV, "")
-    return int(text) if text.isdigit() else None

@@ -60,9 +60,10 @@ def test_factory_pdos_and_motor_data(node):
         [0x6040], [0x6040, 0x6060], [0x6040, 0x607A], [0x6040, 0x60FF]]
     assert [[v.index for v in node.tpdo[n].map] for n in (1, 2, 3, 4)] == [
         [0x6041], [0x6041, 0x6061], [0x6041, 0x6064], [0x6041, 0x606C]]
-    assert all(node.rpdo[n].enabled and node.tpdo[n].enabled for n in (1, 2, 3, 4))
-    for n in range(4):  # TPDO COB-IDs with bit 30 set (no RTR)
-        assert node.sdo[0x1800 + n][1].raw == 0x40000181 + 0x100 * n
+    assert all(node.rpdo[n].enabled for n in (1, 2, 3, 4))
+    # TPDO COB-IDs with bit 30 set (no RTR); TPDO2-4 with bit 31 too: not valid on the EPOS2
+    assert node.tpdo[1].enabled and not any(node.tpdo[n].enabled for n in (2, 3, 4))
+    assert [node.sdo[0x1800 + n][1].raw for n in range(4)] == [0x40000181, 0xC0000281, 0xC0000381, 0xC0000481]
     for index in (0x6040, 0x6060, 0x2030):  # rww: written by SDO and by RPDO
         assert emu.node.object_dictionary[index].access_type == "rww"
         assert emu.node.object_dictionary[index].pdo_mappable
@@ -94,9 +95,14 @@ def test_cli_on_factory_and_set_up_drive_reads_the_lab_file(drive, tmp_path, cap
     lab = tmp_path / "lab.toml"
     lab.write_text('[can]\ninterface = "virtual"\nchannel = "%s"\nnode_id = 1\n' % channel)
     assert _cli("scan", "--config", str(lab), "--wait", "0.1") == 0  # options after the action
-    assert capsys.readouterr().out.split() == ["1"]
+    assert capsys.readouterr().out == "node id 1 answers (0x1000 read)\n"
     assert _cli("info", "--config", str(lab)) == 0
     out = capsys.readouterr().out
+    # every number says what it is (issue 28, item 3)
+    assert "thermal_ds           %d x 0.1 s = " % (40 if setup == "factory" else 400) in out
+    assert "continuous_mA" in out and " mA, 0x6410:01 continuous current limit" in out
+    assert "max_rpm" in out and " rpm, 0x6410:04" in out and "heartbeat_ms" in out and " ms, 0x1017" in out
+    assert "0x6007, on heartbeat loss: fault" in out
     assert "0x64200000" in out and "0x21220000" in out and "EPOS2" in out
     assert "software_version" in out and "absent" not in out
     assert ("encoder_pulses       %d" % (500 if setup == "factory" else 1024)) in out
@@ -148,19 +154,28 @@ def test_cli_names_a_bad_lab_file(tmp_path, capsys):
     assert "--eds" in capsys.readouterr().err
 
 
-def test_client_commissions_a_factory_drive_and_silences_its_spare_pdos():
-    r = started_rig(emu_config=EmulatorConfig(setup="factory"),
-                    client_config=Epos2Config(master_heartbeat_ms=10, master_heartbeat_timeout_ms=50))
+@pytest.mark.parametrize("spare_tpdo_cob", [None, 0x40000000])
+def test_client_commissions_a_factory_drive_and_silences_its_spare_pdos(spare_tpdo_cob):
+    """Whether TPDO2-4 come valid (a drive set up elsewhere) or not (the EPOS2's factory
+    0xC0000280/380/480 + node), the client ends with TPDO1-2 on and TPDO3-4 off."""
+    r = Rig(emu_config=EmulatorConfig(setup="factory"),
+            client_config=Epos2Config(master_heartbeat_ms=10, master_heartbeat_timeout_ms=50))
     try:
-        seen = set()
+        if spare_tpdo_cob is not None:
+            for n, base in ((1, 0x280), (2, 0x380), (3, 0x480)):
+                r.emu.dictionary.stored.setdefault(0x1800 + n, {})[1] = (spare_tpdo_cob | (base + 1)).to_bytes(4, "little")
+            r.emu.reboot()
+        assert r.commission() == DONE
+        frames = []  # what the drive puts on the bus from here (pump drains its outbox)
+        send = r.transport.send_frame
+        r.transport.send_frame = lambda cid, data: (frames.append(cid), send(cid, data))[1]
         for _ in range(20):
             r.tick(0)
-            seen.add(r.meas.statusword)
-        frames = [cid for _, cid, _ in r.emu._outbox]
         assert r.meas.drive_fault == 0 and r.emu.state == cia402.OPERATION_ENABLED
         assert r.emu.dictionary.value(0x6007, 0) == 1 and r.emu.dictionary.value(0x1016, 1) >> 16 == 0x7F
         assert r.emu.dictionary.value(0x1802, 1) & 0x80000000 and r.emu.dictionary.value(0x1803, 1) & 0x80000000
         assert 0x381 not in frames and 0x481 not in frames
+        assert 0x181 in frames and 0x281 in frames  # TPDO2 on, whatever the drive came with
     finally:
         r.close()
 

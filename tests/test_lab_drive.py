@@ -36,10 +36,27 @@ def test_the_default_lab_file_supervises_both_ways():
     assert d["abort_connection_option"] in (1, 2, 3)
 
 
+@pytest.mark.parametrize("timeout_us, tick_us, ok", [
+    (1000, 1000, False), (500, 1000, False), (2000, 2000, False), (1001, 1000, True), (0, 1000, True),
+])
+def test_tpdo_timeout_must_exceed_the_tick(timeout_us, tick_us, ok):
+    """Regression (issue 28, item 9): a TPDO timeout of one tick or less was accepted and
+    every run then ended drive silent."""
+    data = {"drive": {"tpdo_timeout_us": timeout_us}, "control": {"tick_period_us": tick_us}}
+    if ok:
+        assert LabConfig(data).drive["tpdo_timeout_us"] == timeout_us
+        return
+    with pytest.raises(ConfigError) as e:
+        LabConfig(data)
+    msg = str(e.value)
+    assert "drive.tpdo_timeout_us = %d us" % timeout_us in msg
+    assert "control.tick_period_us = %d us" % tick_us in msg and "more than %d us" % tick_us in msg
+
+
 @pytest.mark.parametrize("bad, words", [
     ({"output_current_mA": 25001}, ["drive.output_current_mA", "[0, 25000]"]),  # 0x6410:02's limit
     ({"continuous_current_mA": 10001}, ["drive.continuous_current_mA", "[0, 10000]"]),  # 0x6410:01's
-    ({"encoder_pulses": 7501}, ["drive.encoder_pulses", "[16, 7500]"]),  # 0x2210:01's
+    ({"encoder_pulses": 2500001}, ["drive.encoder_pulses", "[16, 2500000]"]),  # 0x2210:01's (EPOS2)
     ({"heartbeat_ms": 10, "heartbeat_timeout_us": 10000}, ["drive.heartbeat_timeout_us", "must exceed"]),
     ({"master_heartbeat_ms": 20, "master_heartbeat_timeout_ms": 20}, ["drive.master_heartbeat_timeout_ms",
                                                                      "must exceed"]),
@@ -56,16 +73,19 @@ def test_drive_ranges_follow_the_drives_limits(bad, words):
 def test_default_lab_file_makes_the_drive_watch_the_pc(tmp_path, capsys, monkeypatch, drive, brake, run_folder):
     channel, emu = drive.channel, drive.emu
     cfg = lab_config(tmp_path, channel, brake.path)  # no [drive] section: the defaults
-    monkeypatch.setattr("builtins.input", lambda prompt: "no")
+    watched = []
+    od = emu.dictionary
+    monkeypatch.setattr("builtins.input", lambda prompt: watched.append((od.value(0x1016, 1), od.value(0x6007, 0)))
+                        or "no")
     assert main(["run", "--config", cfg, "--folder", str(run_folder)]) == 5
     err = capsys.readouterr().err
     assert "[ok] drive-side supervision" in err and "[ok] drive motor and sensor setup" in err
-    assert emu.dictionary.value(0x1016, 1) == (0x7F << 16) | 50 and emu.dictionary.value(0x6007, 0) == 1
-    # the PC has gone quiet: the drive notices by itself and ends in FAULT with EMCY 0x8130
-    deadline = time.monotonic() + 2.0
-    while EMCY_HEARTBEAT not in emu.emcy_sent and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert EMCY_HEARTBEAT in emu.emcy_sent and emu.state in (cia402.FAULT, cia402.FAULT_REACTION_ACTIVE)
+    assert watched == [((0x7F << 16) | 50, 1)]  # armed while the operator decides
+    # an orderly end switched the watch off before the PC went quiet (issue 23): no
+    # heartbeat fault; a PC that dies mid-run is test_realtime_stop's SIGKILL case
+    assert emu.dictionary.value(0x1016, 1) == 0
+    time.sleep(0.3)
+    assert EMCY_HEARTBEAT not in emu.emcy_sent and emu.state == cia402.SWITCH_ON_DISABLED
 
 
 def test_preflight_names_every_setup_mismatch_of_a_factory_drive(tmp_path, capsys, factory_drive, brake, run_folder):

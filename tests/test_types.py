@@ -20,25 +20,34 @@ PACKAGES = ("host", "hil", "sim_plant", "analysis", "robbit")
 # root; a folder covers every module under it). Extend as modules get annotated.
 COVERED = [
     "analysis",
+    "hil",
     "host/__init__.py",
     "host/board_probe.py",
+    "host/board_relay.py",
     "host/brake_build.py",
     "host/deploy.py",
+    "host/drive_setup.py",
+    "host/drive_supervision.py",
     "host/fault_event.py",
+    "host/keep_alive.py",
+    "host/lab.py",
+    "host/lab_config.py",
+    "host/lab_run.py",
+    "host/mcu_guest.py",
+    "host/mcu_image.py",
+    "host/mcu_runtime.py",
+    "host/micropython_runtime.py",
     "host/micropython_version.py",
     "host/pacing.py",
     "host/ports",
+    "host/realtime.py",
     "host/recording.py",
-    "hil/__init__.py",
-    "hil/fault_matrix.py",
-    "hil/fig12.py",
-    "hil/log_writer.py",
-    "hil/plots.py",
-    "hil/run_report.py",
-    "hil/run_report_plots.py",
-    "hil/scenario.py",
+    "host/sched.py",
     "sim_plant/__init__.py",
+    "sim_plant/avr_board",
     "sim_plant/brake",
+    "sim_plant/brake_emulator.py",
+    "sim_plant/epos2_emulator",
     "sim_plant/physics",
     "sim_plant/serial_line.py",
     "sim_plant/slcan_adapter.py",
@@ -50,11 +59,15 @@ COVERED = [
     "robbit/commands/args.py",
     "robbit/commands/brake.py",
     "robbit/commands/deploy.py",
+    "robbit/commands/epos2.py",
     "robbit/commands/exits.py",
     "robbit/commands/figures.py",
     "robbit/commands/fixed_points.py",
+    "robbit/commands/hil.py",
     "robbit/commands/next_step.py",
     "robbit/commands/report.py",
+    "robbit/commands/rig.py",
+    "robbit/commands/run.py",
     "robbit/commands/simulate.py",
     "robbit/commands/stability.py",
     "robbit/commands/sweep.py",
@@ -148,3 +161,24 @@ def test_public_functions_of_covered_modules_are_annotated(entry):
         with open(path, encoding="utf-8") as f:
             gaps += ["%s:%d %s" % (os.path.relpath(path, ROOT), line, what) for line, what in unannotated(f.read())]
     assert not gaps, "unannotated public functions:\n" + "\n".join(gaps)
+
+
+def _stub_attributes(path, class_name):
+    """{name: annotation text} of the annotated attributes of ``class_name`` in a stub."""
+    with open(path, encoding="utf-8") as f:
+        tree = ast.parse(f.read())
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == class_name)
+    return {n.target.id: ast.unparse(n.annotation) for n in cls.body
+            if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
+
+
+@pytest.mark.parametrize("speed_hold", [0, 1])
+def test_controller_config_stub_lists_every_attribute(speed_hold):
+    """firmware/config.pyi declares what ControllerConfig sets with setattr from FIELDS
+    and what derive() computes: the same names, each with the type it has at run time."""
+    from firmware.config import FIELDS, ControllerConfig
+    declared = _stub_attributes(os.path.join(ROOT, "firmware", "config.pyi"), "ControllerConfig")
+    actual = {n: type(v).__name__ for n, v in vars(ControllerConfig(speed_hold=speed_hold)).items()
+              if not n.startswith("_")}
+    assert declared == actual
+    assert all(declared[r[0]] == {"f": "float", "i": "int"}[r[2]] for r in FIELDS)

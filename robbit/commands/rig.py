@@ -126,7 +126,8 @@ def _announce(args: argparse.Namespace, sc, scheduling: str, rig) -> None:
     sys.stdout.flush()
     err = sys.stderr
     err.write("rig ready (%s): drive behind slcan %s, brake on %s (%s)%s\n" % (
-        scheduling, rig.adapter.path, rig.brake.path,
+        scheduling, "%s (%s)" % (rig.links.paths["can"], rig.adapter.path),
+        "%s (%s)" % (rig.links.paths["brake"], rig.brake.path),
         "the AVR image under simavr" if sc.brake_board == "avr" else "the python board",
         "; faults %s at %.2f s after the first torque"
         % (", ".join(args.fault), args.fault_at_s) if args.fault else ""))
@@ -183,7 +184,8 @@ def _serve(args: argparse.Namespace, rig) -> tuple[float, int | None]:
 def _report_end(sc, rig, t: float, by: int | None) -> int:
     """The closing lines on stderr (and simavr's pacing); the exit status."""
     err = sys.stderr
-    how = {signal.SIGINT: " (Ctrl-C)", signal.SIGTERM: " (SIGTERM)"}.get(by, "")
+    hows: dict[int | None, str] = {signal.SIGINT: " (Ctrl-C)", signal.SIGTERM: " (SIGTERM)"}
+    how = hows.get(by, "")
     err.write("\nrig stopped%s after %.1f s\n" % (how, t))
     if sc.brake_board == "avr":
         from hil.realtime_brake import brake_timing
