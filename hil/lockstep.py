@@ -106,7 +106,8 @@ class LockstepRig:
         self.tap: CanTap | None = None
         self._brake_log = None
         self._board = None  # the brake board, to close even if the robot never came together
-        self.ctl_bus = self.emu_bus = None
+        self.ctl_bus: can.BusABC | None = None
+        self.emu_bus: can.BusABC | None = None
         try:
             self._wire(sc, folder)
         except BaseException as exc:
@@ -150,22 +151,24 @@ class LockstepRig:
         CAN port on its end."""
         # two python-can buses joined in-process (python-can's "virtual" interface
         # works too, with threads-safe queues that cost ~3x more per frame)
+        ctl: can.BusABC
+        emu: can.BusABC
         if sc.can_interface == "virtual":
             chan = "robbit-hil-%d-%d" % (os.getpid(), id(self))
-            self.ctl_bus = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
-            self.emu_bus = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
+            ctl = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
+            emu = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
         else:
-            self.ctl_bus, self.emu_bus = lockstep_pair("robbit-hil")
-        raw = isinstance(self.emu_bus, LockstepBus)
-        self._recv = self.emu_bus.recv_raw if raw else self._recv_message
-        self._send = self.emu_bus.send_raw if raw else self._send_message
+            ctl, emu = lockstep_pair("robbit-hil")
+        self.ctl_bus, self.emu_bus = ctl, emu
+        # on the lock-step pair the frames move as (id, bytes), no python-can message
+        self._recv: Callable[[], tuple[int, Any] | None] = (
+            emu.recv_raw if isinstance(emu, LockstepBus) else self._recv_message)
+        self._send: Callable[[int, bytes], None] = emu.send_raw if isinstance(emu, LockstepBus) else self._send_message
         self.tap = CanTap(os.path.join(folder, "can.log"), writer=self.log_writer)
         # one empty read ends a drain here (slcan needs two: its acknowledgement lines)
         # the controller produces a heartbeat that the drive consumes: a controller that
         # stops talking (bus-off, killed) makes the drive end the torque by itself
-        # on the lock-step pair the frames move as (id, bytes), no python-can message
-        self._can_port = (LockstepCanPort(self.ctl_bus) if isinstance(self.ctl_bus, LockstepBus)
-                          else CanBusPort(self.ctl_bus, reads_per_poll=1))
+        self._can_port = LockstepCanPort(ctl) if isinstance(ctl, LockstepBus) else CanBusPort(ctl, reads_per_poll=1)
         self._drive_config = Epos2Config(
             gear=self.cfg.gear_ratio, kt_Nm_per_A=self.cfg.torque_constant_Nm_per_A,
             current_limit_mA=self.cfg.current_limit_mA, master_heartbeat_ms=10,

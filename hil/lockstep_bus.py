@@ -29,7 +29,7 @@ class LockstepBus(can.BusABC):
     def __init__(self, channel: str = "lockstep", can_filters: Any = None, **kwargs: Any) -> None:
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
         self.channel_info = "lockstep %s" % channel
-        self._rx = deque()
+        self._rx: deque[Any] = deque()  # can.Message or (can_id, bytes)
         self.peer: LockstepBus | None = None
         self.sent = 0
         self.off = False  # bus-off: sends fail, nothing is heard (fault injection)

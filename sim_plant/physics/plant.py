@@ -71,7 +71,7 @@ class Plant:
         self._p = K.pack_params(self.params, self.shape, self.dt_s)
         self._tab = self.shape.table
         self._s = np.zeros(K.N_STATE)
-        self._m = memoryview(self._s)  # the same memory: every kernel step shows in it
+        self._m = self._s.data  # a memoryview of the same memory: every kernel step shows in it
         self._eng = np.zeros((8, K.ENG_FIELDS))
         self._t_goal_s = 0.0
         self.engagements: list[tuple[float, float, float]] = []  # (t_s, impulse_Nms, rel_speed_before_rad_s)
