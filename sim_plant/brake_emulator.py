@@ -105,7 +105,8 @@ class BoardCore:
         self.stalled = False
         self.stale_frames = 0  # frames rejected by the sequence window
         self.drop_commands = False  # fault injection: ENGAGE/RELEASE ignored
-        self.servo_writes = []  # (board_us, angle_deg) as given to Servo.write
+        writes: list[tuple[int, int]] = []  # (board_us, angle_deg) as given to Servo.write
+        self.servo_writes = writes  # (a compiled extension type: its slots take no annotation)
         self._init_state(0)
 
     # -- the sketch's entry points ---------------------------------------------------
@@ -474,7 +475,8 @@ class BrakeEmulator:
         return (self._t_ns // 1000 + due) * 1000
 
     def _run_to(self, t_ns: int) -> None:
-        if self.booting and t_ns >= self._ready_ns:
+        # reset() sets booting, called from __init__: mypy cannot order the two
+        if self.booting and t_ns >= self._ready_ns:  # type: ignore[has-type]
             self.booting = False
             self.core.begin(self._board_us(self._ready_ns // 1000))
             self._t_ns = self._ready_ns
@@ -640,7 +642,7 @@ class PtyBrakeEmulator:
         self.opens = 0
         self._stop = threading.Event()
         self._closed = False
-        self.error = None  # what ended the service early (the board's exception)
+        self.error: Exception | None = None  # what ended the service early (the board's exception)
         self.block_inserted = False
         self._t0 = time.monotonic_ns()
         self._thread = threading.Thread(target=self._serve_until_gone, name="brake-pty", daemon=True)

@@ -183,13 +183,15 @@ def _realtime_refusal(sc: Scenario) -> str | None:
 def _runner(sc: Scenario) -> Runner:
     """The harness of ``sc``: real time, the board's whole firmware (on CPython or in
     MicroPython), or the lab-PC firmware in lock-step (looked up now: tests patch it)."""
+    # the three share the keywords robbit hil passes (out_root, folder, plots)
     if sc.clock == "realtime":
-        from hil.realtime import run_realtime_hil as runner
-    elif sc.runtime != "cpython":
-        from hil.board_run import run_board_lockstep as runner
-    else:
-        from hil.lockstep import run_lockstep as runner
-    return runner
+        from hil import realtime
+        return realtime.run_realtime_hil
+    if sc.runtime != "cpython":
+        from hil import board_run
+        return board_run.run_board_lockstep
+    from hil import lockstep
+    return lockstep.run_lockstep
 
 
 def _run(args: argparse.Namespace, sc: Scenario, runner: Runner) -> tuple[str, dict[str, Any]] | int:

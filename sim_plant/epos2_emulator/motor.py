@@ -100,7 +100,7 @@ class MotorModel:
         of operation ``mode``: the current loop, the torque, the shaft, the velocity sample."""
         cfg = self.cfg
         if state == cia402.OPERATION_ENABLED or state == cia402.QUICK_STOP_ACTIVE:
-            target = self.setpoint_mA if (state == cia402.OPERATION_ENABLED and mode == -3) else 0
+            target: float = self.setpoint_mA if (state == cia402.OPERATION_ENABLED and mode == -3) else 0
             if self.runaway_mA is not None and state == cia402.OPERATION_ENABLED:
                 target = self.runaway_mA  # fault injection: the drive ignores its setpoint
             peak = cfg.peak_current_mA
@@ -115,7 +115,9 @@ class MotorModel:
             if abs(self.current_mA) > self._od(0x6410, 2):
                 self._oc_time_s += dt
                 if self._oc_time_s > cfg.overcurrent_time_s:
-                    self.on_overcurrent(EMCY_OVERCURRENT, now)
+                    report = self.on_overcurrent
+                    assert report is not None, "the drive sets on_overcurrent before it steps"
+                    report(EMCY_OVERCURRENT, now)
             else:
                 self._oc_time_s = 0.0
         else:

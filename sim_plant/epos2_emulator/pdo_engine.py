@@ -95,11 +95,12 @@ class PdoEngine:
         layout = self._cache.get(key)
         if layout is None:
             entries = self.dictionary.mapping(0x1600 + n)
-            slices, offset = [], 0
+            spans: list[tuple[int, int, int, int]] = []
+            offset = 0
             for index, sub, bits in entries:
-                slices.append((index, sub, offset, offset + bits // 8))
+                spans.append((index, sub, offset, offset + bits // 8))
                 offset += bits // 8
-            layout = (tuple(slices), sum(bits for _, _, bits in entries) // 8, self._od(0x1400 + n, 2))
+            layout = (tuple(spans), sum(bits for _, _, bits in entries) // 8, self._od(0x1400 + n, 2))
             self._cache[key] = layout
         slices, total, trans = layout
         if len(data) < total:
