@@ -24,7 +24,9 @@ class Tmux:
     def __init__(self, tmp_path):
         if shutil.which("tmux") is None:
             pytest.fail("tmux is not installed; scripts/setup installs it (apt-get install tmux)")
-        self.socket = "robbit-test-%d" % os.getpid()
+        # one server per test: the last test's kill-server may still be ending under the
+        # same name (tmux: "server exited unexpectedly")
+        self.socket = "robbit-test-%d-%s" % (os.getpid(), os.path.basename(str(tmp_path)))
         self.cwd = str(tmp_path)
 
     def tmux(self, *args):
