@@ -3,6 +3,7 @@ the emulated LAWICEL adapter answers; a path that is gone, a pty where nothing a
 and a pty that is a shell's terminal are refused with one line, nothing written into
 the terminal; `robbit run` on a stale configuration touches no other port."""
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -59,6 +60,19 @@ def test_a_pty_where_nothing_answers_is_refused_within_the_timeout():
 def test_a_shells_terminal_is_refused_without_a_byte_written_into_it():
     """A pty whose other side is a shell (its controlling terminal): as the terminal
     windows that got a stale rig.toml's pty numbers."""
+    with _shell_on_pty() as (master, path, shell):
+        assert any(pid == shell.pid for pid, _ in terminal_users(path))
+        with pytest.raises(AdapterAbsentError) as e:
+            probe_adapter(_slcan(path))
+        assert "it is a terminal, of bash pid %d; nothing was written to it" % shell.pid in str(e.value)
+        time.sleep(0.2)
+        assert _drain(master) == b""  # the shell got nothing: no V, no echo of one
+
+
+@contextlib.contextmanager
+def _shell_on_pty():
+    """(master fd, pty path, bash) with bash on the pty as its controlling terminal, as
+    the terminal windows that got a stale rig.toml's pty numbers; its prompt drained."""
     master, slave = os.openpty()
     path = os.ttyname(slave)
     shell = subprocess.Popen(["bash", "--norc", "--noprofile", "-i"], stdin=slave, stdout=slave, stderr=slave,
@@ -68,13 +82,8 @@ def test_a_shells_terminal_is_refused_without_a_byte_written_into_it():
         deadline = time.monotonic() + 10
         while not terminal_users(path) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert any(pid == shell.pid for pid, _ in terminal_users(path))
         _drain(master)  # the shell's prompt
-        with pytest.raises(AdapterAbsentError) as e:
-            probe_adapter(_slcan(path))
-        assert "it is a terminal, of bash pid %d; nothing was written to it" % shell.pid in str(e.value)
-        time.sleep(0.2)
-        assert _drain(master) == b""  # the shell got nothing: no V, no echo of one
+        yield master, path, shell
     finally:
         shell.kill()
         shell.wait()
@@ -131,27 +140,13 @@ def test_a_missing_brake_port_is_one_line_naming_the_rig():
 
 
 def test_a_brake_port_that_is_a_shells_terminal_is_refused_without_a_byte_written_into_it():
-    master, slave = os.openpty()
-    path = os.ttyname(slave)
-    shell = subprocess.Popen(["bash", "--norc", "--noprofile", "-i"], stdin=slave, stdout=slave, stderr=slave,
-                             start_new_session=True, preexec_fn=lambda: __import__("fcntl").ioctl(
-                                 0, __import__("termios").TIOCSCTTY, 0))
-    try:
-        deadline = time.monotonic() + 10
-        while not terminal_users(path) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        _drain(master)
+    with _shell_on_pty() as (master, path, shell):
         with pytest.raises(BrakePortAbsentError) as e:
             check_serial_port(path)
         assert str(e.value) == ("no brake board on %s (it is a terminal, of bash pid %d; nothing was written "
                                 "to it): is the rig running? robbit rig" % (path, shell.pid))
         time.sleep(0.2)
         assert _drain(master) == b""
-    finally:
-        shell.kill()
-        shell.wait()
-        os.close(master)
-        os.close(slave)
 
 
 def test_run_with_a_stale_brake_port_says_one_line_and_opens_no_port(tmp_path):
