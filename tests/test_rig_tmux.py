@@ -63,6 +63,20 @@ class Tmux:
             time.sleep(0.3)
         raise AssertionError("%r not on the %s screen within %.0f s:\n%s" % (pattern, name, timeout_s, text))
 
+    def clear(self, name, timeout_s=10.0):
+        """Clears ``name``'s window, history too, and waits until only the prompt is left:
+        a pattern waited for next is then the next command's, never the last one's
+        (``clear`` typed is not yet run when the screen is read)."""
+        self.keys(name, "clear", "Enter")
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.tmux("clear-history", "-t", name)
+            lines = [line for line in self.screen(name).splitlines() if line.strip()]
+            if len(lines) == 1 and lines[0].rstrip().endswith(("#", "$")):
+                return
+            time.sleep(0.1)
+        raise AssertionError("the %s window did not clear within %.0f s:\n%s" % (name, timeout_s, self.screen(name)))
+
     def close(self):
         self.tmux("kill-server")
 
@@ -100,7 +114,7 @@ def test_rehearsal_rig_with_the_interactive_run_in_a_terminal(term, tmp_path):
     assert commands_in(text) == [["run", "--config", str(cfg)]]  # again
 
     # 2. armed: the live status line, then the outcome, the folder and what to do next
-    term.keys("ctl", "clear", "Enter")
+    term.clear("ctl")
     term.keys("ctl", "%s; echo EXIT=$?" % run, "Enter")
     term.wait_for("ctl", r"Type 'arm'", 120)
     term.keys("ctl", "arm", "Enter")
@@ -121,7 +135,7 @@ def test_rehearsal_rig_with_the_interactive_run_in_a_terminal(term, tmp_path):
     assert bool(summary["faults"]) == (status == 6)
 
     # 3. Ctrl-C during the run: made safe, folder named, exit 130
-    term.keys("ctl", "clear", "Enter")
+    term.clear("ctl")
     term.keys("ctl", "%s --duration 30; echo EXIT=$?" % run, "Enter")
     term.wait_for("ctl", r"Type 'arm'", 120)
     term.keys("ctl", "arm", "Enter")
@@ -158,7 +172,7 @@ def test_three_runs_in_a_row_leave_the_drive_clean_and_a_fault_is_named_on_scree
     run = _robbit("run", "--config", str(cfg))
 
     def after(status_pattern, keys=None, wait=None):
-        term.keys("ctl", "clear", "Enter")
+        term.clear("ctl")
         term.keys("ctl", "%s; echo EXIT=$?" % run, "Enter")
         term.wait_for("ctl", r"Type 'arm'", 120)
         term.keys("ctl", keys or "arm", "Enter")
@@ -185,7 +199,7 @@ def test_three_runs_in_a_row_leave_the_drive_clean_and_a_fault_is_named_on_scree
 
     term.keys("rig", "C-c")
     term.wait_for("rig", r"rig stopped \(Ctrl-C\)", 20)
-    term.keys("ctl", "clear", "Enter")
+    term.clear("ctl")
     term.keys("ctl", "%s; echo EXIT=$?" % run, "Enter")
     _, text = term.wait_for("ctl", r"EXIT=(\d+)", 60)
     assert "EXIT=3" in text and re.search(r"robbit run: no CAN adapter answers on \S+ \(no such device\): "
@@ -221,7 +235,7 @@ def test_a_stale_rig_configuration_writes_nothing_into_the_terminals_that_got_it
         path = tmp_path / name
         write_lab_toml(str(path), dict(stale, can=dict(stale["can"], **can_section),
                                        brake=dict(stale["brake"], port=brake_tty)))
-        term.keys("ctl", "clear", "Enter")
+        term.clear("ctl")
         term.keys("ctl", "%s --yes; echo EXIT=$?" % _robbit("run", "--config", str(path)), "Enter")
         _, text = term.wait_for("ctl", r"EXIT=(\d+)", 60)
         return [line for line in text.splitlines() if line.strip()], text
