@@ -77,17 +77,21 @@ def fake_mpremote(tmp_path, monkeypatch) -> FakeMpremote:
     return install_fake_mpremote(tmp_path, monkeypatch)
 
 
-# Test files that measure wall-clock timing (real-time pacing, deadlines, latencies):
-# with pytest-xdist ([tool.pytest.ini_options] runs 2 workers) they share one group, so
-# that they run one after another on one worker, never two of them side by side (the
-# other worker still runs the rest of the suite beside them, as a loaded machine would).
-REALTIME_FILES = frozenset((
+# Test files that measure wall-clock timing (real-time pacing, deadlines, latencies,
+# processes that answer within a time): marked `wallclock`, which `scripts/test` runs in a
+# second phase in one process, with the machine to itself, after the rest on two xdist
+# workers. Were they run beside another worker anyway (`pytest -n 2`), their xdist group
+# keeps them at least one after another.
+WALLCLOCK_FILES = frozenset((
     "test_hil_realtime.py", "test_realtime_stop.py", "test_brake_avr_realtime.py", "test_brake_avr_rig.py",
     "test_rig.py", "test_rig_tmux.py", "test_lab_run.py", "test_realtime_sched.py", "test_pacing.py",
     "test_brake_pty.py", "test_brake_avr.py", "test_micropython.py", "test_json_keys.py"))
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    xdist = config.pluginmanager.hasplugin("xdist")  # its mark is unknown without it
     for item in items:
-        if item.path.name in REALTIME_FILES:
-            item.add_marker(pytest.mark.xdist_group("realtime"))
+        if item.path.name in WALLCLOCK_FILES:
+            item.add_marker(pytest.mark.wallclock)
+            if xdist:
+                item.add_marker(pytest.mark.xdist_group("wallclock"))
