@@ -125,7 +125,7 @@ def test_cli_on_factory_and_set_up_drive_reads_the_lab_file(drive, tmp_path, cap
     assert emu.dictionary.value(0x6410, 3) == 8 and emu.dictionary.value(0x1400, 2) == 255  # stored over the power cycle
     # the interface named on the command line wins over the file
     assert _cli("info", "--config", str(lab), "--interface", "no-such-interface") == 2
-    assert "cannot open no-such-interface" in capsys.readouterr().err
+    assert "--interface 'no-such-interface' is not a python-can interface" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv, text", [

@@ -25,7 +25,7 @@ import select
 import stat
 import time
 
-from host.ports.can_open import CanOpenError
+from host.ports.can_errors import CanOpenError, quiet_python_can
 
 # a LAWICEL adapter answers at once (the emulated one within a plant step, 1 ms); a
 # USB CDC adapter within a few USB frames
@@ -149,6 +149,7 @@ def _check_detected(interface: str, channel: str) -> None:
     or its library is missing): python-can's open then says what is wrong."""
     import can
 
+    quiet_python_can()  # the scan imports the interface module, which logs on import
     found = [str(c.get("channel")) for c in can.detect_available_configs(interfaces=[interface])]
     if found and channel not in found:
         raise AdapterAbsentError(absent_line(channel, "python-can's %s finds only %s" % (interface, ", ".join(found))))

@@ -25,24 +25,18 @@ import can
 import can.interfaces
 
 from firmware.config import short_repr
+from host.ports.can_errors import INSTALL_HINTS, CanOpenError, open_error, quiet_python_can
+
+__all__ = ["CanOpenError", "INSTALL_HINTS", "StampedRecorder", "channel_needed", "check_interface",
+           "default_channel", "open_bus", "socketcan_bitrate", "valid_interfaces"]
 
 LAB_INTERFACES = ("pcan", "socketcan", "kvaser", "slcan", "virtual")
 
-INSTALL_HINTS = {
-    "pcan": "install PEAK's PCAN-Basic library (Linux: the 'PCAN-Basic API for Linux' from "
-            "peak-system.com, which provides libpcanbasic.so; Windows: PCANBasic.dll from the PCAN driver "
-            "package), or use the kernel driver with interface = \"socketcan\"",
-    "kvaser": "install Kvaser's canlib (Linux: 'Kvaser Linux Drivers and SDK' (linuxcan) from kvaser.com, "
-              "which provides libcanlib.so), or use the kernel driver with interface = \"socketcan\"",
-    "socketcan": "socketcan needs Linux and a configured interface: "
-                 "sudo ip link set CHANNEL type can bitrate BITRATE && sudo ip link set CHANNEL up",
-    "slcan": "check the adapter's serial port (ls /dev/ttyACM* /dev/ttyUSB*) and that you may open it "
-             "(group dialout)",
-}
-
-
-class CanOpenError(RuntimeError):
-    """The adapter could not be opened; the message names the cause and the fix."""
+# python-can's own default channel of each interface that has one; the serial-port
+# interfaces need the port named (an example of one for the message)
+DEFAULT_CHANNELS: dict[str, str | int] = {"pcan": "PCAN_USBBUS1", "kvaser": 0, "socketcan": "can0", "virtual": "can0"}
+CHANNEL_EXAMPLES = {"slcan": "/dev/ttyACM0", "serial": "/dev/ttyUSB0", "robotell": "/dev/ttyUSB0",
+                    "seeedstudio": "/dev/ttyUSB0"}
 
 
 def valid_interfaces() -> tuple[str, ...]:
@@ -51,11 +45,28 @@ def valid_interfaces() -> tuple[str, ...]:
     return LAB_INTERFACES + tuple(rest)
 
 
-def check_interface(name: str) -> str | None:
-    """None if python-can knows ``name``; otherwise a message naming the valid ones."""
+def check_interface(name: str, field: str = "can.interface =") -> str | None:
+    """None if python-can knows ``name``; otherwise a message naming the valid ones
+    (``field``: how the message names the setting, e.g. "--interface")."""
     if name not in can.interfaces.VALID_INTERFACES:
-        return "can.interface = %s is not a python-can interface; valid: %s" % (short_repr(name), ", ".join(valid_interfaces()))
+        return "%s %s is not a python-can interface; valid: %s" % (field, short_repr(name), ", ".join(valid_interfaces()))
     return None
+
+
+def default_channel(interface: str) -> str | int | None:
+    """python-can's default channel of ``interface`` (PCAN_USBBUS1 for pcan, 0 for
+    kvaser, can0 for socketcan), or None where it has none and one must be given."""
+    return DEFAULT_CHANNELS.get(interface)
+
+
+def channel_needed(interface: str, field: str = "can.channel") -> str:
+    """The message for ``interface`` given without a channel where it has no default."""
+    example = CHANNEL_EXAMPLES.get(interface)
+    if example is not None:
+        return ("%s is needed with interface %s: the adapter's serial port, e.g. %s (ls /dev/ttyACM* /dev/ttyUSB*)"
+                % (field, interface, example))
+    return ("%s is needed with interface %s: give the adapter's channel as python-can's %s interface names it"
+            % (field, interface, interface))
 
 
 def socketcan_bitrate(channel: str,
@@ -78,7 +89,11 @@ def socketcan_bitrate(channel: str,
 
 def open_bus(section: Mapping[str, Any],
              bitrate_of: Callable[[str], int | None] = socketcan_bitrate) -> can.BusABC:
-    """A python-can bus for the ``[can]`` section (interface, channel, bitrate, options)."""
+    """A python-can bus for the ``[can]`` section (interface, channel, bitrate [bit/s],
+    options): the one place every command opens a CAN adapter. Every way python-can
+    fails becomes one CanOpenError line naming the cause and the fix
+    (host.ports.can_errors), python-can's import-time warnings silenced."""
+    quiet_python_can()
     interface, channel, bitrate = section["interface"], section["channel"], section["bitrate"]
     kwargs = dict(section.get("options", {}))
     if interface == "slcan":
@@ -93,26 +108,7 @@ def open_bus(section: Mapping[str, Any],
     try:
         return can.Bus(interface=interface, channel=channel, bitrate=bitrate, **kwargs)
     except Exception as e:  # the hardware boundary: every way it fails becomes one line
-        raise _open_error(e, interface, channel, bitrate) from None
-
-
-def _open_error(e, interface, channel, bitrate):
-    # a missing vendor library shows as ImportError, CanInterfaceNotImplementedError, a
-    # CanError naming the library (pcan) or a NameError inside python-can (kvaser)
-    missing = (isinstance(e, (ImportError, can.CanInterfaceNotImplementedError, NameError))
-               or "library" in str(e).lower())
-    if missing:
-        hint = INSTALL_HINTS.get(interface, "install the driver python-can's %s interface needs" % interface)
-        return CanOpenError("CAN interface %s is not available here (%s); %s" % (
-            interface, _one_line(e), hint.replace("CHANNEL", str(channel)).replace("BITRATE", str(bitrate))))
-    hint = INSTALL_HINTS.get(interface, "check can.channel and the adapter's connection")
-    return CanOpenError("cannot open CAN %s channel %s: %s; %s" % (
-        interface, channel, _one_line(e), hint.replace("CHANNEL", str(channel)).replace("BITRATE", str(bitrate))))
-
-
-def _one_line(e):
-    text = " ".join(str(e).split()) or type(e).__name__
-    return text[:300]
+        raise open_error(e, interface, channel, bitrate) from None
 
 
 class StampedRecorder(can.Listener):

@@ -34,7 +34,8 @@ from robbit.commands.args import bounded_float, bounded_int
 
 BITRATES = (10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000, 1000000)
 # bus settings: text, numbers and the EDS path (None: the bundled one)
-DEFAULTS: dict[str, Any] = {"interface": "socketcan", "channel": "can0", "bitrate": 1000000, "node_id": 1, "eds": None,
+# (channel None: python-can's default for the interface, host.ports.can_open.default_channel)
+DEFAULTS: dict[str, Any] = {"interface": "socketcan", "channel": None, "bitrate": 1000000, "node_id": 1, "eds": None,
                              "sdo_timeout": 0.5}
 
 
@@ -275,32 +276,62 @@ def settings(args: argparse.Namespace) -> dict[str, Any]:
     for key in DEFAULTS:
         if hasattr(args, key):
             out[key] = getattr(args, key)
+    out["channel"] = _channel(out["interface"], out["channel"])
     if out["eds"] is not None and not os.path.isfile(out["eds"]):
         raise DriveError("--eds %s is not a file (leave it out for firmware/epos2/epos2.eds)" % out["eds"])
     return out
 
 
-def _open(s):
-    network = canopen.Network()
+def _channel(interface: str, channel: str | int | None) -> str | int:
+    """The channel to open: the one given, else python-can's default for
+    ``interface``; DriveError for an unknown interface or one that needs a channel."""
+    from host.ports.can_open import channel_needed, check_interface, default_channel
+
+    bad = check_interface(interface, "--interface")
+    if bad:
+        raise DriveError(bad)
+    if channel is None:
+        channel = default_channel(interface)
+    if channel is None:
+        raise DriveError(channel_needed(interface, "--channel"))
+    return channel
+
+
+def _open(s: dict[str, Any]) -> tuple[canopen.Network, canopen.RemoteNode]:
+    """The network on the adapter of the bus settings ``s`` and the drive's node.
+    The bus is opened as ``robbit run`` opens it (host.ports: the adapter probed
+    first, then opened): CanOpenError, one line, when it is not there; DriveError when
+    the EDS cannot be loaded."""
+    from host.ports.adapter_probe import probe_adapter
+    from host.ports.can_open import open_bus
+
+    section = {"interface": s["interface"], "channel": s["channel"], "bitrate": s["bitrate"]}
+    probe_adapter(section)
+    network = canopen.Network(open_bus(section))
     network.NOTIFIER_CYCLE = 0.05  # disconnect waits for one notifier cycle
-    network.connect(interface=s["interface"], channel=s["channel"], bitrate=s["bitrate"])
-    node = network.add_node(s["node_id"], s["eds"] or _eds_path())
+    network.connect()  # the bus is there: this starts canopen's notifier on it
+    try:
+        node = network.add_node(s["node_id"], s["eds"] or _eds_path())
+    except Exception as e:  # canopen's EDS parser raises many types
+        network.disconnect()
+        raise DriveError("--eds %s cannot be loaded: %s" % (s["eds"] or _eds_path(), e)) from None
     node.sdo.RESPONSE_TIMEOUT = s["sdo_timeout"]
     return network, node
 
 
 def _run(args, action):
+    from host.ports.can_open import CanOpenError
+    from robbit.commands.exits import EXIT_DEVICE, EXIT_USAGE
+
     try:
         s = settings(args)
+        network, node = _open(s)
     except DriveError as e:
         print("robbit epos2: %s" % e, file=sys.stderr)
-        return 2
-    try:
-        network, node = _open(s)
-    except Exception as exc:  # python-can raises many types for a missing interface
-        print("robbit epos2: cannot open %s %s: %s (check --interface/--channel or [can] in --config)"
-              % (s["interface"], s["channel"], exc), file=sys.stderr)
-        return 2
+        return EXIT_USAGE
+    except CanOpenError as e:  # the adapter or its library is missing: one line, the fix in it
+        print("robbit epos2: %s" % e, file=sys.stderr)
+        return EXIT_DEVICE
     try:
         return action(network, node) or 0
     except DriveError as exc:
