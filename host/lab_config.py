@@ -51,7 +51,9 @@ Spec = tuple[str, str, float | None, float | None, object]
 SCHEMA: dict[str, dict[str, Spec]] = {
     "can": {
         "interface": ("str", "", None, None, "socketcan"),
-        "channel": ("channel", "", None, None, "can0"),  # text, or a number (kvaser: 0)
+        # text, or a number (kvaser: 0); None: python-can's default for the interface
+        # (PCAN_USBBUS1, 0, can0), and the serial-port ones (slcan) need it given
+        "channel": ("channel", "", None, None, None),
         "bitrate": ("int", "bit/s", 10000, 1000000, 1000000),
         "node_id": ("int", "", 1, 127, 1),
     },
@@ -111,38 +113,37 @@ class LabConfig:
         if not isinstance(data, dict):
             raise ConfigError("lab configuration must be a table of sections, got %r" % type(data).__name__)
         self.given = {k: dict(v) for k, v in data.items() if isinstance(v, dict)}  # as written, for --check
-        known = set(SCHEMA) | {"control"}
+        known = list(SCHEMA) + ["control"]
         for section in data:
             if section not in known:
-                raise ConfigError("unknown section [%s]; known sections: %s" % (section, ", ".join(sorted(known))))
+                raise ConfigError("unknown section [%s]; %s" % (section, _suggest(section, known, "sections")))
         for section, fields in SCHEMA.items():
-            given = data.get(section, {})
-            if not isinstance(given, dict):
-                raise ConfigError("[%s] must be a table" % section)
-            if section == "can":
-                given = dict(given)
-                self.can_options = _can_options(given.pop("options", {}))
-            for name in given:
-                if name not in fields:
-                    raise ConfigError("unknown field %s.%s; known fields: %s" % (section, name, ", ".join(fields)))
-            values: dict[str, Any] = {}
-            for name, spec in fields.items():
-                values[name] = _check("%s.%s" % (section, name), given.get(name, spec[4]), spec)
-            setattr(self, section, values)
+            setattr(self, section, self._section(section, fields, data.get(section, {})))
         _check_relations(self)
         if self.can["bitrate"] not in BITRATES:
             raise ConfigError("can.bitrate = %d bit/s is not a CAN bitrate; use one of %s"
                               % (self.can["bitrate"], ", ".join(str(b) for b in BITRATES)))
         _check_drive(self.drive)
-        control = data.get("control", {})
-        if not isinstance(control, dict):
-            raise ConfigError("[control] must be a table")
-        try:
-            self.control = ControllerConfig(**control)
-        except ConfigError as e:
-            raise ConfigError("control.%s" % e) from None
-        self.control_fields = dict(control)
+        self.control = _control(data.get("control", {}))
+        self.control_fields = dict(data.get("control", {}))
         _check_tpdo_timeout(self.drive, self.control.tick_period_us)
+
+    def _section(self, section: str, fields: dict[str, Spec], given: object) -> dict[str, Any]:
+        """The checked values of one SCHEMA ``section`` from the table ``given`` (the
+        defaults for what it leaves out; [can]'s options kept in ``can_options``)."""
+        if not isinstance(given, dict):
+            raise ConfigError("[%s] must be a table" % section)
+        if section == "can":
+            given = dict(given)
+            self.can_options = _can_options(given.pop("options", {}))
+        for name in given:
+            if name not in fields:
+                raise ConfigError("unknown field %s.%s; %s" % (section, name, _suggest(name, list(fields), "fields")))
+        values: dict[str, Any] = {}
+        for name, spec in fields.items():
+            value = given.get(name, spec[4])
+            values[name] = None if value is None else _check("%s.%s" % (section, name), value, spec)
+        return values
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
         """The configuration as the tables of a lab file (what was written of [control])."""
@@ -153,15 +154,21 @@ class LabConfig:
 
 
 def _check_drive(d: dict[str, Any]) -> None:
-    """Cross-field rules of [drive]: a timeout must exceed its period."""
-    if d["heartbeat_timeout_us"] <= d["heartbeat_ms"] * 1000:
-        raise ConfigError("drive.heartbeat_timeout_us = %d us must exceed drive.heartbeat_ms = %d ms (one period); "
-                          "use at least %d us" % (d["heartbeat_timeout_us"], d["heartbeat_ms"],
-                                                  2 * d["heartbeat_ms"] * 1000 + 1))
-    if d["master_heartbeat_ms"] and d["master_heartbeat_timeout_ms"] <= d["master_heartbeat_ms"]:
-        raise ConfigError("drive.master_heartbeat_timeout_ms = %d ms must exceed drive.master_heartbeat_ms = %d ms; "
-                          "use at least %d ms" % (d["master_heartbeat_timeout_ms"], d["master_heartbeat_ms"],
-                                                  2 * d["master_heartbeat_ms"] + 1))
+    """Cross-field rules of [drive]: each heartbeat consumer's timeout must exceed its
+    producer's period, the rule of the drive's own consumer (0x1016, CiA 301: the
+    consumer time is longer than the producer time); the PC's watch of the drive's
+    0x1017 heartbeat follows the same rule (as firmware.epos2.config.Epos2Config)."""
+    period_us, timeout_us = d["heartbeat_ms"] * 1000, d["heartbeat_timeout_us"]
+    if timeout_us <= period_us:
+        raise ConfigError("drive.heartbeat_timeout_us = %d us must exceed drive.heartbeat_ms = %d ms, the drive's "
+                          "heartbeat period (0x1017): use more than %d us, e.g. %d us (3.5 periods, as the defaults)"
+                          % (timeout_us, d["heartbeat_ms"], period_us, period_us * 7 // 2))
+    period_ms, timeout_ms = d["master_heartbeat_ms"], d["master_heartbeat_timeout_ms"]
+    if period_ms and timeout_ms <= period_ms:
+        raise ConfigError("drive.master_heartbeat_timeout_ms = %d ms must exceed drive.master_heartbeat_ms = %d ms, "
+                          "the PC's heartbeat period that the drive's consumer (0x1016) watches: use more than %d ms, "
+                          "e.g. %d ms (5 periods, as the defaults)" % (timeout_ms, period_ms, period_ms,
+                                                                      min(5 * period_ms, 65535)))
     if d["output_current_mA"] and d["continuous_current_mA"] > d["output_current_mA"]:
         raise ConfigError("drive.continuous_current_mA = %d mA is above drive.output_current_mA = %d mA"
                           % (d["continuous_current_mA"], d["output_current_mA"]))
@@ -231,13 +238,52 @@ def _can_options(options: object) -> dict[str, Any]:
 
 
 def _check_relations(cfg: LabConfig) -> None:
-    """Checks across fields of [can]: the interface is one python-can has (the [drive]
-    timeouts against their periods: _check_drive)."""
-    from host.ports.can_open import check_interface
+    """Checks across fields of [can]: the interface is one python-can has, and a
+    channel left out is that interface's default (refused where it has none, as
+    slcan's serial port); the [drive] timeouts against their periods: _check_drive."""
+    from host.ports.can_open import channel_needed, check_interface, default_channel
 
     bad = check_interface(cfg.can["interface"])
     if bad:
         raise ConfigError(bad)
+    if cfg.can["channel"] is None:
+        cfg.can["channel"] = default_channel(cfg.can["interface"])
+        if cfg.can["channel"] is None:
+            raise ConfigError(channel_needed(cfg.can["interface"]))
+
+
+def _control(control: object) -> ControllerConfig:
+    """[control] as a ControllerConfig; a misspelled field is named with the closest
+    field names (not the whole list of them)."""
+    from firmware.config import FIELDS
+
+    if not isinstance(control, dict):
+        raise ConfigError("[control] must be a table")
+    names = [row[0] for row in FIELDS]
+    for name in control:
+        if name not in names:
+            raise ConfigError("unknown field control.%s; %s" % (name, _suggest(name, names, "fields")))
+    try:
+        return ControllerConfig(**control)
+    except ConfigError as e:
+        raise ConfigError("control.%s" % e) from None
+
+
+def _suggest(name: object, known: list[str], what: str) -> str:
+    """"did you mean X or Y?" for the one or two ``known`` names closest to ``name``
+    (difflib, case ignored); with none close, the known ones when they are few, else
+    where they are listed."""
+    import difflib
+
+    lower = {k.lower(): k for k in known}
+    key = str(name).lower()
+    close = [lower[key]] if key in lower else [  # a field in the wrong case: that one alone
+        lower[k] for k in difflib.get_close_matches(key, list(lower), n=2, cutoff=0.6)]
+    if close:
+        return "did you mean %s?" % " or ".join(close)
+    if len(known) <= 8:
+        return "known %s: %s" % (what, ", ".join(known))
+    return "no known one is close; lab.example.toml lists every one with its unit and range"
 
 
 def load_lab_config(path: str | os.PathLike) -> LabConfig:
