@@ -241,7 +241,7 @@ def _check_relations(cfg: LabConfig) -> None:
     """Checks across fields of [can]: the interface is one python-can has, and a
     channel left out is that interface's default (refused where it has none, as
     slcan's serial port); the [drive] timeouts against their periods: _check_drive."""
-    from host.ports.can_open import channel_needed, check_interface, default_channel
+    from host.ports.can_names import channel_needed, check_interface, default_channel
 
     bad = check_interface(cfg.can["interface"])
     if bad:

@@ -24,50 +24,11 @@ from typing import Any
 import can
 import can.interfaces
 
-from firmware.config import short_repr
 from host.ports.can_errors import INSTALL_HINTS, CanOpenError, open_error, quiet_python_can
+from host.ports.can_names import channel_needed, check_interface, default_channel, valid_interfaces
 
 __all__ = ["CanOpenError", "INSTALL_HINTS", "StampedRecorder", "channel_needed", "check_interface",
            "default_channel", "open_bus", "socketcan_bitrate", "valid_interfaces"]
-
-LAB_INTERFACES = ("pcan", "socketcan", "kvaser", "slcan", "virtual")
-
-# python-can's own default channel of each interface that has one; the serial-port
-# interfaces need the port named (an example of one for the message)
-DEFAULT_CHANNELS: dict[str, str | int] = {"pcan": "PCAN_USBBUS1", "kvaser": 0, "socketcan": "can0", "virtual": "can0"}
-CHANNEL_EXAMPLES = {"slcan": "/dev/ttyACM0", "serial": "/dev/ttyUSB0", "robotell": "/dev/ttyUSB0",
-                    "seeedstudio": "/dev/ttyUSB0"}
-
-
-def valid_interfaces() -> tuple[str, ...]:
-    """Every interface name python-can accepts (the lab's ones first)."""
-    rest = sorted(set(can.interfaces.VALID_INTERFACES) - set(LAB_INTERFACES))
-    return LAB_INTERFACES + tuple(rest)
-
-
-def check_interface(name: str, field: str = "can.interface =") -> str | None:
-    """None if python-can knows ``name``; otherwise a message naming the valid ones
-    (``field``: how the message names the setting, e.g. "--interface")."""
-    if name not in can.interfaces.VALID_INTERFACES:
-        return "%s %s is not a python-can interface; valid: %s" % (field, short_repr(name), ", ".join(valid_interfaces()))
-    return None
-
-
-def default_channel(interface: str) -> str | int | None:
-    """python-can's default channel of ``interface`` (PCAN_USBBUS1 for pcan, 0 for
-    kvaser, can0 for socketcan), or None where it has none and one must be given."""
-    return DEFAULT_CHANNELS.get(interface)
-
-
-def channel_needed(interface: str, field: str = "can.channel") -> str:
-    """The message for ``interface`` given without a channel where it has no default."""
-    example = CHANNEL_EXAMPLES.get(interface)
-    if example is not None:
-        return ("%s is needed with interface %s: the adapter's serial port, e.g. %s (ls /dev/ttyACM* /dev/ttyUSB*)"
-                % (field, interface, example))
-    return ("%s is needed with interface %s: give the adapter's channel as python-can's %s interface names it"
-            % (field, interface, interface))
-
 
 def socketcan_bitrate(channel: str,
                       run: Callable[..., subprocess.CompletedProcess[Any]] = subprocess.run) -> int | None:

@@ -285,7 +285,7 @@ def settings(args: argparse.Namespace) -> dict[str, Any]:
 def _channel(interface: str, channel: str | int | None) -> str | int:
     """The channel to open: the one given, else python-can's default for
     ``interface``; DriveError for an unknown interface or one that needs a channel."""
-    from host.ports.can_open import channel_needed, check_interface, default_channel
+    from host.ports.can_names import channel_needed, check_interface, default_channel
 
     bad = check_interface(interface, "--interface")
     if bad:
