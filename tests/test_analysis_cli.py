@@ -48,9 +48,11 @@ def test_fixed_points_then_stability_then_figures(tmp_path, capsys):
     assert "unstable_converge_to" in json.loads(out)
     with np.load(os.path.join(d, "fixed_points.npz")) as f:
         assert "unstable_class" in f.files and "eig" in f.files
-    rc, out, _ = _run(["figures", "--in", d, "--out", d, "--sub", "3", "--duration", "2", "--sweep-grid", "4",
-                       "--fig12-grid", "2"], capsys)
+    rc, out, err = _run(["figures", "--in", d, "--out", d, "--sub", "3", "--duration", "2", "--sweep-grid", "4",
+                         "--fig12-grid", "2"], capsys)
     assert rc == 0
+    # issue 28 item 17: tables with units, not dicts and numpy reprs
+    assert "{" not in err and "np.float64" not in err and "speed to 1 m [m/s]" in err, err
     pngs = [p for p in out.split() if p.endswith(".png")]
     names = sorted(os.path.basename(p) for p in pngs)
     assert names == sorted(["fig4a_torque.png", "fig4b_impulse.png", "fig5a_stability.png", "fig5b_trajectory_types.png",

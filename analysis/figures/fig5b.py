@@ -83,7 +83,7 @@ def fig5b(res: Mapping[str, npt.NDArray[Any]], out_dir: str) -> tuple[str, list[
         chosen.append({"type": k + 1, "phi_rad": float(res["phi_rad"].ravel()[i]),
                        "energy_J": float(res["energy_J"].ravel()[i]), "T_Nm": float(res["T_Nm"].ravel()[i]),
                        "dzeta_Nms": float(res["dzeta_Nms"].ravel()[i]), "max_abs_eig": eig,
-                       "speed_to_1m_m_per_s": u})
+                       "speed_to_1m_m_per_s": float(u)})
     axes[-1].set_xlim(0.0, 1.0)
     axes[-1].set_xlabel("x [m] (reduced model from the fixed point; speed from the time to 1 m)")
     axes[0].set_title("Fig. 5b counterpart: CoM paths of trajectory types 1-5", fontsize=10)

@@ -14,6 +14,7 @@ from analysis import fixed_points, stability
 from analysis.figures.fig7 import fig7
 from analysis.figures.fig5b import fig5b
 from analysis.figures.maps import fig4, fig5a
+from analysis.figures.tables import counts_text, demand_lines, types_lines
 from analysis.friction import demand_summary, touchdown_friction_demand
 from analysis.reduced.return_map import OK
 from analysis.reduced.simulate import simulate_reduced_batch
@@ -63,12 +64,13 @@ def compute(grid: int = 150, n_cycles: int = 150, quiet: bool = False, **kw: Any
     """Fixed-point grid plus stability classification; returns the result dict."""
     _say("fixed points: %d x %d grid ..." % (grid, grid), quiet)
     res = fixed_points.fixed_point_grid(grid, grid, progress=not quiet, **kw)
-    _say("  %.1f s; %s" % (res["elapsed_s"], fixed_points.reason_counts(res)), quiet)
+    _say("  %.1f s; %s" % (res["elapsed_s"], counts_text(fixed_points.reason_counts(res))), quiet)
     t0 = time.perf_counter()
     _say("stability: classifying %d unstable fixed points ..." % int(np.sum(res["max_abs_eig"] > 1.0)), quiet)
     res["unstable_class"] = stability.classify_unstable(res, n_cycles=n_cycles, progress=not quiet)
     res["classify_elapsed_s"] = np.float64(time.perf_counter() - t0)
-    _say("  %.1f s; %s" % (res["classify_elapsed_s"], stability.class_counts(res["unstable_class"])), quiet)
+    to = counts_text(stability.class_counts(res["unstable_class"]))
+    _say("  %.1f s; the unstable points converge to: %s" % (res["classify_elapsed_s"], to), quiet)
     return res
 
 
@@ -79,13 +81,13 @@ def make_all(out_dir: str, grid: int = 150, n_sub: int = 30, duration_s: float =
     if res is None:
         res = compute(grid, quiet=quiet)
     demand = res["touchdown_friction_demand"] = touchdown_friction_demand(res)
-    _say("  friction demand of eq. 5 at touchdown: %s" % demand_summary(demand, res["T_Nm"]), quiet)
+    _say("\n".join(demand_lines(demand_summary(demand, res["T_Nm"]))), quiet)
     fixed_points.save_npz(res, os.path.join(out_dir, "fixed_points.npz"))
     paths = fig4(res, out_dir, demand)
     paths.append(fig5a(res, out_dir, res.get("unstable_class"), demand))
     p5b, chosen = fig5b(res, out_dir)
     paths.append(p5b)
-    _say("  Fig. 5b types: %s" % chosen, quiet)
+    _say("\n".join(types_lines(chosen)), quiet)
     _say("performance: simulating the fixed-point controls of a %d x %d subgrid from rest ..." % (n_sub, n_sub),
          quiet)
     perf = performance(res, n_sub, duration_s)
