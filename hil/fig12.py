@@ -67,7 +67,8 @@ def plot_fig12(results: Sequence[dict[str, Any]], out_dir: str, epsilon_fit: flo
 
     return plot_speed_vs_impulse(
         results, os.path.join(out_dir, "fig12_hil_speed_vs_impulse.png"), epsilon_fit,
-        "HIL robot, %d controls, motor torque in [0.1, 0.3] Nm, dzeta_lim in [0.04, 0.07] Nms" % len(results),
+        r"HIL robot, %d controls, motor torque $T$ in [0.1, 0.3] Nm, $d\zeta_{\mathrm{lim}}$ in [0.04, 0.07] Nms"
+        % len(results),
         experiments=experiments)
 
 

@@ -55,7 +55,7 @@ def plot_run(folder: str, cycles_to_fold: int = 7) -> list[str]:
     hop_t = hops.get("t_s", np.array([]))
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for ax, v, label in zip(axes, (x, y, phi), ("CoM x [m]", "CoM y [m]", "phi [rad]")):
+    for ax, v, label in zip(axes, (x, y, phi), ("CoM $x$ [m]", "CoM $y$ [m]", r"$\phi$ [rad]")):
         ax.plot(t, v, lw=1)
         ax.set_ylabel(label)
         for th in hop_t:
@@ -78,7 +78,7 @@ def plot_run(folder: str, cycles_to_fold: int = 7) -> list[str]:
                                summary.get("duration_s") or float(t[-1]))
         if sim is not None:
             n_sim = _fold(axes, *sim, "r")
-    for ax, label in zip(axes, ("x - x(start) [m]", "y [m]", "phi [rad]")):
+    for ax, label in zip(axes, ("$x - x_{start}$ [m]", "$y$ [m]", r"$\phi$ [rad]")):
         ax.set_ylabel(label)
     axes[-1].set_xlabel("gait cycle [%] (from one brake engagement to the next)")
     axes[0].set_title("Fig. 11 analogue: %d converged HIL hops (black), %d simulated (red, full model)"
@@ -94,7 +94,7 @@ def plot_run(folder: str, cycles_to_fold: int = 7) -> list[str]:
         axes[1].axhline(summary["impulse_limit_Nms"], color="r", ls="--", label="impulse limit")
         axes[1].legend()
     axes[1].set_xlabel("hop")
-    axes[1].set_ylabel("impulse [Nms]")
+    axes[1].set_ylabel(r"impulse $d\zeta$ [Nms]")
     paths.append(_save(fig, folder, "flywheel.png"))
 
     run = {"mean_speed_m_per_s": summary.get("mean_speed_m_per_s") or 0.0,
@@ -145,31 +145,27 @@ def plot_speed_vs_impulse(results: Sequence[dict[str, Any]], path: str, epsilon_
     (eps = 0, the paper's 0.87, and the fitted eps when given). Writes ``path``; returns it."""
     plt = _plt()
 
-    from analysis.cube import PAPER_EPSILON, cube_impulse_per_distance_Ns
+    from analysis import notation as sym
+    from analysis.cube_curves import plot_cube_curves
 
     u = np.array([r["mean_speed_m_per_s"] for r in results], dtype=float)
-    y = np.array([r["impulse_per_distance_Ns"] if r.get("impulse_per_distance_Ns") is not None else np.nan
+    y = np.array([r[sym.IPD_KEY] if r.get(sym.IPD_KEY) is not None else np.nan
                   for r in results], dtype=float)
     T = np.array([r.get("motor_torque_Nm") or np.nan for r in results], dtype=float)
     good = np.isfinite(y) & (u > 0) & (y > 0)
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     if len(results) > 1:
         sc = ax.scatter(y[good], u[good], c=T[good], cmap="viridis", edgecolors="k", s=40, label="HIL runs")
-        fig.colorbar(sc, ax=ax, label="motor torque T [Nm]")
+        fig.colorbar(sc, ax=ax, label=sym.MOTOR_TORQUE_LABEL)
     else:
         ax.plot(y[good], u[good], "ro", ms=8, label="this run")
     for i, e in enumerate(experiments):  # measured lab runs (hil.run_report.experiment_point)
-        ax.plot(e["impulse_per_distance_Ns"], e["mean_speed_m_per_s"], "r*", ms=14, mec="k",
+        ax.plot(e[sym.IPD_KEY], e["mean_speed_m_per_s"], "r*", ms=14, mec="k",
                 label="experiment (measured)" if i == 0 else None)
     top = max(1.0, float(u[good].max()) * 1.3) if good.any() else 1.0
-    us = np.linspace(0.03, top, 200)
-    ax.plot(cube_impulse_per_distance_Ns(us, 0.0), us, "b--", label="cube, eps = 0 (eq. 21)")
-    ax.plot(cube_impulse_per_distance_Ns(us, PAPER_EPSILON), us, "b:", label="cube, eps = %.2f (paper)" % PAPER_EPSILON)
-    if epsilon_fit is not None and np.isfinite(epsilon_fit):
-        ax.plot(cube_impulse_per_distance_Ns(us, epsilon_fit), us, "r-",
-                label="fit to the best stable simulated points (eps = %.2f)" % epsilon_fit)
+    plot_cube_curves(ax, np.linspace(0.03, top, 200), epsilon_fit)
     ax.set_xscale("log")
-    ax.set_xlabel("impulse per travelled distance [Ns]")
+    ax.set_xlabel(sym.IPD_LABEL)
     ax.set_ylabel("converged speed [m/s]")
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7)

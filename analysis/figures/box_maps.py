@@ -1,4 +1,4 @@
-"""Speed and impulse per distance over a box sweep of the controls (T, dzeta_lim)."""
+"""Speed and impulse per travelled distance [Ns] over a box sweep of the controls (T, dzeta_lim)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis import notation as sym
 from analysis.figures.common import pyplot
 from atomic_io import savefig_atomic
 
@@ -17,13 +18,13 @@ def box_maps(arrays: Mapping[str, Any], n: int, path: str) -> str:
     T = np.asarray(arrays["T_Nm"]).reshape(n, n)
     D = np.asarray(arrays["dzeta_lim_Nms"]).reshape(n, n)
     fig, axs = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, key, label in ((axs[0], "mean_speed_m_per_s", "mean speed [m/s]"),
-                           (axs[1], "impulse_per_distance_Ns", "impulse per distance [Ns]")):
+    for ax, key, label in ((axs[0], "mean_speed_m_per_s", sym.SPEED_LABEL),
+                           (axs[1], sym.IPD_KEY, sym.IPD_LABEL)):
         v = np.ma.masked_invalid(np.asarray(arrays[key], dtype=float).reshape(n, n))
         m = ax.pcolormesh(T, D, v, shading="nearest")
         fig.colorbar(m, ax=ax, label=label)
-        ax.set_xlabel("torque T [Nm]")
-        ax.set_ylabel("impulse limit dzeta_lim [Nms]")
+        ax.set_xlabel(sym.TORQUE_LABEL)
+        ax.set_ylabel(sym.DZETA_LIM_LABEL)
     fig.tight_layout()
     savefig_atomic(fig, path, dpi=120)
     plt.close(fig)

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from analysis import notation as sym
 from analysis.figures.common import pyplot
 from analysis.reduced.params import TABLE_I
 from analysis.reduced.return_map import OK
@@ -78,14 +79,15 @@ def fig5b(res: Mapping[str, npt.NDArray[Any]], out_dir: str) -> tuple[str, list[
         x, y, u = path_from_fixed_point(res, i)
         ax.plot(x, y, lw=1)
         eig = float(res["max_abs_eig"].ravel()[i])
-        ax.set_ylabel("type %d\ny [m]" % (k + 1), fontsize=8)
-        ax.text(1.01, 0.5, "%.2f m/s\n|l| %.2f" % (u, eig), transform=ax.transAxes, fontsize=8, va="center")
+        ax.set_ylabel("type %d\n$y$ [m]" % (k + 1), fontsize=8)
+        ax.text(1.01, 0.5, "%.2f m/s\n%s = %.2f" % (u, sym.LAMBDA_MAX, eig), transform=ax.transAxes, fontsize=8,
+                va="center")
         chosen.append({"type": k + 1, "phi_rad": float(res["phi_rad"].ravel()[i]),
                        "energy_J": float(res["energy_J"].ravel()[i]), "T_Nm": float(res["T_Nm"].ravel()[i]),
                        "dzeta_Nms": float(res["dzeta_Nms"].ravel()[i]), "max_abs_eig": eig,
                        "speed_to_1m_m_per_s": float(u)})
     axes[-1].set_xlim(0.0, 1.0)
-    axes[-1].set_xlabel("x [m] (reduced model from the fixed point; speed from the time to 1 m)")
+    axes[-1].set_xlabel("$x$ [m] (reduced model from the fixed point; speed from the time to 1 m)")
     axes[0].set_title("Fig. 5b counterpart: CoM paths of trajectory types 1-5", fontsize=10)
     fig.tight_layout()
     p = os.path.join(out_dir, "fig5b_trajectory_types.png")

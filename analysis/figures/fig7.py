@@ -11,6 +11,8 @@ import numpy as np
 import numpy.typing as npt
 
 from analysis import cube
+from analysis import notation as sym
+from analysis.cube_curves import plot_cube_curves
 from analysis.figures.common import pyplot
 from atomic_io import savefig_atomic
 
@@ -52,19 +54,16 @@ def fig7(arrays: Mapping[str, Any], path: str, title: str | None = None) -> dict
         if eig is not None:
             sc = ax.scatter(y[good], u[good], c=np.minimum(np.asarray(eig)[good], 1.5), cmap="gray",
                             vmin=0.0, vmax=1.5, edgecolors="k", linewidths=0.3, s=16)
-            fig.colorbar(sc, ax=ax, label="max |eigenvalue| of the fixed point (clipped at 1.5)")
+            fig.colorbar(sc, ax=ax, label="fixed point's %s (clipped at 1.5)" % sym.LAMBDA_MAX)
         else:
             ax.scatter(y[good], u[good], c="tab:blue", edgecolors="k", linewidths=0.3, s=16)
         ax.scatter(y[best], u[best], facecolors="none", edgecolors="tab:red", s=40, linewidths=0.8,
                    label="best stable points (fit set, %d)" % int(best.sum()))
         us = np.linspace(max(u[good].min() * 0.8, 1e-3), u[good].max() * 1.2, 200)
-        ax.plot(cube.cube_impulse_per_distance_Ns(us, 0.0), us, "b-", label="cube, eps = 0 (eq. 21)")
-        ax.plot(cube.cube_impulse_per_distance_Ns(us, cube.PAPER_EPSILON), us, "b--", label="cube, eps = 0.87 (paper)")
-        if np.isfinite(eps):
-            ax.plot(cube.cube_impulse_per_distance_Ns(us, eps), us, "r:", label="cube, eps = %.2f fitted" % eps)
+        plot_cube_curves(ax, us, eps)
         ax.set_xscale("log")
-    ax.set_xlabel("impulse per travelled distance [Ns]")
-    ax.set_ylabel("mean speed [m/s]")
+    ax.set_xlabel(sym.IPD_LABEL)
+    ax.set_ylabel(sym.SPEED_LABEL)
     ax.set_title(title or "Full model from rest: last half of the run", fontsize=9)
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()

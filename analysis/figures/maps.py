@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from analysis import notation as sym
 from analysis.figures.common import pyplot
 from atomic_io import savefig_atomic
 
@@ -18,8 +19,8 @@ def _map(ax, res, values, label, cmap="viridis"):
     phi = res["phi_rad"]
     E = res["energy_J"]
     m = ax.pcolormesh(phi, E, np.ma.masked_invalid(values), shading="nearest", cmap=cmap)
-    ax.set_xlabel("take-off angle phi_TO [rad]")
-    ax.set_ylabel("take-off energy E_TO [J]")
+    ax.set_xlabel(sym.PHI_TO_LABEL)
+    ax.set_ylabel(sym.E_TO_LABEL)
     ax.figure.colorbar(m, ax=ax, label=label)
     return m
 
@@ -30,7 +31,7 @@ def _mark_slip(ax, res, demand, mu=1.0, colour="w"):
         return
     bad = np.isfinite(demand) & (demand > mu)
     ax.plot(res["phi_rad"][bad], res["energy_J"][bad], "x", color=colour, ms=2.5, mew=0.6,
-            label="eq. 5 touchdown needs |lambda_T/lambda_N| > %g" % mu)
+            label="eq. 5 touchdown needs %s > %s = %g" % (sym.FRICTION_DEMAND, sym.MU, mu))
 
 
 def fig4(res: Mapping[str, npt.NDArray[Any]], out_dir: str, demand: npt.NDArray[np.float64] | None = None) -> list[str]:
@@ -39,8 +40,11 @@ def fig4(res: Mapping[str, npt.NDArray[Any]], out_dir: str, demand: npt.NDArray[
     mu = 1 (demand from analysis.friction). Returns the two paths. T* is flywheel torque."""
     plt = pyplot()
     paths = []
-    for key, label, name in (("T_Nm", "fixed-point flywheel torque T* [Nm] (clipped at p95)", "fig4a_torque.png"),
-                             ("dzeta_Nms", "fixed-point impulse limit dzeta* [Nms]", "fig4b_impulse.png")):
+    for key, label, name, title in (
+            ("T_Nm", "fixed-point flywheel torque %s [Nm] (clipped at p95)" % sym.T_STAR, "fig4a_torque.png",
+             "Fig. 4a: torque %s [Nm]" % sym.T),
+            ("dzeta_Nms", "fixed-point impulse limit %s [Nms]" % sym.DZETA_LIM_STAR, "fig4b_impulse.png",
+             "Fig. 4b: impulse limit %s [Nms]" % sym.DZETA_LIM)):
         fig, ax = plt.subplots(figsize=(6, 4.5))
         vals = res[key]
         if key == "T_Nm":
@@ -52,7 +56,7 @@ def fig4(res: Mapping[str, npt.NDArray[Any]], out_dir: str, demand: npt.NDArray[
         _mark_slip(ax, res, demand)
         if demand is not None:
             ax.legend(loc="upper right", fontsize=6)
-        ax.set_title("Fig. 4%s: %s (white: no fixed point)" % ("a" if key == "T_Nm" else "b", key))
+        ax.set_title("%s (white: no fixed point)" % title)
         fig.tight_layout()
         p = os.path.join(out_dir, name)
         savefig_atomic(fig, p, dpi=120)
@@ -67,9 +71,10 @@ def fig5a(res: Mapping[str, npt.NDArray[Any]], out_dir: str, cls: npt.NDArray[np
     coloured by what they converge to (period k, aperiodic); blue x: eq. 5 infeasible with mu = 1."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    _map(ax, res, np.minimum(res["max_abs_eig"], 1.0), "max |eigenvalue| (clipped at 1)", cmap="magma")
+    _map(ax, res, np.minimum(res["max_abs_eig"], 1.0), "max. absolute eigenvalue %s (clipped at 1)" % sym.LAMBDA_MAX,
+         cmap="magma")
     un = res["max_abs_eig"] > 1.0
-    ax.plot(res["phi_rad"][un], res["energy_J"][un], "k.", ms=1.5, label="unstable (|lambda| > 1)")
+    ax.plot(res["phi_rad"][un], res["energy_J"][un], "k.", ms=1.5, label="unstable (%s > 1)" % sym.LAMBDA_MAX)
     if cls is not None:
         for code, colour, name in ((2, "tab:cyan", "period 2"), (4, "tab:green", "period 4"),
                                    (8, "tab:orange", "period 8"), (-1, "tab:red", "aperiodic")):
