@@ -14,48 +14,85 @@ if TYPE_CHECKING:
 
 
 def plot_report(run: RunFolder, brake_frames: Sequence[dict[str, Any]], path: str, gear_ratio: float = 2.4) -> None:
-    """Write the four-panel PNG to ``path``."""
+    """Write the four-panel PNG to ``path``: flywheel speed [rad/s], motor current [mA],
+    impulse [Nms] and the brake, over the run itself (t from 0, the first control tick,
+    to the last); the pre-flight brake test before t = 0 is counted in the brake panel,
+    not drawn (brake_link.txt lists it)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hil.run_report import hop_estimates
-
     tk = run.ticks
     t = tk.get("t_s", [])
     fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
-    w = [v * 2 * math.pi / 60.0 / gear_ratio for v in tk.get("velocity_rpm", [])]
-    ax[0].plot(t, w, lw=0.8)
+    ax[0].plot(t, [v * 2 * math.pi / 60.0 / gear_ratio for v in tk.get("velocity_rpm", [])], lw=0.8)
     ax[0].set_ylabel("flywheel speed\nrel. to body [rad/s]")
     ax[1].plot(t, tk.get("current_mA", []), lw=0.8)
     ax[1].set_ylabel("motor current [mA]")
-    ax[2].plot(t, [v * 1e-6 for v in tk.get("impulse_uNms", [])], lw=0.8, label="impulse estimate")
-    est = hop_estimates(tk)
-    if est:
-        ax[2].plot([e[0] for e in est], [e[1] for e in est], "o", label="estimate at brake command")
-    moved = run.transferred_impulses()
-    if moved and est:
-        n = min(len(moved), len(est))
-        ax[2].plot([est[i][0] for i in range(n)], moved[:n], "x", ms=9, label="transferred (plant)")
-    limit = run.summary.get("impulse_limit_Nms")
-    if limit:
-        ax[2].axhline(limit, ls="--", lw=0.8, color="k", label="impulse limit")
-    ax[2].set_ylabel("impulse [Nms]")
-    ax[2].legend(loc="lower right", fontsize=8)
-    ax[3].step(t, tk.get("brake", []), where="post", lw=0.8, label="brake commanded")
-    for kind, mark, y in (("ACK", "v", 1.1), ("IN_PLACE", "^", 1.2)):
-        ts = [f["t_s"] for f in brake_frames if f["type"] == kind]
-        if ts:
-            ax[3].plot(ts, [y] * len(ts), mark, ms=5, label="board %s" % kind)
-    ax[3].set_ylabel("brake")
-    ax[3].set_ylim(-0.1, 1.35)
-    ax[3].legend(loc="center right", fontsize=8)
-    ax[3].set_xlabel("t [s] since the controller's start")
+    _impulse_panel(ax[2], run)
+    t_end = float(t[-1]) if len(t) else 0.0
+    _brake_panel(ax[3], t, tk.get("brake", []), brake_frames, t_end)
+    ax[3].set_xlabel("$t$ [s] since the controller's start (its first tick)")
+    ax[3].set_xlim(0.0, t_end if t_end > 0.0 else 1.0)  # the run, not the pre-flight before it
     fig.suptitle("%s (%s)" % (run.path.rstrip("/").split("/")[-1], run.kind), fontsize=9)
     fig.tight_layout()
     savefig_atomic(fig, path, dpi=100)
     plt.close(fig)
+
+
+def _impulse_panel(ax: Any, run: RunFolder) -> None:
+    """The controller's impulse estimate [Nms], its value at each brake command, the
+    plant's transferred impulse per hop (HIL) and the impulse limit."""
+    from hil.run_report import hop_estimates
+
+    tk = run.ticks
+    ax.plot(tk.get("t_s", []), [v * 1e-6 for v in tk.get("impulse_uNms", [])], lw=0.8, label="impulse estimate")
+    est = hop_estimates(tk)
+    if est:
+        ax.plot([e[0] for e in est], [e[1] for e in est], "o", label="estimate at brake command")
+    moved = run.transferred_impulses()
+    if moved and est:
+        n = min(len(moved), len(est))
+        ax.plot([est[i][0] for i in range(n)], moved[:n], "x", ms=9, label="transferred (plant)")
+    limit = run.summary.get("impulse_limit_Nms")
+    if limit:
+        ax.axhline(limit, ls="--", lw=0.8, color="k", label=r"impulse limit $d\zeta_{\mathrm{lim}}$")
+    ax.set_ylabel(r"impulse $d\zeta$ [Nms]")
+    ax.legend(loc="lower right", fontsize=8)
+
+
+# the brake panel's rows: what the host commanded (0 released, 1 engaged) and, above
+# each, the board's answers to it
+_ENGAGED, _ACK_UP, _IN_PLACE_UP = 1.0, 0.12, 0.24
+
+
+def _brake_panel(ax: Any, t: Sequence[float], brake: Sequence[float], frames: Sequence[dict[str, Any]],
+                 t_end: float) -> None:
+    """The brake as states: commanded released/engaged (a step), the board's ACK and
+    IN_PLACE drawn at the state they answer; frames outside the run [0, ``t_end``] s
+    (the pre-flight brake test, the release after the end) counted in a note."""
+    ax.step(t, [_ENGAGED if b else 0.0 for b in brake], where="post", lw=0.8, label="host command")
+    for kind, mark, up, label in (("ACK", "v", _ACK_UP, "board ACK (command taken)"),
+                                  ("IN_PLACE", "^", _IN_PLACE_UP, "board IN_PLACE (block there)")):
+        rows = [f for f in frames if f["type"] == kind and 0.0 <= f["t_s"] <= t_end]
+        if rows:  # at the state each answers: "of ENGAGE" above engaged, "of RELEASE" above released
+            level = [(_ENGAGED if f["fields"].startswith("of ENGAGE") else 0.0) + up for f in rows]
+            ax.plot([f["t_s"] for f in rows], level, mark, ms=5, label=label)
+    ax.set_yticks([0.0, _ENGAGED])
+    ax.set_yticklabels(["released", "engaged"])
+    ax.set_ylim(-0.15, _ENGAGED + 0.7)  # room for the legend above the answers
+    ax.set_ylabel("brake block")
+    ax.legend(loc="upper right", fontsize=8, ncol=3)
+    before = [f["t_s"] for f in frames if f["t_s"] < 0.0]
+    after = sum(1 for f in frames if f["t_s"] > t_end)
+    note = []
+    if before:
+        note.append("pre-flight: %d frames at %.1f..%.1f s, not drawn" % (len(before), min(before), max(before)))
+    if after:
+        note.append("%d frames after the run's last tick, not drawn" % after)
+    if note:
+        ax.set_title("; ".join(note) + " (brake_link.txt lists them)", fontsize=8, loc="left", color="0.35")
 
 
 def _cycles(t, cols, starts):
@@ -93,7 +130,7 @@ def plot_fig11(track: dict[str, Any], starts: Sequence[float], path: str, sim: d
             axes[0].plot(pct, x - x[0], **kw)
             axes[1].plot(pct, y, **kw)
             axes[2].plot(pct, phi, **kw)
-    for ax, label in zip(axes, ("x from cycle start [m]", "y [m]", "phi [rad]")):
+    for ax, label in zip(axes, ("$x$ from cycle start [m]", "$y$ [m]", r"$\phi$ [rad]")):
         ax.set_ylabel(label)
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("cycle progress [%] (brake command to brake command)")

@@ -135,15 +135,17 @@ def _store_measurement(folder: RunFolder, distance_m: float | None, tracking_csv
 def _report(folder: RunFolder, frames: list[dict[str, Any]], counters: dict[str, dict[str, int]],
             brake_lines: int) -> tuple[list[str], dict[str, Any]]:
     """The report's text lines (at most ``brake_lines`` brake frames) and its JSON
-    data, with the Fig. 12 point (speed m/s, impulse Ns per m) when the run was measured."""
+    data, with the Fig. 12 point (speed m/s, impulse per travelled distance Ns: N m s
+    of impulse per m, the unit of the JSON key and the figures) when the run was measured."""
+    from analysis.notation import IPD_KEY, ipd_text
     from hil.run_report import text_report
 
     lines = text_report(folder, frames, counters, max_brake_lines=brake_lines)
     data = _as_json(folder, frames, counters)
     point = data["experiment_point"]
     if point is not None:
-        lines.append("Fig. 12 point  speed %.3f m/s at %.4f Ns per m (measured: %s)" % (
-            point["mean_speed_m_per_s"], point["impulse_per_distance_Ns"], point["source"]))
+        lines.append("Fig. 12 point  speed %.3f m/s, impulse per travelled distance %s (measured: %s)" % (
+            point["mean_speed_m_per_s"], ipd_text(point[IPD_KEY]), point["source"]))
     return lines, data
 
 
