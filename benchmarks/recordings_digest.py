@@ -2,7 +2,11 @@
 
 Runs each case below through ``robbit hil --no-plots`` (lock-step: virtual time, so the
 same code gives the same bytes) into a scratch folder and prints one line per recorded
-file: ``case file sha256``. timing.json (wall time) and the plots are left out.
+file: ``case file sha256``. timing.json (wall time) and the plots are left out, and so
+are the emulated Cortex-M's measured tick costs in summary.json (``board_tick_*``, the
+``mcu`` cases): the guest reads its clock to 1 us = 1000 instructions and where a tick
+starts within one depends on how long it idled for the host, so a p99 moves by a few
+thousand instructions from run to run (tests/test_mcu_runtime.py bounds that).
 
     .venv/bin/python benchmarks/recordings_digest.py > before.txt
     ... change ...
@@ -16,6 +20,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import hashlib
+import json
 import os
 import subprocess
 import sys
@@ -55,6 +60,16 @@ def cases(quick: bool) -> dict[str, list[str]]:
     return out
 
 
+def _stable_bytes(path: Path) -> bytes:
+    """The file's bytes; for a summary.json with measured board tick costs, its JSON
+    without them (a summary without them keeps its own bytes, so digests stay comparable)."""
+    data = path.read_bytes()
+    if path.name != "summary.json" or b'"board_tick_' not in data:
+        return data
+    summary = {k: v for k, v in json.loads(data).items() if not k.startswith("board_tick_")}
+    return json.dumps(summary, sort_keys=True).encode()
+
+
 def digest_case(name: str, argv: list[str]) -> list[str]:
     with tempfile.TemporaryDirectory(prefix="robbit-digest-") as tmp:
         proc = subprocess.run([sys.executable, "-m", "robbit.cli", "hil", "--no-plots", "--out", tmp, *argv],
@@ -63,7 +78,7 @@ def digest_case(name: str, argv: list[str]) -> list[str]:
         for path in sorted(Path(tmp).rglob("*")):
             if path.is_file() and path.name not in SKIP and path.suffix != ".png":
                 rel = path.relative_to(tmp).parts[1:]  # the run folder's name carries a time stamp
-                lines.append("%s %s %s" % (name, "/".join(rel), hashlib.sha256(path.read_bytes()).hexdigest()))
+                lines.append("%s %s %s" % (name, "/".join(rel), hashlib.sha256(_stable_bytes(path)).hexdigest()))
         return lines
 
 
