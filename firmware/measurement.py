@@ -16,7 +16,9 @@ class Measurement:
     ``current_mA``: 0x6078 actual motor current (extra to the contract, from TPDO2);
     ``drive_fault``: 0 or an EMCY / client fault code (firmware.epos2.emcy);
     ``brake_fault``: 0 or a brake-link fault code; ``brake_engaged``: 0/1 as acknowledged;
-    ``brake_in_place``: 1 once the board reported the block where the last command wants it.
+    ``brake_in_place``: 1 once the board reported the block where the last command wants it;
+    ``brake_engage_in_count``: ENGAGE IN_PLACE reports taken, modulo 256 (one per
+    engagement, also one that arrives after the RELEASE went out: the speed hold's travel).
     """
 
     def __init__(self):
@@ -34,6 +36,7 @@ class Measurement:
         self.brake_fault = 0
         self.brake_engaged = 0
         self.brake_in_place = 0
+        self.brake_engage_in_count = 0
 
     def copy_from(self, other):
         """Overwrite every field with those of ``other`` (no allocation)."""
@@ -47,6 +50,7 @@ class Measurement:
         self.brake_fault = other.brake_fault
         self.brake_engaged = other.brake_engaged
         self.brake_in_place = other.brake_in_place
+        self.brake_engage_in_count = other.brake_engage_in_count
 
     def set_drive(self, stamp_us, velocity_rpm, position_counts, statusword):
         """Store one drive sample received at tick ``stamp_us`` and mark it valid."""

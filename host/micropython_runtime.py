@@ -329,11 +329,11 @@ class MicroPythonSession:
 # Measurement fields sent each tick, and record fields read back, in wire order; the
 # step's reply carries the controller's hops and fault detail after the record.
 MEAS_FIELDS = ("stamp_us", "valid", "velocity_rpm", "position_counts", "statusword", "current_mA",
-               "drive_fault", "brake_fault", "brake_engaged", "brake_in_place")
+               "drive_fault", "brake_fault", "brake_engaged", "brake_in_place", "brake_engage_in_count")
 RECORD_FIELDS = ("t_us", "state", "velocity_rpm", "statusword", "motor_torque_uNm", "current_mA", "brake",
                  "impulse_uNms", "fault")
 # measurement fields a stand-in measurement may lack: sent as 0
-MEAS_OPTIONAL = ("current_mA", "brake_in_place")
+MEAS_OPTIONAL = ("current_mA", "brake_in_place", "brake_engage_in_count")
 # Derived integers the tick works with: must agree between the runtimes.
 DERIVED_FIELDS = ("motor_torque_uNm", "current_mA", "impulse_num", "impulse_shift", "impulse_limit_uNms",
                   "flight_pause_us", "brake_hold_us", "brake_latency_us", "tick_period_us",

@@ -310,3 +310,53 @@ def test_a_client_that_opens_as_the_first_boot_ends_sees_no_reset_fault():
         rig.emu.advance(rig.now)
         rig.client.poll(rig.now, meas)
     assert rig.client.ready and meas.brake_fault == codes.FAULT_NONE
+
+
+def _engage_acked_then_release(rig):
+    """ENGAGE acknowledged, the block not yet in place, then a RELEASE: returns the
+    ENGAGE's sequence number (issue 28.6: a hop whose speed collapsed first)."""
+    c = rig.client
+    c.command(rig.now, True)
+    rig.until(lambda: c.engaged)
+    assert not c.in_place and c.engage_in_count == 0
+    seq = rig.port.sent(P.T_ENGAGE)[0][1]
+    c.command(rig.now, False)
+    return seq
+
+
+def test_a_late_in_place_of_the_superseded_engage_is_counted_once():
+    rig = Rig().ready()
+    c = rig.client
+    seq = _engage_acked_then_release(rig)
+    late = P.encode(P.T_IN_PLACE, seq, bytes([P.T_ENGAGE, 0, 0, 0, 0]))
+    rig.emu.inject_garbage(late)
+    rig.tick(2)  # 12 bytes: 1 ms on the line; the RELEASE's ACK comes with the next pulse
+    assert c.engage_in_count == 1 and rig.meas.brake_engage_in_count == 1
+    assert c.seq_errors == 0 and c.in_place == 0 and rig.meas.brake_engaged == 1
+    rig.emu.inject_garbage(late)  # a repeat is no second engagement
+    rig.tick(2)
+    assert c.engage_in_count == 1 and c.seq_errors == 1
+    rig.until(lambda: c.in_place)
+    assert rig.meas.brake_engaged == 0 and c.engage_in_count == 1
+
+
+def test_an_in_place_after_the_release_ack_is_not_counted():
+    rig = Rig().ready()
+    c = rig.client
+    seq = _engage_acked_then_release(rig)
+    rig.until(lambda: not c.engaged)  # the RELEASE acknowledged: nothing of the ENGAGE is due
+    rig.emu.inject_garbage(P.encode(P.T_IN_PLACE, seq, bytes([P.T_ENGAGE, 0, 0, 0, 0])))
+    rig.tick(2)
+    assert c.engage_in_count == 0 and c.seq_errors == 1
+
+
+def test_every_engagement_in_window_is_counted():
+    rig = Rig().ready()
+    c = rig.client
+    for n in (1, 2):
+        c.command(rig.now, True)
+        rig.until(lambda: c.in_place)
+        assert c.engage_in_count == n and rig.meas.brake_engage_in_count == n
+        c.command(rig.now, False)
+        rig.until(lambda: c.in_place)
+        assert c.engage_in_count == n

@@ -20,7 +20,10 @@ Timing rules (all via ``ticks_diff``, all in BrakeConfig):
   FAULT_DESYNC (a replayed or forged ENGAGE, a release the host never asked for);
 - replies are taken only inside the sequence window: ACK / IN_PLACE / NAK of the
   command in flight, HEARTBEATs of the last PING_WINDOW pings; the rest is counted in
-  ``seq_errors`` and refreshes nothing.
+  ``seq_errors`` and refreshes nothing. One exception, for the speed hold's servo
+  travel: the IN_PLACE of an ENGAGE that a RELEASE superseded, arriving before that
+  RELEASE's ACK (the board sent it before it saw the RELEASE), counts in
+  ``engage_in_count`` and refreshes nothing else.
 The first fault is kept (sticky) until ``clear_fault``; commands are still sent
 best-effort while faulted so that the safe state can release the brake.
 ``clear_fault`` resynchronises the link: a RESYNC (re-sent like a command, SYNCED
@@ -91,7 +94,9 @@ class BrakeClient:
 
     Public state (read-only for callers): ``ready``, ``fault`` (codes.FAULT_*),
     ``engaged`` (0/1 as acknowledged by the board), ``in_place`` (1 once the board
-    reported the block where the last command wants it), ``retries`` (total re-sends),
+    reported the block where the last command wants it), ``engage_in_count`` (ENGAGE
+    IN_PLACE reports taken, modulo 256: one per engagement, also one that arrives late,
+    after the RELEASE went out), ``retries`` (total re-sends),
     ``seq_errors`` (replies with an unexpected sequence number or type),
     ``bad_replies`` (good CRC but wrong length or a type the board never sends), ``naks``,
     ``board_rx_errors`` (from the last heartbeat), ``board_version``,
@@ -126,10 +131,12 @@ class BrakeClient:
         self._cmd_attempts = 0
         self._cmd_acked = False
         self._want = -1  # -1: the controller has not asked for anything yet
+        self._late_seq = 0  # a superseded ENGAGE whose IN_PLACE may still come (0: none)
         self.ready = False
         self.fault = codes.FAULT_NONE
         self.engaged = 0
         self.in_place = 0
+        self.engage_in_count = 0
         self.retries = 0
         self.seq_errors = 0
         self.bad_replies = 0
@@ -192,6 +199,7 @@ class BrakeClient:
         self._timers(now_us)
         meas.brake_engaged = self.engaged
         meas.brake_in_place = self.in_place
+        meas.brake_engage_in_count = self.engage_in_count
         meas.brake_fault = self.fault
 
     def clear_fault(self, now_us):
@@ -205,6 +213,7 @@ class BrakeClient:
             self._syncing = True
             self._sync_attempts = 0
             self._ping_expect = -1
+            self._late_seq = 0  # the board starts its windows over: nothing late counts
             self._send_resync(now_us)
 
     def fault_name(self):
@@ -246,6 +255,10 @@ class BrakeClient:
         # a PING still on its way may be overtaken by this command (a reordering link):
         # its heartbeat could carry the new state, so it is checked against nothing
         self._ping_expect = -1
+        # an acknowledged ENGAGE superseded before its IN_PLACE: the board may have sent
+        # it already (after a RESYNC or a reboot nothing is acknowledged: none counts)
+        late = self._cmd_type == P.T_ENGAGE and self._cmd_acked and not self.in_place
+        self._late_seq = self._cmd_seq if late else 0
         self._cmd_type = P.T_ENGAGE if self._want else P.T_RELEASE
         self._cmd_seq = self._next_seq()
         self._cmd_first_us = now_us
@@ -363,7 +376,8 @@ class BrakeClient:
         command's state and the board's times (µs, board clock). Returns False (a
         sequence error) when it answers no command in flight."""
         if self.parser.seq != self._cmd_seq or pl[0] != self._cmd_type or self._cmd_type == 0:
-            self.seq_errors += 1  # stale (superseded) or foreign reply
+            if not self._late_in_place(t, pl):
+                self.seq_errors += 1  # stale (superseded) or foreign reply
             return False
         if not self._cmd_acked:
             self._cmd_acked = True
@@ -371,8 +385,23 @@ class BrakeClient:
             if t == P.T_ACK:
                 self.ack_board_us = P.get_u30(pl, 1)
         if t == P.T_IN_PLACE:
+            if not self.in_place and self._cmd_type == P.T_ENGAGE:
+                self.engage_in_count = (self.engage_in_count + 1) & 0xFF
             self.in_place = 1
             self.in_place_board_us = P.get_u30(pl, 1)
+        return True
+
+    def _late_in_place(self, t, pl):
+        """IN_PLACE (type ``t``, payload ``pl``) of the ENGAGE that the RELEASE in flight
+        superseded, before that RELEASE's ACK: the board had the block in the gap before
+        it saw the RELEASE. Counted in ``engage_in_count`` (the speed hold learns the
+        servo travel from it, ``firmware/speed_hold.py``), once; True if taken. It
+        answers no command in flight: the link's liveness is not refreshed by it."""
+        if (t != P.T_IN_PLACE or self._late_seq == 0 or self.parser.seq != self._late_seq
+                or pl[0] != P.T_ENGAGE or self._cmd_acked):
+            return False
+        self._late_seq = 0
+        self.engage_in_count = (self.engage_in_count + 1) & 0xFF
         return True
 
     def _on_synced_frame(self, now_us, pl):
