@@ -264,6 +264,7 @@ class HopController:
             since = ticks_diff(now_us, self.brake_t_us)
             if hold is not None:
                 hold.learn(now_us, meas, rpm, meas.position_counts * cfg.motor_direction)
+                hold.travel_after_collapse(now_us, meas)
             # since < 0 only when the brake is so old that the tick difference aliased;
             # with the hold, torque only once the block is out of the gap
             if (since >= cfg.flight_pause_us or since < 0) and (hold is None or block_out(meas)):

@@ -16,7 +16,9 @@ unknown and the torque goes off once the block may be in.
 When the block may be in: the board's IN_PLACE report; earlier, the board's ACK plus
 the servo travel time (ACK to IN_PLACE, learned at every engagement, first guess
 ``servo_travel_ms``), less a margin; with the travel unknown (0), from the brake
-command on.
+command on. The travel is learned in BRAKE, or, when the speed collapsed before the
+IN_PLACE crossed the link, in FLIGHT from the late IN_PLACE the brake client still
+counts (``meas.brake_engage_in_count``, ``travel_after_collapse``).
 
 Everything in the tick is small-int arithmetic on preallocated state (MicroPython).
 """
@@ -71,6 +73,7 @@ class SpeedHold:
         self._ack = 0
         self._ack_t = now_us
         self._in = 0
+        self._in_count = 0  # meas.brake_engage_in_count as the ACK was seen
         self.coasting = 0
 
     # -- every tick ------------------------------------------------------------------
@@ -152,6 +155,7 @@ class SpeedHold:
         if meas.brake_engaged and not self._ack:
             self._ack = 1
             self._ack_t = now_us
+            self._in_count = meas.brake_engage_in_count
         if meas.brake_engaged and meas.brake_in_place and not self._in:
             self._in = 1
             if self._ack:
@@ -209,6 +213,19 @@ class SpeedHold:
 
     def learning(self):
         return self._learn
+
+    def travel_after_collapse(self, now_us, meas):
+        """In FLIGHT after a hop's brake, until the next brake command: the engage's
+        IN_PLACE that arrived after the speed collapsed (counted by the brake client in
+        ``meas.brake_engage_in_count``, even once the RELEASE went out) gives the ACK to
+        IN_PLACE travel [us, host ticks as in BRAKE] for the next hop."""
+        if self.probe or not self._ack or self._in:
+            return
+        if meas.brake_engage_in_count != self._in_count:
+            self._in = 1
+            d = ticks_diff(now_us, self._ack_t)
+            if d > 0:
+                self.travel_us = d
 
     def learn(self, now_us, meas, rpm, pos):
         """In FLIGHT: three samples at standstill in a row after a collapse mean the

@@ -51,6 +51,8 @@ class HoldWorld:
         self.s_pos16 = self.pos16
         self.report_lag = 0  # ticks from the board's ACK / block in to the host seeing it (the link)
         self.driven_in = 0  # ticks with current while the block was in the gap
+        self.in_count = 0  # ENGAGE IN_PLACE reports the host took (its client's count)
+        self.late_in = 0  # ticks until a superseded ENGAGE's IN_PLACE reaches the host (0: none)
 
     def rand(self):
         self.lcg = (self.lcg * 75 + 74) % 65537
@@ -67,14 +69,22 @@ class HoldWorld:
         # the drive samples at the tick, the controller reads it one tick later
         self.s_rpm16 = self.rpm16
         self.s_pos16 = self.pos16
+        lag = self.report_lag
         if brake != self.want:
+            if self.want and self.engaged and self.block_in and not self.in_place:
+                # released with the engage's IN_PLACE (sent at block-in) still on the link:
+                # it reaches the host before the RELEASE's ACK, and the client counts it
+                self.late_in = self.ack_delay + self.travel_ticks + lag - self.cmd_age
             self.want = brake
             self.cmd_age = 0
             self.ack_delay = 1 + self.rand() % 20  # the wait for the next 20 ms pulse
             self.in_place = 0
         else:
             self.cmd_age += 1
-        lag = self.report_lag
+        if self.late_in > 0:
+            self.late_in -= 1
+            if self.late_in == 0:
+                self.in_count += 1
         if self.cmd_age == self.ack_delay + lag:
             self.engaged = self.want
         if self.cmd_age == self.ack_delay + self.travel_ticks:
@@ -83,6 +93,8 @@ class HoldWorld:
                 self.locked = 0
         if self.cmd_age == self.ack_delay + self.travel_ticks + lag:
             self.in_place = 1
+            if self.want:
+                self.in_count += 1
         if self.block_in and current_mA != 0:
             self.driven_in += 1
         if self.locked:
@@ -119,3 +131,4 @@ class HoldWorld:
         m.set_drive(now_us, direction * ((self.s_rpm16 >> 4) + n), direction * (self.s_pos16 >> 4), statusword)
         m.brake_engaged = self.engaged
         m.brake_in_place = self.in_place
+        m.brake_engage_in_count = self.in_count & 0xFF

@@ -218,3 +218,32 @@ def test_unknown_travel_stops_the_torque_at_the_brake_command():
         assert out.current_mA == 0, "torque with the travel unknown"
         k += 1
     assert rig.world.driven_in == 0
+
+
+
+def test_travel_is_learned_when_the_speed_collapses_before_in_place():
+    """Issue 28.6: no engage test, the travel unknown (0); the first hop's pin meets the
+    block a tick after it is in, before the board's IN_PLACE has crossed the link (2
+    ticks), so the controller is in FLIGHT with the RELEASE sent when the engage's
+    IN_PLACE arrives. The client still counts it and the hold learns the ACK to
+    IN_PLACE travel from it (the world's 30 ticks) for the next hop."""
+    rig = _Rig(_cfg(), drift16=2, pin_phase16=6000)
+    rig.world.report_lag = 2
+    hold = rig.ctl.hold
+    assert hold.travel_us == 0
+    rig.ctl.start()
+    k = 0
+    while k < 3000 and rig.ctl.state != FLIGHT or rig.ctl.hops == 0:
+        rig.tick()
+        k += 1
+    assert rig.ctl.hops == 1 and not rig.world.in_place, "the case: the collapse before IN_PLACE"
+    assert rig.world.locks == 1
+    while k < 3000 and rig.ctl.state == FLIGHT:
+        rig.tick()
+        k += 1
+    assert rig.ctl.state == CHARGE
+    assert hold.travel_us == rig.world.travel_ticks * 1000, "travel not learned after the collapse"
+    while k < 3000 and rig.ctl.hops < 3:
+        rig.tick()
+        k += 1
+    assert rig.ctl.hops == 3 and rig.world.driven_locked_max == 0 and rig.states[FAULT] == 0
