@@ -16,6 +16,8 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+import os
+
 import pytest
 
 from sim_plant.brake_emulator import PtyBrakeEmulator
@@ -61,6 +63,18 @@ def rig() -> Iterator[Rig]:
 @pytest.fixture
 def run_folder(tmp_path) -> RunFolder:
     return RunFolder(tmp_path / "rec")
+
+
+@pytest.fixture(scope="module")
+def hil_run_folder(tmp_path_factory) -> str:
+    """The folder of a 2 s lock-step ``robbit hil --no-plots`` run, made once per test
+    module (the module's tests may add files to it: a report, measured.json)."""
+    from robbit.cli import main
+
+    out = tmp_path_factory.mktemp("hil")
+    assert main(["hil", "--duration", "2", "--out", str(out), "--no-plots"]) == 0
+    (folder,) = [os.path.join(out, d) for d in os.listdir(out)]
+    return folder
 
 
 @pytest.fixture(scope="module")

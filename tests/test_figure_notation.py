@@ -127,20 +127,12 @@ def test_fig3_and_box_maps_write_the_controls_as_the_paper(drawn, tmp_path):
     assert not _plain_symbols(drawn["box.png"]), _plain_symbols(drawn["box.png"])
 
 
-@pytest.fixture(scope="module")
-def hil_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("hil")
-    assert main(["hil", "--duration", "1.5", "--out", str(out), "--no-plots"]) == 0
-    (folder,) = [os.path.join(out, d) for d in os.listdir(out)]
-    return folder
-
-
-def test_impulse_per_distance_has_one_unit_in_text_json_and_figures(hil_run, drawn, tmp_path, capsys):
+def test_impulse_per_distance_has_one_unit_in_text_json_and_figures(hil_run_folder, drawn, tmp_path, capsys):
     out = tmp_path / "rep"
     try:
-        assert main(["report", hil_run, "--distance-m", "0.5", "--out", str(out)]) == 0
+        assert main(["report", hil_run_folder, "--distance-m", "0.5", "--out", str(out)]) == 0
     finally:
-        os.remove(os.path.join(hil_run, "measured.json"))
+        os.remove(os.path.join(hil_run_folder, "measured.json"))
     (line,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("Fig. 12 point")]
     assert "per m" not in line and re.search(r"impulse per travelled distance \d+\.\d+ Ns ", line), line
     from analysis.notation import IPD_KEY, IPD_UNIT
@@ -151,11 +143,11 @@ def test_impulse_per_distance_has_one_unit_in_text_json_and_figures(hil_run, dra
     assert drawn["fig12_point.png"].axes[0].get_xlabel().endswith("[%s]" % IPD_UNIT)
 
 
-def test_report_png_shows_the_run_from_t_0_and_the_brake_as_states(hil_run, drawn, tmp_path):
+def test_report_png_shows_the_run_from_t_0_and_the_brake_as_states(hil_run_folder, drawn, tmp_path):
     from hil.run_report import RunFolder
     from hil.run_report_plots import plot_report
 
-    run = RunFolder(hil_run)
+    run = RunFolder(hil_run_folder)
     frames, _ = run.brake_frames()
     # the pre-flight engage test of a lab or rig run, before the controller's first tick
     preflight = [{"t_s": -11.0 + 0.5 * i, "dir": "board->host", "type": kind, "seq": i,

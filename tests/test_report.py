@@ -11,22 +11,14 @@ from hil.run_report import RunFolder, decode_brake_log, transitions
 from robbit.cli import main
 
 
-@pytest.fixture(scope="module")
-def hil_folder(tmp_path_factory):
-    out = tmp_path_factory.mktemp("hil")
-    assert main(["hil", "--duration", "2", "--out", str(out), "--no-plots"]) == 0
-    (folder,) = [os.path.join(out, d) for d in os.listdir(out)]
-    return folder
-
-
-def test_report_names_states_and_decodes_every_brake_command(hil_folder, capsys, tmp_path):
+def test_report_names_states_and_decodes_every_brake_command(hil_run_folder, capsys, tmp_path):
     out = tmp_path / "rep"
-    assert main(["report", hil_folder, "--out", str(out)]) == 0
+    assert main(["report", hil_run_folder, "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "CHARGE  0x0137  none" in text and "BRAKE" in text  # names, statusword in hex
-    with open(os.path.join(hil_folder, "summary.json")) as f:
+    with open(os.path.join(hil_run_folder, "summary.json")) as f:
         summary = json.load(f)
-    run = RunFolder(hil_folder)
+    run = RunFolder(hil_run_folder)
     frames, counters = run.brake_frames()
     engages = [f for f in frames if f["type"] == "ENGAGE" and f["dir"] == "host->board"]
     # a brake command in the run's last ~0.1 s has no time left for its hop
@@ -43,8 +35,8 @@ def test_report_names_states_and_decodes_every_brake_command(hil_folder, capsys,
     assert len((out / "brake_link.txt").read_text().splitlines()) == len(frames) + 1
 
 
-def test_can_log_is_in_the_same_time_base(hil_folder):
-    run = RunFolder(hil_folder)
+def test_can_log_is_in_the_same_time_base(hil_run_folder):
+    run = RunFolder(hil_run_folder)
     frames = run.can_frames()  # read by python-can's CanutilsLogReader
     assert frames
     # the first RPDO1 with a non-zero current is the controller's first tick: t = 0
@@ -87,31 +79,31 @@ def test_report_of_no_run_folder_is_one_line(tmp_path, capsys, make, words):
     assert words in err and len(err.strip().splitlines()) == 1
 
 
-def test_measured_distance_from_tape_or_tracking_is_kept_with_the_run(hil_folder, tmp_path, capsys):
+def test_measured_distance_from_tape_or_tracking_is_kept_with_the_run(hil_run_folder, tmp_path, capsys):
     track = tmp_path / "track.csv"
     track.write_text("t_s,x_m,y_m,phi_rad\n" + "".join("%.1f,%.3f,0.1,0\n" % (t / 10, 0.25 * t / 10)
                                                      for t in range(0, 21)))  # the run's 2 s
-    assert main(["report", hil_folder, "--tracking-csv", str(track), "--no-plots"]) == 0
+    assert main(["report", hil_run_folder, "--tracking-csv", str(track), "--no-plots"]) == 0
     out = capsys.readouterr().out
     assert "distance     0.500 m (measured: tracking track.csv)" in out
     assert "Fig. 12 point  speed 0.250 m/s" in out  # over whole cycles of the second half
-    assert json.loads(open(os.path.join(hil_folder, "measured.json")).read())["distance_m"] == 0.5
-    assert os.path.exists(os.path.join(hil_folder, "tracking.csv"))
-    assert main(["report", hil_folder, "--no-plots"]) == 0  # kept for the next look
+    assert json.loads(open(os.path.join(hil_run_folder, "measured.json")).read())["distance_m"] == 0.5
+    assert os.path.exists(os.path.join(hil_run_folder, "tracking.csv"))
+    assert main(["report", hil_run_folder, "--no-plots"]) == 0  # kept for the next look
     assert "(measured: tracking track.csv)" in capsys.readouterr().out
-    assert main(["report", hil_folder, "--distance-m", "0.8", "--no-plots"]) == 0
+    assert main(["report", hil_run_folder, "--distance-m", "0.8", "--no-plots"]) == 0
     assert "distance     0.800 m (measured: tape)" in capsys.readouterr().out
-    os.remove(os.path.join(hil_folder, "measured.json"))
+    os.remove(os.path.join(hil_run_folder, "measured.json"))
     track.write_text("t_s,x_m\n0,1\n")
-    assert main(["report", hil_folder, "--tracking-csv", str(track)]) == 2
+    assert main(["report", hil_run_folder, "--tracking-csv", str(track)]) == 2
     assert "needs a header t_s,x_m,y_m,phi_rad" in capsys.readouterr().err
 
 
-def test_a_measured_run_is_a_point_of_the_fig12_analogue(hil_folder, tmp_path, capsys):
+def test_a_measured_run_is_a_point_of_the_fig12_analogue(hil_run_folder, tmp_path, capsys):
     # the HIL plant's own trajectory as the "tracking": the point must match the summary
     import csv
 
-    with open(os.path.join(hil_folder, "plant.csv")) as f:
+    with open(os.path.join(hil_run_folder, "plant.csv")) as f:
         rows = list(csv.DictReader(f))
     track = tmp_path / "track.csv"
     with open(track, "w") as f:
@@ -120,15 +112,15 @@ def test_a_measured_run_is_a_point_of_the_fig12_analogue(hil_folder, tmp_path, c
             f.write("%s,%s,%s,%s\n" % (r["t_s"], r["x_m"], r["y_m"], r["phi_rad"]))
     out = tmp_path / "rep"
     try:
-        assert main(["report", hil_folder, "--tracking-csv", str(track), "--out", str(out),
-                     "--compare-hil", hil_folder]) == 0
+        assert main(["report", hil_run_folder, "--tracking-csv", str(track), "--out", str(out),
+                     "--compare-hil", hil_run_folder]) == 0
     finally:
-        os.remove(os.path.join(hil_folder, "measured.json"))
-        os.remove(os.path.join(hil_folder, "tracking.csv"))
+        os.remove(os.path.join(hil_run_folder, "measured.json"))
+        os.remove(os.path.join(hil_run_folder, "tracking.csv"))
     assert (out / "fig11_cycles.png").read_bytes()[:4] == b"\x89PNG"
     assert re.search(r"Fig\. 11 +[1-9]\d* tracked cycles", (out / "report.txt").read_text())
     point = json.loads((out / "report.json").read_text())["experiment_point"]
-    with open(os.path.join(hil_folder, "summary.json")) as f:
+    with open(os.path.join(hil_run_folder, "summary.json")) as f:
         summary = json.load(f)
     # the same trajectory; the simulation's window runs from engagement to engagement, the
     # experiment's from brake command to brake command (the engagement is not observed)
@@ -138,8 +130,8 @@ def test_a_measured_run_is_a_point_of_the_fig12_analogue(hil_folder, tmp_path, c
     assert "Fig. 12 point  speed" in capsys.readouterr().out
 
 
-def test_figures_refuse_an_experiment_without_a_measurement_before_computing(hil_folder, tmp_path, capsys):
-    assert main(["figures", "--out", str(tmp_path / "f"), "--experiment", hil_folder]) == 2
+def test_figures_refuse_an_experiment_without_a_measurement_before_computing(hil_run_folder, tmp_path, capsys):
+    assert main(["figures", "--out", str(tmp_path / "f"), "--experiment", hil_run_folder]) == 2
     assert "has no measured distance; first: robbit report" in capsys.readouterr().err
     assert not (tmp_path / "f").exists()
 
