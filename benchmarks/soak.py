@@ -127,27 +127,27 @@ BAD_VALUES = ["nan", "inf", "-inf", "-5", "0", "1e9", "1e999", "9" * 5000, "", "
 BAD_PATHS = ["/proc/version", "/proc/nonexistent/x", "/proc", "/dev/null", "", "x" * 5000, "\udcff", "/etc/passwd"]
 PATH_OPTIONS = ("--out", "--in", "--config", "--folder", "--port", "--scheduler")
 OPTIONS = {
-    "hil": ["--torque", "--impulse-limit", "--duration", "--shape", "--runtime", "--clock", "--latency-ms",
+    "hil": ["--torque", "--impulse-limit-Nms", "--duration-s", "--shape", "--runtime", "--clock", "--latency-ms",
             "--seed", "--out", "--fault"],
-    "simulate": ["--model", "--torque", "--impulse-limit", "--duration", "--resume"],
+    "simulate": ["--model", "--torque", "--impulse-limit-Nms", "--duration-s", "--resume-mode"],
     "fixed-points": ["--grid", "--out"],
     "stability": ["--in"],
-    "sweep": ["--grid", "--duration", "--out", "--scheduler", "--controls"],
+    "sweep": ["--grid", "--duration-s", "--out", "--scheduler", "--controls"],
     "figures": ["--out"],
-    "run": ["--config", "--duration", "--folder"],
-    "epos2": ["--sdo-timeout", "--node-id", "--wait", "--output-mA"],
+    "run": ["--config", "--duration-s", "--folder"],
+    "epos2": ["--sdo-timeout-s", "--node-id", "--wait-s", "--output-mA"],
     "deploy": ["--port"],
     "accel": [],
 }
 FIXED_CASES = [
     ["hil", "--out", "/proc/version"], ["hil", "--out", "/proc/nonexistent/x"], ["hil", "--shape", "disc:"],
-    ["hil", "--shape", "ellipse:1"], ["hil", "--fault", "nope"], ["hil", "--duration", "nan"],
-    ["hil", "--duration", "1e9"], ["hil", "--torque", "inf"], ["hil", "--seed", "9" * 5000],
-    ["simulate", "--duration", "-1"], ["simulate", "--model", "x"], ["fixed-points", "--grid", "1"],
+    ["hil", "--shape", "ellipse:1"], ["hil", "--fault", "nope"], ["hil", "--duration-s", "nan"],
+    ["hil", "--duration-s", "1e9"], ["hil", "--torque", "inf"], ["hil", "--seed", "9" * 5000],
+    ["simulate", "--duration-s", "-1"], ["simulate", "--model", "x"], ["fixed-points", "--grid", "1"],
     ["stability", "--in", "/nonexistent"], ["stability", "--in", "/etc/passwd"], ["sweep", "--grid", "0.5"],
     ["sweep", "--scheduler", "tcp://256.0.0.1:1"], ["run", "--config", "/"], ["run", "--config", "/nonexistent"],
-    ["run", "--config", "/dev/null"], ["epos2", "scan", "--sdo-timeout", "nan"], ["epos2", "info", "--node-id", "0"],
-    ["epos2", "write-motor", "--output-mA", "-5"], ["epos2", "scan", "--wait", "1e9"], ["deploy", "--port", ""],
+    ["run", "--config", "/dev/null"], ["epos2", "scan", "--sdo-timeout-s", "nan"], ["epos2", "info", "--node-id", "0"],
+    ["epos2", "write-motor", "--output-mA", "-5"], ["epos2", "scan", "--wait-s", "1e9"], ["deploy", "--port", ""],
     ["accel", "nope"], ["nope"], ["hil", "--runtime", "\udcff"], ["figures", "--out", "/proc/version"],
 ]
 
@@ -192,7 +192,7 @@ def run_cli_case(argv, timeout_s):
 def kill_case(seed, out_root):
     rng = random.Random(seed)
     folder = os.path.join(out_root, "kill%d" % seed)
-    p = subprocess.Popen([sys.executable, "-m", "robbit", "hil", "--duration", "6", "--out", folder, "--seed",
+    p = subprocess.Popen([sys.executable, "-m", "robbit", "hil", "--duration-s", "6", "--out", folder, "--seed",
                           str(seed)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(rng.uniform(0.5, 4.0))
     p.send_signal(signal.SIGKILL)

@@ -16,8 +16,8 @@ def _run(argv, capsys):
 
 
 def test_simulate_json_fields(capsys):
-    rc, out, _ = _run(["simulate", "--model", "reduced", "--flywheel-torque-Nm", "0.3", "--impulse-limit", "0.05",
-                       "--duration", "4", "--resume", "pause", "--json"], capsys)
+    rc, out, _ = _run(["simulate", "--model", "reduced", "--flywheel-torque-Nm", "0.3", "--impulse-limit-Nms", "0.05",
+                       "--duration-s", "4", "--resume-mode", "pause", "--json"], capsys)
     assert rc == 0
     d = json.loads(out)
     for key in ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_period_s"):
@@ -27,8 +27,8 @@ def test_simulate_json_fields(capsys):
 
 
 @pytest.mark.parametrize("argv", [
-    ["simulate", "--flywheel-torque-Nm", "-1"], ["simulate", "--impulse-limit", "abc"], ["simulate", "--duration", "0"],
-    ["simulate", "--resume", "never"], ["fixed-points", "--grid", "1", "--out", "x"],
+    ["simulate", "--flywheel-torque-Nm", "-1"], ["simulate", "--impulse-limit-Nms", "abc"], ["simulate", "--duration-s", "0"],
+    ["simulate", "--resume-mode", "never"], ["fixed-points", "--grid", "1", "--out", "x"],
 ])
 def test_out_of_range_arguments_are_rejected(argv, capsys):
     with pytest.raises(SystemExit) as e:
@@ -48,7 +48,7 @@ def test_fixed_points_then_stability_then_figures(tmp_path, capsys):
     assert "unstable_converge_to" in json.loads(out)
     with np.load(os.path.join(d, "fixed_points.npz")) as f:
         assert "unstable_class" in f.files and "eig" in f.files
-    rc, out, _ = _run(["figures", "--in", d, "--out", d, "--sub", "3", "--duration", "2", "--sweep-grid", "4",
+    rc, out, _ = _run(["figures", "--in", d, "--out", d, "--sub", "3", "--duration-s", "2", "--sweep-grid", "4",
                        "--fig12-grid", "2"], capsys)
     assert rc == 0
     pngs = [p for p in out.split() if p.endswith(".png")]

@@ -108,7 +108,7 @@ def test_realtime_avr_board_kept_up_with_the_wall_clock(avr_rt_run):
 def test_realtime_cli_prints_how_simavr_kept_up(tmp_path, capsys):
     need_avr()
     for _ in range(ATTEMPTS):
-        rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration", "1",
+        rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration-s", "1",
                                 "--out", str(tmp_path), "--no-plots"], capsys)
         if rc == 0:
             break
@@ -162,7 +162,7 @@ def test_a_runner_that_dies_mid_run_is_a_clear_error_and_the_run_ends_safe(tmp_p
 def test_a_simavr_that_cannot_keep_up_fails_the_realtime_run_clearly(tmp_path, monkeypatch, capsys):
     need_avr()
     _slow_simavr(monkeypatch)
-    rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration", "1",
+    rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration-s", "1",
                             "--out", str(tmp_path), "--no-plots"], capsys)
     assert rc == 1 and out == "" and "Traceback" not in err
     assert err.startswith("robbit hil: simavr cannot keep up with the wall clock: ") and "16 MHz" in err
@@ -180,7 +180,7 @@ def test_without_the_runner_the_realtime_run_is_refused_with_the_fix(tmp_path, m
     from sim_plant.avr_board import board as avr_board
 
     monkeypatch.setattr(avr_board, "RUNNER", tmp_path / "no_runner")
-    rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration", "1",
+    rc, out, err = run_cli(["hil", "--clock", "realtime", "--brake-board", "avr", "--duration-s", "1",
                             "--out", str(tmp_path / "runs"), "--no-plots"], capsys)
     assert rc == 1 and out == ""
     # without the toolchain it is the toolchain that is named first; either way the fix

@@ -43,14 +43,14 @@ def files(tmp_path):
 
 
 @pytest.mark.parametrize("argv, words", [
-    (["hil", "--out", "{d}/afile", "--duration", "0.5"], r"--out .*afile is a file, not a folder"),
-    (["hil", "--out", "/proc/robbit-test", "--duration", "0.5"], r"/proc is not writable"),
+    (["hil", "--out", "{d}/afile", "--duration-s", "0.5"], r"--out .*afile is a file, not a folder"),
+    (["hil", "--out", "/proc/robbit-test", "--duration-s", "0.5"], r"/proc is not writable"),
     (["figures", "--out", "{d}/afile"], r"is a file, not a folder"),
     (["sweep", "--out", "{d}/afile", "--grid", "2"], r"is a file, not a folder"),
     (["fixed-points", "--out", "{d}/afile/sub", "--grid", "2"], r"afile is a file"),
     (["report", "{d}", "--out", "{d}/afile"], r"is a file, not a folder"),
-    (["epos2", "--sdo-timeout", "nan", "info"], r"--sdo-timeout must be in \[.*\].*'nan'"),
-    (["epos2", "--interface", "virtual", "scan", "--wait", "1e9"], r"--wait must be in \["),
+    (["epos2", "--sdo-timeout-s", "nan", "info"], r"--sdo-timeout-s must be in \[.*\].*'nan'"),
+    (["epos2", "--interface", "virtual", "scan", "--wait-s", "1e9"], r"--wait-s must be in \["),
     (["epos2", "--interface", "virtual", "write-motor", "--output-mA", "-5"], r"--output-mA must be in \[\d+, 65535\]"),
     (["epos2", "--interface", "virtual", "--node-id", "0", "info"], r"--node-id must be in \[1, 127\], got '?0'?"),
     (["run", "--config", "{d}/inf.toml", "--check"], r"control.motor_torque_Nm must be a finite number"),
@@ -66,8 +66,8 @@ def files(tmp_path):
     (["rig", "--write-config", "{d}/adir"], r"adir is a folder; give a file name"),
     (["sweep", "--out", "{d}/s", "--grid", "0"], r"--grid must be in \[1, 1000\] points per axis, got 0"),
     (["sweep", "--out", "{d}/s", "--chunk-size", "9" * 5000], r"--chunk-size must be in \[1, 1000000\] controls"),
-    (["sweep", "--out", "{d}/s", "--dt", "nan"], r"--dt must be in \[1e-07, 0.01\] s, got 'nan'"),
-    (["sweep", "--out", "{d}/s", "--pause", "-1"], r"--pause must be in \[0.0, 10.0\] s"),
+    (["sweep", "--out", "{d}/s", "--dt-s", "nan"], r"--dt-s must be in \[1e-07, 0.01\] s, got 'nan'"),
+    (["sweep", "--out", "{d}/s", "--pause-s", "-1"], r"--pause-s must be in \[0.0, 10.0\] s"),
 ])
 def test_bad_input_is_one_line_and_a_non_zero_exit(capsys, files, argv, words):
     argv = [a.replace("{d}", str(files)) for a in argv]
@@ -86,9 +86,9 @@ def test_nothing_is_computed_before_the_output_place_is_checked(capsys, files, m
 
 
 @pytest.mark.parametrize("argv, words", [
-    (["hil", "--shape", "disc:", "--duration", "0.5"], r"'disc:' has nothing after the colon"),
-    (["hil", "--shape", "ellipse:nan,0.1", "--duration", "0.5"], r"lengths must be finite"),
-    (["hil", "--fault", "can_drop", "--duration", "1"], r"fault at 1.5 s is not before the run's end"),
+    (["hil", "--shape", "disc:", "--duration-s", "0.5"], r"'disc:' has nothing after the colon"),
+    (["hil", "--shape", "ellipse:nan,0.1", "--duration-s", "0.5"], r"lengths must be finite"),
+    (["hil", "--fault", "can_drop", "--duration-s", "1"], r"fault at 1.5 s is not before the run's end"),
     (["rig", "--fault", "can_drop", "--duration-s", "1"], r"fault at 1.500 s is not before the run's end"),
     (["hil", "--clock", "realtime", "--fault", "can_drop"], r"--fault is not injected with --clock realtime"),
     (["hil", "--clock", "realtime", "--runtime", "micropython"], r"runs in lock-step only|cannot run with --clock realtime"),

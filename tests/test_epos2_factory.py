@@ -94,7 +94,7 @@ def test_cli_on_factory_and_set_up_drive_reads_the_lab_file(drive, tmp_path, cap
     emu, channel, setup = drive.emu, drive.channel, drive.setup
     lab = tmp_path / "lab.toml"
     lab.write_text('[can]\ninterface = "virtual"\nchannel = "%s"\nnode_id = 1\n' % channel)
-    assert _cli("scan", "--config", str(lab), "--wait", "0.1") == 0  # options after the action
+    assert _cli("scan", "--config", str(lab), "--wait-s", "0.1") == 0  # options after the action
     assert capsys.readouterr().out == "node id 1 answers (0x1000 read)\n"
     assert _cli("info", "--config", str(lab)) == 0
     out = capsys.readouterr().out
@@ -130,8 +130,8 @@ def test_cli_on_factory_and_set_up_drive_reads_the_lab_file(drive, tmp_path, cap
 
 @pytest.mark.parametrize("argv, text", [
     (["info", "--node-id", "0"], "--node-id must be in [1, 127]"),
-    (["info", "--sdo-timeout", "nan"], "--sdo-timeout must be in"),
-    (["scan", "--wait", "1e9"], "--wait must be in"),
+    (["info", "--sdo-timeout-s", "nan"], "--sdo-timeout-s must be in"),
+    (["scan", "--wait-s", "1e9"], "--wait-s must be in"),
     (["write-motor", "--output-mA", "-5"], "--output-mA must be in [0, 65535]"),
     (["info", "--bitrate", "123456"], "is not a CAN bitrate"),
 ])

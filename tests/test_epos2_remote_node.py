@@ -112,7 +112,7 @@ def _cli(channel, *argv):
 
 def test_cli_commands_against_the_emulator(drive, capsys):
     emu, channel = drive.emu, drive.channel
-    assert _cli(channel, "scan", "--wait", "0.1") == 0
+    assert _cli(channel, "scan", "--wait-s", "0.1") == 0
     assert capsys.readouterr().out == "node id 1 answers (0x1000 read)\n"
     assert _cli(channel, "faults") == 0
     assert "0x8120" in capsys.readouterr().out
@@ -135,7 +135,7 @@ def test_cli_commands_against_the_emulator(drive, capsys):
 def test_cli_reports_a_missing_drive(capsys):
     parser = argparse.ArgumentParser()
     cmd.add_parsers(parser.add_subparsers())
-    args = parser.parse_args(["epos2", "--interface", "virtual", "--channel", "empty-bus", "--sdo-timeout", "0.05", "info"])
+    args = parser.parse_args(["epos2", "--interface", "virtual", "--channel", "empty-bus", "--sdo-timeout-s", "0.05", "info"])
     assert args.func(args) == 1
     assert "no answer from node 1" in capsys.readouterr().err
     args = parser.parse_args(["epos2", "--interface", "no-such-interface", "info"])

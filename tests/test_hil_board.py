@@ -155,7 +155,7 @@ def test_the_command_line_runs_the_board_firmware_in_micropython(tmp_path, capsy
     need_micropython()
     from robbit.cli import main
 
-    rc = main(["hil", "--runtime", "micropython", "--duration", "0.3", "--out", str(tmp_path), "--json",
+    rc = main(["hil", "--runtime", "micropython", "--duration-s", "0.3", "--out", str(tmp_path), "--json",
                "--no-plots"])
     out, err = capsys.readouterr()
     assert rc == 0, err
@@ -169,7 +169,7 @@ def test_the_command_line_without_node_is_one_line(tmp_path, capsys, monkeypatch
     from robbit.cli import main
 
     monkeypatch.setenv("ROBBIT_NODE", str(tmp_path / "no-node"))
-    rc = main(["hil", "--runtime", "micropython", "--duration", "0.3", "--out", str(tmp_path / "runs"), "--no-plots"])
+    rc = main(["hil", "--runtime", "micropython", "--duration-s", "0.3", "--out", str(tmp_path / "runs"), "--no-plots"])
     out, err = capsys.readouterr()
     assert rc == 1 and err.count("\n") == 1 and "needs the pinned MicroPython" in err and "npm ci" in err
     assert not (tmp_path / "runs").exists()  # no empty run folder left behind

@@ -11,7 +11,7 @@ from tests.support.runs import run_cli
 
 def test_json_output_names_the_folder_and_the_summary(tmp_path, capsys):
     out_root = tmp_path / "runs"
-    rc, out, _ = run_cli(["hil", "--duration", "1.5", "--seed", "3", "--out", str(out_root), "--json",
+    rc, out, _ = run_cli(["hil", "--duration-s", "1.5", "--seed", "3", "--out", str(out_root), "--json",
                           "--no-plots"], capsys)
     assert rc == 0
     doc = json.loads(out)
@@ -40,7 +40,7 @@ def test_defaults_are_the_papers_experiment_and_its_gait_period(tmp_path, capsys
 
 
 def test_plain_output_is_a_table(tmp_path, capsys):
-    rc, out, _ = run_cli(["hil", "--duration", "0.5", "--out", str(tmp_path), "--no-plots"], capsys)
+    rc, out, _ = run_cli(["hil", "--duration-s", "0.5", "--out", str(tmp_path), "--no-plots"], capsys)
     assert rc == 0
     labels = [line.split("  ")[0] for line in out.splitlines()]
     for label in ("run folder", "mean speed (2nd half)", "hops", "impulse limit", "faults", "wall time"):
@@ -49,8 +49,8 @@ def test_plain_output_is_a_table(tmp_path, capsys):
 
 # (argv, words the message must contain: the option and its unit / range)
 BAD = [
-    (["--duration", "-1"], ["duration", "s", "[0.01, 600.0]"]),
-    (["--duration", "nan"], ["duration", "s"]),
+    (["--duration-s", "-1"], ["duration", "s", "[0.01, 600.0]"]),
+    (["--duration-s", "nan"], ["duration", "s"]),
     (["--runtime", "pypy"], ["--runtime", "cpython", "board", "micropython"]),
     (["--clock", "wall"], ["--clock", "lockstep", "realtime"]),
     (["--runtime", "micropython", "--clock", "realtime"], ["--runtime", "lock-step only", "--clock lockstep"]),
@@ -58,7 +58,7 @@ BAD = [
     (["--motor-torque-Nm", "1.5"], ["torque", "Nm", "[0.0, 1.0]"]),
     (["--motor-torque-Nm", "-0.1"], ["torque", "Nm"]),
     (["--motor-torque-Nm", "abc"], ["--motor-torque-Nm"]),
-    (["--impulse-limit", "0"], ["impulse_limit", "Nms", "[0.001, 0.2]"]),
+    (["--impulse-limit-Nms", "0"], ["impulse_limit", "Nms", "[0.001, 0.2]"]),
     (["--latency-ms", "60"], ["latency", "ms", "[0.0, 50.0]"]),
     (["--seed", "-1"], ["seed", ">= 0"]),
     (["--shape", "square"], ["shape", "disc", "ellipse"]),
@@ -93,7 +93,7 @@ def test_list_faults_lists_the_injectable_faults(capsys):
 
 def test_unknown_fault_name_is_refused(tmp_path, capsys):
     out_root = tmp_path / "runs"
-    rc, _, err = run_cli(["hil", "--fault", "no_such_fault", "--duration", "0.2", "--out", str(out_root),
+    rc, _, err = run_cli(["hil", "--fault", "no_such_fault", "--duration-s", "0.2", "--out", str(out_root),
                           "--no-plots"], capsys)
     assert rc == 2 and "no_such_fault" in err and "fault" in err
     assert not out_root.exists() or not list(out_root.iterdir())

@@ -455,7 +455,7 @@ def test_a_killed_run_keeps_its_logs_up_to_the_last_flush(tmp_path):
 
     out = str(tmp_path / "runs")
     env = dict(os.environ, PYTHONPATH=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    p = subprocess.Popen([sys.executable, "-m", "robbit.cli", "hil", "--duration", "60", "--no-plots", "--out", out],
+    p = subprocess.Popen([sys.executable, "-m", "robbit.cli", "hil", "--duration-s", "60", "--no-plots", "--out", out],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     try:
         deadline = time.monotonic() + 60

@@ -25,7 +25,7 @@ MCU_KEYS = ("board_tick_instructions_p50", "board_tick_instructions_p99", "board
 
 def _run(tmp_path, capsys, *argv: str) -> str:
     out = tmp_path / argv[0]
-    rc = main(["hil", "--no-plots", "--json", "--duration", DURATION, "--out", str(out), "--runtime", *argv])
+    rc = main(["hil", "--no-plots", "--json", "--duration-s", DURATION, "--out", str(out), "--runtime", *argv])
     assert rc in (0, 6), rc
     return json.loads(capsys.readouterr().out)["folder"]
 
@@ -83,7 +83,7 @@ def test_mcu_run_reboots_the_board_after_a_fault_as_the_board_run_does(tmp_path)
 
 def test_missing_image_is_one_line_and_no_run_folder(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("ROBBIT_MCU_IMAGES", str(tmp_path / "none"))
-    rc = main(["hil", "--no-plots", "--runtime", "mcu", "--duration", "0.1", "--out", str(tmp_path / "runs")])
+    rc = main(["hil", "--no-plots", "--runtime", "mcu", "--duration-s", "0.1", "--out", str(tmp_path / "runs")])
     err = capsys.readouterr().err
     assert rc == 1 and "--runtime mcu needs qemu-system-arm and the MicroPython image" in err
     assert str(tmp_path / "none") in err or "qemu-system-arm" in err

@@ -132,8 +132,8 @@ def written(tmp_path_factory):
     docs = {}
     runs = []
     for name, extra in (("fault", ["--fault", "drive_emcy"]), ("hold", ["--speed-hold"]),
-                        ("realtime", ["--clock", "realtime", "--duration", "1"])):
-        out = _stdout_json(["hil", "--duration", "2.5", "--no-plots", "--json", "--out", os.path.join(root, name)]
+                        ("realtime", ["--clock", "realtime", "--duration-s", "1"])):
+        out = _stdout_json(["hil", "--duration-s", "2.5", "--no-plots", "--json", "--out", os.path.join(root, name)]
                            + extra)
         docs["hil --json (%s)" % name] = [out]
         runs.append(out["folder"])
@@ -149,9 +149,9 @@ def written(tmp_path_factory):
     docs["fixed-points --json"] = [_stdout_json(["fixed-points", "--grid", "6", "--out", fp, "--json",
                                                  "--no-progress"])]
     docs["stability --json"] = [_stdout_json(["stability", "--in", fp, "--json", "--no-progress", "--cycles", "30"])]
-    docs["simulate --json"] = [_stdout_json(["simulate", "--duration", "1", "--json"])]
+    docs["simulate --json"] = [_stdout_json(["simulate", "--duration-s", "1", "--json"])]
     sw = os.path.join(root, "sweep")
-    docs["sweep --json"] = [_stdout_json(["sweep", "--grid", "4", "--duration", "0.5", "--workers", "0", "--no-fig3", "--no-progress", "--out", sw, "--json"])]
+    docs["sweep --json"] = [_stdout_json(["sweep", "--grid", "4", "--duration-s", "0.5", "--workers", "0", "--no-fig3", "--no-progress", "--out", sw, "--json"])]
     for name in ("summary.json", "manifest.json"):
         docs["sweep/" + name] = _docs(os.path.join(sw, name))
     from hil.fig12 import hil_grid

@@ -61,10 +61,10 @@ def test_the_line_quotes_what_a_shell_needs_and_reads_back():
 
 def test_simulate_then_the_full_model_then_the_hil_robot_then_its_report(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # the suggested hil run writes runs/ here
-    rc, out, _ = _run(capsys, ["simulate", "--duration", "1"])
+    rc, out, _ = _run(capsys, ["simulate", "--duration-s", "1"])
     assert rc == 0
     full = _next(out)
-    assert full[:3] == ["simulate", "--model", "full"] and "--duration" in full
+    assert full[:3] == ["simulate", "--model", "full"] and "--duration-s" in full
     rc, out, _ = _run(capsys, full)
     assert rc == 0 and "model full" in out
     hil = _next(out)
@@ -84,7 +84,7 @@ def test_simulate_then_the_full_model_then_the_hil_robot_then_its_report(capsys,
 
 
 def test_a_control_beyond_the_robot_suggests_the_controls_it_can_give(capsys):
-    rc, out, _ = _run(capsys, ["simulate", "--model", "full", "--duration", "0.5", "--flywheel-torque-Nm", "2"])
+    rc, out, _ = _run(capsys, ["simulate", "--model", "full", "--duration-s", "0.5", "--flywheel-torque-Nm", "2"])
     assert rc == 0 and _next(out)[:3] == ["sweep", "--controls", "box"]
 
 
@@ -104,7 +104,7 @@ def test_fixed_points_then_stability_then_figures(capsys, tmp_path):
 
 def test_figures_suggests_a_measured_run_beside_them(capsys, tmp_path):
     d = tmp_path / "figs"
-    rc, out, err = _run(capsys, ["figures", "--out", d, "--grid", "4", "--sub", "2", "--duration", "0.5",
+    rc, out, err = _run(capsys, ["figures", "--out", d, "--grid", "4", "--sub", "2", "--duration-s", "0.5",
                                  "--sweep-grid", "0", "--fig12-grid", "0"])
     assert rc == 0
     assert all(os.path.exists(p) for p in out.split())  # stdout stays the list of files
@@ -113,7 +113,7 @@ def test_figures_suggests_a_measured_run_beside_them(capsys, tmp_path):
 
 
 def test_sweep_suggests_a_control_on_the_hil_robot(capsys, tmp_path):
-    rc, out, err = _run(capsys, ["sweep", "--grid", "2", "--duration", "0.3", "--controls", "box", "--out",
+    rc, out, err = _run(capsys, ["sweep", "--grid", "2", "--duration-s", "0.3", "--controls", "box", "--out",
                                  tmp_path / "s", "--workers", "0", "--no-figures", "--no-fig3", "--no-reduced",
                                  "--no-progress"])
     assert rc == 0, err
@@ -121,11 +121,11 @@ def test_sweep_suggests_a_control_on_the_hil_robot(capsys, tmp_path):
 
 
 @pytest.mark.parametrize("argv", [
-    ["simulate", "--duration", "0.5", "--json"],
+    ["simulate", "--duration-s", "0.5", "--json"],
     ["fixed-points", "--grid", "4", "--json", "--out", "{d}"],
-    ["sweep", "--grid", "2", "--duration", "0.2", "--controls", "box", "--workers", "0", "--no-figures",
+    ["sweep", "--grid", "2", "--duration-s", "0.2", "--controls", "box", "--workers", "0", "--no-figures",
      "--no-fig3", "--no-reduced", "--json", "--out", "{d}/s"],
-    ["hil", "--duration", "0.5", "--no-plots", "--json", "--out", "{d}/runs"],
+    ["hil", "--duration-s", "0.5", "--no-plots", "--json", "--out", "{d}/runs"],
 ])
 def test_json_output_has_no_next_line(capsys, tmp_path, argv):
     rc, out, err = _run(capsys, [a.format(d=tmp_path) for a in argv])
@@ -143,7 +143,7 @@ def test_epos2_commissioning_in_the_order_of_the_runbook(capsys, tmp_path):
     with running_drive(DriveOptions(config=EmulatorConfig(setup="factory", encoder_lines=1024))) as drive:
         lab = tmp_path / "lab.toml"
         lab.write_text('[can]\ninterface = "virtual"\nchannel = "%s"\nnode_id = 1\n' % drive.channel)
-        rc, out, err = _run(capsys, ["epos2", "--config", lab, "scan", "--wait", "0.2"])
+        rc, out, err = _run(capsys, ["epos2", "--config", lab, "scan", "--wait-s", "0.2"])
         assert rc == 0 and out == "node id 1 answers (0x1000 read)\n"
         steps = []
         words = _next(err)

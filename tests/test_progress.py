@@ -8,7 +8,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def test_hil_progress_in_a_pipe_is_plain_lines(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "robbit", "hil", "--duration", "2.5", "--no-plots", "--out",
+    r = subprocess.run([sys.executable, "-m", "robbit", "hil", "--duration-s", "2.5", "--no-plots", "--out",
                         str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "\r" not in r.stderr

@@ -14,7 +14,7 @@ from robbit.cli import main
 @pytest.fixture(scope="module")
 def hil_folder(tmp_path_factory):
     out = tmp_path_factory.mktemp("hil")
-    assert main(["hil", "--duration", "2", "--out", str(out), "--no-plots"]) == 0
+    assert main(["hil", "--duration-s", "2", "--out", str(out), "--no-plots"]) == 0
     (folder,) = [os.path.join(out, d) for d in os.listdir(out)]
     return folder
 
@@ -54,7 +54,7 @@ def test_can_log_is_in_the_same_time_base(hil_folder):
 
 def test_report_of_a_faulted_run_names_the_fault(tmp_path, capsys):
     out = tmp_path / "hil"
-    assert main(["hil", "--duration", "2", "--out", str(out), "--no-plots", "--fault", "drive_emcy"]) in (0, 6)
+    assert main(["hil", "--duration-s", "2", "--out", str(out), "--no-plots", "--fault", "drive_emcy"]) in (0, 6)
     capsys.readouterr()
     (folder,) = [os.path.join(out, d) for d in os.listdir(out)]
     assert main(["report", folder, "--no-plots"]) == 0

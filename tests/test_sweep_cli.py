@@ -20,7 +20,7 @@ def run_cli(argv):
 
 def test_cli_box_smoke(tmp_path, capsys):
     out = str(tmp_path / "box")
-    rc = run_cli(["--grid", "2", "--duration", "0.5", "--out", out, "--controls", "box", "--workers", "0",
+    rc = run_cli(["--grid", "2", "--duration-s", "0.5", "--out", out, "--controls", "box", "--workers", "0",
                   "--no-progress", "--json"])
     assert rc == 0
     s = json.loads(capsys.readouterr().out)
@@ -31,7 +31,7 @@ def test_cli_box_smoke(tmp_path, capsys):
     for f in ("sweep.npz", "fig7_speed_vs_impulse.png", "fig3_shapes.png", "summary.json"):
         assert os.path.isfile(os.path.join(out, f)), f
     # a rerun resumes: nothing left to run
-    assert run_cli(["--grid", "2", "--duration", "0.5", "--out", out, "--controls", "box", "--workers", "0",
+    assert run_cli(["--grid", "2", "--duration-s", "0.5", "--out", out, "--controls", "box", "--workers", "0",
                     "--no-progress", "--json", "--no-figures"]) == 0
     s2 = json.loads(capsys.readouterr().out)
     assert s2["ran_chunks"] == 0 and s2["reused_chunks"] == 1
@@ -39,7 +39,7 @@ def test_cli_box_smoke(tmp_path, capsys):
 
 def test_cli_fixed_points_smoke(tmp_path, capsys):
     out = str(tmp_path / "fp")
-    rc = run_cli(["--grid", "2", "--duration", "0.5", "--dt", "2e-4", "--out", out, "--no-progress",
+    rc = run_cli(["--grid", "2", "--duration-s", "0.5", "--dt-s", "2e-4", "--out", out, "--no-progress",
                   "--no-fig3"])
     text = capsys.readouterr().out
     assert rc == 0, text
@@ -58,7 +58,7 @@ def test_cli_fixed_points_unavailable_is_a_clear_error(tmp_path, monkeypatch, ca
     import analysis
     monkeypatch.setitem(sys.modules, "analysis.fixed_points", None)
     monkeypatch.delattr(analysis, "fixed_points", raising=False)
-    rc = run_cli(["--grid", "2", "--duration", "0.2", "--out", str(tmp_path / "x"), "--no-progress"])
+    rc = run_cli(["--grid", "2", "--duration-s", "0.2", "--out", str(tmp_path / "x"), "--no-progress"])
     assert rc == 2
     err = capsys.readouterr().err
     assert "fixed-point controls need analysis.fixed_points" in err and "--controls box" in err
@@ -67,13 +67,13 @@ def test_cli_fixed_points_unavailable_is_a_clear_error(tmp_path, monkeypatch, ca
 def test_cli_mismatched_out_folder_is_a_clear_error(tmp_path, capsys):
     out = str(tmp_path / "m")
     base = ["--grid", "2", "--out", out, "--controls", "box", "--workers", "0", "--no-progress", "--no-figures"]
-    assert run_cli(base + ["--duration", "0.2"]) == 0
-    assert run_cli(base + ["--duration", "0.3"]) == 2
+    assert run_cli(base + ["--duration-s", "0.2"]) == 0
+    assert run_cli(base + ["--duration-s", "0.3"]) == 2
     assert "different sweep" in capsys.readouterr().err
-    assert run_cli(base + ["--duration", "0.3", "--overwrite"]) == 0
+    assert run_cli(base + ["--duration-s", "0.3", "--overwrite"]) == 0
 
 
-@pytest.mark.parametrize("argv", [["--grid", "0"], ["--duration", "-1"], ["--dt", "abc"],
+@pytest.mark.parametrize("argv", [["--grid", "0"], ["--duration-s", "-1"], ["--dt-s", "abc"],
                                   ["--controls", "random"], ["--workers", "-2"]])
 def test_cli_rejects_bad_arguments(argv, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:

@@ -138,3 +138,36 @@ def _writable(folder: str) -> bool:
     os.close(fd)
     os.unlink(name)
     return True
+
+
+class _OldSpelling(argparse.Action):
+    """A former spelling of an option: still accepted, storing into the new option's
+    ``dest``, with a one-line note on stderr naming the new spelling; kept out of
+    ``--help`` and the usage line (``help=argparse.SUPPRESS``)."""
+
+    def __init__(self, option_strings: list[str], dest: str, new: str = "", **kwargs: Any) -> None:
+        self.new = new
+        super().__init__(option_strings, dest, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        sys.stderr.write("%s: note: %s is now called %s; the old name still works for a while\n"
+                         % (parser.prog, option_string, self.new))
+        setattr(namespace, self.dest, values)
+
+
+# what the hidden former spelling shares with the option it aliases
+_ALIAS_KEYS = ("type", "nargs", "choices", "metavar")
+
+
+def add_renamed(parser: argparse.ArgumentParser, new: str, old: str, **kwargs: Any) -> argparse.Action:
+    """``parser.add_argument(new, **kwargs)``, with ``old`` (the option's former name)
+    as a hidden alias: same ``dest`` and value conversion, absent from ``--help``, and
+    a deprecation note on stderr when used. Returns the new option's action. Not for
+    flags (``action="store_true"``) nor required options (the alias would not satisfy
+    ``required``)."""
+    action = parser.add_argument(new, **kwargs)
+    shared = {k: kwargs[k] for k in _ALIAS_KEYS if k in kwargs}
+    parser.add_argument(old, dest=action.dest, default=argparse.SUPPRESS, help=argparse.SUPPRESS,
+                        action=_OldSpelling, new=new, **shared)
+    return action

@@ -31,7 +31,8 @@ def add_parsers(subparsers: SubParsers) -> None:
     f = sub.add_parser("flash", help="upload the image with avrdude")
     f.add_argument("--port", required=True, metavar="PORT", help="the Uno's serial port, e.g. /dev/ttyACM0")
     f.add_argument("--hex", default=None, metavar="FILE", help="image to write (build/arduino_brake/arduino_brake.hex)")
-    f.add_argument("--baud", type=int, default=115200, metavar="BAUD", help="bootloader speed (115200: Optiboot)")
+    f.add_argument("--baud", type=int, default=115200, metavar="BAUD",
+                   help="bootloader speed (default: %(default)s, Optiboot's)")
     f.add_argument("--dry-run", action="store_true", help="print the avrdude command, run nothing")
     f.set_defaults(func=_flash)
     p.set_defaults(func=lambda args: _usage(p))

@@ -26,7 +26,7 @@ def add_parsers(sub: SubParsers) -> None:
     p.add_argument("--config", metavar="FILE", help="board configuration (JSON), validated, written as robbit.json beside main.py")
     p.add_argument("--no-compile", action="store_true", help="copy the .py sources instead of .mpy")
     p.add_argument("--reset", choices=D.RESETS, default="soft",
-                   help="after copying: soft (default), hard (runs main.py at once) or none")
+                   help="after copying: soft, hard (runs main.py at once) or none")
     p.add_argument("--staging", metavar="DIR", help="keep the staged files in DIR (default: a temporary folder)")
     p.set_defaults(func=cmd_deploy)
 

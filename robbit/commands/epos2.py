@@ -30,7 +30,7 @@ from firmware.epos2 import cia402, pdo
 from firmware.epos2.emcy import fault_name
 from firmware.epos2.sdo import abort_name
 from host.drive_setup import DRIVE_SETUP
-from robbit.commands.args import bounded_float, bounded_int
+from robbit.commands.args import add_renamed, bounded_float, bounded_int
 
 BITRATES = (10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000, 1000000)
 # bus settings: text, numbers and the EDS path (None: the bundled one)
@@ -71,8 +71,8 @@ def _common():
     c.add_argument("--bitrate", type=_bitrate, default=S, metavar="BIT/S", help="bit/s (default 1000000)")
     c.add_argument("--node-id", type=bounded_int("--node-id", 1, 127), default=S, help="EPOS2 node id 1..127 (default 1)")
     c.add_argument("--eds", default=S, help="EDS file (default firmware/epos2/epos2.eds)")
-    c.add_argument("--sdo-timeout", type=bounded_float("--sdo-timeout", 0.001, 10.0, "s"), default=S, metavar="S",
-                   help="SDO response timeout in s (default 0.5)")
+    add_renamed(c, "--sdo-timeout-s", "--sdo-timeout", dest="sdo_timeout", type=bounded_float("--sdo-timeout-s", 0.001,
+                10.0, "s"), default=S, metavar="S", help="SDO response timeout in s (default 0.5)")
     return c
 
 
@@ -81,8 +81,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("epos2", parents=[common], help="Maxon EPOS2 over CANopen: scan, inspect, configure, store")
     es = p.add_subparsers(dest="epos2_action", metavar="ACTION")
     s = es.add_parser("scan", parents=[common], help="list the node ids that answer on the bus")
-    s.add_argument("--wait", type=bounded_float("--wait", 0.01, 60.0, "s"), default=0.5, metavar="S",
-                   help="time to collect answers in s (0.01..60)")
+    add_renamed(s, "--wait-s", "--wait", dest="wait", type=bounded_float("--wait-s", 0.01, 60.0, "s"), default=0.5,
+                metavar="S", help="time to collect answers in s (0.01..60)")
     s.set_defaults(func=_cmd_scan)
     es.add_parser("info", parents=[common], help="identity, versions (0x2003), state, motor and sensor data").set_defaults(
         func=_cmd_info)
@@ -318,7 +318,8 @@ def _run(args, action):
 
 
 _BUS_OPTIONS = (("config", "--config"), ("interface", "--interface"), ("channel", "--channel"),
-                ("bitrate", "--bitrate"), ("node_id", "--node-id"), ("eds", "--eds"), ("sdo_timeout", "--sdo-timeout"))
+                ("bitrate", "--bitrate"), ("node_id", "--node-id"), ("eds", "--eds"),
+                ("sdo_timeout", "--sdo-timeout-s"))
 
 
 def _next(args, action, why=None, node_id=None):

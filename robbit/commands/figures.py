@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from robbit.commands.args import fail, grid_int, grid_or_zero, positive_float
+from robbit.commands.args import add_renamed, fail, grid_int, grid_or_zero, positive_float
 
 if TYPE_CHECKING:
     from robbit.commands.args import SubParsers
@@ -26,12 +26,12 @@ def add_parsers(subparsers: SubParsers) -> None:
     p.add_argument("--grid", type=grid_int, default=150, help="points per axis when computing")
     p.add_argument("--in", dest="in_dir", default=None, help="reuse fixed_points.npz from this folder")
     p.add_argument("--sub", type=grid_int, default=30, help="subgrid per axis simulated from rest")
-    p.add_argument("--duration", type=positive_float("duration [s]", 3600.0), default=20.0,
-                   help="run length of the from-rest simulations [s]")
+    add_renamed(p, "--duration-s", "--duration", dest="duration", type=positive_float("duration [s]", 3600.0),
+                default=20.0, help="run length of the from-rest simulations [s]")
     p.add_argument("--sweep-grid", type=grid_or_zero, default=30,
-                   help="fixed-point grid per axis for the full-model Fig. 7 sweep (0: skip) (30)")
+                   help="fixed-point grid per axis for the full-model Fig. 7 sweep (0: skip)")
     p.add_argument("--fig12-grid", type=grid_or_zero, default=4,
-                   help="HIL controls per axis for the Fig. 12 analogue, 6 s each (0: skip) (4)")
+                   help="HIL controls per axis for the Fig. 12 analogue, 6 s each (0: skip)")
     p.add_argument("--experiment", action="append", default=[], metavar="RUN_DIR",
                    help="a lab run with a measured distance (robbit report --distance-m / --tracking-csv): "
                         "its point goes into the Fig. 12 analogue beside the HIL runs (repeatable)")
@@ -91,7 +91,7 @@ def cmd_figures(args: argparse.Namespace) -> int:
     from robbit.commands.next_step import say
 
     # stderr: stdout is the list of files, for scripts
-    again = ["--sub", str(args.sub), "--duration", "%g" % args.duration, "--sweep-grid", str(args.sweep_grid)]
+    again = ["--sub", str(args.sub), "--duration-s", "%g" % args.duration, "--sweep-grid", str(args.sweep_grid)]
     if args.fig12_grid:
         again += ["--fig12-grid", str(args.fig12_grid)]
     say(["figures", "--out", args.out, "--in", args.out] + again + ["--experiment", "RUN_DIR"], stream=sys.stderr,

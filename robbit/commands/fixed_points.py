@@ -9,7 +9,7 @@ import sys
 from collections.abc import Iterator, Sequence
 from typing import TYPE_CHECKING, Any
 
-from robbit.commands.args import fail, grid_int, number
+from robbit.commands.args import add_renamed, fail, grid_int, number
 
 if TYPE_CHECKING:
     from robbit.commands.args import SubParsers
@@ -19,10 +19,10 @@ def add_parsers(subparsers: SubParsers) -> None:
     p = subparsers.add_parser("fixed-points", help="fixed-point controls beta* on the angle-energy grid (Fig. 4)")
     p.add_argument("--grid", type=grid_int, default=150, help="points per axis")
     p.add_argument("--out", required=True, help="output folder (writes fixed_points.npz)")
-    p.add_argument("--phi-range", type=number, nargs=2, metavar=("MIN", "MAX"), default=None,
-                   help="take-off angle range [rad], inside (-pi, 0)")
-    p.add_argument("--energy-range", type=number, nargs=2, metavar=("MIN", "MAX"), default=None,
-                   help="take-off energy range [J]")
+    add_renamed(p, "--phi-range-rad", "--phi-range", dest="phi_range", type=number, nargs=2, metavar=("MIN", "MAX"),
+                default=None, help="take-off angle range [rad], inside (-pi, 0)")
+    add_renamed(p, "--energy-range-J", "--energy-range", dest="energy_range", type=number, nargs=2,
+                metavar=("MIN", "MAX"), default=None, help="take-off energy range [J]")
     p.add_argument("--with-stability", action="store_true", help="also classify unstable points")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (or plain lines in a pipe) on stderr")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -10,6 +10,7 @@ import sys
 from typing import TYPE_CHECKING, Any, Callable
 
 from firmware.config import ConfigError
+from robbit.commands.args import add_renamed
 from robbit.commands.exits import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 
 if TYPE_CHECKING:
@@ -27,32 +28,33 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     "rigid-body plant. Writes a run folder with the CAN log, brake link log, tick records, "
                     "plant state, summary.json and PNG plots.")
     p.add_argument("--motor-torque-Nm", type=float, default=0.16, metavar="NM",
-                   help="set torque T at the motor shaft while charging [Nm] (0.16, the paper's experiment; "
-                        "the flywheel gets 2.4x: 0.384 Nm)")
-    p.add_argument("--impulse-limit", type=float, default=0.059, metavar="NMS",
-                   help="impulse limit dzeta_lim [Nms] (0.059)")
-    p.add_argument("--duration", type=float, default=6.0, metavar="S", help="hopping time from rest [s] (6)")
-    p.add_argument("--shape", default="disc", help="foot: disc, disc:R,A or ellipse:SEMI_X,SEMI_Y[,OX,OY] in m (disc)")
+                   help="set torque T at the motor shaft while charging [Nm] (default: %(default)s, the paper's "
+                        "experiment; the flywheel gets 2.4x: 0.384 Nm)")
+    add_renamed(p, "--impulse-limit-Nms", "--impulse-limit", dest="impulse_limit", type=float, default=0.059,
+                metavar="NMS", help="impulse limit dzeta_lim [Nms]")
+    add_renamed(p, "--duration-s", "--duration", dest="duration", type=float, default=6.0, metavar="S",
+                help="hopping time from rest [s]")
+    p.add_argument("--shape", default="disc", help="foot: disc, disc:R,A or ellipse:SEMI_X,SEMI_Y[,OX,OY] in m")
     p.add_argument("--runtime", choices=("cpython", "board", "micropython", "mcu"), default="cpython",
                    help="cpython: the lab PC's firmware; board: the board's whole firmware (brake, EPOS2 "
                         "commissioning, control loop) on CPython; micropython: the same inside MicroPython "
                         "1.29, frames and bytes relayed at their virtual times, logs identical to board's; mcu: "
                         "the same inside MicroPython on an emulated Cortex-M (QEMU), the tick counted in "
-                        "instructions (cpython)")
+                        "instructions")
     p.add_argument("--mcu", choices=("mps2-an385", "mps2-an500"), default=None,
                    help="with --runtime mcu: the QEMU machine, Cortex-M3 or Cortex-M7 (mps2-an385)")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: virtual time, deterministic; realtime: wall clock, controller in its own "
-                        "process on slcan and pty ports (lockstep)")
+                        "process on slcan and pty ports")
     p.add_argument("--brake-board", choices=("python", "avr"), default="python",
                    help="the brake board in the loop: python (the twin) or avr (the sketch's real image run by "
-                        "simavr, in lock-step or paced to the wall clock) (python)")
+                        "simavr, in lock-step or paced to the wall clock)")
     p.add_argument("--latency-ms", type=float, default=0.0, metavar="MS",
-                   help="controller's brake latency compensation [ms] (0 = off)")
+                   help="controller's brake latency compensation [ms] (default: %(default)s = off)")
     p.add_argument("--speed-hold", action="store_true",
                    help="hold the trigger speed until the pin meets the block (firmware/speed_hold.py)")
-    p.add_argument("--seed", type=int, default=0, help="seed: where the brake pins start (0)")
-    p.add_argument("--out", default="runs", metavar="DIR", help="folder for run folders (runs)")
+    p.add_argument("--seed", type=int, default=0, help="seed: where the brake pins start")
+    p.add_argument("--out", default="runs", metavar="DIR", help="folder for run folders")
     p.add_argument("--fault", action="append", default=[], metavar="NAME",
                    help="inject a fault (repeatable); see `robbit hil --list-faults`")
     p.add_argument("--list-faults", action="store_true", help="list the injectable faults and exit")
@@ -62,9 +64,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 # the scenario and controller fields behind the options, to name the option in errors
-_FLAGS = {"duration_s": "--duration", "motor_torque_Nm": "--motor-torque-Nm", "impulse_limit_Nms": "--impulse-limit",
-          "brake_latency_ms": "--latency-ms", "seed": "--seed", "shape": "--shape", "runtime": "--runtime",
-          "clock": "--clock", "unknown fault": "--fault", "brake_board": "--brake-board"}
+_FLAGS = {"duration_s": "--duration-s", "motor_torque_Nm": "--motor-torque-Nm",
+          "impulse_limit_Nms": "--impulse-limit-Nms", "brake_latency_ms": "--latency-ms", "seed": "--seed",
+          "shape": "--shape", "runtime": "--runtime", "clock": "--clock", "unknown fault": "--fault",
+          "brake_board": "--brake-board"}
 
 
 def _with_flag(message: str) -> str:

@@ -194,7 +194,7 @@ def _next(folder: RunFolder, point: dict[str, Any] | None, look: str) -> None:
         words = ["simulate", "--model", "full"]
         if "flywheel_torque_Nm" in s and "impulse_limit_Nms" in s:
             words += ["--flywheel-torque-Nm", "%.4g" % s["flywheel_torque_Nm"],
-                      "--impulse-limit", "%.4g" % s["impulse_limit_Nms"]]
+                      "--impulse-limit-Nms", "%.4g" % s["impulse_limit_Nms"]]
         say(words, before=before, why="the model's speed and impulse per distance for this control")
 
 

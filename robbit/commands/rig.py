@@ -34,7 +34,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=_seed, default=0, help="where the brake pins start")
     p.add_argument("--brake-board", choices=("python", "avr"), default="python",
                    help="the brake board behind the brake pty: python (the twin) or avr (the sketch's real image, "
-                        "as a lab flashes it, run by simavr paced to the wall clock) (python)")
+                        "as a lab flashes it, run by simavr paced to the wall clock)")
     p.add_argument("--shape", default="disc", help="foot: disc, disc:R_M,A_M or ellipse:SEMI_X,SEMI_Y[,OX,OY] in m")
     p.add_argument("--status-every-s", type=_status_every, default=1.0, metavar="S",
                    help="rig status line interval [s]")

@@ -26,6 +26,8 @@ EPILOG = ("Exit status: 0 the run ended as planned; 2 the configuration or an op
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
+    from robbit.commands.args import add_renamed
+
     p = sub.add_parser("run", help="run the real robot (EPOS2 over CAN, Arduino brake over serial)",
                        description="Run the robot from a lab configuration: validate it, open the CAN adapter "
                                    "and the brake port, pre-flight checks without torque, then type 'arm' to "
@@ -35,7 +37,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="lab configuration (template: lab.example.toml at the repository root)")
     p.add_argument("--check", action="store_true",
                    help="validate the configuration, print the resolved settings and exit; touches no device")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="override run.duration_s [s]")
+    add_renamed(p, "--duration-s", "--duration", dest="duration", type=float, default=None, metavar="S",
+                help="override run.duration_s [s]")
     p.add_argument("--folder", default=None, metavar="DIR", help="recording folder (default: a new one under run.record)")
     p.add_argument("--yes", action="store_true", help="arm without asking (scripts, HIL)")
     p.add_argument("--skip-brake-test", action="store_true", help="pre-flight without the engage/release test")
@@ -187,10 +190,10 @@ def _load(path):
 
 
 def _duration(args, lab):
-    """The run's duration [s] (--duration over run.duration_s), or None (said) when out of range."""
+    """The run's duration [s] (--duration-s over run.duration_s), or None (said) when out of range."""
     duration = args.duration if args.duration is not None else lab.run["duration_s"]
     if not (math.isfinite(duration) and 0 < duration <= 3600):
-        print("robbit run: --duration must be in (0, 3600] s, got %s s" % duration, file=sys.stderr)
+        print("robbit run: --duration-s must be in (0, 3600] s, got %s s" % duration, file=sys.stderr)
         return None
     return duration
 

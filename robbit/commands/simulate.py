@@ -8,7 +8,7 @@ import sys
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-from robbit.commands.args import fail, jsonable, positive_float
+from robbit.commands.args import add_renamed, fail, jsonable, positive_float
 
 if TYPE_CHECKING:
     from robbit.commands.args import SubParsers
@@ -19,14 +19,17 @@ def add_parsers(subparsers: SubParsers) -> None:
     p.add_argument("--model", choices=("reduced", "full"), default="reduced")
     p.add_argument("--flywheel-torque-Nm", type=positive_float("flywheel torque [Nm]", 10.0), default=0.384,
                    metavar="NM", help="torque T at the flywheel while charging [Nm], as in the paper's model "
-                                      "(0.384 = the experiment's 0.16 Nm motor torque x the 2.4 gear)")
-    p.add_argument("--impulse-limit", type=positive_float("impulse limit [Nms]", 1.0), default=0.059,
-                   help="impulse limit dzeta_lim [Nms]")
-    p.add_argument("--duration", type=positive_float("duration [s]", 3600.0), default=20.0, help="run length [s]")
-    p.add_argument("--resume", choices=("touchdown", "pause"), default="touchdown",
-                   help="torque resumes at touchdown (paper) or a pause after the brake (robot)")
-    p.add_argument("--pause", type=positive_float("pause [s]", 10.0), default=0.1, help="pause after the brake [s]")
-    p.add_argument("--dt", type=positive_float("dt [s]", 0.01), default=2e-4, help="integration step [s]")
+                                      "(default: %(default)s = the experiment's 0.16 Nm motor torque x the 2.4 gear)")
+    add_renamed(p, "--impulse-limit-Nms", "--impulse-limit", dest="impulse_limit",
+                type=positive_float("impulse limit [Nms]", 1.0), default=0.059, help="impulse limit dzeta_lim [Nms]")
+    add_renamed(p, "--duration-s", "--duration", dest="duration", type=positive_float("duration [s]", 3600.0),
+                default=20.0, help="run length [s]")
+    add_renamed(p, "--resume-mode", "--resume", dest="resume", choices=("touchdown", "pause"), default="touchdown",
+                help="torque resumes at touchdown (paper) or a pause after the brake (robot)")
+    add_renamed(p, "--pause-s", "--pause", dest="pause", type=positive_float("pause [s]", 10.0), default=0.1,
+                help="pause after the brake [s]")
+    add_renamed(p, "--dt-s", "--dt", dest="dt", type=positive_float("dt [s]", 0.01), default=2e-4,
+                help="integration step [s]")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_simulate)
 
@@ -65,10 +68,10 @@ def _next(args: argparse.Namespace) -> None:
     from firmware.config import field, motor_torque_Nm
     from robbit.commands.next_step import say
 
-    same = ["--impulse-limit", "%g" % args.impulse_limit, "--duration", "%g" % args.duration]
+    same = ["--impulse-limit-Nms", "%g" % args.impulse_limit, "--duration-s", "%g" % args.duration]
     if args.model == "reduced":
         say(["simulate", "--model", "full", "--flywheel-torque-Nm", "%g" % args.flywheel_torque_Nm] + same
-            + (["--resume", "pause", "--pause", "%g" % args.pause] if args.resume == "pause" else []),
+            + (["--resume-mode", "pause", "--pause-s", "%g" % args.pause] if args.resume == "pause" else []),
             why="the same control in the full frictional model")
         return
     gear = field("gear_ratio")[5]

@@ -1,7 +1,7 @@
 """`robbit sweep`: the full-model sweep from rest (Fig. 7, Fig. 3).
 
 Wired in with `add_parsers(subparsers)`; the parser sets `func`. Also runnable
-alone: `python -m robbit.commands.sweep --grid 2 --duration 0.5 --out /tmp/s`.
+alone: `python -m robbit.commands.sweep --grid 2 --duration-s 0.5 --out /tmp/s`.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from robbit.commands.args import bounded_float, bounded_int, positive_float
+from robbit.commands.args import add_renamed, bounded_float, bounded_int, positive_float
 
 if TYPE_CHECKING:
     from robbit.commands.args import SubParsers
@@ -26,11 +26,11 @@ def add_parsers(subparsers: SubParsers) -> argparse.ArgumentParser:
                     "(T [Nm], dzeta_lim [Nms]); writes sweep.npz, sweep.csv, PNG figures and "
                     "summary.json; an interrupted sweep resumes from its stored chunks.")
     p.add_argument("--grid", type=bounded_int("--grid", 1, 1000, "points per axis"), default=30,
-                   help="points per axis (fixed-point grid or box grid), default 30")
-    p.add_argument("--duration", type=positive_float("--duration [s]", 3600.0), default=20.0,
-                   help="run length [s] (metrics over the second half), default 20")
-    p.add_argument("--dt", type=bounded_float("--dt", 1e-7, 1e-2, "s"), default=2e-4,
-                   help="integration step [s], default 2e-4")
+                   help="points per axis (fixed-point grid or box grid)")
+    add_renamed(p, "--duration-s", "--duration", dest="duration", type=positive_float("--duration-s [s]", 3600.0),
+                default=20.0, help="run length [s] (metrics over the second half)")
+    add_renamed(p, "--dt-s", "--dt", dest="dt", type=bounded_float("--dt-s", 1e-7, 1e-2, "s"), default=2e-4,
+                help="integration step [s]")
     p.add_argument("--out", required=True, help="output folder (chunks, npz, csv, png, summary.json)")
     p.add_argument("--controls", choices=("fixed-points", "box"), default="fixed-points",
                    help="fixed-point controls of the grid x grid analysis grid, or a uniform box "
@@ -41,11 +41,11 @@ def add_parsers(subparsers: SubParsers) -> argparse.ArgumentParser:
     p.add_argument("--threads", type=bounded_int("--threads", 1, 256), default=None,
                    help="numba threads per worker, default cores // workers (1 per Dask task)")
     p.add_argument("--chunk-size", type=bounded_int("--chunk-size", 1, 10 ** 6, "controls"), default=64,
-                   help="controls per chunk (unit of work and of resume), default 64")
+                   help="controls per chunk (unit of work and of resume)")
     p.add_argument("--resume-mode", choices=("touchdown", "pause"), default="touchdown",
-                   help="torque resumes at touchdown (paper, default) or after --pause")
-    p.add_argument("--pause", type=bounded_float("--pause", 0.0, 10.0, "s"), default=0.1,
-                   help="pause after the brake [s], default 0.1")
+                   help="torque resumes at touchdown (paper) or after --pause-s")
+    add_renamed(p, "--pause-s", "--pause", dest="pause", type=bounded_float("--pause-s", 0.0, 10.0, "s"), default=0.1,
+                help="pause after the brake [s]")
     p.add_argument("--fixed-points-npz", default=None,
                    help="reuse a fixed_points.npz (from `robbit fixed-points`) of the same grid")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -83,7 +83,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         from robbit.commands.next_step import say
 
         fig7 = s["files"].get("fig7")
-        say(["hil", "--motor-torque-Nm", "0.16", "--impulse-limit", "0.059"],
+        say(["hil", "--motor-torque-Nm", "0.16", "--impulse-limit-Nms", "0.059"],
             before="open %s" % (fig7 + " (Fig. 7)" if fig7 else s["files"]["csv"]),
             why="the experiment's control on the HIL robot, to set beside it")
     return 0
