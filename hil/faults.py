@@ -315,7 +315,8 @@ class ServoStall(Fault):
 class BrakeHostSilent(Fault):
     name = "brake_host_silent"
     doc = ("the host -> brake board direction of the serial link is cut while the brake is "
-           "engaged (the board -> host direction still works): the board's host watchdog")
+           "engaged (the board -> host direction still works): the board's host watchdog "
+           "must release the brake by itself")
     transient = False
     detect_names = ("brake link",)
     board_releases = True

@@ -61,6 +61,12 @@ Check = tuple[str, bool, str]  # (name, passed, detail): one row of the pre-flig
 _Part = TypeVar("_Part")
 
 
+def _brake_fault(brake: BrakeClient) -> str:
+    """A brake check's detail: the client's fault in words, or "" (nothing to add:
+    the report leaves the detail out) when it has none."""
+    return brake.fault_name() if brake.fault else ""
+
+
 def _made(part: _Part | None, what: str) -> _Part:
     """``part`` of the session, which open() makes (None before): AssertionError naming it."""
     assert part is not None, "%s is made by LabSession.open()" % what
@@ -242,7 +248,7 @@ class LabSession:
         rec, brake = _made(self.rec, "the recorder"), _made(self.brake, "the brake client")
         report = [supervision_check(self.lab.drive, self.allow_unsupervised, rec)]
         ready = wait_ready(brake, self.clock, self.meas, idle=self._sleep)
-        report.append(("brake READY", ready, brake.fault_name()))
+        report.append(("brake READY", ready, _brake_fault(brake)))
         report.append(self._setup_check())
         commissioned = self._commission(report)
         if ready and test_brake:
@@ -289,7 +295,7 @@ class LabSession:
         for engage in (1, 0):
             brake.command(self.clock.ticks_us(), engage)
             ok = self._wait(lambda: brake.in_place and not brake.fault, 1.0, drive=drive)
-            rows.append(("brake test %s" % ("engage" if engage else "release"), ok, brake.fault_name()))
+            rows.append(("brake test %s" % ("engage" if engage else "release"), ok, _brake_fault(brake)))
             if engage and ok:
                 rows.append(self._servo_latency())
         return rows

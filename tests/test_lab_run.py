@@ -69,6 +69,7 @@ def test_not_armed_drives_nothing(tmp_path, capsys, monkeypatch, drive, brake, r
     assert "[ok] drive commissioning" in err and "[ok] brake test engage" in err
     # the servo model: 40 deg of travel at 3167 us/deg from the pulse that starts it
     assert "[ok] servo travel ACK to IN_PLACE 126.7 ms (board clock)" in err
+    assert "[ok] brake READY\n" in err and "(none)" not in err  # nothing to add: no detail
     assert "not armed" in err
     assert emu.setpoint_mA == 0
 

@@ -122,7 +122,7 @@ def test_rehearsal_rig_with_the_interactive_run_in_a_terminal(term, tmp_path):
 
     # 3. Ctrl-C during the run: made safe, folder named, exit 130
     term.keys("ctl", "clear", "Enter")
-    term.keys("ctl", "%s --duration 30; echo EXIT=$?" % run, "Enter")
+    term.keys("ctl", "%s --duration-s 30; echo EXIT=$?" % run, "Enter")
     term.wait_for("ctl", r"Type 'arm'", 120)
     term.keys("ctl", "arm", "Enter")
     term.wait_for("ctl", r"running 30\.0 s", 30)
@@ -131,11 +131,29 @@ def test_rehearsal_rig_with_the_interactive_run_in_a_terminal(term, tmp_path):
     _, text = term.wait_for("ctl", r"EXIT=(\d+)", 30)
     assert "EXIT=130" in text and "interrupted (SIGINT); the robot was made safe" in text, text
     assert "recording: " in text
+    assert _line_before_exit(text).startswith("next: robbit report "), text  # the last line: what to do next
+
+    # 4. Ctrl-C at the arm prompt: the message on a line of its own, not after the ^C
+    term.keys("ctl", "clear", "Enter")
+    term.keys("ctl", "%s; echo EXIT=$?" % run, "Enter")
+    term.wait_for("ctl", r"Type 'arm'", 120)
+    term.keys("ctl", "C-c")
+    _, text = term.wait_for("ctl", r"EXIT=(\d+)", 30)
+    assert "EXIT=130" in text, text
+    assert re.search(r"^robbit run: interrupted", text, re.M) and not re.search(r"Nm: \S*robbit run", text), text
 
     # the rig stops on Ctrl-C
     term.keys("rig", "C-c")
     _, text = term.wait_for("rig", r"rig stopped \(Ctrl-C\)", 20)
     assert "torque: the controller commands torque" in text
+
+
+def _line_before_exit(text):
+    """The last line the command printed: the one before the last ``EXIT=`` (blank lines
+    skipped)."""
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    last_exit = max(i for i, ln in enumerate(lines) if ln.startswith("EXIT="))
+    return lines[last_exit - 1]
 
 
 def _drive_faults(cfg):

@@ -144,10 +144,17 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _list_faults() -> int:
+    """Each injectable fault and its whole description, wrapped to the terminal's width
+    (``COLUMNS``; 80 in a pipe) under a 23-column name column."""
+    import shutil
+    import textwrap
+
     from hil.faults import FAULTS
 
+    width = max(shutil.get_terminal_size((80, 24)).columns, 60)
     for name, f in sorted(FAULTS.items()):
-        print("%-22s %s" % (name, f.doc))
+        print(textwrap.fill(f.doc, width=width, initial_indent="%-22s " % name, subsequent_indent=" " * 23,
+                            break_long_words=False, break_on_hyphens=False))
     return EXIT_OK
 
 

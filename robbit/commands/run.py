@@ -226,12 +226,14 @@ def _session(args, lab, duration, folder, speed_estimate):
     from host.lab import DeviceOpenError, LabSession
 
     status = session = None
+    ran = False
     try:
         with LabSession(lab, folder, allow_unsupervised=args.allow_unsupervised_drive) as session:
             status = _preflight(session, args, lab, folder)
             if status is None:
                 status = _arm(session, args, lab, folder)
             if status is None:
+                ran = True
                 status = _armed_run(session, args, lab, duration, folder, speed_estimate)
     except DeviceOpenError as e:
         from host.ports.adapter_probe import AdapterAbsentError
@@ -248,6 +250,10 @@ def _session(args, lab, duration, folder, speed_estimate):
               % session.disarm_error, file=sys.stderr)
     if status == EXIT_DEVICE and not args.folder:
         _remove_if_empty(folder)
+    if ran:  # the last line, after every way the run ended was said (the robot made safe, the devices closed)
+        from robbit.commands.next_step import say
+
+        say(["report", folder])
     return status
 
 
@@ -267,13 +273,20 @@ def _preflight(session, args, lab, folder):
     except PreflightError as e:
         print("robbit run: pre-flight failed:", file=sys.stderr)
         for name, ok, detail in e.report:
-            print("  [%s] %s (%s)" % ("ok" if ok else "FAILED", name, detail), file=sys.stderr)
+            print(check_line(name, ok, detail), file=sys.stderr)
         say(["epos2", "--config", args.config, "faults"], stream=sys.stderr, before="fix the failed check",
             why="the drive's error history; then run again; recording: %s" % folder)
         return EXIT_PREFLIGHT
     for name, ok, detail in report:
-        print("  [ok] %s (%s)" % (name, detail), file=sys.stderr)
+        print(check_line(name, ok, detail), file=sys.stderr)
     return None
+
+
+def check_line(name: str, ok: bool, detail: str) -> str:
+    """One pre-flight row as printed: ``  [ok] NAME (DETAIL)``, the parentheses left out
+    when the check has nothing to add (an empty ``detail``)."""
+    text = "  [%s] %s" % ("ok" if ok else "FAILED", name)
+    return text + (" (%s)" % detail if detail else "")
 
 
 def _arm(session, args, lab, folder):
@@ -289,6 +302,10 @@ def _arm(session, args, lab, folder):
             answer = input("Type 'arm' to apply motor torque T = %.3f Nm: " % lab.control.motor_torque_Nm)
         except EOFError:
             answer = ""
+        except KeyboardInterrupt:  # the terminal echoed ^C after the prompt: what follows starts a line
+            sys.stdout.flush()
+            sys.stderr.write("\n")
+            raise
     if answer.strip().lower() != "arm":
         session.end_supervision()  # before anything else: our heartbeat pauses from here on
         print("robbit run: not armed; nothing was driven", file=sys.stderr)
@@ -304,10 +321,9 @@ def _arm(session, args, lab, folder):
 
 
 def _armed_run(session, args, lab, duration, folder, speed_estimate):
-    """The real-time run with the live status line, then its figures and the next step;
-    returns the exit status."""
+    """The real-time run with the live status line, then its figures and how it ended
+    (the next step is _session's, the last line); returns the exit status."""
     from robbit.commands.exits import EXIT_FAULT, EXIT_INTERRUPTED
-    from robbit.commands.next_step import say
 
     display = None
     if not args.no_display:
@@ -323,11 +339,11 @@ def _armed_run(session, args, lab, duration, folder, speed_estimate):
     print("hops: %d, faults: %s, ran %.2f s; period error p50 %s us, p99 %s us" % (
         timing["hops"], "; ".join(fault_words(f) for f in timing["faults"]) or "none", time.monotonic() - wall0,
         timing.get("period_error_p50_us"), timing.get("period_error_p99_us")))
+    sys.stdout.flush()  # before the lines on stderr: in this order on a terminal and in a pipe alike
     if timing["faults"]:
         first = timing["faults"][0]
         print("robbit run: the run ended in a fault at %.2f s: %s; the robot was made safe"
               % (first["t_s"], fault_words(first)), file=sys.stderr)
-    say(["report", folder])
     if timing.get("stopped_by"):
         print("robbit run: interrupted (%s); the robot was made safe" % timing["stopped_by"], file=sys.stderr)
         return EXIT_INTERRUPTED
