@@ -27,7 +27,7 @@ def add_parsers(subparsers: SubParsers) -> None:
     p.add_argument("--in", dest="in_dir", default=None, help="reuse fixed_points.npz from this folder")
     p.add_argument("--sub", type=grid_int, default=30, help="subgrid per axis simulated from rest")
     add_renamed(p, "--duration-s", "--duration", dest="duration", type=positive_float("duration [s]", 3600.0),
-                default=20.0, help="run length of the from-rest simulations [s]")
+                metavar="S", default=20.0, help="run length of the from-rest simulations [s]")
     p.add_argument("--sweep-grid", type=grid_or_zero, default=30,
                    help="fixed-point grid per axis for the full-model Fig. 7 sweep (0: skip)")
     p.add_argument("--fig12-grid", type=grid_or_zero, default=4,

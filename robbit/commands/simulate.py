@@ -20,15 +20,15 @@ def add_parsers(subparsers: SubParsers) -> None:
     p.add_argument("--flywheel-torque-Nm", type=positive_float("flywheel torque [Nm]", 10.0), default=0.384,
                    metavar="NM", help="torque T at the flywheel while charging [Nm], as in the paper's model "
                                       "(default: %(default)s = the experiment's 0.16 Nm motor torque x the 2.4 gear)")
-    add_renamed(p, "--impulse-limit-Nms", "--impulse-limit", dest="impulse_limit",
+    add_renamed(p, "--impulse-limit-Nms", "--impulse-limit", dest="impulse_limit", metavar="NMS",
                 type=positive_float("impulse limit [Nms]", 1.0), default=0.059, help="impulse limit dzeta_lim [Nms]")
     add_renamed(p, "--duration-s", "--duration", dest="duration", type=positive_float("duration [s]", 3600.0),
-                default=20.0, help="run length [s]")
+                metavar="S", default=20.0, help="run length [s]")
     add_renamed(p, "--resume-mode", "--resume", dest="resume", choices=("touchdown", "pause"), default="touchdown",
                 help="torque resumes at touchdown (paper) or a pause after the brake (robot)")
     add_renamed(p, "--pause-s", "--pause", dest="pause", type=positive_float("pause [s]", 10.0), default=0.1,
-                help="pause after the brake [s]")
-    add_renamed(p, "--dt-s", "--dt", dest="dt", type=positive_float("dt [s]", 0.01), default=2e-4,
+                metavar="S", help="pause after the brake [s]")
+    add_renamed(p, "--dt-s", "--dt", dest="dt", metavar="S", type=positive_float("dt [s]", 0.01), default=2e-4,
                 help="integration step [s]")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_simulate)

@@ -28,9 +28,9 @@ def add_parsers(subparsers: SubParsers) -> argparse.ArgumentParser:
     p.add_argument("--grid", type=bounded_int("--grid", 1, 1000, "points per axis"), default=30,
                    help="points per axis (fixed-point grid or box grid)")
     add_renamed(p, "--duration-s", "--duration", dest="duration", type=positive_float("--duration-s [s]", 3600.0),
-                default=20.0, help="run length [s] (metrics over the second half)")
+                metavar="S", default=20.0, help="run length [s] (metrics over the second half)")
     add_renamed(p, "--dt-s", "--dt", dest="dt", type=bounded_float("--dt-s", 1e-7, 1e-2, "s"), default=2e-4,
-                help="integration step [s]")
+                metavar="S", help="integration step [s]")
     p.add_argument("--out", required=True, help="output folder (chunks, npz, csv, png, summary.json)")
     p.add_argument("--controls", choices=("fixed-points", "box"), default="fixed-points",
                    help="fixed-point controls of the grid x grid analysis grid, or a uniform box "
@@ -45,7 +45,7 @@ def add_parsers(subparsers: SubParsers) -> argparse.ArgumentParser:
     p.add_argument("--resume-mode", choices=("touchdown", "pause"), default="touchdown",
                    help="torque resumes at touchdown (paper) or after --pause-s")
     add_renamed(p, "--pause-s", "--pause", dest="pause", type=bounded_float("--pause-s", 0.0, 10.0, "s"), default=0.1,
-                help="pause after the brake [s]")
+                metavar="S", help="pause after the brake [s]")
     p.add_argument("--fixed-points-npz", default=None,
                    help="reuse a fixed_points.npz (from `robbit fixed-points`) of the same grid")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
