@@ -34,7 +34,8 @@ QUICK = {
 def fault_names() -> list[str]:
     out = subprocess.run([sys.executable, "-m", "robbit.cli", "hil", "--list-faults"], cwd=REPO,
                          capture_output=True, text=True, check=True).stdout
-    return [line.split()[0] for line in out.splitlines() if line.strip()]
+    # a description too long for the line goes on under the name column, indented
+    return [line.split()[0] for line in out.splitlines() if line.strip() and not line[0].isspace()]
 
 
 def cases(quick: bool) -> dict[str, list[str]]:

@@ -87,7 +87,7 @@ def test_list_faults_lists_the_injectable_faults(capsys):
 
     rc, out, _ = run_cli(["hil", "--list-faults"], capsys)
     assert rc == 0
-    listed = [line.split()[0] for line in out.splitlines() if line.strip()]
+    listed = [line.split()[0] for line in out.splitlines() if line.strip() and not line[0].isspace()]  # wrapped
     assert listed == sorted(FAULTS) and listed
 
 
