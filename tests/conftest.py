@@ -72,7 +72,7 @@ def hil_run_folder(tmp_path_factory) -> str:
     from robbit.cli import main
 
     out = tmp_path_factory.mktemp("hil")
-    assert main(["hil", "--duration", "2", "--out", str(out), "--no-plots"]) == 0
+    assert main(["hil", "--duration-s", "2", "--out", str(out), "--no-plots"]) == 0
     (folder,) = [os.path.join(out, d) for d in os.listdir(out)]
     return folder
 

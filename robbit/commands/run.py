@@ -26,6 +26,8 @@ EPILOG = ("Exit status: 0 the run ended as planned; 2 the configuration or an op
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
+    from robbit.commands.args import add_renamed
+
     p = sub.add_parser("run", help="run the real robot (EPOS2 over CAN, Arduino brake over serial)",
                        description="Run the robot from a lab configuration: validate it, open the CAN adapter "
                                    "and the brake port, pre-flight checks without torque, then type 'arm' to "
@@ -35,7 +37,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="lab configuration (template: lab.example.toml at the repository root)")
     p.add_argument("--check", action="store_true",
                    help="validate the configuration, print the resolved settings and exit; touches no device")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="override run.duration_s [s]")
+    add_renamed(p, "--duration-s", "--duration", dest="duration", type=float, default=None, metavar="S",
+                help="override run.duration_s [s]")
     p.add_argument("--folder", default=None, metavar="DIR", help="recording folder (default: a new one under run.record)")
     p.add_argument("--yes", action="store_true", help="arm without asking (scripts, HIL)")
     p.add_argument("--skip-brake-test", action="store_true", help="pre-flight without the engage/release test")
@@ -187,10 +190,10 @@ def _load(path):
 
 
 def _duration(args, lab):
-    """The run's duration [s] (--duration over run.duration_s), or None (said) when out of range."""
+    """The run's duration [s] (--duration-s over run.duration_s), or None (said) when out of range."""
     duration = args.duration if args.duration is not None else lab.run["duration_s"]
     if not (math.isfinite(duration) and 0 < duration <= 3600):
-        print("robbit run: --duration must be in (0, 3600] s, got %s s" % duration, file=sys.stderr)
+        print("robbit run: --duration-s must be in (0, 3600] s, got %s s" % duration, file=sys.stderr)
         return None
     return duration
 
@@ -223,12 +226,14 @@ def _session(args, lab, duration, folder, speed_estimate):
     from host.lab import DeviceOpenError, LabSession
 
     status = session = None
+    ran = False
     try:
         with LabSession(lab, folder, allow_unsupervised=args.allow_unsupervised_drive) as session:
             status = _preflight(session, args, lab, folder)
             if status is None:
                 status = _arm(session, args, lab, folder)
             if status is None:
+                ran = True
                 status = _armed_run(session, args, lab, duration, folder, speed_estimate)
     except DeviceOpenError as e:
         from host.ports.adapter_probe import AdapterAbsentError
@@ -245,6 +250,10 @@ def _session(args, lab, duration, folder, speed_estimate):
               % session.disarm_error, file=sys.stderr)
     if status == EXIT_DEVICE and not args.folder:
         _remove_if_empty(folder)
+    if ran:  # the last line, after every way the run ended was said (the robot made safe, the devices closed)
+        from robbit.commands.next_step import say
+
+        say(["report", folder])
     return status
 
 
@@ -264,13 +273,20 @@ def _preflight(session, args, lab, folder):
     except PreflightError as e:
         print("robbit run: pre-flight failed:", file=sys.stderr)
         for name, ok, detail in e.report:
-            print("  [%s] %s (%s)" % ("ok" if ok else "FAILED", name, detail), file=sys.stderr)
+            print(check_line(name, ok, detail), file=sys.stderr)
         say(["epos2", "--config", args.config, "faults"], stream=sys.stderr, before="fix the failed check",
             why="the drive's error history; then run again; recording: %s" % folder)
         return EXIT_PREFLIGHT
     for name, ok, detail in report:
-        print("  [ok] %s (%s)" % (name, detail), file=sys.stderr)
+        print(check_line(name, ok, detail), file=sys.stderr)
     return None
+
+
+def check_line(name: str, ok: bool, detail: str) -> str:
+    """One pre-flight row as printed: ``  [ok] NAME (DETAIL)``, the parentheses left out
+    when the check has nothing to add (an empty ``detail``)."""
+    text = "  [%s] %s" % ("ok" if ok else "FAILED", name)
+    return text + (" (%s)" % detail if detail else "")
 
 
 def _arm(session, args, lab, folder):
@@ -286,6 +302,10 @@ def _arm(session, args, lab, folder):
             answer = input("Type 'arm' to apply motor torque T = %.3f Nm: " % lab.control.motor_torque_Nm)
         except EOFError:
             answer = ""
+        except KeyboardInterrupt:  # the terminal echoed ^C after the prompt: what follows starts a line
+            sys.stdout.flush()
+            sys.stderr.write("\n")
+            raise
     if answer.strip().lower() != "arm":
         session.end_supervision()  # before anything else: our heartbeat pauses from here on
         print("robbit run: not armed; nothing was driven", file=sys.stderr)
@@ -301,10 +321,9 @@ def _arm(session, args, lab, folder):
 
 
 def _armed_run(session, args, lab, duration, folder, speed_estimate):
-    """The real-time run with the live status line, then its figures and the next step;
-    returns the exit status."""
+    """The real-time run with the live status line, then its figures and how it ended
+    (the next step is _session's, the last line); returns the exit status."""
     from robbit.commands.exits import EXIT_FAULT, EXIT_INTERRUPTED
-    from robbit.commands.next_step import say
 
     display = None
     if not args.no_display:
@@ -320,11 +339,11 @@ def _armed_run(session, args, lab, duration, folder, speed_estimate):
     print("hops: %d, faults: %s, ran %.2f s; period error p50 %s us, p99 %s us" % (
         timing["hops"], "; ".join(fault_words(f) for f in timing["faults"]) or "none", time.monotonic() - wall0,
         timing.get("period_error_p50_us"), timing.get("period_error_p99_us")))
+    sys.stdout.flush()  # before the lines on stderr: in this order on a terminal and in a pipe alike
     if timing["faults"]:
         first = timing["faults"][0]
         print("robbit run: the run ended in a fault at %.2f s: %s; the robot was made safe"
               % (first["t_s"], fault_words(first)), file=sys.stderr)
-    say(["report", folder])
     if timing.get("stopped_by"):
         print("robbit run: interrupted (%s); the robot was made safe" % timing["stopped_by"], file=sys.stderr)
         return EXIT_INTERRUPTED
