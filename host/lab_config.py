@@ -32,6 +32,12 @@ The full, commented example is lab.example.toml at the repository root.
     [run]
     duration_s = 6.0
     record = "runs"
+
+    [tracking]                  # OptiTrack Motive's CSV export (robbit report --tracking-motive)
+    rigid_body = "robbit"
+    forward_axis = "+X"         # the Motive world axis that is the robot's forward x
+    up_axis = "+Y"              # Motive is Y up
+    phi_sign = 1
 """
 
 from __future__ import annotations
@@ -96,7 +102,17 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "rt_priority": ("int", "", 0, 99, 40),
         "lock_memory": ("bool", "", None, None, True),
     },
+    # Motion capture (OptiTrack Motive's CSV export, analysis/tracking/motive.py): the
+    # rigid body's name, which world axis is the robot's forward x and which its up y
+    # (Motive is Y up), and the sign of its phi about forward x up (right-handed)
+    "tracking": {
+        "rigid_body": ("str", "", None, None, "robbit"),
+        "forward_axis": ("axis", "", None, None, "+X"),
+        "up_axis": ("axis", "", None, None, "+Y"),
+        "phi_sign": ("int", "", -1, 1, 1),
+    },
 }
+AXES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")  # a [tracking] axis: a sign and a Motive world axis
 
 
 class LabConfig:
@@ -108,6 +124,7 @@ class LabConfig:
     brake: dict[str, Any]
     drive: dict[str, Any]
     run: dict[str, Any]
+    tracking: dict[str, Any]
 
     def __init__(self, data: dict[str, Any]) -> None:
         if not isinstance(data, dict):
@@ -124,6 +141,7 @@ class LabConfig:
             raise ConfigError("can.bitrate = %d bit/s is not a CAN bitrate; use one of %s"
                               % (self.can["bitrate"], ", ".join(str(b) for b in BITRATES)))
         _check_drive(self.drive)
+        _check_tracking(self.tracking)
         self.control = _control(data.get("control", {}))
         self.control_fields = dict(data.get("control", {}))
         _check_tpdo_timeout(self.drive, self.control.tick_period_us)
@@ -174,6 +192,17 @@ def _check_drive(d: dict[str, Any]) -> None:
                           % (d["continuous_current_mA"], d["output_current_mA"]))
 
 
+def _check_tracking(t: dict[str, Any]) -> None:
+    """Cross-field rules of [tracking]: phi has a sign, and the forward and up axes
+    are two different world axes (they span the robot's plane)."""
+    if t["phi_sign"] == 0:
+        raise ConfigError("tracking.phi_sign = 0 must be +1 or -1: the sign of the robot's phi about forward x up")
+    if t["forward_axis"][1] == t["up_axis"][1]:
+        raise ConfigError("tracking.forward_axis = %s and tracking.up_axis = %s are the same world axis; give two "
+                          "different ones (Motive is Y up: up_axis = \"+Y\", forward_axis = \"+X\" or \"-Z\")"
+                          % (t["forward_axis"], t["up_axis"]))
+
+
 def _check_tpdo_timeout(d: dict[str, Any], tick_period_us: int) -> None:
     """drive.tpdo_timeout_us [us] must exceed the control tick [us] (0: no check): the
     drive sends TPDO1 once a tick (on each SYNC), so a timeout of one tick or less
@@ -192,6 +221,13 @@ def _check(path: str, value: object, spec: Spec) -> Any:
         if not isinstance(value, str) or not value:
             raise ConfigError("%s must be a non-empty string, got %s" % (path, short_repr(value)))
         return value
+    if kind == "axis":
+        text = value.strip().upper() if isinstance(value, str) else ""
+        text = text if text[:1] in ("+", "-") else "+" + text
+        if text not in AXES:
+            raise ConfigError("%s must be one of %s (a Motive world axis with its sign), got %s"
+                              % (path, ", ".join('"%s"' % a for a in AXES), short_repr(value)))
+        return text
     if kind == "channel":
         if isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= 255:
             return value
