@@ -29,6 +29,13 @@ def add_parsers(sub: SubParsers) -> None:
     p.add_argument("--tracking-csv", default=None, metavar="FILE",
                    help="tracked pose over time (header t_s,x_m,y_m,phi_rad): distance and mean speed "
                         "(second half), stored in RUN_DIR/measured.json")
+    p.add_argument("--tracking-motive", default=None, metavar="FILE",
+                   help="OptiTrack Motive's CSV export of the run (a rigid body, quaternion rotation): read with "
+                        "--config's [tracking] axes, its clock aligned to the run's on the brake engagements "
+                        "(residual in ms printed, kept in RUN_DIR/motive/), then used as --tracking-csv")
+    p.add_argument("--config", default=None, metavar="LAB_TOML",
+                   help="the lab configuration whose [tracking] maps Motive's axes to the robot's "
+                        "(default: Y up, X forward, rigid body \"robbit\")")
     p.add_argument("--compare-hil", default=None, metavar="HIL_DIR",
                    help="a lock-step robbit hil folder with the same control: its cycles go in red beside the "
                         "tracked ones in fig11_cycles.png")
@@ -61,6 +68,15 @@ def run(args: argparse.Namespace) -> int:
     problem = _args_problem(args, out)
     if problem:
         return _refuse(problem)
+    if args.tracking_motive:  # aligned to the run's clock, then the --tracking-csv path
+        from hil.motive_tracking import motive_tracking
+
+        got = motive_tracking(folder, args.tracking_motive, args.config,
+                              other_measurement=args.distance_m is not None or bool(args.tracking_csv))
+        if got.problem:
+            return _refuse(got.problem)
+        args.tracking_csv = got.csv_path
+        print(got.line, file=sys.stderr if args.json else sys.stdout)
     if args.distance_m is not None or args.tracking_csv:
         problem = _store_measurement(folder, args.distance_m, args.tracking_csv)
         if problem:
