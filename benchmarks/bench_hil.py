@@ -178,7 +178,7 @@ def impulse_errors(root, duration_s, latency_ms):
             "mean_speed_m_per_s": s["mean_speed_m_per_s"]}
 
 
-def main(argv=None):
+def _parse(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--duration", type=float, default=6.0, help="scenario duration [s]")
@@ -190,7 +190,11 @@ def main(argv=None):
                     help="section (1) with a busy-looping process pinned to the second CPU and the benchmark to "
                          "the first: what a neighbour's load on this 2-core machine costs")
     ap.add_argument("--out", default=RESULTS)
-    args = ap.parse_args(argv)
+    return ap.parse_args(argv)
+
+
+def main(argv=None):
+    args = _parse(argv)
     cmd = ".venv/bin/python benchmarks/bench_hil.py " + " ".join(argv if argv is not None else sys.argv[1:])
     print("reproduce: %s" % cmd.strip())
     print("host: %s, %d CPUs, python %s, load average %s" % (platform.machine(), os.cpu_count(),
@@ -199,88 +203,102 @@ def main(argv=None):
            "load_average": os.getloadavg()}
     with tempfile.TemporaryDirectory(prefix="bench_hil_") as root:
         run_lockstep(Scenario(duration_s=0.2), folder=os.path.join(root, "warm"), progress=False, plots=False)
-        spinner = _busy_core() if args.busy_core else None
-        try:
-            variants, ls_folder = lockstep_factors(root, args.duration, args.repeat)
-        finally:
-            if spinner is not None:
-                spinner.kill()
-                spinner.wait()
-                os.sched_setaffinity(0, spinner.affinity_before)
+        res["lockstep"], ls_folder = _section_lockstep(root, args)
         res["busy_core"] = bool(args.busy_core)
-        ls, interp, inline, vi = (variants[name] for name, _ in VARIANTS)
-        bare = bare_plant_factor(args.duration, args.repeat)
-        res["lockstep"] = {"lockstep_pair": ls, "lockstep_pair_interpreted": interp,
-                           "lockstep_pair_inline_logs": inline, "python_can_virtual": vi,
-                           "bare_plant": bare, "target_factor": TARGET_FACTOR, "compiled_modules": accel.loaded(),
-                           "ratio_lockstep_to_interpreted": ls["factor_median"] / interp["factor_median"],
-                           "ratio_lockstep_to_inline_logs": ls["factor_median"] / inline["factor_median"],
-                           "ratio_lockstep_to_virtual": ls["factor_median"] / vi["factor_median"],
-                           "ratio_lockstep_to_bare_plant": ls["factor_median"] / bare["factor_median"]}
-        print("\n(1) lock-step, %g s default scenario, %d interleaved rounds%s"
-              % (args.duration, args.repeat, ", the other CPU kept busy" if args.busy_core else ""))
-        print("  %-34s %10s %8s %8s %10s" % ("", "median", "min", "max", "vs target"))
-        for name, r in list(variants.items()) + [("bare plant (no devices)", bare)]:
-            print("  %-34s %9.1fx %7.1fx %7.1fx %10.2f" % (name, r["factor_median"], min(r["factors"]),
-                                                         max(r["factors"]), r["factor_median"] / TARGET_FACTOR))
-        r = res["lockstep"]
-        print("  lock-step / interpreted = %.2f, / inline logs = %.2f, / virtual = %.2f, / bare plant = %.3f;"
-              " start-up + run wall %.2f s" % (r["ratio_lockstep_to_interpreted"], r["ratio_lockstep_to_inline_logs"],
-                                              r["ratio_lockstep_to_virtual"], r["ratio_lockstep_to_bare_plant"],
-                                              ls["total_wall_s_median"]))
-        compiled = sorted(n for n, st in r["compiled_modules"].items() if st == "compiled")
-        print("  compiled modules (sim_plant/accel.py): %s" % (", ".join(compiled) or "none: run robbit accel build"))
-
         if not args.no_realtime:
-            # a real-time run on a shared host can fault (overrun, start-up races): keep
-            # the first clean one, and report every attempt
-            attempts = []
-            for i in range(args.rt_attempts):
-                rt = realtime_run(os.path.join(root, "rt%d" % i), args.duration)
-                attempts.append({"faults": rt["faults"], "hops": rt["hops"],
-                                 "period_error_p99_us": rt["period_error_p99_us"]})
-                if not rt["faults"]:
-                    break
-            rt["attempts"] = attempts
-            res["realtime"] = rt
-            b = rt["brake_command_to_engagement_ms"]
-            print("\n(2) real time, %g s, 1 kHz (load average %.2f)" % (args.duration, os.getloadavg()[0]))
-            print("  period error p50 %s us, p99 %s us, max %s us over %s ticks"
-                  % (rt["period_error_p50_us"], rt["period_error_p99_us"], rt["period_error_max_us"], rt["ticks"]))
-            print("  brake command -> engagement: median %s ms, p95 %s ms (n = %d); hops %d, faults %s"
-                  % (_f(b["median"]), _f(b["p95"]), b["n"], rt["hops"], rt["faults"] or "none"))
-            for i, a in enumerate(attempts):
-                print("  attempt %d: hops %d, p99 %s us, faults %s" % (i + 1, a["hops"], a["period_error_p99_us"],
-                                                                       a["faults"] or "none"))
-
-        lats = [float(v) for v in args.latencies.split(",") if v.strip()]
-        rows = [impulse_errors(root, args.duration, lat) for lat in lats]
-        res["impulse_vs_latency"] = rows
-        from sim_plant.brake_emulator import ServoParams
-
-        sp = ServoParams(engage_travel_deg=Scenario().servo_travel_deg)
-        travel_ms = sp.engage_travel_deg * sp.us_per_deg / 1000.0
-        pin_wait_ms = (2 * 3.141592653589793 / 3) / 59.0 * 1e3  # 1/3 rev at the trigger speed
-        res["brake_model"] = {"servo_travel_deg": sp.engage_travel_deg, "servo_travel_ms": travel_ms,
-                              "servo_pulse_period_ms": sp.pulse_period_us / 1000.0,
-                              "pin_wait_max_ms_at_59_rad_s": pin_wait_ms,
-                              "lockstep_brake_delay_ms": lockstep_brake_delays_ms(ls_folder)}
-        print("\n(3) transferred impulse vs limit (%g Nms), default %g s scenario, lock-step"
-              % (Scenario().impulse_limit_Nms, args.duration))
-        print("  brake model: servo travel %d deg = %.0f ms (+ up to %.0f ms pulse period), pin wait <= %.0f ms"
-              % (sp.engage_travel_deg, travel_ms, sp.pulse_period_us / 1000.0, pin_wait_ms))
-        print("  %-14s %5s %16s %10s %18s %16s %10s" % ("compensation", "hops", "error median", "(%)",
-                                                       "|error| p95", "brake delay med", "speed"))
-        for r in rows:
-            print("  %11g ms %5d %+13.5f Nms %+9.1f%% %14.5f Nms %13s ms %7.3f m/s"
-                  % (r["latency_ms"], r["hops"], r["error_median_Nms"], r["error_median_pct"],
-                     r["error_p95_abs_Nms"], _f(r["brake_delay_median_ms"]), r["mean_speed_m_per_s"]))
+            res["realtime"] = _section_realtime(root, args)
+        res["impulse_vs_latency"], res["brake_model"] = _section_impulse(root, args, ls_folder)
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(res, f, indent=2, sort_keys=True)
         f.write("\n")
     print("\nwrote %s" % args.out)
     return 0
+
+
+def _section_lockstep(root, args):
+    """(1) the lock-step factors of every variant and the bare plant, printed; returns
+    the result dict and the folder of the compiled pair's last run."""
+    spinner = _busy_core() if args.busy_core else None
+    try:
+        variants, ls_folder = lockstep_factors(root, args.duration, args.repeat)
+    finally:
+        if spinner is not None:
+            spinner.kill()
+            spinner.wait()
+            os.sched_setaffinity(0, spinner.affinity_before)
+    ls, interp, inline, vi = (variants[name] for name, _ in VARIANTS)
+    bare = bare_plant_factor(args.duration, args.repeat)
+    r = {"lockstep_pair": ls, "lockstep_pair_interpreted": interp,
+         "lockstep_pair_inline_logs": inline, "python_can_virtual": vi,
+         "bare_plant": bare, "target_factor": TARGET_FACTOR, "compiled_modules": accel.loaded(),
+         "ratio_lockstep_to_interpreted": ls["factor_median"] / interp["factor_median"],
+         "ratio_lockstep_to_inline_logs": ls["factor_median"] / inline["factor_median"],
+         "ratio_lockstep_to_virtual": ls["factor_median"] / vi["factor_median"],
+         "ratio_lockstep_to_bare_plant": ls["factor_median"] / bare["factor_median"]}
+    print("\n(1) lock-step, %g s default scenario, %d interleaved rounds%s"
+          % (args.duration, args.repeat, ", the other CPU kept busy" if args.busy_core else ""))
+    print("  %-34s %10s %8s %8s %10s" % ("", "median", "min", "max", "vs target"))
+    for name, v in list(variants.items()) + [("bare plant (no devices)", bare)]:
+        print("  %-34s %9.1fx %7.1fx %7.1fx %10.2f" % (name, v["factor_median"], min(v["factors"]),
+                                                     max(v["factors"]), v["factor_median"] / TARGET_FACTOR))
+    print("  lock-step / interpreted = %.2f, / inline logs = %.2f, / virtual = %.2f, / bare plant = %.3f;"
+          " start-up + run wall %.2f s" % (r["ratio_lockstep_to_interpreted"], r["ratio_lockstep_to_inline_logs"],
+                                          r["ratio_lockstep_to_virtual"], r["ratio_lockstep_to_bare_plant"],
+                                          ls["total_wall_s_median"]))
+    compiled = sorted(n for n, st in r["compiled_modules"].items() if st == "compiled")
+    print("  compiled modules (sim_plant/accel.py): %s" % (", ".join(compiled) or "none: run robbit accel build"))
+    return r, ls_folder
+
+
+def _section_realtime(root, args):
+    """(2) a real-time run: on a shared host one can fault (overrun, start-up races), so
+    the first clean one of ``--rt-attempts`` is kept and every attempt reported."""
+    attempts = []
+    for i in range(args.rt_attempts):
+        rt = realtime_run(os.path.join(root, "rt%d" % i), args.duration)
+        attempts.append({"faults": rt["faults"], "hops": rt["hops"],
+                         "period_error_p99_us": rt["period_error_p99_us"]})
+        if not rt["faults"]:
+            break
+    rt["attempts"] = attempts
+    b = rt["brake_command_to_engagement_ms"]
+    print("\n(2) real time, %g s, 1 kHz (load average %.2f)" % (args.duration, os.getloadavg()[0]))
+    print("  period error p50 %s us, p99 %s us, max %s us over %s ticks"
+          % (rt["period_error_p50_us"], rt["period_error_p99_us"], rt["period_error_max_us"], rt["ticks"]))
+    print("  brake command -> engagement: median %s ms, p95 %s ms (n = %d); hops %d, faults %s"
+          % (_f(b["median"]), _f(b["p95"]), b["n"], rt["hops"], rt["faults"] or "none"))
+    for i, a in enumerate(attempts):
+        print("  attempt %d: hops %d, p99 %s us, faults %s" % (i + 1, a["hops"], a["period_error_p99_us"],
+                                                               a["faults"] or "none"))
+    return rt
+
+
+def _section_impulse(root, args, ls_folder):
+    """(3) transferred impulse against the limit for each latency compensation, and the
+    brake model's delays, printed; returns (rows, brake model dict)."""
+    from sim_plant.brake_emulator import ServoParams
+
+    lats = [float(v) for v in args.latencies.split(",") if v.strip()]
+    rows = [impulse_errors(root, args.duration, lat) for lat in lats]
+    sp = ServoParams(engage_travel_deg=Scenario().servo_travel_deg)
+    travel_ms = sp.engage_travel_deg * sp.us_per_deg / 1000.0
+    pin_wait_ms = (2 * 3.141592653589793 / 3) / 59.0 * 1e3  # 1/3 rev at the trigger speed
+    model = {"servo_travel_deg": sp.engage_travel_deg, "servo_travel_ms": travel_ms,
+             "servo_pulse_period_ms": sp.pulse_period_us / 1000.0,
+             "pin_wait_max_ms_at_59_rad_s": pin_wait_ms,
+             "lockstep_brake_delay_ms": lockstep_brake_delays_ms(ls_folder)}
+    print("\n(3) transferred impulse vs limit (%g Nms), default %g s scenario, lock-step"
+          % (Scenario().impulse_limit_Nms, args.duration))
+    print("  brake model: servo travel %d deg = %.0f ms (+ up to %.0f ms pulse period), pin wait <= %.0f ms"
+          % (sp.engage_travel_deg, travel_ms, sp.pulse_period_us / 1000.0, pin_wait_ms))
+    print("  %-14s %5s %16s %10s %18s %16s %10s" % ("compensation", "hops", "error median", "(%)",
+                                                   "|error| p95", "brake delay med", "speed"))
+    for r in rows:
+        print("  %11g ms %5d %+13.5f Nms %+9.1f%% %14.5f Nms %13s ms %7.3f m/s"
+              % (r["latency_ms"], r["hops"], r["error_median_Nms"], r["error_median_pct"],
+                 r["error_p95_abs_Nms"], _f(r["brake_delay_median_ms"]), r["mean_speed_m_per_s"]))
+    return rows, model
 
 
 def _busy_core():
