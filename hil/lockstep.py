@@ -43,7 +43,7 @@ from hil.log_writer import make_log_writer
 # PlantShaft, controller_config, make_brake_board, StartUpError: also imported from here by
 # the wall-clock harness (hil.rig, hil.realtime, hil.realtime_brake) and the benchmarks
 from hil.robot import (PlantShaft, SimulatedRobot, StartUpError, controller_config, drive_config,  # noqa: F401
-                       make_brake_board)
+                       make_brake_board, plant_summary)
 from hil.scenario import Scenario
 from hil.summary import hop_count, summarize
 from host.controller_side import ControllerSide
@@ -469,6 +469,7 @@ class LockstepRig:
                   "seed": sc.seed, "brake_commands": brake_commands,
                   "brake_latency_compensation_ms": sc.brake_latency_ms, "can_frames": self.tap.frames}
         fields.update(extra)
+        fields.update(plant_summary(sc))
         out = summarize(self.samples_t, self.samples_x, eng, sc.impulse_limit_Nms, self.faults, hops=hops,
                         extra=fields)
         if self.fault_report:

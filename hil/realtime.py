@@ -22,6 +22,7 @@ from typing import Any
 
 from hil.kill_measurement import KillMeasurement
 from hil.realtime_brake import brake_board_failure, brake_timing
+from hil.robot import plant_summary
 from hil.scenario import Scenario
 from hil.summary import hop_count, summarize
 from hil.wall_devices import EMULATED_DRIVE_SDO_TIMEOUT_MS, WallDevices, WallPacer, write_lab_toml
@@ -239,7 +240,7 @@ class RealtimeHil:
         return summarize(ts, xs, eng, sc.impulse_limit_Nms, ctl_timing.get("faults", []), hops=hops, extra={
             "motor_torque_Nm": sc.motor_torque_Nm, "shape": sc.shape, "runtime": sc.runtime, "clock": "realtime",
             "seed": sc.seed, "brake_commands": ctl_timing.get("hops"), "brake_board": sc.brake_board,
-            "brake_latency_compensation_ms": sc.brake_latency_ms,
+            "brake_latency_compensation_ms": sc.brake_latency_ms, **plant_summary(sc),
         })
 
     def _timing(self, devices: WallDevices, pacer: WallPacer, ctl_timing: dict[str, Any]) -> dict[str, Any]:

@@ -13,15 +13,16 @@ from __future__ import annotations
 from typing import Any
 
 from hil.lockstep import StartUpError, make_brake_board
+from hil.robot import servo_params
 from hil.scenario import Scenario
-from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator, ServoParams
+from sim_plant.brake_emulator import BrakeEmulator, PtyBrakeEmulator
 
 
 def realtime_brake_board(sc: Scenario) -> PtyBrakeEmulator:
     """A started ``PtyBrakeEmulator`` with the brake board of ``sc``; StartUpError
     (naming ``--brake-board avr`` and the fix) when the AVR image cannot run here."""
     if sc.brake_board == "python":
-        return PtyBrakeEmulator(BrakeEmulator(servo=ServoParams(engage_travel_deg=sc.servo_travel_deg),
+        return PtyBrakeEmulator(BrakeEmulator(servo=servo_params(sc),
                                               boot_delay_us=sc.brake_boot_ms * 1000))
     from sim_plant.avr_board.paced import PacedAvrBoard
 

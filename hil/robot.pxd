@@ -3,7 +3,7 @@
 # (Python semantics unchanged); the instance __dict__ takes any other attribute.
 cdef class PlantShaft:
     cdef public object plant, motor_torque_Nm, flywheel_torque_Nm, frozen_angle_rad, angle_offset_rad
-    cdef public object driven_s, driven_max_s, driven_stretches
+    cdef public object driven_s, driven_max_s, driven_stretches, bearing_friction_Nms
     cdef dict __dict__
 
 cdef class SimulatedRobot:

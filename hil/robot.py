@@ -11,6 +11,7 @@ parts' own methods (``robot.drive.run_away``, ``robot.brake.stop_acknowledging``
 
 from __future__ import annotations
 
+import dataclasses
 import random
 from typing import Any
 
@@ -18,7 +19,8 @@ from firmware.epos2 import cia402
 from hil.scenario import Scenario, make_shape
 from sim_plant.brake_emulator import BrakeEmulator, ServoParams
 from sim_plant.epos2_emulator import EmulatorConfig, Epos2Emulator
-from sim_plant.physics import Plant, RobotParams
+from sim_plant.physics import Disc, Plant, RobotParams
+from sim_plant.plant_file import PlantFile, load_plant, plant_from_parts
 
 ENCODER_LINES = 1024  # the emulated drive's encoder (the controller is told its counts)
 TWO_PI = 6.283185307179586
@@ -37,9 +39,12 @@ class PlantShaft:
 
     # a flywheel torque above this while a pin rests on the block is "driven against it"
     DRIVEN_NM = 0.005
+    # the flywheel bearing's viscous friction [Nm s/rad]: none in the built-in robot
+    BEARING_FRICTION_NMS = 0.0
 
-    def __init__(self, plant: Plant) -> None:
+    def __init__(self, plant: Plant, bearing_friction_Nms: float = BEARING_FRICTION_NMS) -> None:
         self.plant = plant
+        self.bearing_friction_Nms = bearing_friction_Nms
         self.motor_torque_Nm = 0.0
         self.flywheel_torque_Nm = 0.0
         self.frozen_angle_rad: float | None = None
@@ -78,7 +83,10 @@ class PlantShaft:
     def advance(self, dt_s: float) -> None:
         plant = self.plant
         locked = plant.brake_locked
-        plant.advance(dt_s, self.flywheel_torque_Nm)
+        if self.bearing_friction_Nms:  # the bearing's loss over the substep, from its start speed
+            plant.advance(dt_s, self.flywheel_torque_Nm - self.bearing_friction_Nms * plant.rel_speed_rad_s)
+        else:
+            plant.advance(dt_s, self.flywheel_torque_Nm)
         if (locked or plant.brake_locked) and abs(self.flywheel_torque_Nm) > self.DRIVEN_NM:
             if self.driven_s == 0.0:
                 self.driven_stretches += 1
@@ -93,17 +101,84 @@ def controller_config(sc: Scenario) -> dict[str, Any]:
     """The controller's keyword arguments (``firmware.config.ControllerConfig``) for
     ``sc``: its torque, impulse limit and latency compensation, the robot's encoder
     counts, and the scenario's own controller settings over them."""
+    lines = ENCODER_LINES if sc.plant is None else sc.plant.integer("encoder", "lines")
     kw: dict[str, Any] = dict(motor_torque_Nm=sc.motor_torque_Nm, impulse_limit_Nms=sc.impulse_limit_Nms,
-                              brake_latency_ms=sc.brake_latency_ms, encoder_counts_per_rev=4 * ENCODER_LINES)
+                              brake_latency_ms=sc.brake_latency_ms, encoder_counts_per_rev=4 * lines)
     kw.update(sc.controller)
     return kw
 
 
 def drive_config(sc: Scenario, gear: float, kt_Nm_per_A: float) -> EmulatorConfig:
     """The emulated EPOS2 of ``sc``: the controller's gear and torque constant, the
-    scenario's current-loop substep, the robot's 1024-line encoder."""
+    scenario's current-loop substep, the robot's 1024-line encoder; with a plant file
+    (``sc.plant``), its motor, current loop and encoder instead (the controller keeps
+    believing its own gear and torque constant)."""
+    plant = sc.plant
+    if plant is not None:
+        return EmulatorConfig(gear=plant.number("drive", "gear"), kt_Nm_per_A=plant.number("drive", "kt_Nm_per_A"),
+                              substep_s=sc.drive_substep_s, current_tau_s=plant.number("drive", "current_tau_s"),
+                              peak_current_mA=plant.integer("drive", "peak_current_mA"),
+                              encoder_lines=plant.integer("encoder", "lines"))
     return EmulatorConfig(gear=gear, kt_Nm_per_A=kt_Nm_per_A, substep_s=sc.drive_substep_s,
                           encoder_lines=ENCODER_LINES)
+
+
+def servo_params(sc: Scenario) -> ServoParams:
+    """The brake servo of ``sc``: its travel and speed, the pulse period of the plant
+    file (``sc.plant``) or the sketch's."""
+    if sc.plant is None:
+        return ServoParams(engage_travel_deg=sc.servo_travel_deg, us_per_deg=sc.servo_us_per_deg)
+    return ServoParams(engage_travel_deg=sc.servo_travel_deg, us_per_deg=sc.servo_us_per_deg,
+                       pulse_period_us=sc.plant.integer("brake", "pulse_period_us"))
+
+
+def default_plant() -> PlantFile:
+    """Today's robot as a plant file: the parts ``SimulatedRobot`` builds for the default
+    scenario (Table I, the drive the controller's defaults configure, the servo, no
+    bearing loss), read from those parts so that the two cannot drift apart."""
+    from firmware.config import ControllerConfig
+
+    sc = Scenario()
+    cfg = ControllerConfig(**controller_config(sc))
+    return plant_from_parts(RobotParams(), drive_config(sc, cfg.gear_ratio, cfg.torque_constant_Nm_per_A),
+                            servo_params(sc), PlantShaft.BEARING_FRICTION_NMS)
+
+
+def with_plant(sc: Scenario, plant: PlantFile) -> Scenario:
+    """``sc`` on the robot of ``plant``: the scenario's servo travel and speed are the
+    plant's (every harness reads them there), the rest through ``sc.plant``."""
+    return dataclasses.replace(sc, plant=plant, servo_travel_deg=plant.integer("brake", "servo_travel_deg"),
+                               servo_us_per_deg=plant.integer("brake", "servo_us_per_deg"))
+
+
+def plant_summary(sc: Scenario) -> dict[str, Any]:
+    """What summary.json records of the plant: the plant file's values and path, or
+    nothing for the built-in robot (its summaries stay as they were)."""
+    if sc.plant is None:
+        return {}
+    return {"plant": sc.plant.as_dict(), "plant_file": sc.plant.source}
+
+
+def scenario_with_plant_file(sc: Scenario, path: str) -> Scenario:
+    """``sc`` on the robot of the plant file at ``path`` (fields it leaves out: today's
+    robot); PlantFileError (one line) when the file is refused, or when the brake board
+    cannot take it (the AVR image's pulse period is built in)."""
+    from sim_plant.plant_file import PlantFileError
+
+    plant = load_plant(path, default_plant())
+    period = plant.value("brake", "pulse_period_us")
+    if sc.brake_board == "avr" and period != ServoParams().pulse_period_us:
+        raise PlantFileError("plant file %s: brake.pulse_period_us = %d us: the AVR image's pulse period is "
+                             "built in (%d us); use --brake-board python or leave the field out"
+                             % (path, period, ServoParams().pulse_period_us))
+    on_plant = with_plant(sc, plant)
+    from firmware.config import ConfigError, ControllerConfig
+
+    try:  # the controller is told the robot's encoder: it must be one the controller takes
+        ControllerConfig(**controller_config(on_plant))
+    except ConfigError as e:
+        raise PlantFileError("plant file %s: the controller refuses this robot: %s" % (path, e)) from None
+    return on_plant
 
 
 class StartUpError(RuntimeError):
@@ -115,7 +190,7 @@ def make_brake_board(sc: Scenario, start_us: int, avr_class: type | None = None)
     built (once per servo travel) with the scenario's geometry. ``avr_class``: the
     AvrBoard (sub)class to run it in (the real-time harness paces one to the wall clock).
     ``start_us``: the clock's ticks now [us]. StartUpError when the image cannot run."""
-    servo = ServoParams(engage_travel_deg=sc.servo_travel_deg, us_per_deg=sc.servo_us_per_deg)
+    servo = servo_params(sc)
     if sc.brake_board == "python":
         return BrakeEmulator(servo=servo, boot_delay_us=sc.brake_boot_ms * 1000, start_us=start_us)
     from host import brake_build
@@ -137,6 +212,16 @@ def make_brake_board(sc: Scenario, start_us: int, avr_class: type | None = None)
         raise StartUpError("--brake-board avr: %s" % e) from None
 
 
+def _rigid_body(sc: Scenario) -> Plant:
+    """The rigid-body plant of ``sc``: Table I on the scenario's foot, or the plant
+    file's robot (``sc.plant``), whose disc is the foot unless the scenario names another."""
+    if sc.plant is None:
+        return Plant(params=RobotParams(), shape=make_shape(sc.shape), dt_s=sc.plant_dt_s)
+    params = sc.plant.robot_params()
+    shape = Disc(params.R_m, params.a_m) if sc.shape == "disc" else make_shape(sc.shape)
+    return Plant(params=params, shape=shape, dt_s=sc.plant_dt_s)
+
+
 class SimulatedRobot:
     """Plant, shaft, emulated drive and brake board of one scenario, wired together.
 
@@ -147,11 +232,12 @@ class SimulatedRobot:
 
     def __init__(self, sc: Scenario, brake: Any, drive: EmulatorConfig, start_s: float = 0.0) -> None:
         self.sc = sc
-        self.plant = Plant(params=RobotParams(), shape=make_shape(sc.shape), dt_s=sc.plant_dt_s)
+        self.plant = _rigid_body(sc)
         st = self.plant.state_dict()
         st["phi_R"] = st["phi"] + initial_pin_phase_rad(sc.seed)  # where the pins start
         self.plant.set_state(st)
-        self.shaft = PlantShaft(self.plant)
+        self.shaft = (PlantShaft(self.plant) if sc.plant is None else
+                      PlantShaft(self.plant, sc.plant.number("drive", "bearing_friction_Nms")))
         self.drive = Epos2Emulator(shaft=self.shaft, config=drive, start_s=start_s)
         self.brake = brake
         self._block: bool | None = None  # the block state last given to the plant

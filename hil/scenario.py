@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from sim_plant.physics import Shape
+    from sim_plant.plant_file import PlantFile
 
 # cpython: the lab-PC firmware (clients driven by hil/lockstep.py); board: the board's
 # whole firmware (firmware/board/main.py) on CPython; micropython: the same inside
@@ -48,6 +49,9 @@ class Scenario:
     fault_at_s: float = 1.5  # when the faults start, into the hopping phase
     recover: bool = True  # after a transient fault clears: explicit reset, run on
     controller: dict[str, Any] = field(default_factory=dict)  # further ControllerConfig overrides
+    # the robot of a plant file (hil.robot.with_plant sets it and the servo's fields above);
+    # None: the built-in robot
+    plant: PlantFile | None = None
 
     def validate(self) -> Scenario:
         """This scenario, checked; ScenarioError naming the first value refused."""

@@ -48,6 +48,7 @@ COMMANDS = (
     ("accel", "robbit.commands.accel",
      "compile the simulation's per-tick modules (Cython), or show which load compiled"),
     ("brake", "robbit.commands.brake", "build the brake board's firmware for the Arduino Uno, or flash it"),
+    ("plant", "robbit.commands.plant", "print the default plant file (the simulated robot's physics) or check one"),
 )
 COMMAND_MODULES = tuple(module for _, module, _ in COMMANDS)
 
