@@ -49,7 +49,8 @@ def compare_reduced(arrays: Mapping[str, npt.NDArray[Any]], options: SweepOption
     from analysis.reduced.shapes import OffsetDisc
     t0 = time.perf_counter()
     r = simulate_reduced_batch(arrays["T_Nm"], arrays["dzeta_lim_Nms"], options.duration_s, options.resume,
-                               options.pause_s, dt_s, shape=OffsetDisc(options.shape[1], options.shape[2]))
+                               options.pause_s, dt_s, shape=OffsetDisc(options.shape[1], options.shape[2]),
+                               params=_reduced_params(options.params))
     wall = time.perf_counter() - t0
     ur = np.asarray(r["mean_speed_m_per_s"], dtype=float)
     uf = np.asarray(arrays["mean_speed_m_per_s"])
@@ -58,6 +59,17 @@ def compare_reduced(arrays: Mapping[str, npt.NDArray[Any]], options: SweepOption
     inside = np.asarray(arrays["T_Nm"]) <= 0.3
     agr["flywheel_torque_le_0.3Nm"] = agreement(uf[inside], ur[inside]) if inside.sum() > 2 else None
     return ur, agr
+
+
+def _reduced_params(robot: dict[str, Any] | None) -> Any:
+    """The reduced model's parameters of the robot overrides ``robot`` (None: Table I)."""
+    if robot is None:
+        return None
+    from analysis.reduced.params import TABLE_I, Params
+
+    return Params(m_S_kg=robot.get("m_S_kg", TABLE_I.m_S_kg), m_R_kg=robot.get("m_R_kg", TABLE_I.m_R_kg),
+                  I_S_kgm2=robot.get("I_S_kgm2", TABLE_I.I_S_kgm2), I_R_kgm2=robot.get("I_R_kgm2", TABLE_I.I_R_kgm2),
+                  g_m_per_s2=robot.get("g_m_s2", TABLE_I.g_m_per_s2))
 
 
 def agreement(u_full: npt.NDArray[np.float64], u_red: npt.NDArray[np.float64], wall_s: float = float("nan"),
@@ -96,11 +108,16 @@ def run_performance(out_dir: str, controls: str = "fixed-points", grid: int = 30
                     progress: bool = True, make_figures: bool = True, with_fig3: bool = True,
                     fig3_duration_s: float = 4.0, with_reduced: bool = True, reduced_dt_s: float = 5e-4,
                     overwrite: bool = False, fixed_points_npz: str | None = None,
-                    log: Callable[[str], object] | None = None) -> dict[str, Any]:
-    """Everything `robbit sweep` does; returns the summary dict (also summary.json)."""
+                    log: Callable[[str], object] | None = None,
+                    robot: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Everything `robbit sweep` does; returns the summary dict (also summary.json).
+    ``robot``: the RobotParams fields of a plant file (its disc the foot), or None
+    (Table I); the controls are built as without it."""
     log = log or (lambda msg: sys.stderr.write(msg + "\n"))
     os.makedirs(out_dir, exist_ok=True)
-    opts = SweepOptions(duration_s=duration_s, dt_s=dt_s, pause_s=pause_s, resume=resume)
+    opts = (SweepOptions(duration_s=duration_s, dt_s=dt_s, pause_s=pause_s, resume=resume) if robot is None else
+            SweepOptions(duration_s=duration_s, dt_s=dt_s, pause_s=pause_s, resume=resume,
+                         shape=("disc", robot["R_m"], robot["a_m"]), params=dict(robot)))
     t0 = time.perf_counter()
     ctl = build_controls(controls, grid, out_dir, fixed_points_npz)
     t_ctl = time.perf_counter() - t0
@@ -112,6 +129,8 @@ def run_performance(out_dir: str, controls: str = "fixed-points", grid: int = 30
                     extra=ctl["extra"], overwrite=overwrite, meta={"controls": controls, "grid": grid})
     info = res.pop("info")
     summary = _summary(res, info, controls, grid, n, ctl["skipped"], t_ctl, opts, out_dir)
+    if robot is not None:  # the plant file's robot it ran with (nothing without one, as before)
+        summary["plant"] = {"robot": dict(robot)}
     if with_reduced and controls == "fixed-points":
         ur, agr = compare_reduced(res, opts, reduced_dt_s)
         summary["reduced_vs_full_speed"] = agr

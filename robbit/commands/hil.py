@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 from firmware.config import ConfigError
 from robbit.commands.exits import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
+from robbit.commands.plant import PLANT_HELP, plant_scenario
 
 if TYPE_CHECKING:
     from hil.scenario import Scenario
@@ -58,6 +59,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--list-faults", action="store_true", help="list the injectable faults and exit")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--plant", metavar="FILE", default=None, help=PLANT_HELP)
     p.set_defaults(func=run)
 
 
@@ -122,6 +124,9 @@ def run(args: argparse.Namespace) -> int:
     if args.list_faults:
         return _list_faults()
     sc = _checked_scenario(args)
+    if sc is None:
+        return EXIT_USAGE
+    sc = plant_scenario(sc, args.plant, "hil")
     if sc is None:
         return EXIT_USAGE
     refusal = _realtime_refusal(sc)

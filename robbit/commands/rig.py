@@ -13,6 +13,8 @@ import signal
 import sys
 import time
 
+from robbit.commands.plant import PLANT_HELP, plant_scenario
+
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -42,6 +44,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="stop the rig by itself after S seconds (scripts); default: run until Ctrl-C")
     p.add_argument("--no-rt-priority", dest="rt_priority", action="store_false",
                    help="do not ask for SCHED_FIFO for the emulated robot's loop")
+    p.add_argument("--plant", metavar="FILE", default=None, help=PLANT_HELP)
     p.set_defaults(func=run)
 
 
@@ -100,6 +103,10 @@ def _start_rig(args: argparse.Namespace) -> tuple | int:
     try:
         sc = Scenario(shape=args.shape, seed=args.seed, duration_s=args.duration_s,
                       brake_board=args.brake_board).validate()
+        on_plant = plant_scenario(sc, args.plant, "rig")
+        if on_plant is None:
+            return 2
+        sc = on_plant
         check_faults(args.fault, args.fault_at_s, args.duration_s)
         scheduling = ask_realtime_priority() if args.rt_priority else "normal scheduling"
         return sc, scheduling, EmulatedRobot(sc, faults=args.fault, fault_at_s=args.fault_at_s)

@@ -9,6 +9,8 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 from robbit.commands.args import fail, jsonable, positive_float
+from robbit.commands.exits import EXIT_USAGE
+from robbit.commands.plant import PLANT_HELP, simulate_plant
 
 if TYPE_CHECKING:
     from robbit.commands.args import SubParsers
@@ -28,16 +30,21 @@ def add_parsers(subparsers: SubParsers) -> None:
     p.add_argument("--pause", type=positive_float("pause [s]", 10.0), default=0.1, help="pause after the brake [s]")
     p.add_argument("--dt", type=positive_float("dt [s]", 0.01), default=2e-4, help="integration step [s]")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--plant", metavar="FILE", default=None, help=PLANT_HELP)
     p.set_defaults(func=cmd_simulate)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from analysis.reduced.simulate import simulate
+    plant = simulate_plant(args.plant, args.model)
+    if plant is None:
+        return EXIT_USAGE
     try:
         r = simulate(model=args.model, flywheel_torque_Nm=args.flywheel_torque_Nm, impulse_limit_Nms=args.impulse_limit,
-                     duration_s=args.duration, resume=args.resume, pause_s=args.pause, dt_s=args.dt)
+                     duration_s=args.duration, resume=args.resume, pause_s=args.pause, dt_s=args.dt, **plant[0])
     except (ValueError, RuntimeError) as exc:
         return fail(str(exc))
+    r.update(plant[1])
     if args.json:
         sys.stdout.write(json.dumps(json_keys(jsonable(r)), sort_keys=True) + "\n")
     else:

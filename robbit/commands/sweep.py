@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from robbit.commands.args import bounded_float, bounded_int, positive_float
+from robbit.commands.plant import PLANT_HELP, sweep_robot
 
 if TYPE_CHECKING:
     from robbit.commands.args import SubParsers
@@ -54,6 +55,7 @@ def add_parsers(subparsers: SubParsers) -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="discard chunks of an earlier sweep in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--plant", metavar="FILE", default=None, help=PLANT_HELP + "; the sweep takes its [robot]")
     p.set_defaults(func=cmd_sweep)
     return p
 
@@ -66,6 +68,9 @@ def _fail(msg: str) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from analysis.sweep import ControlsUnavailableError, SweepError, SweepStoreError
     from analysis.sweep.performance import run_performance
+    robot = sweep_robot(args.plant)
+    if robot is None:
+        return 2
     try:
         s = run_performance(args.out, controls=args.controls, grid=args.grid, duration_s=args.duration,
                             dt_s=args.dt, resume=args.resume_mode, pause_s=args.pause,
@@ -73,7 +78,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                             chunk_size=args.chunk_size, progress=not args.no_progress,
                             make_figures=not args.no_figures, with_fig3=not args.no_fig3,
                             with_reduced=not args.no_reduced, overwrite=args.overwrite,
-                            fixed_points_npz=args.fixed_points_npz)
+                            fixed_points_npz=args.fixed_points_npz, **robot)
     except (ControlsUnavailableError, SweepError, SweepStoreError, ValueError, OSError, RuntimeError) as exc:
         return _fail(str(exc))
     if args.json:
