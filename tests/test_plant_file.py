@@ -132,7 +132,7 @@ def test_parse_raises_plant_file_error() -> None:
 
 # -- robbit hil --plant ----------------------------------------------------------------------
 def _hil(capsys: pytest.CaptureFixture[str], out: Path, *extra: str) -> tuple[str, dict]:
-    rc, _, err = _cli(capsys, "hil", "--no-plots", "--duration", DURATION, "--out", str(out), *extra)
+    rc, _, err = _cli(capsys, "hil", "--no-plots", "--duration-s", DURATION, "--out", str(out), *extra)
     assert rc == 0, err
     (folder,) = glob.glob(str(out / "*"))
     with open(os.path.join(folder, "summary.json")) as f:
@@ -189,7 +189,7 @@ def test_avr_board_refuses_another_pulse_period(tmp_path: Path, capsys: pytest.C
 
 # -- robbit simulate --plant -----------------------------------------------------------------
 def _simulate(capsys: pytest.CaptureFixture[str], model: str, *extra: str) -> dict:
-    rc, out, err = _cli(capsys, "simulate", "--model", model, "--duration", "3", "--json", *extra)
+    rc, out, err = _cli(capsys, "simulate", "--model", model, "--duration-s", "3", "--json", *extra)
     assert rc == 0, err
     return json.loads(out)
 
@@ -241,7 +241,7 @@ def test_sweep_takes_the_plant_files_robot(tmp_path: Path, capsys: pytest.Captur
     _, default_text, _ = _cli(capsys, "plant", "--default")
 
     def sweep(name: str, *extra: str) -> dict:
-        rc, out, err = _cli(capsys, "sweep", "--grid", "2", "--duration", "1", "--controls", "box", "--no-figures",
+        rc, out, err = _cli(capsys, "sweep", "--grid", "2", "--duration-s", "1", "--controls", "box", "--no-figures",
                             "--no-progress", "--workers", "0", "--out", str(tmp_path / name), "--json", *extra)
         assert rc == 0, err
         return json.loads(out)
