@@ -9,6 +9,10 @@ those ports -- normally the very same interactive ``robbit run`` used in the lab
 Faults from ``hil.faults`` are injected ``fault_at_s`` after the controller first
 commands torque (the start of its hopping phase), at the device or bus level, as in
 the lock-step harness; transient ones clear after their duration.
+
+With a takes folder the rig also serves a campaign (robbit campaign): the plant back at
+rest on the start mark each time the drive is enabled again after a run, and each run's
+plant truth written as a Motive take (hil/rig_takes.py).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import tempfile
 from typing import Any, Callable, Sequence
 
 from hil.faults import make_fault
+from hil.rig_takes import RigTakes
 from hil.scenario import Scenario, ScenarioError
 from hil.wall_devices import EMULATED_DRIVE_SDO_TIMEOUT_MS, Event, WallDevices, WallPacer
 
@@ -108,7 +113,7 @@ class EmulatedRobot:
     RESYNC_BEHIND_S = 0.1
 
     def __init__(self, sc: Scenario, faults: Sequence[str] = (), fault_at_s: float = 1.5,
-                 step_s: float = 1e-3) -> None:
+                 step_s: float = 1e-3, takes_folder: str | None = None) -> None:
         sc.validate()
         check_faults(faults, fault_at_s)
         self.sc = sc
@@ -117,6 +122,8 @@ class EmulatedRobot:
         self.adapter = self.devices.adapter
         self.brake = self.devices.brake
         self.links = PortLinks({"can": self.adapter.path, "brake": self.brake.path})
+        # the plant's truth as Motive takes, one a run (hil/rig_takes.py), when a folder is given
+        self.takes = None if takes_folder is None else RigTakes(self.devices.robot, takes_folder)
 
     @property
     def torque_at_s(self) -> float | None:
@@ -152,11 +159,16 @@ class EmulatedRobot:
             "run": {"duration_s": self.sc.duration_s, "record": record, "display_hz": display_hz,
                     # a shared PC is no real-time host: a 20 ms stall is an overrun here
                     "overrun_ms": 20.0},
+            **({"tracking": {"folder": self.takes.folder}} if self.takes is not None else {}),
         }
 
     def step(self, now: float) -> list[Event]:
-        """One plant step at rig time ``now`` [s]; returns a list of (kind, text) events."""
-        return self.devices.step(now)
+        """One plant step at rig time ``now`` [s]; returns a list of (kind, text) events
+        (the takes' too: the plant put back at rest, a take written)."""
+        events = self.devices.step(now)
+        if self.takes is not None:
+            events += self.takes.step(now)
+        return events
 
     def status(self, now: float) -> str:
         """One line: rig time, drive state, current, flywheel speed, hops, distance."""
@@ -172,7 +184,7 @@ class EmulatedRobot:
         now = 0.0
         while not should_stop():
             now = pacer.wait()
-            for kind, text in self.devices.step(now):
+            for kind, text in self.step(now):
                 if on_event is not None:
                     on_event(now, kind, text)
             if on_status is not None and now >= next_status:
@@ -181,6 +193,8 @@ class EmulatedRobot:
         return now
 
     def close(self) -> None:
-        """Remove the port links, then close the rig's ptys."""
+        """Remove the port links, then close the rig's ptys (a take still recording written)."""
         self.links.close()
+        if self.takes is not None:
+            self.takes.close()
         self.devices.close()

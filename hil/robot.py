@@ -157,6 +157,18 @@ class SimulatedRobot:
         self._block: bool | None = None  # the block state last given to the plant
         self._engagements_seen = 0
 
+    def put_at_rest(self) -> None:
+        """The robot carried back between runs: at rest on the start mark (x = 0, the
+        foot on the ground at the rest angle, nothing moving, the flywheel spun down
+        where it stands relative to the body: the encoder reads no jump); plant time
+        and the brake block's state are kept."""
+        p = self.plant
+        rest = p.shape.rest_angle_rad
+        p.set_state({"phi": rest, "phi_R": rest + p.rel_angle_rad})
+        if self._block:
+            self._block = None  # set_state took the block out: set_block puts it back
+            self.set_block(True)
+
     def set_block(self, inserted: bool) -> None:
         """Give the plant the brake block's state (only its changes cost anything)."""
         if inserted != self._block:

@@ -91,6 +91,24 @@ class DeviceOpenError(RuntimeError):
         self.cause = cause
 
 
+class _DisabledLinks:
+    """The links of ``session`` serviced with the drive disabled (LabSession.hold_disabled)."""
+
+    def __init__(self, session: LabSession) -> None:
+        self.session = session
+
+    def service_links(self) -> None:
+        s = self.session
+        drive, brake = _made(s.drive, "the drive client"), _made(s.brake, "the brake client")
+        now = s.clock.ticks_us()
+        drive.read(now, s.meas)
+        drive.safe(now)
+        brake.poll(now, s.meas)
+
+    def safe(self) -> None:
+        self.session.safe()
+
+
 class LabSession:
     """Ports, clients and loop of one lab run (see module docstring).
 
@@ -340,6 +358,37 @@ class LabSession:
         """A context manager servicing both links (zero current, SYNC, master heartbeat,
         brake pings) from a thread while the operator decides whether to arm."""
         return KeepAlive(self)
+
+    def hold_disabled(self) -> KeepAlive:
+        """A context manager servicing both links from a thread with the drive held
+        disabled (the safe controlword, SYNC, the brake polled): between the runs of a
+        series, while the operator carries the robot back (``next_run`` enables it)."""
+        return KeepAlive(_DisabledLinks(self))
+
+    def next_run(self, lab: LabConfig, folder: str) -> list[Check]:
+        """Between the runs of a series (robbit campaign): the next run's recording in
+        ``folder`` and a fresh controller for ``lab.control`` (the servo travel that
+        pre-flight measured kept), then the drive, disabled since the last run's safe
+        state, commissioned afresh (enabled, its watch of this PC on again). Returns the
+        commissioning rows; PreflightError when they fail (the robot made safe)."""
+        rec = _made(self.rec, "the recorder")
+        loop, side = _made(self.loop, "the control loop"), _made(self.side, "the controller side")
+        rec.close()
+        self.lab, self.folder = lab, folder
+        os.makedirs(folder, exist_ok=True)
+        self.rec = RunRecorder(folder, with_plant=False)
+        self.controller = HopController(lab.control)
+        if self.servo_travel_us is not None:
+            self.controller.set_servo_travel(self.servo_travel_us)
+        side.controller = loop.controller = self.controller
+        report: list[Check] = []
+        self._commission(report)
+        self.rec.event(0.0, "preflight", report=[list(x) for x in report], between_runs=True)
+        if not all(x[1] for x in report):
+            self.safe()
+            self.end_supervision()
+            raise PreflightError(report)
+        return report
 
     def link_problem(self) -> str | None:
         """What went wrong on a link since pre-flight (e.g. while waiting to arm), or None."""

@@ -38,6 +38,7 @@ The full, commented example is lab.example.toml at the repository root.
     forward_axis = "+X"         # the Motive world axis that is the robot's forward x
     up_axis = "+Y"              # Motive is Y up
     phi_sign = 1
+    folder = "motive"           # where the takes are exported (robbit campaign report)
 """
 
 from __future__ import annotations
@@ -110,6 +111,9 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "forward_axis": ("axis", "", None, None, "+X"),
         "up_axis": ("axis", "", None, None, "+Y"),
         "phi_sign": ("int", "", -1, 1, 1),
+        # where the Motive exports of a series are saved (robbit campaign report looks for
+        # each run's take there); "" for none. The rig writes its plant truth there
+        "folder": ("str", "", None, None, ""),
     },
 }
 AXES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")  # a [tracking] axis: a sign and a Motive world axis

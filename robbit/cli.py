@@ -42,6 +42,7 @@ COMMANDS = (
     ("rig", "robbit.commands.rig",
      "rehearsal rig: the emulated robot on an slcan pty and a brake pty, for `robbit run`"),
     ("report", "robbit.commands.report", "look at a run afterwards: states, faults, hops, brake link, figure"),
+    ("campaign", "robbit.commands.campaign", "the experiment series: every control pair, one pre-flight, resumable"),
     ("epos2", "robbit.commands.epos2", "Maxon EPOS2 over CANopen: scan, inspect, configure, store"),
     ("deploy", "robbit.commands.deploy", "compile firmware/ with mpy-cross and copy it to a MicroPython board"),
     ("sweep", "robbit.commands.sweep", "full-model sweep from rest over fixed-point or box controls (Figs. 7, 3)"),

@@ -31,6 +31,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "robbit hil --list-faults")
     p.add_argument("--fault-at-s", type=_fault_at, default=1.5, metavar="S",
                    help="when the faults start, after the controller first commands torque [s]")
+    p.add_argument("--motive-folder", default=None, metavar="DIR",
+                   help="where the rig writes each run's plant truth as a Motive CSV take (250 Hz), named in the "
+                        "written configuration's [tracking] folder (default: motive/ beside --write-config, else "
+                        "in the working directory); each time the drive is enabled after a run the plant is put "
+                        "back at rest on the start mark (robbit campaign)")
     p.add_argument("--seed", type=_seed, default=0, help="where the brake pins start")
     p.add_argument("--brake-board", choices=("python", "avr"), default="python",
                    help="the brake board behind the brake pty: python (the twin) or avr (the sketch's real image, "
@@ -102,13 +107,22 @@ def _start_rig(args: argparse.Namespace) -> tuple | int:
                       brake_board=args.brake_board).validate()
         check_faults(args.fault, args.fault_at_s, args.duration_s)
         scheduling = ask_realtime_priority() if args.rt_priority else "normal scheduling"
-        return sc, scheduling, EmulatedRobot(sc, faults=args.fault, fault_at_s=args.fault_at_s)
+        return sc, scheduling, EmulatedRobot(sc, faults=args.fault, fault_at_s=args.fault_at_s,
+                                             takes_folder=_motive_folder(args))
     except ScenarioError as e:
         print("robbit rig: %s" % e, file=sys.stderr)
         return 2
     except StartUpError as e:  # the AVR image or its simulator cannot run here
         print("robbit rig: %s" % e, file=sys.stderr)
         return 1
+
+
+def _motive_folder(args: argparse.Namespace) -> str:
+    """The takes' folder, absolute (the written configuration is read from elsewhere)."""
+    if args.motive_folder:
+        return os.path.abspath(args.motive_folder)
+    base = os.path.dirname(os.path.abspath(args.write_config)) if args.write_config else os.getcwd()
+    return os.path.join(base, "motive")
 
 
 def _announce(args: argparse.Namespace, sc, scheduling: str, rig) -> None:

@@ -257,8 +257,9 @@ def _session(args, lab, duration, folder, speed_estimate):
     return status
 
 
-def _preflight(session, args, lab, folder):
-    """Pre-flight without torque, its report on stderr; None when it passed, else the exit status."""
+def _preflight(session, args, lab, folder, prog="robbit run"):
+    """Pre-flight without torque, its report on stderr; None when it passed, else the exit
+    status (``prog``: the command that says so, e.g. robbit campaign)."""
     from robbit.commands.exits import EXIT_PREFLIGHT
     from robbit.commands.next_step import say
     from host.lab import PreflightError
@@ -271,7 +272,7 @@ def _preflight(session, args, lab, folder):
     try:
         report = session.preflight(test_brake=not args.skip_brake_test)
     except PreflightError as e:
-        print("robbit run: pre-flight failed:", file=sys.stderr)
+        print("%s: pre-flight failed:" % prog, file=sys.stderr)
         for name, ok, detail in e.report:
             print(check_line(name, ok, detail), file=sys.stderr)
         say(["epos2", "--config", args.config, "faults"], stream=sys.stderr, before="fix the failed check",
@@ -289,9 +290,10 @@ def check_line(name: str, ok: bool, detail: str) -> str:
     return text + (" (%s)" % detail if detail else "")
 
 
-def _arm(session, args, lab, folder):
+def _arm(session, args, lab, folder, prog="robbit run", again=None):
     """The operator's 'arm' (skipped with --yes), the links kept alive meanwhile; None
-    when armed with both links still up, else the exit status."""
+    when armed with both links still up, else the exit status (``prog`` says so;
+    ``again``: the command words to try again, default robbit run's)."""
     from robbit.commands.exits import EXIT_NOT_ARMED, EXIT_PREFLIGHT
     from robbit.commands.next_step import say
 
@@ -308,14 +310,14 @@ def _arm(session, args, lab, folder):
             raise
     if answer.strip().lower() != "arm":
         session.end_supervision()  # before anything else: our heartbeat pauses from here on
-        print("robbit run: not armed; nothing was driven", file=sys.stderr)
-        say(["run", "--config", args.config], stream=sys.stderr, why="again, and type 'arm' to start")
+        print("%s: not armed; nothing was driven" % prog, file=sys.stderr)
+        say(again or ["run", "--config", args.config], stream=sys.stderr, why="again, and type 'arm' to start")
         return EXIT_NOT_ARMED
     lost = session.link_problem()
     if lost:  # e.g. the drive's heartbeat stopped while the operator decided
         session.end_supervision()
-        print("robbit run: %s while waiting to arm; nothing was driven; run again (pre-flight "
-              "commissions the drive afresh); recording: %s" % (lost, folder), file=sys.stderr)
+        print("%s: %s while waiting to arm; nothing was driven; run again (pre-flight "
+              "commissions the drive afresh); recording: %s" % (prog, lost, folder), file=sys.stderr)
         return EXIT_PREFLIGHT
     return None
 
