@@ -9,7 +9,8 @@ plant is put back at rest on the start mark (the operator has carried the robot 
 and a take starts; when it leaves Operation Enabled the take ends and is written, at
 ``rate_hz`` (Motive's 250 Hz), by ``analysis.tracking.motive.write_motive_csv`` into
 the folder that the rig's lab configuration names under ``[tracking] folder``, beside it
-``<take>.truth.json`` (the rig's own record: the block's insertions in the take's clock).
+``<take>.truth.json`` (the rig's own record: when the brake board was told to engage,
+in the take's clock).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ class RigTakes:
         self._enabled = False
         self._rows: list[tuple[float, float, float, float]] | None = None  # (rig t [s], x, y, phi) of the take
         self._t0 = 0.0
-        self._block_in: list[float] = []  # rig times [s] the block went in, this take
+        self._block_in: list[float] = []  # rig times [s] the board was told to engage, this take
         self._block = False
         self._started = ""
         self._writers: list[threading.Thread] = []
@@ -59,10 +60,10 @@ class RigTakes:
         if self._rows is not None:
             p = self.robot.plant
             self._rows.append((now, p.x, p.y, p.phi))
-            block = bool(self.robot.brake.block_inserted)
-            if block and not self._block:
+            engage = not self.robot.brake.release_commanded  # the board's servo target: the engaged angle
+            if engage and not self._block:
                 self._block_in.append(now)
-            self._block = block
+            self._block = engage
         return events
 
     def _begin(self, now: float) -> None:
@@ -94,7 +95,7 @@ class RigTakes:
         cols = [[interpolate(t, [r[i] for r in rows], g) for g in grid] for i in (1, 2, 3)]
         write_json_atomic(os.path.join(self.folder, name + ".truth.json"),
                           {"take": os.path.basename(path), "rate_hz": self.rate_hz, "frames": n,
-                           "block_in_s": [round(b - t0, 6) for b in block_in],
+                           "engage_commanded_s": [round(b - t0, 6) for b in block_in],
                            "time_base": "s since the take's first frame (Motive's Time column)"})
         write_motive_csv(path, [g - t0 for g in grid], cols[0], cols[1], cols[2], self.mapping, self.rate_hz,
                          take_name=name, start_time=started)

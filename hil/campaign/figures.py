@@ -72,7 +72,7 @@ def draw_fig12(out: str, rows: list[dict[str, Any]], duration_s: float, with_hil
     if not hil:  # the model's points stand in (--no-hil)
         hil = [dict(r, mean_speed_m_per_s=r["mean_speed_m_per_s"] or 0.0) for r in rows if r["speed_source"] == "model"]
     path = plot_speed_vs_impulse(hil, os.path.join(out, "fig12.png"), None,
-                                 "campaign %s: %d tracked runs (stars) beside %d %s, and the cube of eq. 21"
+                                 "campaign %s: %d tracked runs (stars)\nbeside %d %s, and the cube of eq. 21"
                                  % (os.path.basename(os.path.normpath(out)), len(tracked), len(hil),
                                     "lock-step HIL runs of the same controls" if with_hil else "model points"),
                                  experiments=tracked)
@@ -108,7 +108,7 @@ def draw_fig11(out: str, rows: list[dict[str, Any]], run: int | None, duration_s
     path = os.path.join(out, "fig11.png")
     n = plot_fig11(read_pose_csv(os.path.join(folder.path, "tracking.csv")), late_cycles(folder.ticks), path,
                    sim=sim, sim_starts=sim_starts or (),
-                   title="Fig. 11 analogue: campaign run %d (T = %.3f Nm, dzeta_lim = %.4f Nms), tracked (black)%s"
+                   title="Fig. 11 analogue: campaign run %d (T = %.3f Nm, dzeta_lim = %.4f Nms)\ntracked (black)%s"
                          % (r["run"], r["motor_torque_Nm"], r["impulse_limit_Nms"],
                             " beside the lock-step HIL (red)" if sim else ""))
     return "Fig. 11 %s: run %d, %d tracked cycles of the second half" % (path, r["run"], n)
