@@ -60,11 +60,25 @@ class RigTakes:
         if self._rows is not None:
             p = self.robot.plant
             self._rows.append((now, p.x, p.y, p.phi))
-            engage = not self.robot.brake.release_commanded  # the board's servo target: the engaged angle
+            engage = self._engage_commanded()
             if engage and not self._block:
                 self._block_in.append(now)
             self._block = engage
         return events
+
+    def _engage_commanded(self) -> bool:
+        """Whether the board's servo target is the engaged angle, as of now; the last
+        answer while the board's thread holds its lock (the plant loop never waits)."""
+        brake = self.robot.brake
+        lock = getattr(brake, "lock", None)
+        if lock is None:
+            return not brake.release_commanded
+        if lock.acquire(blocking=False):
+            try:
+                return not brake.emu.release_commanded
+            finally:
+                lock.release()
+        return self._block
 
     def _begin(self, now: float) -> None:
         self.count += 1

@@ -125,3 +125,20 @@ def setup_detail(values: dict[str, int], mismatches: list[tuple]) -> str:
     if mismatches:
         return "; ".join("%s: drive %s, expected %s" % m for m in mismatches) + FIX_HINT
     return ", ".join("%s %d" % (f, values[f]) for f in PREFLIGHT_ORDER)
+
+
+def read_error_history(client: Epos2Client, clock: MicrosecondClock, meas: Measurement,
+                       poll: Callable[[int], None] | None = None) -> tuple[int, list[int]]:
+    """(number of entries, the newest EMCY codes first, at most 5) of the drive's error
+    history 0x1003, by blocking SDO reads (never in the loop; ``poll`` as for
+    read_drive_setup); RuntimeError naming the object that failed."""
+    t0 = clock.ticks_us()
+
+    def one(sub: int) -> int:
+        obj = DriveObject("error_history", 0x1003, sub, "error history", "", 0, 0xFFFFFFFF, None)
+        if _upload(client, clock, meas, obj, t0, poll) != sdo.DONE:
+            raise RuntimeError("reading 0x1003:%02X: %s" % (sub, client.sdo.describe()))
+        return int(client.sdo.value)
+
+    count = one(0)
+    return count, [one(i) for i in range(1, min(count, 5) + 1)]

@@ -30,7 +30,7 @@ from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
 from firmware.ticks import ticks_diff
 from host.controller_side import ControllerSide
-from host.drive_setup import read_drive_setup, setup_detail, setup_mismatches
+from host.drive_setup import read_drive_setup, read_error_history, setup_detail, setup_mismatches
 from host.drive_supervision import disarm_consumer, supervision_check
 from host.keep_alive import KeepAlive
 from host.lab_config import LabConfig
@@ -381,7 +381,7 @@ class LabSession:
         if self.servo_travel_us is not None:
             self.controller.set_servo_travel(self.servo_travel_us)
         side.controller = loop.controller = self.controller
-        report: list[Check] = []
+        report = [self._brake_link_again()]
         self._commission(report)
         self.rec.event(0.0, "preflight", report=[list(x) for x in report], between_runs=True)
         if not all(x[1] for x in report):
@@ -389,6 +389,25 @@ class LabSession:
             self.end_supervision()
             raise PreflightError(report)
         return report
+
+    def _brake_link_again(self) -> Check:
+        """A brake link fault of the last run forgotten (BrakeClient.clear_fault: the
+        link resynchronised) and the link watched for 0.3 s: the row says whether it
+        holds (a cause not fixed faults it again)."""
+        brake = _made(self.brake, "the brake client")
+        had = brake.fault_name() if brake.fault else ""
+        if brake.fault:
+            brake.clear_fault(self.clock.ticks_us())
+        self._wait(lambda: False, 0.3 if had else 0.0, drive=False)
+        ok = bool(brake.ready) and not brake.fault
+        detail = _brake_fault(brake) or ("the last run's %s cleared, the link resynchronised" % had if had else "")
+        return ("brake link", ok, detail)
+
+    def error_history(self) -> tuple[int, list[int]]:
+        """The drive's error history (host.drive_setup.read_error_history: the count, the
+        newest codes first), read between runs with the brake link serviced meanwhile."""
+        drive = _made(self.drive, "the drive client")
+        return read_error_history(drive, self.clock, self.meas, poll=self._poll_brake)
 
     def link_problem(self) -> str | None:
         """What went wrong on a link since pre-flight (e.g. while waiting to arm), or None."""

@@ -99,7 +99,8 @@ def fake_mpremote(tmp_path, monkeypatch) -> FakeMpremote:
 WALLCLOCK_FILES = frozenset((
     "test_hil_realtime.py", "test_realtime_stop.py", "test_brake_avr_realtime.py", "test_brake_avr_rig.py",
     "test_rig.py", "test_rig_tmux.py", "test_lab_run.py", "test_realtime_sched.py", "test_pacing.py",
-    "test_brake_pty.py", "test_brake_avr.py", "test_micropython.py", "test_json_keys.py"))
+    "test_brake_pty.py", "test_brake_avr.py", "test_micropython.py", "test_json_keys.py",
+    "test_campaign_tmux.py"))
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

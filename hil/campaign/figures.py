@@ -98,7 +98,7 @@ def draw_fig11(out: str, rows: list[dict[str, Any]], run: int | None, duration_s
     if not tracked:
         return ("Fig. 11: no tracked run %sto draw: fig11.png not written; give --fig11-run K of a tracked run"
                 % ("%d " % run if run else ""))
-    r = tracked[-1]
+    r = tracked[0]
     folder = RunFolder(os.path.join(out, r["folder"]))
     sim = sim_starts = None
     if with_hil:

@@ -87,6 +87,26 @@ class CampaignSession:
         self.out = out
         self.duration_s = duration_s
         self.state = state
+        self.history: int | None = None  # the error history's count at the last reading
+
+    def error_history_change(self) -> tuple[list[int] | None, str]:
+        """The drive's error history against the last reading (the first: a baseline):
+        (the new EMCY codes, newest first, or None when it cannot be read, the line
+        saying so)."""
+        from firmware.epos2.emcy import fault_name
+
+        try:
+            count, codes = self.session.error_history()
+        except RuntimeError as e:
+            return None, "drive error history: cannot be read (%s)" % e
+        before, self.history = self.history, count
+        if before is None:
+            return [], "drive error history: %d entries before the first run" % count
+        new = codes[:max(0, count - before)] if count >= before else codes
+        if not new:
+            return [], "drive error history: no new entry (%d in all)" % count
+        return new, "drive error history: %d NEW: %s; robbit epos2 --config LAB.toml faults after the campaign" % (
+            len(new), ", ".join("0x%04X %s" % (c & 0xFFFF, fault_name(c & 0xFFFF)) for c in new))
 
     def enable(self, entry: PlanEntry) -> tuple[str, list | None]:
         """The run's folder and the drive commissioned for it: (folder, None), or

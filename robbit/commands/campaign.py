@@ -218,6 +218,7 @@ def _run_series(session: Any, args: argparse.Namespace, labs: dict[int, LabConfi
     from hil.campaign.session import CampaignSession
 
     series = CampaignSession(session, labs, state.folder, duration_s, state)
+    _say(series.error_history_change()[1])  # the baseline
 
     def ask(text: str) -> str:
         with session.hold_disabled():
@@ -249,8 +250,10 @@ def _one_run(series: Any, entry: PlanEntry, lab: LabConfig, model: dict[str, Any
     _say("running %.1f s; Ctrl-C stops safely (the campaign's state is saved)" % series.duration_s)
     attempt = series.run(folder, on_tick=display, on_fault=display.fault)
     sys.stderr.write("\n")
+    attempt["drive_errors_new"], history = series.error_history_change()
     attempt["tracking"] = _tracked(series, folder, config_path, attempt["started_unix_s"])
     _say(_result_line(entry, attempt, model))
+    _say(history)
     return attempt
 
 
@@ -271,7 +274,8 @@ def _result_line(entry: PlanEntry, a: dict[str, Any], model: dict[str, Any]) -> 
     else:
         v = model.get("mean_speed_m_per_s")
         speed = "not tracked yet (model %s)" % ("%.3f m/s" % v if v is not None else "-")
-    words = {"done": "done", "faulted": "FAULTED", "interrupted": "interrupted"}[a["status"]]
+    words = {"done": "done", "faulted": "FAULTED (the robot was made safe)",
+             "interrupted": "interrupted (%s; the robot was made safe)" % a.get("stopped_by")}[a["status"]]
     return ("run %d %s: hops %d, gait period %s, speed %s, fault %s; folder %s"
             % (entry.run, words, a.get("hops", 0), period, speed, a.get("fault") or "none", a.get("folder")))
 
