@@ -112,8 +112,9 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "up_axis": ("axis", "", None, None, "+Y"),
         "phi_sign": ("int", "", -1, 1, 1),
         # where the Motive exports of a series are saved (robbit campaign report looks for
-        # each run's take there); "" for none. The rig writes its plant truth there
-        "folder": ("str", "", None, None, ""),
+        # each run's take there; relative: to the working directory). The rig writes its
+        # plant truth there
+        "folder": ("str", "", None, None, "motive"),
     },
 }
 AXES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")  # a [tracking] axis: a sign and a Motive world axis

@@ -25,6 +25,7 @@ NO_UNIT = {
     "--fig12-grid": "points per axis",
     "--cycles": "a count of cycles",
     "--brake-lines": "a count of lines",
+    "--fig11-run": "a run number of the campaign",
     "--chunk-size": "a count of controls",
     "--workers": "a count of processes",
     "--threads": "a count of threads",
