@@ -163,3 +163,50 @@ def test_the_report_rows_fall_back_to_the_model_and_keep_every_attempt(tmp_path)
         assert set(json.load(f)[0]) == set(KEYS)
     assert (tmp_path / "campaign.csv").read_text().splitlines()[0] == ",".join(KEYS)
     assert "brake link: no ack" in "\n".join(table_lines(rows))
+
+
+class FakeRobot:
+    """What RigTakes reads of a hil.robot.SimulatedRobot: the drive's state, the plant's
+    pose, the board's servo target; put_at_rest counted."""
+
+    class drive:
+        state = 0
+
+    class plant:
+        x = y = phi = 0.0
+
+    class brake:
+        release_commanded = True
+
+    rests = 0
+
+    def put_at_rest(self):
+        self.rests += 1
+        self.plant.x = 0.0
+
+
+def test_the_rig_writes_a_take_per_enabled_span_and_puts_the_plant_at_rest(tmp_path):
+    from analysis.tracking.motive import read_motive_csv
+    from firmware.epos2 import cia402
+    from hil.rig_takes import RigTakes
+
+    robot = FakeRobot()
+    robot.plant.x = 0.7  # where the last run left it
+    takes = RigTakes(robot, str(tmp_path))
+    events = []
+    for k in range(2000):  # 2 s at 1 kHz: disabled, enabled 0.2..1.2 s, disabled
+        now = k * 1e-3
+        robot.drive.state = cia402.OPERATION_ENABLED if 200 <= k < 1200 else cia402.SWITCH_ON_DISABLED
+        robot.plant.x = 0.5 * (now - 0.2) if robot.drive.state == cia402.OPERATION_ENABLED else robot.plant.x
+        robot.brake.release_commanded = not (600 <= k < 650)
+        events += takes.step(now)
+    takes.close()
+    assert robot.rests == 1
+    assert [kind for kind, _ in events] == ["take", "take"]
+    assert "back at rest on the start mark" in events[0][1]
+    (path,) = [str(p) for p in tmp_path.glob("*.csv")]
+    take = read_motive_csv(path)
+    assert take.rate_hz == 250.0 and abs(len(take.t_s) - 250) <= 1
+    assert abs(take.x_m[125] - 0.5 * take.t_s[125]) < 1e-3  # the pose at 250 Hz from the 1 kHz steps
+    with open(path[:-4] + ".truth.json") as f:
+        assert json.load(f)["engage_commanded_s"] == [0.4]

@@ -99,8 +99,11 @@ class CampaignRunner:
         latest = state.latest(entry.run) or {}
         if before == "faulted":
             head += "\n  it faulted last time (%s): fix the cause, then run it again or skip it" % latest.get("fault")
-        elif before in ("interrupted", "failed"):
-            head += "\n  it was %s last time%s" % (before, " (%s)" % latest["why"] if latest.get("why") else "")
+        elif before == "interrupted":
+            head += "\n  it was interrupted last time: it runs again from the start"
+        elif before == "failed":
+            failed = state.runs[entry.run]["attempts"][-1]
+            head += "\n  the drive could not be enabled for it last time (%s): fix that, then run it" % failed.get("why")
         again = "r: run %d again, " % state.last_run if state.last_run is not None else ""
         return ("%s\n  put the robot at rest on the start mark; Enter: run, s: skip, %sq: stop the campaign > "
                 % (head, again))
