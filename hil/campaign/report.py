@@ -8,8 +8,9 @@ run's tracked cycles beside its lock-step HIL run's).
 
 A run is matched to its take (a Motive CSV export in the lab's ``[tracking] folder``)
 by aligning the take's pitch-rate jumps to the run's brake engagements
-(hil.motive_tracking): the takes saved nearest the run's start are tried first, a
-take serves one run only, and a take that matches no run is named.
+(hil.motive_tracking): of the takes not yet used the one that pairs most of the run's
+engagements with the smallest residual, a take serving one run only; a take that
+matches no run is named.
 """
 
 from __future__ import annotations
@@ -100,8 +101,31 @@ def track_run(run_folder: str, config_path: str | None, state: CampaignState, st
         time.sleep(0.25)
 
 
+def best_take(run: Any, config_path: str | None, candidates: list[str]) -> list[str]:
+    """``candidates`` that align with the run (a hil.run_report.RunFolder), the best
+    first: the most of its engagements paired, then the smallest residual."""
+    from analysis.tracking.align import AlignError, align_take, engagements
+    from analysis.tracking.motive import MotiveError, read_motive_csv
+    from firmware.config import ConfigError
+    from hil.motive_tracking import axis_mapping
+
+    ticks = run.ticks
+    if not ticks.get("t_s") or "velocity_rpm" not in ticks or "brake" not in ticks:
+        return []
+    events = engagements(ticks["t_s"], ticks["velocity_rpm"], ticks["brake"])
+    scored = []
+    for path in candidates:
+        try:
+            take = read_motive_csv(path, axis_mapping(config_path))
+            a = align_take(events, take.t_s, take.phi_rad)
+        except (AlignError, MotiveError, ConfigError, OSError):
+            continue
+        scored.append(((a.pairs / max(1, a.events), -a.residual_ms), path))
+    return [p for _, p in sorted(scored, key=lambda x: x[0], reverse=True)]
+
+
 def _match(run_folder: str, config_path: str | None, candidates: list[str]) -> dict[str, Any] | None:
-    """The first of ``candidates`` that aligns with the run, measured; or None."""
+    """The best of ``candidates`` for the run (best_take), stored and measured; or None."""
     from hil.motive_tracking import motive_tracking
     from hil.run_report import ReportError, RunFolder, experiment_point, read_tracking
 
@@ -109,7 +133,7 @@ def _match(run_folder: str, config_path: str | None, candidates: list[str]) -> d
         run = RunFolder(run_folder)
     except ReportError:
         return None
-    for path in candidates:
+    for path in best_take(run, config_path, candidates):
         got = motive_tracking(run, path, config_path)
         if got.csv_path is None:
             continue
