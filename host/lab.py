@@ -30,7 +30,7 @@ from firmware.loop import ControlLoop
 from firmware.measurement import Measurement
 from firmware.ticks import ticks_diff
 from host.controller_side import ControllerSide
-from host.drive_setup import read_drive_setup, setup_detail, setup_mismatches
+from host.drive_setup import read_drive_setup, read_error_history, setup_detail, setup_mismatches
 from host.drive_supervision import disarm_consumer, supervision_check
 from host.keep_alive import KeepAlive
 from host.lab_config import LabConfig
@@ -89,6 +89,24 @@ class DeviceOpenError(RuntimeError):
     def __init__(self, cause: BaseException) -> None:
         super().__init__(str(cause))
         self.cause = cause
+
+
+class _DisabledLinks:
+    """The links of ``session`` serviced with the drive disabled (LabSession.hold_disabled)."""
+
+    def __init__(self, session: LabSession) -> None:
+        self.session = session
+
+    def service_links(self) -> None:
+        s = self.session
+        drive, brake = _made(s.drive, "the drive client"), _made(s.brake, "the brake client")
+        now = s.clock.ticks_us()
+        drive.read(now, s.meas)
+        drive.safe(now)
+        brake.poll(now, s.meas)
+
+    def safe(self) -> None:
+        self.session.safe()
 
 
 class LabSession:
@@ -340,6 +358,56 @@ class LabSession:
         """A context manager servicing both links (zero current, SYNC, master heartbeat,
         brake pings) from a thread while the operator decides whether to arm."""
         return KeepAlive(self)
+
+    def hold_disabled(self) -> KeepAlive:
+        """A context manager servicing both links from a thread with the drive held
+        disabled (the safe controlword, SYNC, the brake polled): between the runs of a
+        series, while the operator carries the robot back (``next_run`` enables it)."""
+        return KeepAlive(_DisabledLinks(self))
+
+    def next_run(self, lab: LabConfig, folder: str) -> list[Check]:
+        """Between the runs of a series (robbit campaign): the next run's recording in
+        ``folder`` and a fresh controller for ``lab.control`` (the servo travel that
+        pre-flight measured kept), then the drive, disabled since the last run's safe
+        state, commissioned afresh (enabled, its watch of this PC on again). Returns the
+        commissioning rows; PreflightError when they fail (the robot made safe)."""
+        rec = _made(self.rec, "the recorder")
+        loop, side = _made(self.loop, "the control loop"), _made(self.side, "the controller side")
+        rec.close()
+        self.lab, self.folder = lab, folder
+        os.makedirs(folder, exist_ok=True)
+        self.rec = RunRecorder(folder, with_plant=False)
+        self.controller = HopController(lab.control)
+        if self.servo_travel_us is not None:
+            self.controller.set_servo_travel(self.servo_travel_us)
+        side.controller = loop.controller = self.controller
+        report = [self._brake_link_again()]
+        self._commission(report)
+        self.rec.event(0.0, "preflight", report=[list(x) for x in report], between_runs=True)
+        if not all(x[1] for x in report):
+            self.safe()
+            self.end_supervision()
+            raise PreflightError(report)
+        return report
+
+    def _brake_link_again(self) -> Check:
+        """A brake link fault of the last run forgotten (BrakeClient.clear_fault: the
+        link resynchronised) and the link watched for 0.3 s: the row says whether it
+        holds (a cause not fixed faults it again)."""
+        brake = _made(self.brake, "the brake client")
+        had = brake.fault_name() if brake.fault else ""
+        if brake.fault:
+            brake.clear_fault(self.clock.ticks_us())
+        self._wait(lambda: False, 0.3 if had else 0.0, drive=False)
+        ok = bool(brake.ready) and not brake.fault
+        detail = _brake_fault(brake) or ("the last run's %s cleared, the link resynchronised" % had if had else "")
+        return ("brake link", ok, detail)
+
+    def error_history(self) -> tuple[int, list[int]]:
+        """The drive's error history (host.drive_setup.read_error_history: the count, the
+        newest codes first), read between runs with the brake link serviced meanwhile."""
+        drive = _made(self.drive, "the drive client")
+        return read_error_history(drive, self.clock, self.meas, poll=self._poll_brake)
 
     def link_problem(self) -> str | None:
         """What went wrong on a link since pre-flight (e.g. while waiting to arm), or None."""
