@@ -49,6 +49,8 @@ COMMANDS = (
      "compile the simulation's per-tick modules (Cython), or show which load compiled"),
     ("brake", "robbit.commands.brake", "build the brake board's firmware for the Arduino Uno, or flash it"),
     ("plant", "robbit.commands.plant", "print the default plant file (the simulated robot's physics) or check one"),
+    ("calibrate", "robbit.commands.calibrate",
+     "fit the plant file to run folders (drive, brake, body from the tracked pose)"),
 )
 COMMAND_MODULES = tuple(module for _, module, _ in COMMANDS)
 
