@@ -92,15 +92,15 @@ def calibrate(paths: Sequence[str], prior: PlantFile, say: Say, body: bool = Tru
     brake = fit_brake(recs, prior.number("brake", "servo_travel_deg"), i_red)
     tracked = [r for r in recs if r.pose is not None]
     body_fit = None
-    lead = 0.0
     if body and drive is not None and tracked:
         say("body: replaying %d tracked runs in the plant and fitting %s (least squares, up to %d evaluations)"
             % (len(tracked), ", ".join(("I_R_kgm2", "I_S_kgm2", "a_m", "mu")), max_evaluations))
-        body_fit = fit_body(tracked, params, drive, lead, max_evaluations=max_evaluations)
+        body_fit = fit_body(tracked, params, drive, max_evaluations=max_evaluations)
     cal = Calibration(recs, skipped, drive, brake, body_fit, prior, prior)
     cal.plant, cal.parameters = calibrated_plant(prior, drive, brake, body_fit)
     if drive is not None and tracked:
-        cal.mismatch, cal.replays = mismatch(tracked, prior, cal.plant, drive)
+        cal.mismatch, cal.replays = mismatch(tracked, prior, cal.plant, drive,
+                                             body_fit.release_lead_s if body_fit else 0.0)
     return cal
 
 
@@ -170,16 +170,17 @@ def _rms(sim: Replay, rec: Recording) -> dict[str, float]:
     return {k: round(float(np.sqrt(np.nanmean(v * v))), 5) for k, v in d.items()}
 
 
-def mismatch(recs: Sequence[Recording], prior: PlantFile, cal: PlantFile,
-             drive: DriveFit) -> tuple[list[dict[str, Any]], tuple[list[Replay], list[Replay]]]:
-    """Per run: the rms mismatch of the nominal and the calibrated replays."""
+def mismatch(recs: Sequence[Recording], prior: PlantFile, cal: PlantFile, drive: DriveFit,
+             lead_s: float) -> tuple[list[dict[str, Any]], tuple[list[Replay], list[Replay]]]:
+    """Per run: the rms mismatch of the nominal and the calibrated replays (the block
+    out ``lead_s`` before the board's release report)."""
     nominal_drive = prior_drive(prior, drive)
     cal_drive = DriveFit(drive.A_rad_s2_per_A, drive.A_sigma, max(drive.B_per_s, 0.0) if
                          cal.number("drive", "bearing_friction_Nms") > 0 else 0.0, drive.B_sigma, drive.samples,
                          drive.segments, drive.rms_rad_s, drive.body_included, drive.current_lag_s)
     rows, noms, cals = [], [], []
     for r in recs:
-        nom, after = replay(r, prior.robot_params(), nominal_drive), replay(r, cal.robot_params(), cal_drive)
+        nom, after = replay(r, prior.robot_params(), nominal_drive, lead_s), replay(r, cal.robot_params(), cal_drive, lead_s)
         noms.append(nom)
         cals.append(after)
         rows.append({"run": r.name, "before": _rms(nom, r), "after": _rms(after, r)})
@@ -200,6 +201,7 @@ def report_dict(cal: Calibration, out_path: str) -> dict[str, Any]:
         "body_fit": None if body is None else {
             "cost_before": body.cost_before, "cost_after": body.cost_after, "residual_scale": body.residual_scale,
             "condition_number": body.condition, "evaluations": body.evaluations,
+            "release_lead_s": body.release_lead_s,
             "poorly_determined_directions": [{"over": list(body.names), "direction": list(d), "relative_sigma": s}
                                              for d, s in body.weak_directions]},
         "mismatch": cal.mismatch,

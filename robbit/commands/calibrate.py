@@ -30,7 +30,9 @@ def add_parsers(subparsers: SubParsers) -> None:
                     "I_R, I_S, a_m and mu from the tracked pose (tracking.csv, else plant.csv) by replaying each "
                     "run hop by hop in the plant. Writes the plant file, a JSON report and a figure.")
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders (robbit hil / rig / run)")
-    p.add_argument("--out", required=True, metavar="FILE", help="the calibrated plant file to write (TOML)")
+    # dest out_file: --out here names a file, not the run-output folder robbit checks as "out"
+    p.add_argument("--out", dest="out_file", required=True, metavar="FILE",
+                   help="the calibrated plant file to write (TOML)")
     p.add_argument("--plant", metavar="FILE", help="prior plant file: start values and what the data cannot "
                                                     "determine (default: the built-in robot)")
     p.add_argument("--report", metavar="FILE", help="JSON report (default: the plant file's name + .json)")
@@ -49,6 +51,10 @@ def run(args: argparse.Namespace) -> int:
     from sim_plant.plant_file import PlantFileError, format_plant, load_plant
 
     t0 = time.monotonic()
+    problem = _out_problem(args.out_file)
+    if problem:  # before anything is computed
+        print("robbit calibrate: --out %s" % problem, file=sys.stderr)
+        return EXIT_USAGE
 
     def say(line: str) -> None:
         print("[%5.1f s] %s" % (time.monotonic() - t0, line), file=sys.stderr, flush=True)
@@ -59,20 +65,32 @@ def run(args: argparse.Namespace) -> int:
     except (PlantFileError, CalibrationInputError) as e:
         print("robbit calibrate: %s" % e, file=sys.stderr)
         return EXIT_USAGE
-    stem = os.path.splitext(args.out)[0]
+    stem = os.path.splitext(args.out_file)[0]
     report_path, figure_path = args.report or stem + ".json", args.figure or stem + ".png"
     kept = [k for k, v in cal.parameters.items() if not v["supported"]]
     header = HEADER % (len(cal.recordings), ", ".join(r.name for r in cal.recordings[:4]),
                        ", ".join(kept) or "none", report_path)
-    with open(args.out, "w", encoding="utf-8") as f:
+    with open(args.out_file, "w", encoding="utf-8") as f:
         f.write(format_plant(cal.plant, header))
-    write_json(report_path, report_dict(cal, args.out))
+    write_json(report_path, report_dict(cal, args.out_file))
     _figure(cal, figure_path, say)
     for line in summary_lines(cal):
         print(line)
-    print("wrote %s, %s%s" % (args.out, report_path, ", " + figure_path if cal.replays[0] else ""))
-    print("next: robbit hil --plant %s  (the HIL on the calibrated robot)" % args.out)
+    print("wrote %s, %s%s" % (args.out_file, report_path, ", " + figure_path if cal.replays[0] else ""))
+    print("next: robbit hil --plant %s  (the HIL on the calibrated robot)" % args.out_file)
     return EXIT_OK
+
+
+def _out_problem(path: str) -> str | None:
+    """Why the plant file cannot be written at ``path`` (None: it can)."""
+    if os.path.isdir(path):
+        return "%s is a folder; give the plant file's name (e.g. %s)" % (path, os.path.join(path, "plant.toml"))
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        return "%s: its folder %s does not exist; make it first" % (path, parent)
+    if not os.access(parent, os.W_OK):
+        return "%s: its folder %s is not writable; choose another place" % (path, parent)
+    return None
 
 
 def _figure(cal: Calibration, path: str, say: object) -> None:
