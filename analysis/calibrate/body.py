@@ -23,7 +23,7 @@ from scipy.signal import savgol_filter
 from sim_plant.physics import Disc, Plant, PlantDivergedError, RobotParams
 
 from .drive import DriveFit
-from .record import VELOCITY_LAG_S, VELOCITY_SAMPLE_S, Array, Recording, engagement_times, release_times
+from .record import VELOCITY_LAG_S, VELOCITY_SAMPLE_S, Array, Recording, engagement_times
 
 BODY_PARAMETERS = ("I_R_kgm2", "I_S_kgm2", "a_m", "mu")
 # residual scales: what one unit of residual means in each channel
@@ -58,9 +58,10 @@ def with_values(params: RobotParams, values: dict[str, float]) -> RobotParams:
 
 def _events(rec: Recording, out_lead_s: float = 0.0) -> list[tuple[float, bool]]:
     """(t_s, True: the pin meets the block / False: the block out) in time order: the
-    releases from the speed (``release_times``) at the nearest tick (the harness gives
-    the plant the block's state at its ticks; a real robot moves by half a tick at
-    most), ``out_lead_s`` earlier."""
+    block out ``out_lead_s`` before the board's IN_PLACE of the release (mapped to the
+    controller's clock within the link's delays: the fit finds the lead), at the next
+    tick (the harness gives the plant the block's state at its ticks; on a real robot
+    this rounds by a tick at most)."""
     ev = [(t, True) for t, _, _ in engagement_times(rec)]
     ev += [(_next_tick(rec.t_s, c.t_out_s - out_lead_s), False) for c in rec.cycles if math.isfinite(c.t_out_s)]
     return sorted(ev)
@@ -70,14 +71,6 @@ def _next_tick(t: Array, t_s: float) -> float:
     """The first tick at or after ``t_s`` [s] (``t_s`` itself past the last)."""
     k = int(np.searchsorted(t, t_s - 1e-9))
     return float(t[k]) if k < t.size else t_s
-
-
-def _nearest_tick(t: Array, t_s: float) -> float:
-    """The tick nearest to ``t_s`` [s] (``t_s`` itself outside the ticks)."""
-    k = int(np.searchsorted(t, t_s))
-    if k <= 0 or k >= t.size:
-        return t_s
-    return float(t[k] if t[k] - t_s < t_s - t[k - 1] else t[k - 1])
 
 
 ANCHOR_LEAD_S = 0.045  # each hop's replay starts this long before its engagement

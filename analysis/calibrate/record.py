@@ -84,28 +84,3 @@ def engagement_times(rec: Recording) -> list[tuple[float, float, float]]:
         out.append((float(t_eng), float(w[k]), float(after)))
     return out
 
-
-def release_times(rec: Recording) -> list[float]:
-    """When the block let the flywheel go [s] after each engagement, from the speed: the
-    relative speed's ramp after the lock (readings of 1 to 15 rad/s, at least 4) traced
-    back to zero, less the reading's delay; the board's out time (``t_out_s``) where the
-    ramp is not clear (no torque at the release, or the run ended). The board's stamp
-    maps to the controller's clock only within the link's delays; the shaft shows it."""
-    t, w = rec.t_s, rec.w_rel_rad_s
-    out = []
-    collapses = [e[0] for e in engagement_times(rec)]
-    for c in rec.cycles:
-        if not np.isfinite(c.t_out_s):
-            continue
-        locked = [te for te in collapses if c.t_cmd_s <= te <= c.t_out_s]
-        guess = c.t_out_s
-        if locked:
-            k = np.nonzero((t > c.t_out_s - 0.02) & (t < c.t_out_s + 0.06) & (w > 1.0) & (w < 15.0))[0]
-            if k.size >= 4 and np.all(np.diff(k[:6]) == 1):
-                a, b = np.polyfit(t[k[:6]], w[k[:6]], 1)
-                if a > 10.0:
-                    t0 = -b / a - (VELOCITY_LAG_S + 0.5 * VELOCITY_SAMPLE_S)
-                    if abs(t0 - c.t_out_s) < 0.02:
-                        guess = float(t0)
-        out.append(guess)
-    return out
