@@ -95,7 +95,7 @@ def calibrate(paths: Sequence[str], prior: PlantFile, say: Say, body: bool = Tru
     if body and drive is not None and tracked:
         say("body: replaying %d tracked runs in the plant and fitting %s (least squares, up to %d evaluations)"
             % (len(tracked), ", ".join(("I_R_kgm2", "I_S_kgm2", "a_m", "mu")), max_evaluations))
-        body_fit = fit_body(tracked, params, drive, max_evaluations=max_evaluations)
+        body_fit = fit_body(tracked, params, drive, max_evaluations=max_evaluations, say=say)
     cal = Calibration(recs, skipped, drive, brake, body_fit, prior, prior)
     cal.plant, cal.parameters = calibrated_plant(prior, drive, brake, body_fit)
     if drive is not None and tracked:
@@ -136,8 +136,8 @@ def _drive_entries(tables: dict[str, dict[str, Any]], out: dict[str, dict[str, A
                    drive: DriveFit) -> None:
     """kt from A with the fitted (or the prior) I_R; the bearing when the data show one."""
     gear = prior.number("drive", "gear")
-    i_r_entry = out.get("robot.I_R_kgm2")
-    split = i_r_entry is not None and i_r_entry["supported"]
+    i_r_entry = out.get("robot.I_R_kgm2") or {"supported": False}
+    split = bool(i_r_entry["supported"])
     i_r = i_r_entry["value"] if split else prior.number("robot", "I_R_kgm2")
     i_r_rel = i_r_entry["sigma"] / i_r if split else 0.0
     a_rel = drive.A_sigma / drive.A_rad_s2_per_A

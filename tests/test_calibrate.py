@@ -43,6 +43,7 @@ def truth_values() -> dict[str, float]:
     out = {"%s.%s" % k: DEFAULT.number(*k) * f for k, f in CHANGES.items()}
     out["brake.servo_us_per_deg"] = round(out["brake.servo_us_per_deg"])
     out["robot.mu"] = TRUE_MU
+    out["robot.I_S_kgm2"] = DEFAULT.number("robot", "I_S_kgm2")  # unchanged, but fitted
     return out
 
 
@@ -50,6 +51,8 @@ def truth_toml() -> str:
     tables: dict[str, list[str]] = {}
     for key, v in truth_values().items():
         table, name = key.split(".")
+        if v == DEFAULT.number(table, name):
+            continue
         tables.setdefault(table, []).append("%s = %s" % (name, int(v) if name == "servo_us_per_deg" else repr(v)))
     return "".join("[%s]\n%s\n" % (t, "\n".join(lines)) for t, lines in tables.items())
 
@@ -131,7 +134,8 @@ def test_each_identifiable_parameter_comes_back_within_its_uncertainty(calibrate
             continue
         checked.append(key)
         assert abs(e["value"] - truth[key]) <= 3.0 * e["sigma"] + 1e-12, (key, e, truth[key])
-    assert {"brake.servo_us_per_deg", "drive.kt_Nm_per_A", "robot.I_R_kgm2", "robot.a_m"} <= set(checked), checked
+    assert {"brake.servo_us_per_deg", "drive.kt_Nm_per_A", "robot.I_R_kgm2", "robot.I_S_kgm2", "robot.a_m",
+            "robot.mu"} <= set(checked), checked
 
 
 def test_the_outputs_say_what_was_fitted(calibrated):

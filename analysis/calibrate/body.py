@@ -23,7 +23,7 @@ from scipy.signal import savgol_filter
 from sim_plant.physics import Disc, Plant, PlantDivergedError, RobotParams
 
 from .drive import DriveFit
-from .record import VELOCITY_LAG_S, VELOCITY_SAMPLE_S, Array, Recording, engagement_times
+from .record import VELOCITY_LAG_S, VELOCITY_SAMPLE_S, Array, IntArray, Recording, engagement_times
 
 BODY_PARAMETERS = ("I_R_kgm2", "I_S_kgm2", "a_m", "mu")
 # residual scales: what one unit of residual means in each channel
@@ -53,7 +53,7 @@ class Replay:
 
 def with_values(params: RobotParams, values: dict[str, float]) -> RobotParams:
     """``params`` with the fields in ``values`` replaced."""
-    return dataclasses.replace(params, **values)
+    return dataclasses.replace(params, **values)  # type: ignore[arg-type]  # float fields by name
 
 
 def _events(rec: Recording, out_lead_s: float = 0.0) -> list[tuple[float, bool]]:
@@ -225,7 +225,7 @@ def residuals(rec: Recording, sim: Replay) -> Array:
     return r
 
 
-def residual_clusters(rec: Recording, sim: Replay, offset: int) -> Array:
+def residual_clusters(rec: Recording, sim: Replay, offset: int) -> IntArray:
     """A label per residual of ``residuals(rec, sim)``: the hop (anchor segment) its
     time falls in, numbered from ``offset``."""
     edges = np.array(anchors(rec)[1:])
@@ -236,7 +236,7 @@ def residual_clusters(rec: Recording, sim: Replay, offset: int) -> Array:
     return np.concatenate(parts) + offset
 
 
-def clusters_of(recs: Sequence[Recording], prior: RobotParams, drive: DriveFit, out_lead_s: float = 0.0) -> Array:
+def clusters_of(recs: Sequence[Recording], prior: RobotParams, drive: DriveFit, out_lead_s: float = 0.0) -> IntArray:
     """The hop labels of every recording's residuals, in residual_function's order."""
     out, offset = [], 0
     for r in recs:
@@ -294,13 +294,16 @@ def best_lead(recs: Sequence[Recording], params: RobotParams, drive: DriveFit) -
 
 
 def fit_body(recs: Sequence[Recording], prior: RobotParams, drive: DriveFit,
-             names: Sequence[str] = BODY_PARAMETERS, max_evaluations: int = 60) -> BodyFit:
+             names: Sequence[str] = BODY_PARAMETERS, max_evaluations: int = 60,
+             say: Callable[[str], None] | None = None) -> BodyFit:
     """The body fit (``_fit_at``) at the release lead that fits the prior best, then at
     the neighbouring leads (a tick earlier or later, from the fit so far) while one of
     them fits better: the lead and the body are fitted together. The lead is known to a
     tick only: half of what the neighbours' fits move each parameter is added to its
     sigma (in quadrature) as the release timing's share."""
     lead = round(best_lead(recs, prior, drive), 6)
+    if say:
+        say("body: release lead %.0f ms fits the prior best; fitting there" % (lead * 1e3))
     best = _fit_at(recs, prior, prior, drive, names, max_evaluations, lead)
     tried, used = {lead}, best.evaluations
     neighbours: list[BodyFit] = []
@@ -308,6 +311,9 @@ def fit_body(recs: Sequence[Recording], prior: RobotParams, drive: DriveFit,
         start = with_values(prior, dict(zip(best.names, best.values)))
         step = [round(c, 6) for c in (best.release_lead_s - 1e-3, best.release_lead_s + 1e-3)
                 if RELEASE_LEADS_S[0] - 1e-9 <= c <= RELEASE_LEADS_S[-1] + 1e-9 and round(c, 6) not in tried]
+        if say and step:
+            say("body: cost %.4g at %.0f ms; trying the release lead at %s ms" % (
+                best.cost_after, best.release_lead_s * 1e3, " and ".join("%.0f" % (c * 1e3) for c in step)))
         fits = [_fit_at(recs, prior, start, drive, names, max(10, max_evaluations // 3), c) for c in step]
         tried.update(step)
         used += sum(f.evaluations for f in fits)

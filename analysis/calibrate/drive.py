@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import savgol_filter
 
-from .record import VELOCITY_LAG_S, Array, Recording, engagement_times
+from .record import VELOCITY_LAG_S, Array, IntArray, Recording, engagement_times
 
 EDGE_S = 0.03  # samples this close to an engagement, a release or a charge's start are left out
 
@@ -52,20 +52,20 @@ def body_rate(rec: Recording) -> Array | None:
     return np.interp(rec.t_s, pose.t_s, dphi)
 
 
-def _segments(rec: Recording) -> Array:
+def _segments(rec: Recording) -> IntArray:
     """A segment number per tick (-1: left out): stretches between a release and the
     next engagement (charging, and the coast of the pin wait), away from their edges."""
     t = rec.t_s
     seg = np.full(t.size, -1, dtype=np.int64)
-    edges = [e[0] for e in engagement_times(rec)] + [c.t_out_s for c in rec.cycles if np.isfinite(c.t_out_s)]
-    edges = np.sort(np.array(edges + [t[0] - 1.0, t[-1] + 1.0]))
+    times = [e[0] for e in engagement_times(rec)] + [c.t_out_s for c in rec.cycles if np.isfinite(c.t_out_s)]
+    edges = np.sort(np.array(times + [t[0] - 1.0, t[-1] + 1.0]))
     for j in range(edges.size - 1):
         inside = (t > edges[j] + EDGE_S) & (t < edges[j + 1] - VELOCITY_LAG_S - EDGE_S)
         seg[inside] = j
     return seg
 
 
-def segment_columns(rec: Recording, lag_s: float) -> tuple[Array, Array, Array, Array] | None:
+def segment_columns(rec: Recording, lag_s: float) -> tuple[Array, Array, Array, IntArray] | None:
     """(w_R, Q = integral of i dt, W = integral of w_rel dt, segment) of the usable ticks
     of ``rec`` (integrals restarted in each segment) or None when there are none."""
     dphi = body_rate(rec)
@@ -134,14 +134,14 @@ def _fit_at(recs: list[Recording], lag_s: float) -> DriveFit | None:
                     body_included, lag_s)
 
 
-def _design(q: Array, wi: Array, seg: Array) -> Array:
+def _design(q: Array, wi: Array, seg: IntArray) -> Array:
     m = np.zeros((q.size, 2 + int(seg.max()) + 1))
     m[:, 0], m[:, 1] = q, -wi
     m[np.arange(q.size), 2 + seg] = 1.0
     return m
 
 
-def _solve(w: Array, q: Array, wi: Array, seg: Array) -> tuple[Array, Array, float]:
+def _solve(w: Array, q: Array, wi: Array, seg: IntArray) -> tuple[Array, Array, float]:
     """(coefficients, covariance, residual rms) of the segment regression."""
     m = _design(q, wi, seg)
     used = np.any(m != 0.0, axis=0)
@@ -156,5 +156,5 @@ def _solve(w: Array, q: Array, wi: Array, seg: Array) -> tuple[Array, Array, flo
     return full, cov, float(np.sqrt(s2))
 
 
-def _predict(coef: Array, q: Array, wi: Array, seg: Array) -> Array:
+def _predict(coef: Array, q: Array, wi: Array, seg: IntArray) -> Array:
     return _design(q, wi, seg) @ coef

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .record import Array
+from .record import Array, IntArray
 
 SUPPORTED_REL_SIGMA = 0.2  # a parameter known to better than 20 % of its value is reported
 
@@ -26,7 +26,7 @@ class FitQuality:
     weak_directions: tuple[tuple[tuple[float, ...], float], ...]
 
 
-def quality(jac: Array, resid: Array, values: Array, scale: Array, clusters: Array | None = None) -> FitQuality:
+def quality(jac: Array, resid: Array, values: Array, scale: Array, clusters: IntArray | None = None) -> FitQuality:
     """The fit's quality at ``values`` (parameters), ``jac`` = d resid / d (values /
     scale). Covariance in the scaled coordinates by the SVD (a singular direction gets
     an infinite sigma instead of a made-up number): with ``clusters`` (a label per

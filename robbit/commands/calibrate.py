@@ -38,8 +38,6 @@ def add_parsers(subparsers: SubParsers) -> None:
     p.add_argument("--report", metavar="FILE", help="JSON report (default: the plant file's name + .json)")
     p.add_argument("--figure", metavar="FILE", help="PNG figure (default: the plant file's name + .png)")
     p.add_argument("--no-body", action="store_true", help="skip the body fit (drive and brake only)")
-    p.add_argument("--max-evaluations", type=int, default=60, metavar="N",
-                   help="most replays of all runs the body fit may spend")
     p.set_defaults(func=run)
 
 
@@ -61,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         prior = load_plant(args.plant, default_plant()) if args.plant else default_plant()
-        cal = calibrate(args.runs, prior, say, body=not args.no_body, max_evaluations=args.max_evaluations)
+        cal = calibrate(args.runs, prior, say, body=not args.no_body)
     except (PlantFileError, CalibrationInputError) as e:
         print("robbit calibrate: %s" % e, file=sys.stderr)
         return EXIT_USAGE
