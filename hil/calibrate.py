@@ -24,6 +24,7 @@ from analysis.calibrate.body import BodyFit, Replay, fit_body, replay
 from analysis.calibrate.brake import BrakeFit, fit_brake
 from analysis.calibrate.drive import DriveFit, fit_drive
 from analysis.calibrate.record import Recording
+from analysis.calibrate.stats import SUPPORTED_REL_SIGMA
 from hil.calibrate_io import CalibrationInputError, read_recording
 from sim_plant.plant_file import PlantFile, check_tables
 
@@ -116,8 +117,11 @@ def calibrated_plant(prior: PlantFile, drive: DriveFit | None, brake: BrakeFit |
     if body is not None:
         for name, v, s, ok in zip(body.names, body.values, body.sigma, body.supported):
             unit = {"I_R_kgm2": "kg m^2", "I_S_kgm2": "kg m^2", "a_m": "m", "mu": "1"}[name]
-            out["robot." + name] = _entry(v, s, unit, "body fit (tracked pose)" if ok else
-                                          "not determined by the data: prior kept", ok)
+            # a value the data do not support is not reported: the prior's stands, with the fit's sigma
+            out["robot." + name] = _entry(v if ok else prior.number("robot", name), s, unit,
+                                          "body fit (tracked pose)" if ok else
+                                          "not determined by the data (sigma over %.0f %% of it): prior kept"
+                                          % (100 * SUPPORTED_REL_SIGMA), ok)
             if ok:
                 tables["robot"][name] = v
     if drive is not None:
@@ -151,9 +155,10 @@ def _drive_entries(tables: dict[str, dict[str, Any]], out: dict[str, dict[str, A
     tables["drive"]["kt_Nm_per_A"] = kt
     b, b_sigma = drive.B_per_s * i_r, drive.B_sigma * i_r
     seen = drive.B_per_s > 3.0 * drive.B_sigma
-    out["drive.bearing_friction_Nms"] = _entry(max(b, 0.0), b_sigma, "Nm s/rad",
-                                               "speed decay (coast) and rise" if seen else
-                                               "not distinguishable from 0: prior kept", seen)
+    out["drive.bearing_friction_Nms"] = _entry(b if seen else prior.number("drive", "bearing_friction_Nms"), b_sigma,
+                                               "Nm s/rad", "speed decay (coast) and rise" if seen else
+                                               "not distinguishable from 0 (%.2g +- %.2g): prior kept" % (b, b_sigma),
+                                               seen)
     if seen:
         tables["drive"]["bearing_friction_Nms"] = b
     out["drive.current_lag_s"] = _entry(drive.current_lag_s, float("nan"), "s", "best fit of the speed to the current")

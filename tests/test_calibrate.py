@@ -160,3 +160,35 @@ def test_a_folder_without_what_the_fit_needs_is_one_line(tmp_path):
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
     assert "no ticks.csv" in r.stderr and "no run folder could be read" in r.stderr
+
+
+def test_a_direction_the_data_do_not_see_gets_no_number():
+    from analysis.calibrate.stats import quality
+
+    rng = np.random.default_rng(1)
+    col = rng.normal(size=200)
+    jac = np.column_stack([col, rng.normal(size=200), 2.0 * col])  # p0 and p2 only as p0 + 2 p2
+    q = quality(jac, rng.normal(size=200) * 0.1, np.array([1.0, 2.0, 3.0]), np.array([1.0, 2.0, 3.0]))
+    assert np.isinf(q.sigma[0]) and np.isinf(q.sigma[2]) and np.isfinite(q.sigma[1])
+    assert q.supported == (False, True, False)
+    assert len(q.weak_directions) == 1 and np.isinf(q.weak_directions[0][1])
+
+
+def test_a_run_without_a_pose_fits_drive_and_brake_only(calibrated, tmp_path):
+    import shutil
+
+    src = os.path.join(calibrated["root"], "robot")
+    folder = os.path.join(tmp_path, "untracked")
+    shutil.copytree(os.path.join(src, sorted(os.listdir(src))[0]), folder)
+    for name in ("plant.csv", "tracking.csv"):
+        os.remove(os.path.join(folder, name))
+    out = str(tmp_path / "p.toml")
+    r = calibrate_cli([folder], out)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "lacks a tracked pose" in r.stderr
+    with open(str(tmp_path / "p.json")) as f:
+        report = json.load(f)
+    assert report["body_fit"] is None and report["mismatch"] == []
+    assert "not separable" in report["parameters"]["drive.kt_Nm_per_A"]["determined_by"]
+    assert "body reaction included" in report["parameters"]["drive.kt_gear_over_I_R"]["determined_by"]
+    assert "robot.mu" not in report["parameters"]
