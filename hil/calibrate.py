@@ -99,6 +99,9 @@ def calibrate(paths: Sequence[str], prior: PlantFile, say: Say, body: bool = Tru
         body_fit = fit_body(tracked, params, drive, max_evaluations=max_evaluations, say=say)
     cal = Calibration(recs, skipped, drive, brake, body_fit, prior, prior)
     cal.plant, cal.parameters = calibrated_plant(prior, drive, brake, body_fit)
+    if brake is not None:  # each engagement's impulse with the calibrated inertias
+        cal.brake = fit_brake(recs, prior.number("brake", "servo_travel_deg"),
+                              cal.plant.robot_params().reduced_inertia_kgm2)
     if drive is not None and tracked:
         cal.mismatch, cal.replays = mismatch(tracked, prior, cal.plant, drive,
                                              body_fit.release_lead_s if body_fit else 0.0)
