@@ -43,6 +43,7 @@ def add_parsers(subparsers: SubParsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Exit 0 (written), 2 (no usable folder, a refused prior)."""
+    from robbit.commands.next_step import say as say_next
     from hil.calibrate import calibrate, report_dict, write_json
     from hil.calibrate_io import CalibrationInputError
     from hil.robot import default_plant
@@ -75,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     for line in summary_lines(cal):
         print(line)
     print("wrote %s, %s%s" % (args.out_file, report_path, ", " + figure_path if cal.replays[0] else ""))
-    print("next: robbit hil --plant %s  (the HIL on the calibrated robot)" % args.out_file)
+    say_next(["hil", "--plant", args.out_file], why="the HIL on the calibrated robot")
     return EXIT_OK
 
 
