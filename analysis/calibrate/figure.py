@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from atomic_io import savefig_atomic
+
 from .body import Replay
 from .record import Recording
 
@@ -41,5 +43,5 @@ def calibration_figure(path: str, recs: Sequence[Recording], nominal: Sequence[R
     fig.suptitle("calibration: tracked pose and flywheel speed vs nominal and calibrated replay (hop by hop)",
                  fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    savefig_atomic(fig, path, dpi=110)  # a crash mid-write leaves no half PNG
     plt.close(fig)
