@@ -4,13 +4,16 @@ Hybrid integration with fixed-step RK4 in stance and the exact ballistic solutio
 in flight; events (brake at the impulse limit, lift-off when lambda_N < 0,
 touchdown, torque resume) are located by bisection on the step length. The
 flywheel is a free rotor: it keeps its speed after the brake until the torque
-resumes, either at touchdown (the paper's model) or a fixed pause after the
-brake (the robot's controller, 100 ms). While the torque is on in flight the
-body receives -T as well.
+resumes by the rule of sim_plant.physics.rules.torque_resumes (the one the full
+model uses): at touchdown (the paper's model; pause_s after a brake no flight
+followed) or a fixed pause after the brake (the robot's controller, 100 ms).
+While the torque is on in flight the body receives -T as well.
 
-Simplification (documented): a brake whose impulse would push the contact point
-into the ground (eq. 6 fails) is followed by the no-slip ground impulse of eq. 5
-on the body alone; the flywheel keeps the post-brake rate.
+A brake whose impulse would push the contact point into the ground (eq. 6 fails)
+is the locked impact of sim_plant.physics.rules (FAILED_LOCKED: flywheel and body
+locked with the ground impulse, angular momentum about the contact point kept),
+as in the full model; failed_brake="sequential" keeps the rule used before issue
+26 (eqs. 8-9, then eq. 5 on the body alone; see rules' docstring).
 """
 
 from __future__ import annotations
@@ -24,11 +27,14 @@ from numba import njit, prange
 
 from analysis.reduced.params import TABLE_I, Params
 from analysis.reduced.shapes import OffsetDisc, ReducedShape, contact
-from analysis.reduced.stance import Vec, brake, normal_force, stance_terms, touchdown_rate
+from analysis.reduced.stance import Vec, brake_event, normal_force, stance_terms, touchdown_rate
 from sim_plant.physics import metrics as M
+from sim_plant.physics import rules as R
 
-RESUME_TOUCHDOWN = 0
-RESUME_PAUSE = 1
+RESUME_TOUCHDOWN = R.RESUME_TOUCHDOWN
+RESUME_PAUSE = R.RESUME_PAUSE
+FAILED_LOCKED = R.FAILED_LOCKED
+FAILED_SEQUENTIAL = R.FAILED_SEQUENTIAL
 _MAX_BRAKES = 20000
 _MAX_LATE = 8192  # brakes kept for the second-half window
 # status, then sim_plant.physics.metrics.WINDOW_KEYS (7), then hops, brakes in the 2nd half
@@ -98,12 +104,14 @@ def _events(sh, P, mode, T, o, k, dz_lim, brake_armed):
 
 @njit(cache=True)
 def run(sh: Vec, P: Vec, T_set: float, dz_lim: float, duration: float, dt: float, resume: int, pause: float,
-        decim: int, traj: Vec, brakes: Vec, stats: Vec, s0: Vec, mode0: int) -> int:
+        decim: int, traj: Vec, brakes: Vec, stats: Vec, s0: Vec, mode0: int,
+        failed: int = FAILED_LOCKED) -> int:
     """Simulate from rest (or from s0 if s0[0] is finite); fills traj rows
     [t, x, y, phi, mode, torque_on] and brakes rows [t, dzeta, phi-, dphi-, took_off].
 
     s0 = [x, y, phi, vx, vy, w, wR] with mode0 (0 stance, 1 flight) starts a run just
-    after a brake (torque off until it resumes).
+    after a brake (torque off until it resumes). resume: RESUME_TOUCHDOWN or
+    RESUME_PAUSE; failed: FAILED_LOCKED or FAILED_SEQUENTIAL (sim_plant.physics.rules).
 
     Returns the number of trajectory rows written. stats (NSTAT) gets status
     (0 ok, 1 too many events), the window metrics of sim_plant.physics.metrics
@@ -125,7 +133,7 @@ def run(sh: Vec, P: Vec, T_set: float, dz_lim: float, duration: float, dt: float
             s[i] = s0[i]
         mode = mode0
         torque_on = False
-        t_resume = pause if resume == RESUME_PAUSE else math.inf
+        t_resume = pause
     t = 0.0
     t_mid = 0.5 * duration
     x_mid = math.nan
@@ -139,14 +147,15 @@ def run(sh: Vec, P: Vec, T_set: float, dz_lim: float, duration: float, dt: float
     n_all = 0
     flew = False
     t_lift = t if mode == 1 else math.inf
+    flew_since = mode == 1  # a flight started since the last brake (rules.torque_resumes)
     nrow = 0
     step = 0
     n_events = 0
     status = 0
     max_events = 200 * int(duration / dt + 1)
     while t < duration:
-        if not torque_on and t_resume - t < dt:
-            h = max(t_resume - t, 0.0)
+        if not torque_on and t < t_resume < t + dt:
+            h = t_resume - t
         else:
             h = min(dt, duration - t)
         if math.isnan(x_mid) and t + h >= t_mid:
@@ -187,19 +196,16 @@ def run(sh: Vec, P: Vec, T_set: float, dz_lim: float, duration: float, dt: float
             s[3] = sy * s[5]
             s[4] = -sx * s[5]
             mode = 0
-            if resume == RESUME_TOUCHDOWN and not torque_on:
-                torque_on = True
         elif ev & 1:
+            phi_b = s[2]
             w_old = s[5]
-            w_new, dzeta = brake(P, w_old, s[6])
-            s[5] = w_new
-            s[6] = w_new
+            dzeta, took_off, at_once = brake_event(sh, P, mode, s, failed)
             if nbr < brakes.shape[0]:
                 brakes[nbr, 0] = t
                 brakes[nbr, 1] = dzeta
-                brakes[nbr, 2] = s[2]
+                brakes[nbr, 2] = phi_b
                 brakes[nbr, 3] = w_old
-                brakes[nbr, 4] = 0.0
+                brakes[nbr, 4] = 1.0 if took_off else 0.0
                 nbr += 1
             if n_all > 0 and flew:
                 hops += 1
@@ -214,25 +220,18 @@ def run(sh: Vec, P: Vec, T_set: float, dz_lim: float, duration: float, dt: float
                     nb2 += 1
                 else:
                     status = 1
-            torque_on = False
-            t_resume = t + pause if resume == RESUME_PAUSE else math.inf
-            if mode == 0:
-                sx, sy, rho, drho = contact(sh, s[2])
-                if sx * (w_new - w_old) > 0.0:
-                    mode = 1
-                    t_lift = t
-                    if nbr <= brakes.shape[0]:
-                        brakes[nbr - 1, 4] = 1.0
-                else:
-                    s[5] = touchdown_rate(sh, P, s[2], s[3], s[4], s[5])
-                    s[3] = sy * s[5]
-                    s[4] = -sx * s[5]
-                    if resume == RESUME_TOUCHDOWN:
-                        torque_on = True
+            torque_on = at_once and resume == RESUME_TOUCHDOWN
+            t_resume = t + pause
+            flew_since = took_off
+            if took_off and mode == 0:
+                mode = 1
+                t_lift = t
         elif ev & 2:
             mode = 1
             t_lift = t
-        if not torque_on and t >= t_resume:
+            flew_since = True
+        # times shifted by the brake's: t >= t_resume is since_brake >= pause
+        if not torque_on and R.torque_resumes(resume, t, t_resume, flew_since, mode == 1):
             torque_on = True
         if decim > 0 and step % decim == 0 and nrow < traj.shape[0]:
             traj[nrow, 0] = t
@@ -258,8 +257,9 @@ def run(sh: Vec, P: Vec, T_set: float, dz_lim: float, duration: float, dt: float
 
 
 @njit(cache=True, parallel=True)
-def run_batch(sh: Vec, P: Vec, T: Vec, dz: Vec, duration: float, dt: float, resume: int, pause: float) -> Vec:
-    """Many runs in parallel; returns stats (N x NSTAT)."""
+def run_batch(sh: Vec, P: Vec, T: Vec, dz: Vec, duration: float, dt: float, resume: int, pause: float,
+              failed: int = FAILED_LOCKED) -> Vec:
+    """Many runs in parallel; returns stats (N x NSTAT). failed: FAILED_LOCKED or FAILED_SEQUENTIAL."""
     n = T.shape[0]
     out = np.zeros((n, NSTAT))
     order = interleave(n)
@@ -269,7 +269,7 @@ def run_batch(sh: Vec, P: Vec, T: Vec, dz: Vec, duration: float, dt: float, resu
         brakes = np.zeros((1, 5))
         st = np.zeros(NSTAT)
         s0 = np.full(7, math.nan)
-        run(sh, P, T[i], dz[i], duration, dt, resume, pause, 0, traj, brakes, st, s0, 0)
+        run(sh, P, T[i], dz[i], duration, dt, resume, pause, 0, traj, brakes, st, s0, 0, failed)
         for j in range(NSTAT):
             out[i, j] = st[j]
     return out
@@ -285,7 +285,7 @@ def _metrics(st, duration_s):
     return out
 
 
-def _check(T_Nm, dz_Nms, duration_s, dt_s, resume, pause_s):
+def _check(T_Nm, dz_Nms, duration_s, dt_s, resume, pause_s, failed_brake="locked"):
     for name, v in (("flywheel_torque_Nm", T_Nm), ("impulse_limit_Nms", dz_Nms), ("duration_s", duration_s),
                     ("dt_s", dt_s), ("pause_s", pause_s)):
         if not np.all(np.isfinite(v)):
@@ -302,20 +302,25 @@ def _check(T_Nm, dz_Nms, duration_s, dt_s, resume, pause_s):
         raise ValueError("resume must be 'touchdown' or 'pause', got %r" % (resume,))
     if pause_s < 0.0:
         raise ValueError("pause_s must be >= 0 s, got %r" % (pause_s,))
+    if failed_brake not in R.FAILED_BRAKE_NAMES:
+        raise ValueError("failed_brake must be one of %s, got %r" % (", ".join(R.FAILED_BRAKE_NAMES), failed_brake))
 
 
 def simulate_reduced(flywheel_torque_Nm: float, impulse_limit_Nms: float, duration_s: float = 20.0,
                      resume: str = "touchdown", pause_s: float = 0.1, dt_s: float = 2e-4,
                      shape: ReducedShape | None = None, params: Params | None = None, trajectory: bool = False,
-                     decimate: int = 5) -> dict[str, Any]:
+                     decimate: int = 5, failed_brake: str = "locked") -> dict[str, Any]:
     """One run from rest; metrics over the second half of the run.
+
+    failed_brake: "locked" (default) or "sequential", the rule for a brake that does
+    not lift off (sim_plant.physics.rules).
 
     flywheel_torque_Nm is the flywheel torque [Nm]. Returns the figures of merit of
     sim_plant.physics.metrics (mean_speed_m_per_s, impulse_per_distance_Ns, hops,
     gait_period_s, the window), and with trajectory=True arrays
     t_s, x_m, y_m, phi_rad, mode (0 stance, 1 flight), torque_on, brake_t_s, brake_dzeta_Nms.
     """
-    _check(flywheel_torque_Nm, impulse_limit_Nms, duration_s, dt_s, resume, pause_s)
+    _check(flywheel_torque_Nm, impulse_limit_Nms, duration_s, dt_s, resume, pause_s, failed_brake)
     sh = (shape or OffsetDisc()).vector
     P = (params or TABLE_I).as_array()
     n_steps = int(duration_s / dt_s) + 1
@@ -325,10 +330,11 @@ def simulate_reduced(flywheel_torque_Nm: float, impulse_limit_Nms: float, durati
     st = np.zeros(NSTAT)
     n = run(sh, P, float(flywheel_torque_Nm), float(impulse_limit_Nms), float(duration_s), float(dt_s),
             RESUME_PAUSE if resume == "pause" else RESUME_TOUCHDOWN, float(pause_s),
-            decimate if trajectory else 0, traj, brakes, st, np.full(7, np.nan), 0)
+            decimate if trajectory else 0, traj, brakes, st, np.full(7, np.nan), 0,
+            R.FAILED_BRAKE_NAMES[failed_brake])
     out = _metrics(st, duration_s)
     out.update(model="reduced", flywheel_torque_Nm=float(flywheel_torque_Nm), impulse_limit_Nms=float(impulse_limit_Nms),
-               duration_s=float(duration_s), resume=resume)
+               duration_s=float(duration_s), resume=resume, failed_brake=failed_brake)
     if trajectory:
         nb = int(np.count_nonzero(brakes[:, 0] > 0.0))
         out.update(t_s=traj[:n, 0], x_m=traj[:n, 1], y_m=traj[:n, 2], phi_rad=traj[:n, 3],
@@ -341,18 +347,19 @@ def simulate_reduced(flywheel_torque_Nm: float, impulse_limit_Nms: float, durati
 def simulate_reduced_batch(flywheel_torque_Nm: npt.ArrayLike, impulse_limit_Nms: npt.ArrayLike,
                            duration_s: float = 20.0, resume: str = "touchdown", pause_s: float = 0.1,
                            dt_s: float = 2e-4, shape: ReducedShape | None = None,
-                           params: Params | None = None) -> dict[str, npt.NDArray[Any]]:
+                           params: Params | None = None, failed_brake: str = "locked") -> dict[str, npt.NDArray[Any]]:
     """Parallel runs from rest; returns a dict of arrays (same metric names as simulate_reduced)."""
     T = np.ascontiguousarray(flywheel_torque_Nm, dtype=float).ravel()
     dz = np.ascontiguousarray(impulse_limit_Nms, dtype=float).ravel()
     if T.shape != dz.shape:
         raise ValueError("torque and impulse-limit arrays differ in length: %d vs %d" % (T.size, dz.size))
     if T.size:
-        _check(T, dz, duration_s, dt_s, resume, pause_s)
+        _check(T, dz, duration_s, dt_s, resume, pause_s, failed_brake)
     sh = (shape or OffsetDisc()).vector
     P = (params or TABLE_I).as_array()
     st = run_batch(sh, P, T, dz, float(duration_s), float(dt_s),
-                   RESUME_PAUSE if resume == "pause" else RESUME_TOUCHDOWN, float(pause_s))
+                   RESUME_PAUSE if resume == "pause" else RESUME_TOUCHDOWN, float(pause_s),
+                   R.FAILED_BRAKE_NAMES[failed_brake])
     rows = [_metrics(r, duration_s) for r in st]
     keys = ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_period_s")
     res = {k: np.array([r[k] for r in rows], dtype=float) for k in keys}

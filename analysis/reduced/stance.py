@@ -16,6 +16,7 @@ from numba import njit
 
 from analysis.reduced.params import Params
 from analysis.reduced.shapes import contact
+from sim_plant.physics import rules as R
 
 Vec = npt.NDArray[np.float64]  # a shape vector ``sh`` or the parameter vector ``P``
 
@@ -79,6 +80,40 @@ def brake(P: Vec, dphi: float, w_fly: float) -> tuple[float, float]:
     IR = P[2]
     w_post = (I * dphi + IR * w_fly) / (I + IR)
     return w_post, I * (w_post - dphi)
+
+
+@njit(cache=True)
+def brake_event(sh: Vec, P: Vec, mode: int, s: Vec, failed: int) -> tuple[float, bool, bool]:
+    """Apply a brake to s = [x, y, phi, vx, vy, w, wR] in place (mode 0 stance, 1 flight).
+
+    failed: sim_plant.physics.rules.FAILED_LOCKED or FAILED_SEQUENTIAL, the rule when
+    eq. 6 fails in stance.
+
+    Returns (dzeta [Nms] of eqs. 8-9, took_off, failed_at_once): took_off when the
+    body flies after it (eq. 6 in stance, always in flight); failed_at_once when the
+    sequential rule (R.FAILED_SEQUENTIAL) treated the ground impulse as a touchdown.
+    """
+    w_old = s[5]
+    w_new, dzeta = brake(P, w_old, s[6])
+    if mode == 1:
+        s[5] = w_new
+        s[6] = w_new
+        return dzeta, True, False
+    sx, sy, rho, drho = contact(sh, s[2])
+    if R.takes_off(sx, 0.0, dzeta, P[0], P[1]):
+        s[5] = w_new
+        s[6] = w_new
+        return dzeta, True, False
+    if failed == R.FAILED_SEQUENTIAL:
+        s[5] = touchdown_rate(sh, P, s[2], s[3], s[4], w_new)
+        s[6] = w_new
+    else:
+        w = R.locked_impact_rate(P[0], P[1], P[2], sx, sy, s[3], s[4], w_old, s[6])
+        s[5] = w
+        s[6] = w
+    s[3] = sy * s[5]
+    s[4] = -sx * s[5]
+    return dzeta, False, failed == R.FAILED_SEQUENTIAL
 
 
 def impulse_from_relative_speed_Nms(params: Params, w_rel_rad_s: float) -> float:

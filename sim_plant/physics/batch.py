@@ -8,9 +8,11 @@ the momentum exchange is over (the step after the lock: the relative speed has
 collapsed), as the robot's firmware does and as the paper describes (the brake
 is disengaged in flight): a brake held into the touchdown would make the impact
 see I_S + I_R and hand the flywheel a dt-dependent share of it (issue 12).
-The torque resumes separately, after pause_s ('pause') or at the first
-touchdown after a flight ('touchdown'; falls back to pause_s when no flight
-followed).
+The torque resumes separately, by the one rule of sim_plant.physics.rules
+(torque_resumes): after pause_s ('pause') or at the first touchdown after a
+flight ('touchdown'; pause_s when no flight followed: a failed brake, eq. 6).
+A failed brake itself is the locked impact of rules.locked_impact_rate, which the
+kernel's step solves (the locked pair together with the contact impulse).
 """
 
 from __future__ import annotations
@@ -23,10 +25,11 @@ from numba import njit, prange
 
 from . import kernel as K
 from . import metrics as M
+from . import rules
 from .params import RobotParams
 from .shapes import Disc, Shape
 
-RESUME_MODES = {"pause": 0, "touchdown": 1}
+RESUME_MODES = rules.RESUME_NAMES
 
 _CHARGE = 0
 _PAUSE = 1
@@ -78,11 +81,8 @@ def _batch(T, dz_lim, p, tab, s0, nsteps, pause_steps, resume_mode, out):
                     s[K.S_LOCKED] = 0.0
                 if in_flight:
                     flew = True
-                if resume_mode == 1 and flew:
-                    resume = not in_flight
-                else:
-                    resume = count >= pause_steps
-                if resume:
+                # counted in steps: the comparison the sweeps always made
+                if rules.torque_resumes(resume_mode, count, pause_steps, flew, in_flight):
                     mode = _CHARGE
                     tau = T[r]
             x_before = s[K.S_X]  # the ideal brake engages at the start of the step
