@@ -3,45 +3,68 @@
 import numpy as np
 import pytest
 
-from sim_plant.physics import Ellipse, Plant, RobotParams, simulate_batch
+from sim_plant.physics import Disc, Ellipse, Plant, RobotParams, rest_state, simulate_batch
+from sim_plant.physics import kernel as K
+from sim_plant.physics.batch import RESUME_MODES, _paused_step
 from sim_plant.physics.metrics import window_dict
 
 P = RobotParams()
 I_RED = P.reduced_inertia_kgm2
 
 
+class Replay:
+    """What the batch robot leaves: its state, and per engagement (t, x, ideal impulse, flew)."""
+
+    def __init__(self, s, eng):
+        self.s = s
+        self.x = s[K.S_X]
+        self.t_s = s[K.S_T]
+        self.engagements = eng
+        self.flew_since_engagement = s[K.S_FLEW] != 0.0
+
+
 def plant_replay(T, dz, duration_s, dt_s, pause_s, resume="pause", shape=None):
-    """The batch controller written out in Python on top of Plant.advance(dt): the brake
-    is released the step after the lock, the torque resumes after the pause or at the
-    touchdown. Returns the plant, x at half time and x at each engagement."""
-    pl = Plant(dt_s=dt_s, shape=shape)
-    pl.x_at_engagement = []
+    """The batch controller written out in Python on the kernel functions the Plant
+    steps with: the brake charged to the limit within a step (kernel.charge_step), released
+    the step after the lock, the torque resuming by rules.torque_resumes at its time in
+    the step (batch._paused_step). Returns the replay and x at half time."""
+    shape = shape or Disc(P.R_m, P.a_m)
+    p = K.pack_params(P, shape, dt_s)
+    s = rest_state(shape)
+    scratch = np.empty(K.N_STATE)
     n = int(round(duration_s / dt_s))
-    pause_steps = int(round(pause_s / dt_s))
-    charging, count, flew = True, 0, False
+    charging, flew, t_brake, eng = True, False, -np.inf, []
     x_half = 0.0
     for k in range(n):
         if k == n // 2:
-            x_half = pl.x
-        tau = 0.0
-        in_flight = pl.phase == "flight"
+            x_half = s[K.S_X]
         if charging:
-            if I_RED * pl.rel_speed_rad_s >= dz:
-                pl.engage_now()
-                pl.x_at_engagement.append(pl.x)
-                charging, count, flew = False, 0, False
-            else:
-                tau = T
+            e = K.charge_step(s, p, shape.table, T, I_RED, dz, scratch)
         else:
-            count += 1
-            if pl.brake_locked:
-                pl.set_block(False)
-            flew = flew or in_flight
-            done = (not in_flight) if (resume == "touchdown" and flew) else count >= pause_steps
-            if done:
-                charging, tau = True, T
-        pl.advance(dt_s, tau)
-    return pl, x_half
+            if s[K.S_LOCKED]:
+                s[K.S_BLOCK] = s[K.S_LOCKED] = 0.0
+            flew = flew or s[K.S_PHASE] == K.PHASE_FLIGHT
+            e, resumed, stepped = _paused_step(s, p, shape.table, T, t_brake, pause_s, RESUME_MODES[resume], flew)
+            if resumed:
+                charging = True
+                if not stepped:
+                    e = K.charge_step(s, p, shape.table, T, I_RED, dz, scratch)
+        if e:
+            charging, flew, t_brake = False, False, s[K.S_ENG_T]
+            eng.append((s[K.S_ENG_T], s[K.S_ENG_X], s[K.S_ENG_IDEAL], s[K.S_ENG_FLEW] != 0.0))
+    return Replay(s, eng), x_half
+
+
+def test_plant_steps_with_the_batch_kernel():
+    """Plant.advance is kernel.step repeated: the step the batch's robots take between events."""
+    pl = Plant(dt_s=2e-4)
+    s = rest_state(Disc(P.R_m, P.a_m))
+    p = K.pack_params(P, Disc(P.R_m, P.a_m), 2e-4)
+    for tau in (0.3, 0.0, -0.2):
+        pl.advance(0.05, tau)
+        for _ in range(250):
+            K.step(s, p, Disc(P.R_m, P.a_m).table, tau)
+    assert pl.x == s[K.S_X] and pl.dphi == s[K.S_DPHI]
 
 
 @pytest.mark.parametrize("resume", ["pause", "touchdown"])
@@ -51,26 +74,22 @@ def test_batch_matches_plant_step_for_step(resume):
                        pause_s=0.1, resume=resume)
     pl, x_half = plant_replay(T, dz, dur, dt, 0.1, resume)
     assert r["x_final_m"][0] == pytest.approx(pl.x, abs=1e-12)
-    idx = [i for i, e in enumerate(pl.engagement_details) if e.t_s >= dur / 2 - dt / 2]
-    late = [pl.engagement_details[i] for i in idx]
+    late = [e for e in pl.engagements if e[0] >= dur / 2 - dt / 2]
     assert r["engagements"][0] == len(late) and len(late) >= 2
-    assert r["impulse_sum_Nms"][0] == pytest.approx(sum(e.ideal_impulse_Nms for e in late),
-                                                    rel=1e-12)
+    assert r["impulse_sum_Nms"][0] == pytest.approx(sum(e[2] for e in late), rel=1e-12)
     # the window: whole gait cycles from the first to the last engagement of the 2nd half
-    xs = [pl.x_at_engagement[i] for i in idx]
+    xs = [e[1] for e in late]
     assert r["distance_m"][0] == pytest.approx(xs[-1] - xs[0], abs=1e-12)
     assert r["mean_speed_m_per_s"][0] == pytest.approx(
-        (xs[-1] - xs[0]) / (late[-1].t_s - late[0].t_s), rel=1e-9)
+        (xs[-1] - xs[0]) / (late[-1][0] - late[0][0]), rel=1e-9)
     assert r["impulse_per_distance_Ns"][0] == pytest.approx(
-        sum(e.ideal_impulse_Nms for e in late[:-1]) / abs(xs[-1] - xs[0]), rel=1e-9)
-    assert r["gait_period_s"][0] == pytest.approx(
-        (late[-1].t_s - late[0].t_s) / (len(late) - 1), rel=1e-9)
-    w = window_dict([e.t_s for e in late], xs, [e.ideal_impulse_Nms for e in late],
-                    dur / 2, x_half, pl.t_s, pl.x)
+        sum(e[2] for e in late[:-1]) / abs(xs[-1] - xs[0]), rel=1e-9)
+    assert r["gait_period_s"][0] == pytest.approx((late[-1][0] - late[0][0]) / (len(late) - 1), rel=1e-9)
+    w = window_dict([e[0] for e in late], xs, [e[2] for e in late], dur / 2, x_half, pl.t_s, pl.x)
     for key in ("mean_speed_m_per_s", "impulse_per_distance_Ns", "gait_period_s", "window_cycles"):
         assert r[key][0] == pytest.approx(w[key], rel=1e-9), key
     # hops: engagements followed by a flight of >= 1 ms, whole run
-    flags = [e.previous_flew for e in pl.engagement_details[1:]] + [pl.flew_since_engagement]
+    flags = [e[3] for e in pl.engagements[1:]] + [pl.flew_since_engagement]
     assert r["hops"][0] == sum(flags) >= 2
 
 
@@ -89,8 +108,8 @@ def test_batch_metrics_are_consistent_and_deterministic():
     assert np.all(r["window_start_s"] >= 2.0) and np.all(r["window_end_s"] <= 4.0)
     assert np.all(r["window_cycles"] == r["engagements"] - 1)
     per = r["impulse_sum_Nms"] / r["engagements"]
-    # the ideal brake fires on the first step past the limit: within one step of charge
-    assert np.all(per >= dz) and np.all(per <= dz + I_RED * T * (1 / P.I_R_kgm2 + 1 / P.I_S_kgm2) * 2e-4 + 1e-12)
+    # the ideal brake fires where the charge reaches the limit, located within the step
+    np.testing.assert_allclose(per, dz, rtol=1e-4)
     assert np.all(r["hops"] >= 1) and np.all(np.abs(r["mean_speed_m_per_s"]) > 0.01)
     assert np.all(r["gait_period_s"] > 0.1)
 

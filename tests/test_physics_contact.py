@@ -58,13 +58,16 @@ def test_rolling_without_slip_matches_eq15(T_Nm, phi0, dur_s, tol_rad):
     assert np.ptp(r["roll_inv"]) < 5e-5     # x - a sin(phi) + R phi: no slip (O(dt))
 
 
-def test_rolling_converges_first_order_in_dt():
+def test_rolling_converges_second_order_in_dt():
+    """Issue 26: the velocities meet the constraint at the end-of-step geometry (the
+    midpoint alone was first order, 5e-4 rad in 2 s at 2e-4 s)."""
     errs = []
     for dt in (4e-4, 2e-4, 1e-4):
         _, r = run_rolling(0.0, 0.6, 1.0, dt)
         errs.append(np.max(np.abs(r["phi"] - eq15_phi(0.0, 0.6, r["t"]))))
     ratios = [errs[0] / errs[1], errs[1] / errs[2]]
-    assert all(1.8 < q < 2.2 for q in ratios), (errs, ratios)
+    assert all(3.5 < q < 4.5 for q in ratios), (errs, ratios)
+    assert errs[1] < 1e-6
 
 
 def test_rolling_energy_constant_with_small_dt():

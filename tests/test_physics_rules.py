@@ -95,3 +95,17 @@ def test_both_models_agree_on_the_issue_examples(T, dz, u):
     full = simulate_batch([T], [dz], resume="touchdown", params=RobotParams(mu=100.0))["mean_speed_m_per_s"][0]
     assert red == pytest.approx(u, abs=5e-4)
     assert abs(full - red) < 0.005
+
+
+def test_terminal_speed_converges_second_order_in_dt():
+    """Issue 26 item 3: at T = 0.7656 Nm the two-step touchdown, the midpoint rolling
+    constraint and the brake fired on the step after the limit made the full model
+    first order (0.3325 / 0.3428 / 0.3470 m/s at dt 2e-4 / 1e-4 / 5e-5 s)."""
+    T, dz = 0.76564277, 0.04978153  # a fixed-point control of the 30 x 30 grid
+    u = {dt: simulate_batch([T], [dz], dt_s=dt, resume="touchdown", params=RobotParams(mu=100.0))
+         ["mean_speed_m_per_s"][0] for dt in (2e-4, 1e-4, 2.5e-5)}
+    e1, e2 = abs(u[2e-4] - u[2.5e-5]), abs(u[1e-4] - u[2.5e-5])
+    assert e1 >= 3.0 * e2, u
+    assert e1 < 0.005 * u[2.5e-5], u
+    red = simulate("reduced", T, dz, 20.0, resume="touchdown")["mean_speed_m_per_s"]
+    assert abs(u[2e-4] - red) < 1e-3

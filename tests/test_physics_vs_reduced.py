@@ -6,7 +6,8 @@ shares no code with the full model's kernel but the metric definition. What must
     the no-slip touchdown of eq. 5 is feasible): <= 2e-3 rad per hop;
   - per hop the take-off state converges in dt at first order;
   - over the fixed-point controls of the 30 x 30 grid (touchdown resume, 20 s from rest)
-    the terminal speeds agree: median |du| <= 0.035 m/s at mu = 1, <= 0.01 m/s at mu = 100.
+    the terminal speeds agree: at mu = 100 (no slip) 95 % of them within 0.01 m/s (issue 26);
+    at mu = 1, where half of them slip at touchdown, median |du| <= 0.04 m/s.
 """
 import numpy as np
 import pytest
@@ -81,13 +82,19 @@ def reduced_speeds(fixed_point_controls_30):
     return np.asarray(r["mean_speed_m_per_s"])
 
 
-@pytest.mark.parametrize("mu, bound", [(1.0, 0.035), (100.0, 0.01)])
+# mu = 1: 51 % of the fixed points need more friction than 1 at touchdown (analysis.friction),
+# so the median sits where the slipping half begins: 0.0326 m/s before issue 26, 0.0376 after
+# (the full model's touchdown now acts at the touchdown geometry in one impulse: its slipping
+# controls moved by 0.0055 m/s median, the non-slipping ones by 0.0008). mu = 100 (no slip):
+# issue 26's target, at least 95 % of the controls within 0.01 m/s (was 301 of 566).
+@pytest.mark.parametrize("mu, bound, median_max, share_min", [(1.0, 0.035, 0.04, 0.45), (100.0, 0.01, 1e-3, 0.95)])
 def test_full_and_reduced_agree_over_the_fixed_point_controls(fixed_point_controls_30, reduced_speeds,
-                                                              mu, bound):
+                                                              mu, bound, median_max, share_min):
     c = fixed_point_controls_30
     assert c["T_Nm"].size == 566  # the 30 x 30 grid's fixed points
     f = simulate_batch(c["T_Nm"], c["dzeta_lim_Nms"], duration_s=20.0, dt_s=2e-4, resume="touchdown",
                        params=RobotParams(mu=mu))
     d = np.abs(f["mean_speed_m_per_s"] - reduced_speeds)
     assert np.all(np.isfinite(d))
-    assert np.median(d) <= bound, np.median(d)
+    assert np.median(d) <= median_max, np.median(d)
+    assert np.mean(d <= bound) >= share_min, np.mean(d <= bound)

@@ -1,9 +1,10 @@
 """One robot's CoM path under the sweep's ideal controller (for Fig. 3).
 
-The controller is the one of simulate_batch, step for step (flywheel torque T
-while charging; ideal brake at the impulse limit, released the step after the
-lock; torque back after pause_s or at the first touchdown), driven through the stepping Plant so the path is
-recorded; the final x equals simulate_batch's x_final_m.
+The controller is the one of simulate_batch, step for step: its own
+sim_plant.physics.batch.controller_step (flywheel torque T while charging; ideal
+brake where the impulse limit is reached, released the step after the lock;
+torque back by sim_plant.physics.rules), stepped here so the path is recorded;
+the final x equals simulate_batch's x_final_m.
 """
 
 from __future__ import annotations
@@ -12,7 +13,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sim_plant.physics import Plant
+from sim_plant.physics import kernel as K
+from sim_plant.physics.batch import RESUME_MODES, controller_state, controller_step, rest_state
 
 if TYPE_CHECKING:
     from .options import SweepOptions
@@ -44,46 +46,22 @@ def simulate_trajectory(T_Nm: float, dzeta_lim_Nms: float, options: SweepOptions
         raise SweepError("decimate must be an int >= 1, got %r" % (decimate,))
     params, shape = build_model(options)
     dt = options.dt_s
-    pl = Plant(params, shape, dt_s=dt)
+    p = K.pack_params(params, shape, dt)
+    s = rest_state(shape)
+    ctl, scratch = controller_state(), np.empty(K.N_STATE)
     n = int(round(options.duration_s / dt))
-    pause_steps = int(round(options.pause_s / dt))
-    touchdown = options.resume == "touchdown"
     i_red = params.reduced_inertia_kgm2
     rows = np.empty((n // decimate + 2, 4))
+    brakes = []
     nr = 0
-    charging = True
-    count = 0
-    flew = False
-    T = float(T_Nm)
-    lim = float(dzeta_lim_Nms)
     for k in range(n):
         if k % decimate == 0:
-            rows[nr] = (pl.t_s, pl.x, pl.y, pl.phi)
+            rows[nr] = (s[K.S_T], s[K.S_X], s[K.S_Y], s[K.S_PHI])
             nr += 1
-        tau = 0.0
-        in_flight = pl.phase == "flight"
-        if charging:
-            if i_red * pl.rel_speed_rad_s >= lim:
-                pl.engage_now()
-                charging = False
-                count = 0
-                flew = False
-            else:
-                tau = T
-        else:
-            count += 1
-            if pl.brake_locked:
-                pl.set_block(False)   # momentum exchange over: brake out (issue 12)
-            if in_flight:
-                flew = True
-            resume = (not in_flight) if (touchdown and flew) else count >= pause_steps
-            if resume:
-                pl.set_block(False)
-                charging = True
-                tau = T
-        pl.advance(dt, tau)
-    rows[nr] = (pl.t_s, pl.x, pl.y, pl.phi)
+        if controller_step(s, p, shape.table, float(T_Nm), float(dzeta_lim_Nms), i_red, options.pause_s,
+                           RESUME_MODES[options.resume], ctl, scratch):
+            brakes.append(s[K.S_ENG_T])
+    rows[nr] = (s[K.S_T], s[K.S_X], s[K.S_Y], s[K.S_PHI])
     nr += 1
     return {"t_s": rows[:nr, 0].copy(), "x_m": rows[:nr, 1].copy(), "y_m": rows[:nr, 2].copy(),
-            "phi_rad": rows[:nr, 3].copy(), "brake_t_s": np.array([e[0] for e in pl.engagements]),
-            "x_final_m": pl.x}
+            "phi_rad": rows[:nr, 3].copy(), "brake_t_s": np.array(brakes), "x_final_m": float(s[K.S_X])}

@@ -38,21 +38,91 @@ _PAUSE = 1
 MAX_LATE_ENGAGEMENTS = 8192  # per robot in the second half: a period above 1.2 ms at 20 s
 
 
+@njit(cache=True)
+def _paused_step(s, p, tab, T, t_brake, pause_s, resume_mode, flew):
+    """One step p[P_DT] with the torque off after a brake; returns (engaged, resumed, stepped).
+
+    The torque resumes by rules.torque_resumes, at its time within the step: at a
+    touchdown (kernel.step_h's tau_td) or where pause_s ends (the step is split).
+    stepped is False when it resumes at the step's start (the caller then charges).
+    """
+    h = p[K.P_DT]
+    t0 = s[K.S_T]
+    in_flight = s[K.S_PHASE] == K.PHASE_FLIGHT
+    if rules.torque_resumes(resume_mode, t0 - t_brake, pause_s, flew, in_flight):
+        return 0, True, False
+    if resume_mode == rules.RESUME_TOUCHDOWN and flew:
+        e = K.step_h(s, p, tab, 0.0, T, h)
+        return e, s[K.S_PHASE] != K.PHASE_FLIGHT, True
+    t_res = t_brake + pause_s - t0
+    if t_res >= h:
+        return K.step_h(s, p, tab, 0.0, 0.0, h), False, True
+    e = 0
+    if t_res > 1e-9 * h:
+        e = K.step_h(s, p, tab, 0.0, 0.0, t_res)
+    return e + K.step_h(s, p, tab, T, T, h - max(t_res, 0.0)), True, True
+
+
+# controller state (ctl) of controller_step: mode, flew since the brake, brake time (s)
+C_MODE = 0
+C_FLEW = 1
+C_TBRAKE = 2
+N_CTL = 3
+
+
+def controller_state() -> npt.NDArray[np.float64]:
+    """A fresh controller state for controller_step: charging, no brake yet."""
+    return np.array([_CHARGE, 0.0, -math.inf])
+
+
+@njit(cache=True)
+def controller_step(s: K.Vec, p: K.Vec, tab: K.Vec, T: float, dz_lim: float, i_red: float, pause_s: float,
+                    resume_mode: int, ctl: K.Vec, scratch: K.Vec) -> int:
+    """One step p[P_DT] of the paper's ideal controller on state s; returns 1 if the brake engaged.
+
+    Charging (torque T) until i_red w_rel reaches dz_lim, located in the step
+    (kernel.charge_step); the brake is released the step after the lock; the torque
+    resumes by rules.torque_resumes at its time in the step (_paused_step). ctl:
+    controller_state(), updated in place. The one controller of the sweeps (_batch)
+    and of the recorded paths (analysis.sweep.trajectory).
+    """
+    engaged = 0
+    if ctl[C_MODE] == _PAUSE:
+        if s[K.S_LOCKED] != 0.0:
+            # the lock step is over: the relative speed has collapsed
+            s[K.S_BLOCK] = 0.0
+            s[K.S_LOCKED] = 0.0
+        if s[K.S_PHASE] == K.PHASE_FLIGHT:
+            ctl[C_FLEW] = 1.0
+        engaged, resumed, stepped = _paused_step(s, p, tab, T, ctl[C_TBRAKE], pause_s, resume_mode,
+                                                 ctl[C_FLEW] != 0.0)
+        if resumed:
+            ctl[C_MODE] = _CHARGE
+            if not stepped:
+                engaged = K.charge_step(s, p, tab, T, i_red, dz_lim, scratch)
+    else:
+        engaged = K.charge_step(s, p, tab, T, i_red, dz_lim, scratch)
+    if engaged:
+        ctl[C_MODE] = _PAUSE
+        ctl[C_FLEW] = 0.0
+        ctl[C_TBRAKE] = s[K.S_ENG_T]
+    return engaged
+
+
 @njit(cache=True, parallel=True)
-def _batch(T, dz_lim, p, tab, s0, nsteps, pause_steps, resume_mode, out):
+def _batch(T, dz_lim, p, tab, s0, nsteps, pause_s, resume_mode, out):
     n = T.shape[0]
     half = nsteps // 2
     h = p[K.P_DT]
     i_red = p[K.P_IS] * p[K.P_IR] / (p[K.P_IS] + p[K.P_IR])
     for r in prange(n):
         s = s0[r].copy()
+        scratch = np.empty(K.N_STATE)
+        ctl = np.array([float(_CHARGE), 0.0, -math.inf])
         t0 = s[K.S_T]
         t_eng = np.empty(MAX_LATE_ENGAGEMENTS)
         x_eng = np.empty(MAX_LATE_ENGAGEMENTS)
         i_eng = np.empty(MAX_LATE_ENGAGEMENTS)
-        mode = _CHARGE
-        count = 0
-        flew = False
         x_half = s[K.S_X]
         imp = 0.0
         n_late = 0
@@ -62,31 +132,8 @@ def _batch(T, dz_lim, p, tab, s0, nsteps, pause_steps, resume_mode, out):
         for k in range(nsteps):
             if k == half:
                 x_half = s[K.S_X]
-            tau = 0.0
-            in_flight = s[K.S_PHASE] == K.PHASE_FLIGHT
-            if mode == _CHARGE:
-                if i_red * (s[K.S_DPHIR] - s[K.S_DPHI]) >= dz_lim[r]:
-                    s[K.S_BLOCK] = 1.0
-                    s[K.S_FORCE] = 1.0
-                    mode = _PAUSE
-                    count = 0
-                    flew = False
-                else:
-                    tau = T[r]
-            else:
-                count += 1
-                if s[K.S_LOCKED] != 0.0:
-                    # the lock step is over: the relative speed has collapsed
-                    s[K.S_BLOCK] = 0.0
-                    s[K.S_LOCKED] = 0.0
-                if in_flight:
-                    flew = True
-                # counted in steps: the comparison the sweeps always made
-                if rules.torque_resumes(resume_mode, count, pause_steps, flew, in_flight):
-                    mode = _CHARGE
-                    tau = T[r]
-            x_before = s[K.S_X]  # the ideal brake engages at the start of the step
-            if K.step(s, p, tab, tau):
+            engaged = controller_step(s, p, tab, T[r], dz_lim[r], i_red, pause_s, resume_mode, ctl, scratch)
+            if engaged:
                 if n_all > 0 and s[K.S_ENG_FLEW] != 0.0:
                     hops += 1
                 n_all += 1
@@ -94,7 +141,7 @@ def _batch(T, dz_lim, p, tab, s0, nsteps, pause_steps, resume_mode, out):
                     imp += s[K.S_ENG_IDEAL]
                     if n_late < MAX_LATE_ENGAGEMENTS:
                         t_eng[n_late] = s[K.S_ENG_T]
-                        x_eng[n_late] = x_before
+                        x_eng[n_late] = s[K.S_ENG_X]
                         i_eng[n_late] = s[K.S_ENG_IDEAL]
                         n_late += 1
                     else:
@@ -179,5 +226,5 @@ def simulate_batch(T_Nm: npt.ArrayLike, dzeta_lim_Nms: npt.ArrayLike, duration_s
         raise ValueError("state0 must be a kernel state vector of %d values" % K.N_STATE)
     out = np.zeros((T.size, len(_OUT_KEYS)))
     _batch(T, dz, p, shape.table, np.ascontiguousarray(np.tile(s0, (max(T.size, 1), 1))), nsteps,
-           int(round(pause_s / dt_s)), RESUME_MODES[resume], out)
+           float(pause_s), RESUME_MODES[resume], out)
     return {k: out[:, i].copy() for i, k in enumerate(_OUT_KEYS)}

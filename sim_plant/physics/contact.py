@@ -27,11 +27,22 @@ MODE_FALLBACK = 3   # no case consistent (should not happen for A > 0): friction
 @njit(cache=True)
 def solve_contact(vN: float, vT: float, ANN: float, ANT: float, ATT: float, mu: float) -> tuple[float, float, int]:
     """Return (LN, LT, mode) for the single-contact problem above."""
+    return solve_contact_2(vN, vT, ANN, ANT, ANT, ATT, mu)
+
+
+@njit(cache=True)
+def solve_contact_2(vN: float, vT: float, ANN: float, ANT: float, ATN: float, ATT: float,
+                    mu: float) -> tuple[float, float, int]:
+    """solve_contact with A not symmetric: vN+ = vN + ANN LN + ANT LT, vT+ = vT + ATN LN + ATT LT.
+
+    The kernel's rolling step measures the velocities at the end-of-step geometry and
+    applies the impulses at the midpoint's (A = J_end M^-1 J_mid^T, near symmetric).
+    """
     if vN >= 0.0:
         return 0.0, 0.0, MODE_OPEN
-    det = ANN * ATT - ANT * ANT
+    det = ANN * ATT - ANT * ATN
     LN = (vT * ANT - vN * ATT) / det
-    LT = (vN * ANT - vT * ANN) / det
+    LT = (vN * ATN - vT * ANN) / det
     if LN >= 0.0 and abs(LT) <= mu * LN:
         return LN, LT, MODE_STICK
     # slip with velocity sign s: friction on its cone edge, LT = -s mu LN
@@ -40,7 +51,7 @@ def solve_contact(vN: float, vT: float, ANN: float, ANT: float, ATT: float, mu: 
         den = ANN - s * mu * ANT
         if den > 0.0:
             LN = -vN / den
-            vTp = vT + (ANT - s * mu * ATT) * LN
+            vTp = vT + (ATN - s * mu * ATT) * LN
             if s * vTp >= 0.0:
                 return LN, -s * mu * LN, MODE_SLIDE
     return -vN / ANN, 0.0, MODE_FALLBACK

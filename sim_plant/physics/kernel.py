@@ -4,141 +4,50 @@ Scheme (Moreau midpoint time-stepping, velocity-level contact), per step
 of h seconds:
   0. contact geometry at the midpoint q + h/2 u;
   1. free velocities from gravity and motor torque (+tau flywheel, -tau body);
-  2. brake: if the block is in and a pin crosses it during this step (or an
-     ideal engagement is forced), the flywheel and body collide inelastically:
-     the step continues on the locked pair (inertia I_S + I_R, torque internal)
-     so the engagement impulse and the contact impulse are solved together;
-  3. contact: exact enumeration (contact.solve_contact); the normal
-     condition is inelastic (vN+ >= 0) once the midpoint gap is closed and
-     lets an open gap close exactly at the end of the step;
+  2. brake: if the block is in and a pin crosses it during this step, the
+     flywheel and body collide inelastically: the step continues on the locked
+     pair (inertia I_S + I_R, torque internal) so the engagement impulse and
+     the contact impulse are solved together;
+  3. contact: exact enumeration (contact.solve_contact_2). In contact the
+     velocities after must meet the constraint at the end-of-step geometry
+     (phi0 + h w) while the impulse acts along the midpoint's: second order
+     while rolling. From flight the normal condition lets an open gap close
+     exactly at the end of the step;
   4. positions from the mean of old and new velocities (exact in flight); a
      closed contact is projected vertically onto the ground, keeping y on it
      to round-off.
-Accuracy (disc, Table I, tests/test_physics_contact.py): first order in h.
-Rocking from phi = 0.6 rad, h = 2e-4 s: max |phi - eq. 15| = 5.0e-4 rad in
-2 s, halving with h; energy lost ~1.1e-4 J/s of 0.24 J (the inelastic
-velocity projection; never gained). Constant torque 0.1 N m from rest:
-4.8e-7 rad in 0.5 s. The ground gap stays 0 to round-off while in contact.
+Events are located inside the step (step_h, issue 26): an ideal engagement
+(S_FORCE) at the step's start with its ground impulse at the start
+configuration (the failed brake of sim_plant.physics.rules); a touchdown at its
+time (exact flight to it, the impact at the touchdown geometry, the rest of the
+step in contact); the batch's charge limit where it is reached (charge_step).
+Accuracy (disc, Table I, tests/test_physics_contact.py): second order in h.
+Rocking from phi = 0.6 rad, h = 2e-4 s: max |phi - eq. 15| = 4.4e-7 rad in
+2 s (was 5.0e-4 with the midpoint constraint), a quarter at h/2; energy within
+2e-7 J of 0.24 J. Constant torque 0.1 N m from rest: 1.2e-8 rad in 0.5 s. The
+ground gap stays 0 to round-off while in contact.
 All arrays are float64; state layout is given by the S_* indices.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING
 
 import numpy as np
-import numpy.typing as npt
 from numba import njit
 
-from .contact import solve_contact, MODE_OPEN, MODE_STICK, MODE_FALLBACK
+from .contact import solve_contact, solve_contact_2, MODE_OPEN
+from .events import fly, impact, set_phase, touchdown_time
+from .layout import *  # noqa: F401,F403  (the layout and geometry, found here by the callers)
+from .layout import (Vec, KernelShape, geom, TWO_PI, MIN_FLIGHT_S, PHASE_FLIGHT, P_A, P_DT, P_G, P_IR, P_IS,
+                     P_KIND, P_M, P_MU, P_NPINS, P_PINPHASE, P_R, N_PARAM, S_BLOCK, S_DPHI, S_DPHIR,
+                     S_DX, S_DY, S_ENG_BRAKE, S_ENG_DZ, S_ENG_FLEW, S_ENG_IDEAL, S_ENG_T, S_ENG_W, S_ENG_X,
+                     S_FLEW, S_FLIGHT_S, S_FN, S_FORCE, S_FT, S_LOCKED, S_LOCKREL, S_PHASE, S_PHASE_MASK,
+                     S_PHI, S_PHIR, S_T, S_WORK, S_X, S_Y)
 
 if TYPE_CHECKING:
     from .params import RobotParams
-
-Vec = npt.NDArray[np.float64]  # a state s (N_STATE), parameters p (N_PARAM), a shape table
-
-
-class KernelShape(Protocol):
-    """What the kernels take of a foot (sim_plant.physics.shapes, which imports this module)."""
-
-    def kernel_params(self) -> tuple[int, float, float]: ...
-
-TWO_PI = 2.0 * math.pi
-
-# state vector layout
-S_T = 0
-S_X = 1
-S_Y = 2
-S_PHI = 3
-S_PHIR = 4
-S_DX = 5
-S_DY = 6
-S_DPHI = 7
-S_DPHIR = 8
-S_BLOCK = 9       # 1.0 while the brake block is inserted
-S_LOCKED = 10     # 1.0 while a pin rests on the block (relative angle locked)
-S_LOCKREL = 11    # locked relative angle phi_R - phi (rad)
-S_PHASE = 12      # PHASE_* of the last step
-S_FN = 13         # normal contact force of the last step (N)
-S_FT = 14         # tangential contact force of the last step (N)
-S_WORK = 15       # cumulative motor work (J)
-S_FALLBACK = 16   # count of contact steps with no consistent case
-S_FORCE = 17      # 1.0: engage at once in the next step (ideal brake)
-S_ENG_T = 18      # last engagement: time (s)
-S_ENG_DZ = 19     #   I_S (dphi+ - dphi-) over the engagement step (N m s)
-S_ENG_W = 20      #   relative speed before (rad/s)
-S_ENG_IDEAL = 21  #   I_S I_R/(I_S+I_R) w_rel before (N m s)
-S_ENG_BRAKE = 22  #   angular impulse of the pin on the flywheel (N m s)
-S_PHASE_MASK = 23  # bit (1 << PHASE_*) for every phase seen in the last advance
-S_FLIGHT_S = 24   # duration of the current flight (s), 0 in contact
-S_FLEW = 25       # 1.0 once a flight of MIN_FLIGHT_S happened since the last engagement
-S_ENG_FLEW = 26   # last engagement: S_FLEW just before it (the previous hop flew)
-N_STATE = 27
-MIN_FLIGHT_S = 1e-3  # a hop: a flight at least this long (sim_plant.physics.metrics)
-
-PHASE_FLIGHT = 0
-PHASE_ROLL = 1
-PHASE_SLIDE = 2
-
-# parameter vector layout
-P_M = 0
-P_IS = 1
-P_IR = 2
-P_G = 3
-P_MU = 4
-P_DT = 5
-P_KIND = 6
-P_R = 7
-P_A = 8
-P_NPINS = 9
-P_PINPHASE = 10
-N_PARAM = 12
-
-ENG_FIELDS = 6  # t, dzeta_body, w_rel_before, dzeta_ideal, brake_impulse, previous_flew
-
-
-@njit(cache=True)
-def geom(phi: float, kind: int, R: float, a: float, tab: Vec) -> tuple[float, float, float]:
-    """Contact geometry (sx, sy, dsx/dphi) in m for body angle phi (rad)."""
-    if kind == 0:
-        sn = math.sin(phi)
-        cs = math.cos(phi)
-        return -a * sn, a * cs - R, -a * cs
-    n = tab.shape[1]
-    d = TWO_PI / n
-    u = phi / d
-    fu = math.floor(u)
-    t = u - fu
-    i = int(fu) % n
-    j = i + 1
-    if j == n:
-        j = 0
-    t2 = t * t
-    t3 = t2 * t
-    h00 = 2.0 * t3 - 3.0 * t2 + 1.0
-    h10 = t3 - 2.0 * t2 + t
-    h01 = 3.0 * t2 - 2.0 * t3
-    h11 = t3 - t2
-    # row 0: H = -sy with H' = -sx; row 1: sx with sx' = row 2
-    H = (h00 * tab[0, i] - h10 * d * tab[1, i]
-         + h01 * tab[0, j] - h11 * d * tab[1, j])
-    sx = (h00 * tab[1, i] + h10 * d * tab[2, i]
-          + h01 * tab[1, j] + h11 * d * tab[2, j])
-    dsx = (1.0 - t) * tab[2, i] + t * tab[2, j]
-    return sx, -H, dsx
-
-
-@njit(cache=True)
-def geom_vec(phi: Vec, tab: Vec) -> Vec:
-    """Vectorised table geometry for Python callers: rows sx, sy, dsx."""
-    out = np.empty((3, phi.shape[0]))
-    for k in range(phi.shape[0]):
-        sx, sy, dsx = geom(phi[k], 1, 0.0, 0.0, tab)
-        out[0, k] = sx
-        out[1, k] = sy
-        out[2, k] = dsx
-    return out
 
 
 @njit(cache=True)
@@ -147,7 +56,121 @@ def step(s: Vec, p: Vec, tab: Vec, tau: float) -> int:
 
     Returns 1 when the brake engaged in this step (details in S_ENG_*), else 0.
     """
+    return step_h(s, p, tab, tau, tau, p[P_DT])
+
+
+@njit(cache=True)
+def step_h(s: Vec, p: Vec, tab: Vec, tau: float, tau_td: float, h: float) -> int:
+    """Advance s by h seconds with torque tau (N m), tau_td after a touchdown in it.
+
+    Events inside the step are located, the rest is one Moreau substep: an ideal
+    engagement (S_FORCE) happens at the step's start (engage_at_once: the exchange
+    and, if it pushes into the ground, the ground impulse, at the start configuration);
+    a touchdown from flight at its time (touchdown_time: exact flight to it, the
+    impact there, then the rest of the step in contact with tau_td, so a controller
+    that resumes at touchdown resumes at its time). Returns 1 if the brake engaged.
+    """
+    if s[S_FORCE] != 0.0 and s[S_LOCKED] == 0.0:
+        return engage_at_once(s, p, tab, tau, h)
+    return _step_touchdown(s, p, tab, tau, tau_td, h)
+
+
+@njit(cache=True)
+def _step_touchdown(s: Vec, p: Vec, tab: Vec, tau: float, tau_td: float, h: float) -> int:
+    """step_h without the ideal engagement: the touchdown located, else one substep."""
+    t_td = touchdown_time(s, p, tab, tau, h)
+    if t_td < 0.0:
+        return substep(s, p, tab, tau, h)
+    fly(s, p, tau, t_td)
+    LN, LT, mode = impact(s, p, tab)
+    rest = h - t_td
+    engaged = 0
+    if rest > 1e-9 * h:
+        engaged = substep(s, p, tab, tau_td, rest)
+        LN += s[S_FN] * rest
+        LT += s[S_FT] * rest
+    else:
+        s[S_T] += rest
+        set_phase(s, mode)
+        s[S_FLIGHT_S] = 0.0
+    s[S_FN] = LN / h
+    s[S_FT] = LT / h
+    return engaged
+
+
+@njit(cache=True)
+def engage_at_once(s: Vec, p: Vec, tab: Vec, tau: float, h: float) -> int:
+    """Ideal brake at the start of the step, then the rest of the step (h s) locked.
+
+    The pin-block collision keeps the pair's angular momentum (eqs. 8-9); in contact,
+    if the exchange pushes the contact point into the ground (eq. 6 fails) the ground
+    impulse acts in the same instant on the locked pair (impact): the failed brake of
+    sim_plant.physics.rules (locked_impact_rate at no slip). Returns 1.
+    """
+    Is = p[P_IS]
+    Ir = p[P_IR]
+    dphi = s[S_DPHI]
+    dphiR = s[S_DPHIR]
+    w = (Is * dphi + Ir * dphiR) / (Is + Ir)
+    s[S_DPHI] = w
+    s[S_DPHIR] = w
+    s[S_LOCKED] = 1.0
+    s[S_LOCKREL] = s[S_PHIR] - s[S_PHI]
+    s[S_FORCE] = 0.0
+    LN = 0.0
+    LT = 0.0
+    if s[S_PHASE] != PHASE_FLIGHT:
+        LN, LT, _ = impact(s, p, tab)
+    t_eng = s[S_T]
+    s[S_ENG_X] = s[S_X]
+    s[S_ENG_FLEW] = s[S_FLEW]
+    s[S_FLEW] = 0.0
+    _step_touchdown(s, p, tab, tau, tau, h)
+    s[S_FN] += LN / h
+    s[S_FT] += LT / h
+    s[S_ENG_T] = t_eng
+    s[S_ENG_W] = dphiR - dphi
+    s[S_ENG_IDEAL] = Is * Ir / (Is + Ir) * (dphiR - dphi)
+    s[S_ENG_DZ] = Is * (s[S_DPHI] - dphi)
+    s[S_ENG_BRAKE] = Ir * (dphiR + h * tau / Ir - s[S_DPHI])
+    return 1
+
+
+@njit(cache=True)
+def charge_step(s: Vec, p: Vec, tab: Vec, tau: float, i_red: float, dz_lim: float, scratch: Vec) -> int:
+    """One step p[P_DT] of charging with torque tau (N m) to the ideal impulse dz_lim (N m s).
+
+    i_red = I_S I_R / (I_S + I_R). When i_red w_rel reaches dz_lim inside the step,
+    the step is split there (linear in w_rel: second order) and the ideal brake
+    engages at that time, the torque off for the rest (the paper's controller).
+    scratch: a spare state vector. Returns 1 when the brake engaged.
+    """
     h = p[P_DT]
+    rel0 = i_red * (s[S_DPHIR] - s[S_DPHI])
+    if rel0 >= dz_lim:
+        s[S_BLOCK] = 1.0
+        s[S_FORCE] = 1.0
+        return step_h(s, p, tab, 0.0, 0.0, h)
+    scratch[:] = s
+    engaged = step_h(s, p, tab, tau, tau, h)
+    rel1 = i_red * (s[S_DPHIR] - s[S_DPHI])
+    if rel1 < dz_lim or engaged:
+        return engaged
+    f = (dz_lim - rel0) / (rel1 - rel0)
+    s[:] = scratch
+    if f * h > 1e-9 * h:
+        step_h(s, p, tab, tau, tau, f * h)
+    s[S_BLOCK] = 1.0
+    s[S_FORCE] = 1.0
+    return step_h(s, p, tab, 0.0, 0.0, h - f * h)
+
+
+@njit(cache=True)
+def substep(s: Vec, p: Vec, tab: Vec, tau: float, h: float) -> int:
+    """One Moreau midpoint step of h seconds (the scheme of the module docstring).
+
+    Returns 1 when the brake engaged in it (details in S_ENG_*), else 0.
+    """
     m = p[P_M]
     Is = p[P_IS]
     Ir = p[P_IR]
@@ -217,14 +240,24 @@ def step(s: Vec, p: Vec, tab: Vec, tau: float) -> int:
     # (a negative gap must not become a bounce). The curvature residual and
     # the half-step overshoot are removed by the projection below (a
     # curvature bias term here doubled the energy drift, so it is left out).
-    vN = vy + sx * w
-    if gap > 0.0:
-        vN += gap / hh
-    vT = vx - sy * w
     im = 1.0 / m
     iI = 1.0 / Iphi
-    LN, LT, mode = solve_contact(vN, vT, im + sx * sx * iI, -sx * sy * iI,
-                                 im + sy * sy * iI, p[P_MU])
+    if s[S_PHASE] == PHASE_FLIGHT:
+        vN = vy + sx * w
+        if gap > 0.0:
+            vN += gap / hh
+        vT = vx - sy * w
+        LN, LT, mode = solve_contact(vN, vT, im + sx * sx * iI, -sx * sy * iI,
+                                     im + sy * sy * iI, p[P_MU])
+    else:
+        # in contact: the velocities must meet the constraint at the end of the
+        # step (geometry at phi0 + h w, w the free rate), the impulse acts at the
+        # midpoint's: second order while rolling (the midpoint alone is first)
+        sxe, sye, _ = geom(phi0 + h * w, kind, R, a, tab)
+        vN = vy + sxe * w
+        vT = vx - sye * w
+        LN, LT, mode = solve_contact_2(vN, vT, im + sxe * sx * iI, -sxe * sy * iI,
+                                       -sye * sx * iI, im + sye * sy * iI, p[P_MU])
     vx += LT * im
     vy += LN * im
     w += (sx * LN - sy * LT) * iI
@@ -244,14 +277,7 @@ def step(s: Vec, p: Vec, tab: Vec, tau: float) -> int:
     s[S_DPHI] = w
     if mode != MODE_OPEN:
         s[S_Y] = -geom(s[S_PHI], kind, R, a, tab)[1]
-        if mode == MODE_STICK:
-            s[S_PHASE] = PHASE_ROLL
-        else:
-            s[S_PHASE] = PHASE_SLIDE
-            if mode == MODE_FALLBACK:
-                s[S_FALLBACK] += 1.0
-    else:
-        s[S_PHASE] = PHASE_FLIGHT
+    set_phase(s, mode)
     s[S_FN] = LN / h
     s[S_FT] = LT / h
     s[S_T] += h
@@ -265,6 +291,7 @@ def step(s: Vec, p: Vec, tab: Vec, tau: float) -> int:
     else:
         s[S_FLIGHT_S] = 0.0
     if engaged:
+        s[S_ENG_X] = s[S_X]
         s[S_ENG_T] = t_eng
         s[S_ENG_W] = rel_before
         s[S_ENG_IDEAL] = Is * Ir / (Is + Ir) * rel_before
