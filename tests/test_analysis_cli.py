@@ -109,3 +109,30 @@ def test_summary_lines_flatten_nested_results_and_round_floats():
     s = {"stable": 3, "elapsed_s": 12.576518, "demand": {"mu": 1.0, "all": {"median": 1.026820154}}}
     assert list(_lines(s)) == [("stable", 3), ("elapsed_s", "12.58"), ("demand.mu", "1"),
                                ("demand.all.median", "1.027")]
+
+
+def test_simulate_full_takes_mu(capsys):
+    """Issue 26: --mu sets the full model's friction (mu = 100: rolls without slip)."""
+    argv = ["simulate", "--model", "full", "--flywheel-torque-Nm", "0.181694", "--impulse-limit-Nms", "0.048058",
+            "--duration-s", "20", "--json"]
+    rc, out, _ = _run(argv + ["--mu", "100"], capsys)
+    assert rc == 0
+    d = json.loads(out)
+    assert d["mu"] == 100.0 and d["mean_speed_m_per_s"] == pytest.approx(0.0647, abs=1e-3)
+    rc, out, _ = _run(argv, capsys)
+    assert rc == 0 and json.loads(out)["mu"] == 1.0  # Table I's
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["simulate", "--model", "reduced", "--mu", "2"], "--model full"),
+    (["simulate", "--model", "full", "--failed-brake", "sequential"], "--model reduced"),
+])
+def test_simulate_options_of_the_other_model_are_refused(argv, says, capsys):
+    rc, out, err = _run(argv, capsys)
+    assert rc != 0 and says in err and "Traceback" not in err
+
+
+def test_simulate_mu_out_of_range_is_rejected(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli_main(["simulate", "--model", "full", "--mu", "-1"])
+    assert e.value.code == 2 and "friction coefficient mu" in capsys.readouterr().err

@@ -18,6 +18,7 @@ UNITS = {"s", "ms", "us", "Nm", "Nms", "m", "mA", "rpm", "rad", "J", "ds", "Hz"}
 
 # number-valued options whose name has no unit, and why that is right
 NO_UNIT = {
+    "--mu": "a friction coefficient, dimensionless",
     "--seed": "a random seed, a count",
     "--grid": "points per axis",
     "--sub": "points per axis",

@@ -36,7 +36,7 @@ UNITLESS = {
     "min", "median", "max",
     # names, labels, text, flags
     "kind", "state", "fault", "faults", "detail", "drive", "brake", "clock", "runtime", "shape", "seed",
-    "brake_board", "speed_hold", "model", "resume", "status", "source", "distance_source", "folder", "summary",
+    "brake_board", "speed_hold", "model", "resume", "failed_brake", "status", "source", "distance_source", "folder", "summary",
     "states",
     "statusword", "experiment_point", "time_base", "stopped_by", "stop_reason", "reason", "signals",
     "error", "warning", "report", "realtime", "harness", "controller", "policy", "memory_locked",

@@ -3,11 +3,10 @@
 Hybrid integration with fixed-step RK4 in stance and the exact ballistic solution
 in flight; events (brake at the impulse limit, lift-off when lambda_N < 0,
 touchdown, torque resume) are located by bisection on the step length. The
-flywheel is a free rotor: it keeps its speed after the brake until the torque
-resumes by the rule of sim_plant.physics.rules.torque_resumes (the one the full
-model uses): at touchdown (the paper's model; pause_s after a brake no flight
-followed) or a fixed pause after the brake (the robot's controller, 100 ms).
-While the torque is on in flight the body receives -T as well.
+flywheel is a free rotor until the torque resumes by sim_plant.physics.rules
+(shared with the full model): at touchdown (the paper's; pause_s after a brake no
+flight followed) or pause_s after the brake (the robot's). While the torque is
+on in flight the body receives -T as well.
 
 A brake whose impulse would push the contact point into the ground (eq. 6 fails)
 is the locked impact of sim_plant.physics.rules (FAILED_LOCKED: flywheel and body
@@ -18,6 +17,7 @@ as in the full model; failed_brake="sequential" keeps the rule used before issue
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -31,10 +31,8 @@ from analysis.reduced.stance import Vec, brake_event, normal_force, stance_terms
 from sim_plant.physics import metrics as M
 from sim_plant.physics import rules as R
 
-RESUME_TOUCHDOWN = R.RESUME_TOUCHDOWN
-RESUME_PAUSE = R.RESUME_PAUSE
-FAILED_LOCKED = R.FAILED_LOCKED
-FAILED_SEQUENTIAL = R.FAILED_SEQUENTIAL
+RESUME_TOUCHDOWN, RESUME_PAUSE = R.RESUME_TOUCHDOWN, R.RESUME_PAUSE
+FAILED_LOCKED, FAILED_SEQUENTIAL = R.FAILED_LOCKED, R.FAILED_SEQUENTIAL
 _MAX_BRAKES = 20000
 _MAX_LATE = 8192  # brakes kept for the second-half window
 # status, then sim_plant.physics.metrics.WINDOW_KEYS (7), then hops, brakes in the 2nd half
@@ -384,17 +382,19 @@ def simulate(model: str = "reduced", flywheel_torque_Nm: float = 0.384, impulse_
     raise ValueError("model must be 'reduced' or 'full', got %r" % (model,))
 
 
-def _simulate_full(T, dz, duration_s, resume, pause_s, dt_s, params=None):
+def _simulate_full(T, dz, duration_s, resume, pause_s, dt_s, params=None, mu=None):
+    """The full model (sim_plant.physics) from rest; mu (None: params' or Table I's) sets its friction."""
     _check(T, dz, duration_s, dt_s, resume, pause_s)
-    from sim_plant.physics import simulate_batch
+    from sim_plant.physics import RobotParams, simulate_batch
+    params = params if params is not None else RobotParams()
+    params = params if mu is None else dataclasses.replace(params, mu=float(mu))
     res = simulate_batch(np.array([float(T)]), np.array([float(dz)]), duration_s=float(duration_s),
                          dt_s=float(dt_s), pause_s=float(pause_s), resume=resume, params=params)
     out = {"model": "full", "flywheel_torque_Nm": float(T), "impulse_limit_Nms": float(dz),
-           "duration_s": float(duration_s), "resume": resume}
+           "duration_s": float(duration_s), "resume": resume, "mu": params.mu}
     for k, v in dict(res).items():
         out[k] = np.asarray(v).ravel()[0].item()
-    for k in ("hops", "window_cycles", "engagements"):
-        out[k] = int(out[k])
+    out.update({k: int(out[k]) for k in ("hops", "window_cycles", "engagements")})
     out["brakes_second_half"] = out.pop("engagements")
     out["status"] = "ok" if out["finite"] else "state became non-finite"
     return out

@@ -8,7 +8,7 @@ import sys
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-from robbit.commands.args import add_renamed, fail, jsonable, positive_float
+from robbit.commands.args import add_renamed, bounded_float, fail, jsonable, positive_float
 
 if TYPE_CHECKING:
     from robbit.commands.args import SubParsers
@@ -30,27 +30,50 @@ def add_parsers(subparsers: SubParsers) -> None:
                 metavar="S", help="pause after the brake [s]")
     add_renamed(p, "--dt-s", "--dt", dest="dt", metavar="S", type=positive_float("dt [s]", 0.01), default=2e-4,
                 help="integration step [s]")
+    p.add_argument("--mu", type=bounded_float("friction coefficient mu", 0.0, 1e9), default=None, metavar="MU",
+                   help="Coulomb friction coefficient of the full model (default: Table I's 1.0); the "
+                        "reduced model rolls without slip (eq. 4), as the full one does for a large MU")
+    p.add_argument("--failed-brake", choices=("locked", "sequential"), default="locked",
+                   help="reduced model, a brake that does not lift off (eq. 6 fails): flywheel and body locked "
+                        "with the ground impulse (locked, as the full model) or the rule before issue 26 "
+                        "(eq. 5 on the body alone, torque at once)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_simulate)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from analysis.reduced.simulate import simulate
+    problem = _option_problem(args)
+    if problem:
+        return fail(problem)
+    kw: dict[str, Any] = {"mu": args.mu} if args.model == "full" else {"failed_brake": args.failed_brake}
     try:
         r = simulate(model=args.model, flywheel_torque_Nm=args.flywheel_torque_Nm, impulse_limit_Nms=args.impulse_limit,
-                     duration_s=args.duration, resume=args.resume, pause_s=args.pause, dt_s=args.dt)
+                     duration_s=args.duration, resume=args.resume, pause_s=args.pause, dt_s=args.dt, **kw)
     except (ValueError, RuntimeError) as exc:
         return fail(str(exc))
     if args.json:
         sys.stdout.write(json.dumps(json_keys(jsonable(r)), sort_keys=True) + "\n")
     else:
-        sys.stdout.write("model %s, flywheel torque T = %.4g Nm, dzeta_lim = %.4g Nms, %g s, torque resumes at %s\n"
-                         % (r["model"], r["flywheel_torque_Nm"], r["impulse_limit_Nms"], r["duration_s"], r["resume"]))
+        sys.stdout.write("model %s, flywheel torque T = %.4g Nm, dzeta_lim = %.4g Nms, %g s, torque resumes at %s%s\n"
+                         % (r["model"], r["flywheel_torque_Nm"], r["impulse_limit_Nms"], r["duration_s"], r["resume"],
+                            ", mu = %g" % r["mu"] if "mu" in r else ""))
         for key in ("mean_speed_m_per_s", "impulse_per_distance_Ns", "hops", "gait_period_s", "window_cycles"):
             if key in r:
                 sys.stdout.write("  %-26s %s\n" % (key, r[key]))
         _next(args)
     return 0
+
+
+def _option_problem(args: argparse.Namespace) -> str | None:
+    """Options that do not apply to the chosen model, said with the fix (None: fine)."""
+    if args.model == "reduced" and args.mu is not None:
+        return ("--mu applies to the full model: the reduced model rolls without slip (eq. 4); "
+                "add --model full, or drop --mu")
+    if args.model == "full" and args.failed_brake != "locked":
+        return ("--failed-brake sequential is a rule of the reduced model only (the full model locks flywheel "
+                "and body with the ground impulse); add --model reduced, or drop --failed-brake")
+    return None
 
 
 def json_keys(r: Mapping[str, Any]) -> dict[str, Any]:
@@ -71,8 +94,9 @@ def _next(args: argparse.Namespace) -> None:
     same = ["--impulse-limit-Nms", "%g" % args.impulse_limit, "--duration-s", "%g" % args.duration]
     if args.model == "reduced":
         say(["simulate", "--model", "full", "--flywheel-torque-Nm", "%g" % args.flywheel_torque_Nm] + same
-            + (["--resume-mode", "pause", "--pause-s", "%g" % args.pause] if args.resume == "pause" else []),
-            why="the same control in the full frictional model")
+            + (["--resume-mode", "pause", "--pause-s", "%g" % args.pause] if args.resume == "pause" else [])
+            + ["--mu", "100"],
+            why="the same control in the full frictional model, at a friction (mu 100) where it rolls without slip")
         return
     gear = field("gear_ratio")[5]
     Tm = motor_torque_Nm(args.flywheel_torque_Nm, gear)
