@@ -3,8 +3,8 @@
 The reference is the paper's own model (eqs. 5, 8-9, 11-15: analysis.reduced), which
 shares no code with the full model's kernel but the metric definition. What must hold:
   - started exactly on a reduced fixed point, the full model stays on it (mu = 100, where
-    the no-slip touchdown of eq. 5 is feasible): <= 2e-3 rad per hop;
-  - per hop the take-off state converges in dt at first order;
+    the no-slip touchdown of eq. 5 is feasible): <= 1e-5 rad per hop;
+  - per hop the take-off state is the reduced map's to 1e-6 (issue 26: second order);
   - over the fixed-point controls of the 30 x 30 grid (touchdown resume, 20 s from rest)
     the terminal speeds agree: at mu = 100 (no slip) 95 % of them within 0.01 m/s (issue 26);
     at mu = 1, where half of them slip at touchdown, median |du| <= 0.04 m/s.
@@ -44,7 +44,7 @@ def test_full_model_stays_on_a_reduced_fixed_point(fixed_point):
     T, dz = fixed_point
     rows = _hops(T, dz, 10, 100.0, 2e-4)
     dphi_per_hop = np.abs(np.diff(rows[:, 1]))
-    assert dphi_per_hop.max() <= 2e-3, dphi_per_hop
+    assert dphi_per_hop.max() <= 1e-5, dphi_per_hop  # 4.4e-7 (issue 26; 1.3e-3 before)
     assert np.abs(rows[:, 2] - DPHI0).max() < 0.02  # the rate stays too
     # the gait period is the reduced one (t_flight + t_stance of the fixed point)
     from analysis.reduced.return_map import return_map
@@ -52,21 +52,19 @@ def test_full_model_stays_on_a_reduced_fixed_point(fixed_point):
     assert np.diff(rows[:, 0]).mean() == pytest.approx(r["flight_s"] + r["stance_s"], abs=2e-3)
 
 
-def test_per_hop_take_off_state_converges_first_order_in_dt(fixed_point):
+def test_per_hop_take_off_state_matches_the_reduced_map(fixed_point):
+    """Issue 26: with the brake located where the charge reaches the limit and the second
+    order step, one hop lands on the reduced map's (PHI0, DPHI0) to 1e-6 at dt 2e-4 s
+    (before: 2.3e-4 rad and 2.8e-3 rad/s, the one step of brake charge, first order)."""
     T, dz = fixed_point
-    # the ideal brake fires on the first step past the limit: an impulse overshoot of up to
-    # one step of charge, k T (1/I_R + 1/I_S) dt, is the first-order error it brings
-    k = RobotParams().reduced_inertia_kgm2
-    rate_err_per_dt = k * T * (1 / 1.5e-3 + 1 / 3e-3) / 3e-3  # rad/s per s of dt
     errs = []
     for dt in (2e-4, 1e-4, 5e-5):
         rows = _hops(T, dz, 1, 100.0, dt)
         errs.append((dt, abs(rows[1, 1] - PHI0), abs(rows[1, 2] - DPHI0)))
     for dt, e_phi, e_dphi in errs:
         # reference: the reduced map returns exactly (PHI0, DPHI0)
-        assert e_phi <= 3.0 * abs(DPHI0) * dt + 1e-5, (dt, e_phi)
-        assert e_dphi <= 2.0 * rate_err_per_dt * dt, (dt, e_dphi)
-    # and the changes between successive halvings shrink with dt (not a dt-independent bias)
+        assert e_phi <= 1e-6 and e_dphi <= 1e-6, (dt, e_phi, e_dphi)
+    # and the error shrinks with dt (not a dt-independent bias)
     assert max(errs[2][1:]) < max(errs[0][1:])
 
 

@@ -1,9 +1,10 @@
 """Hop-by-hop runs of the full model under the sweep's ideal controller (issue 12).
 
-The controller of simulate_batch, step for step, on the stepping Plant, started from any
-state (for instance exactly on a reduced-model fixed point just before its take-off) and
-stopped after a number of brake engagements. Returns the state just before each
-engagement: the Poincare section of the paper's return map (pre-take-off phi, dphi).
+The controller of simulate_batch (batch.controller_step), step for step, on a Plant's
+state, started from any state (for instance exactly on a reduced-model fixed point just
+before its take-off) and stopped after a number of brake engagements. Returns the state
+just before each engagement: the Poincare section of the paper's return map (pre-take-off
+phi, dphi).
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from . import kernel as K
+from .batch import RESUME_MODES, controller_state, controller_step
 from .params import RobotParams
 from .plant import Plant
 from .shapes import Shape
@@ -34,28 +37,13 @@ def run_hops(T_Nm: float, dzeta_lim_Nms: float, n_engagements: int, state: dict[
     brake engagements have happened; returns an (n, 4) array of (t_s, phi_rad,
     dphi_rad_s, x_m) just before each engagement, and the Plant."""
     pl = Plant(params, shape, dt_s=dt_s, state=state)
+    s, p, tab = pl._s, pl._p, pl._tab  # the Plant's own kernel state, stepped by the batch's controller
     i_red = pl.params.reduced_inertia_kgm2
-    pause_steps = int(round(pause_s / dt_s))
+    ctl, scratch = controller_state(), np.empty(K.N_STATE)
     rows = []
-    charging, count, flew = True, 0, False
     for _ in range(int(max_s / dt_s)):
-        tau = 0.0
-        in_flight = pl.phase == "flight"
-        if charging:
-            if i_red * pl.rel_speed_rad_s >= dzeta_lim_Nms:
-                rows.append((pl.t_s, pl.phi, pl.dphi, pl.x))
-                if len(rows) > n_engagements:
-                    break
-                pl.engage_now()
-                charging, count, flew = False, 0, False
-            else:
-                tau = T_Nm
-        else:
-            count += 1
-            if pl.brake_locked:
-                pl.set_block(False)   # momentum exchange over: the brake is out in flight
-            flew = flew or in_flight
-            if (not in_flight) if (resume == "touchdown" and flew) else count >= pause_steps:
-                charging, tau = True, T_Nm
-        pl.advance(dt_s, tau)
+        if controller_step(s, p, tab, T_Nm, dzeta_lim_Nms, i_red, pause_s, RESUME_MODES[resume], ctl, scratch):
+            rows.append((s[K.S_ENG_T], s[K.S_ENG_PHI], s[K.S_ENG_DPHI], s[K.S_ENG_X]))
+            if len(rows) > n_engagements:
+                break
     return np.array(rows[:n_engagements + 1]), pl

@@ -43,6 +43,7 @@ from .layout import *  # noqa: F401,F403  (the layout and geometry, found here b
 from .layout import (Vec, KernelShape, geom, TWO_PI, MIN_FLIGHT_S, PHASE_FLIGHT, P_A, P_DT, P_G, P_IR, P_IS,
                      P_KIND, P_M, P_MU, P_NPINS, P_PINPHASE, P_R, N_PARAM, S_BLOCK, S_DPHI, S_DPHIR,
                      S_DX, S_DY, S_ENG_BRAKE, S_ENG_DZ, S_ENG_FLEW, S_ENG_IDEAL, S_ENG_T, S_ENG_W, S_ENG_X,
+                     S_ENG_PHI, S_ENG_DPHI,
                      S_FLEW, S_FLIGHT_S, S_FN, S_FORCE, S_FT, S_LOCKED, S_LOCKREL, S_PHASE, S_PHASE_MASK,
                      S_PHI, S_PHIR, S_T, S_WORK, S_X, S_Y)
 
@@ -123,6 +124,8 @@ def engage_at_once(s: Vec, p: Vec, tab: Vec, tau: float, h: float) -> int:
         LN, LT, _ = impact(s, p, tab)
     t_eng = s[S_T]
     s[S_ENG_X] = s[S_X]
+    s[S_ENG_PHI] = s[S_PHI]
+    s[S_ENG_DPHI] = dphi
     s[S_ENG_FLEW] = s[S_FLEW]
     s[S_FLEW] = 0.0
     _step_touchdown(s, p, tab, tau, tau, h)
@@ -292,6 +295,8 @@ def substep(s: Vec, p: Vec, tab: Vec, tau: float, h: float) -> int:
         s[S_FLIGHT_S] = 0.0
     if engaged:
         s[S_ENG_X] = s[S_X]
+        s[S_ENG_PHI] = phi0
+        s[S_ENG_DPHI] = dphi
         s[S_ENG_T] = t_eng
         s[S_ENG_W] = rel_before
         s[S_ENG_IDEAL] = Is * Ir / (Is + Ir) * rel_before

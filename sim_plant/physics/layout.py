@@ -53,7 +53,9 @@ S_FLIGHT_S = 24   # duration of the current flight (s), 0 in contact
 S_FLEW = 25       # 1.0 once a flight of MIN_FLIGHT_S happened since the last engagement
 S_ENG_FLEW = 26   # last engagement: S_FLEW just before it (the previous hop flew)
 S_ENG_X = 27      # last engagement: x (m) at it
-N_STATE = 28
+S_ENG_PHI = 28    #   body angle (rad) at it
+S_ENG_DPHI = 29   #   body rate (rad/s) just before it
+N_STATE = 30
 MIN_FLIGHT_S = 1e-3  # a hop: a flight at least this long (sim_plant.physics.metrics)
 
 PHASE_FLIGHT = 0
@@ -120,4 +122,12 @@ def geom_vec(phi: Vec, tab: Vec) -> Vec:
     return out
 
 
-__all__ = ["TWO_PI", "S_T", "S_X", "S_Y", "S_PHI", "S_PHIR", "S_DX", "S_DY", "S_DPHI", "S_DPHIR", "S_BLOCK", "S_LOCKED", "S_LOCKREL", "S_PHASE", "S_FN", "S_FT", "S_WORK", "S_FALLBACK", "S_FORCE", "S_ENG_T", "S_ENG_DZ", "S_ENG_W", "S_ENG_IDEAL", "S_ENG_BRAKE", "S_PHASE_MASK", "S_FLIGHT_S", "S_FLEW", "S_ENG_FLEW", "S_ENG_X", "N_STATE", "MIN_FLIGHT_S", "PHASE_FLIGHT", "PHASE_ROLL", "PHASE_SLIDE", "P_M", "P_IS", "P_IR", "P_G", "P_MU", "P_DT", "P_KIND", "P_R", "P_A", "P_NPINS", "P_PINPHASE", "N_PARAM", "ENG_FIELDS", "Vec", "KernelShape", "geom", "geom_vec"]
+__all__ = [
+    "TWO_PI", "S_T", "S_X", "S_Y", "S_PHI", "S_PHIR", "S_DX", "S_DY", "S_DPHI", "S_DPHIR",
+    "S_BLOCK", "S_LOCKED", "S_LOCKREL", "S_PHASE", "S_FN", "S_FT", "S_WORK", "S_FALLBACK",
+    "S_FORCE", "S_ENG_T", "S_ENG_DZ", "S_ENG_W", "S_ENG_IDEAL", "S_ENG_BRAKE", "S_PHASE_MASK",
+    "S_FLIGHT_S", "S_FLEW", "S_ENG_FLEW", "S_ENG_X", "S_ENG_PHI", "S_ENG_DPHI", "N_STATE",
+    "MIN_FLIGHT_S", "PHASE_FLIGHT", "PHASE_ROLL", "PHASE_SLIDE", "P_M", "P_IS", "P_IR", "P_G",
+    "P_MU", "P_DT", "P_KIND", "P_R", "P_A", "P_NPINS", "P_PINPHASE", "N_PARAM", "ENG_FIELDS", "Vec",
+    "KernelShape", "geom", "geom_vec",
+]
