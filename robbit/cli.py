@@ -42,12 +42,16 @@ COMMANDS = (
     ("rig", "robbit.commands.rig",
      "rehearsal rig: the emulated robot on an slcan pty and a brake pty, for `robbit run`"),
     ("report", "robbit.commands.report", "look at a run afterwards: states, faults, hops, brake link, figure"),
+    ("campaign", "robbit.commands.campaign", "the experiment series: every control pair, one pre-flight, resumable"),
     ("epos2", "robbit.commands.epos2", "Maxon EPOS2 over CANopen: scan, inspect, configure, store"),
     ("deploy", "robbit.commands.deploy", "compile firmware/ with mpy-cross and copy it to a MicroPython board"),
     ("sweep", "robbit.commands.sweep", "full-model sweep from rest over fixed-point or box controls (Figs. 7, 3)"),
     ("accel", "robbit.commands.accel",
      "compile the simulation's per-tick modules (Cython), or show which load compiled"),
     ("brake", "robbit.commands.brake", "build the brake board's firmware for the Arduino Uno, or flash it"),
+    ("plant", "robbit.commands.plant", "print the default plant file (the simulated robot's physics) or check one"),
+    ("calibrate", "robbit.commands.calibrate",
+     "fit the plant file to run folders (drive, brake, body from the tracked pose)"),
 )
 COMMAND_MODULES = tuple(module for _, module, _ in COMMANDS)
 

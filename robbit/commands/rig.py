@@ -13,6 +13,8 @@ import signal
 import sys
 import time
 
+from robbit.commands.plant import PLANT_HELP, plant_scenario
+
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -31,6 +33,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "robbit hil --list-faults")
     p.add_argument("--fault-at-s", type=_fault_at, default=1.5, metavar="S",
                    help="when the faults start, after the controller first commands torque [s]")
+    p.add_argument("--motive-folder", default=None, metavar="DIR",
+                   help="where the rig writes each run's plant truth as a Motive CSV take (250 Hz), named in the "
+                        "written configuration's [tracking] folder (default: motive/ beside --write-config, else "
+                        "in the working directory); each time the drive is enabled after a run the plant is put "
+                        "back at rest on the start mark (robbit campaign)")
     p.add_argument("--seed", type=_seed, default=0, help="where the brake pins start")
     p.add_argument("--brake-board", choices=("python", "avr"), default="python",
                    help="the brake board behind the brake pty: python (the twin) or avr (the sketch's real image, "
@@ -42,6 +49,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="stop the rig by itself after S seconds (scripts); default: run until Ctrl-C")
     p.add_argument("--no-rt-priority", dest="rt_priority", action="store_false",
                    help="do not ask for SCHED_FIFO for the emulated robot's loop")
+    p.add_argument("--plant", metavar="FILE", default=None, help=PLANT_HELP)
     p.set_defaults(func=run)
 
 
@@ -100,15 +108,28 @@ def _start_rig(args: argparse.Namespace) -> tuple | int:
     try:
         sc = Scenario(shape=args.shape, seed=args.seed, duration_s=args.duration_s,
                       brake_board=args.brake_board).validate()
+        on_plant = plant_scenario(sc, args.plant, "rig")
+        if on_plant is None:
+            return 2
+        sc = on_plant
         check_faults(args.fault, args.fault_at_s, args.duration_s)
         scheduling = ask_realtime_priority() if args.rt_priority else "normal scheduling"
-        return sc, scheduling, EmulatedRobot(sc, faults=args.fault, fault_at_s=args.fault_at_s)
+        return sc, scheduling, EmulatedRobot(sc, faults=args.fault, fault_at_s=args.fault_at_s,
+                                             takes_folder=_motive_folder(args))
     except ScenarioError as e:
         print("robbit rig: %s" % e, file=sys.stderr)
         return 2
     except StartUpError as e:  # the AVR image or its simulator cannot run here
         print("robbit rig: %s" % e, file=sys.stderr)
         return 1
+
+
+def _motive_folder(args: argparse.Namespace) -> str:
+    """The takes' folder, absolute (the written configuration is read from elsewhere)."""
+    if args.motive_folder:
+        return os.path.abspath(args.motive_folder)
+    base = os.path.dirname(os.path.abspath(args.write_config)) if args.write_config else os.getcwd()
+    return os.path.join(base, "motive")
 
 
 def _announce(args: argparse.Namespace, sc, scheduling: str, rig) -> None:

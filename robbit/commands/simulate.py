@@ -9,6 +9,8 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 from robbit.commands.args import add_renamed, bounded_float, fail, jsonable, positive_float
+from robbit.commands.exits import EXIT_USAGE
+from robbit.commands.plant import PLANT_HELP, simulate_plant
 
 if TYPE_CHECKING:
     from robbit.commands.args import SubParsers
@@ -31,13 +33,14 @@ def add_parsers(subparsers: SubParsers) -> None:
     add_renamed(p, "--dt-s", "--dt", dest="dt", metavar="S", type=positive_float("dt [s]", 0.01), default=2e-4,
                 help="integration step [s]")
     p.add_argument("--mu", type=bounded_float("friction coefficient mu", 0.0, 1e9), default=None, metavar="MU",
-                   help="Coulomb friction coefficient of the full model (default: Table I's 1.0); the "
+                   help="Coulomb friction coefficient of the full model (default: Table I's 1.0, or --plant's); the "
                         "reduced model rolls without slip (eq. 4), as the full one does for a large MU")
     p.add_argument("--failed-brake", choices=("locked", "sequential"), default="locked",
                    help="reduced model, a brake that does not lift off (eq. 6 fails): flywheel and body locked "
                         "with the ground impulse (locked, as the full model) or the rule before issue 26 "
                         "(eq. 5 on the body alone, torque at once)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--plant", metavar="FILE", default=None, help=PLANT_HELP)
     p.set_defaults(func=cmd_simulate)
 
 
@@ -46,12 +49,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     problem = _option_problem(args)
     if problem:
         return fail(problem)
-    kw: dict[str, Any] = {"mu": args.mu} if args.model == "full" else {"failed_brake": args.failed_brake}
+    plant = simulate_plant(args.plant, args.model)
+    if plant is None:
+        return EXIT_USAGE
+    # --mu over the plant file's friction (the full model); the failed-brake rule (the reduced)
+    kw: dict[str, Any] = dict(plant[0], **({"mu": args.mu} if args.model == "full"
+                                            else {"failed_brake": args.failed_brake}))
     try:
         r = simulate(model=args.model, flywheel_torque_Nm=args.flywheel_torque_Nm, impulse_limit_Nms=args.impulse_limit,
                      duration_s=args.duration, resume=args.resume, pause_s=args.pause, dt_s=args.dt, **kw)
     except (ValueError, RuntimeError) as exc:
         return fail(str(exc))
+    r.update(plant[1])
     if args.json:
         sys.stdout.write(json.dumps(json_keys(jsonable(r)), sort_keys=True) + "\n")
     else:
