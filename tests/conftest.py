@@ -104,9 +104,7 @@ WALLCLOCK_FILES = frozenset((
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    xdist = config.pluginmanager.hasplugin("xdist")  # its mark is unknown without it
     for item in items:
         if item.path.name in WALLCLOCK_FILES:
             item.add_marker(pytest.mark.wallclock)
-            if xdist:
-                item.add_marker(pytest.mark.xdist_group("wallclock"))
+            item.add_marker(pytest.mark.xdist_group("wallclock"))

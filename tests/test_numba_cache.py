@@ -28,6 +28,7 @@ def read_only_tree(tmp_path_factory):
     for folder, _dirs, files in os.walk(tree):
         if any(f.endswith(".py") for f in files):
             open(os.path.join(folder, "__pycache__"), "w").close()
+    open(tree / "build", "w").close()  # nor the checkout's build/numba-cache
     return tree
 
 
@@ -59,9 +60,45 @@ def test_the_cli_runs_an_analysis_command(read_only_tree, tmp_path):
     assert p.returncode == 2 and "no fixed_points.npz" in p.stderr
 
 
-def test_a_writable_tree_changes_nothing(monkeypatch):
+def test_a_users_own_cache_folder_is_kept(monkeypatch, tmp_path):
     from sim_plant import numba_cache
 
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "mine"))
+    assert numba_cache.ensure_cache_dir() is None and os.environ["NUMBA_CACHE_DIR"] == str(tmp_path / "mine")
+
+
+def test_a_changed_callee_gets_a_fresh_cache_folder(monkeypatch, tmp_path):
+    """numba checks a cached kernel against its own file only: after kernel.py changes, a
+    caller in analysis/ would keep the old physics compiled in. The folder is named after
+    every kernel module's source, so any change starts an empty one."""
+    from sim_plant import numba_cache
+
+    src = tmp_path / "physics"
+    src.mkdir()
+    (src / "kernel.py").write_text("def step(x):\n    return x + 1\n")
+    (src / "caller.py").write_text("from kernel import step\n")
+    monkeypatch.setattr(numba_cache, "_KERNEL_DIRS", (str(src),))
+    monkeypatch.setattr(numba_cache, "_parents", lambda: [str(tmp_path / "cache")])
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
-    monkeypatch.setattr(numba_cache, "_numba_finds_a_place", lambda: True)
-    assert numba_cache.ensure_cache_dir() is None and "NUMBA_CACHE_DIR" not in os.environ
+    first = numba_cache.ensure_cache_dir()
+    assert first and os.path.isdir(first) and os.environ["NUMBA_CACHE_DIR"] == first
+    assert numba_cache.ensure_cache_dir() == first  # same sources (a child inheriting it too): same folder
+    (src / "kernel.py").write_text("def step(x):\n    return x + 2\n")  # the callee only
+    second = numba_cache.ensure_cache_dir()
+    assert second != first and os.path.dirname(second) == os.path.dirname(first)
+    assert os.path.isdir(first)  # another checkout sharing the folder may still use it
+
+
+def test_old_digest_folders_are_pruned(monkeypatch, tmp_path):
+    from sim_plant import numba_cache
+
+    parent = tmp_path / "cache"
+    old, recent = parent / "kernels-0000000000000000", parent / "kernels-1111111111111111"
+    for d in (old, recent):
+        d.mkdir(parents=True)
+    stale = numba_cache.time.time() - (numba_cache.KEEP_DAYS + 1) * 86400
+    os.utime(old, (stale, stale))
+    monkeypatch.setattr(numba_cache, "_parents", lambda: [str(parent)])
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    chosen = numba_cache.ensure_cache_dir()
+    assert os.path.isdir(chosen) and not old.exists() and recent.exists()
