@@ -94,8 +94,7 @@ def fake_mpremote(tmp_path, monkeypatch) -> FakeMpremote:
 # Test files that measure wall-clock timing (real-time pacing, deadlines, latencies,
 # processes that answer within a time): marked `wallclock`, which `scripts/test` runs in a
 # second phase in one process, with the machine to itself, after the rest on two xdist
-# workers. Were they run beside another worker anyway (`pytest -n 2`), their xdist group
-# keeps them at least one after another.
+# workers.
 WALLCLOCK_FILES = frozenset((
     "test_hil_realtime.py", "test_realtime_stop.py", "test_brake_avr_realtime.py", "test_brake_avr_rig.py",
     "test_rig.py", "test_rig_tmux.py", "test_lab_run.py", "test_realtime_sched.py", "test_pacing.py",
@@ -107,4 +106,3 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if item.path.name in WALLCLOCK_FILES:
             item.add_marker(pytest.mark.wallclock)
-            item.add_marker(pytest.mark.xdist_group("wallclock"))

@@ -23,10 +23,6 @@ from hil.lockstep import run_lockstep
 from hil.robot import default_plant, scenario_with_plant_file
 from hil.scenario import Scenario
 
-# one worker for the module: its recordings and calibration (the ``calibrated`` fixture,
-# about a minute) are made once, not once on each pytest-xdist worker
-pytestmark = pytest.mark.xdist_group("calibrate")
-
 DEFAULT = default_plant()
 CHANGES = {  # table, field, factor on the default (mu: the value)
     ("brake", "servo_us_per_deg"): 1.4, ("robot", "I_R_kgm2"): 1.15, ("drive", "kt_Nm_per_A"): 0.90,
