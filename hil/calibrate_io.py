@@ -17,7 +17,7 @@ import numpy as np
 
 from analysis.calibrate.record import BrakeCycle, Pose, Recording
 from firmware.brake import protocol as bp
-from hil.run_report import ReportError, RunFolder, read_pose_csv
+from hil.run_report import ReportError, RunFolder, brake_log_frames, read_pose_csv
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
@@ -45,25 +45,12 @@ def link_frames(run: RunFolder) -> list[LinkFrame]:
     path = os.path.join(run.ctl_path, "brake_link.log")
     if not os.path.exists(path):
         return []
-    parsers = {"tx": bp.FrameParser(), "rx": bp.FrameParser()}
     out: list[LinkFrame] = []
-    with open(path, encoding="utf-8", errors="replace") as f:
-        for line in f:
-            parts = line.split()
-            if len(parts) != 3 or parts[1] not in parsers:
-                continue
-            try:
-                t_us, data = int(parts[0]), bytes.fromhex(parts[2])
-            except ValueError:
-                continue
-            parser = parsers[parts[1]]
-            for b in data:
-                parser.push(b)
-                while parser.next_frame():
-                    p = bytes(parser.payload[:parser.length])
-                    stamped = parser.msg_type in (bp.T_ACK, bp.T_IN_PLACE) and len(p) >= 5
-                    out.append(LinkFrame(run.brake_t(t_us), parts[1], parser.msg_type, p[0] if stamped else -1,
-                                         int.from_bytes(p[1:5], "little") if stamped else -1, p))
+    for fr in brake_log_frames(path):
+        p = fr.payload
+        stamped = fr.msg_type in (bp.T_ACK, bp.T_IN_PLACE) and len(p) >= 5
+        out.append(LinkFrame(run.brake_t(fr.t_us), fr.direction, fr.msg_type, p[0] if stamped else -1,
+                             int.from_bytes(p[1:5], "little") if stamped else -1, p))
     return out
 
 

@@ -19,7 +19,8 @@ from __future__ import annotations
 import csv
 import json
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from firmware.brake import protocol as bp
@@ -62,12 +63,24 @@ def brake_fields(msg_type: int, payload: bytes | bytearray) -> str:
     return bytes(p).hex() if p else ""
 
 
-def decode_brake_log(path: str, to_t: Callable[[int], float] = lambda t_us: t_us * 1e-6,
-                     ) -> tuple[list[dict[str, Any]], dict[str, dict[str, int]]]:
-    """Frames of a brake_link.log, in order: dicts t_s, dir ('host->board' or
-    'board->host'), type, seq, fields. Returns (frames, counters per direction)."""
-    parsers = {"tx": bp.FrameParser(), "rx": bp.FrameParser()}
-    frames: list[dict[str, Any]] = []
+@dataclass(frozen=True)
+class LoggedFrame:
+    """One brake-link frame of a brake_link.log: the line's time stamp [us], its
+    direction as logged ('tx' host->board, 'rx'), the frame's type, sequence number and
+    payload."""
+
+    t_us: int
+    direction: str
+    msg_type: int
+    seq: int
+    payload: bytes
+
+
+def brake_log_frames(path: str, parsers: dict[str, Any] | None = None) -> Iterator[LoggedFrame]:
+    """The frames of a brake_link.log (``t_us tx|rx hex`` lines), in order; lines that
+    are not such a line are passed over. ``parsers``: the two directions'
+    ``FrameParser``s, given to read their error counters afterwards."""
+    parsers = parsers if parsers is not None else {"tx": bp.FrameParser(), "rx": bp.FrameParser()}
     with open(path, encoding="utf-8", errors="replace") as f:
         for line in f:
             parts = line.split()
@@ -81,11 +94,18 @@ def decode_brake_log(path: str, to_t: Callable[[int], float] = lambda t_us: t_us
             for b in data:
                 parser.push(b)
                 while parser.next_frame():
-                    payload = bytes(parser.payload[:parser.length])
-                    frames.append({"t_s": round(to_t(t_us), 6),
-                                   "dir": "host->board" if parts[1] == "tx" else "board->host",
-                                   "type": BRAKE_TYPES.get(parser.msg_type, "0x%02X" % parser.msg_type),
-                                   "seq": parser.seq, "fields": brake_fields(parser.msg_type, payload)})
+                    yield LoggedFrame(t_us, parts[1], parser.msg_type, parser.seq,
+                                      bytes(parser.payload[:parser.length]))
+
+
+def decode_brake_log(path: str, to_t: Callable[[int], float] = lambda t_us: t_us * 1e-6,
+                     ) -> tuple[list[dict[str, Any]], dict[str, dict[str, int]]]:
+    """Frames of a brake_link.log, in order: dicts t_s, dir ('host->board' or
+    'board->host'), type, seq, fields. Returns (frames, counters per direction)."""
+    parsers = {"tx": bp.FrameParser(), "rx": bp.FrameParser()}
+    frames = [{"t_s": round(to_t(fr.t_us), 6), "dir": "host->board" if fr.direction == "tx" else "board->host",
+               "type": BRAKE_TYPES.get(fr.msg_type, "0x%02X" % fr.msg_type), "seq": fr.seq,
+               "fields": brake_fields(fr.msg_type, fr.payload)} for fr in brake_log_frames(path, parsers)]
     counters = {("host->board" if k == "tx" else "board->host"): {"frames": p.frames, "crc_errors": p.crc_errors,
                                                                   "length_errors": p.length_errors,
                                                                   "skipped_bytes": p.skipped_bytes}
