@@ -17,7 +17,8 @@ import numpy as np
 
 from analysis.calibrate.record import BrakeCycle, Pose, Recording
 from firmware.brake import protocol as bp
-from hil.run_report import ReportError, RunFolder, brake_log_frames, read_pose_csv
+from hil.brake_log import brake_log_frames
+from hil.run_report import ReportError, RunFolder, read_pose_csv
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 

@@ -19,12 +19,12 @@ from __future__ import annotations
 import csv
 import json
 import os
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from firmware.brake import protocol as bp
 from firmware.states import fault_name, state_name
+from hil.brake_log import brake_log_frames
 from host.fault_event import fault_cause, fault_words
 from hil.summary import interpolate
 
@@ -61,41 +61,6 @@ def brake_fields(msg_type: int, payload: bytes | bytearray) -> str:
     except IndexError:
         pass
     return bytes(p).hex() if p else ""
-
-
-@dataclass(frozen=True)
-class LoggedFrame:
-    """One brake-link frame of a brake_link.log: the line's time stamp [us], its
-    direction as logged ('tx' host->board, 'rx'), the frame's type, sequence number and
-    payload."""
-
-    t_us: int
-    direction: str
-    msg_type: int
-    seq: int
-    payload: bytes
-
-
-def brake_log_frames(path: str, parsers: dict[str, Any] | None = None) -> Iterator[LoggedFrame]:
-    """The frames of a brake_link.log (``t_us tx|rx hex`` lines), in order; lines that
-    are not such a line are passed over. ``parsers``: the two directions'
-    ``FrameParser``s, given to read their error counters afterwards."""
-    parsers = parsers if parsers is not None else {"tx": bp.FrameParser(), "rx": bp.FrameParser()}
-    with open(path, encoding="utf-8", errors="replace") as f:
-        for line in f:
-            parts = line.split()
-            if len(parts) != 3 or parts[1] not in parsers:
-                continue
-            try:
-                t_us, data = int(parts[0]), bytes.fromhex(parts[2])
-            except ValueError:
-                continue
-            parser = parsers[parts[1]]
-            for b in data:
-                parser.push(b)
-                while parser.next_frame():
-                    yield LoggedFrame(t_us, parts[1], parser.msg_type, parser.seq,
-                                      bytes(parser.payload[:parser.length]))
 
 
 def decode_brake_log(path: str, to_t: Callable[[int], float] = lambda t_us: t_us * 1e-6,
