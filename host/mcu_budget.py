@@ -28,10 +28,10 @@ TICK_PERIOD_S = 1e-3
 TICK_BUDGET = 0.5  # the tick at p99 within 50 % of the period
 HEAP_BUDGET = 0.6  # the heap after start-up within 60 % of the board's free heap
 
-# bench_board_mcu.py --duration 2 on mps2-an385, 2026-12-22 (see benchmarks/README.md):
+# bench_board_mcu.py --duration 2 on mps2-an385, 2026-12-22 on e1439be (see benchmarks/README.md):
 # the larger of the two heap layouts measured (the counts depend on where the code lands)
-MEASURED_TICK_INSTRUCTIONS_P99 = 398_000
-MEASURED_HEAP_AFTER_START_BYTES = 112_640
+MEASURED_TICK_INSTRUCTIONS_P99 = 416_000
+MEASURED_HEAP_AFTER_START_BYTES = 114_720
 
 
 def percentile(values: Sequence[int], q: int) -> int:
