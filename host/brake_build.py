@@ -20,6 +20,8 @@ import shutil
 import subprocess
 from collections.abc import Sequence
 
+from atomic_io import write_text_atomic
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SKETCH_DIR = ROOT / "firmware" / "arduino_brake"
 BUILD_DIR = ROOT / "build" / "arduino_brake"
@@ -83,6 +85,19 @@ def _run(cmd, what):
     return r
 
 
+def _into(path: pathlib.Path, head: list[str], what: str, tail: Sequence[str] = ()) -> None:
+    """Run ``head + [tmp] + tail`` writing a file beside ``path``, then move it onto ``path``
+    (os.replace): a reader of ``path`` (the simulated board loading the .elf, a second
+    build, another test worker) sees the old file or the new one, never half of one."""
+    tmp = path.with_name(".%s.%d.tmp" % (path.name, os.getpid()))
+    try:
+        _run(head + [str(tmp)] + list(tail), what)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
 def _stale(obj, src, extra=()):
     if not obj.exists():
         return True
@@ -118,25 +133,25 @@ def build(sketch_dir: str | pathlib.Path = SKETCH_DIR, out_dir: str | pathlib.Pa
         obj = core_dir / (src.name + ".o")
         if _stale(obj, src):
             lang = {".c": ["avr-gcc"] + C, ".cpp": ["avr-g++"] + CXX, ".S": ["avr-gcc", "-x", "assembler-with-cpp"]}
-            cmd = lang[src.suffix][:1] + COMMON + lang[src.suffix][1:] + inc + ["-c", str(src), "-o", str(obj)]
-            _run(cmd, "compiling the Arduino core's %s" % src.name)
+            base = lang[src.suffix][:1] + COMMON + lang[src.suffix][1:] + inc + ["-c", str(src), "-o"]
+            _into(obj, base, "compiling the Arduino core's %s" % src.name)
         objs.append(obj)
     own = ["-D" + d for d in defines]
     # the IDE's preprocessing of an .ino: Arduino.h first, line numbers kept
     sketch_cpp = out_dir / (name + ".ino.cpp")
-    sketch_cpp.write_text('#include <Arduino.h>\n#line 1 "%s"\n%s' % (ino, ino.read_text()))
+    write_text_atomic(sketch_cpp, '#include <Arduino.h>\n#line 1 "%s"\n%s' % (ino, ino.read_text()))
     sources = [sketch_cpp] + sorted(sketch_dir.glob("*.cpp"))
     for src in sources:
         obj = out_dir / (src.name + ".o")
-        cmd = ["avr-g++"] + COMMON + CXX_OURS + WARN_OURS + own + inc + ["-I", str(sketch_dir),
-                                                                       "-c", str(src), "-o", str(obj)]
-        _run(cmd, "compiling %s" % src.name)
+        base = ["avr-g++"] + COMMON + CXX_OURS + WARN_OURS + own + inc + ["-I", str(sketch_dir),
+                                                                        "-c", str(src), "-o"]
+        _into(obj, base, "compiling %s" % src.name)
         objs.append(obj)
     elf = out_dir / (name + ".elf")
-    _run(["avr-gcc", "-mmcu=" + MCU, "-Os", "-Wl,--gc-sections", "-o", str(elf)] + [str(o) for o in objs] + ["-lm"],
-         "linking %s" % elf.name)
+    _into(elf, ["avr-gcc", "-mmcu=" + MCU, "-Os", "-Wl,--gc-sections", "-o"], "linking %s" % elf.name,
+          [str(o) for o in objs] + ["-lm"])
     hexfile = out_dir / (name + ".hex")
-    _run(["avr-objcopy", "-O", "ihex", "-R", ".eeprom", str(elf), str(hexfile)], "avr-objcopy")
+    _into(hexfile, ["avr-objcopy", "-O", "ihex", "-R", ".eeprom", str(elf)], "avr-objcopy")
     text, data, bss = section_sizes(elf)
     res = BuildResult(elf, hexfile, text, data, bss)
     if res.flash_bytes > FLASH_BYTES_UNO:

@@ -48,3 +48,36 @@ def test_build_reports_flash_and_ram_against_the_uno():
     assert r.returncode == 0, r.stderr
     assert "flash" in r.stdout and "of 32768" in r.stdout and "of 2048" in r.stdout
     assert "arduino_brake.hex" in r.stdout
+
+
+def test_a_rebuild_never_shows_a_half_written_image(tmp_path):
+    """Another test worker (or `robbit brake build` in a second terminal) rebuilding the
+    image while a simulated board loads it: every read of the .elf and .hex is a whole
+    file, the old one or the new one (the build writes beside them, then renames)."""
+    import threading
+
+    from host import brake_build
+    from tests.support.need import need_avr
+
+    need_avr()
+    out = tmp_path / "arduino_brake"
+    first = brake_build.build(out_dir=out, core_dir=tmp_path / "core")
+    whole = {first.elf.read_bytes(), first.hex.read_bytes()}
+    done = threading.Event()
+
+    def rebuild():
+        try:
+            for _ in range(3):
+                brake_build.build(out_dir=out, core_dir=tmp_path / "core")
+        finally:
+            done.set()
+
+    t = threading.Thread(target=rebuild)
+    t.start()
+    reads = 0
+    while not done.is_set():
+        for path in (first.elf, first.hex):
+            assert path.read_bytes() in whole  # the same sources build the same bytes
+            reads += 1
+    t.join()
+    assert reads > 10 and not list(out.glob(".*.tmp"))
