@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import os
 import time
-from typing import Callable, TextIO, TypeVar
+from typing import Any, Callable, TextIO, TypeVar
 
 import can
 
@@ -271,12 +271,7 @@ class LabSession:
         commissioned = self._commission(report)
         if ready and test_brake:
             report += self._brake_test(drive=commissioned)
-        rec.event(0.0, "preflight", report=[list(x) for x in report])
-        if not all(x[1] for x in report):
-            self.safe()
-            self.end_supervision()
-            raise PreflightError(report)
-        return report
+        return self._settled(rec, report)
 
     def _setup_check(self) -> Check:
         """The drive's motor and sensor setup against [drive] (host.drive_setup)."""
@@ -376,14 +371,20 @@ class LabSession:
         rec.close()
         self.lab, self.folder = lab, folder
         os.makedirs(folder, exist_ok=True)
-        self.rec = RunRecorder(folder, with_plant=False)
+        self.rec = new_rec = RunRecorder(folder, with_plant=False)
         self.controller = HopController(lab.control)
         if self.servo_travel_us is not None:
             self.controller.set_servo_travel(self.servo_travel_us)
         side.controller = loop.controller = self.controller
         report = [self._brake_link_again()]
         self._commission(report)
-        self.rec.event(0.0, "preflight", report=[list(x) for x in report], between_runs=True)
+        return self._settled(new_rec, report, between_runs=True)
+
+    def _settled(self, rec: RunRecorder, report: list[Check], **extra: Any) -> list[Check]:
+        """``report`` recorded as the run's "preflight" event (``extra`` added to it) and
+        returned when every row passed; else the robot made safe, the drive's watch of
+        this PC ended, and PreflightError raised."""
+        rec.event(0.0, "preflight", report=[list(x) for x in report], **extra)
         if not all(x[1] for x in report):
             self.safe()
             self.end_supervision()
