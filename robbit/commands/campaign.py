@@ -12,6 +12,8 @@ import os
 import sys
 from typing import TYPE_CHECKING, Any
 
+from robbit.commands.args import bounded_float, bounded_int
+
 if TYPE_CHECKING:
     from hil.campaign.plan import PlanEntry
     from hil.campaign.state import CampaignState
@@ -64,15 +66,9 @@ def _session_options(p: argparse.ArgumentParser) -> None:
                    help="arm although drive.master_heartbeat_ms = 0 (logged)")
 
 
-def _conv(name: str, lo: float, hi: float, unit: str, integer: bool = False) -> Any:
-    from robbit.commands.args import bounded_float, bounded_int
-
-    return bounded_int(name, int(lo), int(hi), unit) if integer else bounded_float(name, lo, hi, unit)
-
-
-_duration = _conv("--duration-s", 0.01, 3600.0, "s")
-_seed = _conv("--seed", 0, 2 ** 31 - 1, "", integer=True)
-_run_number = _conv("--fig11-run", 1, 100000, "", integer=True)
+_duration = bounded_float("--duration-s", 0.01, 3600.0, "s")
+_seed = bounded_int("--seed", 0, 2 ** 31 - 1)
+_run_number = bounded_int("--fig11-run", 1, 100000)
 
 
 def _say(text: str) -> None:
